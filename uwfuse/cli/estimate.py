@@ -1,0 +1,13 @@
+"""`uwfuse estimate` (work in progress: see its issue)."""
+
+import click
+
+from uwfuse.cli.options import verbosity_options
+from uwfuse.errors import RunError
+
+
+@click.command(name="estimate")
+@verbosity_options
+def command() -> None:
+    """Not yet implemented."""
+    raise RunError("uwfuse estimate is not implemented yet")

@@ -1,0 +1,13 @@
+"""`uwfuse inspect` (work in progress: see its issue)."""
+
+import click
+
+from uwfuse.cli.options import verbosity_options
+from uwfuse.errors import RunError
+
+
+@click.command(name="inspect")
+@verbosity_options
+def command() -> None:
+    """Not yet implemented."""
+    raise RunError("uwfuse inspect is not implemented yet")

@@ -1,0 +1,88 @@
+"""Options shared by every subcommand (rasterio-style option objects)."""
+
+from __future__ import annotations
+
+import logging
+import sys
+
+import click
+
+log = logging.getLogger("uwfuse")
+
+
+def _configure_logging(verbosity: int) -> None:
+    """Counted -v/-q → logging level on stderr. 0 → INFO (summaries), -v DEBUG, -q silent."""
+    level = {-1: logging.ERROR + 1, 0: logging.INFO, 1: logging.DEBUG}.get(
+        max(-1, min(1, verbosity)), logging.INFO
+    )
+    if verbosity <= -1:
+        level = logging.CRITICAL + 1 if verbosity < -1 else logging.WARNING + 1
+    root = logging.getLogger("uwfuse")
+    root.handlers.clear()
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    root.addHandler(handler)
+    root.setLevel(level)
+    root.propagate = False
+
+
+def verbosity_options(f):
+    """-v/--verbose and -q/--quiet, counted, plus --debug (tracebacks)."""
+
+    def _set(ctx: click.Context, param: click.Parameter, value):
+        obj = ctx.ensure_object(dict)
+        obj[param.name] = value
+        v = obj.get("verbose", 0) - obj.get("quiet", 0)
+        obj["verbosity"] = v
+        _configure_logging(v)
+        return value
+
+    f = click.option(
+        "--debug",
+        is_flag=True,
+        default=False,
+        expose_value=False,
+        is_eager=True,
+        callback=lambda ctx, p, v: ctx.ensure_object(dict).__setitem__("debug", v) if v else None,
+        help="Show tracebacks on errors.",
+    )(f)
+    f = click.option(
+        "-q",
+        "--quiet",
+        count=True,
+        expose_value=False,
+        callback=_set,
+        help="Less output on stderr (repeat for none at all).",
+    )(f)
+    f = click.option(
+        "-v",
+        "--verbose",
+        count=True,
+        expose_value=False,
+        callback=_set,
+        help="More output on stderr (repeatable).",
+    )(f)
+    return f
+
+
+config_option = click.option(
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False, path_type=str),
+    default=None,
+    help="TOML file overriding the defaults ([fuse], [estimate], [sim] tables).",
+)
+
+overwrite_option = click.option(
+    "--overwrite", is_flag=True, default=False, help="Replace existing outputs."
+)
+
+
+def verbosity(ctx: click.Context) -> int:
+    """The counted verbosity of this invocation (-v minus -q)."""
+    return ctx.find_root().ensure_object(dict).get("verbosity", 0)
+
+
+def show_progress(ctx: click.Context) -> bool:
+    """Progress bars: only on a TTY and not with -q."""
+    return sys.stderr.isatty() and verbosity(ctx) >= 0

@@ -1,0 +1,13 @@
+"""`uwfuse simulate` (work in progress: see its issue)."""
+
+import click
+
+from uwfuse.cli.options import verbosity_options
+from uwfuse.errors import RunError
+
+
+@click.command(name="simulate")
+@verbosity_options
+def command() -> None:
+    """Not yet implemented."""
+    raise RunError("uwfuse simulate is not implemented yet")

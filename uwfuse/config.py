@@ -1,0 +1,173 @@
+"""Typed configuration: frozen dataclasses, loaded from TOML, printed as TOML.
+
+One file configures every stage, one table per stage (``[fuse]``, ``[estimate]``, ``[sim]``).
+Unknown keys and wrong types are rejected with a :class:`~uwfuse.errors.ConfigError` that
+names the key. Defaults equal the paper's values.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import types
+import typing
+from pathlib import Path
+from typing import Any, TypeVar
+
+from uwfuse.errors import ConfigError
+
+T = TypeVar("T")
+
+
+def _check_value(name: str, value: Any, tp: Any) -> Any:
+    """Coerce/validate one TOML value against a dataclass field type."""
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"config key '{name}' must be a table, got {type(value).__name__}")
+        return from_mapping(tp, value, prefix=name)
+    if origin in (types.UnionType, typing.Union):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _check_value(name, value, a)
+            except ConfigError as e:  # try the next member of the union
+                errors.append(str(e))
+        raise ConfigError(errors[0] if errors else f"config key '{name}': bad value {value!r}")
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"config key '{name}' must be an array, got {type(value).__name__}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_check_value(f"{name}[{i}]", v, args[0]) for i, v in enumerate(value))
+        if len(args) != len(value):
+            raise ConfigError(
+                f"config key '{name}' must have {len(args)} elements, got {len(value)}"
+            )
+        return tuple(
+            _check_value(f"{name}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args))
+        )
+    if origin is typing.Literal:
+        allowed = typing.get_args(tp)
+        if value not in allowed:
+            raise ConfigError(f"config key '{name}' must be one of {list(allowed)}, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"config key '{name}' must be a number, got {type(value).__name__}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"config key '{name}' must be an integer, got {type(value).__name__}")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"config key '{name}' must be true or false, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"config key '{name}' must be a string, got {type(value).__name__}")
+        return value
+    raise ConfigError(f"config key '{name}': unsupported type {tp!r}")  # pragma: no cover
+
+
+def from_mapping(cls: type[T], data: dict[str, Any], prefix: str = "") -> T:
+    """Build dataclass ``cls`` from a mapping, starting from its defaults.
+
+    Raises :class:`ConfigError` naming the first unknown key or badly typed value.
+    """
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        full = f"{prefix}.{key}" if prefix else key
+        if key not in fields:
+            raise ConfigError(f"unknown config key '{full}' (known: {', '.join(sorted(fields))})")
+        kwargs[key] = _check_value(full, value, hints[key])
+    try:
+        obj = cls(**kwargs)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"config table '{prefix or 'top'}': {e}") from None
+    validate = getattr(obj, "validate", None)
+    if validate is not None:
+        validate()
+    return obj
+
+
+def to_mapping(obj: Any) -> dict[str, Any]:
+    """Dataclass → plain dict fit for TOML (tuples become lists, None is dropped)."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if dataclasses.is_dataclass(v):
+            out[f.name] = to_mapping(v)
+        elif v is None:
+            continue
+        elif isinstance(v, tuple):
+            out[f.name] = [list(x) if isinstance(x, tuple) else x for x in v]
+        else:
+            out[f.name] = v
+    return out
+
+
+def to_toml(obj: Any) -> str:
+    """The effective configuration as TOML text."""
+    import tomli_w
+
+    return tomli_w.dumps(to_mapping(obj))
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML file into a dict; a missing or malformed file is a ConfigError."""
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: config file not found") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{p}: not valid TOML: {e}") from None
+
+
+def _stage_configs() -> dict[str, type]:
+    from uwfuse.estimate.config import EstimateConfig
+    from uwfuse.fuse.config import FuseConfig
+    from uwfuse.sim.config import SimConfig
+
+    return {"fuse": FuseConfig, "estimate": EstimateConfig, "sim": SimConfig}
+
+
+def load_config(path: str | Path | None) -> dict[str, Any]:
+    """Load every stage's config from one TOML file (or defaults when ``path`` is None).
+
+    Returns ``{"fuse": FuseConfig, "estimate": EstimateConfig, "sim": SimConfig}``.
+    Unknown top-level tables are rejected.
+    """
+    stages = _stage_configs()
+    data = read_toml(path) if path is not None else {}
+    where = f"{path}: " if path is not None else ""
+    out: dict[str, Any] = {}
+    for key in data:
+        if key not in stages:
+            raise ConfigError(
+                f"{where}unknown config table '{key}' (known: {', '.join(sorted(stages))})"
+            )
+    for name, cls in stages.items():
+        table = data.get(name, {})
+        if not isinstance(table, dict):
+            raise ConfigError(f"{where}config key '{name}' must be a table")
+        try:
+            out[name] = from_mapping(cls, table, prefix=name)
+        except ConfigError as e:
+            raise ConfigError(f"{where}{e}") from None
+    return out
+
+
+def stage_config(path: str | Path | None, stage: str) -> Any:
+    """The config of one stage (``"fuse"``, ``"estimate"`` or ``"sim"``) from a TOML file."""
+    return load_config(path)[stage]

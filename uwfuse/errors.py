@@ -1,0 +1,33 @@
+"""One exception hierarchy for uwfuse; the CLI turns it into exit codes in one place.
+
+Exit codes: 0 ok, 1 bad input or failed run (:class:`UwfuseError`), 2 usage (click's own).
+Messages are one line and say what and where (file, topic, frame, row).
+"""
+
+from __future__ import annotations
+
+
+class UwfuseError(Exception):
+    """Base of every error uwfuse raises on purpose. Exit code 1."""
+
+    exit_code = 1
+
+
+class InputError(UwfuseError):
+    """Input data is missing, unreadable or inconsistent (file, topic, frame or row named)."""
+
+
+class ConfigError(UwfuseError):
+    """A configuration file has an unknown key, a wrong type or an invalid value."""
+
+
+class StreamNotFoundError(InputError):
+    """No camera or sonar stream found in an input (the message lists what is there)."""
+
+
+class OutputExistsError(UwfuseError):
+    """An output exists and ``--overwrite`` was not given."""
+
+
+class RunError(UwfuseError):
+    """A stage failed for a reason other than bad input (e.g. the optimizer)."""

@@ -1,0 +1,119 @@
+"""Configuration of ``uwfuse fuse`` (the [fuse] table): every constant of the paper.
+
+Defaults equal the paper (Sec. V, Eq. 8 and 11, Tables I–II). Variances are in GTSAM tangent
+units: rad² for rotation, m² for translation (DESIGN.md: the paper's numbers taken as those
+units).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from uwfuse.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """Noise model endpoints (Table II) and the inlier threshold (Eq. 11)."""
+
+    #: Inliers at or above which an estimate is "robust" (Sec. V: 200).
+    inlier_threshold: int = 200
+    #: Sonar translational variance at 0 and ≥ threshold inliers, m² (Table I/II).
+    sonar_trans_var_max: float = 1e-2
+    sonar_trans_var_min: float = 1e-4
+    #: Sonar rotational (yaw) variance at 0 and ≥ threshold inliers, rad² (Table I/II).
+    sonar_rot_var_max: float = 1e-3
+    sonar_rot_var_min: float = 1e-5
+    #: Camera-only translational noise multiplier at 0 and ≥ threshold inliers (Eq. 13's
+    #: camNoise: 1 → 1e-4), combined with the sonar variance by a geometric mean.
+    camera_trans_mult_max: float = 1.0
+    camera_trans_mult_min: float = 1e-4
+    #: Camera rotational variance at 0 and ≥ threshold inliers, rad² (Table I/II).
+    camera_rot_var_max: float = 1e-3
+    camera_rot_var_min: float = 1e-5
+    #: Variance given to the axes a sonar factor does not observe (z, roll, pitch): large
+    #: enough to add no information, m² and rad².
+    unobserved_var: float = 1e6
+
+    def validate(self) -> None:
+        if self.inlier_threshold <= 0:
+            raise ConfigError("config key 'fuse.noise.inlier_threshold' must be > 0")
+        for name in (
+            "sonar_trans_var_max",
+            "sonar_trans_var_min",
+            "sonar_rot_var_max",
+            "sonar_rot_var_min",
+            "camera_trans_mult_max",
+            "camera_trans_mult_min",
+            "camera_rot_var_max",
+            "camera_rot_var_min",
+            "unobserved_var",
+        ):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"config key 'fuse.noise.{name}' must be > 0")
+        for a, b in (
+            ("sonar_trans_var", ""),
+            ("sonar_rot_var", ""),
+            ("camera_trans_mult", ""),
+            ("camera_rot_var", ""),
+        ):
+            if getattr(self, f"{a}_min") > getattr(self, f"{a}_max"):
+                raise ConfigError(f"config key 'fuse.noise.{a}_min' must be ≤ '{a}_max'{b}")
+
+
+@dataclass(frozen=True)
+class PriorConfig:
+    """Prior factor on the first node: pose and variances (rotation rad², translation m²)."""
+
+    x_m: float = 0.0
+    y_m: float = 0.0
+    z_m: float = 0.0
+    roll_deg: float = 0.0
+    pitch_deg: float = 0.0
+    yaw_deg: float = 0.0
+    rot_var: float = 1e-10
+    trans_var: float = 1e-10
+
+    def validate(self) -> None:
+        if not (self.rot_var > 0 and self.trans_var > 0):
+            raise ConfigError("config keys 'fuse.prior.rot_var' and 'trans_var' must be > 0")
+
+
+@dataclass(frozen=True)
+class OptimizerConfig:
+    """Levenberg–Marquardt settings (GTSAM ``LevenbergMarquardtParams``)."""
+
+    max_iterations: int = 100
+    relative_error_tol: float = 1e-10
+    absolute_error_tol: float = 1e-10
+    #: Stack for the thread that runs GTSAM's recursive elimination, MiB (GTSAM recurses
+    #: once per Bayes-tree level; the default 8 MiB overflows near 100k chained nodes).
+    stack_mib: int = 1024
+
+    def validate(self) -> None:
+        if self.max_iterations < 1:
+            raise ConfigError("config key 'fuse.optimizer.max_iterations' must be ≥ 1")
+        if self.stack_mib < 8:
+            raise ConfigError("config key 'fuse.optimizer.stack_mib' must be ≥ 8")
+
+
+@dataclass(frozen=True)
+class FuseConfig:
+    """Everything ``uwfuse fuse`` uses; the TOML table ``[fuse]``."""
+
+    #: Eq. 8 guard: a unit-direction component below this is not divided by (paper: 0.1).
+    scale_guard: float = 0.1
+    #: Sensors whose factors enter the graph: "sonar", "camera" or both.
+    sensors: tuple[str, ...] = ("sonar", "camera")
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    prior: PriorConfig = field(default_factory=PriorConfig)
+    optimizer: OptimizerConfig = field(default_factory=OptimizerConfig)
+
+    def validate(self) -> None:
+        if not 0 < self.scale_guard < 1:
+            raise ConfigError("config key 'fuse.scale_guard' must be in (0, 1)")
+        bad = [s for s in self.sensors if s not in ("sonar", "camera")]
+        if bad or not self.sensors:
+            raise ConfigError(
+                f"config key 'fuse.sensors' must list 'sonar' and/or 'camera', got {list(self.sensors)}"
+            )

@@ -1,0 +1,1 @@
+"""Readers and writers at the file boundary: units, angle order and timestamps convert here."""

@@ -1,0 +1,115 @@
+"""Small frozen records that flow from the readers to the estimators.
+
+Times are integer nanoseconds (``t_ns``) inside uwfuse; CSV files carry float seconds.
+Images are numpy arrays as decoded (no copy beyond what decoding needs).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class CameraInfo:
+    """Pinhole intrinsics with OpenCV distortion, and the camera mount.
+
+    ``K`` 3×3 (pixels), ``D`` OpenCV order (k1, k2, p1, p2[, k3...]), ``T_body_sensor`` 4×4:
+    pose of the camera optical frame (x right, y down, z out of the lens) in the body (FRD) frame.
+    """
+
+    width: int
+    height: int
+    K: np.ndarray
+    D: np.ndarray
+    T_body_sensor: np.ndarray
+
+
+@dataclass(frozen=True)
+class SonarGeometry:
+    """Polar sonar image geometry.
+
+    ``ranges_m``: (n_ranges,) slant range of each row, metres, increasing (may be uneven).
+    ``bearings_rad``: (n_beams,) horizontal bearing of each column, rad, positive to starboard
+    (X-forward/Z-down convention: bearing = atan2(y, x) in the sonar frame).
+    ``T_body_sensor``: 4×4 pose of the sonar frame (x along the fan's centre beam, y starboard,
+    z down) in the body frame.
+    """
+
+    ranges_m: np.ndarray
+    bearings_rad: np.ndarray
+    T_body_sensor: np.ndarray
+    vertical_aperture_rad: float = float(np.radians(20.0))
+
+
+@dataclass(frozen=True)
+class CameraFrame:
+    """One grayscale (or colour) camera frame; ``index`` counts frames from 0 in the stream."""
+
+    index: int
+    t_ns: int
+    image: np.ndarray
+
+
+@dataclass(frozen=True)
+class SonarFrame:
+    """One sonar ping as a polar image: rows = range bins, cols = beams (range-major)."""
+
+    index: int
+    t_ns: int
+    image: np.ndarray
+    geometry: SonarGeometry
+
+
+@dataclass(frozen=True)
+class StreamInfo:
+    """What ``inspect`` reports of one stream (topic or folder)."""
+
+    name: str
+    kind: str  # "camera", "camera_info", "sonar", "ground_truth", "other"
+    message_type: str
+    count: int
+    t_start_ns: int | None
+    t_end_ns: int | None
+    used: bool = False
+    note: str = ""
+
+    @property
+    def rate_hz(self) -> float | None:
+        if self.count < 2 or self.t_start_ns is None or self.t_end_ns is None:
+            return None
+        span = (self.t_end_ns - self.t_start_ns) * 1e-9
+        return (self.count - 1) / span if span > 0 else None
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """Ground-truth poses: ``t_ns`` (N,), ``positions_xyz`` (N,3) NED metres,
+    ``orientations_rpy`` (N,3) roll, pitch, yaw in rad (body FRD → world NED)."""
+
+    t_ns: np.ndarray
+    positions_xyz: np.ndarray
+    orientations_rpy: np.ndarray = field(repr=False)
+
+
+class Source(Protocol):
+    """A dive log opened for reading, streaming frame by frame."""
+
+    def streams(self) -> list[StreamInfo]: ...
+
+    def camera_info(self) -> CameraInfo: ...
+
+    def sonar_geometry(self) -> SonarGeometry: ...
+
+    def iter_camera(
+        self, start_ns: int | None = None, end_ns: int | None = None
+    ) -> Iterator[CameraFrame]: ...
+
+    def iter_sonar(
+        self, start_ns: int | None = None, end_ns: int | None = None
+    ) -> Iterator[SonarFrame]: ...
+
+    def ground_truth(self) -> GroundTruth | None: ...
