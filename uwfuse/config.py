@@ -50,7 +50,8 @@ def _check_value(name: str, value: Any, tp: Any) -> Any:
                 f"config key '{name}' must have {len(args)} elements, got {len(value)}"
             )
         return tuple(
-            _check_value(f"{name}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args))
+            _check_value(f"{name}[{i}]", v, a)
+            for i, (v, a) in enumerate(zip(value, args, strict=True))
         )
     if origin is typing.Literal:
         allowed = typing.get_args(tp)

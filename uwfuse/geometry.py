@@ -128,7 +128,7 @@ def inv_T(T: np.ndarray) -> np.ndarray:
 
 
 def relative_T(T_w_a: np.ndarray, T_w_b: np.ndarray) -> np.ndarray:
-    """``T_a_b = T_w_a⁻¹ T_w_b``: pose of b seen from a (the DESIGN.md relative-motion convention)."""
+    """``T_a_b = T_w_a⁻¹ T_w_b``: pose of b seen from a (DESIGN.md relative motion)."""
     return inv_T(T_w_a) @ T_w_b
 
 

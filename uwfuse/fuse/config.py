@@ -115,5 +115,6 @@ class FuseConfig:
         bad = [s for s in self.sensors if s not in ("sonar", "camera")]
         if bad or not self.sensors:
             raise ConfigError(
-                f"config key 'fuse.sensors' must list 'sonar' and/or 'camera', got {list(self.sensors)}"
+                f"config key 'fuse.sensors' must list 'sonar' and/or 'camera', "
+                f"got {list(self.sensors)}"
             )
