@@ -1,0 +1,5 @@
+"""``python -m uwfuse`` runs the CLI."""
+
+from uwfuse.cli.main import cli
+
+cli()

@@ -1,0 +1,237 @@
+"""The public estimates CSVs between ``estimate`` and ``fuse`` (DESIGN.md, "Public file formats").
+
+``sonar_estimates.csv``: ``t0, t1, dx_m, dy_m, dyaw_deg, inliers``
+``camera_estimates.csv``: ``t0, t1, ux, uy, uz, droll_deg, dpitch_deg, dyaw_deg, inliers``
+
+One row per consecutive frame pair, times in float seconds (``%.9f``), motion of t1 seen from
+the body frame at t0, angles in degrees in the file and radians in memory. A pair whose
+estimation failed has ``inliers = 0`` and empty motion fields (NaN in memory). Users write
+these files from their own front ends, so the reader validates every row and names the first
+bad one.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from uwfuse.errors import InputError
+from uwfuse.io.atomic import atomic_open
+
+SONAR_FILE = "sonar_estimates.csv"
+CAMERA_FILE = "camera_estimates.csv"
+SONAR_COLUMNS = ("t0", "t1", "dx_m", "dy_m", "dyaw_deg", "inliers")
+CAMERA_COLUMNS = ("t0", "t1", "ux", "uy", "uz", "droll_deg", "dpitch_deg", "dyaw_deg", "inliers")
+
+
+@dataclass(frozen=True)
+class SonarEstimates:
+    """Sonar frame-to-frame motion (paper Eq. 5), body frame at t0.
+
+    ``t0``, ``t1`` (N,) seconds; ``dxy_m`` (N, 2) surge/sway metres; ``dyaw_rad`` (N,);
+    ``inliers`` (N,) int. Failed pairs: inliers 0 and NaN motion.
+    """
+
+    t0: np.ndarray
+    t1: np.ndarray
+    dxy_m: np.ndarray
+    dyaw_rad: np.ndarray
+    inliers: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t0)
+
+
+@dataclass(frozen=True)
+class CameraEstimates:
+    """Camera frame-to-frame motion (paper Eq. 4), body frame at t0.
+
+    ``u`` (N, 3) unit translation direction (NaN rows where failed); ``drpy_rad`` (N, 3)
+    change of roll, pitch, yaw (Z-Y-X, rad); ``inliers`` (N,) int.
+    """
+
+    t0: np.ndarray
+    t1: np.ndarray
+    u: np.ndarray
+    drpy_rad: np.ndarray
+    inliers: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t0)
+
+
+def _fmt(x: float, spec: str) -> str:
+    return "" if not math.isfinite(x) else format(x, spec)
+
+
+def write_sonar_estimates(path: str | Path, est: SonarEstimates) -> None:
+    """Atomically write ``sonar_estimates.csv`` (angles converted rad → deg here)."""
+    with atomic_open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(SONAR_COLUMNS)
+        for row in sonar_rows(est):
+            w.writerow(row)
+
+
+def sonar_rows(est: SonarEstimates) -> list[list[str]]:
+    """Formatted CSV rows of sonar estimates (shared by whole-file and streaming writers)."""
+    rows = []
+    for i in range(len(est)):
+        ok = int(est.inliers[i]) > 0 and np.isfinite(est.dxy_m[i]).all()
+        rows.append(
+            [
+                f"{est.t0[i]:.9f}",
+                f"{est.t1[i]:.9f}",
+                _fmt(est.dxy_m[i, 0], ".6f") if ok else "",
+                _fmt(est.dxy_m[i, 1], ".6f") if ok else "",
+                _fmt(math.degrees(est.dyaw_rad[i]), ".6f") if ok else "",
+                str(int(est.inliers[i]) if ok else 0),
+            ]
+        )
+    return rows
+
+
+def camera_rows(est: CameraEstimates) -> list[list[str]]:
+    """Formatted CSV rows of camera estimates."""
+    rows = []
+    for i in range(len(est)):
+        ok = (
+            int(est.inliers[i]) > 0
+            and np.isfinite(est.u[i]).all()
+            and np.isfinite(est.drpy_rad[i]).all()
+        )
+        d = np.degrees(est.drpy_rad[i])
+        rows.append(
+            [f"{est.t0[i]:.9f}", f"{est.t1[i]:.9f}"]
+            + ([f"{v:.8f}" for v in est.u[i]] if ok else ["", "", ""])
+            + ([f"{v:.6f}" for v in d] if ok else ["", "", ""])
+            + [str(int(est.inliers[i]) if ok else 0)]
+        )
+    return rows
+
+
+def write_camera_estimates(path: str | Path, est: CameraEstimates) -> None:
+    """Atomically write ``camera_estimates.csv`` (angles converted rad → deg here)."""
+    with atomic_open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(CAMERA_COLUMNS)
+        for row in camera_rows(est):
+            w.writerow(row)
+
+
+def _read_table(path: Path, columns: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Read a CSV with the given columns (extra columns ignored), validating every row.
+
+    Motion columns may be empty only where ``inliers`` is 0. Raises :class:`InputError`
+    naming file, row (1-based data row; line = row + 1) and column.
+    """
+    if not path.exists():
+        raise InputError(f"{path}: file not found")
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            reader = csv.reader(fh)
+            try:
+                header = [h.strip() for h in next(reader)]
+            except StopIteration:
+                raise InputError(f"{path}: empty file (no header)") from None
+            missing = [c for c in columns if c not in header]
+            if missing:
+                raise InputError(
+                    f"{path}: missing column(s) {', '.join(missing)} (header: {', '.join(header)})"
+                )
+            idx = [header.index(c) for c in columns]
+            data = {c: [] for c in columns}
+            motion = [c for c in columns if c not in ("t0", "t1", "inliers")]
+            for rowno, row in enumerate(reader, start=1):
+                if not row or all(not x.strip() for x in row):
+                    continue
+                if len(row) < len(header):
+                    raise InputError(
+                        f"{path}: row {rowno}: {len(row)} fields, expected {len(header)}"
+                    )
+                vals: dict[str, float] = {}
+                for c, j in zip(columns, idx, strict=True):
+                    s = row[j].strip()
+                    if s == "":
+                        if c not in motion:
+                            raise InputError(f"{path}: row {rowno}: column {c} is empty")
+                        vals[c] = math.nan
+                        continue
+                    try:
+                        v = float(s)
+                    except ValueError:
+                        raise InputError(
+                            f"{path}: row {rowno}: column {c}: not a number: {s!r}"
+                        ) from None
+                    if not math.isfinite(v):
+                        raise InputError(f"{path}: row {rowno}: column {c}: {s} is not finite")
+                    vals[c] = v
+                n = vals["inliers"]
+                if n < 0 or n != int(n):
+                    raise InputError(
+                        f"{path}: row {rowno}: column inliers: {row[idx[-1]]!r} is not a count ≥ 0"
+                    )
+                if vals["t1"] <= vals["t0"]:
+                    raise InputError(f"{path}: row {rowno}: t1 ≤ t0 ({vals['t1']} ≤ {vals['t0']})")
+                if n > 0 and any(math.isnan(vals[c]) for c in motion):
+                    empty = [c for c in motion if math.isnan(vals[c])]
+                    raise InputError(
+                        f"{path}: row {rowno}: column {empty[0]} is empty but inliers = {int(n)}"
+                    )
+                for c in columns:
+                    data[c].append(vals[c])
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text CSV file") from None
+    except csv.Error as e:
+        raise InputError(f"{path}: malformed CSV: {e}") from None
+    out = {c: np.asarray(v, dtype=float) for c, v in data.items()}
+    t0 = out["t0"]
+    if len(t0) > 1:
+        bad = np.nonzero(np.diff(t0) <= 0)[0]
+        if len(bad):
+            raise InputError(
+                f"{path}: row {bad[0] + 2}: t0 not increasing ({t0[bad[0] + 1]} after {t0[bad[0]]})"
+            )
+    return out
+
+
+def read_sonar_estimates(path: str | Path) -> SonarEstimates:
+    """Read and validate ``sonar_estimates.csv`` (degrees → radians here)."""
+    d = _read_table(Path(path), SONAR_COLUMNS)
+    inl = d["inliers"].astype(np.int64)
+    dxy = np.stack([d["dx_m"], d["dy_m"]], axis=1) if len(inl) else np.zeros((0, 2))
+    dxy[inl == 0] = np.nan
+    dyaw = np.radians(d["dyaw_deg"])
+    dyaw[inl == 0] = np.nan
+    return SonarEstimates(d["t0"], d["t1"], dxy, dyaw, inl)
+
+
+def read_camera_estimates(path: str | Path) -> CameraEstimates:
+    """Read and validate ``camera_estimates.csv`` (degrees → radians here).
+
+    The direction ``u`` is renormalised to unit length; a zero vector with inliers > 0 is an
+    error.
+    """
+    path = Path(path)
+    d = _read_table(path, CAMERA_COLUMNS)
+    inl = d["inliers"].astype(np.int64)
+    n = len(inl)
+    u = np.stack([d["ux"], d["uy"], d["uz"]], axis=1) if n else np.zeros((0, 3))
+    drpy = (
+        np.radians(np.stack([d["droll_deg"], d["dpitch_deg"], d["dyaw_deg"]], axis=1))
+        if n
+        else np.zeros((0, 3))
+    )
+    norm = np.linalg.norm(u, axis=1)
+    bad = np.nonzero((inl > 0) & ~(norm > 1e-9))[0]
+    if len(bad):
+        raise InputError(f"{path}: row {bad[0] + 1}: direction (ux, uy, uz) has zero length")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = u / norm[:, None]
+    u[inl == 0] = np.nan
+    drpy[inl == 0] = np.nan
+    return CameraEstimates(d["t0"], d["t1"], u, drpy, inl)

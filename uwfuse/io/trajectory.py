@@ -1,0 +1,209 @@
+"""Trajectory and ground-truth files: ``trajectory.csv``, ``trajectory_cov.npy``, TUM, and
+``ground_truth.csv`` (DESIGN.md, "Public file formats").
+
+In memory a :class:`Trajectory` holds float seconds, NED metres, roll/pitch/yaw in radians and
+the N×6×6 marginal covariances in GTSAM's tangent order and (body) frame. The files carry
+degrees and the world-frame position covariance (m²); conversion happens here only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from uwfuse.errors import InputError
+from uwfuse.geometry import (
+    ROT,
+    matrix_to_quat_wxyz_batch,
+    matrix_to_rpy_batch,
+    quat_wxyz_to_matrix_batch,
+    rpy_to_matrix_batch,
+    world_position_covariance,
+)
+from uwfuse.io.atomic import atomic_open, atomic_path
+
+TRAJECTORY_COLUMNS = (
+    "t", "x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg", "qw", "qx", "qy", "qz",
+    "cov_xx", "cov_xy", "cov_xz", "cov_yy", "cov_yz", "cov_zz",
+    "sd_roll_deg", "sd_pitch_deg", "sd_yaw_deg",
+)  # fmt: skip
+GROUND_TRUTH_COLUMNS = ("t", "x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A 6-DOF trajectory: body FRD in world NED.
+
+    ``t`` (N,) s; ``positions_xyz`` (N, 3) m; ``orientations_rpy`` (N, 3) rad (Z-Y-X);
+    ``cov6`` (N, 6, 6) GTSAM tangent order [rx, ry, rz, tx, ty, tz], body frame, or None.
+    """
+
+    t: np.ndarray
+    positions_xyz: np.ndarray
+    orientations_rpy: np.ndarray
+    cov6: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def rotations(self) -> np.ndarray:
+        """(N, 3, 3) body → world rotation matrices."""
+        return rpy_to_matrix_batch(self.orientations_rpy)
+
+    @property
+    def orientations_quat_wxyz(self) -> np.ndarray:
+        return matrix_to_quat_wxyz_batch(self.rotations)
+
+    @property
+    def position_cov_world(self) -> np.ndarray | None:
+        """(N, 3, 3) world-frame position covariance, m²."""
+        if self.cov6 is None:
+            return None
+        return world_position_covariance(self.rotations, self.cov6)
+
+    def check(self) -> None:
+        """Raise InputError unless timestamps are strictly increasing and values finite."""
+        if len(self.t) > 1 and not np.all(np.diff(self.t) > 0):
+            i = int(np.nonzero(np.diff(self.t) <= 0)[0][0])
+            raise InputError(f"trajectory: timestamps not increasing at node {i + 1}")
+        if not (np.isfinite(self.positions_xyz).all() and np.isfinite(self.orientations_rpy).all()):
+            raise InputError("trajectory: non-finite pose values")
+
+
+def trajectory_frame(traj: Trajectory) -> pd.DataFrame:
+    """The ``trajectory.csv`` table of a trajectory (degrees, world position covariance)."""
+    n = len(traj)
+    q = traj.orientations_quat_wxyz if n else np.zeros((0, 4))
+    d = {
+        "t": traj.t,
+        "x_m": traj.positions_xyz[:, 0],
+        "y_m": traj.positions_xyz[:, 1],
+        "z_m": traj.positions_xyz[:, 2],
+        "roll_deg": np.degrees(traj.orientations_rpy[:, 0]),
+        "pitch_deg": np.degrees(traj.orientations_rpy[:, 1]),
+        "yaw_deg": np.degrees(traj.orientations_rpy[:, 2]),
+        "qw": q[:, 0],
+        "qx": q[:, 1],
+        "qy": q[:, 2],
+        "qz": q[:, 3],
+    }
+    if traj.cov6 is not None and n:
+        P = traj.position_cov_world
+        sd = np.degrees(
+            np.sqrt(np.maximum(np.diagonal(traj.cov6[:, ROT, ROT], axis1=1, axis2=2), 0))
+        )
+        for name, (i, j) in zip(
+            ("cov_xx", "cov_xy", "cov_xz", "cov_yy", "cov_yz", "cov_zz"),
+            ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)),
+            strict=True,
+        ):
+            d[name] = P[:, i, j]
+        d["sd_roll_deg"], d["sd_pitch_deg"], d["sd_yaw_deg"] = sd[:, 0], sd[:, 1], sd[:, 2]
+    else:
+        for name in TRAJECTORY_COLUMNS[11:]:
+            d[name] = np.full(n, np.nan)
+    return pd.DataFrame(d, columns=list(TRAJECTORY_COLUMNS))
+
+
+def write_trajectory(
+    path: str | Path, traj: Trajectory, cov_path: str | Path | None = None
+) -> None:
+    """Atomically write ``trajectory.csv`` and, if ``cov_path``, ``trajectory_cov.npy``."""
+    df = trajectory_frame(traj)
+    # pandas has one float_format: timestamps get %.9f (DESIGN.md) by formatting them first
+    df["t"] = [f"{x:.9f}" for x in traj.t]
+    with atomic_open(path, "w", newline="", encoding="utf-8") as fh:
+        df.to_csv(fh, index=False, float_format="%.9g", lineterminator="\n")
+    if cov_path is not None and traj.cov6 is not None:
+        with atomic_path(cov_path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.save(fh, np.ascontiguousarray(traj.cov6, dtype=np.float64))
+
+
+def read_trajectory(path: str | Path, cov_path: str | Path | None = None) -> Trajectory:
+    """Read ``trajectory.csv`` (and optionally its ``trajectory_cov.npy``)."""
+    path = Path(path)
+    df = _read_csv(path, TRAJECTORY_COLUMNS[:7])
+    rpy = np.radians(df[["roll_deg", "pitch_deg", "yaw_deg"]].to_numpy(float))
+    cov6 = None
+    if cov_path is not None and Path(cov_path).exists():
+        cov6 = np.load(cov_path)
+        if cov6.shape != (len(df), 6, 6):
+            raise InputError(f"{cov_path}: shape {cov6.shape}, expected ({len(df)}, 6, 6)")
+    traj = Trajectory(df["t"].to_numpy(float), df[["x_m", "y_m", "z_m"]].to_numpy(float), rpy, cov6)
+    traj.check()
+    return traj
+
+
+def _read_csv(path: Path, required: tuple[str, ...]) -> pd.DataFrame:
+    if not path.exists():
+        raise InputError(f"{path}: file not found")
+    try:
+        df = pd.read_csv(path)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
+        raise InputError(f"{path}: not a readable CSV: {e}") from None
+    df.columns = [c.strip() for c in df.columns]
+    missing = [c for c in required if c not in df.columns]
+    if missing:
+        raise InputError(f"{path}: missing column(s) {', '.join(missing)}")
+    for c in required:
+        col = pd.to_numeric(df[c], errors="coerce")
+        bad = np.nonzero(~np.isfinite(col.to_numpy(float)))[0]
+        if len(bad):
+            raise InputError(f"{path}: row {bad[0] + 1}: column {c}: not a finite number")
+        df[c] = col
+    return df
+
+
+def write_ground_truth(path: str | Path, traj: Trajectory) -> None:
+    """Atomically write ``ground_truth.csv`` (t, position m, roll/pitch/yaw degrees)."""
+    df = trajectory_frame(traj)[list(GROUND_TRUTH_COLUMNS)].copy()
+    df["t"] = [f"{x:.9f}" for x in traj.t]
+    with atomic_open(path, "w", newline="", encoding="utf-8") as fh:
+        df.to_csv(fh, index=False, float_format="%.9g", lineterminator="\n")
+
+
+def read_ground_truth(path: str | Path) -> Trajectory:
+    """Read ``ground_truth.csv`` into a :class:`Trajectory` without covariances."""
+    path = Path(path)
+    df = _read_csv(path, GROUND_TRUTH_COLUMNS)
+    traj = Trajectory(
+        df["t"].to_numpy(float),
+        df[["x_m", "y_m", "z_m"]].to_numpy(float),
+        np.radians(df[["roll_deg", "pitch_deg", "yaw_deg"]].to_numpy(float)),
+    )
+    traj.check()
+    return traj
+
+
+def write_tum(path: str | Path, traj: Trajectory) -> None:
+    """Atomically write a TUM trajectory (``t tx ty tz qx qy qz qw``) that evo reads."""
+    q = traj.orientations_quat_wxyz
+    with atomic_open(path, "w", encoding="utf-8") as fh:
+        for i in range(len(traj)):
+            p = traj.positions_xyz[i]
+            fh.write(
+                f"{traj.t[i]:.9f} {p[0]:.9f} {p[1]:.9f} {p[2]:.9f} "
+                f"{q[i, 1]:.9f} {q[i, 2]:.9f} {q[i, 3]:.9f} {q[i, 0]:.9f}\n"
+            )
+
+
+def read_tum(path: str | Path) -> Trajectory:
+    """Read a TUM trajectory file (``t tx ty tz qx qy qz qw``; '#' comments allowed)."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{path}: file not found")
+    try:
+        a = np.loadtxt(path, comments="#", ndmin=2)
+    except ValueError as e:
+        raise InputError(f"{path}: not a TUM trajectory: {e}") from None
+    if a.shape[1] != 8:
+        raise InputError(f"{path}: {a.shape[1]} columns, TUM has 8")
+    R = quat_wxyz_to_matrix_batch(a[:, [7, 4, 5, 6]])
+    traj = Trajectory(a[:, 0], a[:, 1:4], matrix_to_rpy_batch(R))
+    traj.check()
+    return traj
