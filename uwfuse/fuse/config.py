@@ -84,8 +84,8 @@ class OptimizerConfig:
     """Levenberg–Marquardt settings (GTSAM ``LevenbergMarquardtParams``)."""
 
     max_iterations: int = 100
-    relative_error_tol: float = 1e-10
-    absolute_error_tol: float = 1e-10
+    relative_error_tol: float = 1e-5
+    absolute_error_tol: float = 1e-5
     #: Stack for the thread that runs GTSAM's recursive elimination, MiB (GTSAM recurses
     #: once per Bayes-tree level; the default 8 MiB overflows near 100k chained nodes).
     stack_mib: int = 1024

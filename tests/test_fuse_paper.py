@@ -1,0 +1,98 @@
+"""The paper's own numbers (Sec. VI): Table III, Fig. 7 and Fig. 8, through the whole fusion
+(GTSAM graph, Levenberg–Marquardt, QR marginals)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from uwfuse.fuse import fuse_estimates
+from uwfuse.fuse.synthetic import constant_motion, fig8_inliers
+from uwfuse.io.estimates import CameraEstimates, SonarEstimates
+
+MAX, MIN = 0, 300  # inlier counts giving the maximum / minimum variance (Table II)
+
+# Table III: (sonar, camera) variance case → fused translational variance, weights (son, cam)
+TABLE_III = {
+    ("MAX", "MAX"): (0.009091, (0.9091, 0.09091)),
+    ("MIN", "MIN"): (0.00005, (0.5, 0.5)),
+    ("MAX", "MIN"): (0.000909, (0.09091, 0.9091)),
+    ("MIN", "MAX"): (0.000099, (0.99, 0.0099)),
+}
+INLIERS = {"MAX": MAX, "MIN": MIN}
+
+
+def three_node_mission(son: str, cam: str, equal: bool):
+    """First pair reliable and equal; second pair with the given cases. In the unequal case
+    the camera's direction is rotated 30° off the sonar's, so the two translations differ."""
+    t0, t1 = np.array([0.0, 1.0]), np.array([1.0, 2.0])
+    sonar = SonarEstimates(
+        t0, t1, np.array([[0.1, 0.0], [0.1, 0.0]]), np.zeros(2), np.array([MIN, INLIERS[son]])
+    )
+    a = 0.0 if equal else np.radians(30.0)
+    u = np.array([[1.0, 0.0, 0.0], [np.cos(a), np.sin(a), 0.0]])
+    camera = CameraEstimates(t0, t1, u, np.zeros((2, 3)), np.array([MIN, INLIERS[cam]]))
+    return sonar, camera
+
+
+@pytest.mark.parametrize("equal", [True, False], ids=["equal", "not-equal"])
+@pytest.mark.parametrize("case", list(TABLE_III), ids=lambda c: f"{c[0]}-{c[1]}")
+def test_table_iii(case, equal):
+    var_expected, (w_son, w_cam) = TABLE_III[case]
+    sonar, camera = three_node_mission(*case, equal=equal)
+    res = fuse_estimates(sonar, camera)
+    P = res.trajectory.position_cov_world
+    step_var = P[2, 0, 0] - P[1, 0, 0]
+    print(f"{case} {'equal' if equal else 'unequal'}: step variance {step_var:.6g}")
+    assert step_var == pytest.approx(var_expected, rel=0.02)
+
+    p = res.trajectory.positions_xyz
+    step = p[2] - p[1]
+    son_t = np.array([0.1, 0.0])
+    a = 0.0 if equal else np.radians(30.0)
+    u = np.array([np.cos(a), np.sin(a)])
+    cam_t = 0.1 * np.cos(a) * u  # Eq. 8–10: scale from the robust sonar velocity
+    if equal:
+        np.testing.assert_allclose(step[:2], son_t, atol=1e-9)
+    else:
+        # Eq. 16: fused = w_son · sonar + w_cam · camera; y isolates the camera's weight
+        w_cam_measured = step[1] / cam_t[1]
+        w_son_measured = (step[0] - w_cam_measured * cam_t[0]) / son_t[0]
+        print(f"  weights measured son={w_son_measured:.5f} cam={w_cam_measured:.5f}")
+        assert w_cam_measured == pytest.approx(w_cam, rel=0.02)
+        assert w_son_measured == pytest.approx(w_son, rel=0.02)
+
+
+def _cov_xx(sonar, camera, sensors=None):
+    res = fuse_estimates(sonar, camera, sensors=sensors)
+    return res.trajectory.position_cov_world[:, 0, 0]
+
+
+def test_fig7_equal_reliable_sensors_halve_the_variance():
+    n = 30
+    sonar, camera = constant_motion(np.full(n, MIN), np.full(n, MIN))
+    fused = _cov_xx(sonar, camera)
+    son_only = _cov_xx(sonar, camera, ("sonar",))
+    cam_only = _cov_xx(sonar, camera, ("camera",))
+    np.testing.assert_allclose(son_only[1:], 1e-4 * np.arange(1, n + 1), rtol=0.02)
+    np.testing.assert_allclose(cam_only[1:], 1e-4 * np.arange(1, n + 1), rtol=0.02)
+    np.testing.assert_allclose(fused[1:], 0.5 * son_only[1:], rtol=0.02)
+    np.testing.assert_allclose(fused[1:], 0.5 * cam_only[1:], rtol=0.02)
+
+
+def test_fig8_alternating_dropouts():
+    son_in, cam_in = fig8_inliers(30, good=MIN)
+    sonar, camera = constant_motion(son_in, cam_in, sonar_failed=son_in == 0)
+    fused = _cov_xx(sonar, camera)
+    son_only = _cov_xx(sonar, camera, ("sonar",))
+    cam_only = _cov_xx(sonar, camera, ("camera",))
+    s = np.where(son_in >= 200, 1e-4, 1e-2)  # Table I sonar translation
+    c = np.sqrt(np.where(cam_in >= 200, 1e-4, 1.0) * s)  # Eq. 13
+    expected = np.cumsum(s * c / (s + c))  # Eq. 15, compounding
+    print("fused cov_xx", np.round(fused[1:], 7))
+    np.testing.assert_allclose(fused[1:], expected, rtol=0.02)
+    assert np.all(fused[1:] < son_only[1:]) and np.all(fused[1:] < cam_only[1:])
+    # the fused per-step variance never exceeds the worst case of one sensor out
+    assert np.max(np.diff(fused)) < 1e-3
+    # while each single sensor jumps by two orders of magnitude during its outage
+    assert np.max(np.diff(son_only)) > 5e-3 and np.max(np.diff(cam_only)) > 5e-3

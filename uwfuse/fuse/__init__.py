@@ -1,0 +1,126 @@
+"""``uwfuse fuse``: the paper's factor-graph fusion of sonar and camera estimates.
+
+Stages (each a plain function): :mod:`~uwfuse.fuse.timing` (Eq. 6–7) and
+:mod:`~uwfuse.fuse.noise` (Eq. 11–14) feed :mod:`~uwfuse.fuse.measurements`; then
+:mod:`~uwfuse.fuse.graph` (Fig. 3, Levenberg–Marquardt) and :mod:`~uwfuse.fuse.covariance`
+(marginals of every node).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from uwfuse.errors import InputError, RunError
+from uwfuse.fuse.config import FuseConfig
+from uwfuse.io.estimates import CameraEstimates, SonarEstimates
+from uwfuse.io.trajectory import Trajectory
+
+log = logging.getLogger("uwfuse.fuse")
+
+
+@dataclass(frozen=True)
+class FuseResult:
+    """A fused (or single-sensor) trajectory and what it took to get it."""
+
+    trajectory: Trajectory
+    sensors: tuple[str, ...]
+    nodes: int
+    factors: int
+    iterations: int
+    initial_error: float
+    final_error: float
+    seconds: dict[str, float] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        """Plain dict for logs and manifest.json."""
+        return {
+            "sensors": list(self.sensors),
+            "nodes": self.nodes,
+            "factors": self.factors,
+            "iterations": self.iterations,
+            "initial_error": self.initial_error,
+            "final_error": self.final_error,
+            "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
+            "counts": dict(self.counts),
+        }
+
+
+def fuse_estimates(
+    sonar: SonarEstimates,
+    camera: CameraEstimates,
+    config: FuseConfig | None = None,
+    sensors: tuple[str, ...] | None = None,
+    marginals: bool = True,
+) -> FuseResult:
+    """Fuse the estimate tables into a trajectory with per-node marginal covariances.
+
+    ``sensors`` overrides ``config.sensors`` (("sonar",) / ("camera",) give the paper's
+    single-sensor baselines). The first node takes the prior's pose; times are the camera
+    frames' (s).
+    """
+    from uwfuse.fuse.covariance import marginal_covariances, run_with_stack
+    from uwfuse.fuse.graph import build_graph, extract_poses, key, optimize
+    from uwfuse.fuse.measurements import compute_measurements
+    from uwfuse.geometry import matrix_to_rpy_batch
+
+    cfg = config or FuseConfig()
+    use = tuple(s for s in ("sonar", "camera") if s in (sensors or cfg.sensors))
+    if not use:
+        raise InputError("no sensors selected (choose sonar and/or camera)")
+    timings: dict[str, float] = {}
+    t = time.perf_counter()
+    meas = compute_measurements(sonar, camera, cfg)
+    n = len(meas.t)
+    if n == 0:
+        raise InputError("no frame pairs in the estimates: nothing to fuse")
+    timings["measurements"] = time.perf_counter() - t
+
+    def solve():
+        t1 = time.perf_counter()
+        built = build_graph(meas, cfg, use)
+        timings["build"] = time.perf_counter() - t1
+        values, info = optimize(built, cfg)
+        timings["optimize"] = info.seconds
+        cov = None
+        if marginals:
+            t2 = time.perf_counter()
+            cov = marginal_covariances(
+                built.graph, values, built.ordering, [key(k) for k in range(n)]
+            )
+            timings["marginals"] = time.perf_counter() - t2
+        R, p = extract_poses(values, n)
+        return built, info, R, p, cov
+
+    try:
+        built, info, R, p, cov = run_with_stack(solve, cfg.optimizer.stack_mib)
+    except RuntimeError as e:  # GTSAM's errors arrive as RuntimeError
+        raise RunError(f"GTSAM failed: {e}") from e
+    if cov is not None and not np.isfinite(cov).all():
+        bad = int(np.nonzero(~np.isfinite(cov).all(axis=(1, 2)))[0][0])
+        raise RunError(f"marginal covariance not finite at node {bad} (t={meas.t[bad]:.9f})")
+    traj = Trajectory(meas.t.copy(), p, matrix_to_rpy_batch(R), cov)
+    thr = cfg.noise.inlier_threshold
+    counts = {
+        "camera_intervals": int(n - 1),
+        "camera_missing": int((~meas.camera_present).sum()),
+        "camera_below_threshold": int((meas.camera_inliers < thr).sum()),
+        "sonar_uncovered": int((meas.sonar_coverage < 1.0 - 1e-9).sum()),
+        "sonar_below_threshold": int((meas.sonar_inliers_eff < thr - 1e-9).sum()),
+    }
+    timings["total"] = sum(timings.values())
+    return FuseResult(
+        trajectory=traj,
+        sensors=use,
+        nodes=n,
+        factors=built.n_factors,
+        iterations=info.iterations,
+        initial_error=info.initial_error,
+        final_error=info.final_error,
+        seconds=timings,
+        counts=counts,
+    )

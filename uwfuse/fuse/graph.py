@@ -1,0 +1,198 @@
+"""The factor graph of the paper's Fig. 3/6 in GTSAM, and its Levenberg–Marquardt solve.
+
+One ``Pose3`` node per camera frame (key ``X(k)``), a prior on ``X(0)``, and per camera
+interval one sonar and one camera ``BetweenFactorPose3(X(k), X(k+1), T_k_k+1)``. Noise models
+are diagonal in GTSAM's tangent order [rx, ry, rz, tx, ty, tz] (:mod:`uwfuse.geometry`). The
+sonar factor observes x, y and yaw only: z, roll and pitch get ``unobserved_var``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from uwfuse.fuse.config import FuseConfig
+from uwfuse.fuse.measurements import Measurements
+from uwfuse.geometry import pose_tangent, rpy_to_matrix_batch
+
+
+def key(k: int) -> int:
+    """GTSAM key of node k (symbol 'x')."""
+    import gtsam
+
+    return gtsam.symbol("x", k)
+
+
+def sonar_tangent_variances(var_t: float, var_r: float, unobserved: float) -> np.ndarray:
+    """Sonar factor variances in tangent order: roll, pitch, z unobserved (Table I)."""
+    return pose_tangent([unobserved, unobserved, var_r], [var_t, var_t, unobserved])
+
+
+def camera_tangent_variances(var_t: float, var_r: float) -> np.ndarray:
+    """Camera factor variances in tangent order: all six observed (Table I, Eq. 13)."""
+    return pose_tangent([var_r, var_r, var_r], [var_t, var_t, var_t])
+
+
+def relative_motions(meas: Measurements, sensors: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Per-interval initial relative motion: the average of the sensors used (Fig. 3's
+    ``avg(sonarEst, cameraEst)``). Returns rotations (K, 3, 3) and translations (K, 3).
+
+    x, y and yaw are averaged where both sensors are used; z, roll and pitch come from the
+    camera alone (the sonar does not observe them).
+    """
+    son_rpy = np.column_stack([np.zeros((len(meas.sonar_delta), 2)), meas.sonar_delta[:, 2]])
+    son_t = np.column_stack([meas.sonar_delta[:, :2], np.zeros(len(meas.sonar_delta))])
+    if sensors == ("sonar",):
+        rpy, t = son_rpy, son_t
+    elif sensors == ("camera",):
+        rpy, t = meas.camera_rpy, meas.camera_t
+    else:
+        rpy = meas.camera_rpy.copy()
+        rpy[:, 2] = 0.5 * (meas.camera_rpy[:, 2] + son_rpy[:, 2])
+        t = meas.camera_t.copy()
+        t[:, :2] = 0.5 * (meas.camera_t[:, :2] + son_t[:, :2])
+    return rpy_to_matrix_batch(rpy), t
+
+
+def accumulate(
+    T0: np.ndarray, R_rel: np.ndarray, t_rel: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Chain relative motions from the pose ``T0`` (4×4): world rotations (N, 3, 3) and
+    positions (N, 3) of every node (the accumulator of Sec. V)."""
+    n = len(R_rel) + 1
+    R = np.empty((n, 3, 3))
+    p = np.empty((n, 3))
+    R[0], p[0] = T0[:3, :3], T0[:3, 3]
+    for k in range(n - 1):
+        p[k + 1] = p[k] + R[k] @ t_rel[k]
+        R[k + 1] = R[k] @ R_rel[k]
+    return R, p
+
+
+def prior_pose(cfg: FuseConfig) -> np.ndarray:
+    """The prior's 4×4 pose (world NED from body FRD) from the config (degrees → rad here)."""
+    from uwfuse.geometry import make_T, rpy_to_matrix
+
+    pr = cfg.prior
+    R = rpy_to_matrix(*np.radians([pr.roll_deg, pr.pitch_deg, pr.yaw_deg]))
+    return make_T(R, np.array([pr.x_m, pr.y_m, pr.z_m]))
+
+
+@dataclass
+class Graph:
+    """A built graph: GTSAM factor graph, initial values and the elimination ordering."""
+
+    graph: object
+    initial: object
+    ordering: object
+    n_nodes: int
+    n_factors: int
+
+
+def _noise_cache():
+    import gtsam
+
+    cache: dict[tuple, object] = {}
+
+    def get(v: np.ndarray):
+        k = tuple(v.tolist())
+        m = cache.get(k)
+        if m is None:
+            m = gtsam.noiseModel.Diagonal.Variances(v)
+            cache[k] = m
+        return m
+
+    return get
+
+
+def build_graph(
+    meas: Measurements, cfg: FuseConfig, sensors: tuple[str, ...] | None = None
+) -> Graph:
+    """Build the factor graph and initial values for the chosen sensors (Fig. 3).
+
+    ``sensors``: ("sonar", "camera") (default: the config's), ("sonar",) or ("camera",) for the
+    single-sensor baselines. Camera-only still takes its translation scale from the sonar.
+    """
+    import gtsam
+
+    sensors = tuple(s for s in ("sonar", "camera") if s in (sensors or cfg.sensors))
+    n = len(meas.t)
+    g = gtsam.NonlinearFactorGraph()
+    values = gtsam.Values()
+    T0 = prior_pose(cfg)
+    prior_var = pose_tangent([cfg.prior.rot_var] * 3, [cfg.prior.trans_var] * 3)
+    g.add(
+        gtsam.PriorFactorPose3(
+            key(0), gtsam.Pose3(T0), gtsam.noiseModel.Diagonal.Variances(prior_var)
+        )
+    )
+    noise = _noise_cache()
+    unobs = cfg.noise.unobserved_var
+    use_son = "sonar" in sensors
+    use_cam = "camera" in sensors
+    if use_son:
+        R_son = rpy_to_matrix_batch(np.column_stack([np.zeros((n - 1, 2)), meas.sonar_delta[:, 2]]))
+        t_son = np.column_stack([meas.sonar_delta[:, :2], np.zeros(n - 1)])
+    if use_cam:
+        R_cam = rpy_to_matrix_batch(meas.camera_rpy)
+    Pose3, Rot3, Between = gtsam.Pose3, gtsam.Rot3, gtsam.BetweenFactorPose3
+    for k in range(n - 1):
+        a, b = key(k), key(k + 1)
+        if use_son:
+            nm = noise(sonar_tangent_variances(meas.sonar_var_t[k], meas.sonar_var_r[k], unobs))
+            g.add(Between(a, b, Pose3(Rot3(R_son[k]), t_son[k]), nm))
+        if use_cam:
+            nm = noise(camera_tangent_variances(meas.camera_var_t[k], meas.camera_var_r[k]))
+            g.add(Between(a, b, Pose3(Rot3(R_cam[k]), meas.camera_t[k]), nm))
+    R_rel, t_rel = relative_motions(meas, sensors)
+    R, p = accumulate(T0, R_rel, t_rel)
+    for k in range(n):
+        values.insert(key(k), Pose3(Rot3(R[k]), p[k]))
+    ordering = gtsam.Ordering([key(k) for k in range(n)])
+    return Graph(g, values, ordering, n, g.size())
+
+
+@dataclass(frozen=True)
+class SolveInfo:
+    """What the optimizer did: iterations, errors (½ Σ whitened residual²), seconds."""
+
+    iterations: int
+    initial_error: float
+    final_error: float
+    seconds: float
+
+
+def optimize(built: Graph, cfg: FuseConfig):
+    """Levenberg–Marquardt (Sec. V) over the whole trajectory. Returns (values, SolveInfo).
+
+    The node order X(0)…X(N-1) is given as the elimination ordering: for a chain it is the
+    optimal one and saves COLAMD on every iteration. Must run on a thread with a large stack
+    (see :mod:`uwfuse.fuse.covariance`).
+    """
+    import gtsam
+
+    t0 = time.perf_counter()
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(cfg.optimizer.max_iterations)
+    params.setRelativeErrorTol(cfg.optimizer.relative_error_tol)
+    params.setAbsoluteErrorTol(cfg.optimizer.absolute_error_tol)
+    params.setOrdering(built.ordering)
+    e0 = built.graph.error(built.initial)
+    opt = gtsam.LevenbergMarquardtOptimizer(built.graph, built.initial, params)
+    result = opt.optimize()
+    info = SolveInfo(
+        opt.iterations(), float(e0), float(built.graph.error(result)), time.perf_counter() - t0
+    )
+    return result, info
+
+
+def extract_poses(values, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """World rotations (N, 3, 3) and positions (N, 3) of nodes X(0)…X(N-1)."""
+    import gtsam
+
+    a = gtsam.utilities.extractPose3(values)
+    if a.shape[0] != n:  # pragma: no cover - only our own keys are in the values
+        raise RuntimeError(f"expected {n} poses, got {a.shape[0]}")
+    return a[:, :9].reshape(n, 3, 3), a[:, 9:12].copy()

@@ -1,0 +1,169 @@
+"""Per-camera-interval factor measurements and noise (paper Sec. V, Eq. 6–14).
+
+Plain numpy in, plain numpy out: :func:`compute_measurements` turns the two estimate tables into
+one row per camera interval (node k → k+1) with the sonar and camera relative motions and their
+variances, ready to become ``BetweenFactorPose3`` factors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from uwfuse.fuse import noise
+from uwfuse.fuse.config import FuseConfig
+from uwfuse.fuse.timing import camera_index, node_times, sonar_per_interval
+from uwfuse.io.estimates import CameraEstimates, SonarEstimates
+
+
+@dataclass(frozen=True)
+class Measurements:
+    """Everything the graph needs, per node and per camera interval.
+
+    Nodes: ``t`` (N,) s. Intervals k = 0..N-2, each in the body frame at ``t[k]``:
+    ``sonar_delta`` (K, 3) [dx m, dy m, dyaw rad] (Eq. 7); ``sonar_var_t`` (K,) m²,
+    ``sonar_var_r`` (K,) rad² (Table I); ``camera_rpy`` (K, 3) rad; ``camera_u`` (K, 3) unit
+    direction (NaN where none is known); ``camera_scale`` (K,) m (Eq. 8–10: translation =
+    scale · u); ``camera_t`` (K, 3) m; ``camera_var_t`` (K,) m² (Eq. 12–14); ``camera_var_r``
+    (K,) rad²; ``camera_inliers`` (K,) (0 where the camera pair is missing);
+    ``sonar_inliers_eff`` (K,) time-weighted effective sonar inliers; ``sonar_coverage`` (K,)
+    share of the interval inside a sonar pair; ``camera_present`` (K,) bool.
+    """
+
+    t: np.ndarray
+    sonar_delta: np.ndarray
+    sonar_var_t: np.ndarray
+    sonar_var_r: np.ndarray
+    camera_rpy: np.ndarray
+    camera_u: np.ndarray
+    camera_scale: np.ndarray
+    camera_t: np.ndarray
+    camera_var_t: np.ndarray
+    camera_var_r: np.ndarray
+    camera_inliers: np.ndarray
+    sonar_inliers_eff: np.ndarray
+    sonar_coverage: np.ndarray
+    camera_present: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+def _rotvec_from_rpy(rpy: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    from uwfuse.geometry import rpy_to_matrix_batch
+
+    return Rotation.from_matrix(rpy_to_matrix_batch(rpy)).as_rotvec()
+
+
+def _rpy_from_rotvec(rv: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    from uwfuse.geometry import matrix_to_rpy_batch
+
+    return matrix_to_rpy_batch(Rotation.from_rotvec(rv).as_matrix())
+
+
+def _forward_fill(valid: np.ndarray) -> np.ndarray:
+    """Index of the latest True at or before each position, -1 before the first."""
+    idx = np.where(valid, np.arange(len(valid)), -1)
+    return np.maximum.accumulate(idx) if len(idx) else idx
+
+
+def camera_scale(u: np.ndarray, robust_dxy: np.ndarray, dt: np.ndarray, guard: float) -> np.ndarray:
+    """Camera translation magnitude per interval (Eq. 8–10), m.
+
+    Least-squares scale ``s = (u_xy · d_xy) / (u_xy · u_xy)`` of the unit direction against the
+    robust sonar displacement ``d_xy`` over the interval: equal to Eq. 8's first two cases, and
+    the intended average in its third (whose printed denominators are swapped). Where
+    ``|u_xy| < guard`` (heave-only motion: nothing to divide by) the last valid speed (m/s) is
+    held; before any, the scale is 0. Before the first robust sonar estimate ``d_xy`` is 0 and
+    so is the camera translation (the paper's rule).
+    """
+    u_xy = u[:, :2]
+    n2 = np.einsum("ij,ij->i", u_xy, u_xy)
+    ok = np.isfinite(n2) & (np.sqrt(np.where(np.isfinite(n2), n2, 0.0)) >= guard)
+    s = np.zeros(len(u))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s_ok = np.einsum("ij,ij->i", u_xy, robust_dxy) / n2
+    s[ok] = s_ok[ok]
+    speed = np.where(ok, s / dt, 0.0)
+    last = _forward_fill(ok)
+    held = ~ok & (last >= 0) & np.isfinite(n2)
+    s[held] = speed[last[held]] * dt[held]
+    return s
+
+
+def compute_measurements(
+    sonar: SonarEstimates, camera: CameraEstimates, cfg: FuseConfig
+) -> Measurements:
+    """Both sensors' relative motions and variances per camera interval (Eq. 6–14).
+
+    Nodes are the camera frames; with no camera estimates at all, the sonar frames. Camera
+    pairs that are missing (a gap in the camera stream) or failed (no motion) move with
+    the latest robust camera estimate (rotation rate and direction, ≥ threshold inliers) at the
+    maximal camera variance; before any robust one they rotate by nothing and their direction is
+    unknown (translation 0). Estimates with motion but few inliers are used as measured, with
+    the variance their inlier count gives (Table I).
+    """
+    ncfg = cfg.noise
+    thr = ncfg.inlier_threshold
+    if len(camera) == 0 and len(sonar) > 0:
+        # no camera at all: nodes at the sonar frames, every camera pair missing
+        n = len(sonar)
+        camera = CameraEstimates(
+            sonar.t0, sonar.t1, np.full((n, 3), np.nan), np.full((n, 3), np.nan), np.zeros(n, int)
+        )
+    t = node_times(camera)
+    son = sonar_per_interval(sonar, t, thr)
+    k = max(len(t) - 1, 0)
+    dt = np.diff(t)
+
+    idx = camera_index(camera, t) if len(t) else np.zeros(0, dtype=np.int64)
+    present = idx >= 0
+    rpy = np.full((k, 3), np.nan)
+    u = np.full((k, 3), np.nan)
+    n_cam = np.zeros(k)
+    rpy[present] = camera.drpy_rad[idx[present]]
+    u[present] = camera.u[idx[present]]
+    n_cam[present] = camera.inliers[idx[present]]
+    has_motion = np.isfinite(rpy).all(axis=1) & np.isfinite(u).all(axis=1)
+    n_cam[~has_motion] = 0.0
+
+    # robust camera hold for intervals without a camera motion
+    robust = has_motion & (n_cam >= thr)
+    last = _forward_fill(robust)
+    rate = np.zeros((k, 3))
+    if robust.any():
+        rate[robust] = _rotvec_from_rpy(rpy[robust]) / dt[robust, None]
+    fill = ~has_motion
+    held = fill & (last >= 0)
+    rpy[fill] = 0.0
+    if held.any():
+        rpy[held] = _rpy_from_rotvec(rate[last[held]] * dt[held, None])
+        u[held] = u[last[held]]
+
+    scale = camera_scale(u, son.robust_delta[:, :2], dt, cfg.scale_guard)
+    cam_t = np.where(np.isfinite(u), u, 0.0) * scale[:, None]
+
+    n_son = son.fraction * thr
+    son_var_t = noise.sonar_trans_var(n_son, ncfg)
+    son_var_r = noise.sonar_rot_var(n_son, ncfg)
+    return Measurements(
+        t=t,
+        sonar_delta=son.delta,
+        sonar_var_t=son_var_t,
+        sonar_var_r=son_var_r,
+        camera_rpy=rpy,
+        camera_u=u,
+        camera_scale=scale,
+        camera_t=cam_t,
+        camera_var_t=noise.camera_trans_var(n_cam, son_var_t, ncfg),
+        camera_var_r=noise.camera_rot_var(n_cam, ncfg),
+        camera_inliers=n_cam.astype(np.int64),
+        sonar_inliers_eff=n_son,
+        sonar_coverage=son.coverage,
+        camera_present=present,
+    )

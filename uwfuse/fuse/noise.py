@@ -1,0 +1,85 @@
+"""Noise models from inlier counts (paper Eq. 11–14, Tables I–II).
+
+All variances in GTSAM tangent units: m² for translation, rad² for rotation. Functions are
+vectorised over arrays of inlier counts.
+
+Departure from the literal Eq. 11 (DESIGN.md): ``0.01 · (1 − n/200)`` tends to 0 as n → 200,
+below the value at n ≥ 200, which is overconfidence and a jump. We interpolate linearly from the
+maximum at 0 inliers to the minimum at the threshold and clamp, which keeps both endpoints, and
+so Tables II–III, unchanged.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from uwfuse.fuse.config import NoiseConfig
+
+
+def inlier_fraction(inliers: np.ndarray | float, threshold: int) -> np.ndarray:
+    """``clip(n / threshold, 0, 1)``: 0 at no inliers, 1 at or above the threshold (Eq. 11
+    is ``1 − inlier_fraction``)."""
+    return np.clip(np.asarray(inliers, dtype=float) / float(threshold), 0.0, 1.0)
+
+
+def interpolate_variance(
+    inliers: np.ndarray | float, v_max: float, v_min: float, threshold: int
+) -> np.ndarray:
+    """Linear from ``v_max`` at 0 inliers to ``v_min`` at ≥ ``threshold`` (Table I, Eq. 11)."""
+    f = inlier_fraction(inliers, threshold)
+    return v_max + (v_min - v_max) * f
+
+
+def sonar_trans_var(inliers: np.ndarray | float, cfg: NoiseConfig) -> np.ndarray:
+    """Sonar translational variance, m² (Table I row "Sonar Transl": 0.01 → 1e-4)."""
+    return interpolate_variance(
+        inliers, cfg.sonar_trans_var_max, cfg.sonar_trans_var_min, cfg.inlier_threshold
+    )
+
+
+def sonar_rot_var(inliers: np.ndarray | float, cfg: NoiseConfig) -> np.ndarray:
+    """Sonar yaw variance, rad² (Table I row "Sonar Rot": 1e-3 → 1e-5)."""
+    return interpolate_variance(
+        inliers, cfg.sonar_rot_var_max, cfg.sonar_rot_var_min, cfg.inlier_threshold
+    )
+
+
+def camera_rot_var(inliers: np.ndarray | float, cfg: NoiseConfig) -> np.ndarray:
+    """Camera rotational variance, rad² (Table I row "Camera Rot": 1e-3 → 1e-5)."""
+    return interpolate_variance(
+        inliers, cfg.camera_rot_var_max, cfg.camera_rot_var_min, cfg.inlier_threshold
+    )
+
+
+def camera_trans_mult(inliers: np.ndarray | float, cfg: NoiseConfig) -> np.ndarray:
+    """Camera-only translational noise multiplier (Eq. 13's camNoise): 1 → 1e-4."""
+    return interpolate_variance(
+        inliers, cfg.camera_trans_mult_max, cfg.camera_trans_mult_min, cfg.inlier_threshold
+    )
+
+
+def camera_trans_var(
+    cam_inliers: np.ndarray | float, son_trans_var: np.ndarray | float, cfg: NoiseConfig
+) -> np.ndarray:
+    """Camera translational variance, m²: geometric mean with the sonar variance (Eq. 12–14).
+
+    ``sqrt(camNoise(n_cam) · sonNoiseTransl)``: at 0 camera inliers this is Eq. 12
+    (``sqrt(sonNoiseTransl)``), at ≥ threshold Eq. 14 (``sqrt(1e-4 · sonNoiseTransl)``).
+    ``son_trans_var`` is the variance of the sonar factor of the same camera interval, which
+    reproduces Tables II and III.
+    """
+    return np.sqrt(camera_trans_mult(cam_inliers, cfg) * np.asarray(son_trans_var, dtype=float))
+
+
+def fused_variance(var_a: np.ndarray | float, var_b: np.ndarray | float) -> np.ndarray:
+    """Two independent measurements of one quantity: ``a·b / (a + b)`` (Eq. 15)."""
+    a = np.asarray(var_a, dtype=float)
+    b = np.asarray(var_b, dtype=float)
+    return a * b / (a + b)
+
+
+def fused_weights(var_son: np.ndarray | float, var_cam: np.ndarray | float) -> tuple:
+    """Factor weights (sonar, camera) of the fused mean (Eq. 16)."""
+    s = np.asarray(var_son, dtype=float)
+    c = np.asarray(var_cam, dtype=float)
+    return c / (s + c), s / (s + c)
