@@ -5,7 +5,8 @@
 
 One row per consecutive frame pair, times in float seconds (``%.9f``), motion of t1 seen from
 the body frame at t0, angles in degrees in the file and radians in memory. A pair whose
-estimation failed has ``inliers = 0`` and empty motion fields (NaN in memory). Users write
+estimation failed has ``inliers = 0`` and empty motion fields (NaN in memory); a pair may
+also carry a motion with 0 inliers (an unreliable estimate, weighted as such). Users write
 these files from their own front ends, so the reader validates every row and names the first
 bad one.
 """
@@ -81,7 +82,7 @@ def sonar_rows(est: SonarEstimates) -> list[list[str]]:
     """Formatted CSV rows of sonar estimates (shared by whole-file and streaming writers)."""
     rows = []
     for i in range(len(est)):
-        ok = int(est.inliers[i]) > 0 and np.isfinite(est.dxy_m[i]).all()
+        ok = bool(np.isfinite(est.dxy_m[i]).all() and np.isfinite(est.dyaw_rad[i]))
         rows.append(
             [
                 f"{est.t0[i]:.9f}",
@@ -89,7 +90,7 @@ def sonar_rows(est: SonarEstimates) -> list[list[str]]:
                 _fmt(est.dxy_m[i, 0], ".6f") if ok else "",
                 _fmt(est.dxy_m[i, 1], ".6f") if ok else "",
                 _fmt(math.degrees(est.dyaw_rad[i]), ".6f") if ok else "",
-                str(int(est.inliers[i]) if ok else 0),
+                str(int(est.inliers[i]) if ok else 0),  # no motion: no inliers
             ]
         )
     return rows
@@ -99,11 +100,7 @@ def camera_rows(est: CameraEstimates) -> list[list[str]]:
     """Formatted CSV rows of camera estimates."""
     rows = []
     for i in range(len(est)):
-        ok = (
-            int(est.inliers[i]) > 0
-            and np.isfinite(est.u[i]).all()
-            and np.isfinite(est.drpy_rad[i]).all()
-        )
+        ok = bool(np.isfinite(est.u[i]).all() and np.isfinite(est.drpy_rad[i]).all())
         d = np.degrees(est.drpy_rad[i])
         rows.append(
             [f"{est.t0[i]:.9f}", f"{est.t1[i]:.9f}"]
@@ -204,9 +201,10 @@ def read_sonar_estimates(path: str | Path) -> SonarEstimates:
     d = _read_table(Path(path), SONAR_COLUMNS)
     inl = d["inliers"].astype(np.int64)
     dxy = np.stack([d["dx_m"], d["dy_m"]], axis=1) if len(inl) else np.zeros((0, 2))
-    dxy[inl == 0] = np.nan
     dyaw = np.radians(d["dyaw_deg"])
-    dyaw[inl == 0] = np.nan
+    failed = ~(np.isfinite(dxy).all(axis=1) & np.isfinite(dyaw))
+    dxy[failed] = np.nan
+    dyaw[failed] = np.nan
     return SonarEstimates(d["t0"], d["t1"], dxy, dyaw, inl)
 
 
@@ -227,11 +225,12 @@ def read_camera_estimates(path: str | Path) -> CameraEstimates:
         else np.zeros((0, 3))
     )
     norm = np.linalg.norm(u, axis=1)
-    bad = np.nonzero((inl > 0) & ~(norm > 1e-9))[0]
+    bad = np.nonzero(np.isfinite(norm) & ~(norm > 1e-9))[0]
     if len(bad):
         raise InputError(f"{path}: row {bad[0] + 1}: direction (ux, uy, uz) has zero length")
     with np.errstate(invalid="ignore", divide="ignore"):
         u = u / norm[:, None]
-    u[inl == 0] = np.nan
-    drpy[inl == 0] = np.nan
+    failed = ~(np.isfinite(u).all(axis=1) & np.isfinite(drpy).all(axis=1))
+    u[failed] = np.nan
+    drpy[failed] = np.nan
     return CameraEstimates(d["t0"], d["t1"], u, drpy, inl)

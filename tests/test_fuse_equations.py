@@ -1,0 +1,155 @@
+"""Unit tests of each equation of the fusion (paper Eq. 6–16) and of node coverage."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from uwfuse.fuse import fuse_estimates, noise
+from uwfuse.fuse.config import FuseConfig, NoiseConfig
+from uwfuse.fuse.measurements import camera_scale, compute_measurements
+from uwfuse.fuse.timing import node_times, sonar_per_interval, sonar_velocity
+from uwfuse.io.estimates import CameraEstimates, SonarEstimates
+
+CFG = NoiseConfig()
+
+
+def sonar(t, dx, dy=None, dyaw=None, inliers=None):
+    t = np.asarray(t, float)
+    k = len(t) - 1
+    dy = np.zeros(k) if dy is None else np.asarray(dy, float)
+    dyaw = np.zeros(k) if dyaw is None else np.asarray(dyaw, float)
+    inl = np.full(k, 300) if inliers is None else np.asarray(inliers)
+    return SonarEstimates(t[:-1], t[1:], np.column_stack([dx, dy]), dyaw, inl)
+
+
+def camera(t, u=(1.0, 0.0, 0.0), inliers=300, drpy=(0.0, 0.0, 0.0)):
+    t = np.asarray(t, float)
+    k = len(t) - 1
+    return CameraEstimates(
+        t[:-1], t[1:], np.tile(u, (k, 1)), np.tile(drpy, (k, 1)), np.full(k, inliers)
+    )
+
+
+# --- Eq. 11, Tables I–II -------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "n, trans, rot",
+    [(0, 1e-2, 1e-3), (100, 0.5 * (1e-2 + 1e-4), 0.5 * (1e-3 + 1e-5)), (200, 1e-4, 1e-5),
+     (5000, 1e-4, 1e-5)],
+)  # fmt: skip
+def test_sonar_noise_endpoints_and_linear_interpolation(n, trans, rot):
+    assert noise.sonar_trans_var(n, CFG) == pytest.approx(trans)
+    assert noise.sonar_rot_var(n, CFG) == pytest.approx(rot)
+    assert noise.camera_rot_var(n, CFG) == pytest.approx(rot)
+
+
+def test_noise_is_monotonic_and_continuous_at_threshold():
+    n = np.arange(0, 400)
+    v = noise.sonar_trans_var(n, CFG)
+    assert np.all(np.diff(v) <= 0)
+    # no jump at 200 (the literal Eq. 11 would drop to ~0 at 199 and jump up to 1e-4 at 200)
+    assert v[199] == pytest.approx(1e-4 + (1e-2 - 1e-4) / 200)
+    assert v[199] > v[200]
+
+
+@pytest.mark.parametrize(
+    "n_cam, n_son, expected",
+    [(0, 0, 0.1), (200, 0, 1e-3), (0, 200, 1e-2), (200, 200, 1e-4)],
+)  # Table II: camera (sonar = MAX) 0.1 … 0.001, camera (sonar = MIN) 0.01 … 1e-4
+def test_camera_translation_variance_eq12_to_14(n_cam, n_son, expected):
+    s = noise.sonar_trans_var(n_son, CFG)
+    assert noise.camera_trans_var(n_cam, s, CFG) == pytest.approx(expected)
+
+
+def test_fusion_equations_15_16():
+    assert noise.fused_variance(0.01, 0.1) == pytest.approx(0.009091, rel=1e-3)
+    ws, wc = noise.fused_weights(1e-4, 1e-2)
+    assert (ws, wc) == (pytest.approx(0.990099, rel=1e-5), pytest.approx(0.009901, rel=1e-4))
+
+
+# --- Eq. 6–7 -------------------------------------------------------------------------------
+def test_sonar_velocity_eq6():
+    s = sonar([0.0, 0.5, 2.5], dx=[1.0, 4.0], dyaw=[0.1, 0.2])
+    np.testing.assert_allclose(sonar_velocity(s), [[2.0, 0.0, 0.2], [2.0, 0.0, 0.1]])
+
+
+def test_sonar_subdivided_over_camera_intervals_eq7():
+    # one sonar pair of 1 s and 0.3 m: three camera intervals of 1/3 s get 0.1 m each
+    s = sonar([0.0, 1.0], dx=[0.3], dyaw=[0.03])
+    nodes = np.array([0.0, 1 / 3, 2 / 3, 1.0])
+    r = sonar_per_interval(s, nodes, 200)
+    np.testing.assert_allclose(r.delta, [[0.1, 0.0, 0.01]] * 3, atol=1e-12)
+    np.testing.assert_allclose(r.coverage, 1.0)
+
+
+def test_camera_interval_straddling_a_sonar_frame_gets_time_weighted_mix():
+    s = sonar([0.0, 1.5, 4.0], dx=[1.5, 5.0], inliers=[300, 0])  # 1 m/s then 2 m/s
+    r = sonar_per_interval(s, np.array([0.0, 1.0, 2.0, 3.0]), 200)
+    np.testing.assert_allclose(r.delta[:, 0], [1.0, 1.5, 2.0])
+    np.testing.assert_allclose(r.fraction, [1.0, 0.5, 0.0])
+
+
+# --- Eq. 8–10 ------------------------------------------------------------------------------
+def test_scale_eq8_cases():
+    dt = np.ones(4)
+    d = np.array([[0.6, 0.8], [0.5, 0.0], [0.0, 0.5], [0.3, 0.4]])
+    u = np.array([[0.6, 0.8, 0.0], [1.0, 0.05, 0.0], [0.05, 1.0, 0.0], [0.0, 0.05, 1.0]])
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    s = camera_scale(u, d, dt, guard=0.1)
+    assert s[0] == pytest.approx(1.0)  # both components ≥ 0.1: the average agrees
+    assert s[1] == pytest.approx(0.5 / u[1, 0], rel=0.01)  # ŷ < 0.1: x alone
+    assert s[2] == pytest.approx(0.5 / u[2, 1], rel=0.01)  # x̂ < 0.1: y alone
+    assert s[3] == pytest.approx(s[2])  # |u_xy| < 0.1 (heave): the last valid speed is held
+
+
+def test_camera_translation_is_zero_before_first_robust_sonar():
+    s = sonar([0.0, 1.0, 2.0, 3.0], dx=[0.5, 0.5, 0.5], inliers=[50, 50, 300])
+    m = compute_measurements(s, camera([0.0, 1.0, 2.0, 3.0]), FuseConfig())
+    np.testing.assert_allclose(m.camera_t[:2], 0.0)
+    np.testing.assert_allclose(m.camera_t[2], [0.5, 0.0, 0.0])
+    # the sonar factor itself still carries the unreliable motion as measured
+    np.testing.assert_allclose(m.sonar_delta[:, 0], 0.5)
+
+
+def test_camera_scale_uses_latest_robust_sonar_when_current_is_unreliable():
+    s = sonar([0.0, 1.0, 2.0], dx=[0.4, 9.0], inliers=[300, 0])
+    m = compute_measurements(s, camera([0.0, 1.0, 2.0]), FuseConfig())
+    np.testing.assert_allclose(m.camera_t[:, 0], [0.4, 0.4])
+
+
+# --- nodes not covered by sonar ------------------------------------------------------------
+def test_camera_intervals_outside_sonar_still_get_nodes():
+    t_cam = np.arange(11.0)  # camera 0..10 s, 10 intervals
+    s = SonarEstimates(
+        np.array([2.0, 4.0, 7.0]), np.array([4.0, 6.0, 9.0]),
+        np.array([[0.2, 0.0], [0.4, 0.0], [0.6, 0.0]]), np.zeros(3), np.full(3, 300),
+    )  # fmt: skip
+    res = fuse_estimates(s, camera(t_cam, inliers=0), sensors=("sonar",))
+    tr = res.trajectory
+    assert len(tr) == 11
+    np.testing.assert_allclose(tr.t, t_cam)
+    # before the first ping: no motion known (0); 6→7 gap and after 9: hold the last robust v
+    expected_dx = [0.0, 0.0, 0.1, 0.1, 0.2, 0.2, 0.2, 0.3, 0.3, 0.3]
+    np.testing.assert_allclose(np.diff(tr.positions_xyz[:, 0]), expected_dx, atol=1e-6)
+    step_var = np.diff(tr.position_cov_world[:, 0, 0])
+    covered = np.array([0, 0, 1, 1, 1, 1, 0, 1, 1, 0], bool)
+    np.testing.assert_allclose(step_var[covered], 1e-4, rtol=0.02)
+    np.testing.assert_allclose(step_var[~covered], 1e-2, rtol=0.02)
+    assert res.counts["sonar_uncovered"] == 4
+
+
+def test_missing_camera_pair_holds_robust_camera_rotation_rate():
+    t = np.array([0.0, 1.0, 2.0, 3.0])
+    c = CameraEstimates(
+        np.array([0.0, 2.0]), np.array([1.0, 3.0]), np.array([[1.0, 0, 0], [1.0, 0, 0]]),
+        np.array([[0.0, 0.0, 0.01], [0.0, 0.0, 0.01]]), np.array([300, 300]),
+    )  # fmt: skip
+    m = compute_measurements(sonar(t, dx=[0.1] * 3), c, FuseConfig())
+    assert not m.camera_present[1]
+    assert m.camera_rpy[1, 2] == pytest.approx(0.01)
+    assert m.camera_inliers[1] == 0 and m.camera_var_r[1] == pytest.approx(1e-3)
+
+
+def test_nodes_are_camera_timestamps():
+    c = camera([0.0, 0.033, 0.066, 0.1])
+    np.testing.assert_allclose(node_times(c), [0.0, 0.033, 0.066, 0.1])

@@ -1,0 +1,140 @@
+"""Public file formats: round trips, degree/radian boundary, row validation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from uwfuse.errors import InputError
+from uwfuse.io.estimates import (
+    CameraEstimates,
+    SonarEstimates,
+    read_camera_estimates,
+    read_sonar_estimates,
+    write_camera_estimates,
+    write_sonar_estimates,
+)
+from uwfuse.io.trajectory import (
+    TRAJECTORY_COLUMNS,
+    Trajectory,
+    read_trajectory,
+    read_tum,
+    write_trajectory,
+    write_tum,
+)
+
+SONAR_HEADER = "t0,t1,dx_m,dy_m,dyaw_deg,inliers\n"
+CAMERA_HEADER = "t0,t1,ux,uy,uz,droll_deg,dpitch_deg,dyaw_deg,inliers\n"
+
+
+def test_sonar_degrees_in_file_radians_in_memory(tmp_path):
+    p = tmp_path / "s.csv"
+    p.write_text(SONAR_HEADER + "0.0,0.5,0.1,0.2,90,250\n0.5,1.0,,,,0\n")
+    s = read_sonar_estimates(p)
+    assert s.dyaw_rad[0] == pytest.approx(np.pi / 2)
+    assert np.isnan(s.dxy_m[1]).all() and s.inliers[1] == 0
+    write_sonar_estimates(tmp_path / "s2.csv", s)
+    text = (tmp_path / "s2.csv").read_text().splitlines()
+    assert text[1] == "0.000000000,0.500000000,0.100000,0.200000,90.000000,250"
+    assert text[2] == "0.500000000,1.000000000,,,,0"
+
+
+def test_camera_round_trip_and_renormalised_direction(tmp_path):
+    p = tmp_path / "c.csv"
+    p.write_text(CAMERA_HEADER + "1.0,1.0333,2,0,0,1.0,-2.0,180,300\n")
+    c = read_camera_estimates(p)
+    np.testing.assert_allclose(c.u[0], [1, 0, 0])
+    np.testing.assert_allclose(c.drpy_rad[0], np.radians([1.0, -2.0, 180.0]))
+    write_camera_estimates(tmp_path / "c2.csv", c)
+    c2 = read_camera_estimates(tmp_path / "c2.csv")
+    np.testing.assert_allclose(c2.drpy_rad, c.drpy_rad, atol=1e-8)
+    np.testing.assert_allclose(c2.t1, c.t1)
+
+
+def test_zero_inlier_rows_may_carry_motion(tmp_path):
+    s = SonarEstimates(
+        np.array([0.0]), np.array([1.0]), np.array([[0.3, 0.0]]), np.array([0.1]), np.array([0])
+    )
+    write_sonar_estimates(tmp_path / "s.csv", s)
+    back = read_sonar_estimates(tmp_path / "s.csv")
+    np.testing.assert_allclose(back.dxy_m, [[0.3, 0.0]])
+
+
+@pytest.mark.parametrize(
+    "body, message",
+    [
+        ("0,1,0.1,0,0,nan\n", "row 1: column inliers: nan is not finite"),
+        ("0,1,0.1,0,inf,200\n", "row 1: column dyaw_deg: inf is not finite"),
+        ("0,1,0.1,0,0,-3\n", "row 1: column inliers"),
+        ("0,1,0.1,0,0,2.5\n", "row 1: column inliers"),
+        ("1,1,0.1,0,0,200\n", "row 1: t1 ≤ t0"),
+        ("0,1,0.1,0,0,200\n2,1.5,0.1,0,0,200\n", "row 2: t1 ≤ t0"),
+        ("0,1,0.1,0,0,200\n0,1,0.1,0,0,200\n", "row 2: t0 not increasing"),
+        ("0,1,,0,0,200\n", "row 1: column dx_m is empty but inliers = 200"),
+        ("0,1,x,0,0,200\n", "row 1: column dx_m: not a number"),
+        ("0,1,0.1\n", "row 1: 3 fields"),
+    ],
+)  # fmt: skip
+def test_sonar_reader_names_the_bad_row(tmp_path, body, message):
+    p = tmp_path / "sonar_estimates.csv"
+    p.write_text(SONAR_HEADER + body)
+    with pytest.raises(InputError) as e:
+        read_sonar_estimates(p)
+    assert message in str(e.value) and str(p) in str(e.value)
+
+
+def test_missing_column_and_missing_file(tmp_path):
+    p = tmp_path / "c.csv"
+    p.write_text("t0,t1,ux,uy,uz,droll_deg,dyaw_deg,inliers\n")
+    with pytest.raises(InputError, match="missing column.*dpitch_deg"):
+        read_camera_estimates(p)
+    with pytest.raises(InputError, match="file not found"):
+        read_camera_estimates(tmp_path / "nope.csv")
+    (tmp_path / "e.csv").write_text("")
+    with pytest.raises(InputError, match="empty file"):
+        read_sonar_estimates(tmp_path / "e.csv")
+
+
+def test_empty_table_reads_as_zero_rows(tmp_path):
+    p = tmp_path / "c.csv"
+    p.write_text(CAMERA_HEADER)
+    assert len(read_camera_estimates(p)) == 0
+
+
+def _traj(n=5):
+    t = np.arange(n) * 0.5 + 100.0
+    rpy = np.column_stack([np.linspace(0, 0.1, n), np.zeros(n), np.linspace(-3, 3, n)])
+    cov = np.tile(np.diag([1e-4, 2e-4, 3e-4, 1.0, 2.0, 3.0]), (n, 1, 1))
+    return Trajectory(t, np.cumsum(np.ones((n, 3)), axis=0), rpy, cov)
+
+
+def test_trajectory_csv_columns_units_and_cov(tmp_path):
+    tr = _traj()
+    write_trajectory(tmp_path / "trajectory.csv", tr, tmp_path / "trajectory_cov.npy")
+    lines = (tmp_path / "trajectory.csv").read_text().splitlines()
+    assert lines[0] == ",".join(TRAJECTORY_COLUMNS)
+    import pandas as pd
+
+    df = pd.read_csv(tmp_path / "trajectory.csv")
+    np.testing.assert_allclose(df["yaw_deg"], np.degrees(tr.orientations_rpy[:, 2]), atol=1e-6)
+    np.testing.assert_allclose(df["sd_roll_deg"], np.degrees(np.sqrt(1e-4)), rtol=1e-6)
+    # world position covariance: yaw = -3 rad rotates body x/y variances (1, 2)
+    P = tr.position_cov_world[0]
+    assert df["cov_xx"][0] == pytest.approx(P[0, 0], rel=1e-6)
+    assert df["cov_zz"][0] == pytest.approx(3.0, rel=1e-6)
+    back = read_trajectory(tmp_path / "trajectory.csv", tmp_path / "trajectory_cov.npy")
+    np.testing.assert_allclose(back.orientations_rpy, tr.orientations_rpy, atol=1e-8)
+    np.testing.assert_allclose(back.cov6, tr.cov6)
+    assert lines[1].startswith("100.000000000,")
+
+
+def test_tum_round_trip_and_evo_reads_it(tmp_path):
+    tr = _traj()
+    write_tum(tmp_path / "t.tum", tr)
+    back = read_tum(tmp_path / "t.tum")
+    np.testing.assert_allclose(back.orientations_rpy, tr.orientations_rpy, atol=1e-8)
+    from evo.tools import file_interface
+
+    evo_traj = file_interface.read_tum_trajectory_file(str(tmp_path / "t.tum"))
+    np.testing.assert_allclose(evo_traj.positions_xyz, tr.positions_xyz, atol=1e-9)
+    np.testing.assert_allclose(evo_traj.orientations_quat_wxyz, tr.orientations_quat_wxyz, atol=1e-8)
