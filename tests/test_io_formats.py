@@ -137,4 +137,6 @@ def test_tum_round_trip_and_evo_reads_it(tmp_path):
 
     evo_traj = file_interface.read_tum_trajectory_file(str(tmp_path / "t.tum"))
     np.testing.assert_allclose(evo_traj.positions_xyz, tr.positions_xyz, atol=1e-9)
-    np.testing.assert_allclose(evo_traj.orientations_quat_wxyz, tr.orientations_quat_wxyz, atol=1e-8)
+    np.testing.assert_allclose(
+        evo_traj.orientations_quat_wxyz, tr.orientations_quat_wxyz, atol=1e-8
+    )

@@ -11,12 +11,11 @@ log = logging.getLogger("uwfuse")
 
 
 def _configure_logging(verbosity: int) -> None:
-    """Counted -v/-q → logging level on stderr. 0 → INFO (summaries), -v DEBUG, -q silent."""
-    level = {-1: logging.ERROR + 1, 0: logging.INFO, 1: logging.DEBUG}.get(
-        max(-1, min(1, verbosity)), logging.INFO
+    """Counted -v minus -q → logging level on stderr: ≥1 DEBUG, 0 INFO (summaries),
+    -1 WARNING (no summary), ≤-2 nothing but the one-line error."""
+    level = {1: logging.DEBUG, 0: logging.INFO, -1: logging.WARNING}.get(
+        max(-2, min(1, verbosity)), logging.CRITICAL + 1
     )
-    if verbosity <= -1:
-        level = logging.CRITICAL + 1 if verbosity < -1 else logging.WARNING + 1
     root = logging.getLogger("uwfuse")
     root.handlers.clear()
     handler = logging.StreamHandler(sys.stderr)
@@ -30,9 +29,11 @@ def verbosity_options(f):
     """-v/--verbose and -q/--quiet, counted, plus --debug (tracebacks)."""
 
     def _set(ctx: click.Context, param: click.Parameter, value):
+        # -v/-q may be given before and after the subcommand: they add up
         obj = ctx.ensure_object(dict)
-        obj[param.name] = value
-        v = obj.get("verbose", 0) - obj.get("quiet", 0)
+        counts = obj.setdefault("verbosity_counts", {})
+        counts[(ctx.command_path, param.name)] = value
+        v = sum(n if name == "verbose" else -n for (_, name), n in counts.items())
         obj["verbosity"] = v
         _configure_logging(v)
         return value

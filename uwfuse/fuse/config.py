@@ -84,8 +84,11 @@ class OptimizerConfig:
     """Levenberg–Marquardt settings (GTSAM ``LevenbergMarquardtParams``)."""
 
     max_iterations: int = 100
+    #: Stop when an iteration lowers the error by less than this share (GTSAM's default).
     relative_error_tol: float = 1e-5
-    absolute_error_tol: float = 1e-5
+    #: Absolute stop; 0 judges convergence relatively only, so scaling every variance by a
+    #: constant gives the same solution (and covariances scaled by that constant).
+    absolute_error_tol: float = 0.0
     #: Stack for the thread that runs GTSAM's recursive elimination, MiB (GTSAM recurses
     #: once per Bayes-tree level; the default 8 MiB overflows near 100k chained nodes).
     stack_mib: int = 1024

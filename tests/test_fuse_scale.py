@@ -1,0 +1,94 @@
+"""Marginals at mission length and under rescaled variances (paper Sec. V's failure mode)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gtsam
+import numpy as np
+import pytest
+
+from uwfuse.fuse import fuse_estimates
+from uwfuse.fuse.config import FuseConfig
+from uwfuse.fuse.covariance import run_with_stack
+from uwfuse.fuse.graph import build_graph, optimize
+from uwfuse.fuse.measurements import compute_measurements
+from uwfuse.fuse.synthetic import survey_mission
+
+
+def scaled_config(scale: float) -> FuseConfig:
+    """Every variance of the paper (noise endpoints, prior) multiplied by ``scale``."""
+    cfg = FuseConfig()
+    n = cfg.noise
+    noise = dataclasses.replace(
+        n,
+        sonar_trans_var_max=n.sonar_trans_var_max * scale,
+        sonar_trans_var_min=n.sonar_trans_var_min * scale,
+        sonar_rot_var_max=n.sonar_rot_var_max * scale,
+        sonar_rot_var_min=n.sonar_rot_var_min * scale,
+        camera_trans_mult_max=n.camera_trans_mult_max * scale,
+        camera_trans_mult_min=n.camera_trans_mult_min * scale,
+        camera_rot_var_max=n.camera_rot_var_max * scale,
+        camera_rot_var_min=n.camera_rot_var_min * scale,
+        unobserved_var=n.unobserved_var * scale,
+    )
+    prior = dataclasses.replace(
+        cfg.prior, rot_var=cfg.prior.rot_var * scale, trans_var=cfg.prior.trans_var * scale
+    )
+    return dataclasses.replace(cfg, noise=noise, prior=prior)
+
+
+def _check_cov(cov: np.ndarray) -> None:
+    assert np.isfinite(cov).all()
+    d = np.diagonal(cov, axis1=1, axis2=2)
+    assert np.all(d > 0)
+    np.testing.assert_allclose(cov, np.swapaxes(cov, 1, 2), rtol=1e-6, atol=1e-12)
+
+
+def test_long_chain_50k_marginals_finite_where_cholesky_fails():
+    sonar, camera = survey_mission(50_000, seed=1)
+    res = fuse_estimates(sonar, camera)
+    cov = res.trajectory.cov6
+    assert cov.shape == (50_001, 6, 6)
+    _check_cov(cov)
+    P = res.trajectory.position_cov_world
+    assert P[-1, 0, 0] > P[25_000, 0, 0] > P[1, 0, 0]
+    print(f"50k nodes: {res.seconds}")
+
+    # GTSAM's default (Cholesky) Marginals on the same graph: the failure we avoid
+    cfg = FuseConfig()
+    meas = compute_measurements(sonar, camera, cfg)
+
+    def default_marginals():
+        built = build_graph(meas, cfg)
+        values, _ = optimize(built, cfg)
+        try:
+            m = gtsam.Marginals(built.graph, values)
+            m.marginalCovariance(gtsam.symbol("x", 50_000))
+        except RuntimeError as e:
+            return str(e)
+        return None
+
+    err = run_with_stack(default_marginals, 1024)
+    assert err is not None and "Indeterminate linear system" in err
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1e-2, 1e-1, 1e1, 1e2, 1e3])
+def test_marginals_under_variances_scaled_1e3_either_way(scale):
+    sonar, camera = survey_mission(10_000, seed=2)
+    base = fuse_estimates(sonar, camera).trajectory.cov6
+    res = fuse_estimates(sonar, camera, scaled_config(scale))
+    _check_cov(res.trajectory.cov6)
+    # same optimum, covariance scales with the variances
+    for node in (1, 5_000, 10_000):
+        np.testing.assert_allclose(
+            np.diag(res.trajectory.cov6[node]), scale * np.diag(base[node]), rtol=2e-2
+        )
+
+
+@pytest.mark.slow
+def test_120k_nodes_need_and_get_the_large_stack():
+    sonar, camera = survey_mission(120_000, seed=3)
+    res = fuse_estimates(sonar, camera)
+    _check_cov(res.trajectory.cov6)
+    assert len(res.trajectory) == 120_001
