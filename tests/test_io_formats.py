@@ -7,7 +7,6 @@ import pytest
 
 from uwfuse.errors import InputError
 from uwfuse.io.estimates import (
-    CameraEstimates,
     SonarEstimates,
     read_camera_estimates,
     read_sonar_estimates,
