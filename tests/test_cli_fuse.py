@@ -76,8 +76,10 @@ def test_show_config_round_trips_as_config(tmp_path):
     "toml, message",
     [
         ("[fuse]\nscale_gaurd = 0.2\n", "unknown config key 'fuse.scale_gaurd'"),
-        ("[fuse.noise]\ninlier_threshold = 'many'\n", "'fuse.noise.inlier_threshold' must be an integer"),
-        ("[fuse.noise]\nsonar_trans_var_min = -1.0\n", "'fuse.noise.sonar_trans_var_min' must be > 0"),
+        ("[fuse.noise]\ninlier_threshold = 'many'\n",
+         "'fuse.noise.inlier_threshold' must be an integer"),
+        ("[fuse.noise]\nsonar_trans_var_min = -1.0\n",
+         "'fuse.noise.sonar_trans_var_min' must be > 0"),
         ("[fusion]\n", "unknown config table 'fusion'"),
         ("[fuse\n", "not valid TOML"),
     ],
