@@ -1,0 +1,156 @@
+"""Cross-check of uwfuse.evaluate against evo (its Python API and its own stored results)."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uwfuse.evaluate import associate, ate, rpe
+from uwfuse.evaluate.associate import from_poses, matching_time_indices
+from uwfuse.evaluate.metrics import rpe_errors, statistics
+from uwfuse.io.kitti import kitti_to_frd, read_kitti_poses, read_kitti_times
+from uwfuse.io.trajectory import read_tum
+
+DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "trajectories"
+
+evo_metrics = pytest.importorskip("evo.core.metrics", reason="evo not installed")
+from evo.core import sync  # noqa: E402
+from evo.tools import file_interface  # noqa: E402
+
+STAT_KEYS = ("rmse", "mean", "median", "std", "min", "max", "sse")
+
+
+@pytest.fixture(scope="module")
+def kitti():
+    if not (DATA / "KITTI_00_gt.txt").exists():
+        pytest.skip(f"shared test data not found at {DATA}")
+    t = read_kitti_times(DATA / "KITTI_00_gt_times.txt")
+    gt = read_kitti_poses(DATA / "KITTI_00_gt.txt")
+    est = read_kitti_poses(DATA / "KITTI_00_ORB.txt")
+    return (
+        from_poses(t, kitti_to_frd(est)),
+        from_poses(t, kitti_to_frd(gt)),
+        file_interface.read_kitti_poses_file(str(DATA / "KITTI_00_ORB.txt")),
+        file_interface.read_kitti_poses_file(str(DATA / "KITTI_00_gt.txt")),
+    )
+
+
+def _zip_stats(name: str) -> dict:
+    with zipfile.ZipFile(DATA / "res_files" / name) as z:
+        return json.loads(z.read("stats.json"))
+
+
+def _close(ours: dict, theirs: dict, keys=STAT_KEYS, rtol=1e-5, atol=1e-7):
+    for k in keys:
+        assert ours[k] == pytest.approx(float(theirs[k]), rel=rtol, abs=atol), k
+
+
+def test_ape_se3_matches_stored_evo_result(kitti):
+    est, gt, _, _ = kitti
+    ours = ate(est, gt, align_se3=True)["translation_m"]
+    stored = _zip_stats("orb_ape.zip")
+    _close(ours, stored)
+    # the numbers quoted in the data README
+    assert ours["rmse"] == pytest.approx(1.30345, abs=5e-6)
+    assert ours["mean"] == pytest.approx(1.15700, abs=5e-6)
+    assert ours["median"] == pytest.approx(1.06562, abs=5e-6)
+    assert ours["max"] == pytest.approx(3.58795, abs=5e-6)
+
+
+def test_ape_matches_evo_api_aligned_and_unaligned(kitti):
+    est, gt, evo_est, evo_ref = kitti
+    for aligned in (True, False):
+        e = evo_est.__class__(poses_se3=evo_est.poses_se3)  # copy: align() works in place
+        if aligned:
+            e.align(evo_ref)
+        m = evo_metrics.APE(evo_metrics.PoseRelation.translation_part)
+        m.process_data((evo_ref, e))
+        _close(ate(est, gt, align_se3=aligned)["translation_m"], m.get_all_statistics())
+        m = evo_metrics.APE(evo_metrics.PoseRelation.rotation_angle_deg)
+        m.process_data((evo_ref, e))
+        _close(ate(est, gt, align_se3=aligned)["rotation_deg"], m.get_all_statistics(), rtol=1e-4)
+
+
+@pytest.mark.parametrize("delta", [1.0, 10.0, 100.0])
+@pytest.mark.parametrize("pairs_from", ["estimate", "reference"])
+def test_rpe_distance_matches_evo_api(kitti, delta, pairs_from):
+    est, gt, evo_est, evo_ref = kitti
+    ours = rpe(est, gt, delta, "m", pairs_from=pairs_from)
+    for rel, key, rtol in (
+        (evo_metrics.PoseRelation.translation_part, "translation_m", 1e-5),
+        (evo_metrics.PoseRelation.rotation_angle_deg, "rotation_deg", 1e-4),
+    ):
+        m = evo_metrics.RPE(
+            rel, delta, evo_metrics.Unit.meters, pairs_from_reference=pairs_from == "reference"
+        )
+        m.process_data((evo_ref, evo_est))
+        assert ours["n_pairs"] == len(m.error)
+        # KITTI rotations are printed to 7 digits, so not quite orthonormal; evo uses them
+        # raw, we re-orthonormalise (via Euler angles): ~1e-7 × 10 m differences per pair
+        _close(ours[key], m.get_all_statistics(), rtol=rtol, atol=2e-6)
+
+
+def test_rpe_matches_stored_2018_evo_result(kitti):
+    """evo's stored orb_rpe.zip (2018) was made before evo started its path pairs at pose 0:
+    then the first pair began at the first pose 10 m along. Rebuild those pairs and compare."""
+    est, gt, _, _ = kitti
+    stored = _zip_stats("orb_rpe.zip")
+    steps = np.linalg.norm(np.diff(est.positions_xyz, axis=0), axis=1)
+    ids, acc = [], 0.0
+    for k, s in enumerate(steps, start=1):
+        acc += s
+        if acc >= 10.0:
+            ids.append(k)
+            acc = 0.0
+    pairs = np.array(list(zip(ids, ids[1:], strict=False)))
+    e_t, _ = rpe_errors(est, gt, pairs)
+    ours = statistics(e_t)
+    _close(ours, stored)
+    assert ours["rmse"] == pytest.approx(0.22626, abs=5e-6)
+    assert ours["mean"] == pytest.approx(0.16902, abs=5e-6)
+    # and today's evo pairing (first pair starts at pose 0) gives one pair more
+    assert rpe(est, gt, 10.0, "m", pairs_from="estimate")["n_pairs"] == len(pairs) + 1
+
+
+def test_tum_association_ape_rpe_match_evo():
+    if not (DATA / "freiburg1_xyz-groundtruth.txt").exists():
+        pytest.skip(f"shared test data not found at {DATA}")
+    gt = read_tum(DATA / "freiburg1_xyz-groundtruth.txt")
+    est = read_tum(DATA / "freiburg1_xyz-rgbdslam.txt")
+    e, g = associate(est, gt, max_dt=0.01)
+    ref_e = file_interface.read_tum_trajectory_file(str(DATA / "freiburg1_xyz-groundtruth.txt"))
+    est_e = file_interface.read_tum_trajectory_file(str(DATA / "freiburg1_xyz-rgbdslam.txt"))
+    ref_e, est_e = sync.associate_trajectories(ref_e, est_e, max_diff=0.01)
+    assert len(e) == est_e.num_poses
+    np.testing.assert_allclose(e.t, est_e.timestamps, atol=1e-9)
+    np.testing.assert_allclose(g.t, ref_e.timestamps, atol=1e-9)
+
+    for aligned in (False, True):
+        x = est_e.__class__(
+            timestamps=est_e.timestamps.copy(), poses_se3=[p.copy() for p in est_e.poses_se3]
+        )
+        if aligned:
+            x.align(ref_e)
+        m = evo_metrics.APE(evo_metrics.PoseRelation.translation_part)
+        m.process_data((ref_e, x))
+        _close(ate(e, g, align_se3=aligned)["translation_m"], m.get_all_statistics())
+
+    m = evo_metrics.RPE(evo_metrics.PoseRelation.translation_part, 0.1, evo_metrics.Unit.meters)
+    m.process_data((ref_e, est_e))
+    _close(rpe(e, g, 0.1, "m", pairs_from="estimate")["translation_m"], m.get_all_statistics())
+
+
+def test_matching_time_indices_equals_evo_on_random_stamps():
+    rng = np.random.default_rng(5)
+    s1 = np.sort(rng.uniform(0, 10, 300))
+    s2 = np.sort(rng.uniform(-1, 11, 500))
+    for max_dt in (0.005, 0.02, 0.2):
+        a1, a2 = matching_time_indices(s1, s2, max_dt, offset_2=0.01)
+        b1, b2 = sync.matching_time_indices(s1, s2, max_dt, offset_2=0.01)
+        np.testing.assert_array_equal(a1, b1)
+        np.testing.assert_array_equal(a2, b2)
+        assert len(a1) > 0

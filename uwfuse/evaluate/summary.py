@@ -1,0 +1,149 @@
+"""``evaluate_run``: every metric of a run (fused and single-sensor baselines) as one dict for
+``metrics.json``.
+
+Layout (``schema`` ``uwfuse.metrics/1``)::
+
+    {"schema", "ground_truth": bool, "settings": {...}, "notes": [...],
+     "trajectories": {"fused": T, "sonar": T, "camera": T}}
+
+with, per trajectory T: ``n_nodes``, ``duration_s``, ``path_length_m`` (of the estimate),
+``final_position_sd_m`` (√trace of the last world position covariance, m, or null) and, when
+ground truth is given, ``evaluation``: ``n_associated``, ``ate`` (``aligned`` SE(3) Umeyama and
+``unaligned``), ``rpe`` (``distance`` and ``time`` lists, pairs from the ground truth),
+``drift`` and ``consistency`` (NEES, see :mod:`uwfuse.evaluate.consistency`). NaN is written as
+JSON null.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from uwfuse.errors import InputError
+from uwfuse.evaluate.associate import associate
+from uwfuse.evaluate.consistency import consistency, position_nees
+from uwfuse.evaluate.metrics import ate, ate_errors, drift, path_lengths, rpe
+from uwfuse.io.trajectory import Trajectory
+
+SCHEMA = "uwfuse.metrics/1"
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    """Evaluation settings: association tolerance (s), RPE deltas (m of path, s of time)."""
+
+    max_dt_s: float = 0.01
+    rpe_distances_m: tuple[float, ...] = (1.0, 5.0, 10.0)
+    rpe_times_s: tuple[float, ...] = (1.0, 10.0)
+
+
+def json_safe(x):
+    """Recursively turn numpy scalars/arrays into Python and NaN/inf into None."""
+    if isinstance(x, dict):
+        return {str(k): json_safe(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [json_safe(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return [json_safe(v) for v in x.tolist()]
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, bool | np.bool_):
+        return bool(x)
+    if isinstance(x, float | np.floating):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    return x
+
+
+def describe(traj: Trajectory) -> dict:
+    """Ground-truth-free facts about a trajectory."""
+    n = len(traj)
+    out = {
+        "n_nodes": n,
+        "duration_s": float(traj.t[-1] - traj.t[0]) if n else 0.0,
+        "path_length_m": float(path_lengths(traj.positions_xyz)[-1]) if n else 0.0,
+        "final_position_sd_m": None,
+    }
+    P = traj.position_cov_world
+    if P is not None and n:
+        out["final_position_sd_m"] = float(np.sqrt(max(np.trace(P[-1]), 0.0)))
+    return out
+
+
+def evaluate_trajectory(
+    est: Trajectory, ground_truth: Trajectory, settings: EvalSettings = EvalSettings()
+) -> dict:
+    """All error metrics of one estimate against ground truth (associated by time)."""
+    e, g = associate(est, ground_truth, settings.max_dt_s)
+    out: dict = {"n_associated": len(e)}
+    ate_al: dict | None
+    try:
+        ate_al = ate(e, g, align_se3=True)
+    except InputError as err:  # degenerate (e.g. straight-line) paths cannot be aligned
+        ate_al = {"aligned": True, "error": str(err)}
+    out["ate"] = {"aligned": ate_al, "unaligned": ate(e, g, align_se3=False)}
+    out["rpe"] = {
+        "distance": [rpe(e, g, d, "m") for d in settings.rpe_distances_m],
+        "time": [rpe(e, g, d, "s") for d in settings.rpe_times_s],
+    }
+    out["drift"] = drift(e, g)
+    out["consistency"] = consistency(e, g)
+    return out
+
+
+def node_errors(est: Trajectory, ground_truth: Trajectory, max_dt_s: float = 0.01) -> dict:
+    """Per-node arrays for plots: ``t`` (s), unaligned ``translation_m``, ``rotation_deg``,
+    ``position_nees`` (NaN without covariances), ``error_xyz`` (N, 3) m (est − gt, world)."""
+    e, g = associate(est, ground_truth, max_dt_s)
+    et, er = ate_errors(e, g)
+    return {
+        "t": e.t,
+        "translation_m": et,
+        "rotation_deg": er,
+        "position_nees": position_nees(e, g),
+        "error_xyz": e.positions_xyz - g.positions_xyz,
+    }
+
+
+def evaluate_run(
+    fused: Trajectory,
+    baselines: dict[str, Trajectory] | None,
+    ground_truth: Trajectory | None,
+    settings: EvalSettings = EvalSettings(),
+) -> dict:
+    """Metrics of a run: the fused trajectory and each baseline side by side (JSON-safe dict).
+
+    Without ground truth only :func:`describe` facts are given (and a note says so). A
+    trajectory that cannot be associated with the ground truth gets ``evaluation: null`` and a
+    note instead of failing the whole run.
+    """
+    trajs = {"fused": fused} | dict(baselines or {})
+    notes: list[str] = []
+    out: dict = {
+        "schema": SCHEMA,
+        "ground_truth": ground_truth is not None,
+        "settings": {
+            "association_max_dt_s": settings.max_dt_s,
+            "rpe_distances_m": list(settings.rpe_distances_m),
+            "rpe_times_s": list(settings.rpe_times_s),
+            "rpe_pairs_from": "reference",
+            "ate_alignment": "SE(3) Umeyama (aligned) and none (unaligned, start pose known)",
+            "inside_3sigma": "position NEES <= chi2_3(0.9973) = 14.16 (pose: chi2_6 = 20.06)",
+        },
+        "trajectories": {},
+        "notes": notes,
+    }
+    if ground_truth is None:
+        notes.append("no ground truth: error metrics not computed")
+    for name, tr in trajs.items():
+        d = describe(tr)
+        if ground_truth is not None:
+            try:
+                d["evaluation"] = evaluate_trajectory(tr, ground_truth, settings)
+            except InputError as err:
+                d["evaluation"] = None
+                notes.append(f"{name}: not evaluated: {err}")
+        out["trajectories"][name] = d
+    return json_safe(out)
