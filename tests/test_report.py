@@ -1,0 +1,305 @@
+"""The report: figures and one self-contained report.html from a synthetic run folder."""
+
+from __future__ import annotations
+
+import base64
+import json
+import shutil
+import subprocess
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uwfuse.errors import InputError
+from uwfuse.evaluate import evaluate_run
+from uwfuse.evaluate.associate import poses_se3
+from uwfuse.evaluate.metrics import _rel
+from uwfuse.geometry import matrix_to_rpy_batch
+from uwfuse.io.estimates import (
+    CameraEstimates,
+    SonarEstimates,
+    write_camera_estimates,
+    write_sonar_estimates,
+)
+from uwfuse.io.trajectory import Trajectory, write_ground_truth, write_trajectory, write_tum
+from uwfuse.report import load_run, make_figures, write_report
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def survey(n: int, dt: float) -> Trajectory:
+    t = 1000.0 + np.arange(n) * dt
+    s = (t - t[0]) / (t[-1] - t[0])
+    p = np.stack([60 * s, 15 * np.sin(2 * np.pi * 2 * s), 8 + 3 * np.sin(2 * np.pi * s)], 1)
+    d = np.gradient(p, axis=0)
+    rpy = np.stack([0.02 * np.sin(t), 0.01 * np.cos(t), np.arctan2(d[:, 1], d[:, 0])], 1)
+    return Trajectory(t, p, rpy)
+
+
+def _walk_cov(n: int, q: np.ndarray) -> np.ndarray:
+    k = np.arange(1, n + 1, dtype=float)
+    return k[:, None, None] * np.diag(q)[None] + np.eye(6)[None] * 1e-10
+
+
+def make_run_dir(
+    root: Path, ground_truth: bool = True, baselines: bool = True, seed: int = 0
+) -> Path:
+    """A run folder as ``uwfuse run`` writes it, from a known survey path."""
+    rng = np.random.default_rng(seed)
+    run = root / "run"
+    gt = survey(601, 0.1)  # camera frames at 10 Hz, 60 s
+    n = len(gt)
+    q = np.array([1e-6, 1e-6, 1e-5, 4e-4, 4e-4, 1e-4])
+    walk = np.cumsum(rng.normal(size=(n, 3)) * 0.02, axis=0)
+    fused = Trajectory(gt.t, gt.positions_xyz + walk, gt.orientations_rpy, _walk_cov(n, q))
+    write_trajectory(run / "trajectory.csv", fused, run / "trajectory_cov.npy")
+    write_tum(run / "trajectory.tum", fused)
+    if baselines:
+        ramp = np.linspace(0, 1, n)[:, None]
+        sonar = Trajectory(gt.t, gt.positions_xyz + ramp * [3.0, -2.0, 0.5],
+                           gt.orientations_rpy, _walk_cov(n, 2 * q))  # fmt: skip
+        cam_cov = _walk_cov(n, 2 * q)
+        cam_cov[300:] *= 5.0  # an outage makes the camera-only run less certain
+        camera = Trajectory(gt.t, gt.positions_xyz * 1.04, gt.orientations_rpy, cam_cov)
+        for name, tr in (("sonar", sonar), ("camera", camera)):
+            d = run / "baselines" / name
+            write_trajectory(d / "trajectory.csv", tr, d / "trajectory_cov.npy")
+    if ground_truth:
+        write_ground_truth(run / "ground_truth.csv", gt)
+
+    # camera estimates: every frame pair; sonar at 5 Hz (every second frame)
+    T = poses_se3(gt)
+    rel = _rel(T[:-1], T[1:])
+    u = rel[:, :3, 3] / np.linalg.norm(rel[:, :3, 3], axis=1)[:, None]
+    u = u + rng.normal(size=u.shape) * 0.01
+    drpy = matrix_to_rpy_batch(rel[:, :3, :3])
+    inl_c = rng.integers(250, 600, n - 1)
+    inl_c[200:260] = rng.integers(10, 150, 60)  # camera outage
+    inl_c[230] = 0
+    u[230] = np.nan
+    drpy[230] = np.nan
+    est_dir = run / "estimates"
+    write_camera_estimates(
+        est_dir / "camera_estimates.csv", CameraEstimates(gt.t[:-1], gt.t[1:], u, drpy, inl_c)
+    )
+    i = np.arange(0, n, 2)
+    rs = _rel(T[i[:-1]], T[i[1:]])
+    dxy = rs[:, :2, 3] + rng.normal(size=(len(i) - 1, 2)) * 0.005
+    dyaw = np.arctan2(rs[:, 1, 0], rs[:, 0, 0])
+    inl_s = rng.integers(220, 500, len(i) - 1)
+    inl_s[150:180] = rng.integers(0, 120, 30)  # sonar outage
+    dxy[inl_s == 0] = np.nan
+    dyaw[inl_s == 0] = np.nan
+    dxy[165] += [0.5, 0.0]  # a sonar blunder inside the outage
+    write_sonar_estimates(
+        est_dir / "sonar_estimates.csv", SonarEstimates(gt.t[i[:-1]], gt.t[i[1:]], dxy, dyaw, inl_s)
+    )
+    bl = {}
+    if baselines:
+        bl = {"sonar": sonar, "camera": camera}
+    metrics = evaluate_run(fused, bl, gt if ground_truth else None)
+    (run / "metrics.json").write_text(json.dumps(metrics, allow_nan=False), encoding="utf-8")
+    manifest = {
+        "tool": "uwfuse",
+        "version": "0.1.0",
+        "command": "uwfuse run mission.mcap -o run",
+        "inputs": [{"path": "mission.mcap", "size_bytes": 123456, "sha256": "ab" * 32}],
+        "config": {"fuse": {"noise": {"inlier_threshold": 200, "sonar_trans_var_max": 0.01}}},
+        "stage_timings": {"estimate_s": 12.5, "fuse_s": 3.25, "evaluate_s": 0.4},
+        "counts": {"camera_frames": n, "sonar_pings": len(i), "nodes": n},
+        "warnings": ["camera: 60 pairs below 200 inliers (1000.0–1006.0 s)"],
+    }
+    (run / "manifest.json").write_text(json.dumps(manifest), encoding="utf-8")
+    return run
+
+
+class _Parser(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.stack: list[str] = []
+        self.imgs: list[dict] = []
+        self.headings: list[str] = []
+        self.external: list[str] = []
+        self._in_h = False
+        self.errors: list[str] = []
+
+    VOID = {"meta", "img", "br", "hr", "link", "input"}
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "img":
+            self.imgs.append(a)
+        for k in ("href", "src"):
+            v = a.get(k, "")
+            if v and not (v.startswith("#") or v.startswith("data:")):
+                self.external.append(v)
+        if tag in ("script", "link", "iframe"):
+            self.external.append(tag)
+        if tag in ("h1", "h2", "h3"):
+            self._in_h = True
+            self.headings.append("")
+        if tag not in self.VOID:
+            self.stack.append(tag)
+
+    def handle_endtag(self, tag):
+        if tag in ("h1", "h2", "h3"):
+            self._in_h = False
+        if not self.stack or self.stack[-1] != tag:
+            self.errors.append(f"unbalanced </{tag}> (open: {self.stack[-3:]})")
+            return
+        self.stack.pop()
+
+    def handle_data(self, data):
+        if self._in_h:
+            self.headings[-1] += data
+
+
+def parse_report(path: Path) -> _Parser:
+    p = _Parser()
+    p.feed(path.read_text(encoding="utf-8"))
+    p.close()
+    return p
+
+
+def _check_images(p: _Parser) -> None:
+    assert p.imgs
+    for a in p.imgs:
+        src = a["src"]
+        assert src.startswith("data:image/png;base64,"), src[:40]
+        raw = base64.b64decode(src.split(",", 1)[1], validate=True)
+        assert raw.startswith(PNG_MAGIC) and len(raw) > 5000
+
+
+def test_full_report_is_well_formed_and_self_contained(tmp_path):
+    run = make_run_dir(tmp_path)
+    out = write_report(run)
+    assert out == run / "report.html"
+    p = parse_report(out)
+    assert not p.errors and not p.stack, (p.errors, p.stack)
+    assert not p.external, p.external
+    _check_images(p)
+    names = {a["alt"] for a in p.imgs}
+    assert names == {"top_view", "depth", "std_dev", "inliers", "disagreement", "errors"}
+    for h in ("Summary", "Trajectory", "Uncertainty", "Sensor health", "Accuracy",
+              "Run details", "Configuration", "Inputs", "Stage timings", "Warnings"):  # fmt: skip
+        assert h in p.headings, (h, p.headings)
+    text = out.read_text(encoding="utf-8")
+    # metrics table carries the numbers of metrics.json
+    m = json.loads((run / "metrics.json").read_text())
+    ate = m["trajectories"]["fused"]["evaluation"]["ate"]["unaligned"]["translation_m"]["rmse"]
+    assert f"{ate:.4g}" in text
+    assert "sonar only" in text and "camera only" in text and "ANEES" in text
+    assert "inlier_threshold = 200" in text  # the config, as TOML
+    assert "ab" * 32 in text and "estimate_s" in text
+    # figures written beside it
+    assert sorted(x.name for x in (run / "figures").glob("*.png")) == sorted(
+        f"{n}.png" for n in names
+    )
+
+
+def test_sensor_summary_finds_the_outages(tmp_path):
+    from uwfuse.evaluate.sensors import (
+        camera_disagreement,
+        outage_windows,
+        sonar_disagreement,
+        stream_summary,
+    )
+
+    run = make_run_dir(tmp_path)
+    data = load_run(run)
+    w = outage_windows(data.camera.t0, data.camera.t1, data.camera.inliers, 200)
+    assert len(w) == 1
+    assert w[0] == pytest.approx((data.camera.t0[200], data.camera.t1[259]))
+    s = stream_summary(data.camera.t0, data.camera.t1, data.camera.inliers)
+    assert s["frames"] == 601 and s["failed_pairs"] == 1 and s["weak_pairs"] == 60
+    assert s["rate_hz"] == pytest.approx(10.0) and s["outage_total_s"] == pytest.approx(6.0)
+    # disagreement against the fused run: the blunder stands out, the rest is small
+    d = sonar_disagreement(data.fused, data.sonar)
+    assert np.nanargmax(d["translation_m"]) == 165
+    assert d["translation_m"][165] > 0.4
+    c = camera_disagreement(data.fused, data.camera)
+    assert np.isnan(c["direction_deg"][230]) and np.isnan(c["rotation_deg"][230])
+    # the fused run is gt + a 2 cm random walk: rotation agrees exactly, direction roughly
+    assert np.nanmax(c["rotation_deg"]) < 1e-6
+    assert np.nanmedian(c["direction_deg"]) < 30
+
+
+def test_disagreement_is_zero_against_truth(tmp_path):
+    """With the ground truth as 'fused' and exact estimates the disagreement vanishes, and the
+    batched relative motion equals geometry.relative_T pair by pair."""
+    from uwfuse.evaluate.sensors import fused_relative_motion, sonar_disagreement
+    from uwfuse.geometry import make_T, relative_T, rpy_to_matrix
+
+    gt = survey(101, 0.1)
+    T = poses_se3(gt)
+    rel = fused_relative_motion(gt, gt.t[:-1], gt.t[1:])
+    for k in (0, 50, 99):
+        Ta = make_T(rpy_to_matrix(*gt.orientations_rpy[k]), gt.positions_xyz[k])
+        Tb = make_T(rpy_to_matrix(*gt.orientations_rpy[k + 1]), gt.positions_xyz[k + 1])
+        np.testing.assert_allclose(rel[k], relative_T(Ta, Tb), atol=1e-9)
+    r = _rel(T[:-1], T[1:])
+    est = SonarEstimates(gt.t[:-1], gt.t[1:], r[:, :2, 3], np.arctan2(r[:, 1, 0], r[:, 0, 0]),
+                         np.full(100, 300))  # fmt: skip
+    d = sonar_disagreement(gt, est)
+    assert np.max(d["translation_m"]) < 1e-9 and np.max(np.abs(d["yaw_deg"])) < 1e-9
+
+
+def test_report_without_ground_truth_or_baselines(tmp_path):
+    run = make_run_dir(tmp_path, ground_truth=False, baselines=False)
+    (run / "manifest.json").unlink()
+    (run / "metrics.json").unlink()
+    out = write_report(run, tmp_path / "elsewhere" / "r.html")
+    p = parse_report(out)
+    assert not p.errors and not p.stack
+    _check_images(p)
+    names = {a["alt"] for a in p.imgs}
+    assert "errors" not in names and {"top_view", "std_dev", "inliers"} <= names
+    text = out.read_text(encoding="utf-8")
+    assert "No ground truth for this run" in text
+    assert "no sonar-only baseline" in text and "no camera-only baseline" in text
+    assert "manifest.json missing" in text and "metrics.json missing" in text
+    assert "ATE RMSE" not in text
+
+
+def test_report_with_missing_estimates_and_covariance(tmp_path):
+    run = make_run_dir(tmp_path)
+    shutil.rmtree(run / "estimates")
+    (run / "trajectory_cov.npy").unlink()
+    shutil.rmtree(run / "baselines")
+    figs = make_figures(run)
+    assert set(figs) == {"top_view", "depth", "errors"}
+    for f in figs.values():
+        assert f.read_bytes().startswith(PNG_MAGIC)
+    out = write_report(run)
+    text = out.read_text(encoding="utf-8")
+    assert "no sonar inlier/disagreement figures" in text
+    assert "No covariances in the run folder" in text
+
+
+def test_not_a_run_folder(tmp_path):
+    with pytest.raises(InputError, match="not a run folder"):
+        write_report(tmp_path)
+    with pytest.raises(InputError, match="not a run folder"):
+        load_run(tmp_path / "nope")
+
+
+def test_report_in_headless_browser(tmp_path):
+    exe = next((shutil.which(x) for x in ("chromium", "chromium-browser", "google-chrome")
+                if shutil.which(x)), None)  # fmt: skip
+    if exe is None:
+        pytest.skip("no Chromium/Chrome installed: headless-browser check not possible here")
+    run = make_run_dir(tmp_path)
+    out = write_report(run)
+    shot = tmp_path / "shot.png"
+    profile = tmp_path / "profile"
+    subprocess.run(
+        [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync", "--no-first-run",
+         f"--user-data-dir={profile}", "--window-size=1200,2400", f"--screenshot={shot}",
+         out.resolve().as_uri()],
+        check=True, timeout=120, capture_output=True,
+    )  # fmt: skip
+    raw = shot.read_bytes()
+    assert raw.startswith(PNG_MAGIC) and len(raw) > 20000

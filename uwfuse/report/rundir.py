@@ -1,0 +1,143 @@
+"""Loading a run folder (what ``uwfuse run`` writes) for the report, piece by piece.
+
+Layout::
+
+    RUN_DIR/
+      trajectory.csv, trajectory_cov.npy, trajectory.tum     fused trajectory (required: .csv)
+      baselines/sonar/trajectory.csv (+ trajectory_cov.npy)  single-sensor runs (optional)
+      baselines/camera/trajectory.csv (+ trajectory_cov.npy)
+      estimates/sonar_estimates.csv, camera_estimates.csv, manifest.json   (optional)
+      ground_truth.csv                                        (optional)
+      metrics.json, manifest.json                             (optional)
+      report.html, figures/*.png                              (written by the report)
+
+Everything but ``trajectory.csv`` may be missing; each missing or unreadable piece becomes a
+note in the report instead of an error.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from uwfuse.errors import InputError, UwfuseError
+from uwfuse.io.trajectory import Trajectory
+
+log = logging.getLogger("uwfuse")
+
+BASELINES = ("sonar", "camera")
+DEFAULT_THRESHOLD = 200
+
+
+@dataclass
+class RunData:
+    """The contents of a run folder; ``None`` for what is absent (see ``notes``)."""
+
+    run_dir: Path
+    fused: Trajectory
+    baselines: dict[str, Trajectory] = field(default_factory=dict)
+    ground_truth: Trajectory | None = None
+    sonar: object | None = None  # uwfuse.io.estimates.SonarEstimates
+    camera: object | None = None  # uwfuse.io.estimates.CameraEstimates
+    metrics: dict | None = None
+    manifest: dict | None = None
+    estimates_manifest: dict | None = None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def inlier_threshold(self) -> int:
+        """``fuse.noise.inlier_threshold`` from the manifest's config, else 200 (Sec. V)."""
+        cfg = config_of(self.manifest)
+        try:
+            return int(cfg["fuse"]["noise"]["inlier_threshold"])
+        except (KeyError, TypeError, ValueError):
+            return DEFAULT_THRESHOLD
+
+
+def config_of(manifest: dict | None) -> dict:
+    """The effective config in a manifest (``config`` or ``effective_config``), or {}."""
+    if not isinstance(manifest, dict):
+        return {}
+    for k in ("config", "effective_config"):
+        if isinstance(manifest.get(k), dict):
+            return manifest[k]
+    return {}
+
+
+def _read_json(path: Path, notes: list[str]) -> dict | None:
+    if not path.exists():
+        return None
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        notes.append(f"{path.name}: unreadable ({e}); ignored")
+        return None
+    if not isinstance(d, dict):
+        notes.append(f"{path.name}: not a JSON object; ignored")
+        return None
+    return d
+
+
+def load_run(run_dir: str | Path) -> RunData:
+    """Load a run folder. Raises :class:`InputError` if it is not one (no ``trajectory.csv``)."""
+    from uwfuse.io.estimates import (
+        CAMERA_FILE,
+        SONAR_FILE,
+        read_camera_estimates,
+        read_sonar_estimates,
+    )
+    from uwfuse.io.trajectory import read_ground_truth, read_trajectory
+
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise InputError(f"{run_dir}: not a run folder (no such directory)")
+    traj_csv = run_dir / "trajectory.csv"
+    if not traj_csv.exists():
+        raise InputError(f"{run_dir}: not a run folder (no trajectory.csv)")
+    fused = read_trajectory(traj_csv, run_dir / "trajectory_cov.npy")
+    data = RunData(run_dir=run_dir, fused=fused)
+    notes = data.notes
+    if fused.cov6 is None:
+        notes.append("trajectory_cov.npy missing: no uncertainty figures or NEES for the fused run")
+
+    for name in BASELINES:
+        p = run_dir / "baselines" / name / "trajectory.csv"
+        if not p.exists():
+            notes.append(f"no {name}-only baseline (baselines/{name}/trajectory.csv missing)")
+            continue
+        try:
+            data.baselines[name] = read_trajectory(p, p.with_name("trajectory_cov.npy"))
+        except UwfuseError as e:
+            notes.append(f"{name}-only baseline unreadable, skipped: {e}")
+
+    gt = run_dir / "ground_truth.csv"
+    if gt.exists():
+        try:
+            data.ground_truth = read_ground_truth(gt)
+        except UwfuseError as e:
+            notes.append(f"ground truth unreadable, no error metrics: {e}")
+    else:
+        notes.append("no ground truth (ground_truth.csv): error metrics and error figures omitted")
+
+    est_dir = run_dir / "estimates"
+    for attr, fname, reader in (
+        ("sonar", SONAR_FILE, read_sonar_estimates),
+        ("camera", CAMERA_FILE, read_camera_estimates),
+    ):
+        p = est_dir / fname
+        if not p.exists():
+            notes.append(f"estimates/{fname} missing: no {attr} inlier/disagreement figures")
+            continue
+        try:
+            setattr(data, attr, reader(p))
+        except UwfuseError as e:
+            notes.append(f"estimates/{fname} unreadable, skipped: {e}")
+
+    data.metrics = _read_json(run_dir / "metrics.json", notes)
+    data.manifest = _read_json(run_dir / "manifest.json", notes)
+    data.estimates_manifest = _read_json(est_dir / "manifest.json", notes)
+    if data.manifest is None:
+        notes.append("manifest.json missing: no run summary or config")
+    return data
