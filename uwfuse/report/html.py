@@ -374,5 +374,5 @@ def write_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
     figures = make_figures(data)
     path = Path(out) if out is not None else data.run_dir / "report.html"
     write_text(path, render_html(data, metrics, figures, notes))
-    log.info("report: %s (%d figures)", path, len(figures))
+    log.debug("report: %s (%d figures)", path, len(figures))
     return path
