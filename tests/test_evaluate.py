@@ -253,3 +253,21 @@ def test_evaluate_run_side_by_side_and_json_safe():
     far = Trajectory(gt.t + 1e4, gt.positions_xyz, gt.orientations_rpy)
     m1 = evaluate_run(fused, {}, far)
     assert m1["trajectories"]["fused"]["evaluation"] is None and m1["notes"]
+
+
+def test_ground_truth_at_other_instants_is_interpolated():
+    gt = lawnmower(400, dt=0.5)
+    # estimate at 10 Hz, between ground-truth stamps: nearest within 10 ms would match 1 in 5
+    t = np.arange(gt.t[0], gt.t[-1], 0.1) + 0.03
+    t = t[t <= gt.t[-1]]
+    from uwfuse.evaluate.associate import resample
+
+    exact = resample(gt, t)
+    m = evaluate_run(exact, {}, gt)
+    ev = m["trajectories"]["fused"]["evaluation"]
+    assert ev["association"] == "interpolated" and ev["n_associated"] == len(t)
+    assert ev["ate"]["unaligned"]["translation_m"]["max"] < 1e-9
+    # same stamps: nearest, as evo
+    assert evaluate_run(gt, {}, gt)["trajectories"]["fused"]["evaluation"]["association"] == (
+        "nearest"
+    )

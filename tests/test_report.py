@@ -189,7 +189,8 @@ def test_full_report_is_well_formed_and_self_contained(tmp_path):
     # metrics table carries the numbers of metrics.json
     m = json.loads((run / "metrics.json").read_text())
     ate = m["trajectories"]["fused"]["evaluation"]["ate"]["unaligned"]["translation_m"]["rmse"]
-    assert f"{ate:.4g}" in text
+    assert f'<td class="best">{ate:.4g}</td>' in text  # fused best on this run, and bold
+    assert text.count('<td class="best">0</td>') == 0  # ties (exact rotations) not bold
     assert "sonar only" in text and "camera only" in text and "ANEES" in text
     assert "inlier_threshold = 200" in text  # the config, as TOML
     assert "ab" * 32 in text and "estimate_s" in text

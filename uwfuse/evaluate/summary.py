@@ -8,7 +8,8 @@ Layout (``schema`` ``uwfuse.metrics/1``)::
 
 with, per trajectory T: ``n_nodes``, ``duration_s``, ``path_length_m`` (of the estimate),
 ``final_position_sd_m`` (√trace of the last world position covariance, m, or null) and, when
-ground truth is given, ``evaluation``: ``n_associated``, ``ate`` (``aligned`` SE(3) Umeyama and
+ground truth is given, ``evaluation``: ``n_associated``, ``association`` (``nearest`` or
+``interpolated``), ``ate`` (``aligned`` SE(3) Umeyama and
 ``unaligned``), ``rpe`` (``distance`` and ``time`` lists, pairs from the ground truth),
 ``drift`` and ``consistency`` (NEES, see :mod:`uwfuse.evaluate.consistency`). NaN is written as
 JSON null.
@@ -22,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uwfuse.errors import InputError
-from uwfuse.evaluate.associate import associate
+from uwfuse.evaluate.associate import associate, resample, subset
 from uwfuse.evaluate.consistency import consistency, position_nees
 from uwfuse.evaluate.metrics import ate, ate_errors, drift, path_lengths, rpe
 from uwfuse.io.trajectory import Trajectory
@@ -72,12 +73,33 @@ def describe(traj: Trajectory) -> dict:
     return out
 
 
+def associate_for_evaluation(
+    est: Trajectory, ground_truth: Trajectory, max_dt_s: float = 0.01
+) -> tuple[Trajectory, Trajectory, str]:
+    """Associate by nearest stamp within ``max_dt_s`` (evo's way). If that pairs fewer than
+    half of the estimate's nodes inside the ground truth's time span (ground truth logged at
+    other instants, e.g. sonar pings vs camera frames), interpolate the ground truth at the
+    estimate's stamps instead. Returns (est, gt, "nearest" | "interpolated")."""
+    inside = (est.t >= ground_truth.t[0]) & (est.t <= ground_truth.t[-1]) if len(est) else []
+    n_inside = int(np.sum(inside))
+    try:
+        e, g = associate(est, ground_truth, max_dt_s)
+        if len(e) >= 0.5 * n_inside or n_inside < 2:
+            return e, g, "nearest"
+    except InputError:
+        if n_inside < 2:
+            raise
+    e = subset(est, np.nonzero(inside)[0])
+    return e, resample(ground_truth, e.t), "interpolated"
+
+
 def evaluate_trajectory(
     est: Trajectory, ground_truth: Trajectory, settings: EvalSettings = EvalSettings()
 ) -> dict:
-    """All error metrics of one estimate against ground truth (associated by time)."""
-    e, g = associate(est, ground_truth, settings.max_dt_s)
-    out: dict = {"n_associated": len(e)}
+    """All error metrics of one estimate against ground truth (associated by time, see
+    :func:`associate_for_evaluation`)."""
+    e, g, how = associate_for_evaluation(est, ground_truth, settings.max_dt_s)
+    out: dict = {"n_associated": len(e), "association": how}
     ate_al: dict | None
     try:
         ate_al = ate(e, g, align_se3=True)
@@ -96,7 +118,7 @@ def evaluate_trajectory(
 def node_errors(est: Trajectory, ground_truth: Trajectory, max_dt_s: float = 0.01) -> dict:
     """Per-node arrays for plots: ``t`` (s), unaligned ``translation_m``, ``rotation_deg``,
     ``position_nees`` (NaN without covariances), ``error_xyz`` (N, 3) m (est − gt, world)."""
-    e, g = associate(est, ground_truth, max_dt_s)
+    e, g, _ = associate_for_evaluation(est, ground_truth, max_dt_s)
     et, er = ate_errors(e, g)
     return {
         "t": e.t,
@@ -126,6 +148,8 @@ def evaluate_run(
         "ground_truth": ground_truth is not None,
         "settings": {
             "association_max_dt_s": settings.max_dt_s,
+            "association": "nearest stamp within max_dt (as evo); ground truth interpolated "
+            "at the estimate's stamps where that pairs < 50 % of the nodes",
             "rpe_distances_m": list(settings.rpe_distances_m),
             "rpe_times_s": list(settings.rpe_times_s),
             "rpe_pairs_from": "reference",

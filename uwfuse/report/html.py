@@ -183,6 +183,8 @@ def metrics_table(m: dict) -> str:
     for label, vals, lower in rows:
         nums = [v for v in vals if isinstance(v, int | float) and v == v]
         best = min(nums) if (lower and len(nums) > 1) else None
+        if best is not None and nums.count(best) > 1:  # a tie has no winner
+            best = None
         cells = "".join(
             f'<td class="best">{_fmt(v)}</td>' if best is not None and v == best else
             f"<td>{_fmt(v)}</td>"
