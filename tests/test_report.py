@@ -304,3 +304,33 @@ def test_report_in_headless_browser(tmp_path):
     )  # fmt: skip
     raw = shot.read_bytes()
     assert raw.startswith(PNG_MAGIC) and len(raw) > 20000
+
+
+def test_report_of_a_real_fused_run(tmp_path):
+    """The report on trajectories from uwfuse.fuse itself (fused and single-sensor runs)."""
+    import dataclasses
+
+    fuse_pipeline = pytest.importorskip("uwfuse.fuse.pipeline", reason="fuse not merged")
+    from uwfuse.fuse.config import FuseConfig
+    from uwfuse.io.trajectory import read_ground_truth
+
+    run = make_run_dir(tmp_path)
+    g = read_ground_truth(run / "ground_truth.csv")
+    (r, p, y), (x, e, z) = np.degrees(g.orientations_rpy[0]), g.positions_xyz[0]
+    cfg = FuseConfig()
+    cfg = dataclasses.replace(cfg, prior=dataclasses.replace(
+        cfg.prior, x_m=x, y_m=e, z_m=z, roll_deg=r, pitch_deg=p, yaw_deg=y))  # fmt: skip
+    fuse_pipeline.run_fuse(run / "estimates", run / "trajectory.csv", cfg, overwrite=True)
+    for s in ("sonar", "camera"):
+        fuse_pipeline.run_fuse(run / "estimates", run / "baselines" / s / "trajectory.csv", cfg,
+                               overwrite=True, sensors=(s,))  # fmt: skip
+    (run / "metrics.json").unlink()  # recomputed by the report
+    out = write_report(run)
+    p = parse_report(out)
+    assert not p.errors and len(p.imgs) == 6
+    data = load_run(run)
+    m = evaluate_run(data.fused, data.baselines, data.ground_truth)
+    sd = {k: v["final_position_sd_m"] for k, v in m["trajectories"].items()}
+    assert sd["fused"] < sd["sonar"] and sd["fused"] < sd["camera"]  # information only adds
+    ate = m["trajectories"]["fused"]["evaluation"]["ate"]["unaligned"]["translation_m"]["rmse"]
+    assert ate < 5.0  # 140 m survey, start pose known
