@@ -139,3 +139,22 @@ def test_tum_round_trip_and_evo_reads_it(tmp_path):
     np.testing.assert_allclose(
         evo_traj.orientations_quat_wxyz, tr.orientations_quat_wxyz, atol=1e-8
     )
+
+
+def test_atomic_outputs_get_ordinary_permissions_and_leave_no_temp(tmp_path):
+    import os
+    import stat
+
+    from uwfuse.io.atomic import atomic_open
+
+    p = tmp_path / "x.txt"
+    with pytest.raises(RuntimeError):
+        with atomic_open(p) as fh:
+            fh.write("partial")
+            raise RuntimeError("interrupted")
+    assert not p.exists() and list(tmp_path.iterdir()) == []
+    with atomic_open(p) as fh:
+        fh.write("done")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~mask

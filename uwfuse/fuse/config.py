@@ -8,6 +8,7 @@ units).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 from uwfuse.errors import ConfigError
 
@@ -89,6 +90,10 @@ class OptimizerConfig:
     #: Absolute stop; 0 judges convergence relatively only, so scaling every variance by a
     #: constant gives the same solution (and covariances scaled by that constant).
     absolute_error_tol: float = 0.0
+    #: GTSAM linear solver inside LM (``LevenbergMarquardtParams.setLinearSolverType``).
+    linear_solver: Literal[
+        "SEQUENTIAL_CHOLESKY", "MULTIFRONTAL_CHOLESKY", "SEQUENTIAL_QR", "MULTIFRONTAL_QR"
+    ] = "SEQUENTIAL_CHOLESKY"
     #: Stack for the thread that runs GTSAM's recursive elimination, MiB (GTSAM recurses
     #: once per Bayes-tree level; the default 8 MiB overflows near 100k chained nodes).
     stack_mib: int = 1024

@@ -16,6 +16,13 @@ from typing import IO
 from uwfuse.errors import OutputExistsError
 
 
+def _default_mode() -> int:
+    """Permissions a plain ``open(..., 'w')`` would give under the current umask."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def check_overwrite(paths: list[Path], overwrite: bool) -> None:
     """Raise :class:`OutputExistsError` if any of ``paths`` exists and ``overwrite`` is False."""
     if overwrite:
@@ -35,6 +42,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
+    os.chmod(tmp_path, _default_mode())  # mkstemp makes 0600; outputs are ordinary files
     try:
         yield tmp_path
         os.replace(tmp_path, path)

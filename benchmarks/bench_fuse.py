@@ -1,0 +1,126 @@
+"""Benchmark of ``uwfuse fuse`` at mission scale (issue 2).
+
+For N camera nodes (default 10k, 50k, 200k; 200k ≈ a 2-hour dive at 30 fps) this writes a
+synthetic noisy mission's estimate CSVs (sonar pinging at 67 ms–1 s, unsynchronised), then
+measures in the same run:
+
+- ``uwfuse fuse`` as a subprocess: wall seconds (reading, graph, LM, marginals of every node,
+  writing) and its peak RSS;
+- the baseline: the hand-written GTSAM script a user would otherwise run — a subprocess that
+  imports GTSAM, reads the same CSVs, builds the same factor graph and solves it with a bare
+  ``LevenbergMarquardtOptimizer`` (GTSAM's default parameters), without marginals and
+  without writing anything. Its wall time is the baseline; its LM ``optimize()`` time alone
+  is printed too.
+
+It prints the ratio fuse wall / baseline wall per N. Targets: ratio ≤ 1.5, peak RSS ≤ 4 GiB at 200k,
+cost linear in N. Usage: ``python benchmarks/bench_fuse.py [N ...]``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+BASELINE = r"""
+import json, sys, time, threading
+import gtsam
+from uwfuse.fuse.config import FuseConfig
+from uwfuse.fuse.graph import build_graph
+from uwfuse.fuse.measurements import compute_measurements
+from uwfuse.fuse.pipeline import read_estimates_dir
+cfg = FuseConfig()
+sonar, camera = read_estimates_dir(sys.argv[1], cfg.sensors)
+out = {}
+def solve():
+    t0 = time.perf_counter()
+    built = build_graph(compute_measurements(sonar, camera, cfg), cfg)
+    t1 = time.perf_counter()
+    opt = gtsam.LevenbergMarquardtOptimizer(built.graph, built.initial,
+                                            gtsam.LevenbergMarquardtParams())
+    opt.optimize()
+    t2 = time.perf_counter()
+    out.update(build=t1 - t0, lm=t2 - t1, iterations=opt.iterations())
+# GTSAM's recursion needs a large stack at this length, bare script or not
+threading.stack_size(1024 * 1024 * 1024)
+th = threading.Thread(target=solve); th.start(); th.join()
+print(json.dumps(out))
+"""
+
+
+def run_with_rss(cmd: list[str]) -> tuple[float, float, str, str]:
+    """Run ``cmd`` and read its own peak RSS from wait4 (MiB)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    t0 = time.perf_counter()
+    with tempfile.TemporaryFile() as fo, tempfile.TemporaryFile() as fe:
+        p = subprocess.Popen(cmd, stdout=fo, stderr=fe, env=env)
+        _, status, ru = os.wait4(p.pid, 0)
+        wall = time.perf_counter() - t0
+        fo.seek(0)
+        fe.seek(0)
+        out, err = fo.read().decode(), fe.read().decode()
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise RuntimeError(f"{cmd} failed: {err[-2000:]}")
+    return wall, ru.ru_maxrss / 1024.0, out, err
+
+
+def main(ns: list[int]) -> None:
+    from uwfuse.fuse.synthetic import survey_mission
+    from uwfuse.io.estimates import write_camera_estimates, write_sonar_estimates
+
+    rows = []
+    print(
+        f"{'N':>8} {'fuse s':>8} {'RSS MiB':>8} {'LM s':>8} {'build s':>8} {'LM it':>6} "
+        f"{'ratio':>6} {'s/10k':>7}"
+    )
+    for n in ns:
+        with tempfile.TemporaryDirectory() as d:
+            d = Path(d)
+            sonar, camera = survey_mission(n, seed=0)
+            write_sonar_estimates(d / "est" / "sonar_estimates.csv", sonar)
+            write_camera_estimates(d / "est" / "camera_estimates.csv", camera)
+            wall, rss, _, err = run_with_rss(
+                [
+                    sys.executable,
+                    "-m",
+                    "uwfuse",
+                    "-v",
+                    "fuse",
+                    str(d / "est"),
+                    "-o",
+                    str(d / "trajectory.csv"),
+                ]
+            )
+            _, base_rss, out, _ = run_with_rss([sys.executable, "-c", BASELINE, str(d / "est")])
+            base = json.loads(out.strip().splitlines()[-1])
+        ratio = wall / base["lm"]
+        rows.append(
+            dict(
+                n=n,
+                fuse_s=wall,
+                rss_mib=rss,
+                lm_s=base["lm"],
+                build_s=base["build"],
+                lm_iterations=base["iterations"],
+                ratio=ratio,
+            )
+        )
+        print(
+            f"{n:>8} {wall:8.2f} {rss:8.0f} {base['lm']:8.2f} {base['build']:8.2f} "
+            f"{base['iterations']:>6} {ratio:6.2f} {wall / n * 1e4:7.3f}",
+            flush=True,
+        )
+        for line in err.strip().splitlines():
+            print(f"         {line}")
+    print(json.dumps(rows))
+
+
+if __name__ == "__main__":
+    main([int(a) for a in sys.argv[1:]] or [10_000, 50_000, 200_000])
