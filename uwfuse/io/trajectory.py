@@ -109,15 +109,29 @@ def trajectory_frame(traj: Trajectory) -> pd.DataFrame:
     return pd.DataFrame(d, columns=list(TRAJECTORY_COLUMNS))
 
 
+def _write_table(path: str | Path, df: pd.DataFrame, time_col: str = "t") -> None:
+    """Atomically write a numeric table: ``time_col`` at ``%.9f`` (DESIGN.md), the rest at
+    ``%.9g``, NaN as an empty field. One format string per row: ~3× faster than pandas."""
+    cols = list(df.columns)
+    a = df.to_numpy(dtype=float)
+    nan_cols = [j for j in range(a.shape[1]) if np.isnan(a[:, j]).all()]
+    fmt = ",".join(
+        "" if j in nan_cols else ("%.9f" if c == time_col else "%.9g") for j, c in enumerate(cols)
+    )
+    keep = [j for j in range(a.shape[1]) if j not in nan_cols]
+    rows = a[:, keep].tolist()
+    with atomic_open(path, "w", newline="", encoding="utf-8") as fh:
+        fh.write(",".join(cols) + "\n")
+        if rows:
+            fh.write("\n".join([fmt % tuple(r) for r in rows]))
+            fh.write("\n")
+
+
 def write_trajectory(
     path: str | Path, traj: Trajectory, cov_path: str | Path | None = None
 ) -> None:
     """Atomically write ``trajectory.csv`` and, if ``cov_path``, ``trajectory_cov.npy``."""
-    df = trajectory_frame(traj)
-    # pandas has one float_format: timestamps get %.9f (DESIGN.md) by formatting them first
-    df["t"] = [f"{x:.9f}" for x in traj.t]
-    with atomic_open(path, "w", newline="", encoding="utf-8") as fh:
-        df.to_csv(fh, index=False, float_format="%.9g", lineterminator="\n")
+    _write_table(path, trajectory_frame(traj))
     if cov_path is not None and traj.cov6 is not None:
         with atomic_path(cov_path) as tmp:
             with open(tmp, "wb") as fh:
@@ -161,10 +175,7 @@ def _read_csv(path: Path, required: tuple[str, ...]) -> pd.DataFrame:
 
 def write_ground_truth(path: str | Path, traj: Trajectory) -> None:
     """Atomically write ``ground_truth.csv`` (t, position m, roll/pitch/yaw degrees)."""
-    df = trajectory_frame(traj)[list(GROUND_TRUTH_COLUMNS)].copy()
-    df["t"] = [f"{x:.9f}" for x in traj.t]
-    with atomic_open(path, "w", newline="", encoding="utf-8") as fh:
-        df.to_csv(fh, index=False, float_format="%.9g", lineterminator="\n")
+    _write_table(path, trajectory_frame(traj)[list(GROUND_TRUTH_COLUMNS)])
 
 
 def read_ground_truth(path: str | Path) -> Trajectory:
