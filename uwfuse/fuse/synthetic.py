@@ -108,3 +108,24 @@ def survey_mission(
     son_in[rng.random(len(j) - 1) < 0.02] = 0
     sonar = SonarEstimates(tp[:-1], tp[1:], sxy, syaw, son_in)
     return sonar, camera
+
+
+def write_fig8_sample(out_dir: str) -> None:
+    """Write the Fig. 8 mission's estimate CSVs (30 pairs, 0.5 s apart, 0.1 m forward each;
+    camera out at frames 6–10 and 16–20, sonar failed at 11–15 and 21–25) into ``out_dir``."""
+    from pathlib import Path
+
+    from uwfuse.io.estimates import write_camera_estimates, write_sonar_estimates
+
+    son_in, cam_in = fig8_inliers(30, good=300)
+    sonar, camera = constant_motion(son_in, cam_in, dt=0.5, sonar_failed=son_in == 0)
+    write_sonar_estimates(Path(out_dir) / "sonar_estimates.csv", sonar)
+    write_camera_estimates(Path(out_dir) / "camera_estimates.csv", camera)
+
+
+if __name__ == "__main__":  # python -m uwfuse.fuse.synthetic fig8 OUT_DIR
+    import sys
+
+    if len(sys.argv) != 3 or sys.argv[1] != "fig8":
+        sys.exit("usage: python -m uwfuse.fuse.synthetic fig8 OUT_DIR")
+    write_fig8_sample(sys.argv[2])

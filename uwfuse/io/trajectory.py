@@ -83,9 +83,10 @@ def trajectory_frame(traj: Trajectory) -> pd.DataFrame:
         "x_m": traj.positions_xyz[:, 0],
         "y_m": traj.positions_xyz[:, 1],
         "z_m": traj.positions_xyz[:, 2],
-        "roll_deg": np.degrees(traj.orientations_rpy[:, 0]),
-        "pitch_deg": np.degrees(traj.orientations_rpy[:, 1]),
-        "yaw_deg": np.degrees(traj.orientations_rpy[:, 2]),
+        # + 0.0 turns -0.0 into 0.0
+        "roll_deg": np.degrees(traj.orientations_rpy[:, 0]) + 0.0,
+        "pitch_deg": np.degrees(traj.orientations_rpy[:, 1]) + 0.0,
+        "yaw_deg": np.degrees(traj.orientations_rpy[:, 2]) + 0.0,
         "qw": q[:, 0],
         "qx": q[:, 1],
         "qy": q[:, 2],
