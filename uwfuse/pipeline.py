@@ -1,0 +1,197 @@
+"""``uwfuse run``: dive log → estimates → fused trajectory and baselines → metrics → report.
+
+One function, :func:`run_mission`, calling each stage's own function in turn; the CLI wraps it.
+Run folder layout::
+
+    RUN_DIR/
+      estimates/            sonar_estimates.csv, camera_estimates.csv, manifest.json
+      trajectory.csv        fused (+ trajectory_cov.npy, trajectory.tum, trajectory.mcap)
+      baselines/sonar/      trajectory.csv (+ _cov.npy, .tum): sonar factors only
+      baselines/camera/     trajectory.csv (+ _cov.npy, .tum): camera factors only
+      ground_truth.csv      where ground truth was found
+      metrics.json          evaluation (uwfuse.evaluate)
+      report.html, figures/*.png
+      manifest.json         version, inputs (sizes, sha256), effective config, timings
+
+Ground truth comes from ``--ground-truth`` (ground_truth.csv or TUM), else the mission folder's
+``ground_truth.csv``, else a ``geometry_msgs/msg/PoseStamped`` topic in the MCAP. Where ground
+truth exists, the start pose is known: the prior of every fusion is the ground-truth pose at
+the first camera frame.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uwfuse import __version__
+from uwfuse.errors import InputError, OutputExistsError
+
+log = logging.getLogger("uwfuse.run")
+
+BASELINES = {"sonar": ("sonar",), "camera": ("camera",)}
+
+
+def sha256_of(path: Path) -> str:
+    """SHA-256 of a file, or of a folder (relative paths and contents of every file, sorted)."""
+    h = hashlib.sha256()
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+    for f in files:
+        if path.is_dir():
+            h.update(str(f.relative_to(path)).encode() + b"\0")
+        with f.open("rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()
+
+
+def describe_input(path: Path) -> dict[str, Any]:
+    """Path, size (bytes) and SHA-256 of one input file or folder, for manifest.json."""
+    size = (
+        path.stat().st_size
+        if path.is_file()
+        else sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+    )
+    return {"path": str(path.resolve()), "size_bytes": int(size), "sha256": sha256_of(path)}
+
+
+def load_ground_truth(ground_truth: str | Path | None, input_path: Path, est_cfg) -> Any:
+    """Ground truth as a :class:`~uwfuse.io.trajectory.Trajectory`, or None (see module doc)."""
+    from uwfuse.io.trajectory import Trajectory, read_ground_truth, read_tum
+
+    if ground_truth is not None:
+        p = Path(ground_truth)
+        if p.suffix.lower() in (".tum", ".txt"):
+            return read_tum(p)
+        return read_ground_truth(p)
+    from uwfuse.io.sources import open_source
+
+    gt = open_source(input_path, est_cfg).ground_truth()
+    if gt is None or len(gt.t_ns) == 0:
+        return None
+    return Trajectory(gt.t_ns * 1e-9, gt.positions_xyz, gt.orientations_rpy)
+
+
+def prior_from_ground_truth(fuse_cfg, gt, t0: float):
+    """The fusion config with its prior set to the ground-truth pose nearest to ``t0`` (s)."""
+    i = int(np.argmin(np.abs(gt.t - t0)))
+    if abs(gt.t[i] - t0) > 0.5:
+        log.warning(
+            "ground truth starts %.3f s from the first camera frame; prior left as configured",
+            abs(gt.t[i] - t0),
+        )
+        return fuse_cfg
+    x, y, z = gt.positions_xyz[i]
+    r, p, yw = np.degrees(gt.orientations_rpy[i])
+    prior = dataclasses.replace(
+        fuse_cfg.prior, x_m=float(x), y_m=float(y), z_m=float(z),
+        roll_deg=float(r), pitch_deg=float(p), yaw_deg=float(yw),
+    )  # fmt: skip
+    return dataclasses.replace(fuse_cfg, prior=prior)
+
+
+def run_mission(
+    input_path: str | Path,
+    run_dir: str | Path,
+    config_path: str | Path | None = None,
+    ground_truth: str | Path | None = None,
+    workers: int = 1,
+    overwrite: bool = False,
+    progress: bool = False,
+    camera_topic: str | None = None,
+    sonar_topic: str | None = None,
+) -> dict[str, Any]:
+    """Run every stage on one dive log into ``run_dir``; returns the run manifest."""
+    from uwfuse.config import load_config, to_mapping
+    from uwfuse.estimate.pipeline import run_estimate
+    from uwfuse.evaluate.summary import evaluate_run, json_safe
+    from uwfuse.fuse import fuse_estimates
+    from uwfuse.fuse.pipeline import read_estimates_dir
+    from uwfuse.io.atomic import write_text
+    from uwfuse.io.trajectory import write_ground_truth, write_trajectory, write_tum
+    from uwfuse.io.trajectory_mcap import write_trajectory_mcap
+    from uwfuse.report import write_report
+
+    input_path = Path(input_path)
+    run_dir = Path(run_dir)
+    if not input_path.exists():
+        raise InputError(f"{input_path}: no such file or folder")
+    if run_dir.exists() and any(run_dir.iterdir()) and not overwrite:
+        raise OutputExistsError(f"output exists: {run_dir} (use --overwrite to replace it)")
+    cfgs = load_config(config_path)
+    timings: dict[str, float] = {}
+
+    t = time.perf_counter()
+    est_summary = run_estimate(
+        input_path, run_dir / "estimates", cfgs["estimate"], workers=workers,
+        progress=progress, overwrite=True, camera_topic=camera_topic, sonar_topic=sonar_topic,
+    )  # fmt: skip
+    timings["estimate"] = time.perf_counter() - t
+
+    gt = load_ground_truth(ground_truth, input_path, cfgs["estimate"])
+    sonar, camera = read_estimates_dir(run_dir / "estimates", ("sonar", "camera"))
+    fuse_cfg = cfgs["fuse"]
+    if gt is not None and len(camera):
+        fuse_cfg = prior_from_ground_truth(fuse_cfg, gt, float(camera.t0[0]))
+        write_ground_truth(run_dir / "ground_truth.csv", gt)
+
+    runs: dict[str, Any] = {}
+    for name, sensors in {"fused": fuse_cfg.sensors, **BASELINES}.items():
+        t = time.perf_counter()
+        res = fuse_estimates(sonar, camera, fuse_cfg, sensors=tuple(sensors))
+        folder = run_dir if name == "fused" else run_dir / "baselines" / name
+        write_trajectory(folder / "trajectory.csv", res.trajectory, folder / "trajectory_cov.npy")
+        write_tum(folder / "trajectory.tum", res.trajectory)
+        runs[name] = res
+        timings[f"fuse_{name}"] = time.perf_counter() - t
+        log.info(
+            "fuse %s: %d nodes, %d factors, %d LM iterations, error %.6g → %.6g, %.2f s",
+            name, res.nodes, res.factors, res.iterations, res.initial_error,
+            res.final_error, timings[f"fuse_{name}"],
+        )  # fmt: skip
+
+    t = time.perf_counter()
+    metrics = evaluate_run(
+        runs["fused"].trajectory,
+        {f"{k}_only": runs[k].trajectory for k in BASELINES},
+        gt,
+    )
+    write_text(
+        run_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n"
+    )
+    timings["evaluate"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    write_trajectory_mcap(run_dir / "trajectory.mcap", runs["fused"].trajectory)
+    timings["export"] = time.perf_counter() - t
+
+    manifest = {
+        "tool": "uwfuse run",
+        "version": __version__,
+        "inputs": [describe_input(input_path)]
+        + ([describe_input(Path(ground_truth))] if ground_truth else []),
+        "config": {k: to_mapping(v) for k, v in cfgs.items()} | {"fuse": to_mapping(fuse_cfg)},
+        "stage_timings": timings,
+        "counts": {
+            "estimate": est_summary.get("counts", {}),
+            **{f"fuse_{k}": r.counts for k, r in runs.items()},
+        },
+        "warnings": est_summary.get("warnings", {}),
+        "fuse": {k: r.summary() for k, r in runs.items()},
+        "ground_truth": "given" if ground_truth else ("found in input" if gt is not None else None),
+        "workers": workers,
+    }
+    write_text(run_dir / "manifest.json", json.dumps(json_safe(manifest), indent=2) + "\n")
+    t = time.perf_counter()
+    write_report(run_dir)
+    timings["report"] = time.perf_counter() - t
+    manifest["stage_timings"] = timings
+    write_text(run_dir / "manifest.json", json.dumps(json_safe(manifest), indent=2) + "\n")
+    return manifest
