@@ -1,13 +1,131 @@
-"""`uwfuse simulate` (work in progress: see its issue)."""
+"""``uwfuse simulate``: render a synthetic under-ice dive with ground truth."""
+
+from __future__ import annotations
 
 import click
 
-from uwfuse.cli.options import verbosity_options
-from uwfuse.errors import RunError
+from uwfuse.cli.options import config_option, overwrite_option, show_progress, verbosity_options
+
+
+def _parse_size(ctx, param, value: str | None):
+    if value is None:
+        return None
+    try:
+        w, h = (int(v) for v in value.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter(
+            "expected WIDTHxHEIGHT, e.g. 640x480", param_hint="--camera-size"
+        ) from None
+    if w < 16 or h < 16:
+        raise click.BadParameter("width and height must be ≥ 16 px", param_hint="--camera-size")
+    return w, h
 
 
 @click.command(name="simulate")
+@click.argument("out", type=click.Path(file_okay=False, path_type=str))
+@click.option("--duration", type=float, default=None, help="Mission length, s.  [default: 60]")
+@click.option(
+    "--scenario",
+    type=click.Choice(["nominal", "dropouts", "featureless", "turns"]),
+    default=None,
+    help="What happens in the dive.  [default: nominal]",
+)
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(["mcap", "folder", "both"]),
+    default="both",
+    show_default=True,
+    help="OUT/mission.mcap, the folder layout in OUT, or both.",
+)
+@click.option(
+    "--seed", type=int, default=None, help="Random seed (same seed, same frames).  [default: 0]"
+)
+@click.option(
+    "--camera-size",
+    callback=_parse_size,
+    default=None,
+    help="Camera image size WIDTHxHEIGHT, px.  [default: 640x480]",
+)
+@click.option(
+    "--surface",
+    type=click.Choice(["ice", "seafloor"]),
+    default=None,
+    help="Ice underside above the vehicle, or a seafloor below.  [default: ice]",
+)
+@config_option
+@click.option(
+    "--show-config",
+    is_flag=True,
+    default=False,
+    help="Print the effective [sim] config as TOML and exit.",
+)
+@overwrite_option
 @verbosity_options
-def command() -> None:
-    """Not yet implemented."""
-    raise RunError("uwfuse simulate is not implemented yet")
+@click.pass_context
+def command(
+    ctx,
+    out,
+    duration,
+    scenario,
+    fmt,
+    seed,
+    camera_size,
+    surface,
+    config_path,
+    show_config,
+    overwrite,
+):
+    """Render a synthetic dive into folder OUT: camera frames, sonar pings, ground truth.
+
+    Writes OUT/mission.mcap (ROS 2: CompressedImage/Image, CameraInfo, ProjectedSonarImage,
+    PoseStamped) and/or the folder layout (camera/, sonar/, camera.yaml, sonar.yaml,
+    ground_truth.csv), plus OUT/scenario.json. Refuses a non-empty OUT without --overwrite.
+    """
+    import dataclasses
+    import sys
+
+    from uwfuse.config import stage_config, to_mapping
+    from uwfuse.sim.mission import simulate
+
+    cfg = stage_config(config_path, "sim")
+    top = {}
+    if duration is not None:
+        if duration <= 0:
+            raise click.BadParameter("must be > 0 s", param_hint="--duration")
+        top["duration_s"] = duration
+    if scenario is not None:
+        top["scenario"] = scenario
+    if seed is not None:
+        top["seed"] = seed
+    if surface is not None:
+        top["surface"] = surface
+    if top:
+        cfg = dataclasses.replace(cfg, **top)
+    if camera_size is not None:
+        cfg = dataclasses.replace(
+            cfg, camera=dataclasses.replace(cfg.camera, width=camera_size[0], height=camera_size[1])
+        )
+    cfg.validate()
+    cfg.camera.validate()
+    if show_config:
+        import tomli_w
+
+        click.echo(tomli_w.dumps({"sim": to_mapping(cfg)}), nl=False)
+        return
+    formats = ("mcap", "folder") if fmt == "both" else (fmt,)
+    bar = None
+    progress = None
+    if show_progress(ctx):
+        bar = click.progressbar(length=1, label="rendering", file=sys.stderr)
+        bar.__enter__()
+
+        def progress(done: int, total: int) -> None:
+            bar.length = total
+            bar.update(done - bar.pos)
+
+    try:
+        simulate(cfg, out, formats=formats, overwrite=overwrite, progress=progress)
+    finally:
+        if bar is not None:
+            bar.__exit__(None, None, None)

@@ -1,12 +1,273 @@
-"""Configuration of ``uwfuse simulate`` (the [sim] table)."""
+"""Configuration of ``uwfuse simulate`` (the ``[sim]`` table).
+
+Frozen dataclasses, nested one table per part: ``[sim.world]``, ``[sim.vehicle]``,
+``[sim.camera]``, ``[sim.sonar]``. Units are in the key names (``_m``, ``_deg``, ``_s``,
+``_hz``); frames follow DESIGN.md (world NED, body FRD, camera optical x right / y down /
+z out of the lens, sonar x along the fan's centre beam / y starboard / z down).
+
+The CLI options ``--duration``, ``--scenario``, ``--seed``, ``--camera-size`` and
+``--surface`` override the matching keys of a ``--config`` file.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from uwfuse.errors import ConfigError
+
+Matrix4 = tuple[tuple[float, ...], ...]
+
+SCENARIOS = ("nominal", "dropouts", "featureless", "turns")
+SURFACES = ("ice", "seafloor")
+
+#: R_body_optical (rows; its columns are the optical axes in the body frame) of a camera
+#: looking up (optical z = body −z): image right = starboard, image down = forward.
+CAMERA_UP_R = ((0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, -1.0))
+#: R_body_optical of a camera looking down (optical z = body +z): image right = starboard,
+#: image up = forward.
+CAMERA_DOWN_R = ((0.0, -1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The surface the sensors see: a seeded height field with reflectance.
+
+    Ice (``surface = "ice"``): the underside of the ice at NED depth ``ice_base_depth_m``
+    (flat refrozen level), with pressure ridges/keels hanging down by up to ``keel_depth_m``.
+    Seafloor: the same relief mirrored, the floor at ``seafloor_depth_m`` and mounds rising
+    by up to ``keel_depth_m``.
+    """
+
+    ice_base_depth_m: float = 2.0
+    seafloor_depth_m: float = 22.0
+    #: Largest keel draft below the base level (or mound height above the seafloor), m.
+    keel_depth_m: float = 4.0
+    #: Number of keels (long ridges of Gaussian cross-section) in the mission area.
+    n_keels: int = 10
+    #: Keel cross-section half-width (1 σ), m, drawn uniformly from this interval.
+    keel_width_m: tuple[float, float] = (1.5, 5.0)
+    #: Rubble roughness of the relief (multi-octave), m RMS.
+    roughness_m: float = 0.35
+    #: Fraction of the area covered by smooth refrozen leads (no rubble, low contrast).
+    lead_fraction: float = 0.15
+    #: Contrast of the self-similar reflectance (multi-octave noise), fraction of mean.
+    texture_contrast: float = 0.25
+    #: Strong features (dark brine drainage spots / sediment patches) per 100 m².
+    feature_density_per_100m2: float = 4.0
+    feature_contrast: float = 0.6
+    #: Height-grid resolution, m (relief is bilinear between grid nodes).
+    grid_res_m: float = 0.1
+    #: Margin around the vehicle path covered by the world, m (sonar range + some).
+    margin_m: float = 40.0
+
+    def validate(self) -> None:
+        if self.grid_res_m <= 0 or self.margin_m <= 0:
+            raise ConfigError("config keys 'sim.world.grid_res_m' and 'margin_m' must be > 0")
+        if self.keel_depth_m < 0 or self.roughness_m < 0:
+            raise ConfigError("config keys 'sim.world.keel_depth_m', 'roughness_m' must be ≥ 0")
+        if not 0 <= self.lead_fraction < 1:
+            raise ConfigError("config key 'sim.world.lead_fraction' must be in [0, 1)")
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """Smooth 6-DOF survey motion: legs joined by turns, depth changes, small roll/pitch."""
+
+    speed_min_mps: float = 0.3
+    speed_max_mps: float = 1.5
+    #: Straight survey leg duration, s (legs alternate with turns).
+    leg_duration_s: float = 14.0
+    #: Turn: heading change, deg, and duration, s.
+    turn_angle_deg: float = 90.0
+    turn_duration_s: float = 8.0
+    #: Clearance from the surface's base level at the start, m (ice: below it; seafloor: above).
+    clearance_m: float = 7.0
+    #: Peak-to-peak depth change over the mission, m, and its period, s.
+    depth_change_m: float = 3.0
+    depth_period_s: float = 40.0
+    roll_amplitude_deg: float = 1.5
+    roll_period_s: float = 6.0
+    pitch_amplitude_deg: float = 1.0
+    pitch_period_s: float = 9.0
+    #: Small sway (sideslip) velocity amplitude, m/s.
+    sway_amplitude_mps: float = 0.05
+    initial_yaw_deg: float = 30.0
+
+    def validate(self) -> None:
+        if not 0 < self.speed_min_mps <= self.speed_max_mps:
+            raise ConfigError("config keys 'sim.vehicle.speed_*_mps': need 0 < min ≤ max")
+        for k in ("leg_duration_s", "turn_duration_s", "depth_period_s"):
+            if getattr(self, k) <= 0:
+                raise ConfigError(f"config key 'sim.vehicle.{k}' must be > 0")
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Pinhole camera with OpenCV distortion, ray-cast against the surface."""
+
+    width: int = 640
+    height: int = 480
+    fps: float = 30.0
+    #: Horizontal field of view used when ``fx`` is not given, deg.
+    hfov_deg: float = 70.0
+    fx: float | None = None
+    fy: float | None = None
+    cx: float | None = None
+    cy: float | None = None
+    #: OpenCV order (k1, k2, p1, p2, k3).
+    distortion: tuple[float, ...] = (-0.08, 0.02, 0.0004, -0.0003, 0.0)
+    #: Rotation body → optical frame columns (3×3); None: looking up at ice, down at seafloor.
+    R_body_sensor: tuple[tuple[float, float, float], ...] | None = None
+    #: Lens position in the body frame, m (FRD).
+    t_body_sensor_m: tuple[float, float, float] = (0.4, 0.0, -0.15)
+    #: MCAP image message: "png" or "jpeg" CompressedImage, or "raw" sensor_msgs/Image.
+    #: The folder layout uses the same choice (png files for "png"/"raw", jpg for "jpeg").
+    encoding: Literal["png", "jpeg", "raw"] = "png"
+    jpeg_quality: int = 92
+    #: Water: attenuation coefficient, 1/m, and backscatter (veiling light) strength.
+    attenuation_per_m: float = 0.1
+    backscatter: float = 0.12
+    #: Lamp cone: fall-off of illumination with angle off the optical axis (0 = even).
+    vignetting: float = 0.55
+    #: Lamp offset from the lens in the optical frame, m (uneven lighting).
+    light_offset_m: tuple[float, float, float] = (0.25, -0.1, 0.0)
+    #: Sensor read noise, grey levels RMS, and shot noise gain.
+    read_noise: float = 1.2
+    shot_noise: float = 0.08
+    #: Target mean grey level of the auto-exposure.
+    target_mean: float = 100.0
+    #: Motion blur: sub-frame samples averaged over ``exposure_s`` (1 = none).
+    motion_blur_samples: int = 1
+    exposure_s: float = 0.01
+    #: Ray casting runs on a grid ``raycast_step`` px apart, bilinear in between.
+    raycast_step: int = 4
+
+    def validate(self) -> None:
+        if self.width < 16 or self.height < 16:
+            raise ConfigError("config keys 'sim.camera.width/height' must be ≥ 16")
+        if self.fps <= 0:
+            raise ConfigError("config key 'sim.camera.fps' must be > 0")
+        if len(self.distortion) not in (4, 5, 8):
+            raise ConfigError("config key 'sim.camera.distortion' must have 4, 5 or 8 values")
+        if self.R_body_sensor is not None:
+            R = np.asarray(self.R_body_sensor, float)
+            if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
+                raise ConfigError("config key 'sim.camera.R_body_sensor' must be a 3×3 rotation")
+        if self.motion_blur_samples < 1 or self.raycast_step < 1:
+            raise ConfigError("config keys 'sim.camera.motion_blur_samples/raycast_step' ≥ 1")
+
+    def intrinsics(self) -> tuple[float, float, float, float]:
+        """(fx, fy, cx, cy) in pixels, filling the defaults from ``hfov_deg`` and the size."""
+        fx = (
+            self.fx
+            if self.fx is not None
+            else 0.5 * self.width / np.tan(np.radians(self.hfov_deg) / 2)
+        )
+        fy = self.fy if self.fy is not None else fx
+        cx = self.cx if self.cx is not None else (self.width - 1) / 2.0
+        cy = self.cy if self.cy is not None else (self.height - 1) / 2.0
+        return float(fx), float(fy), float(cx), float(cy)
+
+
+@dataclass(frozen=True)
+class SonarConfig:
+    """Forward-looking imaging sonar, BlueView P900-45 class."""
+
+    n_beams: int = 256
+    n_ranges: int = 512
+    range_min_m: float = 1.0
+    range_max_m: float = 30.0
+    fov_deg: float = 45.0
+    vertical_aperture_deg: float = 20.0
+    #: Horizontal -3 dB beam width (blurs the image across beams), deg.
+    azimuth_beamwidth_deg: float = 1.0
+    #: Tilt of the fan's centre beam toward the surface (up for ice, down for seafloor), deg.
+    tilt_deg: float = 12.0
+    #: Sonar head position in the body frame, m (FRD).
+    t_body_sensor_m: tuple[float, float, float] = (0.9, 0.0, -0.1)
+    frequency_hz: float = 900e3
+    sound_speed_mps: float = 1440.0
+    #: Ping period = clip(overhead + per_m·range_max, 0.067, 1.0) s, times (1 ± jitter).
+    ping_overhead_s: float = 0.06
+    ping_s_per_m: float = 0.004
+    ping_jitter: float = 0.1
+    #: Start of the first ping after the first camera frame, s (not synchronised).
+    ping_offset_s: float = 0.0137
+    #: Per-ping multiplicative speckle: gamma with this many looks (mean 1).
+    speckle_looks: float = 6.0
+    #: Noise floor after gain, dB re the mean surface return at 10 m, and its rise per m.
+    noise_floor_db: float = -22.0
+    noise_floor_db_per_m: float = 0.25
+    #: Display: dB window mapped onto the image's grey levels.
+    display_min_db: float = -28.0
+    display_max_db: float = 18.0
+    dtype: Literal["uint8", "uint16"] = "uint8"
+    #: Folder layout file type for pings.
+    file_format: Literal["png", "npy"] = "png"
+    #: Surface samples per metre along each beam, and extra beams rendered per output beam.
+    samples_per_m: float = 25.0
+    beam_supersample: int = 1
+
+    def validate(self) -> None:
+        if self.n_beams < 2 or self.n_ranges < 2:
+            raise ConfigError("config keys 'sim.sonar.n_beams/n_ranges' must be ≥ 2")
+        if not 0 < self.range_min_m < self.range_max_m:
+            raise ConfigError("config keys 'sim.sonar.range_*_m': need 0 < min < max")
+        if not 0 < self.fov_deg < 180 or not 0 < self.vertical_aperture_deg < 90:
+            raise ConfigError("config keys 'sim.sonar.fov_deg/vertical_aperture_deg' out of range")
+        if self.speckle_looks <= 0:
+            raise ConfigError("config key 'sim.sonar.speckle_looks' must be > 0")
+
+    def ping_period_s(self) -> float:
+        """Nominal ping period for the configured range, s (67 ms … 1 s, as the P900-45)."""
+        return float(
+            np.clip(self.ping_overhead_s + self.ping_s_per_m * self.range_max_m, 0.067, 1.0)
+        )
+
+    def ranges(self) -> np.ndarray:
+        """(n_ranges,) centre range of each row, m, from range_min_m to range_max_m."""
+        return np.linspace(self.range_min_m, self.range_max_m, self.n_ranges)
+
+    def bearings(self) -> np.ndarray:
+        """(n_beams,) bearing of each column, rad, from −fov/2 (port) to +fov/2 (starboard)."""
+        h = np.radians(self.fov_deg) / 2
+        return np.linspace(-h, h, self.n_beams)
 
 
 @dataclass(frozen=True)
 class SimConfig:
-    """Simulator parameters (filled in by the simulate issue)."""
+    """Simulator parameters: one synthetic dive."""
 
-    camera_fps: float = 30.0
+    duration_s: float = 60.0
+    scenario: Literal["nominal", "dropouts", "featureless", "turns"] = "nominal"
+    surface: Literal["ice", "seafloor"] = "ice"
+    seed: int = 0
+    #: Time of the first camera frame, s since the UNIX epoch.
+    start_time_s: float = 1_700_000_000.0
+    #: Dropout scenario: the mission is cut in this many equal windows: ok, camera out,
+    #: sonar out, camera out, sonar out, …, and the last window is ok again (paper Fig. 8).
+    dropout_windows: int = 6
+    world: WorldConfig = field(default_factory=WorldConfig)
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    sonar: SonarConfig = field(default_factory=SonarConfig)
+
+    def validate(self) -> None:
+        if self.duration_s <= 0:
+            raise ConfigError("config key 'sim.duration_s' must be > 0")
+        if self.dropout_windows < 3:
+            raise ConfigError("config key 'sim.dropout_windows' must be ≥ 3")
+
+    def replace(self, **kw) -> SimConfig:
+        """A copy with top-level keys or ``camera=``/``sonar=`` dicts of nested keys replaced."""
+        out = {}
+        for k, v in kw.items():
+            if isinstance(v, dict):
+                out[k] = dataclasses.replace(getattr(self, k), **v)
+            else:
+                out[k] = v
+        return dataclasses.replace(self, **out)

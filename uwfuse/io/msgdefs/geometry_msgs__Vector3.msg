@@ -1,0 +1,4 @@
+# A direction (free vector).
+float64 x
+float64 y
+float64 z

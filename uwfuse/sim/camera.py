@@ -1,0 +1,185 @@
+"""Camera renderer: pinhole with OpenCV distortion, ray cast against the world's height field.
+
+Per frame: rays through a coarse pixel grid (every ``raycast_step`` px, undistorted with
+``cv2.undistortPoints``) are marched from the nearest possible surface level to the farthest
+and the first crossing is refined by the secant method (so keels occlude what is behind
+them); the ray length is interpolated bilinearly to every pixel and the hit point recomputed
+on the pixel's own ray. Image formation: reflectance (averaged over the pixel footprint) ×
+Lambert shading from a lamp beside the lens with a cone beam pattern (uneven lighting) ×
+inverse-square spreading × attenuation ``exp(−c (d_lamp + d_cam))``, plus backscatter
+``b (1 − exp(−c d_cam))`` in the lit water; auto-exposure (smoothed over frames), shot and
+read noise, uint8. Frames are rendered at the true pose of their timestamp.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from uwfuse.geometry import make_T
+from uwfuse.sim.config import CAMERA_DOWN_R, CAMERA_UP_R, SimConfig
+from uwfuse.sim.world import World
+
+
+def camera_T_body_sensor(cfg: SimConfig) -> np.ndarray:
+    """4×4 pose of the camera optical frame in the body frame."""
+    c = cfg.camera
+    if c.R_body_sensor is not None:
+        R = np.asarray(c.R_body_sensor, float)
+    else:
+        R = np.asarray(CAMERA_UP_R if cfg.surface == "ice" else CAMERA_DOWN_R, float)
+    return make_T(R, np.asarray(c.t_body_sensor_m, float))
+
+
+def camera_matrix(cfg: SimConfig) -> np.ndarray:
+    fx, fy, cx, cy = cfg.camera.intrinsics()
+    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+
+def _unit_rays(K: np.ndarray, D: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Unit ray directions (N, 3) in the optical frame for pixel coordinates u, v."""
+    pts = np.stack([u.ravel(), v.ravel()], axis=1).astype(np.float64).reshape(-1, 1, 2)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
+    n = cv2.undistortPoints(pts, K, D, None, None, None, crit).reshape(-1, 2)
+    r = np.concatenate([n, np.ones((len(n), 1))], axis=1)
+    return r / np.linalg.norm(r, axis=1, keepdims=True)
+
+
+class CameraRenderer:
+    """Renders grayscale uint8 frames of the world from body poses."""
+
+    def __init__(self, cfg: SimConfig, world: World):
+        self.cfg = cfg
+        c = cfg.camera
+        self.world = world
+        self.W, self.H = c.width, c.height
+        self.K = camera_matrix(cfg)
+        self.D = np.asarray(c.distortion, float)
+        self.T_bs = camera_T_body_sensor(cfg)
+        self.fx = float(self.K[0, 0])
+        step = c.raycast_step
+        wc = int(np.ceil((self.W - 1) / step)) + 1
+        hc = int(np.ceil((self.H - 1) / step)) + 1
+        uc = np.linspace(0, self.W - 1, wc)
+        vc = np.linspace(0, self.H - 1, hc)
+        Uc, Vc = np.meshgrid(uc, vc)
+        self.coarse_shape = (hc, wc)
+        self.rays_coarse = _unit_rays(self.K, self.D, Uc, Vc)  # (hc*wc, 3)
+        u = np.arange(self.W, dtype=np.float32)
+        v = np.arange(self.H, dtype=np.float32)
+        self.map_u = np.broadcast_to(u / (self.W - 1) * (wc - 1), (self.H, self.W)).astype(
+            np.float32
+        )
+        self.map_v = np.broadcast_to(
+            (v / (self.H - 1) * (hc - 1))[:, None], (self.H, self.W)
+        ).astype(np.float32)
+        U, V = np.meshgrid(u, v)
+        rays = _unit_rays(self.K, self.D, U, V).astype(np.float32)
+        self.rays = [rays[:, i].reshape(self.H, self.W).copy() for i in range(3)]
+        self.cos_axis = self.rays[2]
+        self.log_gain: float | None = None
+        s = world.sign
+        Z = world.Z
+        self.z_near = float(Z.max() if s > 0 else Z.min())
+        self.z_far = float(Z.min() if s > 0 else Z.max())
+
+    def raycast_coarse(self, o: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Distance along unit rays d (N, 3) from o to the first surface hit (inf: none)."""
+        w = self.world
+        s = w.sign
+        dz = d[:, 2]
+        toward = (dz * -s) > 1e-3  # ice: rays going up (dz < 0)
+        dzs = np.where(toward, dz, -s * 1e-3)
+        t_near = np.maximum((self.z_near - o[2]) / dzs, 0.0)
+        t_far = np.maximum((self.z_far - o[2]) / dzs, t_near + 1e-3)
+        t_far = np.minimum(t_far, 80.0)
+        n_steps = 48
+        ts = t_near[None, :] + (t_far - t_near)[None, :] * np.linspace(0, 1, n_steps)[:, None]
+        px = o[0] + ts * d[None, :, 0]
+        py = o[1] + ts * d[None, :, 1]
+        pz = o[2] + ts * d[None, :, 2]
+        zs = w.height(px.astype(np.float32), py.astype(np.float32))
+        g = s * (pz - zs)  # < 0 in water (ice: point below the surface → pz > zs → ...)
+        # ice (s=1): water is at larger z than the surface: pz > zs ⇒ g > 0 in water
+        inside = g <= 0
+        first = np.argmax(inside, axis=0)
+        hit = inside[first, np.arange(len(first))] & toward
+        i1 = np.maximum(first, 1)
+        i0 = i1 - 1
+        cols = np.arange(len(first))
+        ta, tb = ts[i0, cols], ts[i1, cols]
+        ga, gb = g[i0, cols], g[i1, cols]
+        for _ in range(4):  # secant / regula falsi refinement
+            tm = ta + (tb - ta) * ga / np.where(np.abs(ga - gb) > 1e-9, ga - gb, 1e-9)
+            tm = np.clip(tm, np.minimum(ta, tb), np.maximum(ta, tb))
+            pm = o[None, :] + tm[:, None] * d
+            zm = w.height(pm[:, 0].astype(np.float32), pm[:, 1].astype(np.float32))
+            gm = s * (pm[:, 2] - zm)
+            left = gm > 0
+            ta = np.where(left, tm, ta)
+            ga = np.where(left, gm, ga)
+            tb = np.where(left, tb, tm)
+            gb = np.where(left, gb, gm)
+        t_hit = np.where(np.abs(ga) < np.abs(gb), ta, tb)
+        t_hit = np.where(first == 0, t_near, t_hit)
+        return np.where(hit, t_hit, np.inf)
+
+    def render(
+        self, T_wb: np.ndarray, rng: np.random.Generator, degrade: str | None = None
+    ) -> np.ndarray:
+        """One frame at body pose ``T_wb`` (4×4). ``degrade``: None, ``"turbid"``, ``"dark"``."""
+        c = self.cfg.camera
+        T_wc = T_wb @ self.T_bs
+        R = T_wc[:3, :3].astype(np.float32)
+        o = T_wc[:3, 3]
+        d_coarse = self.rays_coarse @ T_wc[:3, :3].T
+        t_c = self.raycast_coarse(o, d_coarse)
+        valid_c = np.isfinite(t_c)
+        t_c = np.where(valid_c, t_c, 60.0).astype(np.float32).reshape(self.coarse_shape)
+        t = cv2.remap(
+            t_c, self.map_u, self.map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        )
+        rx, ry, rz = self.rays
+        dx = R[0, 0] * rx + R[0, 1] * ry + R[0, 2] * rz
+        dy = R[1, 0] * rx + R[1, 1] * ry + R[1, 2] * rz
+        dz = R[2, 0] * rx + R[2, 1] * ry + R[2, 2] * rz
+        X = np.float32(o[0]) + t * dx
+        Y = np.float32(o[1]) + t * dy
+        Zp = np.float32(o[2]) + t * dz
+        (nx, ny, nz), gain, feat = self.world.normal_and_extras(X, Y)
+        footprint = t / np.float32(self.fx)
+        refl = self.world.reflectance(X, Y, footprint, gain=gain, feat=feat)
+        atten = c.attenuation_per_m
+        back = c.backscatter
+        lamp = 1.0
+        if degrade == "turbid":
+            atten, back, lamp = 1.6, back * 3.0, 0.5
+        elif degrade == "dark":
+            lamp = 0.01
+        L = o + T_wc[:3, :3] @ np.asarray(c.light_offset_m, float)
+        lx = np.float32(L[0]) - X
+        ly = np.float32(L[1]) - Y
+        lz = np.float32(L[2]) - Zp
+        dl = np.sqrt(lx * lx + ly * ly + lz * lz) + np.float32(1e-3)
+        cos_i = np.maximum((nx * lx + ny * ly + nz * lz) / dl, 0.0)
+        axis = T_wc[:3, 2].astype(np.float32)
+        cos_lamp = np.maximum(-(axis[0] * lx + axis[1] * ly + axis[2] * lz) / dl, 0.0)
+        k = np.float32(1.0 + 3.0 * c.vignetting)
+        cone = cos_lamp**k
+        sig = refl * cos_i * cone / (dl * dl) * np.exp(np.float32(-atten) * (dl + t))
+        backsc = np.float32(back * 0.02) * self.cos_axis**k * (1.0 - np.exp(np.float32(-atten) * t))
+        S = np.float32(lamp) * (sig * np.float32(4.0) + backsc)
+        # auto-exposure: mean → target, smoothed over frames, limited gain range
+        m = float(np.mean(S)) + 1e-12
+        lg = np.log(c.target_mean / m)
+        if self.log_gain is None:
+            self.log_gain = lg
+        else:
+            self.log_gain = 0.7 * self.log_gain + 0.3 * lg
+        self.log_gain = float(np.clip(self.log_gain, np.log(20.0), np.log(2e5)))
+        img = S * np.float32(np.exp(self.log_gain))
+        noise = rng.standard_normal(img.shape, dtype=np.float32)
+        img = img + noise * np.sqrt(
+            np.float32(c.read_noise**2) + np.float32(c.shot_noise) * np.maximum(img, 0)
+        )
+        return np.clip(img + 0.5, 0, 255).astype(np.uint8)

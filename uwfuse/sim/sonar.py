@@ -1,0 +1,147 @@
+"""Forward-looking sonar renderer (BlueView P900-45 class): polar images, rows = range bins.
+
+Geometry (sonar frame: x along the fan's centre beam, y starboard, z down; the frame is
+pitched toward the surface by ``tilt_deg``): the returns of the beam at bearing b come from
+the half-plane of constant bearing, spanned by the horizontal fan direction
+a = (cos b, sin b, 0) and the "toward the surface" axis n = (0, 0, ∓1). For each beam the
+surface is sampled along a at ``samples_per_m``; at each horizontal distance u the height w
+of the surface in that half-plane is solved by fixed-point iteration (the world is a height
+field), giving slant range r = √(u² + w²) and elevation e = atan2(w, u). A sample is
+visible if no nearer sample has a smaller elevation (running minimum: keels cast shadows).
+
+Intensity: backscatter σ = reflectance · cos²(incidence) (Lambert) of each visible sample,
+weighted by the two-way elevation beam pattern (Gaussian, full width at half maximum =
+``vertical_aperture_deg``), the sampled area u·Δb·Δu and spreading 1/r⁴ with a fixed
+30 log r time-varied gain; accumulated into range bins (linear split between neighbours),
+blurred across beams by the horizontal beam width and along range by the pulse; per-ping
+gamma speckle (``speckle_looks``) and an additive exponential noise floor rising with range;
+log-compressed into the ``display_*_db`` window, uint8 (or uint16). A dropout ping is the
+noise floor alone (raised by 6 dB).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from uwfuse.geometry import make_T, rot_y
+from uwfuse.sim.config import SimConfig
+from uwfuse.sim.world import World
+
+
+def sonar_T_body_sensor(cfg: SimConfig) -> np.ndarray:
+    """4×4 pose of the sonar frame (tilted toward the surface) in the body frame."""
+    s = cfg.sonar
+    tilt = np.radians(s.tilt_deg) * (1.0 if cfg.surface == "ice" else -1.0)
+    return make_T(rot_y(tilt), np.asarray(s.t_body_sensor_m, float))
+
+
+class SonarRenderer:
+    """Renders polar sonar pings (n_ranges × n_beams) of the world from body poses."""
+
+    def __init__(self, cfg: SimConfig, world: World):
+        self.cfg = cfg
+        s = cfg.sonar
+        self.world = world
+        self.T_bs = sonar_T_body_sensor(cfg)
+        self.ranges = s.ranges()
+        self.bearings = s.bearings()
+        self.n_beams, self.n_ranges = s.n_beams, s.n_ranges
+        ss = max(1, int(s.beam_supersample))
+        db = (self.bearings[1] - self.bearings[0]) / ss
+        self.render_bearings = self.bearings[0] + db * (np.arange(self.n_beams * ss) - (ss - 1) / 2)
+        self.ss = ss
+        self.u = np.arange(0.3, s.range_max_m + 0.5 / s.samples_per_m, 1.0 / s.samples_per_m)
+        self.du = 1.0 / s.samples_per_m
+        self.dbear = abs(db)
+        self.sigma_e = np.radians(s.vertical_aperture_deg) / 2.3548
+        self.dr = (s.range_max_m - s.range_min_m) / (s.n_ranges - 1)
+        self.sign = world.sign
+        self.norm: float | None = None
+        # azimuth blur: Gaussian σ in render-beam units from the horizontal beam width
+        self.sigma_beam = np.radians(s.azimuth_beamwidth_deg) / 2.3548 / self.dbear
+        rr = self.ranges.astype(np.float32)
+        self.noise_mean = (
+            10.0 ** ((s.noise_floor_db + s.noise_floor_db_per_m * (rr - 10.0)) / 10.0)
+        ).astype(np.float32)[:, None]
+
+    def _surface_samples(self, T_ws: np.ndarray):
+        """(r, e, weight) arrays (n_render_beams, n_u) of the surface in each beam's half-plane."""
+        w = self.world
+        R = T_ws[:3, :3]
+        o = T_ws[:3, 3]
+        cb, sb = np.cos(self.render_bearings), np.sin(self.render_bearings)
+        A = (R[:, 0][:, None] * cb[None, :] + R[:, 1][:, None] * sb[None, :]).T  # (nb, 3)
+        N = -self.sign * R[:, 2]  # toward the surface, world
+        u = self.u[None, :].astype(np.float32)
+        Ax, Ay, Az = (A[:, i][:, None].astype(np.float32) for i in range(3))
+        bx = np.float32(o[0]) + u * Ax
+        by = np.float32(o[1]) + u * Ay
+        bz = np.float32(o[2]) + u * Az
+        Nz = np.float32(N[2])
+        wv = (np.float32(w.base_z) - bz) / Nz
+        for _ in range(4):
+            px = bx + wv * np.float32(N[0])
+            py = by + wv * np.float32(N[1])
+            wv = (w.height(px, py) - bz) / Nz
+        px = bx + wv * np.float32(N[0])
+        py = by + wv * np.float32(N[1])
+        pz = bz + wv * Nz
+        r = np.sqrt(u * u + wv * wv)
+        e = np.arctan2(wv, u)
+        visible = e <= np.minimum.accumulate(e, axis=1) + 1e-6
+        (nx, ny, nz), gain, feat = w.normal_and_extras(px, py)
+        # incidence: between the normal and the direction back to the sonar
+        vx, vy, vz = np.float32(o[0]) - px, np.float32(o[1]) - py, np.float32(o[2]) - pz
+        cos_i = np.maximum((nx * vx + ny * vy + nz * vz) / np.maximum(r, 1e-3), 0.0)
+        footprint = np.maximum(r * np.float32(self.dbear * self.ss), np.float32(self.dr))
+        refl = w.reflectance(
+            px, py, footprint, contrast=float(w.contrast) * 1.6, gain=gain, feat=feat
+        )
+        tilt = np.radians(self.cfg.sonar.tilt_deg)
+        # elevation relative to the fan centre (the sonar frame is already tilted: e is in it)
+        pattern = np.exp(-((e / np.float32(self.sigma_e)) ** 2))  # two-way Gaussian
+        del tilt
+        area = u * np.float32(self.dbear * self.du)
+        energy = refl * cos_i * cos_i * pattern * area / (r**4) * r**3
+        energy = np.where(visible & (r >= self.ranges[0]) & (r <= self.ranges[-1]), energy, 0.0)
+        return r, energy
+
+    def render(
+        self, T_wb: np.ndarray, rng: np.random.Generator, dropout: bool = False
+    ) -> np.ndarray:
+        """One ping at body pose ``T_wb``; ``dropout``: noise only."""
+        s = self.cfg.sonar
+        nbr = len(self.render_bearings)
+        if not dropout or self.norm is None:
+            T_ws = T_wb @ self.T_bs
+            r, energy = self._surface_samples(T_ws)
+            f = (r - np.float32(self.ranges[0])) / np.float32(self.dr)
+            i0 = np.floor(f).astype(np.int64)
+            frac = (f - i0).astype(np.float32)
+            i0 = np.clip(i0, 0, self.n_ranges - 2)
+            beam = np.broadcast_to(np.arange(nbr)[:, None], r.shape)
+            flat = (i0 * nbr + beam).ravel()
+            n = self.n_ranges * nbr
+            img = np.bincount(flat, (energy * (1 - frac)).ravel(), minlength=n)
+            img += np.bincount(flat + nbr, (energy * frac).ravel(), minlength=n)
+            img = img.reshape(self.n_ranges, nbr).astype(np.float32)
+            img = cv2.GaussianBlur(img, (0, 0), sigmaX=float(self.sigma_beam), sigmaY=0.8)
+            if self.ss > 1:
+                img = img.reshape(self.n_ranges, self.n_beams, self.ss).mean(axis=2)
+            if self.norm is None:
+                pos = img[img > 0]
+                self.norm = float(np.median(pos)) if len(pos) else 1.0
+            img = img / np.float32(self.norm)
+        if dropout:
+            img = np.zeros((self.n_ranges, self.n_beams), np.float32)
+        speckle = rng.gamma(s.speckle_looks, 1.0 / s.speckle_looks, img.shape).astype(np.float32)
+        noise = rng.exponential(1.0, img.shape).astype(np.float32) * self.noise_mean
+        if dropout:
+            noise *= np.float32(4.0)
+        inten = img * speckle + noise
+        db = 10.0 * np.log10(np.maximum(inten, 1e-12))
+        lo, hi = s.display_min_db, s.display_max_db
+        full = 255.0 if s.dtype == "uint8" else 65535.0
+        out = np.clip((db - lo) / (hi - lo), 0.0, 1.0) * full
+        return (out + 0.5).astype(np.uint8 if s.dtype == "uint8" else np.uint16)
