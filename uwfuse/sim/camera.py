@@ -148,7 +148,7 @@ class CameraRenderer:
         Zp = np.float32(o[2]) + t * dz
         (nx, ny, nz), gain, feat = self.world.normal_and_extras(X, Y)
         footprint = t / np.float32(self.fx)
-        refl = self.world.reflectance(X, Y, footprint, gain=gain, feat=feat)
+        refl = self.world.reflectance(X, Y, footprint, gain=gain, feat=feat, z=Zp)
         atten = c.attenuation_per_m
         back = c.backscatter
         lamp = 1.0
@@ -170,13 +170,15 @@ class CameraRenderer:
         backsc = np.float32(back * 0.02) * self.cos_axis**k * (1.0 - np.exp(np.float32(-atten) * t))
         S = np.float32(lamp) * (sig * np.float32(4.0) + backsc)
         # auto-exposure: mean → target, smoothed over frames, limited gain range
-        m = float(np.mean(S)) + 1e-12
-        lg = np.log(c.target_mean / m)
+        sub = S[::4, ::4]
+        m = float(np.mean(sub)) + 1e-12
+        p99 = float(np.percentile(sub, 99.5)) + 1e-12
+        lg = min(np.log(c.target_mean / m), np.log(240.0 / p99))
         if self.log_gain is None:
             self.log_gain = lg
         else:
             self.log_gain = 0.7 * self.log_gain + 0.3 * lg
-        self.log_gain = float(np.clip(self.log_gain, np.log(20.0), np.log(2e5)))
+        self.log_gain = float(np.clip(self.log_gain, np.log(1.0), np.log(1e8)))
         img = S * np.float32(np.exp(self.log_gain))
         noise = rng.standard_normal(img.shape, dtype=np.float32)
         img = img + noise * np.sqrt(

@@ -42,7 +42,7 @@ class WorldConfig:
     by up to ``keel_depth_m``.
     """
 
-    ice_base_depth_m: float = 2.0
+    ice_base_depth_m: float = 1.5
     seafloor_depth_m: float = 22.0
     #: Largest keel draft below the base level (or mound height above the seafloor), m.
     keel_depth_m: float = 4.0
@@ -85,7 +85,7 @@ class VehicleConfig:
     turn_angle_deg: float = 90.0
     turn_duration_s: float = 8.0
     #: Clearance from the surface's base level at the start, m (ice: below it; seafloor: above).
-    clearance_m: float = 7.0
+    clearance_m: float = 4.5
     #: Peak-to-peak depth change over the mission, m, and its period, s.
     depth_change_m: float = 3.0
     depth_period_s: float = 40.0
@@ -113,7 +113,7 @@ class CameraConfig:
     height: int = 480
     fps: float = 30.0
     #: Horizontal field of view used when ``fx`` is not given, deg.
-    hfov_deg: float = 70.0
+    hfov_deg: float = 80.0
     fx: float | None = None
     fy: float | None = None
     cx: float | None = None

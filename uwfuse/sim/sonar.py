@@ -96,7 +96,7 @@ class SonarRenderer:
         cos_i = np.maximum((nx * vx + ny * vy + nz * vz) / np.maximum(r, 1e-3), 0.0)
         footprint = np.maximum(r * np.float32(self.dbear * self.ss), np.float32(self.dr))
         refl = w.reflectance(
-            px, py, footprint, contrast=float(w.contrast) * 1.6, gain=gain, feat=feat
+            px, py, footprint, contrast=float(w.contrast) * 1.6, gain=gain, feat=feat, z=pz
         )
         tilt = np.radians(self.cfg.sonar.tilt_deg)
         # elevation relative to the fan centre (the sonar frame is already tilted: e is in it)

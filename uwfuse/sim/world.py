@@ -29,6 +29,8 @@ class Octave:
     sin: float
     off_u: float
     off_v: float
+    kz_u: float  # solid texture: the octave's coordinates also move with z
+    kz_v: float
     tile: np.ndarray  # (_TILE, _TILE) float32, zero mean
 
 
@@ -111,7 +113,8 @@ class World:
             a = rng.uniform(0, 2 * np.pi)
             self.octaves.append(
                 Octave(float(cell), float(amp), float(np.cos(a)), float(np.sin(a)),
-                       float(rng.uniform(0, _TILE)), float(rng.uniform(0, _TILE)), tile)
+                       float(rng.uniform(0, _TILE)), float(rng.uniform(0, _TILE)),
+                       float(rng.uniform(-0.9, 0.9)), float(rng.uniform(-0.9, 0.9)), tile)
             )  # fmt: skip
         # strong features: dark/bright spots, raster on the height grid
         feat = np.zeros((nx, ny), np.float32)
@@ -164,11 +167,13 @@ class World:
     def reflectance(
         self, x: np.ndarray, y: np.ndarray, footprint_m: np.ndarray | float,
         contrast: float | None = None, gain: np.ndarray | None = None,
-        feat: np.ndarray | None = None,
+        feat: np.ndarray | None = None, z: np.ndarray | None = None,
     ) -> np.ndarray:  # fmt: skip
-        """Reflectance (mean 1) at world (x, y), averaged over a footprint (m, per point).
+        """Reflectance (mean 1) at world (x, y[, z]), averaged over a footprint (m, per point).
 
-        Octaves whose cell is below ~1.5 footprints fade out (no aliasing).
+        Octaves whose cell is below ~1.5 footprints fade out (no aliasing). With ``z`` the
+        texture is solid (each octave's coordinates also depend on z along a random
+        direction), so steep keel faces are not streaked.
         """
         x = np.asarray(x, np.float32)
         y = np.asarray(y, np.float32)
@@ -177,6 +182,7 @@ class World:
         fp = _to2d(np.broadcast_to(np.asarray(footprint_m, np.float32), shape))
         if gain is not None and feat is not None:
             gain, feat = _to2d(gain), _to2d(feat)
+        z2 = None if z is None else _to2d(np.asarray(z, np.float32) - np.float32(self.base_z))
         fp_min = float(fp.min())
         acc = np.zeros(x2.shape, np.float32)
         for o in self.octaves:
@@ -186,6 +192,12 @@ class World:
             inv = 1.0 / o.cell_m
             mu = cv2.addWeighted(x2, o.cos * inv, y2, o.sin * inv, o.off_u)
             mv = cv2.addWeighted(x2, -o.sin * inv, y2, o.cos * inv, o.off_v)
+            if z2 is not None:
+                mu = cv2.scaleAdd(z2, o.kz_u * inv, mu)
+                mv = cv2.scaleAdd(z2, o.kz_v * inv, mv)
+            # remap's BORDER_WRAP only reaches one period out: wrap the coordinates first
+            mu = np.mod(mu, np.float32(_TILE), out=mu)
+            mv = np.mod(mv, np.float32(_TILE), out=mv)
             v = cv2.remap(o.tile, mu, mv, cv2.INTER_CUBIC, borderMode=cv2.BORDER_WRAP)
             w = np.clip(np.float32(o.cell_m) / fp - 1.0, 0.0, 1.0)
             acc += np.float32(o.amp) * w * v
