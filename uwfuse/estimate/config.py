@@ -1,12 +1,147 @@
-"""Configuration of ``uwfuse estimate`` (the [estimate] table)."""
+"""Configuration of ``uwfuse estimate`` (the ``[estimate]`` table).
+
+Nested frozen dataclasses; every field has a default, so an empty table is valid. Pixel
+quantities refer to the image the tracker works on (the camera image; the sonar's Cartesian
+tracking image). Extrinsics are ``[x, y, z, roll_deg, pitch_deg, yaw_deg]`` of the sensor frame
+in the body (FRD) frame: they are used only where the input carries none (camera.yaml /
+sonar.yaml / MCAP metadata ``uwfuse.camera`` / ``uwfuse.sonar``).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Literal
+
+from uwfuse.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class CornerConfig:
+    """Shi–Tomasi corners (``cv2.goodFeaturesToTrack``)."""
+
+    max_corners: int = 400
+    quality_level: float = 0.01
+    min_distance_px: float = 8.0
+    block_size: int = 5
+
+
+@dataclass(frozen=True)
+class FlowConfig:
+    """Pyramidal Lucas–Kanade (``cv2.calcOpticalFlowPyrLK``) with a forward–backward check."""
+
+    window_px: int = 21
+    max_level: int = 3
+    max_iterations: int = 30
+    epsilon: float = 0.01
+    fb_threshold_px: float = 1.0
+
+
+@dataclass(frozen=True)
+class SonarConfig:
+    """Sonar front end: preprocessing, tracking image, 3-point rigid RANSAC (paper Sec. IV)."""
+
+    #: median-blur kernel (odd, 0/1 = off) and Gaussian sigma (px, 0 = off) against speckle
+    median_kernel: int = 5
+    gaussian_sigma_px: float = 1.0
+    #: log-compress intensities before normalising (for linear-amplitude uint16/32/float data)
+    log_scale: bool = False
+    #: CLAHE clip limit (0 = off)
+    clahe_clip: float = 2.0
+    #: Cartesian tracking-image cell size, m (0 = the median range-bin spacing)
+    resolution_m: float = 0.0
+    #: longest side of the Cartesian tracking image, px (coarser cells beyond it)
+    max_image_px: int = 1000
+    #: pixels eroded from the fan mask so the (sensor-fixed) fan border gives no corners
+    border_margin_px: int = 12
+    corners: CornerConfig = field(default_factory=lambda: CornerConfig(max_corners=500))
+    flow: FlowConfig = field(default_factory=FlowConfig)
+    ransac_iterations: int = 400
+    #: inlier residual, px of the tracking image (converted to metres per frame)
+    ransac_threshold_px: float = 1.5
+    #: fewer inliers than this: the pair is a failure (written with 0 inliers)
+    min_inliers: int = 8
+    seed: int = 0
+
+    def validate(self) -> None:
+        if self.median_kernel > 1 and self.median_kernel % 2 == 0:
+            raise ConfigError("estimate.sonar.median_kernel must be odd (or 0 for off)")
+        if self.min_inliers < 3:
+            raise ConfigError("estimate.sonar.min_inliers must be ≥ 3 (the 3-point model)")
+        if self.ransac_iterations < 1 or self.ransac_threshold_px <= 0:
+            raise ConfigError("estimate.sonar: ransac_iterations ≥ 1, ransac_threshold_px > 0")
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Camera front end: tracked corners, 5-point RANSAC (``cv2.findEssentialMat``)."""
+
+    corners: CornerConfig = field(default_factory=CornerConfig)
+    flow: FlowConfig = field(default_factory=FlowConfig)
+    #: re-detect corners when fewer tracks than this survive
+    redetect_below: int = 200
+    #: drop all tracks and re-detect at every multiple of this many seconds of stream time;
+    #: makes results independent of how the stream is split over --workers
+    reset_period_s: float = 10.0
+    #: RANSAC inlier threshold, px (Sampson distance, converted to normalised units by fx)
+    ransac_threshold_px: float = 1.0
+    ransac_confidence: float = 0.999
+    #: fewer inliers than this (after cheirality): failure
+    min_inliers: int = 15
+    #: median flow below this (px) means "no parallax": rotation only, translation unknown
+    min_parallax_px: float = 0.3
+    #: downscale factor applied to frames before tracking (1 = full size)
+    downscale: int = 1
+
+    def validate(self) -> None:
+        if self.min_inliers < 5:
+            raise ConfigError("estimate.camera.min_inliers must be ≥ 5 (the 5-point model)")
+        if self.reset_period_s <= 0:
+            raise ConfigError("estimate.camera.reset_period_s must be > 0")
+        if self.downscale < 1:
+            raise ConfigError("estimate.camera.downscale must be ≥ 1")
+
+
+@dataclass(frozen=True)
+class FanConfig:
+    """Geometry of a sonar published as a Cartesian fan image (BlueView ``image_mono``).
+
+    Fan apex at pixel (``origin_col``, ``origin_row``), forward = up the image, starboard = right.
+    Negative origins mean "bottom centre"; ``m_per_px`` 0 means ``range_max_m / height``.
+    """
+
+    range_min_m: float = 0.0
+    range_max_m: float = 30.0
+    fov_deg: float = 45.0
+    origin_col: float = -1.0
+    origin_row: float = -1.0
+    m_per_px: float = 0.0
 
 
 @dataclass(frozen=True)
 class EstimateConfig:
-    """Front-end parameters (filled in by the estimate issue)."""
+    """Front-end parameters (paper Sec. IV, refs [11]–[14])."""
 
-    max_corners: int = 500
+    sonar: SonarConfig = field(default_factory=SonarConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    fan: FanConfig = field(default_factory=FanConfig)
+    #: default mounts [x, y, z, roll_deg, pitch_deg, yaw_deg]; the camera default looks forward
+    #: (optical z = body x, optical x = body y, optical y = body z)
+    camera_extrinsic: tuple[float, float, float, float, float, float] = (
+        0.0,
+        0.0,
+        0.0,
+        90.0,
+        0.0,
+        90.0,
+    )
+    sonar_extrinsic: tuple[float, float, float, float, float, float] = (0.0,) * 6
+    #: default intrinsics when the input has none: fx, fy, cx, cy (cx, cy < 0: image centre)
+    camera_intrinsics: tuple[float, float, float, float] = (500.0, 500.0, -1.0, -1.0)
+    #: header stamps may lag the MCAP log time by up to this much (s); used for seeking
+    stamp_slack_s: float = 10.0
+    #: how the sonar image is laid out when it comes as a plain sensor_msgs/Image
+    sonar_image_layout: Literal["cartesian", "polar"] = "cartesian"
+
+    def validate(self) -> None:
+        self.sonar.validate()
+        self.camera.validate()

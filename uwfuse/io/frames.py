@@ -43,6 +43,15 @@ class SonarGeometry:
     bearings_rad: np.ndarray
     T_body_sensor: np.ndarray
     vertical_aperture_rad: float = float(np.radians(20.0))
+    #: Set for sonars delivered as a Cartesian fan image instead of a polar one: the fan apex
+    #: (col, row) in pixels and the cell size (m/px); forward = up the image, starboard =
+    #: right. ``ranges_m`` / ``bearings_rad`` then give the fan's extent only.
+    cartesian_origin_px: tuple[float, float] | None = None
+    cartesian_m_per_px: float | None = None
+
+    @property
+    def is_cartesian(self) -> bool:
+        return self.cartesian_m_per_px is not None
 
 
 @dataclass(frozen=True)
@@ -56,7 +65,8 @@ class CameraFrame:
 
 @dataclass(frozen=True)
 class SonarFrame:
-    """One sonar ping as a polar image: rows = range bins, cols = beams (range-major)."""
+    """One sonar ping as a polar image: rows = range bins, cols = beams (range-major), or a
+    Cartesian fan where ``geometry.is_cartesian``."""
 
     index: int
     t_ns: int

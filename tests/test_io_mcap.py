@@ -1,0 +1,429 @@
+"""MCAP reader: every message type and encoding of the issue, written here with mcap_ros2.
+
+Message definitions are the ROS 2 ones (sensor_msgs, geometry_msgs, marine_acoustic_msgs 2.x).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from uwfuse.errors import InputError, StreamNotFoundError
+from uwfuse.estimate.config import EstimateConfig
+from uwfuse.io.sources import open_source
+
+DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
+SEP = "=" * 80
+
+HEADER = """builtin_interfaces/Time stamp
+string frame_id
+"""
+TIME = """int32 sec
+uint32 nanosec
+"""
+
+
+def _deps(*pairs: tuple[str, str]) -> str:
+    return "".join(f"\n{SEP}\nMSG: {name}\n{text}" for name, text in pairs)
+
+
+COMMON = (("std_msgs/Header", HEADER), ("builtin_interfaces/Time", TIME))
+IMAGE_DEF = (
+    "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\n"
+    "uint32 step\nuint8[] data\n" + _deps(*COMMON)
+)
+COMPRESSED_DEF = "std_msgs/Header header\nstring format\nuint8[] data\n" + _deps(*COMMON)
+CAMERA_INFO_DEF = (
+    "std_msgs/Header header\nuint32 height\nuint32 width\nstring distortion_model\nfloat64[] d\n"
+    "float64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\nuint32 binning_y\n"
+    "RegionOfInterest roi\n"
+    + _deps(
+        *COMMON,
+        (
+            "sensor_msgs/RegionOfInterest",
+            "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n",
+        ),
+    )
+)
+POSE_DEF = "std_msgs/Header header\nPose pose\n" + _deps(
+    *COMMON,
+    ("geometry_msgs/Pose", "Point position\nQuaternion orientation\n"),
+    ("geometry_msgs/Point", "float64 x\nfloat64 y\nfloat64 z\n"),
+    ("geometry_msgs/Quaternion", "float64 x\nfloat64 y\nfloat64 z\nfloat64 w\n"),
+)
+SONAR_DEF = (
+    "std_msgs/Header header\nPingInfo ping_info\ngeometry_msgs/Vector3[] beam_directions\n"
+    "float32[] ranges\nSonarImageData image\n"
+    + _deps(
+        *COMMON,
+        (
+            "marine_acoustic_msgs/PingInfo",
+            "float32 frequency\nfloat32 sound_speed\n"
+            "float32[] tx_beamwidths\nfloat32[] rx_beamwidths\n",
+        ),
+        ("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z\n"),
+        (
+            "marine_acoustic_msgs/SonarImageData",
+            "bool is_bigendian\nuint32 DTYPE_UINT8=0\nuint32 DTYPE_INT8=1\nuint32 DTYPE_UINT16=2\n"
+            "uint32 DTYPE_INT16=3\nuint32 DTYPE_UINT32=4\nuint32 DTYPE_INT32=5\n"
+            "uint32 DTYPE_UINT64=6\nuint32 DTYPE_INT64=7\nuint32 DTYPE_FLOAT32=8\n"
+            "uint32 DTYPE_FLOAT64=9\nuint32 dtype\nuint32 beam_count\nuint8[] data\n",
+        ),
+    )
+)
+
+
+def header(t_ns: int, frame: str = "") -> dict:
+    return {"stamp": {"sec": t_ns // 10**9, "nanosec": t_ns % 10**9}, "frame_id": frame}
+
+
+class McapFixture:
+    """A tiny ROS 2 MCAP writer for tests (one schema per type, registered lazily)."""
+
+    DEFS = {
+        "sensor_msgs/msg/Image": IMAGE_DEF,
+        "sensor_msgs/msg/CompressedImage": COMPRESSED_DEF,
+        "sensor_msgs/msg/CameraInfo": CAMERA_INFO_DEF,
+        "geometry_msgs/msg/PoseStamped": POSE_DEF,
+        "marine_acoustic_msgs/msg/ProjectedSonarImage": SONAR_DEF,
+    }
+
+    def __init__(self, path: Path):
+        from mcap_ros2.writer import Writer
+
+        self.fh = open(path, "wb")  # noqa: SIM115
+        self.w = Writer(self.fh, chunk_size=256 * 1024)
+        self.schemas = {}
+
+    def write(self, topic: str, type_: str, msg: dict, log_ns: int) -> None:
+        if type_ not in self.schemas:
+            self.schemas[type_] = self.w.register_msgdef(type_, self.DEFS[type_])
+        self.w.write_message(topic, self.schemas[type_], msg, log_time=log_ns, publish_time=log_ns)
+
+    def metadata(self, name: str, d: dict) -> None:
+        self.w.add_metadata(name, {k: str(v) for k, v in d.items()})
+
+    def close(self) -> None:
+        self.w.finish()
+        self.fh.close()
+
+
+def image_msg(t_ns: int, img: np.ndarray, encoding: str, bigendian: bool = False) -> dict:
+    h, w = img.shape[:2]
+    a = img.astype(img.dtype.newbyteorder(">" if bigendian else "<"))
+    return {
+        "header": header(t_ns),
+        "height": h,
+        "width": w,
+        "encoding": encoding,
+        "is_bigendian": int(bigendian),
+        "step": a.strides[0],
+        "data": a.tobytes(),
+    }
+
+
+def sonar_msg(
+    t_ns: int,
+    img: np.ndarray,
+    ranges: np.ndarray,
+    bearings: np.ndarray,
+    dtype_code: int,
+    z_forward: bool = False,
+    bigendian: bool = False,
+) -> dict:
+    if z_forward:  # older convention: Z forward, X up, Y starboard
+        dirs = [{"x": 0.0, "y": float(np.sin(b)), "z": float(np.cos(b))} for b in bearings]
+    else:
+        dirs = [{"x": float(np.cos(b)), "y": float(np.sin(b)), "z": 0.0} for b in bearings]
+    a = img.astype(img.dtype.newbyteorder(">" if bigendian else "<"))
+    return {
+        "header": header(t_ns, "sonar"),
+        "ping_info": {
+            "frequency": 9e5,
+            "sound_speed": 1500.0,
+            "tx_beamwidths": [0.35],
+            "rx_beamwidths": [0.01],
+        },
+        "beam_directions": dirs,
+        "ranges": [float(r) for r in ranges],
+        "image": {
+            "is_bigendian": bigendian,
+            "dtype": dtype_code,
+            "beam_count": len(bearings),
+            "data": a.tobytes(),
+        },
+    }
+
+
+def camera_info_msg(t_ns: int, w: int, h: int, K: np.ndarray, D: list[float]) -> dict:
+    return {
+        "header": header(t_ns),
+        "height": h,
+        "width": w,
+        "distortion_model": "plumb_bob",
+        "d": D,
+        "k": [float(x) for x in K.ravel()],
+        "r": [1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0],
+        "p": [
+            float(K[0, 0]),
+            0,
+            float(K[0, 2]),
+            0,
+            0,
+            float(K[1, 1]),
+            float(K[1, 2]),
+            0,
+            0,
+            0,
+            1.0,
+            0,
+        ],
+        "binning_x": 0,
+        "binning_y": 0,
+        "roi": {"x_offset": 0, "y_offset": 0, "height": 0, "width": 0, "do_rectify": False},
+    }
+
+
+def pose_msg(t_ns: int, xyz, q_wxyz) -> dict:
+    return {
+        "header": header(t_ns, "world"),
+        "pose": {
+            "position": dict(zip("xyz", map(float, xyz), strict=True)),
+            "orientation": {"w": q_wxyz[0], "x": q_wxyz[1], "y": q_wxyz[2], "z": q_wxyz[3]},
+        },
+    }
+
+
+def _gradient(h: int = 48, w: int = 64, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return rng.integers(0, 256, size=(h, w, 3), dtype=np.uint8)
+
+
+@pytest.mark.parametrize("encoding", ["mono8", "mono16", "mono16be", "rgb8", "bgr8", "bgra8"])
+def test_image_encodings(tmp_path: Path, encoding: str) -> None:
+    bgr = _gradient()
+    if encoding == "mono8":
+        img, expect, enc, be = bgr[:, :, 0], bgr[:, :, 0], "mono8", False
+    elif encoding.startswith("mono16"):
+        img = bgr[:, :, 0].astype(np.uint16) * 257 + 3
+        expect, enc, be = img, "mono16", encoding.endswith("be")
+    elif encoding == "rgb8":
+        img, expect, enc, be = (
+            bgr[:, :, ::-1].copy(),
+            cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY),
+            "rgb8",
+            False,
+        )
+    elif encoding == "bgr8":
+        img, expect, enc, be = bgr, cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), "bgr8", False
+    else:
+        bgra = np.dstack([bgr, np.full(bgr.shape[:2], 200, np.uint8)])
+        img, expect, enc, be = bgra, cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), "bgra8", False
+    p = tmp_path / "cam.mcap"
+    f = McapFixture(p)
+    for i in range(3):
+        f.write(
+            "/camera/image_raw",
+            "sensor_msgs/msg/Image",
+            image_msg(10**9 + i * 33_000_000, img, enc, be),
+            10**9 + i * 33_000_000 + 5,
+        )
+    f.close()
+    src = open_source(p, EstimateConfig())
+    frames = list(src.iter_camera())
+    assert [fr.t_ns for fr in frames] == [10**9, 10**9 + 33_000_000, 10**9 + 66_000_000]
+    assert frames[0].image.dtype == expect.dtype
+    np.testing.assert_array_equal(frames[1].image, expect)
+    # windowed reading: start ≤ t < end
+    win = list(src.iter_camera(10**9 + 1, 10**9 + 66_000_000))
+    assert [fr.t_ns for fr in win] == [10**9 + 33_000_000]
+
+
+@pytest.mark.parametrize("fmt", ["jpeg", "png"])
+def test_compressed_image_and_camera_info(tmp_path: Path, fmt: str) -> None:
+    gray = cv2.GaussianBlur(_gradient(120, 160)[:, :, 1], (0, 0), 2.0)
+    ok, buf = cv2.imencode(".jpg" if fmt == "jpeg" else ".png", gray)
+    assert ok
+    K = np.array([[400.0, 0, 80.5], [0, 410.0, 60.25], [0, 0, 1]])
+    D = [-0.1, 0.02, 0.001, -0.002, 0.0]
+    p = tmp_path / "c.mcap"
+    f = McapFixture(p)
+    f.write(
+        "/camera/camera_info",
+        "sensor_msgs/msg/CameraInfo",
+        camera_info_msg(10**9, 160, 120, K, D),
+        10**9,
+    )
+    for i in range(2):
+        t = 10**9 + i * 10**8
+        f.write(
+            "/camera/image_raw/compressed",
+            "sensor_msgs/msg/CompressedImage",
+            {"header": header(t), "format": fmt, "data": buf.tobytes()},
+            t,
+        )
+    f.metadata("uwfuse.camera", {"T_body_sensor": [0.5, 0.1, 0.2, 90.0, 0.0, 90.0]})
+    f.close()
+    src = open_source(p, EstimateConfig())
+    fr = next(src.iter_camera())
+    if fmt == "png":
+        np.testing.assert_array_equal(fr.image, gray)
+    else:
+        assert np.abs(fr.image.astype(int) - gray).mean() < 2.0
+    info = src.camera_info()
+    np.testing.assert_allclose(info.K, K)
+    np.testing.assert_allclose(info.D, D)
+    assert (info.width, info.height) == (160, 120)
+    np.testing.assert_allclose(info.T_body_sensor[:3, 3], [0.5, 0.1, 0.2])
+    np.testing.assert_allclose(
+        info.T_body_sensor[:3, :3], [[0, 0, 1], [1, 0, 0], [0, 1, 0]], atol=1e-12
+    )
+    used = {s.name for s in src.streams() if s.used}
+    assert used == {"/camera/image_raw/compressed", "/camera/camera_info"}
+
+
+DTYPES = [
+    (0, np.uint8),
+    (1, np.int8),
+    (2, np.uint16),
+    (3, np.int16),
+    (4, np.uint32),
+    (5, np.int32),
+    (6, np.uint64),
+    (7, np.int64),
+    (8, np.float32),
+    (9, np.float64),
+]
+
+
+@pytest.mark.parametrize(("code", "dt"), DTYPES)
+def test_projected_sonar_all_dtypes_range_major(tmp_path: Path, code: int, dt) -> None:
+    n_r, n_b = 40, 16
+    ranges = 0.5 + np.cumsum(np.linspace(0.01, 0.05, n_r))  # uneven bins
+    bearings = np.radians(np.linspace(-22.5, 22.5, n_b))
+    r_idx, b_idx = np.mgrid[0:n_r, 0:n_b]
+    img = (r_idx * 3 + b_idx).astype(dt)  # value encodes (range, beam): range-major layout
+    p = tmp_path / "s.mcap"
+    f = McapFixture(p)
+    f.write(
+        "/sonar/image",
+        "marine_acoustic_msgs/msg/ProjectedSonarImage",
+        sonar_msg(2 * 10**9, img, ranges, bearings, code, bigendian=code == 2),
+        2 * 10**9,
+    )
+    f.close()
+    src = open_source(p, EstimateConfig())
+    fr = next(src.iter_sonar())
+    assert fr.image.dtype == np.dtype(dt)
+    np.testing.assert_array_equal(fr.image, img)
+    np.testing.assert_allclose(fr.geometry.ranges_m, ranges.astype(np.float32))
+    np.testing.assert_allclose(fr.geometry.bearings_rad, bearings, atol=1e-9)
+
+
+def test_sonar_beam_conventions_and_zero_stamp(tmp_path: Path) -> None:
+    n_r, n_b = 30, 8
+    ranges = np.linspace(1, 10, n_r)
+    bearings = np.radians(np.linspace(-20, 20, n_b))
+    img = np.arange(n_r * n_b, dtype=np.uint8).reshape(n_r, n_b)
+    p = tmp_path / "s.mcap"
+    f = McapFixture(p)
+    f.write(
+        "/sonar/old",
+        "marine_acoustic_msgs/msg/ProjectedSonarImage",
+        sonar_msg(0, img, ranges, bearings, 0, z_forward=True),
+        7_000,
+    )
+    # beams listed starboard → port: the reader flips them to increasing bearing
+    f.write(
+        "/sonar/new",
+        "marine_acoustic_msgs/msg/ProjectedSonarImage",
+        sonar_msg(5_000, img[:, ::-1].copy(), ranges, bearings[::-1], 0),
+        5_000,
+    )
+    f.metadata("uwfuse.sonar", {"T_body_sensor": "[1.0, 0.0, 0.3, 0.0, 10.0, 0.0]"})
+    f.close()
+    for topic, t in (("/sonar/old", 7_000), ("/sonar/new", 5_000)):
+        src = open_source(p, EstimateConfig(), sonar_topic=topic)
+        fr = next(src.iter_sonar())
+        assert fr.t_ns == t  # zero stamp → log time
+        np.testing.assert_allclose(fr.geometry.bearings_rad, bearings, atol=1e-9)
+        np.testing.assert_array_equal(fr.image, img)
+        np.testing.assert_allclose(fr.geometry.T_body_sensor[:3, 3], [1.0, 0.0, 0.3])
+    with pytest.raises(StreamNotFoundError, match="no topic /nope stream found"):
+        open_source(p, EstimateConfig(), sonar_topic="/nope")
+
+
+def test_cartesian_fan_sonar_image(tmp_path: Path) -> None:
+    fan = (np.arange(200 * 150) % 4000).astype(np.uint16).reshape(200, 150)
+    p = tmp_path / "b.mcap"
+    f = McapFixture(p)
+    for i in range(2):
+        f.write(
+            "/blueview/sonar/image_mono",
+            "sensor_msgs/msg/Image",
+            image_msg(10**9 * (i + 1), fan, "mono16"),
+            10**9 * (i + 1),
+        )
+    f.close()
+    cfg = EstimateConfig()
+    src = open_source(p, cfg)
+    assert src.sonar_topic == "/blueview/sonar/image_mono" and src.camera_topic is None
+    fr = next(src.iter_sonar())
+    np.testing.assert_array_equal(fr.image, fan)
+    g = fr.geometry
+    assert g.is_cartesian
+    assert g.cartesian_origin_px == (74.5, 199.0)
+    assert g.cartesian_m_per_px == pytest.approx(cfg.fan.range_max_m / 200)
+
+
+def test_ground_truth_pose_and_several_cameras(tmp_path: Path) -> None:
+    p = tmp_path / "g.mcap"
+    f = McapFixture(p)
+    img = _gradient(8, 8)[:, :, 0]
+    for i in range(3):
+        t = 10**9 + i * 10**8
+        f.write("/cam_a/image_raw", "sensor_msgs/msg/Image", image_msg(t, img, "mono8"), t)
+        f.write(
+            "/ground_truth/pose",
+            "geometry_msgs/msg/PoseStamped",
+            pose_msg(t, (i, 2 * i, 3.0), (np.cos(0.05 * i), 0.0, 0.0, np.sin(0.05 * i))),
+            t,
+        )
+    for i in range(5):
+        t = 10**9 + i * 10**8
+        f.write("/cam_b/image_raw", "sensor_msgs/msg/Image", image_msg(t, img, "mono8"), t)
+    f.close()
+    src = open_source(p, EstimateConfig())
+    assert src.camera_topic == "/cam_b/image_raw"  # the busiest
+    assert (
+        open_source(p, EstimateConfig(), camera_topic="/cam_a/image_raw").camera_topic
+        == "/cam_a/image_raw"
+    )
+    with pytest.raises(InputError, match="not a camera type"):
+        open_source(p, EstimateConfig(), camera_topic="/ground_truth/pose")
+    gt = src.ground_truth()
+    np.testing.assert_allclose(gt.positions_xyz[2], [2, 4, 3])
+    np.testing.assert_allclose(gt.orientations_rpy[:, 2], [0.0, 0.1, 0.2], atol=1e-12)
+    counts = {s.name: s.count for s in src.streams()}
+    assert counts == {"/cam_a/image_raw": 3, "/cam_b/image_raw": 5, "/ground_truth/pose": 3}
+    s = next(s for s in src.streams() if s.name == "/cam_b/image_raw")
+    assert s.rate_hz == pytest.approx(10.0)
+
+
+def test_real_mcap_without_images() -> None:
+    p = DATA / "mcap" / "nav2_turtlebot.mcap"
+    if not p.exists():
+        pytest.skip(f"shared test data not found: {p}")
+    src = open_source(p, EstimateConfig())
+    counts = {s.name: s.count for s in src.streams()}
+    assert counts["/odom"] == 2639 and counts["/tf"] == 5422 and counts["/amcl_pose"] == 135
+    assert not src.has_camera() and not src.has_sonar()
+    with pytest.raises(
+        StreamNotFoundError,
+        match=r"no camera stream found in .*nav2_turtlebot.mcap; it has: "
+        r".*/odom \(nav_msgs/msg/Odometry, 2639 msgs\)",
+    ):
+        src.camera_info()

@@ -1,0 +1,368 @@
+"""Mission-folder reader (DESIGN.md, "Folder input"), streaming one frame at a time.
+
+```
+mission/
+  camera/      images (png/jpg/tiff/npy) + times.csv (file, t), or one video file
+               (mp4/avi/mkv/mov) with times.csv (frame, t) or start_time + fps in camera.yaml
+  camera.yaml  fx, fy, cx, cy, distortion, T_body_sensor
+  sonar/       polar frames (rows = range bins, cols = beams) or Cartesian fans
+               (layout: cartesian in sonar.yaml), png/jpg/tiff/npy, + times.csv (file, t)
+  sonar.yaml   range_min_m, range_max_m, fov_deg, T_body_sensor
+  ground_truth.csv   optional (t, x_m, y_m, z_m, roll_deg, pitch_deg, yaw_deg)
+```
+Times in the CSVs are float seconds; records carry integer nanoseconds.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+from collections.abc import Iterator
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uwfuse.errors import InputError
+from uwfuse.io.frames import (
+    CameraFrame,
+    CameraInfo,
+    GroundTruth,
+    SonarFrame,
+    SonarGeometry,
+    StreamInfo,
+)
+from uwfuse.io.sources import (
+    IMAGE_SUFFIXES,
+    VIDEO_SUFFIXES,
+    camera_info_from_mapping,
+    no_stream_error,
+    read_image_file,
+    sonar_geometry_from_mapping,
+    to_gray,
+)
+
+log = logging.getLogger("uwfuse")
+
+
+def _read_yaml(path: Path) -> dict[str, Any] | None:
+    import yaml
+
+    if not path.exists():
+        return None
+    try:
+        d = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as e:
+        raise InputError(f"{path}: not valid YAML: {e}") from None
+    if d is None:
+        return {}
+    if not isinstance(d, dict):
+        raise InputError(f"{path}: expected a mapping of keys")
+    return d
+
+
+def _read_times(path: Path, key: str) -> tuple[list[str], np.ndarray]:
+    """times.csv → (keys, t_ns). ``key`` is the first column name ('file' or 'frame')."""
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text CSV file") from None
+    if not rows:
+        raise InputError(f"{path}: empty file")
+    header = [h.strip() for h in rows[0]]
+    if key not in header or "t" not in header:
+        raise InputError(f"{path}: need columns {key}, t (header: {', '.join(header)})")
+    ik, it = header.index(key), header.index("t")
+    keys, ts = [], []
+    for i, r in enumerate(rows[1:], start=1):
+        if not r or all(not x.strip() for x in r):
+            continue
+        try:
+            ts.append(round(float(r[it]) * 1e9))
+        except (ValueError, IndexError):
+            raise InputError(f"{path}: row {i}: bad time {r!r}") from None
+        keys.append(r[ik].strip())
+    t = np.asarray(ts, dtype=np.int64)
+    if len(t) > 1 and np.any(np.diff(t) <= 0):
+        j = int(np.nonzero(np.diff(t) <= 0)[0][0]) + 2
+        raise InputError(f"{path}: row {j}: times must increase")
+    return keys, t
+
+
+def _window(t: np.ndarray, start_ns: int | None, end_ns: int | None) -> tuple[int, int]:
+    a = 0 if start_ns is None else int(np.searchsorted(t, start_ns, side="left"))
+    b = len(t) if end_ns is None else int(np.searchsorted(t, end_ns, side="left"))
+    return a, b
+
+
+class FolderSource:
+    """A mission folder opened for reading (implements :class:`~uwfuse.io.frames.Source`)."""
+
+    def __init__(self, root: Path, config: Any):
+        self.root = Path(root)
+        self.cfg = config
+        self._cam_dir = self.root / "camera"
+        self._son_dir = self.root / "sonar"
+        self._cam_yaml = _read_yaml(self.root / "camera.yaml")
+        self._son_yaml = _read_yaml(self.root / "sonar.yaml")
+
+    def __repr__(self) -> str:
+        return f"FolderSource({str(self.root)!r})"
+
+    # -------------------------------------------------------------- camera index
+    @cached_property
+    def _camera(self) -> tuple[str, list[Path], np.ndarray] | None:
+        """(kind 'images'|'video', files, t_ns) or None when there is no camera."""
+        d = self._cam_dir
+        if not d.is_dir():
+            return None
+        videos = sorted(p for p in d.iterdir() if p.suffix.lower() in VIDEO_SUFFIXES)
+        times = d / "times.csv"
+        if videos:
+            if len(videos) > 1:
+                raise InputError(
+                    f"{d}: more than one video file ({videos[0].name}, {videos[1].name})"
+                )
+            video = videos[0]
+            n = self._video_count(video)
+            if times.exists():
+                keys, t = _read_times(times, "frame")
+                try:
+                    idx = [int(k) for k in keys]
+                except ValueError:
+                    raise InputError(f"{times}: column frame must hold frame numbers") from None
+                if idx != list(range(len(idx))):
+                    raise InputError(f"{times}: frames must be 0, 1, 2, ... in order")
+                if n and len(t) > n:
+                    log.warning(
+                        "%s: %d times for %d video frames; extra times ignored", times, len(t), n
+                    )
+                    t = t[:n]
+            else:
+                y = self._cam_yaml or {}
+                if "fps" not in y:
+                    raise InputError(
+                        f"{d}: video {video.name} needs times.csv (frame, t) or start_time + fps "
+                        "in camera.yaml"
+                    )
+                fps = float(y["fps"])
+                t0 = float(y.get("start_time", 0.0))
+                t = np.round((t0 + np.arange(n) / fps) * 1e9).astype(np.int64)
+            return "video", [video], t
+        if times.exists():
+            keys, t = _read_times(times, "file")
+            files = [d / k for k in keys]
+            missing = [f for f in files if not f.exists()]
+            if missing:
+                raise InputError(f"{times}: listed file not found: {missing[0]}")
+            return "images", files, t
+        files = sorted(p for p in d.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not files:
+            return None
+        y = self._cam_yaml or {}
+        if "fps" not in y:
+            raise InputError(
+                f"{d}: images need times.csv (file, t) or start_time + fps in camera.yaml"
+            )
+        fps = float(y["fps"])
+        t = np.round((float(y.get("start_time", 0.0)) + np.arange(len(files)) / fps) * 1e9)
+        return "images", files, t.astype(np.int64)
+
+    @staticmethod
+    def _video_count(video: Path) -> int:
+        import cv2
+
+        cap = cv2.VideoCapture(str(video))
+        if not cap.isOpened():
+            raise InputError(f"{video}: cannot open video")
+        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        cap.release()
+        return max(n, 0)
+
+    @cached_property
+    def _sonar(self) -> tuple[list[Path], np.ndarray] | None:
+        d = self._son_dir
+        if not d.is_dir():
+            return None
+        times = d / "times.csv"
+        if not times.exists():
+            if any(p.suffix.lower() in IMAGE_SUFFIXES for p in d.iterdir()):
+                raise InputError(f"{d}: sonar frames need times.csv (file, t)")
+            return None
+        keys, t = _read_times(times, "file")
+        files = [d / k for k in keys]
+        missing = [f for f in files if not f.exists()]
+        if missing:
+            raise InputError(f"{times}: listed file not found: {missing[0]}")
+        return files, t
+
+    # -------------------------------------------------------------- Source API
+    def streams(self) -> list[StreamInfo]:
+        out = []
+        cam = self._camera
+        if cam is not None:
+            kind, files, t = cam
+            out.append(
+                StreamInfo(
+                    "camera/" + (files[0].name if kind == "video" else ""),
+                    "camera",
+                    f"video ({files[0].suffix[1:]})" if kind == "video" else "image files",
+                    len(t),
+                    int(t[0]) if len(t) else None,
+                    int(t[-1]) if len(t) else None,
+                    used=len(t) > 1,
+                )
+            )
+        if self._cam_yaml is not None:
+            out.append(
+                StreamInfo(
+                    "camera.yaml", "camera_info", "yaml", 1, None, None, used=cam is not None
+                )
+            )
+        son = self._sonar
+        if son is not None:
+            files, t = son
+            layout = str((self._son_yaml or {}).get("layout", "polar"))
+            out.append(
+                StreamInfo(
+                    "sonar/",
+                    "sonar",
+                    f"{layout} frames ({files[0].suffix[1:] if files else '-'})",
+                    len(t),
+                    int(t[0]) if len(t) else None,
+                    int(t[-1]) if len(t) else None,
+                    used=len(t) > 1,
+                )
+            )
+        if self._son_yaml is not None:
+            out.append(
+                StreamInfo("sonar.yaml", "sonar_info", "yaml", 1, None, None, used=son is not None)
+            )
+        gt = self.root / "ground_truth.csv"
+        if gt.exists():
+            g = self.ground_truth()
+            n = len(g.t_ns) if g is not None else 0
+            out.append(
+                StreamInfo(
+                    "ground_truth.csv",
+                    "ground_truth",
+                    "csv",
+                    n,
+                    int(g.t_ns[0]) if n else None,
+                    int(g.t_ns[-1]) if n else None,
+                )
+            )
+        return out
+
+    def has_camera(self) -> bool:
+        return self._camera is not None
+
+    def has_sonar(self) -> bool:
+        return self._sonar is not None
+
+    def camera_times(self) -> np.ndarray:
+        if self._camera is None:
+            raise no_stream_error("camera", self.root, self.streams())
+        return self._camera[2]
+
+    def sonar_times(self) -> np.ndarray:
+        if self._sonar is None:
+            raise no_stream_error("sonar", self.root, self.streams())
+        return self._sonar[1]
+
+    @cached_property
+    def _camera_info(self) -> CameraInfo:
+        if self._camera is None:
+            raise no_stream_error("camera", self.root, self.streams())
+        y = self._cam_yaml
+        if y is None or "fx" not in y:
+            log.warning("%s: no camera.yaml intrinsics; using the [estimate] defaults", self.root)
+        first = next(self.iter_camera(), None)
+        h, w = first.image.shape[:2] if first is not None else (0, 0)
+        return camera_info_from_mapping(y, w, h, self.cfg, where=f"{self.root / 'camera.yaml'}: ")
+
+    def camera_info(self) -> CameraInfo:
+        return self._camera_info
+
+    @cached_property
+    def _sonar_geometry(self) -> SonarGeometry:
+        if self._sonar is None:
+            raise no_stream_error("sonar", self.root, self.streams())
+        files, _ = self._sonar
+        if not files:
+            raise InputError(f"{self._son_dir}: no sonar frames listed")
+        img = to_gray(read_image_file(files[0]))
+        if self._son_yaml is None:
+            log.warning("%s: no sonar.yaml; using the [estimate.fan] geometry", self.root)
+        return sonar_geometry_from_mapping(
+            self._son_yaml, img.shape[:2], self.cfg, where=f"{self.root / 'sonar.yaml'}: "
+        )
+
+    def sonar_geometry(self) -> SonarGeometry:
+        return self._sonar_geometry
+
+    def iter_camera(
+        self, start_ns: int | None = None, end_ns: int | None = None
+    ) -> Iterator[CameraFrame]:
+        """Grayscale camera frames with ``start_ns ≤ t < end_ns``, one at a time."""
+        cam = self._camera
+        if cam is None:
+            raise no_stream_error("camera", self.root, self.streams())
+        kind, files, t = cam
+        a, b = _window(t, start_ns, end_ns)
+        if kind == "images":
+            for i in range(a, b):
+                yield CameraFrame(i, int(t[i]), to_gray(read_image_file(files[i])))
+            return
+        import cv2
+
+        cap = cv2.VideoCapture(str(files[0]))
+        try:
+            if a > 0:
+                cap.set(cv2.CAP_PROP_POS_FRAMES, a)
+                pos = int(cap.get(cv2.CAP_PROP_POS_FRAMES))
+                if pos != a:  # codec without exact seeking: decode forward
+                    cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
+                    for _ in range(a):
+                        if not cap.grab():
+                            return
+            for i in range(a, b):
+                ok, img = cap.read()
+                if not ok:
+                    if i < len(t):
+                        log.warning("%s: video ended at frame %d of %d", files[0], i, len(t))
+                    return
+                yield CameraFrame(i, int(t[i]), to_gray(img))
+        finally:
+            cap.release()
+
+    def iter_sonar(
+        self, start_ns: int | None = None, end_ns: int | None = None
+    ) -> Iterator[SonarFrame]:
+        """Sonar frames with ``start_ns ≤ t < end_ns`` (polar or Cartesian as sonar.yaml says)."""
+        son = self._sonar
+        if son is None:
+            raise no_stream_error("sonar", self.root, self.streams())
+        files, t = son
+        geom = self.sonar_geometry()
+        a, b = _window(t, start_ns, end_ns)
+        for i in range(a, b):
+            img = to_gray(read_image_file(files[i]))
+            if not geom.is_cartesian and img.shape != (len(geom.ranges_m), len(geom.bearings_rad)):
+                raise InputError(f"{files[i]}: shape {img.shape} differs from the first frame's")
+            yield SonarFrame(i, int(t[i]), img, geom)
+
+    def ground_truth(self) -> GroundTruth | None:
+        p = self.root / "ground_truth.csv"
+        if not p.exists():
+            return None
+        from uwfuse.io.trajectory import read_ground_truth
+
+        tr = read_ground_truth(p)
+        return GroundTruth(
+            np.round(np.asarray(tr.t) * 1e9).astype(np.int64),
+            np.asarray(tr.positions_xyz),
+            np.asarray(tr.orientations_rpy),
+        )

@@ -1,0 +1,545 @@
+"""ROS 2 MCAP reader (``mcap`` + ``mcap-ros2-support``), streaming one message at a time.
+
+Topics are found by schema name:
+
+- camera: ``sensor_msgs/msg/Image`` (mono8, mono16, rgb8, bgr8, bgra8, rgba8) or
+  ``sensor_msgs/msg/CompressedImage`` (jpeg, png); intrinsics from ``sensor_msgs/msg/CameraInfo``
+  (K, D, plumb_bob); an Image topic whose name contains "sonar" is taken as a sonar.
+- sonar: ``marine_acoustic_msgs/msg/ProjectedSonarImage`` (every SonarImageData dtype, data
+  range-major as ``sonar_image_proc`` reads it: ``data[(range * n_beams + beam) * size]``), or a
+  Cartesian fan ``sensor_msgs/msg/Image`` (BlueView ``image_mono``, mono16) with the geometry of
+  the ``[estimate.fan]`` config / ``uwfuse.sonar`` metadata.
+- ground truth: ``geometry_msgs/msg/PoseStamped`` (body FRD in world NED).
+
+Beam directions: current convention X forward, Z down (bearing = atan2(y, x)); the older
+convention has Z forward, X up (bearing = atan2(y, z)); detected per message from which of |x|,
+|z| dominates. In both, +y is starboard, so bearings are positive to starboard.
+
+Frame times: ``header.stamp``, or the log time where the stamp is zero. Extrinsics from the
+metadata records ``uwfuse.camera`` / ``uwfuse.sonar`` (keys as camera.yaml / sonar.yaml).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uwfuse.errors import InputError
+from uwfuse.geometry import matrix_to_rpy_batch, quat_wxyz_to_matrix_batch
+from uwfuse.io.frames import (
+    CameraFrame,
+    CameraInfo,
+    GroundTruth,
+    SonarFrame,
+    SonarGeometry,
+    StreamInfo,
+)
+from uwfuse.io.sources import (
+    camera_info_from_mapping,
+    extrinsic_matrix,
+    no_stream_error,
+    parse_metadata_values,
+    sonar_geometry_from_mapping,
+    to_gray,
+)
+
+log = logging.getLogger("uwfuse")
+
+IMAGE = "sensor_msgs/msg/Image"
+COMPRESSED = "sensor_msgs/msg/CompressedImage"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+SONAR = "marine_acoustic_msgs/msg/ProjectedSonarImage"
+POSE = "geometry_msgs/msg/PoseStamped"
+
+#: SonarImageData.dtype → numpy dtype (little-endian; byte-swapped when is_bigendian)
+SONAR_DTYPES = {
+    0: np.uint8,
+    1: np.int8,
+    2: np.uint16,
+    3: np.int16,
+    4: np.uint32,
+    5: np.int32,
+    6: np.uint64,
+    7: np.int64,
+    8: np.float32,
+    9: np.float64,
+}
+
+#: sensor_msgs/Image encodings: (numpy dtype, channels, channel order)
+IMAGE_ENCODINGS = {
+    "mono8": (np.uint8, 1, ""),
+    "8uc1": (np.uint8, 1, ""),
+    "mono16": (np.uint16, 1, ""),
+    "16uc1": (np.uint16, 1, ""),
+    "rgb8": (np.uint8, 3, "rgb"),
+    "bgr8": (np.uint8, 3, "bgr"),
+    "8uc3": (np.uint8, 3, "bgr"),
+    "bgra8": (np.uint8, 4, "bgra"),
+    "rgba8": (np.uint8, 4, "rgba"),
+}
+
+
+def normalize_schema(name: str) -> str:
+    """'sensor_msgs/Image' and 'sensor_msgs/msg/Image' → 'sensor_msgs/msg/Image';
+    the pre-rename package 'acoustic_msgs' counts as 'marine_acoustic_msgs'."""
+    parts = name.split("/")
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    if parts[0] == "acoustic_msgs":
+        parts[0] = "marine_acoustic_msgs"
+    return "/".join(parts)
+
+
+def stamp_ns(msg: Any, log_time: int) -> int:
+    """``header.stamp`` in ns, or the log time when the stamp is zero."""
+    st = msg.header.stamp
+    t = int(st.sec) * 1_000_000_000 + int(st.nanosec)
+    return t if t != 0 else int(log_time)
+
+
+def decode_image(msg: Any, where: str) -> np.ndarray:
+    """sensor_msgs/Image → grayscale array (uint8 or uint16)."""
+    enc = msg.encoding.lower()
+    if enc not in IMAGE_ENCODINGS:
+        raise InputError(f"{where}: unsupported image encoding {msg.encoding!r}")
+    dt, ch, order = IMAGE_ENCODINGS[enc]
+    dtype = np.dtype(dt).newbyteorder(">" if msg.is_bigendian else "<")
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    buf = np.frombuffer(msg.data, dtype=np.uint8)
+    if step < w * ch * dtype.itemsize or len(buf) < step * h:
+        raise InputError(f"{where}: image data too short for {w}×{h} {msg.encoding}")
+    rows = buf[: step * h].reshape(h, step)[:, : w * ch * dtype.itemsize]
+    img = np.ascontiguousarray(rows).view(dtype).reshape(h, w, ch) if ch > 1 else None
+    if ch == 1:
+        img = np.ascontiguousarray(rows).view(dtype).reshape(h, w)
+    if dtype.byteorder == ">":
+        img = img.astype(dtype.newbyteorder("="))
+    return to_gray(img, order) if ch > 1 else img
+
+
+def decode_compressed(msg: Any, where: str) -> np.ndarray:
+    """sensor_msgs/CompressedImage (jpeg, png) → grayscale array."""
+    import cv2
+
+    fmt = msg.format.lower()
+    if fmt and not any(k in fmt for k in ("jpeg", "jpg", "png")):
+        raise InputError(f"{where}: unsupported compressed format {msg.format!r}")
+    img = cv2.imdecode(np.frombuffer(msg.data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InputError(f"{where}: cannot decode {msg.format or 'compressed'} image")
+    order = "rgb" if fmt.startswith("rgb") else "bgr"
+    return to_gray(img, order)
+
+
+def beam_bearings(dirs: np.ndarray) -> np.ndarray:
+    """(n, 3) beam direction vectors → bearings (rad, positive to starboard), detecting the
+    X-forward/Z-down or the older Z-forward/X-up convention."""
+    if len(dirs) == 0:
+        return np.zeros(0)
+    ax, az = np.abs(dirs[:, 0]).mean(), np.abs(dirs[:, 2]).mean()
+    fwd = dirs[:, 2] if az > ax else dirs[:, 0]
+    return np.arctan2(dirs[:, 1], fwd)
+
+
+def decode_sonar(msg: Any, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ProjectedSonarImage → (image (n_ranges, n_beams), ranges_m, bearings_rad)."""
+    im = msg.image
+    if int(im.dtype) not in SONAR_DTYPES:
+        raise InputError(f"{where}: unknown SonarImageData dtype {im.dtype}")
+    dtype = np.dtype(SONAR_DTYPES[int(im.dtype)]).newbyteorder(">" if im.is_bigendian else "<")
+    ranges = np.asarray(msg.ranges, dtype=float)
+    dirs = np.array([(d.x, d.y, d.z) for d in msg.beam_directions], dtype=float).reshape(-1, 3)
+    n_b = int(im.beam_count) or len(dirs)
+    n_r = len(ranges)
+    if len(dirs) != n_b:
+        raise InputError(f"{where}: beam_count {n_b} but {len(dirs)} beam_directions")
+    data = np.frombuffer(im.data, dtype=dtype)
+    if data.size != n_r * n_b:
+        raise InputError(
+            f"{where}: {data.size} samples, expected {n_r} ranges × {n_b} beams = {n_r * n_b}"
+        )
+    img = data.reshape(n_r, n_b)
+    if dtype.byteorder == ">":
+        img = img.astype(dtype.newbyteorder("="))
+    bearings = beam_bearings(dirs)
+    if n_b > 1 and bearings[-1] < bearings[0]:  # beams listed port-last: flip to increasing
+        img, bearings = img[:, ::-1], bearings[::-1]
+    return img, ranges, bearings
+
+
+class McapSource:
+    """An MCAP file opened for reading (implements :class:`~uwfuse.io.frames.Source`)."""
+
+    def __init__(
+        self,
+        path: Path,
+        config: Any,
+        camera_topic: str | None = None,
+        sonar_topic: str | None = None,
+    ):
+        from mcap.exceptions import McapError
+        from mcap.reader import make_reader
+
+        self.path = Path(path)
+        self.cfg = config
+        try:
+            with self.path.open("rb") as fh:
+                reader = make_reader(fh)
+                summary = reader.get_summary()
+                self._header = reader.get_header()
+                self._metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+                self._index = self._scan_index(fh, summary) if summary is not None else None
+                if summary is None:
+                    self._index, summary = self._scan_linear(reader)
+        except (McapError, OSError, EOFError, ValueError) as e:
+            raise InputError(f"{self.path}: not a readable MCAP file: {e}") from None
+        self._summary = summary
+        self._channels = {cid: ch for cid, ch in summary.channels.items()}
+        self._schemas = summary.schemas
+        self._decoders: dict[int, Any] = {}
+        self.camera_topic = self._choose("camera", camera_topic)
+        self.sonar_topic = self._choose("sonar", sonar_topic)
+        if (
+            camera_topic is None
+            and sonar_topic is None
+            and not (self.camera_topic or self.sonar_topic)
+        ):
+            pass  # the caller decides whether a missing stream is an error
+
+    # -------------------------------------------------------------- index
+    @staticmethod
+    def _scan_index(fh: Any, summary: Any) -> dict[int, np.ndarray]:
+        """Per-channel sorted log times from the chunks' MessageIndex records (no decompression)."""
+        from mcap.data_stream import ReadDataStream
+        from mcap.records import MessageIndex
+
+        times: dict[int, list[int]] = {}
+        for ci in summary.chunk_indexes:
+            for cid, off in ci.message_index_offsets.items():
+                fh.seek(off)
+                stream = ReadDataStream(fh)
+                stream.read1()  # opcode
+                stream.read8()  # record length
+                mi = MessageIndex.read(stream)
+                times.setdefault(cid, []).extend(t for t, _ in mi.records)
+        out = {cid: np.sort(np.asarray(v, dtype=np.int64)) for cid, v in times.items()}
+        if not summary.chunk_indexes and summary.statistics and summary.statistics.message_count:
+            return {}  # unchunked file: counts from statistics only
+        return out
+
+    @staticmethod
+    def _scan_linear(reader: Any) -> tuple[dict[int, np.ndarray], Any]:
+        """Unindexed file: one pass over the records for channels, schemas and log times."""
+        from types import SimpleNamespace
+
+        times: dict[int, list[int]] = {}
+        channels, schemas = {}, {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            channels[channel.id] = channel
+            if schema is not None:
+                schemas[schema.id] = schema
+            times.setdefault(channel.id, []).append(message.log_time)
+        idx = {cid: np.sort(np.asarray(v, dtype=np.int64)) for cid, v in times.items()}
+        return idx, SimpleNamespace(
+            channels=channels, schemas=schemas, statistics=None, chunk_indexes=[]
+        )
+
+    def _schema_name(self, cid: int) -> str:
+        ch = self._channels[cid]
+        s = self._schemas.get(ch.schema_id)
+        return normalize_schema(s.name) if s is not None else "(no schema)"
+
+    def _count(self, cid: int) -> int:
+        if self._index and cid in self._index:
+            return len(self._index[cid])
+        st = self._summary.statistics
+        return int(st.channel_message_counts.get(cid, 0)) if st is not None else 0
+
+    def _kind(self, cid: int) -> str:
+        name = self._schema_name(cid)
+        topic = self._channels[cid].topic
+        if name == SONAR:
+            return "sonar"
+        if name in (IMAGE, COMPRESSED):
+            return "sonar" if (name == IMAGE and "sonar" in topic.lower()) else "camera"
+        if name == CAMERA_INFO:
+            return "camera_info"
+        if name == POSE:
+            return "ground_truth"
+        return "other"
+
+    def _topic_cid(self, topic: str) -> int | None:
+        for cid, ch in self._channels.items():
+            if ch.topic == topic:
+                return cid
+        return None
+
+    def _choose(self, kind: str, topic: str | None) -> str | None:
+        if topic is not None:
+            cid = self._topic_cid(topic)
+            if cid is None:
+                raise no_stream_error(f"topic {topic}", self.path, self.streams(mark=False))
+            name = self._schema_name(cid)
+            ok = (SONAR, IMAGE) if kind == "sonar" else (IMAGE, COMPRESSED)
+            if name not in ok:
+                raise InputError(
+                    f"{self.path}: topic {topic} is {name}, not a {kind} type ({', '.join(ok)})"
+                )
+            return topic
+        cands = [cid for cid in self._channels if self._kind(cid) == kind and self._count(cid) > 0]
+        if not cands:
+            return None
+        # prefer ProjectedSonarImage over fan images, then the most messages
+        cands.sort(
+            key=lambda c: (self._schema_name(c) != SONAR, -self._count(c), self._channels[c].topic)
+        )
+        if len(cands) > 1:
+            log.warning(
+                "%s: several %s topics (%s); using %s (choose with --%s-topic)",
+                self.path,
+                kind,
+                ", ".join(self._channels[c].topic for c in cands),
+                self._channels[cands[0]].topic,
+                kind,
+            )
+        return self._channels[cands[0]].topic
+
+    # -------------------------------------------------------------- Source API
+    def streams(self, mark: bool = True) -> list[StreamInfo]:
+        out = []
+        used = (
+            {getattr(self, "camera_topic", None), getattr(self, "sonar_topic", None)}
+            if mark
+            else set()
+        )
+        info_topic = (
+            self._camera_info_topic() if mark and getattr(self, "camera_topic", None) else None
+        )
+        for cid in sorted(self._channels, key=lambda c: self._channels[c].topic):
+            ch = self._channels[cid]
+            t = self._index.get(cid) if self._index else None
+            n = self._count(cid)
+            kind = self._kind(cid)
+            if mark and kind == "camera" and ch.topic == getattr(self, "sonar_topic", None):
+                kind = "sonar"
+            out.append(
+                StreamInfo(
+                    ch.topic,
+                    kind,
+                    self._schema_name(cid),
+                    n,
+                    int(t[0]) if t is not None and len(t) else None,
+                    int(t[-1]) if t is not None and len(t) else None,
+                    used=ch.topic in used or ch.topic == info_topic,
+                )
+            )
+        return out
+
+    def has_camera(self) -> bool:
+        return self.camera_topic is not None
+
+    def has_sonar(self) -> bool:
+        return self.sonar_topic is not None
+
+    def _times(self, topic: str | None, what: str) -> np.ndarray:
+        if topic is None:
+            raise no_stream_error(what, self.path, self.streams())
+        cid = self._topic_cid(topic)
+        if self._index and cid in self._index:
+            return self._index[cid]
+        return np.asarray([t for t, _ in self._iter_raw(topic)], dtype=np.int64)
+
+    def camera_times(self) -> np.ndarray:
+        """Log times (ns) of the camera messages (header stamps may differ slightly)."""
+        return self._times(self.camera_topic, "camera")
+
+    def sonar_times(self) -> np.ndarray:
+        return self._times(self.sonar_topic, "sonar")
+
+    def _decoder(self, schema: Any) -> Any:
+        dec = self._decoders.get(schema.id)
+        if dec is None:
+            from mcap_ros2.decoder import DecoderFactory
+
+            dec = DecoderFactory().decoder_for("cdr", schema)
+            if dec is None:
+                raise InputError(f"{self.path}: cannot decode schema {schema.name}")
+            self._decoders[schema.id] = dec
+        return dec
+
+    def _iter_raw(self, topic: str, start_log_ns: int | None = None) -> Iterator[tuple[int, Any]]:
+        """(log_time, decoded message) in log-time order."""
+        from mcap.exceptions import McapError
+        from mcap.reader import make_reader
+
+        with self.path.open("rb") as fh:
+            reader = make_reader(fh)
+            try:
+                for schema, _ch, message in reader.iter_messages(
+                    topics=[topic], starting_at=start_log_ns
+                ):
+                    if schema is None:
+                        raise InputError(f"{self.path}: topic {topic} has no schema")
+                    try:
+                        msg = self._decoder(schema)(message.data)
+                    except Exception as e:  # the CDR decoder raises plain exceptions
+                        raise InputError(
+                            f"{self.path}: topic {topic}: cannot decode message at log time "
+                            f"{message.log_time}: {e}"
+                        ) from None
+                    yield message.log_time, msg
+            except McapError as e:
+                raise InputError(f"{self.path}: corrupt MCAP while reading {topic}: {e}") from None
+
+    def _iter_window(self, topic: str, start_ns: int | None, end_ns: int | None):
+        slack = int(self.cfg.stamp_slack_s * 1e9)
+        start_log = None if start_ns is None else max(0, start_ns - slack)
+        for log_t, msg in self._iter_raw(topic, start_log):
+            t = stamp_ns(msg, log_t)
+            if start_ns is not None and t < start_ns:
+                continue
+            if end_ns is not None and t >= end_ns:
+                if log_t >= end_ns + slack:
+                    return
+                continue
+            yield t, msg
+
+    def _metadata_values(self, name: str) -> dict[str, Any] | None:
+        d = self._metadata.get(name)
+        return parse_metadata_values(d) if d is not None else None
+
+    def _camera_info_topic(self) -> str | None:
+        cands = [
+            cid
+            for cid in self._channels
+            if self._kind(cid) == "camera_info" and self._count(cid) > 0
+        ]
+        if not cands:
+            return None
+        ns = self.camera_topic.rsplit("/", 1)[0] if self.camera_topic else ""
+        cands.sort(
+            key=lambda c: (
+                not self._channels[c].topic.startswith(ns + "/"),
+                self._channels[c].topic,
+            )
+        )
+        return self._channels[cands[0]].topic
+
+    @cached_property
+    def _camera_info(self) -> CameraInfo:
+        if self.camera_topic is None:
+            raise no_stream_error("camera", self.path, self.streams())
+        meta = self._metadata_values("uwfuse.camera") or {}
+        first = next(self.iter_camera(), None)
+        h, w = first.image.shape[:2] if first is not None else (0, 0)
+        info_topic = self._camera_info_topic()
+        d = dict(meta)
+        if info_topic is not None:
+            _, m = next(self._iter_raw(info_topic))
+            K = np.asarray(m.k, dtype=float).reshape(3, 3)
+            model = (m.distortion_model or "plumb_bob").lower()
+            if model not in ("plumb_bob", "rational_polynomial", ""):
+                raise InputError(
+                    f"{self.path}: {info_topic}: distortion model "
+                    f"{m.distortion_model!r} not supported"
+                )
+            d.update(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], distortion=list(m.d))
+            if m.width and m.height:
+                d.update(width=int(m.width), height=int(m.height))
+        elif "fx" not in meta:
+            log.warning(
+                "%s: no CameraInfo and no uwfuse.camera metadata; default intrinsics", self.path
+            )
+        return camera_info_from_mapping(d, w, h, self.cfg, where=f"{self.path}: camera: ")
+
+    def camera_info(self) -> CameraInfo:
+        return self._camera_info
+
+    @cached_property
+    def _sonar_geometry(self) -> SonarGeometry:
+        first = next(self.iter_sonar(), None)
+        if first is None:
+            raise InputError(f"{self.path}: sonar topic {self.sonar_topic} has no messages")
+        return first.geometry
+
+    def sonar_geometry(self) -> SonarGeometry:
+        return self._sonar_geometry
+
+    def iter_camera(
+        self, start_ns: int | None = None, end_ns: int | None = None
+    ) -> Iterator[CameraFrame]:
+        """Grayscale camera frames with ``start_ns ≤ stamp < end_ns``."""
+        topic = self.camera_topic
+        if topic is None:
+            raise no_stream_error("camera", self.path, self.streams())
+        compressed = self._schema_name(self._topic_cid(topic)) == COMPRESSED
+        for i, (t, msg) in enumerate(self._iter_window(topic, start_ns, end_ns)):
+            where = f"{self.path}: {topic} at {t} ns"
+            img = decode_compressed(msg, where) if compressed else decode_image(msg, where)
+            yield CameraFrame(i, t, img)
+
+    def iter_sonar(
+        self, start_ns: int | None = None, end_ns: int | None = None
+    ) -> Iterator[SonarFrame]:
+        """Sonar pings with ``start_ns ≤ stamp < end_ns`` (polar, or a Cartesian fan image)."""
+        topic = self.sonar_topic
+        if topic is None:
+            raise no_stream_error("sonar", self.path, self.streams())
+        is_fan = self._schema_name(self._topic_cid(topic)) == IMAGE
+        meta = self._metadata_values("uwfuse.sonar") or {}
+        T = extrinsic_matrix(
+            meta.get("T_body_sensor"), self.cfg.sonar_extrinsic, f"{self.path}: uwfuse.sonar: "
+        )
+        geom: SonarGeometry | None = None
+        for i, (t, msg) in enumerate(self._iter_window(topic, start_ns, end_ns)):
+            where = f"{self.path}: {topic} at {t} ns"
+            if is_fan:
+                img = decode_image(msg, where)
+                if geom is None:
+                    layout = meta.get("layout", self.cfg.sonar_image_layout)
+                    geom = sonar_geometry_from_mapping(
+                        meta, img.shape[:2], self.cfg, where + ": ", layout=layout
+                    )
+                yield SonarFrame(i, t, img, geom)
+                continue
+            img, ranges, bearings = decode_sonar(msg, where)
+            if (
+                geom is None
+                or len(geom.ranges_m) != len(ranges)
+                or len(geom.bearings_rad) != len(bearings)
+                or not np.array_equal(geom.ranges_m, ranges)
+                or not np.array_equal(geom.bearings_rad, bearings)
+            ):
+                if len(ranges) > 1 and np.any(np.diff(ranges) <= 0):
+                    raise InputError(f"{where}: ranges must increase")
+                geom = SonarGeometry(ranges, bearings, T)
+            yield SonarFrame(i, t, img, geom)
+
+    def ground_truth(self) -> GroundTruth | None:
+        cands = [
+            cid
+            for cid in self._channels
+            if self._kind(cid) == "ground_truth" and self._count(cid) > 0
+        ]
+        if not cands:
+            return None
+        cands.sort(
+            key=lambda c: ("ground_truth" not in self._channels[c].topic, self._channels[c].topic)
+        )
+        topic = self._channels[cands[0]].topic
+        t, p, q = [], [], []
+        for log_t, m in self._iter_raw(topic):
+            t.append(stamp_ns(m, log_t))
+            p.append((m.pose.position.x, m.pose.position.y, m.pose.position.z))
+            o = m.pose.orientation
+            q.append((o.w, o.x, o.y, o.z))
+        rpy = matrix_to_rpy_batch(quat_wxyz_to_matrix_batch(np.asarray(q, dtype=float)))
+        order = np.argsort(np.asarray(t), kind="stable")
+        return GroundTruth(
+            np.asarray(t, dtype=np.int64)[order], np.asarray(p, dtype=float)[order], rpy[order]
+        )
