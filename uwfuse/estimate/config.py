@@ -45,8 +45,9 @@ class SonarConfig:
     gaussian_sigma_px: float = 1.0
     #: log-compress intensities before normalising (for linear-amplitude uint16/32/float data)
     log_scale: bool = False
-    #: CLAHE clip limit (0 = off)
-    clahe_clip: float = 2.0
+    #: CLAHE clip limit (0 = off; its tiles are fixed in the image, so they pull toward zero
+    #: motion: off by default)
+    clahe_clip: float = 0.0
     #: Cartesian tracking-image cell size, m (0 = the median range-bin spacing)
     resolution_m: float = 0.0
     #: longest side of the Cartesian tracking image, px (coarser cells beyond it)
@@ -54,12 +55,12 @@ class SonarConfig:
     #: pixels eroded from the fan mask so the (sensor-fixed) fan border gives no corners
     border_margin_px: int = 12
     corners: CornerConfig = field(default_factory=lambda: CornerConfig(max_corners=500))
-    flow: FlowConfig = field(default_factory=FlowConfig)
+    flow: FlowConfig = field(default_factory=lambda: FlowConfig(max_iterations=50, epsilon=0.001))
     ransac_iterations: int = 400
     #: inlier residual, px of the tracking image (converted to metres per frame)
     ransac_threshold_px: float = 1.5
     #: fewer inliers than this: the pair is a failure (written with 0 inliers)
-    min_inliers: int = 8
+    min_inliers: int = 12
     seed: int = 0
 
     def validate(self) -> None:

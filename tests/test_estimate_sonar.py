@@ -1,0 +1,183 @@
+"""Sonar estimator against known rigid motions of real sonar imagery (ARIS fans, Oculus pings)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from uwfuse.estimate.config import SonarConfig
+from uwfuse.estimate.rigid2d import kabsch, ransac_rigid2d
+from uwfuse.estimate.sonar import SonarEstimator, sensor_to_body_2d
+from uwfuse.geometry import make_T, rpy_to_matrix
+from uwfuse.io.frames import SonarFrame, SonarGeometry
+
+DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
+S, U0, V0 = 0.01, 159.5, 560.0  # assumed ARIS fan scale (m/px) and apex (below the image)
+_A = np.array([[0.0, -S], [S, 0.0]])  # pixel (u, v) → metres (x fwd, y stbd): p = A q + a
+_a = np.array([V0 * S, -U0 * S])
+
+
+def _rot(a: float) -> np.ndarray:
+    return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+
+
+def sonar_moved(img: np.ndarray, dx: float, dy: float, yaw: float) -> np.ndarray:
+    """The fan image seen after the sonar moved by (dx, dy, yaw) (pose of t1 in t0): a static
+    point p0 (t0 coordinates) is at p1 = Rᵀ(p0 − t) at t1, so I1(q1) = I0(q0(p0 = R p1 + t))."""
+    Ai = np.linalg.inv(_A)
+    L = Ai @ _rot(yaw) @ _A
+    o = Ai @ (_rot(yaw) @ _a + np.array([dx, dy]) - _a)
+    M = np.hstack([L, o[:, None]])
+    return cv2.warpAffine(
+        img, M, (img.shape[1], img.shape[0]), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    )
+
+
+def _fan_geometry(T=None) -> SonarGeometry:
+    return SonarGeometry(
+        np.linspace(0.5, 5.6, 8),
+        np.radians(np.linspace(-15, 15, 8)),
+        np.eye(4) if T is None else T,
+        cartesian_origin_px=(U0, V0),
+        cartesian_m_per_px=S,
+    )
+
+
+def _aris(k: int) -> np.ndarray:
+    p = DATA / "aris_fan" / f"marine-debris-aris3k-{k}.png"
+    if not p.exists():
+        pytest.skip(f"shared test data not found: {p}")
+    return cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+
+
+MOTIONS = [(0.2, 0.05, 2.0), (-0.1, 0.15, -3.0), (0.3, -0.1, 1.0)]
+
+
+@pytest.mark.parametrize("k", range(12))
+def test_aris_fan_known_rigid_motions(k: int) -> None:
+    img = _aris(k)
+    est = SonarEstimator(SonarConfig())
+    g = _fan_geometry()
+    for dx, dy, yaw_deg in MOTIONS:
+        m = est.estimate_pair(
+            SonarFrame(0, 0, img, g),
+            SonarFrame(1, 10**8, sonar_moved(img, dx, dy, math.radians(yaw_deg)), g),
+        )
+        err = math.hypot(m.dx - dx, m.dy - dy) / math.hypot(dx, dy)
+        yerr = abs(math.degrees(m.dyaw) - yaw_deg)
+        print(
+            f"aris {k} ({dx}, {dy}, {yaw_deg}°): {100 * err:.2f} % yaw {yerr:.3f}° n {m.inliers}"
+        )
+        assert err <= 0.01, (k, dx, dy, yaw_deg, m)
+        assert yerr <= 0.2, (k, dx, dy, yaw_deg, m)
+        assert m.inliers >= 200
+
+
+def test_noise_pings_have_few_inliers() -> None:
+    img = _aris(0)
+    est = SonarEstimator(SonarConfig())
+    g = _fan_geometry()
+    rng = np.random.default_rng(1)
+    good = est.estimate_pair(
+        SonarFrame(0, 0, img, g), SonarFrame(1, 1, sonar_moved(img, 0.1, 0.0, 0.01), g)
+    )
+    counts = []
+    for _ in range(4):
+        n0 = (rng.random(img.shape) * 255 * (img > 0)).astype(np.uint8)
+        n1 = (rng.random(img.shape) * 255 * (img > 0)).astype(np.uint8)
+        counts.append(est.estimate_pair(SonarFrame(0, 0, n0, g), SonarFrame(1, 1, n1, g)).inliers)
+    # 80 % signal, 20 % noise: fewer inliers than clean, more than pure noise
+    mixed = cv2.addWeighted(sonar_moved(img, 0.1, 0.0, 0.01), 0.8, n1, 0.2, 0)
+    half = est.estimate_pair(SonarFrame(0, 0, img, g), SonarFrame(1, 1, mixed, g)).inliers
+    print("inliers clean", good.inliers, "half noise", half, "noise", counts)
+    assert good.inliers > 300
+    assert max(counts) < 0.05 * good.inliers
+    assert max(counts) < half < good.inliers
+
+
+def test_oculus_static_pings_near_zero() -> None:
+    p = DATA / "oculus_pings" / "three_pings_polar_uint8.npy"
+    if not p.exists():
+        pytest.skip(f"shared test data not found: {p}")
+    a = np.load(p)
+    g = SonarGeometry(
+        0.002842 * np.arange(1, a.shape[1] + 1),
+        np.radians(np.linspace(-30, 30, a.shape[2])),
+        np.eye(4),
+    )
+    est = SonarEstimator(SonarConfig())
+    for i in range(2):
+        m = est.estimate_pair(SonarFrame(i, i, a[i], g), SonarFrame(i + 1, i + 1, a[i + 1], g))
+        print("oculus", i, m)
+        assert m.inliers > 200
+        assert math.hypot(m.dx, m.dy) < 0.002  # 2 mm on a 2 m range
+        assert abs(math.degrees(m.dyaw)) < 0.05
+
+
+def _polar_from_scene(scene: np.ndarray, ranges: np.ndarray, bearings: np.ndarray) -> np.ndarray:
+    """Sample a Cartesian scene (pixel → metres as the ARIS fan) on a polar (range, beam) grid."""
+    rr, bb = np.meshgrid(ranges, bearings, indexing="ij")
+    x, y = rr * np.cos(bb), rr * np.sin(bb)
+    u = y / S + U0
+    v = V0 - x / S
+    return cv2.remap(scene, u.astype(np.float32), v.astype(np.float32), cv2.INTER_LINEAR)
+
+
+def test_polar_uneven_bins_and_extrinsic() -> None:
+    """Polar path: uneven range bins, 256 beams; a mount yawed 90° and shifted."""
+    scene = cv2.GaussianBlur(_aris(3), (0, 0), 0.7)
+    ranges = 0.6 + 4.8 * np.linspace(0, 1, 600) ** 1.15  # uneven bins
+    bearings = np.radians(np.linspace(-14, 14, 256))
+    T = make_T(rpy_to_matrix(0.0, 0.0, math.radians(90.0)), np.array([1.0, 0.2, 0.0]))
+    g = SonarGeometry(ranges, bearings, T)
+    est = SonarEstimator(SonarConfig())
+    dx, dy, yaw = 0.15, -0.05, math.radians(1.5)  # sonar motion in its own frame
+    p0 = _polar_from_scene(scene, ranges, bearings)
+    p1 = _polar_from_scene(sonar_moved(scene, dx, dy, yaw), ranges, bearings)
+    m = est.estimate_pair(SonarFrame(0, 0, p0, g), SonarFrame(1, 1, p1, g))
+    # expected body motion: B A B⁻¹ with the 90° mount
+    A = np.eye(3)
+    A[:2, :2], A[:2, 2] = _rot(yaw), (dx, dy)
+    B = np.eye(3)
+    B[:2, :2], B[:2, 2] = _rot(math.pi / 2), (1.0, 0.2)
+    C = B @ A @ np.linalg.inv(B)
+    print("polar", m, "expected", C[0, 2], C[1, 2])
+    assert math.hypot(m.dx - C[0, 2], m.dy - C[1, 2]) < 0.01 * math.hypot(C[0, 2], C[1, 2])
+    assert abs(m.dyaw - yaw) < math.radians(0.2)
+
+
+def test_sensor_to_body_signs() -> None:
+    # points move backwards by 0.5 m: the sonar moved forwards 0.5 m
+    dx, dy, dyaw = sensor_to_body_2d(np.eye(2), np.array([-0.5, 0.0]), np.eye(4))
+    assert (dx, dy, dyaw) == pytest.approx((0.5, 0.0, 0.0))
+    # points rotate by −5° about the sonar: the sonar yawed +5° (to starboard)
+    dx, dy, dyaw = sensor_to_body_2d(_rot(math.radians(-5)), np.zeros(2), np.eye(4))
+    assert math.degrees(dyaw) == pytest.approx(5.0)
+    # upside-down mount (roll 180°): sonar y is body −y, sonar yaw is body −yaw
+    T = make_T(rpy_to_matrix(math.pi, 0.0, 0.0), np.zeros(3))
+    dx, dy, dyaw = sensor_to_body_2d(_rot(math.radians(-5)), np.array([0.0, -0.2]), T)
+    assert math.degrees(dyaw) == pytest.approx(-5.0)
+    assert dy == pytest.approx(-0.2 * math.cos(math.radians(5)), abs=0.02)
+
+
+def test_kabsch_and_ransac_recover_rigid_motion() -> None:
+    rng = np.random.default_rng(3)
+    P = rng.uniform(-5, 5, (300, 2))
+    R, t = _rot(0.3), np.array([0.7, -0.2])
+    Q = P @ R.T + t + rng.normal(0, 0.002, P.shape)
+    Rk, tk = kabsch(P, Q)
+    np.testing.assert_allclose(Rk, R, atol=1e-3)
+    np.testing.assert_allclose(tk, t, atol=1e-3)
+    Q[:120] = rng.uniform(-5, 5, (120, 2))  # 40 % outliers
+    fit = ransac_rigid2d(P, Q, threshold=0.01, iterations=300, seed=0)
+    assert fit.n_inliers == pytest.approx(180, abs=3)
+    assert fit.angle == pytest.approx(0.3, abs=1e-3)
+    assert not fit.inliers[:120].any() or fit.inliers[:120].sum() <= 2
+    assert np.linalg.det(fit.R) == pytest.approx(1.0)
+    # deterministic
+    fit2 = ransac_rigid2d(P, Q, threshold=0.01, iterations=300, seed=0)
+    np.testing.assert_array_equal(fit.R, fit2.R)

@@ -1,0 +1,272 @@
+"""Sonar frame-to-frame motion (x, y, yaw): paper Sec. IV, Eq. 5, refs [11], [12], [14].
+
+Per ping: speckle-robust preprocessing (normalise, optional log, median blur, CLAHE, Gaussian),
+resampling of the polar image (rows = range bins, cols = beams) onto a Cartesian grid of the
+sonar's horizontal plane (x forward = up the image, y starboard = right). Per pair: Shi–Tomasi
+corners on ping t0, pyramidal Lucas–Kanade to ping t1 with a forward–backward check, points in
+metres, RANSAC over the 3-point rigid model (SVD), least-squares refit on the inliers.
+
+Signs: the fitted ``(R, t)`` maps a static point's coordinates at t0 to those at t1
+(``p1 = R p0 + t``); the sonar's own motion, the pose of the sonar at t1 seen from t0, is its
+inverse. The mount ``T_body_sensor`` then carries it to the body frame at t0 (DESIGN.md):
+only the mount's heading, handedness and horizontal lever arm enter (the paper's x, y, yaw
+model treats the sonar plane as the vehicle's horizontal plane).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from uwfuse.estimate.config import SonarConfig
+from uwfuse.estimate.rigid2d import ransac_rigid2d
+from uwfuse.io.frames import SonarFrame, SonarGeometry
+
+
+@dataclass(frozen=True)
+class SonarMotion:
+    """Motion of one ping pair in the body frame at t0: ``dx``, ``dy`` (m), ``dyaw`` (rad).
+
+    ``inliers`` = matches consistent with the one rigid motion (0 = failed, motion NaN);
+    ``matches`` = tracked corners offered to RANSAC.
+    """
+
+    t0_ns: int
+    t1_ns: int
+    dx: float
+    dy: float
+    dyaw: float
+    inliers: int
+    matches: int = 0
+
+    @staticmethod
+    def failed(t0_ns: int, t1_ns: int, matches: int = 0) -> SonarMotion:
+        return SonarMotion(t0_ns, t1_ns, math.nan, math.nan, math.nan, 0, matches)
+
+
+@dataclass(frozen=True)
+class TrackingView:
+    """A preprocessed ping on the Cartesian tracking grid.
+
+    Pixel (u, v) ↔ sonar-plane metres: ``x = (v0 − v)·s``, ``y = (u − u0)·s``.
+    """
+
+    image: np.ndarray  # uint8
+    mask: np.ndarray  # uint8, 255 where corners may be detected / tracks may land
+    origin: tuple[float, float]  # (u0, v0)
+    m_per_px: float
+
+
+def to_uint8(img: np.ndarray, log_scale: bool = False) -> np.ndarray:
+    """Intensities of any dtype → uint8: uint8 as is; others (after optional log1p) scaled so
+    the 99.5th percentile of the non-zero samples maps to 255."""
+    if img.dtype == np.uint8 and not log_scale:
+        return img
+    a = img.astype(np.float32)
+    if log_scale:
+        a = np.log1p(np.maximum(a, 0.0))
+    nz = a[a > 0]
+    hi = float(np.percentile(nz, 99.5)) if nz.size else 0.0
+    if hi <= 0:
+        return np.zeros(img.shape, np.uint8)
+    return np.clip(a * (255.0 / hi), 0, 255).astype(np.uint8)
+
+
+def _horizontal_mount(T_body_sensor: np.ndarray) -> np.ndarray:
+    """3×3 homogeneous 2-D transform of the sonar plane into the body's horizontal plane:
+    heading of the sonar x axis, handedness (an upside-down mount flips y), lever arm x, y."""
+    R = T_body_sensor[:3, :3]
+    ax, ay = R[0, 0], R[1, 0]
+    yaw = math.atan2(ay, ax)
+    c, s = math.cos(yaw), math.sin(yaw)
+    yb = R[:2, 1]
+    hand = 1.0 if (-s * yb[0] + c * yb[1]) >= 0 else -1.0
+    M = np.eye(3)
+    M[:2, :2] = np.array([[c, -s], [s, c]]) @ np.diag([1.0, hand])
+    M[:2, 2] = T_body_sensor[:2, 3]
+    return M
+
+
+def sensor_to_body_2d(R: np.ndarray, t: np.ndarray, T_body_sensor: np.ndarray):
+    """Point-motion fit ``p1 = R p0 + t`` (sonar frame) → body motion (dx, dy, dyaw) at t0.
+
+    Sonar motion ``A = [R t]⁻¹`` (pose of t1 in t0); body motion ``B A B⁻¹`` with ``B`` the
+    horizontal mount (:func:`_horizontal_mount`).
+    """
+    F = np.eye(3)
+    F[:2, :2] = R
+    F[:2, 2] = t
+    A = np.linalg.inv(F)
+    B = _horizontal_mount(T_body_sensor)
+    C = B @ A @ np.linalg.inv(B)
+    return float(C[0, 2]), float(C[1, 2]), float(math.atan2(C[1, 0], C[0, 0]))
+
+
+class SonarEstimator:
+    """Stateless per pair (apart from cached resampling maps); one instance per stream."""
+
+    def __init__(self, cfg: SonarConfig):
+        self.cfg = cfg
+        self._maps: dict[int, tuple] = {}
+        self._clahe = (
+            cv2.createCLAHE(clipLimit=cfg.clahe_clip, tileGridSize=(8, 8))
+            if cfg.clahe_clip > 0
+            else None
+        )
+        k = 2 * cfg.border_margin_px + 1
+        self._erode = (
+            cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+            if cfg.border_margin_px > 0
+            else None
+        )
+
+    # ---------------------------------------------------------------- preprocessing
+    def _polar_maps(self, g: SonarGeometry) -> tuple:
+        key = id(g)
+        hit = self._maps.get(key)
+        if hit is not None and hit[0] is g:
+            return hit[1]
+        r, b = np.asarray(g.ranges_m, float), np.asarray(g.bearings_rad, float)
+        res = self.cfg.resolution_m or (float(np.median(np.diff(r))) if len(r) > 1 else 0.05)
+        bmax = float(np.max(np.abs(b)))
+        ymax = r[-1] * math.sin(min(bmax, math.pi / 2))
+        xmin = min(r[0] * math.cos(min(bmax, math.pi)), r[-1] * math.cos(min(bmax, math.pi)), r[0])
+        xmax = r[-1]
+        span = max(2 * ymax, xmax - xmin)
+        if span / res > self.cfg.max_image_px:
+            res = span / self.cfg.max_image_px
+        W = int(math.ceil(2 * ymax / res)) + 1
+        H = int(math.ceil((xmax - xmin) / res)) + 1
+        u0, v0 = ymax / res, xmax / res
+        uu, vv = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+        x = (v0 - vv) * res
+        y = (uu - u0) * res
+        rr = np.hypot(x, y)
+        bb = np.arctan2(y, x)
+        valid = (rr >= r[0]) & (rr <= r[-1]) & (bb >= b[0]) & (bb <= b[-1])
+        row = np.interp(rr, r, np.arange(len(r), dtype=float))
+        col = np.interp(bb, b, np.arange(len(b), dtype=float))
+        row[~valid] = -10
+        col[~valid] = -10
+        m1, m2 = cv2.convertMaps(col.astype(np.float32), row.astype(np.float32), cv2.CV_16SC2)
+        mask = valid.astype(np.uint8) * 255
+        if self._erode is not None:
+            mask = cv2.erode(mask, self._erode)
+        out = (m1, m2, mask, (u0, v0), res)
+        self._maps[key] = (g, out)
+        if len(self._maps) > 8:
+            self._maps.pop(next(iter(self._maps)))
+        return out
+
+    def _filter(self, img8: np.ndarray) -> np.ndarray:
+        c = self.cfg
+        if c.median_kernel > 1:
+            img8 = cv2.medianBlur(img8, c.median_kernel)
+        return img8
+
+    def _post(self, img8: np.ndarray) -> np.ndarray:
+        c = self.cfg
+        if self._clahe is not None:
+            img8 = self._clahe.apply(img8)
+        if c.gaussian_sigma_px > 0:
+            img8 = cv2.GaussianBlur(img8, (0, 0), c.gaussian_sigma_px)
+        return img8
+
+    def view(self, frame: SonarFrame) -> TrackingView:
+        """Preprocess one ping onto the Cartesian tracking grid."""
+        g = frame.geometry
+        img8 = self._filter(to_uint8(np.asarray(frame.image), self.cfg.log_scale))
+        if g.is_cartesian:
+            mask = ((img8 > 0).astype(np.uint8)) * 255
+            if self._erode is not None:
+                mask = cv2.erode(mask, self._erode)
+            return TrackingView(
+                self._post(img8), mask, tuple(g.cartesian_origin_px), float(g.cartesian_m_per_px)
+            )
+        m1, m2, mask, origin, res = self._polar_maps(g)
+        cart = cv2.remap(
+            img8, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+        )
+        return TrackingView(self._post(cart), mask, origin, res)
+
+    # ---------------------------------------------------------------- tracking
+    def match(self, a: TrackingView, b: TrackingView) -> tuple[np.ndarray, np.ndarray]:
+        """Corners of ``a`` tracked into ``b``: (N, 2) pixel positions in each (FB-checked)."""
+        c = self.cfg
+        p0 = cv2.goodFeaturesToTrack(
+            a.image,
+            maxCorners=c.corners.max_corners,
+            qualityLevel=c.corners.quality_level,
+            minDistance=c.corners.min_distance_px,
+            mask=a.mask,
+            blockSize=c.corners.block_size,
+        )
+        if p0 is None or len(p0) < 3:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        return track_lk(a.image, b.image, p0.reshape(-1, 2), c.flow, b.mask)
+
+    def estimate_pair(
+        self,
+        f0: SonarFrame,
+        f1: SonarFrame,
+        v0: TrackingView | None = None,
+        v1: TrackingView | None = None,
+    ) -> SonarMotion:
+        """Body-frame motion from ping ``f0`` to ping ``f1`` (Eq. 5)."""
+        c = self.cfg
+        v0 = v0 or self.view(f0)
+        v1 = v1 or self.view(f1)
+        q0, q1 = self.match(v0, v1)
+        n = len(q0)
+        if n < c.min_inliers:
+            return SonarMotion.failed(f0.t_ns, f1.t_ns, n)
+        P = pixels_to_metres(q0, v0)
+        Q = pixels_to_metres(q1, v1)
+        thr = c.ransac_threshold_px * max(v0.m_per_px, v1.m_per_px)
+        fit = ransac_rigid2d(P, Q, thr, c.ransac_iterations, seed=c.seed + (f0.t_ns % 1_000_003))
+        if fit is None or fit.n_inliers < c.min_inliers:
+            return SonarMotion.failed(f0.t_ns, f1.t_ns, n)
+        dx, dy, dyaw = sensor_to_body_2d(fit.R, fit.t, f0.geometry.T_body_sensor)
+        return SonarMotion(f0.t_ns, f1.t_ns, dx, dy, dyaw, fit.n_inliers, n)
+
+
+def pixels_to_metres(q: np.ndarray, v: TrackingView) -> np.ndarray:
+    """(N, 2) pixel (u, v) → (N, 2) sonar-plane (x forward, y starboard) metres."""
+    u0, v0 = v.origin
+    s = v.m_per_px
+    return np.stack([(v0 - q[:, 1]) * s, (q[:, 0] - u0) * s], axis=1)
+
+
+def track_lk(
+    img0: np.ndarray, img1: np.ndarray, p0: np.ndarray, flow, mask1: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pyramidal LK ``img0 → img1`` and back; keep points whose round trip returns within
+    ``flow.fb_threshold_px`` and (if given) that land inside ``mask1``."""
+    good, p1 = track_lk_status(img0, img1, p0, flow, mask1)
+    return p0[good], p1[good]
+
+
+def track_lk_status(img0, img1, p0, flow, mask1=None) -> tuple[np.ndarray, np.ndarray]:
+    """As :func:`track_lk` but returns (good mask (N,), p1 (N, 2)) for all input points."""
+    p0 = np.ascontiguousarray(p0, dtype=np.float32).reshape(-1, 1, 2)
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, flow.max_iterations, flow.epsilon)
+    win = (flow.window_px, flow.window_px)
+    p1, st1, _ = cv2.calcOpticalFlowPyrLK(
+        img0, img1, p0, None, winSize=win, maxLevel=flow.max_level, criteria=crit
+    )
+    p0b, st2, _ = cv2.calcOpticalFlowPyrLK(
+        img1, img0, p1, None, winSize=win, maxLevel=flow.max_level, criteria=crit
+    )
+    p0f, p1f = p0.reshape(-1, 2), p1.reshape(-1, 2)
+    fb = np.linalg.norm(p0b.reshape(-1, 2) - p0f, axis=1)
+    good = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb < flow.fb_threshold_px)
+    if mask1 is not None:
+        h, w = mask1.shape
+        ui = np.clip(np.rint(p1f[:, 0]).astype(int), 0, w - 1)
+        vi = np.clip(np.rint(p1f[:, 1]).astype(int), 0, h - 1)
+        inside = (p1f[:, 0] >= 0) & (p1f[:, 0] <= w - 1) & (p1f[:, 1] >= 0) & (p1f[:, 1] <= h - 1)
+        good &= inside & (mask1[vi, ui] > 0)
+    return good, p1f.astype(np.float64)
