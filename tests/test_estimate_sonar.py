@@ -69,9 +69,7 @@ def test_aris_fan_known_rigid_motions(k: int) -> None:
         )
         err = math.hypot(m.dx - dx, m.dy - dy) / math.hypot(dx, dy)
         yerr = abs(math.degrees(m.dyaw) - yaw_deg)
-        print(
-            f"aris {k} ({dx}, {dy}, {yaw_deg}°): {100 * err:.2f} % yaw {yerr:.3f}° n {m.inliers}"
-        )
+        print(f"aris {k} ({dx}, {dy}, {yaw_deg}°): {100 * err:.2f} % yaw {yerr:.3f}° n {m.inliers}")
         assert err <= 0.01, (k, dx, dy, yaw_deg, m)
         assert yerr <= 0.2, (k, dx, dy, yaw_deg, m)
         assert m.inliers >= 200

@@ -86,6 +86,10 @@ class CameraConfig:
     #: RANSAC inlier threshold, px (Sampson distance, converted to normalised units by fx)
     ransac_threshold_px: float = 1.0
     ransac_confidence: float = 0.999
+    #: RANSAC flavour around the 5-point solver (OpenCV USAC_ACCURATE, RANSAC, USAC_MAGSAC)
+    method: Literal["usac_accurate", "ransac", "magsac"] = "usac_accurate"
+    #: cheirality test: points beyond this many baselines count as at infinity
+    max_depth_baselines: float = 10000.0
     #: fewer inliers than this (after cheirality): failure
     min_inliers: int = 15
     #: median flow below this (px) means "no parallax": rotation only, translation unknown

@@ -1,0 +1,135 @@
+"""Camera estimator on rendered pairs with known relative pose: signs and the extrinsic."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from uwfuse.estimate.camera import CameraTracker, camera_to_body
+from uwfuse.estimate.config import CameraConfig
+from uwfuse.geometry import inv_T, make_T, matrix_to_rpy, rpy_to_matrix
+from uwfuse.io.frames import CameraFrame, CameraInfo
+
+W, H = 640, 480
+K = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])
+D = np.array([-0.05, 0.01, 0.0005, -0.0003, 0.0])
+# forward-looking camera: optical z = body x, optical x = body y, optical y = body z
+R_BC = np.array([[0.0, 0, 1], [1, 0, 0], [0, 1, 0]])
+
+
+def scene(n: int = 1500, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Random 3-D points in front of the body (body FRD coordinates) and their grey levels."""
+    rng = np.random.default_rng(seed)
+    X = np.stack([rng.uniform(3, 12, n), rng.uniform(-6, 6, n), rng.uniform(-4.5, 4.5, n)], axis=1)
+    return X, rng.uniform(90, 255, n)
+
+
+def render(
+    X_body: np.ndarray, vals: np.ndarray, T_b_c: np.ndarray, T_w_b: np.ndarray
+) -> np.ndarray:
+    """Render points (world = body frame at t0) into a camera at body pose ``T_w_b``."""
+    T_c_w = inv_T(T_w_b @ T_b_c)
+    Xc = X_body @ T_c_w[:3, :3].T + T_c_w[:3, 3]
+    front = Xc[:, 2] > 0.5
+    uv, _ = cv2.projectPoints(Xc[front], np.zeros(3), np.zeros(3), K, D)
+    uv = uv.reshape(-1, 2)
+    img = np.full((H, W), 30, np.uint8)
+    rad = np.clip(60.0 / Xc[front, 2], 2, 8)
+    for (u, v), r, g in zip(uv, rad, vals[front], strict=True):
+        if -10 < u < W + 10 and -10 < v < H + 10:
+            cv2.circle(
+                img,
+                (int(round(u * 16)), int(round(v * 16))),
+                int(r * 16),
+                int(g),
+                -1,
+                cv2.LINE_AA,
+                shift=4,
+            )
+    return cv2.GaussianBlur(img, (0, 0), 1.2)
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return math.degrees(
+        math.acos(np.clip(np.dot(a, b) / np.linalg.norm(a) / np.linalg.norm(b), -1, 1))
+    )
+
+
+@pytest.mark.parametrize(
+    ("mount_rpy_deg", "motion"),
+    [
+        ((90.0, 0.0, 90.0), (0.25, 0.02, 0.01, 0.3, -0.2, 1.0)),
+        ((90.0, -15.0, 90.0), (0.2, -0.08, 0.03, -0.5, 0.4, -2.0)),  # camera pitched up 15°
+        ((90.0, 0.0, 120.0), (0.1, 0.15, -0.05, 0.0, 0.0, 0.5)),  # camera yawed 30° to starboard
+    ],
+)
+def test_rendered_pairs_recover_body_motion(mount_rpy_deg, motion) -> None:
+    mount = rpy_to_matrix(*np.radians(mount_rpy_deg))
+    T_bc = make_T(mount, np.zeros(3))
+    X, vals = scene()
+    dx, dy, dz, r, p, y = motion
+    T1 = make_T(rpy_to_matrix(*np.radians([r, p, y])), np.array([dx, dy, dz]))
+    info = CameraInfo(W, H, K, D, T_bc)
+    tr = CameraTracker(CameraConfig(), info)
+    assert tr.step(CameraFrame(0, 0, render(X, vals, T_bc, np.eye(4)))) is None
+    m = tr.step(CameraFrame(1, 33_000_000, render(X, vals, T_bc, T1)))
+    rot_err = np.degrees(np.array(m.drpy)) - np.array([r, p, y])
+    dir_err = _angle_deg(np.array(m.u), np.array([dx, dy, dz]))
+    print(
+        f"mount {mount_rpy_deg} motion {motion}: rpy err {rot_err} dir err {dir_err:.2f}°",
+        m.inliers,
+    )
+    assert m.inliers > 200
+    assert np.abs(rot_err).max() < 0.1
+    assert dir_err < 3.0
+
+
+def test_sequence_keeps_tracks_and_resets_on_period() -> None:
+    X, vals = scene(seed=1)
+    T_bc = make_T(R_BC, np.zeros(3))
+    cfg = CameraConfig(reset_period_s=0.1)
+    tr = CameraTracker(cfg, CameraInfo(W, H, K, D, T_bc))
+    pose = np.eye(4)
+    step = make_T(rpy_to_matrix(0.0, 0.0, math.radians(0.3)), np.array([0.05, 0.0, 0.0]))
+    results, detections = [], []
+    orig = tr._detect
+    tr._detect = lambda img: (detections.append(len(tr.pts)), orig(img))
+    for i in range(8):
+        m = tr.step(CameraFrame(i, i * 33_333_333, render(X, vals, T_bc, pose)))
+        pose = pose @ step
+        if m is not None:
+            results.append(m)
+    assert len(results) == 7
+    dir_err = [_angle_deg(np.array(m.u), np.array([0.05, 0.0, 0.0])) for m in results]
+    print("5 cm steps: direction errors", np.round(dir_err, 2))
+    assert np.median(dir_err) < 3.0 and max(dir_err) < 6.0
+    for m in results:
+        assert math.degrees(m.drpy[2]) == pytest.approx(0.3, abs=0.05)
+    # tracks are carried between pairs (≈390 > redetect_below); corners are detected only on
+    # the first pair and at the first pair whose t0 is past the 0.1 s period (t0 = 0.133 s)
+    assert detections == [0, 0]
+    assert [m.tracks > 300 for m in results] == [True] * 7
+
+
+def test_static_camera_is_failure_not_motion() -> None:
+    X, vals = scene(seed=2)
+    T_bc = make_T(R_BC, np.zeros(3))
+    tr = CameraTracker(CameraConfig(), CameraInfo(W, H, K, D, T_bc))
+    img = render(X, vals, T_bc, np.eye(4))
+    tr.step(CameraFrame(0, 0, img))
+    m = tr.step(CameraFrame(1, 1, img))
+    assert m.inliers == 0 and all(math.isnan(v) for v in m.u)
+
+
+def test_camera_to_body_conversion() -> None:
+    # camera moves +z (forward along its optical axis): points move −z
+    u, R_b = camera_to_body(np.eye(3), np.array([0.0, 0.0, -1.0]), make_T(R_BC, np.zeros(3)))
+    np.testing.assert_allclose(u, [1.0, 0.0, 0.0], atol=1e-12)  # body forward
+    # body yaws +10° (to starboard): R_b must be Rz(10°)
+    Rb_true = rpy_to_matrix(0.0, 0.0, math.radians(10))
+    R_c = R_BC.T @ Rb_true @ R_BC  # camera-frame motion
+    u, R_b = camera_to_body(R_c.T, np.array([0.0, 0.0, -1.0]), make_T(R_BC, np.array([0.5, 0, 0])))
+    np.testing.assert_allclose(matrix_to_rpy(R_b), [0.0, 0.0, math.radians(10)], atol=1e-12)
