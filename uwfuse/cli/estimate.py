@@ -1,13 +1,84 @@
-"""`uwfuse estimate` (work in progress: see its issue)."""
+"""``uwfuse estimate``: dive log (MCAP or mission folder) → per-pair motion estimate CSVs."""
+
+from __future__ import annotations
 
 import click
 
-from uwfuse.cli.options import verbosity_options
-from uwfuse.errors import RunError
+from uwfuse.cli.options import config_option, overwrite_option, show_progress, verbosity_options
 
 
 @click.command(name="estimate")
+@click.argument("input_path", metavar="INPUT", type=click.Path(exists=True, path_type=str))
+@click.option(
+    "-o",
+    "--output",
+    "out_dir",
+    required=True,
+    type=click.Path(file_okay=False, path_type=str),
+    help="Folder for sonar_estimates.csv, camera_estimates.csv and manifest.json.",
+)
+@click.option("--camera-topic", default=None, help="MCAP camera topic (when there are several).")
+@click.option("--sonar-topic", default=None, help="MCAP sonar topic (when there are several).")
+@config_option
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Processes (one per core); results are identical for any value.",
+)
+@click.option(
+    "--start",
+    "start_s",
+    type=float,
+    default=None,
+    help="Skip frames before this time, s from the first camera/sonar frame.",
+)
+@click.option(
+    "--end",
+    "end_s",
+    type=float,
+    default=None,
+    help="Stop at this time, s from the first camera/sonar frame.",
+)
+@overwrite_option
 @verbosity_options
-def command() -> None:
-    """Not yet implemented."""
-    raise RunError("uwfuse estimate is not implemented yet")
+@click.pass_context
+def command(
+    ctx: click.Context,
+    input_path: str,
+    out_dir: str,
+    camera_topic: str | None,
+    sonar_topic: str | None,
+    config_path: str | None,
+    workers: int,
+    start_s: float | None,
+    end_s: float | None,
+    overwrite: bool,
+) -> None:
+    """Frame-to-frame sonar (x, y, yaw) and camera (roll, pitch, yaw, direction) motion.
+
+    INPUT is an .mcap file (ROS 2) or a mission folder (camera/, sonar/, camera.yaml,
+    sonar.yaml). Writes one row per consecutive frame pair, in the body frame at t0; pairs
+    that cannot be estimated get 0 inliers and empty motion.
+    """
+    from uwfuse.config import stage_config
+    from uwfuse.estimate.pipeline import run_estimate
+
+    if start_s is not None and start_s < 0:
+        raise click.BadParameter("must be ≥ 0 (seconds)", param_hint="--start")
+    if start_s is not None and end_s is not None and end_s <= start_s:
+        raise click.BadParameter("must be after --start", param_hint="--end")
+    cfg = stage_config(config_path, "estimate")
+    run_estimate(
+        input_path,
+        out_dir,
+        config=cfg,
+        workers=workers,
+        start_s=start_s,
+        end_s=end_s,
+        progress=show_progress(ctx),
+        overwrite=overwrite,
+        camera_topic=camera_topic,
+        sonar_topic=sonar_topic,
+    )

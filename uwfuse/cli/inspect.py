@@ -1,13 +1,110 @@
-"""`uwfuse inspect` (work in progress: see its issue)."""
+"""``uwfuse inspect``: what a dive log holds and which streams ``estimate`` would use."""
+
+from __future__ import annotations
 
 import click
 
-from uwfuse.cli.options import verbosity_options
-from uwfuse.errors import RunError
+from uwfuse.cli.options import config_option, verbosity_options
+
+
+def _fmt_t(t_ns: int | None) -> str:
+    return "-" if t_ns is None else f"{t_ns / 1e9:.3f}"
+
+
+def inspect_table(src, path: str) -> tuple[str, list[dict]]:
+    """(text table, rows) of the streams of an opened source."""
+    streams = src.streams()
+    rows = []
+    for s in streams:
+        span = (
+            (s.t_end_ns - s.t_start_ns) / 1e9
+            if s.t_start_ns is not None and s.t_end_ns is not None
+            else None
+        )
+        rows.append(
+            {
+                "stream": s.name,
+                "kind": s.kind,
+                "type": s.message_type,
+                "count": s.count,
+                "rate_hz": s.rate_hz,
+                "t_start_s": None if s.t_start_ns is None else s.t_start_ns / 1e9,
+                "t_end_s": None if s.t_end_ns is None else s.t_end_ns / 1e9,
+                "duration_s": span,
+                "used": s.used,
+            }
+        )
+    head = ("stream", "kind", "type", "count", "rate_hz", "start_s", "end_s", "used")
+    body = [
+        (
+            r["stream"],
+            r["kind"],
+            r["type"],
+            str(r["count"]),
+            "-" if r["rate_hz"] is None else f"{r['rate_hz']:.2f}",
+            "-" if r["t_start_s"] is None else f"{r['t_start_s']:.3f}",
+            "-" if r["t_end_s"] is None else f"{r['t_end_s']:.3f}",
+            "yes" if r["used"] else "",
+        )
+        for r in rows
+    ]
+    widths = [
+        max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)
+    ]
+    lines = [f"{path}"]
+    lines.append("  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True)).rstrip())
+    for b in body:
+        lines.append("  ".join(c.ljust(w) for c, w in zip(b, widths, strict=True)).rstrip())
+    starts = [s.t_start_ns for s in streams if s.t_start_ns is not None]
+    ends = [s.t_end_ns for s in streams if s.t_end_ns is not None]
+    if starts and ends:
+        lines.append(
+            f"time span: {_fmt_t(min(starts))} … {_fmt_t(max(ends))} s "
+            f"({(max(ends) - min(starts)) / 1e9:.3f} s)"
+        )
+    used = [s for s in streams if s.used]
+    cam = [s.name for s in used if s.kind == "camera"]
+    son = [s.name for s in used if s.kind == "sonar"]
+    lines.append(
+        f"estimate would use: camera {cam[0] if cam else 'none'}, sonar {son[0] if son else 'none'}"
+    )
+    return "\n".join(lines), rows
 
 
 @click.command(name="inspect")
+@click.argument("input_path", metavar="INPUT", type=click.Path(exists=True, path_type=str))
+@click.option("--camera-topic", default=None, help="MCAP camera topic estimate should use.")
+@click.option("--sonar-topic", default=None, help="MCAP sonar topic estimate should use.")
+@click.option(
+    "--json", "as_json", is_flag=True, default=False, help="Print JSON instead of a table."
+)
+@config_option
 @verbosity_options
-def command() -> None:
-    """Not yet implemented."""
-    raise RunError("uwfuse inspect is not implemented yet")
+def command(
+    input_path: str,
+    camera_topic: str | None,
+    sonar_topic: str | None,
+    as_json: bool,
+    config_path: str | None,
+) -> None:
+    """List the streams of INPUT (.mcap or mission folder): types, counts, rates, time span,
+    and which ones `uwfuse estimate` would use."""
+    import json
+
+    from uwfuse.config import stage_config
+    from uwfuse.io.sources import open_source
+
+    cfg = stage_config(config_path, "estimate")
+    src = open_source(input_path, cfg, camera_topic=camera_topic, sonar_topic=sonar_topic)
+    text, rows = inspect_table(src, input_path)
+    if as_json:
+        used = [r for r in rows if r["used"]]
+        doc = {
+            "input": input_path,
+            "streams": rows,
+            "camera": next((r["stream"] for r in used if r["kind"] == "camera"), None),
+            "sonar": next((r["stream"] for r in used if r["kind"] == "sonar"), None),
+        }
+        click.echo(json.dumps(doc, indent=2))
+    else:
+        click.echo(text)
