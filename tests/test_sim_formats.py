@@ -145,7 +145,11 @@ def test_refuses_non_empty_out_and_overwrites(mission: Path, tmp_path: Path) -> 
     assert CliRunner().invoke(cli, [*args, "--format", "both"]).exit_code == 0
     r = CliRunner().invoke(cli, [*args, "--format", "mcap", "--overwrite"])
     assert r.exit_code == 0, r.output
-    assert sorted(p.name for p in out.iterdir()) == ["mission.mcap", "scenario.json"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "ground_truth.csv",
+        "mission.mcap",
+        "scenario.json",
+    ]
     r = CliRunner().invoke(cli, [*args, "--format", "folder", "--overwrite"])
     assert r.exit_code == 0 and not (out / "mission.mcap").exists()
     assert len(pd.read_csv(out / "camera" / "times.csv")) == 15

@@ -93,12 +93,16 @@ class CameraRenderer:
         t_near = np.maximum((self.z_near - o[2]) / dzs, 0.0)
         t_far = np.maximum((self.z_far - o[2]) / dzs, t_near + 1e-3)
         t_far = np.minimum(t_far, 80.0)
-        n_steps = 48
-        ts = t_near[None, :] + (t_far - t_near)[None, :] * np.linspace(0, 1, n_steps)[:, None]
-        px = o[0] + ts * d[None, :, 0]
-        py = o[1] + ts * d[None, :, 1]
-        pz = o[2] + ts * d[None, :, 2]
-        zs = w.height(px.astype(np.float32), py.astype(np.float32))
+        n_steps = 32
+        f32 = np.float32
+        ts = (
+            t_near[None, :] + (t_far - t_near)[None, :] * np.linspace(0, 1, n_steps)[:, None]
+        ).astype(f32)
+        d32 = d.astype(f32)
+        px = f32(o[0]) + ts * d32[None, :, 0]
+        py = f32(o[1]) + ts * d32[None, :, 1]
+        pz = f32(o[2]) + ts * d32[None, :, 2]
+        zs = w.height(px, py)
         g = s * (pz - zs)  # < 0 in water (ice: point below the surface → pz > zs → ...)
         # ice (s=1): water is at larger z than the surface: pz > zs ⇒ g > 0 in water
         inside = g <= 0

@@ -144,7 +144,7 @@ class CameraConfig:
     motion_blur_samples: int = 1
     exposure_s: float = 0.01
     #: Ray casting runs on a grid ``raycast_step`` px apart, bilinear in between.
-    raycast_step: int = 4
+    raycast_step: int = 6
 
     def validate(self) -> None:
         if self.width < 16 or self.height < 16:

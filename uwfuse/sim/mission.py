@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from uwfuse.geometry import matrix_to_quat_wxyz_batch, rpy_to_matrix_batch
-from uwfuse.io.trajectory import Trajectory
+from uwfuse.io.trajectory import Trajectory, write_ground_truth
 from uwfuse.sim.camera import CameraRenderer
 from uwfuse.sim.config import SimConfig
 from uwfuse.sim.scenarios import degraded, outage_windows, scenario_record
@@ -213,8 +213,9 @@ def simulate(
                 progress(k + 1, total)
         if folder is not None:
             folder.finish(gt, record)
-        else:
+        else:  # MCAP only: ground truth is small, keep it as CSV too
             write_scenario(staging.path, record)
+            write_ground_truth(staging.path / "ground_truth.csv", gt)
         if mcap is not None:
             mcap.close()
             mcap_fh.close()

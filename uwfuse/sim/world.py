@@ -109,7 +109,7 @@ class World:
         for cell, amp in zip(cells, amps, strict=True):
             tile = rng.standard_normal((_TILE, _TILE)).astype(np.float32)
             tile = cv2.GaussianBlur(np.pad(tile, 4, mode="wrap"), (0, 0), 0.6)[4:-4, 4:-4]
-            tile = (tile - tile.mean()) / tile.std()
+            tile = (tile - tile.mean()) / tile.std() * np.float32(amp)
             a = rng.uniform(0, 2 * np.pi)
             self.octaves.append(
                 Octave(float(cell), float(amp), float(np.cos(a)), float(np.sin(a)),
@@ -183,24 +183,36 @@ class World:
         if gain is not None and feat is not None:
             gain, feat = _to2d(gain), _to2d(feat)
         z2 = None if z is None else _to2d(np.asarray(z, np.float32) - np.float32(self.base_z))
-        fp_min = float(fp.min())
+        fp_min, fp_max = float(fp.min()), float(fp.max())
+        inv_fp = None
         acc = np.zeros(x2.shape, np.float32)
+        x_ref, y_ref = float(x2.flat[0]), float(y2.flat[0])
+        z_ref = 0.0 if z2 is None else float(z2.flat[0])
         for o in self.octaves:
             # fade: 0 at cell ≤ 1 footprint, 1 at cell ≥ 2 footprints
             if o.cell_m <= fp_min:
                 continue
             inv = 1.0 / o.cell_m
-            mu = cv2.addWeighted(x2, o.cos * inv, y2, o.sin * inv, o.off_u)
-            mv = cv2.addWeighted(x2, -o.sin * inv, y2, o.cos * inv, o.off_v)
+            # keep texture coordinates small (remap works in 16-bit integer texels): shift
+            # by whole periods so this call's first point lies in the first period
+            cu = (o.cos * x_ref + o.sin * y_ref + o.kz_u * z_ref) * inv + o.off_u
+            cv_ = (-o.sin * x_ref + o.cos * y_ref + o.kz_v * z_ref) * inv + o.off_v
+            su = o.off_u - _TILE * np.floor(cu / _TILE)
+            sv = o.off_v - _TILE * np.floor(cv_ / _TILE)
+            mu = cv2.addWeighted(x2, o.cos * inv, y2, o.sin * inv, float(su))
+            mv = cv2.addWeighted(x2, -o.sin * inv, y2, o.cos * inv, float(sv))
             if z2 is not None:
                 mu = cv2.scaleAdd(z2, o.kz_u * inv, mu)
                 mv = cv2.scaleAdd(z2, o.kz_v * inv, mv)
-            # remap's BORDER_WRAP only reaches one period out: wrap the coordinates first
-            mu = np.mod(mu, np.float32(_TILE), out=mu)
-            mv = np.mod(mv, np.float32(_TILE), out=mv)
-            v = cv2.remap(o.tile, mu, mv, cv2.INTER_CUBIC, borderMode=cv2.BORDER_WRAP)
-            w = np.clip(np.float32(o.cell_m) / fp - 1.0, 0.0, 1.0)
-            acc += np.float32(o.amp) * w * v
+            # BORDER_WRAP with INTER_LINEAR wraps at any distance (INTER_CUBIC does not)
+            v = cv2.remap(o.tile, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+            if o.cell_m >= 2.0 * fp_max:
+                cv2.accumulate(v, acc)
+            else:
+                if inv_fp is None:
+                    inv_fp = 1.0 / fp
+                w = np.clip(inv_fp * np.float32(o.cell_m) - np.float32(1.0), 0.0, 1.0)
+                cv2.accumulateProduct(v, w, acc)
         c = self.contrast if contrast is None else np.float32(contrast)
         if gain is None or feat is None:
             _, gain, feat = self.normal_and_extras(x2, y2)

@@ -9,9 +9,10 @@ float seconds ``%.9f`` since the UNIX epoch, exactly the MCAP ``header.stamp``);
 ``range_min_m`` (row 0) to ``range_max_m`` (last row), evenly spaced, and columns = beams
 evenly spaced across ``fov_deg``, column 0 the most port bearing (−fov/2), bearing increasing
 to starboard; uint8 (or uint16) intensities; ``sonar/times.csv`` (``file, t``); ``sonar.yaml``;
-``ground_truth.csv`` (DESIGN.md columns, at the camera frame times); and always
-``scenario.json`` (scenario name, seed, duration, outage windows). Every file is written under
-a temporary name and renamed into place when the whole mission has rendered.
+``ground_truth.csv`` (DESIGN.md columns, at the camera frame times; written with the MCAP
+alone too); and always ``scenario.json`` (scenario name, seed, duration, outage windows).
+Every file is written under a temporary name and renamed into place when the whole mission
+has rendered.
 
 ``camera.yaml`` keys (DESIGN.md names first, then extras readers may ignore):
 
