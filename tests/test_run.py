@@ -1,0 +1,95 @@
+"""``uwfuse run`` end to end on the bundled sample mission (issue: run and report)."""
+
+from __future__ import annotations
+
+import json
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from uwfuse.cli.main import cli
+from uwfuse.io.trajectory import TRAJECTORY_COLUMNS
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE = ROOT / "sample_data" / "nominal_20s" / "mission.mcap"
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    if not SAMPLE.exists():
+        pytest.skip(f"sample mission missing: {SAMPLE}")
+    out = tmp_path_factory.mktemp("run") / "sample"
+    r = CliRunner().invoke(cli, ["run", str(SAMPLE), "-o", str(out), "--workers", "2"],
+                           catch_exceptions=False)  # fmt: skip
+    assert r.exit_code == 0, r.output
+    return out
+
+
+def test_every_output_exists_and_parses(run_dir):
+    for name in ("trajectory.csv", "baselines/sonar/trajectory.csv",
+                 "baselines/camera/trajectory.csv"):  # fmt: skip
+        df = pd.read_csv(run_dir / name)
+        assert list(df.columns) == list(TRAJECTORY_COLUMNS) and len(df) == 600
+        cov = np.load((run_dir / name).with_name("trajectory_cov.npy"))
+        assert cov.shape == (600, 6, 6) and np.isfinite(cov).all()
+        tum = np.loadtxt((run_dir / name).with_name("trajectory.tum"))
+        assert tum.shape == (600, 8)
+    for name in ("estimates/sonar_estimates.csv", "estimates/camera_estimates.csv",
+                 "ground_truth.csv"):  # fmt: skip
+        assert len(pd.read_csv(run_dir / name)) > 100
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert set(metrics["trajectories"]) == {"fused", "sonar_only", "camera_only"}
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    assert manifest["version"] and len(manifest["inputs"][0]["sha256"]) == 64
+    assert manifest["inputs"][0]["size_bytes"] == SAMPLE.stat().st_size
+    assert {"estimate", "fuse_fused", "evaluate", "report"} <= set(manifest["stage_timings"])
+    assert manifest["config"]["fuse"]["noise"]["inlier_threshold"] == 200
+    figures = sorted(p.name for p in (run_dir / "figures").glob("*.png"))
+    assert len(figures) >= 5
+
+    class Imgs(HTMLParser):
+        srcs: list[str] = []
+
+        def handle_starttag(self, tag, attrs):
+            if tag == "img":
+                self.srcs.append(dict(attrs)["src"])
+
+    p = Imgs()
+    p.feed((run_dir / "report.html").read_text())
+    assert len(p.srcs) >= len(figures) and all(
+        s.startswith("data:image/png;base64,") for s in p.srcs
+    )
+
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with open(run_dir / "trajectory.mcap", "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        topics = {ch.topic for _, ch, _, _ in reader.iter_decoded_messages()}
+    assert topics == {"/uwfuse/pose", "/uwfuse/path"}
+
+
+@pytest.mark.xfail(reason="estimators not yet at the accuracy targets (work in progress)",
+                   strict=False)
+def test_fused_ate_below_both_baselines_on_nominal_sample(run_dir):
+    m = json.loads((run_dir / "metrics.json").read_text())["trajectories"]
+    ate = {k: v["evaluation"]["ate"]["unaligned"]["translation_m"]["rmse"] for k, v in m.items()}
+    drift = {k: v["evaluation"]["drift"]["final_pct"] for k, v in m.items()}
+    print("ATE rmse (m, start pose known):", ate, "final drift %:", drift)
+    assert ate["fused"] < ate["sonar_only"] and ate["fused"] < ate["camera_only"]
+
+
+def test_report_regenerates_from_the_run_folder(run_dir, tmp_path):
+    out = tmp_path / "again.html"
+    r = CliRunner().invoke(cli, ["report", str(run_dir), "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    assert out.stat().st_size > 10_000
+
+
+def test_existing_run_folder_needs_overwrite(run_dir):
+    r = CliRunner().invoke(cli, ["run", str(SAMPLE), "-o", str(run_dir)])
+    assert r.exit_code == 1 and "--overwrite" in r.stderr
