@@ -76,49 +76,31 @@ def main(ns: list[int]) -> None:
     from uwfuse.io.estimates import write_camera_estimates, write_sonar_estimates
 
     rows = []
-    print(
-        f"{'N':>8} {'fuse s':>8} {'RSS MiB':>8} {'LM s':>8} {'build s':>8} {'LM it':>6} "
-        f"{'ratio':>6} {'s/10k':>7}"
-    )
+    head = ("N", "fuse s", "RSS MiB", "base s", "base MiB", "LM s", "build s", "LM it", "ratio")
+    print("".join(f"{h:>10}" for h in head) + f"{'fuse s/10k':>12}")
     for n in ns:
         with tempfile.TemporaryDirectory() as d:
             d = Path(d)
             sonar, camera = survey_mission(n, seed=0)
             write_sonar_estimates(d / "est" / "sonar_estimates.csv", sonar)
             write_camera_estimates(d / "est" / "camera_estimates.csv", camera)
-            wall, rss, _, err = run_with_rss(
-                [
-                    sys.executable,
-                    "-m",
-                    "uwfuse",
-                    "-v",
-                    "fuse",
-                    str(d / "est"),
-                    "-o",
-                    str(d / "trajectory.csv"),
-                ]
+            fuse_cmd = [sys.executable, "-m", "uwfuse", "-v", "fuse", str(d / "est"),
+                        "-o", str(d / "trajectory.csv")]  # fmt: skip
+            wall, rss, _, err = run_with_rss(fuse_cmd)
+            base_wall, base_rss, out, _ = run_with_rss(
+                [sys.executable, "-c", BASELINE, str(d / "est")]
             )
-            _, base_rss, out, _ = run_with_rss([sys.executable, "-c", BASELINE, str(d / "est")])
             base = json.loads(out.strip().splitlines()[-1])
-        ratio = wall / base["lm"]
-        rows.append(
-            dict(
-                n=n,
-                fuse_s=wall,
-                rss_mib=rss,
-                lm_s=base["lm"],
-                build_s=base["build"],
-                lm_iterations=base["iterations"],
-                ratio=ratio,
-            )
-        )
-        print(
-            f"{n:>8} {wall:8.2f} {rss:8.0f} {base['lm']:8.2f} {base['build']:8.2f} "
-            f"{base['iterations']:>6} {ratio:6.2f} {wall / n * 1e4:7.3f}",
-            flush=True,
-        )
+        row = dict(n=n, fuse_s=wall, rss_mib=rss, baseline_s=base_wall, baseline_rss_mib=base_rss,
+                   lm_s=base["lm"], build_s=base["build"], lm_iterations=base["iterations"],
+                   ratio=wall / base_wall)  # fmt: skip
+        rows.append(row)
+        vals = (n, wall, rss, base_wall, base_rss, base["lm"], base["build"],
+                base["iterations"], row["ratio"])  # fmt: skip
+        print("".join(f"{v:>10}" if isinstance(v, int) else f"{v:>10.2f}" for v in vals)
+              + f"{wall / n * 1e4:>12.3f}", flush=True)  # fmt: skip
         for line in err.strip().splitlines():
-            print(f"         {line}")
+            print(f"          {line}")
     print(json.dumps(rows))
 
 
