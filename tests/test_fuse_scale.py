@@ -92,3 +92,15 @@ def test_120k_nodes_need_and_get_the_large_stack():
     res = fuse_estimates(sonar, camera)
     _check_cov(res.trajectory.cov6)
     assert len(res.trajectory) == 120_001
+
+
+@pytest.mark.parametrize("n", [3, 2_000])
+def test_chain_marginals_equal_gtsam_bayes_tree_marginals(n):
+    sonar, camera = survey_mission(n, seed=4)
+    chain = fuse_estimates(sonar, camera).trajectory.cov6
+    cfg = FuseConfig()
+    cfg = dataclasses.replace(cfg, optimizer=dataclasses.replace(cfg.optimizer,
+                                                                 marginals="bayes_tree"))  # fmt: skip
+    tree = fuse_estimates(sonar, camera, cfg).trajectory.cov6
+    scale = np.abs(tree).max(axis=(1, 2))[:, None, None]
+    np.testing.assert_allclose(chain / scale, tree / scale, atol=1e-8)

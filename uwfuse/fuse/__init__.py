@@ -90,7 +90,11 @@ def fuse_estimates(
         if marginals:
             t2 = time.perf_counter()
             cov = marginal_covariances(
-                built.graph, values, built.ordering, [key(k) for k in range(n)]
+                built.graph,
+                values,
+                built.ordering,
+                [key(k) for k in range(n)],
+                method=cfg.optimizer.marginals,
             )
             timings["marginals"] = time.perf_counter() - t2
         R, p = extract_poses(values, n)

@@ -94,6 +94,10 @@ class OptimizerConfig:
     linear_solver: Literal[
         "SEQUENTIAL_CHOLESKY", "MULTIFRONTAL_CHOLESKY", "SEQUENTIAL_QR", "MULTIFRONTAL_QR"
     ] = "SEQUENTIAL_CHOLESKY"
+    #: Marginals from the QR factors: "chain" (backward recursion over the sequential Bayes
+    #: net, the fast default) or "bayes_tree" (GTSAM's ``GaussianBayesTree.marginalCovariance``
+    #: per node; same numbers).
+    marginals: Literal["chain", "bayes_tree"] = "chain"
     #: Stack for the thread that runs GTSAM's recursive elimination, MiB (GTSAM recurses
     #: once per Bayes-tree level; the default 8 MiB overflows near 100k chained nodes).
     stack_mib: int = 1024

@@ -1,11 +1,11 @@
 """Marginal covariance of every node, robust at any mission length.
 
 GTSAM's default ``Marginals`` (Cholesky) and iSAM2 throw "indeterminate linear system" near
-9–10k chained nodes with the paper's variances in rad² — the paper's own remark that marginals
+9–20k chained nodes with the paper's variances in rad² — the paper's own remark that marginals
 could not be extracted when the variances moved by one order of magnitude (Sec. V). Eliminating
-the linearized graph by QR (``EliminateQR``) into a Bayes tree and asking it for each node's
-marginal does not fail: it works on the square-root information (condition number the square
-root of Cholesky's).
+the linearized graph by QR (``EliminateQR``) does not fail: it works on the square-root
+information (condition number the square root of Cholesky's). From the QR factors we read
+every node's marginal (:func:`marginal_covariances`).
 
 GTSAM's Bayes-tree algorithms recurse once per tree level, and a chain's tree is as deep as it
 is long: the default 8 MiB thread stack overflows (segfault) near 100k nodes. Everything that
@@ -51,15 +51,31 @@ def run_with_stack(fn: Callable[[], T], stack_mib: int) -> T:
     return box["result"]  # type: ignore[return-value]
 
 
-def marginal_covariances(graph, values, ordering, keys: list[int]) -> np.ndarray:
+def marginal_covariances(
+    graph, values, ordering, keys: list[int], method: str = "chain"
+) -> np.ndarray:
     """(N, 6, 6) marginal covariance of each key, GTSAM tangent order [rx, ry, rz, tx, ty, tz]
-    in the node's own (body) frame, by QR elimination of the graph linearized at ``values``.
+    in the node's own (body) frame, from the QR factorization of the graph linearized at
+    ``values``. ``keys`` must be in ``ordering``'s order.
 
-    Call on a large-stack thread (:func:`run_with_stack`).
+    ``method="chain"`` (default): sequential QR elimination (``eliminateSequential(ordering,
+    EliminateQR)``) of a chain gives conditionals ``R_k x_k + S_k x_{k+1} = d_k`` (unit noise),
+    and the marginals follow backwards from the last node:
+    ``Σ_N = R_N⁻¹R_N⁻ᵀ``, ``Σ_k = R_k⁻¹R_k⁻ᵀ + (R_k⁻¹S_k) Σ_{k+1} (R_k⁻¹S_k)ᵀ`` — the same
+    numbers as the Bayes tree's (tests pin them), about twice as fast. If the graph is not a
+    chain in that order, it falls back to ``method="bayes_tree"``: multifrontal QR and
+    ``GaussianBayesTree.marginalCovariance`` per node. Call on a large-stack thread
+    (:func:`run_with_stack`).
     """
     import gtsam
 
     lin = graph.linearize(values)
+    if method == "chain":
+        out = _chain_marginals(lin.eliminateSequential(ordering, gtsam.EliminateQR), keys)
+        if out is not None:
+            return out
+    elif method != "bayes_tree":
+        raise ValueError(f"unknown marginals method {method!r}")
     bayes_tree = lin.eliminateMultifrontal(ordering, gtsam.EliminateQR)
     out = np.empty((len(keys), 6, 6))
     marginal = bayes_tree.marginalCovariance
@@ -68,3 +84,30 @@ def marginal_covariances(graph, values, ordering, keys: list[int]) -> np.ndarray
         out[i] = marginal(keys[i])
     del bayes_tree  # destroyed here, on the large stack (its destructor recurses too)
     return out
+
+
+def _chain_marginals(bayes_net, keys: list[int]) -> np.ndarray | None:
+    """Backward covariance recursion over a chain's Gaussian Bayes net; None if the net is not
+    the chain ``keys[0] → keys[1] → …`` (conditional k: frontal keys[k], parent keys[k+1])."""
+    n = len(keys)
+    if bayes_net.size() != n:
+        return None
+    R = np.empty((n, 6, 6))
+    S = np.zeros((n, 6, 6))
+    for k in range(n):
+        c = bayes_net.at(k)
+        ks = c.keys()
+        expect = [keys[k], keys[k + 1]] if k < n - 1 else [keys[k]]
+        if list(ks) != expect or c.rows() != 6:
+            return None
+        R[k] = c.R()
+        if k < n - 1:
+            S[k] = c.S()
+    R_inv = np.linalg.inv(R)
+    A = R_inv @ S
+    Q = R_inv @ np.swapaxes(R_inv, 1, 2)
+    out = np.empty((n, 6, 6))
+    out[-1] = Q[-1]
+    for k in range(n - 2, -1, -1):
+        out[k] = Q[k] + A[k] @ out[k + 1] @ A[k].T
+    return 0.5 * (out + np.swapaxes(out, 1, 2))
