@@ -99,8 +99,8 @@ def test_chain_marginals_equal_gtsam_bayes_tree_marginals(n):
     sonar, camera = survey_mission(n, seed=4)
     chain = fuse_estimates(sonar, camera).trajectory.cov6
     cfg = FuseConfig()
-    cfg = dataclasses.replace(cfg, optimizer=dataclasses.replace(cfg.optimizer,
-                                                                 marginals="bayes_tree"))  # fmt: skip
+    tree_opt = dataclasses.replace(cfg.optimizer, marginals="bayes_tree")
+    cfg = dataclasses.replace(cfg, optimizer=tree_opt)
     tree = fuse_estimates(sonar, camera, cfg).trajectory.cov6
     scale = np.abs(tree).max(axis=(1, 2))[:, None, None]
     np.testing.assert_allclose(chain / scale, tree / scale, atol=1e-8)
