@@ -53,6 +53,13 @@ def _parse_size(ctx, param, value: str | None):
     default=None,
     help="Ice underside above the vehicle, or a seafloor below.  [default: ice]",
 )
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Render in N processes (1: in this one); the output is the same for any N.  "
+    "[default: all cores]",
+)
 @config_option
 @click.option(
     "--show-config",
@@ -72,6 +79,7 @@ def command(
     seed,
     camera_size,
     surface,
+    workers,
     config_path,
     show_config,
     overwrite,
@@ -83,6 +91,7 @@ def command(
     ground_truth.csv), plus OUT/scenario.json. Refuses a non-empty OUT without --overwrite.
     """
     import dataclasses
+    import os
     import sys
 
     from uwfuse.config import stage_config, to_mapping
@@ -125,7 +134,10 @@ def command(
             bar.update(done - bar.pos)
 
     try:
-        simulate(cfg, out, formats=formats, overwrite=overwrite, progress=progress)
+        simulate(
+            cfg, out, formats=formats, overwrite=overwrite, progress=progress,
+            workers=workers or os.cpu_count() or 1,
+        )  # fmt: skip
     finally:
         if bar is not None:
             bar.__exit__(None, None, None)

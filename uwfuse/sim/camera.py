@@ -77,6 +77,8 @@ class CameraRenderer:
         rays = _unit_rays(self.K, self.D, U, V).astype(np.float32)
         self.rays = [rays[:, i].reshape(self.H, self.W).copy() for i in range(3)]
         self.cos_axis = self.rays[2]
+        self.cone_k = np.float32(1.0 + 3.0 * c.vignetting)
+        self.cos_axis_k = self.cos_axis**self.cone_k  # backscatter beam pattern, per pixel
         self.log_gain: float | None = None
         s = world.sign
         Z = world.Z
@@ -128,10 +130,13 @@ class CameraRenderer:
         t_hit = np.where(first == 0, t_near, t_hit)
         return np.where(hit, t_hit, np.inf)
 
-    def render(
-        self, T_wb: np.ndarray, rng: np.random.Generator, degrade: str | None = None
-    ) -> np.ndarray:
-        """One frame at body pose ``T_wb`` (4×4). ``degrade``: None, ``"turbid"``, ``"dark"``."""
+    def signal(self, T_wb: np.ndarray, degrade: str | None = None) -> tuple[np.ndarray, float]:
+        """Noise-free irradiance S (H, W) float32 at body pose ``T_wb`` (4×4) and the frame's
+        auto-exposure target (log gain). ``degrade``: None, ``"turbid"``, ``"dark"``.
+
+        Depends on nothing but the pose, so frames can be rendered in any order or process;
+        the exposure state that links consecutive frames is applied by :meth:`finish`.
+        """
         c = self.cfg.camera
         T_wc = T_wb @ self.T_bs
         R = T_wc[:3, :3].astype(np.float32)
@@ -144,15 +149,11 @@ class CameraRenderer:
             t_c, self.map_u, self.map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
         )
         rx, ry, rz = self.rays
-        dx = R[0, 0] * rx + R[0, 1] * ry + R[0, 2] * rz
-        dy = R[1, 0] * rx + R[1, 1] * ry + R[1, 2] * rz
-        dz = R[2, 0] * rx + R[2, 1] * ry + R[2, 2] * rz
-        X = np.float32(o[0]) + t * dx
-        Y = np.float32(o[1]) + t * dy
-        Zp = np.float32(o[2]) + t * dz
+        X, Y, Zp = (self._world_coord(R[i], float(o[i]), t, rx, ry, rz) for i in range(3))
         (nx, ny, nz), gain, feat = self.world.normal_and_extras(X, Y)
         footprint = t / np.float32(self.fx)
         refl = self.world.reflectance(X, Y, footprint, gain=gain, feat=feat, z=Zp)
+        del footprint, gain, feat
         atten = c.attenuation_per_m
         back = c.backscatter
         lamp = 1.0
@@ -161,31 +162,95 @@ class CameraRenderer:
         elif degrade == "dark":
             lamp = 0.01
         L = o + T_wc[:3, :3] @ np.asarray(c.light_offset_m, float)
-        lx = np.float32(L[0]) - X
-        ly = np.float32(L[1]) - Y
-        lz = np.float32(L[2]) - Zp
-        dl = np.sqrt(lx * lx + ly * ly + lz * lz) + np.float32(1e-3)
-        cos_i = np.maximum((nx * lx + ny * ly + nz * lz) / dl, 0.0)
+        # in-place float32 arithmetic, same operations in the same order as the plain
+        # expressions in the comments (bit-identical frames, fewer temporaries)
+        lx = np.subtract(np.float32(L[0]), X, out=X)  # lx = L[0] - X
+        ly = np.subtract(np.float32(L[1]), Y, out=Y)
+        lz = np.subtract(np.float32(L[2]), Zp, out=Zp)
+        # dl = sqrt(lx² + ly² + lz²) + 1e-3
+        dl = lx * lx
+        dl += ly * ly
+        dl += lz * lz
+        np.sqrt(dl, out=dl)
+        dl += np.float32(1e-3)
+        # cos_i = max((nx lx + ny ly + nz lz) / dl, 0)
+        cos_i = np.multiply(nx, lx, out=nx)
+        cos_i += np.multiply(ny, ly, out=ny)
+        cos_i += np.multiply(nz, lz, out=nz)
+        cos_i /= dl
+        np.maximum(cos_i, 0.0, out=cos_i)
         axis = T_wc[:3, 2].astype(np.float32)
-        cos_lamp = np.maximum(-(axis[0] * lx + axis[1] * ly + axis[2] * lz) / dl, 0.0)
-        k = np.float32(1.0 + 3.0 * c.vignetting)
-        cone = cos_lamp**k
-        sig = refl * cos_i * cone / (dl * dl) * np.exp(np.float32(-atten) * (dl + t))
-        backsc = np.float32(back * 0.02) * self.cos_axis**k * (1.0 - np.exp(np.float32(-atten) * t))
-        S = np.float32(lamp) * (sig * np.float32(4.0) + backsc)
-        # auto-exposure: mean → target, smoothed over frames, limited gain range
+        # cos_lamp = max(−(a0 lx + a1 ly + a2 lz) / dl, 0)
+        cos_lamp = np.multiply(axis[0], lx, out=lx)
+        cos_lamp += np.multiply(axis[1], ly, out=ly)
+        cos_lamp += np.multiply(axis[2], lz, out=lz)
+        np.negative(cos_lamp, out=cos_lamp)
+        cos_lamp /= dl
+        np.maximum(cos_lamp, 0.0, out=cos_lamp)
+        k = self.cone_k
+        cone = cos_lamp**k  # (``**``: numpy's own fast paths for special exponents)
+        # sig = refl cos_i cone / dl² exp(−atten (dl + t))
+        sig = np.multiply(refl, cos_i, out=refl)
+        sig *= cone
+        dl2 = np.multiply(dl, dl, out=cone)
+        sig /= dl2
+        e = np.add(dl, t, out=dl)
+        e *= np.float32(-atten)
+        np.exp(e, out=e)
+        sig *= e
+        # backsc = back·0.02 · cos_axis^k · (1 − exp(−atten t))
+        backsc = np.multiply(np.float32(back * 0.02), self.cos_axis_k, out=cos_i)
+        et = np.multiply(np.float32(-atten), t, out=t)
+        np.exp(et, out=et)
+        np.subtract(1.0, et, out=et)
+        backsc *= et
+        # S = lamp (4 sig + backsc)
+        sig *= np.float32(4.0)
+        sig += backsc
+        S = np.multiply(np.float32(lamp), sig, out=sig)
+        # auto-exposure target: mean → target_mean, 99.5th percentile ≤ 240
         sub = S[::4, ::4]
         m = float(np.mean(sub)) + 1e-12
         p99 = float(np.percentile(sub, 99.5)) + 1e-12
         lg = min(np.log(c.target_mean / m), np.log(240.0 / p99))
-        if self.log_gain is None:
-            self.log_gain = lg
-        else:
-            self.log_gain = 0.7 * self.log_gain + 0.3 * lg
-        self.log_gain = float(np.clip(self.log_gain, np.log(1.0), np.log(1e8)))
-        img = S * np.float32(np.exp(self.log_gain))
+        return S, lg
+
+    @staticmethod
+    def _world_coord(Ri, oi, t, rx, ry, rz) -> np.ndarray:
+        """o_i + t (R_i0 rx + R_i1 ry + R_i2 rz), float32, evaluated left to right."""
+        d = Ri[0] * rx
+        d += Ri[1] * ry
+        d += Ri[2] * rz
+        d *= t
+        return np.add(np.float32(oi), d, out=d)
+
+    @staticmethod
+    def next_gain(prev: float | None, lg: float) -> float:
+        """Auto-exposure state (log gain) after a frame with target ``lg``: smoothed over
+        frames (0.7 / 0.3), limited to gains 1 … 1e8."""
+        g = lg if prev is None else 0.7 * prev + 0.3 * lg
+        return float(np.clip(g, np.log(1.0), np.log(1e8)))
+
+    def finish(self, S: np.ndarray, log_gain: float, rng: np.random.Generator) -> np.ndarray:
+        """Expose irradiance ``S`` with gain ``exp(log_gain)``, add shot and read noise, uint8."""
+        c = self.cfg.camera
+        img = S * np.float32(np.exp(log_gain))
         noise = rng.standard_normal(img.shape, dtype=np.float32)
-        img = img + noise * np.sqrt(
-            np.float32(c.read_noise**2) + np.float32(c.shot_noise) * np.maximum(img, 0)
-        )
-        return np.clip(img + 0.5, 0, 255).astype(np.uint8)
+        # img + noise · sqrt(read² + shot · max(img, 0))
+        var = np.maximum(img, 0)
+        var *= np.float32(c.shot_noise)
+        np.add(np.float32(c.read_noise**2), var, out=var)
+        np.sqrt(var, out=var)
+        noise *= var
+        img += noise
+        img += np.float32(0.5)
+        np.clip(img, 0, 255, out=img)
+        return img.astype(np.uint8)
+
+    def render(
+        self, T_wb: np.ndarray, rng: np.random.Generator, degrade: str | None = None
+    ) -> np.ndarray:
+        """One frame at body pose ``T_wb`` (4×4), advancing the auto-exposure state."""
+        S, lg = self.signal(T_wb, degrade)
+        self.log_gain = self.next_gain(self.log_gain, lg)
+        return self.finish(S, self.log_gain, rng)

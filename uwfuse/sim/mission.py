@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -90,22 +91,48 @@ class Scene:
     def t_rel(self, t_ns: int) -> float:
         return (int(t_ns) - self.t0_ns) * 1e-9
 
-    def render_camera(self, index: int, t_ns: int) -> np.ndarray:
+    def camera_signal(self, index: int, t_ns: int) -> list[tuple[np.ndarray, float]]:
+        """Noise-free irradiance and exposure target of frame ``index`` at ``t_ns``: one
+        (S, log gain target) per motion-blur sample. Independent of every other frame."""
         tr = self.t_rel(t_ns)
         c = self.cfg.camera
-        rng = np.random.default_rng([self.cfg.seed, 1, index])
         kind = degraded(self.windows, "camera", tr)
         if c.motion_blur_samples <= 1:
-            return self.camera.render(self.path.T_world_body(tr), rng, kind)
+            ts = [tr]
+        else:
+            ts = tr + np.linspace(-0.5, 0.5, c.motion_blur_samples) * c.exposure_s
+        return [self.camera.signal(self.path.T_world_body(ti), kind) for ti in ts]
+
+    def camera_finish(
+        self, index: int, signals: list[tuple[np.ndarray, float]], log_gain: float | None
+    ) -> tuple[np.ndarray, float]:
+        """Expose frame ``index`` (signals from :meth:`camera_signal`) after a frame that
+        left the auto-exposure at ``log_gain`` (None: first frame); adds the frame's own
+        seeded noise (``default_rng([seed, 1, index])``). Returns (uint8 image, new state)."""
+        rng = np.random.default_rng([self.cfg.seed, 1, index])
+        cam = self.camera
+        if len(signals) == 1:
+            S, lg = signals[0]
+            g = cam.next_gain(log_gain, lg)
+            return cam.finish(S, g, rng), g
         acc = None
-        ts = tr + np.linspace(-0.5, 0.5, c.motion_blur_samples) * c.exposure_s
-        saved = self.camera.log_gain
-        for k, ti in enumerate(ts):
-            if k:
-                self.camera.log_gain = saved
-            img = self.camera.render(self.path.T_world_body(ti), rng, kind).astype(np.float32)
+        for S, lg in signals:  # every blur sample starts from the previous frame's state
+            g = cam.next_gain(log_gain, lg)
+            img = cam.finish(S, g, rng).astype(np.float32)
             acc = img if acc is None else acc + img
-        return np.clip(acc / len(ts) + 0.5, 0, 255).astype(np.uint8)
+        return np.clip(acc / len(signals) + 0.5, 0, 255).astype(np.uint8), g
+
+    def render_camera(self, index: int, t_ns: int) -> np.ndarray:
+        """Frame ``index`` at ``t_ns``, following the previous frame rendered by this scene
+        (auto-exposure state in ``self.camera.log_gain``)."""
+        img, self.camera.log_gain = self.camera_finish(
+            index, self.camera_signal(index, t_ns), self.camera.log_gain
+        )
+        return img
+
+    def calibrate_sonar(self, t_ns: int) -> None:
+        """Fix the sonar intensity normalisation on the ping at ``t_ns`` (the first ping)."""
+        self.sonar.calibrate(self.path.T_world_body(self.t_rel(t_ns)))
 
     def render_sonar(self, index: int, t_ns: int) -> np.ndarray:
         tr = self.t_rel(t_ns)
@@ -124,15 +151,90 @@ class Scene:
         return Trajectory(t_s.astype(float), pos, rpy)
 
 
+# ----- rendering, in this process or in a pool of worker processes -----
+# Every frame and ping depends only on the configuration and its index: noise from its own
+# generator, the sonar normalisation fixed on the first ping, and the camera's auto-exposure
+# (the one state carried from frame to frame) applied by the writing process in
+# Scene.camera_finish. So any number of workers renders the same bytes.
+
+_WORKER_SCENE: Scene | None = None
+
+
+def _init_worker(cfg: SimConfig, first_ping_ns: int | None) -> None:
+    global _WORKER_SCENE
+    import cv2
+
+    cv2.setNumThreads(1)  # the processes are the parallelism
+    _WORKER_SCENE = Scene(cfg)
+    if first_ping_ns is not None:
+        _WORKER_SCENE.calibrate_sonar(first_ping_ns)
+
+
+def _render_event(scene: Scene, event: tuple[int, int, int]):
+    t_ns, kind, i = event
+    a = time.perf_counter()
+    if kind == 0:
+        payload = scene.camera_signal(i, t_ns)
+    else:
+        payload = scene.render_sonar(i, t_ns)
+    return payload, time.perf_counter() - a
+
+
+def _work(event: tuple[int, int, int]):
+    assert _WORKER_SCENE is not None
+    return _render_event(_WORKER_SCENE, event)
+
+
+def render_stream(
+    scene: Scene, events: list[tuple[int, int, int]], first_ping_ns: int | None, workers: int = 1
+) -> Iterator[tuple[tuple[int, int, int], Any, float]]:
+    """Yield ``(event, payload, render_s)`` for events ``(t_ns, kind, index)`` in the given
+    order; kind 0: camera, payload from :meth:`Scene.camera_signal`; kind 1: sonar, payload
+    the ping image. ``workers`` > 1: rendered by a process pool, at most ``4 × workers``
+    events in flight (memory stays flat with the mission's length)."""
+    if first_ping_ns is not None:
+        scene.calibrate_sonar(first_ping_ns)
+    if workers <= 1 or len(events) < 2:
+        for ev in events:
+            yield (ev, *_render_event(scene, ev))
+        return
+    import multiprocessing as mp
+    from collections import deque
+
+    ctx = mp.get_context("spawn")  # no fork of a process with OpenCV's threads running
+    with ctx.Pool(workers, initializer=_init_worker, initargs=(scene.cfg, first_ping_ns)) as pool:
+        pending: deque = deque()
+        it = iter(events)
+
+        def submit() -> None:
+            ev = next(it, None)
+            if ev is not None:
+                pending.append((ev, pool.apply_async(_work, (ev,))))
+
+        for _ in range(4 * workers):
+            submit()
+        while pending:
+            ev, res = pending.popleft()
+            payload, dt = res.get()
+            submit()
+            yield ev, payload, dt
+
+
 def simulate(
     cfg: SimConfig,
     out: str | Path,
     formats: tuple[str, ...] = ("mcap", "folder"),
     overwrite: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    workers: int = 1,
 ) -> SimResult:
     """Render the mission of ``cfg`` into folder ``out`` (``mission.mcap`` and/or the folder
-    layout, plus ``scenario.json``). Refuses a non-empty ``out`` unless ``overwrite``."""
+    layout, plus ``scenario.json``). Refuses a non-empty ``out`` unless ``overwrite``.
+
+    ``workers`` > 1 renders frames and pings in that many processes (the output is
+    byte-identical to ``workers=1``); the frames are written in time order by this process.
+    ``render_s`` timings then add up the workers' time (CPU-seconds, not wall).
+    """
     from uwfuse.io.mcap_writer import McapMissionWriter
 
     t_start = time.perf_counter()
@@ -175,10 +277,12 @@ def simulate(
             + [(int(t), 1, i) for i, t in enumerate(son_t)]
         )
         total = len(events)
-        for k, (t_ns, kind, i) in enumerate(events):
+        log_gain = None  # camera auto-exposure state, carried from frame to frame
+        stream = render_stream(scene, events, son_t[0] if len(son_t) else None, workers)
+        for k, ((t_ns, kind, i), payload, render_s) in enumerate(stream):
             if kind == 0:
                 a = time.perf_counter()
-                img = scene.render_camera(i, t_ns)
+                img, log_gain = scene.camera_finish(i, payload, log_gain)
                 b = time.perf_counter()
                 data = (
                     encode_image(img, file_enc, cfg.camera.jpeg_quality) if enc != "raw" else None
@@ -191,12 +295,11 @@ def simulate(
                     mcap.write_camera(t_ns, img, encoded=data)
                     mcap.write_camera_info(t_ns, cfg.camera.width, cfg.camera.height, K, D)
                     mcap.write_pose(t_ns, gt.positions_xyz[i], quats[i])
-                result.camera_render_s += b - a
+                result.camera_render_s += render_s + b - a
                 result.write_s += time.perf_counter() - b
                 result.n_camera += 1
             else:
-                a = time.perf_counter()
-                ping = scene.render_sonar(i, t_ns)
+                ping = payload
                 b = time.perf_counter()
                 if folder is not None:
                     folder.write_sonar(t_ns, ping)
@@ -206,7 +309,7 @@ def simulate(
                         np.radians(cfg.sonar.vertical_aperture_deg), cfg.sonar.frequency_hz,
                         cfg.sonar.sound_speed_mps,
                     )  # fmt: skip
-                result.sonar_render_s += b - a
+                result.sonar_render_s += render_s
                 result.write_s += time.perf_counter() - b
                 result.n_sonar += 1
             if progress is not None:
@@ -240,8 +343,8 @@ def simulate(
         raise
     result.wall_s = time.perf_counter() - t_start
     log.info(
-        "simulate: wrote %s in %.1f s (camera %.1f s, sonar %.1f s, writing %.1f s)",
-        ", ".join(result.files), result.wall_s, result.camera_render_s, result.sonar_render_s,
-        result.write_s,
+        "simulate: wrote %s in %.1f s with %d worker(s) (camera %.1f s, sonar %.1f s, "
+        "writing %.1f s)", ", ".join(result.files), result.wall_s, workers,
+        result.camera_render_s, result.sonar_render_s, result.write_s,
     )  # fmt: skip
     return result

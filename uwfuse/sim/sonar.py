@@ -107,31 +107,46 @@ class SonarRenderer:
         energy = np.where(visible & (r >= self.ranges[0]) & (r <= self.ranges[-1]), energy, 0.0)
         return r, energy
 
+    def _echo(self, T_wb: np.ndarray) -> np.ndarray:
+        """Noise-free echo image (n_ranges, n_beams) float32 before normalisation."""
+        nbr = len(self.render_bearings)
+        T_ws = T_wb @ self.T_bs
+        r, energy = self._surface_samples(T_ws)
+        f = (r - np.float32(self.ranges[0])) / np.float32(self.dr)
+        i0 = np.floor(f).astype(np.int64)
+        frac = (f - i0).astype(np.float32)
+        i0 = np.clip(i0, 0, self.n_ranges - 2)
+        beam = np.broadcast_to(np.arange(nbr)[:, None], r.shape)
+        flat = (i0 * nbr + beam).ravel()
+        n = self.n_ranges * nbr
+        img = np.bincount(flat, (energy * (1 - frac)).ravel(), minlength=n)
+        img += np.bincount(flat + nbr, (energy * frac).ravel(), minlength=n)
+        img = img.reshape(self.n_ranges, nbr).astype(np.float32)
+        img = cv2.GaussianBlur(img, (0, 0), sigmaX=float(self.sigma_beam), sigmaY=0.8)
+        if self.ss > 1:
+            img = img.reshape(self.n_ranges, self.n_beams, self.ss).mean(axis=2)
+        return img
+
+    def _set_norm(self, img: np.ndarray) -> None:
+        pos = img[img > 0]
+        self.norm = float(np.median(pos)) if len(pos) else 1.0
+
+    def calibrate(self, T_wb: np.ndarray) -> None:
+        """Fix the intensity normalisation (median echo of the ping at ``T_wb``) unless set;
+        the mission calibrates on its first ping, so every process renders the same pings."""
+        if self.norm is None:
+            self._set_norm(self._echo(T_wb))
+
     def render(
         self, T_wb: np.ndarray, rng: np.random.Generator, dropout: bool = False
     ) -> np.ndarray:
-        """One ping at body pose ``T_wb``; ``dropout``: noise only."""
+        """One ping at body pose ``T_wb``; ``dropout``: noise only. The first ping rendered
+        fixes the normalisation (see :meth:`calibrate`)."""
         s = self.cfg.sonar
-        nbr = len(self.render_bearings)
         if not dropout or self.norm is None:
-            T_ws = T_wb @ self.T_bs
-            r, energy = self._surface_samples(T_ws)
-            f = (r - np.float32(self.ranges[0])) / np.float32(self.dr)
-            i0 = np.floor(f).astype(np.int64)
-            frac = (f - i0).astype(np.float32)
-            i0 = np.clip(i0, 0, self.n_ranges - 2)
-            beam = np.broadcast_to(np.arange(nbr)[:, None], r.shape)
-            flat = (i0 * nbr + beam).ravel()
-            n = self.n_ranges * nbr
-            img = np.bincount(flat, (energy * (1 - frac)).ravel(), minlength=n)
-            img += np.bincount(flat + nbr, (energy * frac).ravel(), minlength=n)
-            img = img.reshape(self.n_ranges, nbr).astype(np.float32)
-            img = cv2.GaussianBlur(img, (0, 0), sigmaX=float(self.sigma_beam), sigmaY=0.8)
-            if self.ss > 1:
-                img = img.reshape(self.n_ranges, self.n_beams, self.ss).mean(axis=2)
+            img = self._echo(T_wb)
             if self.norm is None:
-                pos = img[img > 0]
-                self.norm = float(np.median(pos)) if len(pos) else 1.0
+                self._set_norm(img)
             img = img / np.float32(self.norm)
         if dropout:
             img = np.zeros((self.n_ranges, self.n_beams), np.float32)
