@@ -22,7 +22,8 @@ def mission(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("sim") / "dive"
     r = CliRunner().invoke(
         cli,
-        ["simulate", str(out), "--duration", "2", "--camera-size", "160x120", "--seed", "4", "-q"],
+        ["simulate", str(out), "--duration", "2", "--camera-size", "160x120", "--seed", "4", "-q"]
+        + ["--workers", "1"],
     )
     assert r.exit_code == 0, r.output
     return out
@@ -142,6 +143,7 @@ def test_refuses_non_empty_out_and_overwrites(mission: Path, tmp_path: Path) -> 
     assert r.exit_code == 1 and "--overwrite" in r.output
     out = tmp_path / "o"
     args = ["simulate", str(out), "--duration", "0.5", "--camera-size", "64x48", "-q"]
+    args += ["--workers", "1"]
     assert CliRunner().invoke(cli, [*args, "--format", "both"]).exit_code == 0
     r = CliRunner().invoke(cli, [*args, "--format", "mcap", "--overwrite"])
     assert r.exit_code == 0, r.output
@@ -160,3 +162,28 @@ def test_bad_options() -> None:
     assert r.exit_code == 2
     r = CliRunner().invoke(cli, ["simulate", "x", "--scenario", "storm"])
     assert r.exit_code == 2
+
+
+def test_workers_render_the_same_bytes(tmp_path: Path) -> None:
+    """--workers 2 (process pool) writes byte-identical outputs to --workers 1, also with
+    motion blur and outages (the auto-exposure state is carried across frames)."""
+    cfg = tmp_path / "sim.toml"
+    cfg.write_text("[sim.camera]\nmotion_blur_samples = 2\n")
+    outs = []
+    for w in ("1", "2"):
+        out = tmp_path / f"w{w}"
+        args = ["simulate", str(out), "--duration", "2", "--camera-size", "96x72", "--seed", "2"]
+        args += ["--scenario", "dropouts", "--config", str(cfg), "--workers", w, "-q"]
+        r = CliRunner().invoke(cli, args)
+        assert r.exit_code == 0, r.output
+        outs.append(out)
+    a, b = outs
+    files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
+    assert len(files) > 60 and Path("mission.mcap") in files
+    for f in files:
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
+    # not trivially equal: frames differ from each other, noise included
+    c0 = cv2.imread(str(a / "camera" / "000000.png"), cv2.IMREAD_UNCHANGED)
+    c1 = cv2.imread(str(a / "camera" / "000001.png"), cv2.IMREAD_UNCHANGED)
+    assert c0.shape == (72, 96) and np.abs(c0.astype(int) - c1).mean() > 1.0
