@@ -51,7 +51,7 @@ class World:
         self.x0, self.y0 = float(lo[0]), float(lo[1])
         nx = int(np.ceil((hi[0] - lo[0]) / self.res)) + 1
         ny = int(np.ceil((hi[1] - lo[1]) / self.res)) + 1
-        # grid arrays are indexed [iy, ix] (rows = east?) -- we use rows = x (north), cols = y
+        # grid arrays are indexed [ix, iy]: rows = x (north), columns = y (east); see _maps
         xs = (self.x0 + self.res * np.arange(nx)).astype(np.float32)
         ys = (self.y0 + self.res * np.arange(ny)).astype(np.float32)
         X, Y = np.meshgrid(xs, ys, indexing="ij")
