@@ -77,6 +77,75 @@ def camera_to_body(R: np.ndarray, t: np.ndarray, T_body_sensor: np.ndarray):
     return (u / n if n > 0 else u), R_b
 
 
+def _skew(t: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+
+
+def _rodrigues(w: np.ndarray) -> np.ndarray:
+    return cv2.Rodrigues(np.asarray(w, dtype=np.float64).reshape(3, 1))[0]
+
+
+def sampson(na: np.ndarray, nb: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Signed Sampson distances (normalised units) of matches under ``E = [t]× R``."""
+    E = _skew(t) @ R
+    x0 = np.column_stack([na, np.ones(len(na))])
+    x1 = np.column_stack([nb, np.ones(len(nb))])
+    Ex0 = x0 @ E.T
+    Etx1 = x1 @ E
+    num = (x1 * Ex0).sum(axis=1)
+    den = np.sqrt(Ex0[:, 0] ** 2 + Ex0[:, 1] ** 2 + Etx1[:, 0] ** 2 + Etx1[:, 1] ** 2) + 1e-15
+    return num / den
+
+
+def sampson_px(na, nb, R, t, f: float) -> np.ndarray:
+    """Absolute Sampson distances in pixels (focal length ``f``)."""
+    return np.abs(sampson(na, nb, R, t)) * f
+
+
+def refine_sampson(na, nb, R, t, iterations: int, scale: float):
+    """Gauss–Newton (IRLS, Huber at ``scale``) on the Sampson distances over (R, t): 3 rotation
+    + 2 direction parameters, numeric Jacobian. Returns the refined (R, unit t)."""
+    t = t / np.linalg.norm(t)
+    # tangent basis of the unit sphere at t
+    for _ in range(iterations):
+        a = np.array([1.0, 0.0, 0.0]) if abs(t[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        b1 = np.cross(t, a)
+        b1 /= np.linalg.norm(b1)
+        b2 = np.cross(t, b1)
+        r0 = sampson(na, nb, R, t)
+        h = 1e-6
+        J = np.empty((len(r0), 5))
+        for k in range(3):
+            dw = np.zeros(3)
+            dw[k] = h
+            J[:, k] = (sampson(na, nb, _rodrigues(dw) @ R, t) - r0) / h
+        for k, bk in enumerate((b1, b2)):
+            tk = t + h * bk
+            J[:, 3 + k] = (sampson(na, nb, R, tk / np.linalg.norm(tk)) - r0) / h
+        ar = np.abs(r0)
+        w = np.where(ar <= scale, 1.0, scale / np.maximum(ar, 1e-15))
+        JW = J * w[:, None]
+        dx = np.linalg.lstsq(JW.T @ J + 1e-12 * np.eye(5), -(JW.T @ r0), rcond=None)[0]
+        R = _rodrigues(dx[:3]) @ R
+        t = t + dx[3] * b1 + dx[4] * b2
+        t /= np.linalg.norm(t)
+        if np.abs(dx).max() < 1e-10:
+            break
+    return R, t
+
+
+def cheirality_sign(na, nb, R, t) -> float:
+    """+1 when most matches triangulate in front of camera 0 with (R, t), −1 for (R, −t)."""
+    if len(na) == 0:
+        return 1.0
+    x0 = np.column_stack([na, np.ones(len(na))])
+    x1 = np.column_stack([nb, np.ones(len(nb))])
+    a = np.cross(x1, x0 @ R.T)  # x1 × R x0
+    c = np.cross(x1, np.broadcast_to(t, x1.shape))  # x1 × t
+    depth = -(a * c).sum(axis=1)  # ∝ depth of the point in camera 0 (λ0 a = −c)
+    return 1.0 if np.sum(np.sign(depth)) >= 0 else -1.0
+
+
 class CameraTracker:
     """Feed frames in time order with :meth:`step`; each call after the first returns the
     motion of the pair (previous frame, this frame)."""
@@ -100,8 +169,18 @@ class CameraTracker:
     def reset(self) -> None:
         self.prev: np.ndarray | None = None
         self.prev_t: int | None = None
-        self.pts = np.zeros((0, 2), dtype=np.float32)
+        L = max(1, self.cfg.direction_baseline_frames)
+        #: track positions (N, L + 1, 2) at the last L + 1 frames (NaN: not tracked then);
+        #: column −1 is the latest frame
+        self.hist = np.full((0, L + 1, 2), np.nan)
+        self.rots: list[np.ndarray] = []  # points-move rotations of the last L pairs
+        self.frames_since_reset = 0
         self._bucket_prev: int | None = None
+        self.normal: np.ndarray | None = None
+
+    @property
+    def pts(self) -> np.ndarray:
+        return self.hist[:, -1].astype(np.float32)
 
     def _prepare(self, img: np.ndarray) -> np.ndarray:
         g = to_gray8(np.asarray(img))
@@ -112,12 +191,12 @@ class CameraTracker:
 
     def _detect(self, img: np.ndarray) -> None:
         c = self.cfg.corners
-        want = c.max_corners - len(self.pts)
+        want = c.max_corners - len(self.hist)
         if want <= 0:
             return
         mask = np.full(img.shape, 255, np.uint8)
         r = max(1, int(round(c.min_distance_px)))
-        for x, y in np.rint(self.pts).astype(int):
+        for x, y in np.rint(self.hist[:, -1]).astype(int):
             cv2.circle(mask, (int(x), int(y)), r, 0, -1)
         new = cv2.goodFeaturesToTrack(
             img,
@@ -128,7 +207,9 @@ class CameraTracker:
             blockSize=c.block_size,
         )
         if new is not None:
-            self.pts = np.vstack([self.pts, new.reshape(-1, 2).astype(np.float32)])
+            rows = np.full((len(new), self.hist.shape[1], 2), np.nan)
+            rows[:, -1] = new.reshape(-1, 2)
+            self.hist = np.concatenate([self.hist, rows])
 
     def step(self, frame: CameraFrame) -> CameraMotion | None:
         img = self._prepare(frame.image)
@@ -138,52 +219,148 @@ class CameraTracker:
         t0, t1 = self.prev_t, frame.t_ns
         if self.prev_t // self.period_ns != self._bucket_prev:
             # first pair of a new reset period: start from fresh corners on frame t0
-            self.pts = np.zeros((0, 2), dtype=np.float32)
+            self.hist = self.hist[:0]
+            self.rots = []
+            self.normal = None
         self._bucket_prev = self.prev_t // self.period_ns
-        if len(self.pts) < self.cfg.redetect_below:
+        if len(self.hist) < self.cfg.redetect_below:
             self._detect(self.prev)
-        result, keep_pts = self._pair(self.prev, img, t0, t1)
-        self.pts = keep_pts
+        result = self._pair(self.prev, img, t0, t1)
         self.prev, self.prev_t = img, t1
         return result
 
-    def _pair(self, img0, img1, t0, t1) -> tuple[CameraMotion, np.ndarray]:
+    def _advance(self, good: np.ndarray, p1: np.ndarray, keep: np.ndarray | None) -> None:
+        """Shift the history one frame: tracks ``good`` move to ``p1``; then keep ``keep``."""
+        h = np.roll(self.hist[good], -1, axis=1)
+        h[:, -1] = p1
+        self.hist = h if keep is None else h[keep]
+
+    def _pair(self, img0, img1, t0, t1) -> CameraMotion:
         c = self.cfg
-        if len(self.pts) < 5:
-            return CameraMotion.failed(t0, t1, len(self.pts)), np.zeros((0, 2), np.float32)
+        if len(self.hist) < 5:
+            self.hist = self.hist[:0]
+            self.rots = []
+            return CameraMotion.failed(t0, t1, len(self.hist))
         good, p1 = track_lk_status(img0, img1, self.pts, c.flow)
         h, w = img1.shape
         good &= (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
-        a = self.pts[good].astype(np.float64)
+        a = self.hist[good, -1]
         b = p1[good]
         n = len(a)
+        fail = None
         if n < c.min_inliers:
-            return CameraMotion.failed(t0, t1, n), b.astype(np.float32)
-        flow = np.median(np.linalg.norm(b - a, axis=1))
-        if flow < c.min_parallax_px:
-            return CameraMotion.failed(t0, t1, n), b.astype(np.float32)
+            fail = CameraMotion.failed(t0, t1, n)
+        elif np.median(np.linalg.norm(b - a, axis=1)) < c.min_parallax_px:
+            fail = CameraMotion.failed(t0, t1, n)
+        if fail is not None:
+            self._advance(good, b, None)
+            self.rots = []  # the chain of rotations is broken
+            return fail
         na = cv2.undistortPoints(a.reshape(-1, 1, 2), self.K, self.D).reshape(-1, 2)
         nb = cv2.undistortPoints(b.reshape(-1, 1, 2), self.K, self.D).reshape(-1, 2)
+        thr = c.ransac_threshold_px / self.f
         E, mask = cv2.findEssentialMat(
-            na,
-            nb,
-            np.eye(3),
-            method=getattr(cv2, METHODS[c.method]),
-            prob=c.ransac_confidence,
-            threshold=c.ransac_threshold_px / self.f,
-        )
+            na, nb, np.eye(3), method=getattr(cv2, METHODS[c.method]), prob=c.ransac_confidence,
+            threshold=thr,
+        )  # fmt: skip
         if E is None or E.shape != (3, 3) or mask is None:
-            return CameraMotion.failed(t0, t1, n), b.astype(np.float32)
+            self._advance(good, b, None)
+            self.rots = []
+            return CameraMotion.failed(t0, t1, n)
         # distanceThresh in baselines: the default 50 rejects every point of a 1.7 cm step
-        ninl, R, t, _, _ = cv2.recoverPose(
+        _, R, t, _, _ = cv2.recoverPose(
             E, na, nb, np.eye(3), distanceThresh=c.max_depth_baselines, mask=mask.copy()
         )
-        keep = mask.ravel() > 0
-        tracks_next = b[keep].astype(np.float32)
+        inl = mask.ravel() > 0
+        t = t.ravel()
+        if c.planar_check:
+            R, t, inl = self._planar_twin(na, nb, R, t, inl, thr)
+        if c.refine_iterations > 0 and inl.sum() >= 5:
+            R, t = refine_sampson(na[inl], nb[inl], R, t, c.refine_iterations, thr)
+        inl = sampson_px(na, nb, R, t, self.f) < c.ransac_threshold_px
+        t = t if cheirality_sign(na[inl], nb[inl], R, t) >= 0 else -t
+        ninl = int(inl.sum())
+        self._advance(good, b, inl)
         if ninl < c.min_inliers:
-            return CameraMotion.failed(t0, t1, n), tracks_next
-        u, R_b = camera_to_body(R, t, self.info.T_body_sensor)
+            self.rots = []
+            return CameraMotion.failed(t0, t1, n)
+        self.rots = (self.rots + [R])[-(self.hist.shape[1] - 1) :]
+        t_cam = self._chord_direction(R, t)
+        u, R_b = camera_to_body(R, -R @ t_cam, self.info.T_body_sensor)
         rpy = matrix_to_rpy(R_b)
-        return CameraMotion(
-            t0, t1, tuple(map(float, u)), tuple(map(float, rpy)), int(ninl), n
-        ), tracks_next
+        return CameraMotion(t0, t1, tuple(map(float, u)), tuple(map(float, rpy)), ninl, n)
+
+    def _chord_direction(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Camera translation direction of the latest pair, in the camera frame at t0.
+
+        The pair's own direction is poorly conditioned at video rates (a 2 cm step at 8 m is
+        ~1 px of parallax, easily traded for a little rotation), so it is re-estimated over a
+        trailing baseline of up to ``direction_baseline_frames`` frames from the tracks kept
+        that long: (R, t) of frames a → now refined on the Sampson error from the chained
+        pair rotations; assuming a constant velocity in the moving frame over the baseline,
+        the chord is the sum of the steps rotated by the chained rotations, which is solved
+        for the step (so turns add no lag). Falls back
+        to the pair's direction when too few tracks span the baseline.
+        """
+        t_pair = -R.T @ t  # camera motion of the pair, frame t0
+        k = len(self.rots)
+        if k < 2 or self.cfg.direction_baseline_frames < 2:
+            return t_pair
+        col = self.hist.shape[1] - 1 - k  # column of frame a (k pairs back)
+        ok = np.isfinite(self.hist[:, col, 0])
+        if ok.sum() < max(self.cfg.min_inliers, 20):
+            return t_pair
+        pa = self.hist[ok, col]
+        pb = self.hist[ok, -1]
+        na = cv2.undistortPoints(pa.reshape(-1, 1, 2), self.K, self.D).reshape(-1, 2)
+        nb = cv2.undistortPoints(pb.reshape(-1, 1, 2), self.K, self.D).reshape(-1, 2)
+        R_ab = np.eye(3)
+        for Ri in self.rots:  # points-move rotations compose left to right in time
+            R_ab = Ri @ R_ab
+        R_a_prev = R.T @ R_ab  # frame a → frame t0 of the latest pair (for the guess)
+        t_init = -R_ab @ (R_a_prev.T @ t_pair)  # points-move guess: t_ab ≈ −R_ab · (motion in a)
+        thr = self.cfg.ransac_threshold_px / self.f
+        R_ab, t_ab = refine_sampson(na, nb, R_ab, t_init, max(self.cfg.refine_iterations, 4), thr)
+        if cheirality_sign(na, nb, R_ab, t_ab) < 0:
+            t_ab = -t_ab
+        t_c = -R_ab.T @ t_ab  # camera motion a → now, frame a
+        # constant velocity in the moving frame: c = Σ_j R_c(a→j) v over the k steps, so the
+        # step direction is v = M⁻¹ c (no lag bias in turns); R_c(a→j) = R_pts(a→j)ᵀ
+        M = np.zeros((3, 3))
+        R_aj = np.eye(3)
+        for Ri in self.rots:
+            M += R_aj.T
+            R_aj = Ri @ R_aj
+        d = np.linalg.solve(M, t_c)
+        n = np.linalg.norm(d)
+        if not np.isfinite(n) or n == 0:
+            return t_pair
+        return d / n
+
+    def _planar_twin(self, na, nb, R, t, inl, thr):
+        """Resolve the planar two-fold ambiguity. On a near-planar scene (a flat ice underside
+        or seafloor) the 5-point RANSAC picks between two twin solutions that explain the
+        flow equally well; the homography's decomposition gives both with their plane
+        normals. Keep the twin whose normal agrees with the previous pair's (the surface does
+        not turn), initially the one facing the camera (normal nearest the optical axis)."""
+        H, hm = cv2.findHomography(na, nb, cv2.RANSAC, thr, maxIters=500, confidence=0.995)
+        if H is None or hm is None:
+            return R, t, inl
+        hm = hm.ravel() > 0
+        if hm.sum() < self.cfg.planar_ratio * max(inl.sum(), 1):
+            self.normal = None
+            return R, t, inl
+        _, Rs, ts, ns = cv2.decomposeHomographyMat(H, np.eye(3))
+        ref = self.normal if self.normal is not None else np.array([0.0, 0.0, 1.0])
+        best, score = None, -np.inf
+        for Ri, ti, ni in zip(Rs, ts, ns, strict=True):
+            nv = ni.ravel()
+            if nv[2] < 0:  # the plane faces the camera: normal towards +z (points in front)
+                continue
+            sc = abs(float(nv @ ref))
+            if sc > score:
+                best, score = (Ri, ti.ravel(), nv), sc
+        if best is None or np.linalg.norm(best[1]) < 1e-12:
+            return R, t, inl
+        self.normal = best[2]
+        return best[0], best[1] / np.linalg.norm(best[1]), inl | hm

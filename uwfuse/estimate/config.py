@@ -88,6 +88,14 @@ class CameraConfig:
     ransac_confidence: float = 0.999
     #: RANSAC flavour around the 5-point solver (OpenCV USAC_ACCURATE, RANSAC, USAC_MAGSAC)
     method: Literal["usac_accurate", "ransac", "magsac"] = "usac_accurate"
+    #: resolve the planar twin of near-planar scenes through the homography's decomposition
+    planar_check: bool = True
+    #: scene counts as planar when the homography keeps this fraction of the 5-point inliers
+    planar_ratio: float = 0.8
+    #: Gauss–Newton iterations refining (R, t) on the Sampson error of the inliers (0 = off)
+    refine_iterations: int = 8
+    #: translation direction over a trailing baseline of this many frames (1 = the pair only)
+    direction_baseline_frames: int = 20
     #: cheirality test: points beyond this many baselines count as at infinity
     max_depth_baselines: float = 10000.0
     #: fewer inliers than this (after cheirality): failure
