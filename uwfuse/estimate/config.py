@@ -54,6 +54,15 @@ class SonarConfig:
     max_image_px: int = 1000
     #: pixels eroded from the fan mask so the (sensor-fixed) fan border gives no corners
     border_margin_px: int = 12
+    #: where pixels are placed in metres: the sonar's own plane (x = r cos b, y = r sin b), or
+    #: the imaged surface (a level plane above or below the vehicle, body axes), which removes
+    #: the cos(elevation) shrink and the apparent motion of depth changes of a tilted fan;
+    #: "auto": the surface when the fan centre is tilted more than auto_tilt_deg
+    projection: Literal["auto", "sensor_plane", "surface_above", "surface_below"] = "auto"
+    auto_tilt_deg: float = 3.0
+    #: distance of the surface plane from the body origin, m (0 = from each ping's leading edge)
+    surface_distance_m: float = 0.0
+    leading_edge_fraction: float = 0.5
     corners: CornerConfig = field(default_factory=lambda: CornerConfig(max_corners=500))
     flow: FlowConfig = field(default_factory=lambda: FlowConfig(max_iterations=50, epsilon=0.001))
     ransac_iterations: int = 400

@@ -58,6 +58,9 @@ class TrackingView:
     mask: np.ndarray  # uint8, 255 where corners may be detected / tracks may land
     origin: tuple[float, float]  # (u0, v0)
     m_per_px: float
+    #: "sensor": metres in the sonar's own plane (the mount still applies); "body": metres on
+    #: the imaged surface in the body's horizontal axes (already in the body frame)
+    frame: str = "sensor"
 
 
 def to_uint8(img: np.ndarray, log_scale: bool = False) -> np.ndarray:
@@ -186,11 +189,103 @@ class SonarEstimator:
             return TrackingView(
                 self._post(img8), mask, tuple(g.cartesian_origin_px), float(g.cartesian_m_per_px)
             )
-        m1, m2, mask, origin, res = self._polar_maps(g)
+        side = self._surface_side(g)
+        if side != 0:
+            z = self._surface_z(img8, g, side)
+            m1, m2, mask, origin, res = self._surface_maps(g, z)
+            frame = "body"
+        else:
+            m1, m2, mask, origin, res = self._polar_maps(g)
+            frame = "sensor"
         cart = cv2.remap(
             img8, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
         )
-        return TrackingView(self._post(cart), mask, origin, res)
+        return TrackingView(self._post(cart), mask, origin, res, frame)
+
+    # ---------------------------------------------------------------- surface projection
+    def _surface_side(self, g: SonarGeometry) -> int:
+        """−1: project onto a surface above (z_body < 0), +1: below, 0: the sonar's own plane."""
+        mode = self.cfg.projection
+        if mode == "sensor_plane":
+            return 0
+        if mode == "surface_above":
+            return -1
+        if mode == "surface_below":
+            return 1
+        dz = float(g.T_body_sensor[2, 0])  # body z of the centre beam (sonar x axis)
+        if abs(dz) < math.sin(math.radians(self.cfg.auto_tilt_deg)):
+            return 0
+        return -1 if dz < 0 else 1
+
+    def _surface_z(self, img8: np.ndarray, g: SonarGeometry, side: int) -> float:
+        """Body-frame z of the imaged surface plane (m): from the config, or from the ping's
+        leading edge (the first range where the beam-averaged level rises past
+        ``leading_edge_fraction`` of the way from the near-range floor to its peak), taken as
+        the range at which the outer edge of the vertical aperture meets the surface."""
+        c = self.cfg
+        T = g.T_body_sensor
+        if c.surface_distance_m > 0:
+            return side * c.surface_distance_m
+        prof = cv2.GaussianBlur(img8.astype(np.float32).mean(axis=1).reshape(-1, 1), (1, 0), 3)
+        prof = prof.ravel()
+        n = len(prof)
+        floor = float(np.median(prof[: max(3, n // 20)]))
+        peak = float(prof.max())
+        r = np.asarray(g.ranges_m, float)
+        e = g.vertical_aperture_rad / 2.0
+        d_s = np.array([math.cos(e), 0.0, side * math.sin(e)])  # outer aperture edge
+        d_b = T[:3, :3] @ d_s
+        if peak - floor < 5.0 or abs(d_b[2]) < 1e-3:
+            k = n // 2
+        else:
+            k = int(np.argmax(prof >= floor + c.leading_edge_fraction * (peak - floor)))
+        z = float(T[2, 3] + r[k] * d_b[2])
+        return round(z / 0.05) * 0.05  # quantised: cached maps
+
+    def _surface_maps(self, g: SonarGeometry, z_plane: float) -> tuple:
+        """Remap tables from the polar ping to a grid on the plane z_body = ``z_plane``
+        (body x forward = up the image, y starboard = right); cells outside the beams'
+        range, bearing or vertical aperture are masked."""
+        key = (id(g), z_plane)
+        hit = self._maps.get(key)
+        if hit is not None and hit[0] is g:
+            return hit[1]
+        r, b = np.asarray(g.ranges_m, float), np.asarray(g.bearings_rad, float)
+        T = g.T_body_sensor
+        res = self.cfg.resolution_m or (float(np.median(np.diff(r))) if len(r) > 1 else 0.05)
+        half = float(np.max(np.abs(b)))
+        x0, x1 = T[0, 3] - 1.0, T[0, 3] + r[-1]
+        yext = r[-1] * math.sin(min(half, math.pi / 2)) + 1.0
+        y0, y1 = T[1, 3] - yext, T[1, 3] + yext
+        span = max(x1 - x0, y1 - y0)
+        if span / res > self.cfg.max_image_px:
+            res = span / self.cfg.max_image_px
+        W = int(math.ceil((y1 - y0) / res)) + 1
+        H = int(math.ceil((x1 - x0) / res)) + 1
+        u0, v0 = -y0 / res, x1 / res
+        uu, vv = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+        xb = (v0 - vv) * res
+        yb = (uu - u0) * res
+        P = np.stack([xb - T[0, 3], yb - T[1, 3], np.full_like(xb, z_plane - T[2, 3])], axis=-1)
+        ps = P @ T[:3, :3]  # Rᵀ (p − t), row-wise
+        rr = np.linalg.norm(ps, axis=-1)
+        bb = np.arctan2(ps[..., 1], ps[..., 0])
+        ee = np.arctan2(-ps[..., 2], np.hypot(ps[..., 0], ps[..., 1]))
+        valid = (rr >= r[0]) & (rr <= r[-1]) & (bb >= b[0]) & (bb <= b[-1])
+        valid &= np.abs(ee) <= g.vertical_aperture_rad / 2.0 + 1e-9
+        row = np.interp(rr, r, np.arange(len(r), dtype=float))
+        col = np.interp(bb, b, np.arange(len(b), dtype=float))
+        row[~valid] = -10
+        col[~valid] = -10
+        m1, m2 = cv2.convertMaps(col.astype(np.float32), row.astype(np.float32), cv2.CV_16SC2)
+        mask = valid.astype(np.uint8) * 255
+        if self._erode is not None:
+            mask = cv2.erode(mask, self._erode)
+        out = (m1, m2, mask, (u0, v0), res)
+        self._maps[key] = (g, out)
+        if len(self._maps) > 24:
+            self._maps.pop(next(iter(self._maps)))
+        return out
 
     # ---------------------------------------------------------------- tracking
     def match(self, a: TrackingView, b: TrackingView) -> tuple[np.ndarray, np.ndarray]:
@@ -229,7 +324,8 @@ class SonarEstimator:
         fit = ransac_rigid2d(P, Q, thr, c.ransac_iterations, seed=c.seed + (f0.t_ns % 1_000_003))
         if fit is None or fit.n_inliers < c.min_inliers:
             return SonarMotion.failed(f0.t_ns, f1.t_ns, n)
-        dx, dy, dyaw = sensor_to_body_2d(fit.R, fit.t, f0.geometry.T_body_sensor)
+        T_mount = f0.geometry.T_body_sensor if v0.frame == "sensor" else np.eye(4)
+        dx, dy, dyaw = sensor_to_body_2d(fit.R, fit.t, T_mount)
         return SonarMotion(f0.t_ns, f1.t_ns, dx, dy, dyaw, fit.n_inliers, n)
 
 

@@ -22,6 +22,7 @@ metadata records ``uwfuse.camera`` / ``uwfuse.sonar`` (keys as camera.yaml / son
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Iterator
 from functools import cached_property
 from pathlib import Path
@@ -517,7 +518,13 @@ class McapSource:
             ):
                 if len(ranges) > 1 and np.any(np.diff(ranges) <= 0):
                     raise InputError(f"{where}: ranges must increase")
-                geom = SonarGeometry(ranges, bearings, T)
+                tx = list(getattr(msg.ping_info, "tx_beamwidths", []) or [])
+                ap = (
+                    float(tx[0])
+                    if tx and tx[0] > 0
+                    else math.radians(float(meta.get("vertical_aperture_deg", 20.0)))
+                )
+                geom = SonarGeometry(ranges, bearings, T, vertical_aperture_rad=ap)
             yield SonarFrame(i, t, img, geom)
 
     def ground_truth(self) -> GroundTruth | None:

@@ -215,7 +215,8 @@ def sonar_geometry_from_mapping(
         )
     if np.any(np.diff(ranges) <= 0) or np.any(np.diff(bearings) <= 0):
         raise InputError(f"{where}ranges and bearings must increase")
-    return SonarGeometry(ranges, bearings, T)
+    ap = math.radians(_num(d, "vertical_aperture_deg", where, 20.0))
+    return SonarGeometry(ranges, bearings, T, vertical_aperture_rad=ap)
 
 
 # ----------------------------------------------------------------------------- pixels
