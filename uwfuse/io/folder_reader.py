@@ -62,6 +62,23 @@ def _read_yaml(path: Path) -> dict[str, Any] | None:
     return d
 
 
+def seconds_to_ns(text: str) -> int:
+    """Decimal seconds text → integer ns, exactly (``1700000000.033333333`` keeps every digit;
+    a float would round epoch times to ~0.2 µs). Exponent notation falls back to float."""
+    t = text.strip()
+    if "e" in t.lower():
+        return round(float(t) * 1e9)
+    neg = t.startswith("-")
+    t = t.lstrip("+-")
+    whole, _, frac = t.partition(".")
+    if not (whole or frac) or not (whole or "0").isdigit() or (frac and not frac.isdigit()):
+        raise ValueError(text)
+    ns = int(whole or "0") * 1_000_000_000 + int((frac + "000000000")[:9])
+    if len(frac) > 9 and int(frac[9]) >= 5:
+        ns += 1
+    return -ns if neg else ns
+
+
 def _read_times(path: Path, key: str) -> tuple[list[str], np.ndarray]:
     """times.csv → (keys, t_ns). ``key`` is the first column name ('file' or 'frame')."""
     try:
@@ -80,7 +97,7 @@ def _read_times(path: Path, key: str) -> tuple[list[str], np.ndarray]:
         if not r or all(not x.strip() for x in r):
             continue
         try:
-            ts.append(round(float(r[it]) * 1e9))
+            ts.append(seconds_to_ns(r[it]))
         except (ValueError, IndexError):
             raise InputError(f"{path}: row {i}: bad time {r!r}") from None
         keys.append(r[ik].strip())

@@ -1,0 +1,213 @@
+"""Benchmark of the estimate front ends (not a test).
+
+Prints frames/s of camera pairs (640×480) and sonar pairs (512 beams × 1000 bins), decode
+included, next to a bare OpenCV loop doing the same library calls on the same frames in the
+same run; then, given a mission (``--mission DIR``, e.g. from ``uwfuse simulate``), the whole
+``estimate`` with ``--workers`` as a real-time factor and the peak RSS.
+
+    PYTHONPATH=. python benchmarks/bench_estimate.py [--frames 300] [--mission DIR --workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import shutil
+import tempfile
+import time
+
+import cv2
+import numpy as np
+
+from uwfuse.estimate.camera import CameraTracker
+from uwfuse.estimate.config import EstimateConfig
+from uwfuse.estimate.sonar import SonarEstimator
+from uwfuse.io.frames import CameraFrame, CameraInfo, SonarFrame, SonarGeometry
+
+
+def texture(h: int, w: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    acc = np.zeros((h, w), np.float32)
+    for s in (2, 4, 8, 16, 32):
+        n = rng.standard_normal((h // s + 2, w // s + 2)).astype(np.float32)
+        acc += cv2.resize(n, (w, h), interpolation=cv2.INTER_CUBIC)[:h, :w] * s**0.5
+    acc = (acc - acc.min()) / (acc.max() - acc.min())
+    return (acc * 220 + 20).astype(np.uint8)
+
+
+def camera_frames(n: int) -> list[bytes]:
+    """PNG-encoded 640×480 frames of a textured plane moving smoothly (homographies)."""
+    big = texture(900, 1200, 1)
+    out = []
+    for i in range(n):
+        a = np.radians(0.05 * i)
+        c, s = np.cos(a), np.sin(a)
+        H = np.array([[c, -s, 200 + 1.5 * i], [s, c, 150 + 0.4 * i], [0.0, 1e-6 * i, 1.0]])
+        img = cv2.warpPerspective(big, H, (640, 480), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+        out.append(cv2.imencode(".png", img)[1].tobytes())
+    return out
+
+
+def sonar_pings(n: int) -> tuple[list[bytes], SonarGeometry]:
+    """PNG-encoded polar pings, 1000 range bins × 512 beams, of a textured floor moving."""
+    ranges = np.linspace(1.0, 30.0, 1000)
+    bearings = np.radians(np.linspace(-22.5, 22.5, 512))
+    scene = texture(1400, 1400, 2)
+    rr, bb = np.meshgrid(ranges, bearings, indexing="ij")
+    out = []
+    rng = np.random.default_rng(3)
+    for i in range(n):
+        x = rr * np.cos(bb) + 0.15 * i
+        y = rr * np.sin(bb) + 0.01 * i
+        img = cv2.remap(
+            scene,
+            (y / 0.04 + 700).astype(np.float32),
+            (1300 - x / 0.04).astype(np.float32),
+            cv2.INTER_LINEAR,
+        )
+        img = np.clip(img * rng.gamma(6.0, 1 / 6.0, img.shape), 0, 255).astype(np.uint8)
+        out.append(cv2.imencode(".png", img)[1].tobytes())
+    return out, SonarGeometry(ranges, bearings, np.eye(4))
+
+
+def decode(b: bytes) -> np.ndarray:
+    return cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_UNCHANGED)
+
+
+def bench_camera(frames: list[bytes], cfg: EstimateConfig) -> tuple[float, float]:
+    c = cfg.camera
+    K = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])
+    info = CameraInfo(640, 480, K, np.zeros(5), np.eye(4))
+    t = time.perf_counter()
+    tr = CameraTracker(c, info)
+    for i, b in enumerate(frames):
+        tr.step(CameraFrame(i, i * 33_333_333, decode(b)))
+    ours = (len(frames) - 1) / (time.perf_counter() - t)
+    # bare loop: the same OpenCV calls (decode, corners when thin, LK both ways, undistort,
+    # 5-point RANSAC, recoverPose) without uwfuse's bookkeeping
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, c.flow.max_iterations, c.flow.epsilon)
+    win = (c.flow.window_px, c.flow.window_px)
+    t = time.perf_counter()
+    prev = decode(frames[0])
+    pts = np.zeros((0, 1, 2), np.float32)
+    for b in frames[1:]:
+        img = decode(b)
+        if len(pts) < c.redetect_below:
+            new = cv2.goodFeaturesToTrack(
+                prev,
+                c.corners.max_corners - len(pts),
+                c.corners.quality_level,
+                c.corners.min_distance_px,
+                blockSize=c.corners.block_size,
+            )
+            pts = np.concatenate([pts, new]) if new is not None else pts
+        p1, st, _ = cv2.calcOpticalFlowPyrLK(
+            prev, img, pts, None, winSize=win, maxLevel=c.flow.max_level, criteria=crit
+        )
+        p0b, st2, _ = cv2.calcOpticalFlowPyrLK(
+            img, prev, p1, None, winSize=win, maxLevel=c.flow.max_level, criteria=crit
+        )
+        ok = (
+            (st.ravel() == 1)
+            & (st2.ravel() == 1)
+            & (np.linalg.norm((p0b - pts).reshape(-1, 2), axis=1) < 1.0)
+        )
+        a = cv2.undistortPoints(pts[ok], K, np.zeros(5))
+        bb = cv2.undistortPoints(p1[ok], K, np.zeros(5))
+        E, m = cv2.findEssentialMat(
+            a, bb, np.eye(3), method=cv2.USAC_ACCURATE, prob=0.999, threshold=1 / 500
+        )
+        if E is not None and E.shape == (3, 3):
+            cv2.recoverPose(E, a, bb, np.eye(3), distanceThresh=1e4, mask=m)
+            pts = p1[ok][m.ravel() > 0]
+        else:
+            pts = p1[ok]
+        prev = img
+    bare = (len(frames) - 1) / (time.perf_counter() - t)
+    return ours, bare
+
+
+def bench_sonar(
+    pings: list[bytes], geom: SonarGeometry, cfg: EstimateConfig
+) -> tuple[float, float]:
+    s = cfg.sonar
+    est = SonarEstimator(s)
+    t = time.perf_counter()
+    prev = None
+    for i, b in enumerate(pings):
+        f = SonarFrame(i, i * 10**8, decode(b), geom)
+        v = est.view(f)
+        if prev is not None:
+            est.estimate_pair(prev[0], f, prev[1], v)
+        prev = (f, v)
+    ours = (len(pings) - 1) / (time.perf_counter() - t)
+    m1, m2, mask, _, _ = est._polar_maps(geom)
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, s.flow.max_iterations, s.flow.epsilon)
+    win = (s.flow.window_px, s.flow.window_px)
+    t = time.perf_counter()
+    prev = None
+    for b in pings:
+        img = cv2.medianBlur(decode(b), s.median_kernel)
+        cart = cv2.GaussianBlur(
+            cv2.remap(img, m1, m2, cv2.INTER_LINEAR), (0, 0), s.gaussian_sigma_px
+        )
+        if prev is not None:
+            p0 = cv2.goodFeaturesToTrack(
+                prev,
+                s.corners.max_corners,
+                s.corners.quality_level,
+                s.corners.min_distance_px,
+                mask=mask,
+                blockSize=s.corners.block_size,
+            )
+            p1, st, _ = cv2.calcOpticalFlowPyrLK(
+                prev, cart, p0, None, winSize=win, maxLevel=s.flow.max_level, criteria=crit
+            )
+            cv2.calcOpticalFlowPyrLK(
+                cart, prev, p1, None, winSize=win, maxLevel=s.flow.max_level, criteria=crit
+            )
+            cv2.estimateAffinePartial2D(p0, p1, method=cv2.RANSAC, ransacReprojThreshold=1.5)
+        prev = cart
+    bare = (len(pings) - 1) / (time.perf_counter() - t)
+    return ours, bare
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=300, help="camera frames (sonar: a fifth)")
+    ap.add_argument("--mission", default=None, help="mission folder or .mcap for the whole run")
+    ap.add_argument("--workers", type=int, default=2)
+    a = ap.parse_args()
+    cv2.setNumThreads(1)
+    cfg = EstimateConfig()
+    cam = camera_frames(a.frames)
+    ours, bare = bench_camera(cam, cfg)
+    print(
+        f"camera 640x480 pairs: uwfuse {ours:6.1f} pairs/s, bare OpenCV loop {bare:6.1f} "
+        f"pairs/s, overhead {100 * (bare / ours - 1):5.1f} %"
+    )
+    pings, geom = sonar_pings(max(10, a.frames // 5))
+    ours, bare = bench_sonar(pings, geom, cfg)
+    print(
+        f"sonar 512x1000 pairs: uwfuse {ours:6.1f} pairs/s, bare OpenCV loop {bare:6.1f} "
+        f"pairs/s, overhead {100 * (bare / ours - 1):5.1f} %"
+    )
+    if a.mission:
+        from uwfuse.estimate.pipeline import run_estimate
+
+        out = tempfile.mkdtemp(prefix="bench-estimate-")
+        try:
+            s = run_estimate(a.mission, out, cfg, workers=a.workers, overwrite=True)
+        finally:
+            shutil.rmtree(out, ignore_errors=True)
+        rss_self = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        rss_kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+        print(
+            f"estimate --workers {a.workers}: {s['mission_duration_s']:.1f} s of mission in "
+            f"{s['wall_time_s']:.1f} s = {s['realtime_factor']:.2f}x real time; peak RSS "
+            f"main {rss_self:.0f} MiB, largest worker {rss_kids:.0f} MiB"
+        )
+
+
+if __name__ == "__main__":
+    main()
