@@ -8,6 +8,7 @@ units).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 from uwfuse.errors import ConfigError
 
@@ -84,8 +85,19 @@ class OptimizerConfig:
     """Levenberg–Marquardt settings (GTSAM ``LevenbergMarquardtParams``)."""
 
     max_iterations: int = 100
-    relative_error_tol: float = 1e-10
-    absolute_error_tol: float = 1e-10
+    #: Stop when an iteration lowers the error by less than this share (GTSAM's default).
+    relative_error_tol: float = 1e-5
+    #: Absolute stop; 0 judges convergence relatively only, so scaling every variance by a
+    #: constant gives the same solution (and covariances scaled by that constant).
+    absolute_error_tol: float = 0.0
+    #: GTSAM linear solver inside LM (``LevenbergMarquardtParams.setLinearSolverType``).
+    linear_solver: Literal[
+        "SEQUENTIAL_CHOLESKY", "MULTIFRONTAL_CHOLESKY", "SEQUENTIAL_QR", "MULTIFRONTAL_QR"
+    ] = "SEQUENTIAL_CHOLESKY"
+    #: Marginals from the QR factors: "chain" (backward recursion over the sequential Bayes
+    #: net, the fast default) or "bayes_tree" (GTSAM's ``GaussianBayesTree.marginalCovariance``
+    #: per node; same numbers).
+    marginals: Literal["chain", "bayes_tree"] = "chain"
     #: Stack for the thread that runs GTSAM's recursive elimination, MiB (GTSAM recurses
     #: once per Bayes-tree level; the default 8 MiB overflows near 100k chained nodes).
     stack_mib: int = 1024
