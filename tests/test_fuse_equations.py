@@ -95,7 +95,8 @@ def test_scale_eq8_cases():
     d = np.array([[0.6, 0.8], [0.5, 0.0], [0.0, 0.5], [0.3, 0.4]])
     u = np.array([[0.6, 0.8, 0.0], [1.0, 0.05, 0.0], [0.05, 1.0, 0.0], [0.0, 0.05, 1.0]])
     u /= np.linalg.norm(u, axis=1)[:, None]
-    s = camera_scale(u, d, dt, guard=0.1)
+    s, ok = camera_scale(u, d, dt, guard=0.1)
+    assert ok.all()
     assert s[0] == pytest.approx(1.0)  # both components ≥ 0.1: the average agrees
     assert s[1] == pytest.approx(0.5 / u[1, 0], rel=0.01)  # ŷ < 0.1: x alone
     assert s[2] == pytest.approx(0.5 / u[2, 1], rel=0.01)  # x̂ < 0.1: y alone
@@ -107,6 +108,10 @@ def test_camera_translation_is_zero_before_first_robust_sonar():
     m = compute_measurements(s, camera([0.0, 1.0, 2.0, 3.0]), FuseConfig())
     np.testing.assert_allclose(m.camera_t[:2], 0.0)
     np.testing.assert_allclose(m.camera_t[2], [0.5, 0.0, 0.0])
+    # without a scale the camera says nothing about translation (rotation only)
+    assert list(m.camera_scale_known) == [False, False, True]
+    assert m.camera_var_t[0] == FuseConfig().noise.unobserved_var
+    assert m.camera_var_t[2] == pytest.approx(1e-4)
     # the sonar factor itself still carries the unreliable motion as measured
     np.testing.assert_allclose(m.sonar_delta[:, 0], 0.5)
 

@@ -93,9 +93,10 @@ def test_zero_inliers_everywhere_still_gives_a_trajectory_with_maximal_variances
     sonar, camera = constant_motion(np.zeros(k, int), np.zeros(k, int))
     res = fuse_estimates(sonar, camera)
     P = res.trajectory.position_cov_world
-    # no robust sonar ever: the camera has no scale, the sonar factor carries the motion
-    np.testing.assert_allclose(np.diff(P[:, 0, 0]), 0.01 * 0.1 / 0.11, rtol=0.02)
-    np.testing.assert_allclose(res.trajectory.positions_xyz[-1, 0], k * 0.1 * 0.9091, rtol=0.02)
+    # no robust sonar ever: the camera has no scale (rotation only), the sonar factor carries
+    # the motion at its maximum variance
+    np.testing.assert_allclose(np.diff(P[:, 0, 0]), 0.01, rtol=0.02)
+    np.testing.assert_allclose(res.trajectory.positions_xyz[-1, 0], k * 0.1, rtol=1e-6)
     assert res.counts["sonar_below_threshold"] == k and res.counts["camera_below_threshold"] == k
 
 

@@ -53,6 +53,9 @@ def relative_motions(meas: Measurements, sensors: tuple[str, ...]) -> tuple[np.n
         rpy[:, 2] = 0.5 * (meas.camera_rpy[:, 2] + son_rpy[:, 2])
         t = meas.camera_t.copy()
         t[:, :2] = 0.5 * (meas.camera_t[:, :2] + son_t[:, :2])
+        # a camera translation without scale is no estimate: the sonar's alone
+        no_scale = ~meas.camera_scale_known
+        t[no_scale] = son_t[no_scale]
     return rpy_to_matrix_batch(rpy), t
 
 

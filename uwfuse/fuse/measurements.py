@@ -28,7 +28,10 @@ class Measurements:
     scale · u); ``camera_t`` (K, 3) m; ``camera_var_t`` (K,) m² (Eq. 12–14); ``camera_var_r``
     (K,) rad²; ``camera_inliers`` (K,) (0 where the camera pair is missing);
     ``sonar_inliers_eff`` (K,) time-weighted effective sonar inliers; ``sonar_coverage`` (K,)
-    share of the interval inside a sonar pair; ``camera_present`` (K,) bool.
+    share of the interval inside a sonar pair; ``camera_present`` (K,) bool;
+    ``camera_scale_known`` (K,) bool: a robust sonar velocity gave the camera its scale (where
+    not, the camera factor carries rotation only: its translation variance is
+    ``unobserved_var``).
     """
 
     t: np.ndarray
@@ -45,6 +48,7 @@ class Measurements:
     sonar_inliers_eff: np.ndarray
     sonar_coverage: np.ndarray
     camera_present: np.ndarray
+    camera_scale_known: np.ndarray
 
     def __len__(self) -> int:
         return len(self.t)
@@ -72,7 +76,9 @@ def _forward_fill(valid: np.ndarray) -> np.ndarray:
     return np.maximum.accumulate(idx) if len(idx) else idx
 
 
-def camera_scale(u: np.ndarray, robust_dxy: np.ndarray, dt: np.ndarray, guard: float) -> np.ndarray:
+def camera_scale(
+    u: np.ndarray, robust_dxy: np.ndarray, dt: np.ndarray, guard: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Camera translation magnitude per interval (Eq. 8–10), m.
 
     Least-squares scale ``s = (u_xy · d_xy) / (u_xy · u_xy)`` of the unit direction against the
@@ -80,7 +86,8 @@ def camera_scale(u: np.ndarray, robust_dxy: np.ndarray, dt: np.ndarray, guard: f
     the intended average in its third (whose printed denominators are swapped). Where
     ``|u_xy| < guard`` (heave-only motion: nothing to divide by) the last valid speed (m/s) is
     held; before any, the scale is 0. Before the first robust sonar estimate ``d_xy`` is 0 and
-    so is the camera translation (the paper's rule).
+    so is the camera translation (the paper's rule). Returns (scale m, valid) where ``valid``
+    marks the intervals whose scale came from a direction (not a 0 for want of one).
     """
     u_xy = u[:, :2]
     n2 = np.einsum("ij,ij->i", u_xy, u_xy)
@@ -93,7 +100,7 @@ def camera_scale(u: np.ndarray, robust_dxy: np.ndarray, dt: np.ndarray, guard: f
     last = _forward_fill(ok)
     held = ~ok & (last >= 0) & np.isfinite(n2)
     s[held] = speed[last[held]] * dt[held]
-    return s
+    return s, ok | held
 
 
 def compute_measurements(
@@ -145,8 +152,12 @@ def compute_measurements(
         rpy[held] = _rpy_from_rotvec(rate[last[held]] * dt[held, None])
         u[held] = u[last[held]]
 
-    scale = camera_scale(u, son.robust_delta[:, :2], dt, cfg.scale_guard)
+    scale, scale_ok = camera_scale(u, son.robust_delta[:, :2], dt, cfg.scale_guard)
     cam_t = np.where(np.isfinite(u), u, 0.0) * scale[:, None]
+    # Before the first robust sonar velocity the camera translation is 0 (the paper's rule)
+    # and, having no scale, says nothing about translation: "relies only on the camera inputs
+    # for rotational information" (Sec. V). It gets the unobserved variance, not a confident 0.
+    scale_known = scale_ok & (son.robust_known > 0.0) & np.isfinite(u).all(axis=1)
 
     n_son = son.fraction * thr
     son_var_t = noise.sonar_trans_var(n_son, ncfg)
@@ -160,10 +171,13 @@ def compute_measurements(
         camera_u=u,
         camera_scale=scale,
         camera_t=cam_t,
-        camera_var_t=noise.camera_trans_var(n_cam, son_var_t, ncfg),
+        camera_var_t=np.where(
+            scale_known, noise.camera_trans_var(n_cam, son_var_t, ncfg), ncfg.unobserved_var
+        ),
         camera_var_r=noise.camera_rot_var(n_cam, ncfg),
         camera_inliers=n_cam.astype(np.int64),
         sonar_inliers_eff=n_son,
         sonar_coverage=son.coverage,
         camera_present=present,
+        camera_scale_known=scale_known,
     )

@@ -60,7 +60,8 @@ class SonarTimeline:
 
     Per segment m: ``velocity`` (M, 3) [vx m/s, vy m/s, vyaw rad/s] used for the sonar factor,
     ``robust_velocity`` (M, 3) the latest robust velocity (Eq. 8's input), ``fraction`` (M,)
-    inlier fraction in [0, 1] (Eq. 11), ``covered`` (M,) 1 inside a sonar interval, 0 in gaps.
+    inlier fraction in [0, 1] (Eq. 11), ``covered`` (M,) 1 inside a sonar interval, 0 in gaps,
+    ``robust_known`` (M,) 1 where some robust sonar velocity is known, 0 before the first.
     """
 
     edges: np.ndarray
@@ -68,6 +69,7 @@ class SonarTimeline:
     robust_velocity: np.ndarray
     fraction: np.ndarray
     covered: np.ndarray
+    robust_known: np.ndarray
 
 
 def sonar_velocity(sonar: SonarEstimates) -> np.ndarray:
@@ -92,7 +94,7 @@ def sonar_timeline(
     hi = max(t_max, sonar.t1[-1] if n else t_max) + 1.0
     if n == 0:
         z = np.zeros((1, 3))
-        return SonarTimeline(np.array([lo, hi]), z, z.copy(), np.zeros(1), np.zeros(1))
+        return SonarTimeline(np.array([lo, hi]), z, z.copy(), np.zeros(1), np.zeros(1), np.zeros(1))
     overlap = np.nonzero(sonar.t0[1:] < sonar.t1[:-1] - TIME_TOL_S)[0]
     if len(overlap):
         j = int(overlap[0]) + 1
@@ -122,6 +124,9 @@ def sonar_timeline(
     vrob = np.zeros((m, 3))
     fr = np.zeros(m)
     cov = np.zeros(m)
+    known = np.zeros(m)
+    known[1::2] = ridx >= 0
+    known[2::2] = ridx >= 0
     vel[1::2] = v_fac
     vrob[1::2] = v_rob
     fr[1::2] = frac
@@ -130,7 +135,7 @@ def sonar_timeline(
     # pair nothing is known: zero
     vel[2::2] = v_rob
     vrob[2::2] = v_rob
-    return SonarTimeline(edges, vel, vrob, fr, cov)
+    return SonarTimeline(edges, vel, vrob, fr, cov, known)
 
 
 def integrate(tl: SonarTimeline, values: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -154,13 +159,15 @@ class SonarPerInterval:
 
     ``delta`` (K, 3) [dx m, dy m, dyaw rad] (Eq. 7), ``robust_delta`` (K, 3) the robust
     velocity integrated over the interval (input to Eq. 8), ``fraction`` (K,) time-averaged
-    inlier fraction, ``coverage`` (K,) fraction of the interval inside sonar pairs.
+    inlier fraction, ``coverage`` (K,) fraction of the interval inside sonar pairs,
+    ``robust_known`` (K,) share of the interval after the first robust sonar velocity.
     """
 
     delta: np.ndarray
     robust_delta: np.ndarray
     fraction: np.ndarray
     coverage: np.ndarray
+    robust_known: np.ndarray
 
 
 def sonar_per_interval(
@@ -169,7 +176,7 @@ def sonar_per_interval(
     """Eq. 6–7 over every camera interval: exact integral of the sonar velocity."""
     if len(nodes) < 2:
         z = np.zeros((0, 3))
-        return SonarPerInterval(z, z.copy(), np.zeros(0), np.zeros(0))
+        return SonarPerInterval(z, z.copy(), np.zeros(0), np.zeros(0), np.zeros(0))
     tl = sonar_timeline(sonar, float(nodes[0]), float(nodes[-1]), threshold)
     a, b = nodes[:-1], nodes[1:]
     dt = b - a
@@ -178,4 +185,5 @@ def sonar_per_interval(
         robust_delta=integrate(tl, tl.robust_velocity, a, b),
         fraction=integrate(tl, tl.fraction, a, b) / dt,
         coverage=integrate(tl, tl.covered, a, b) / dt,
+        robust_known=integrate(tl, tl.robust_known, a, b) / dt,
     )
