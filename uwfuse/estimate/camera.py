@@ -65,6 +65,23 @@ def to_gray8(img: np.ndarray) -> np.ndarray:
     return np.clip(img.astype(np.float32) * 255.0, 0, 255).astype(np.uint8)
 
 
+def flat_field(g: np.ndarray, sigma_px: float) -> np.ndarray:
+    """Divide out the smooth illumination: ``g / GaussianBlur(g, σ)`` mapped to uint8 around
+    128 (σ ≤ 0: ``width / 64``; None-like negative → off).
+
+    Under a vehicle's own lamp the lighting (cone, inverse-square fall-off, vignetting) is
+    fixed in the image while the texture moves through it; LK on the raw image is then biased
+    by ∇(illumination)·flow, about 6–9 % of the flow towards the bright centre in the
+    simulated dives, which the 5-point solver reads as rotation (0.4°/frame of pitch on
+    320×240). Dividing by the local mean removes the multiplicative field."""
+    if sigma_px < 0:
+        return g
+    s = sigma_px if sigma_px > 0 else g.shape[1] / 64.0
+    f = g.astype(np.float32) + 1.0
+    r = f / cv2.GaussianBlur(f, (0, 0), s)
+    return np.clip(128.0 + (r - 1.0) * 255.0, 0, 255).astype(np.uint8)
+
+
 def camera_to_body(R: np.ndarray, t: np.ndarray, T_body_sensor: np.ndarray):
     """OpenCV ``recoverPose`` (R, t) ("points move", camera 0 → 1) → body-frame
     (unit direction u (3,), rotation R_b (3, 3)) of the pose of t1 seen from t0."""
@@ -176,7 +193,6 @@ class CameraTracker:
         self.rots: list[np.ndarray] = []  # points-move rotations of the last L pairs
         self.frames_since_reset = 0
         self._bucket_prev: int | None = None
-        self.normal: np.ndarray | None = None
 
     @property
     def pts(self) -> np.ndarray:
@@ -187,7 +203,7 @@ class CameraTracker:
         if self.cfg.downscale > 1:
             k = self.cfg.downscale
             g = cv2.resize(g, (g.shape[1] // k, g.shape[0] // k), interpolation=cv2.INTER_AREA)
-        return g
+        return flat_field(g, self.cfg.flatfield_sigma_px)
 
     def _detect(self, img: np.ndarray) -> None:
         c = self.cfg.corners
@@ -221,7 +237,6 @@ class CameraTracker:
             # first pair of a new reset period: start from fresh corners on frame t0
             self.hist = self.hist[:0]
             self.rots = []
-            self.normal = None
         self._bucket_prev = self.prev_t // self.period_ns
         if len(self.hist) < self.cfg.redetect_below:
             self._detect(self.prev)
@@ -341,26 +356,24 @@ class CameraTracker:
         """Resolve the planar two-fold ambiguity. On a near-planar scene (a flat ice underside
         or seafloor) the 5-point RANSAC picks between two twin solutions that explain the
         flow equally well; the homography's decomposition gives both with their plane
-        normals. Keep the twin whose normal agrees with the previous pair's (the surface does
-        not turn), initially the one facing the camera (normal nearest the optical axis)."""
+        normals. Keep the twin facing the camera (normal nearest the optical axis): the
+        twin's normal lies along the translation. (Following the previous pair's normal
+        instead locks onto the wrong twin for good once it is picked.)"""
         H, hm = cv2.findHomography(na, nb, cv2.RANSAC, thr, maxIters=500, confidence=0.995)
         if H is None or hm is None:
             return R, t, inl
         hm = hm.ravel() > 0
         if hm.sum() < self.cfg.planar_ratio * max(inl.sum(), 1):
-            self.normal = None
             return R, t, inl
         _, Rs, ts, ns = cv2.decomposeHomographyMat(H, np.eye(3))
-        ref = self.normal if self.normal is not None else np.array([0.0, 0.0, 1.0])
         best, score = None, -np.inf
         for Ri, ti, ni in zip(Rs, ts, ns, strict=True):
             nv = ni.ravel()
             if nv[2] < 0:  # the plane faces the camera: normal towards +z (points in front)
                 continue
-            sc = abs(float(nv @ ref))
+            sc = abs(float(nv[2]))
             if sc > score:
                 best, score = (Ri, ti.ravel(), nv), sc
         if best is None or np.linalg.norm(best[1]) < 1e-12:
             return R, t, inl
-        self.normal = best[2]
         return best[0], best[1] / np.linalg.norm(best[1]), inl | hm

@@ -87,6 +87,9 @@ class CameraConfig:
 
     corners: CornerConfig = field(default_factory=CornerConfig)
     flow: FlowConfig = field(default_factory=FlowConfig)
+    #: illumination flat-field before tracking: divide by a Gaussian blur of this σ, px
+    #: (0 = image width / 64, < 0 = off); removes the lamp's fixed-in-image light field
+    flatfield_sigma_px: float = 0.0
     #: re-detect corners when fewer tracks than this survive
     redetect_below: int = 200
     #: drop all tracks and re-detect at every multiple of this many seconds of stream time;
