@@ -48,6 +48,9 @@ class SonarConfig:
     #: CLAHE clip limit (0 = off; its tiles are fixed in the image, so they pull toward zero
     #: motion: off by default)
     clahe_clip: float = 0.0
+    #: divide the tracking image by its local mean (Gaussian σ, px of the tracking image; 0 =
+    #: off): removes the sensor-fixed range/grazing level that biases LK towards zero motion
+    flatfield_sigma_px: float = 10.0
     #: Cartesian tracking-image cell size, m (0 = the median range-bin spacing)
     resolution_m: float = 0.0
     #: longest side of the Cartesian tracking image, px (coarser cells beyond it)
@@ -63,7 +66,13 @@ class SonarConfig:
     #: distance of the surface plane from the body origin, m (0 = from each ping's leading edge)
     surface_distance_m: float = 0.0
     leading_edge_fraction: float = 0.5
-    corners: CornerConfig = field(default_factory=lambda: CornerConfig(max_corners=500))
+    #: dense corners: a 256-bin ping gives only ~120 at the camera's 8 px spacing, below the
+    #: fusion's 200-inlier threshold even when every match fits one rigid motion
+    corners: CornerConfig = field(
+        default_factory=lambda: CornerConfig(
+            max_corners=800, quality_level=0.005, min_distance_px=4.0
+        )
+    )
     flow: FlowConfig = field(default_factory=lambda: FlowConfig(max_iterations=50, epsilon=0.001))
     ransac_iterations: int = 400
     #: inlier residual, px of the tracking image (converted to metres per frame)

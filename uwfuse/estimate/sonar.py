@@ -176,6 +176,8 @@ class SonarEstimator:
             img8 = self._clahe.apply(img8)
         if c.gaussian_sigma_px > 0:
             img8 = cv2.GaussianBlur(img8, (0, 0), c.gaussian_sigma_px)
+        if c.flatfield_sigma_px > 0:
+            img8 = flat_field_masked(img8, c.flatfield_sigma_px)
         return img8
 
     def view(self, frame: SonarFrame) -> TrackingView:
@@ -327,6 +329,23 @@ class SonarEstimator:
         T_mount = f0.geometry.T_body_sensor if v0.frame == "sensor" else np.eye(4)
         dx, dy, dyaw = sensor_to_body_2d(fit.R, fit.t, T_mount)
         return SonarMotion(f0.t_ns, f1.t_ns, dx, dy, dyaw, fit.n_inliers, n)
+
+
+def flat_field_masked(img8: np.ndarray, sigma_px: float) -> np.ndarray:
+    """Divide by the local mean (normalised Gaussian convolution over the non-zero fan, so
+    the fan's border does not darken it), uint8 around 128; outside the fan stays 0.
+
+    The range and grazing-angle dependence of the echo level (leading edge, fall-off) is fixed
+    in the sonar frame while the surface texture moves through it: LK on the raw image is
+    pulled towards zero motion by ∇(level)·flow. Dividing by the local mean removes it."""
+    f = img8.astype(np.float32)
+    m = (img8 > 0).astype(np.float32)
+    num = cv2.GaussianBlur(f, (0, 0), sigma_px)
+    den = cv2.GaussianBlur(m, (0, 0), sigma_px)
+    mean = num / np.maximum(den, 1e-3) + 1.0
+    r = (f + 1.0) / mean
+    out = np.clip(128.0 + (r - 1.0) * 128.0, 1, 255)
+    return np.where(m > 0, out, 0).astype(np.uint8)
 
 
 def pixels_to_metres(q: np.ndarray, v: TrackingView) -> np.ndarray:
