@@ -45,6 +45,10 @@ def sim_errors(mission: Path, est_dir: Path) -> dict[str, np.ndarray]:
     R_est = rpy_to_matrix_batch(cam.drpy_rad[ok])
     dR = np.swapaxes(R_est, 1, 2) @ Tc[:, :3, :3]
     out["camera_rot_err_deg"] = np.degrees(Rotation.from_matrix(dR).magnitude())
+    # signed per-axis errors (estimate − truth) of roll, pitch, yaw: a bias shows in the mean
+    out["camera_rpy_signed_err_deg"] = np.degrees(
+        cam.drpy_rad[ok] - matrix_to_rpy_batch(Tc[:, :3, :3])
+    )
     tt = Tc[:, :3, 3] / np.linalg.norm(Tc[:, :3, 3], axis=1, keepdims=True)
     out["camera_dir_err_deg"] = np.degrees(np.arccos(np.clip((cam.u[ok] * tt).sum(axis=1), -1, 1)))
     out["camera_ok_frac"] = np.array([ok.mean()])
@@ -52,7 +56,15 @@ def sim_errors(mission: Path, est_dir: Path) -> dict[str, np.ndarray]:
 
 
 def summary(errs: dict[str, np.ndarray]) -> str:
-    return "\n".join(
-        f"{k:24s} median {np.median(v):9.4f}  p90 {np.percentile(v, 90):9.4f}  n {len(v)}"
-        for k, v in errs.items()
-    )
+    lines = []
+    for k, v in errs.items():
+        if v.ndim == 2:
+            lines.append(
+                f"{k:24s} mean {np.round(v.mean(axis=0), 4)}  median|e| "
+                f"{np.round(np.median(np.abs(v), axis=0), 4)}  n {len(v)}"
+            )
+        else:
+            lines.append(
+                f"{k:24s} median {np.median(v):9.4f}  p90 {np.percentile(v, 90):9.4f}  n {len(v)}"
+            )
+    return "\n".join(lines)

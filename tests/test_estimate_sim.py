@@ -27,16 +27,25 @@ def nominal(tmp_path_factory) -> Path:
 
 
 def _errors(mission: Path, tmp: Path) -> dict[str, np.ndarray]:
+    """Estimate the mission and return its per-pair errors (printed)."""
     run_estimate(mission, tmp / "est", EstimateConfig(), workers=2)
     errs = sim_errors(mission, tmp / "est")
     print("\n" + summary(errs))
     return errs
 
 
+@pytest.fixture(scope="module")
+def nominal_errors(nominal: Path, tmp_path_factory) -> dict[str, np.ndarray]:
+    return _errors(nominal, tmp_path_factory.mktemp("est"))
+
+
 @pytest.mark.slow
-def test_nominal_camera_rotation_and_sonar_yaw(nominal: Path, tmp_path: Path) -> None:
-    e = _errors(nominal, tmp_path)
+def test_nominal_camera_and_sonar_yaw(nominal_errors: dict[str, np.ndarray]) -> None:
+    e = nominal_errors
     assert np.median(e["camera_rot_err_deg"]) <= 0.1
+    assert np.median(e["camera_dir_err_deg"]) <= 3.0
+    # no rotation bias: forward-translation flow must not leak into pitch (measured −0.009°)
+    assert np.abs(e["camera_rpy_signed_err_deg"].mean(axis=0)).max() <= 0.03
     assert np.median(e["sonar_yaw_err_deg"]) <= 0.2
     assert e["camera_ok_frac"][0] > 0.95 and e["sonar_ok_frac"][0] > 0.9
 
@@ -44,16 +53,14 @@ def test_nominal_camera_rotation_and_sonar_yaw(nominal: Path, tmp_path: Path) ->
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="sonar: the simulated vehicle pitches with its depth changes (≈0.3° and ≈4 cm "
-    "of heave per ping); a tilted forward-looking sonar sees a pitch change δθ of the plane "
-    "at clearance h as a uniform surge of h·δθ (≈4 cm on 17 cm steps), indistinguishable "
-    "without attitude; camera direction: 2 cm steps at 7–9 m, and the camera 0.4 m ahead of "
-    "the body origin turns (I − R_b)·t_bc into up to 8° of direction in turns",
+    reason="sonar translation: median 10.4 % of the step on the 640×480 nominal mission "
+    "(12.9 % on the bundled 256-bin sample), surge underestimated by ≈8 % on average: "
+    "a tilted forward-looking sonar sees the vehicle's pitch changes (≈0.3° per ping) "
+    "at clearance h as a surge of h·δθ, and the level-surface projection's height comes "
+    "from each ping's leading edge (the nearest keel)",
 )
-def test_nominal_direction_and_sonar_translation(nominal: Path, tmp_path: Path) -> None:
-    e = _errors(nominal, tmp_path)
-    assert np.median(e["camera_dir_err_deg"]) <= 3.0
-    assert np.median(e["sonar_trans_err_frac"]) <= 0.03
+def test_nominal_sonar_translation(nominal_errors: dict[str, np.ndarray]) -> None:
+    assert np.median(nominal_errors["sonar_trans_err_frac"]) <= 0.03
 
 
 def test_sim_mcap_and_folder_readers_agree(tmp_path: Path) -> None:
