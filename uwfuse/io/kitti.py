@@ -15,15 +15,9 @@ from uwfuse.errors import InputError
 
 def read_kitti_poses(path: str | Path) -> np.ndarray:
     """Read a KITTI pose file → (N, 4, 4) homogeneous transforms."""
-    path = Path(path)
-    if not path.exists():
-        raise InputError(f"{path}: file not found")
-    try:
-        a = np.loadtxt(path, comments="#", ndmin=2)
-    except ValueError as e:
-        raise InputError(f"{path}: not a KITTI pose file: {e}") from None
-    if a.shape[1] != 12:
-        raise InputError(f"{path}: {a.shape[1]} columns, KITTI poses have 12")
+    from uwfuse.io.trajectory import load_columns
+
+    a = load_columns(path, 12, "KITTI pose")
     T = np.zeros((len(a), 4, 4))
     T[:, :3, :] = a.reshape(-1, 3, 4)
     T[:, 3, 3] = 1.0

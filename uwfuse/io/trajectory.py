@@ -204,17 +204,24 @@ def write_tum(path: str | Path, traj: Trajectory) -> None:
             )
 
 
-def read_tum(path: str | Path) -> Trajectory:
-    """Read a TUM trajectory file (``t tx ty tz qx qy qz qw``; '#' comments allowed)."""
+def load_columns(path: str | Path, n_cols: int, what: str) -> np.ndarray:
+    """A whitespace-separated numeric table with exactly ``n_cols`` columns ('#' comments),
+    as (N, n_cols); InputError naming the file otherwise (TUM, KITTI)."""
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: file not found")
     try:
         a = np.loadtxt(path, comments="#", ndmin=2)
     except ValueError as e:
-        raise InputError(f"{path}: not a TUM trajectory: {e}") from None
-    if a.shape[1] != 8:
-        raise InputError(f"{path}: {a.shape[1]} columns, TUM has 8")
+        raise InputError(f"{path}: not a {what} file: {e}") from None
+    if a.shape[1] != n_cols:
+        raise InputError(f"{path}: {a.shape[1]} columns, {what} has {n_cols}")
+    return a
+
+
+def read_tum(path: str | Path) -> Trajectory:
+    """Read a TUM trajectory file (``t tx ty tz qx qy qz qw``; '#' comments allowed)."""
+    a = load_columns(path, 8, "TUM trajectory")
     R = quat_wxyz_to_matrix_batch(a[:, [7, 4, 5, 6]])
     traj = Trajectory(a[:, 0], a[:, 1:4], matrix_to_rpy_batch(R))
     traj.check()
