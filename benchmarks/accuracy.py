@@ -43,9 +43,9 @@ def main() -> None:
             m = json.loads((run / "metrics.json").read_text())["trajectories"]
             for r in RUNS:
                 e = m[r]["evaluation"]
-                rows.append((sc, r, e["ate"]["unaligned"]["translation_m"]["rmse"],
-                             e["drift"]["final_pct"],
-                             ((e.get("consistency") or {}).get("position") or {}).get("inside_3sigma_share")))  # fmt: skip
+                pos = (e.get("consistency") or {}).get("position") or {}
+                ate = e["ate"]["unaligned"]["translation_m"]["rmse"]
+                rows.append((sc, r, ate, e["drift"]["final_pct"], pos.get("inside_3sigma_share")))
     print("| scenario | run | ATE RMSE (m) | final drift (% of path) | inside 3σ |")
     print("| --- | --- | --- | --- | --- |")
     for sc, r, ate, drift, inside in rows:
