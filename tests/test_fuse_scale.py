@@ -86,12 +86,44 @@ def test_marginals_under_variances_scaled_1e3_either_way(scale):
         )
 
 
+STACK_SCRIPT = """
+import dataclasses, sys
+from uwfuse.fuse import fuse_estimates
+from uwfuse.fuse.config import FuseConfig
+from uwfuse.fuse.synthetic import survey_mission
+n, stack, marginals, solver = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4]
+cfg = FuseConfig()
+opt = dataclasses.replace(cfg.optimizer, stack_mib=stack, marginals=marginals, linear_solver=solver)
+res = fuse_estimates(*survey_mission(n, seed=3), dataclasses.replace(cfg, optimizer=opt))
+import numpy as np
+assert np.isfinite(res.trajectory.cov6).all()
+print("OK", len(res.trajectory))
+"""
+
+
 @pytest.mark.slow
-def test_120k_nodes_need_and_get_the_large_stack():
-    sonar, camera = survey_mission(120_000, seed=3)
-    res = fuse_estimates(sonar, camera)
-    _check_cov(res.trajectory.cov6)
-    assert len(res.trajectory) == 120_001
+@pytest.mark.parametrize(
+    "stack_mib, marginals, solver, ok",
+    [
+        (8, "bayes_tree", "MULTIFRONTAL_CHOLESKY", False),  # GTSAM's recursion overflows 8 MiB
+        (1024, "bayes_tree", "MULTIFRONTAL_CHOLESKY", True),  # our large-stack thread
+        (1024, "chain", "SEQUENTIAL_CHOLESKY", True),  # the defaults
+    ],
+)
+def test_250k_nodes_need_and_get_the_large_stack(stack_mib, marginals, solver, ok):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    p = subprocess.run(
+        [sys.executable, "-c", STACK_SCRIPT, "250000", str(stack_mib), marginals, solver],
+        capture_output=True, text=True, cwd=root, env={"PYTHONPATH": str(root)},
+    )  # fmt: skip
+    if ok:
+        assert p.returncode == 0 and "OK 250001" in p.stdout, p.stderr[-2000:]
+    else:
+        assert p.returncode < 0  # killed by SIGSEGV: the failure the large stack avoids
 
 
 @pytest.mark.parametrize("n", [3, 2_000])
