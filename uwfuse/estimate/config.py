@@ -40,9 +40,12 @@ class FlowConfig:
 class SonarConfig:
     """Sonar front end: preprocessing, tracking image, 3-point rigid RANSAC (paper Sec. IV)."""
 
-    #: median-blur kernel (odd, 0/1 = off) and Gaussian sigma (px, 0 = off) against speckle
+    #: median-blur kernel (odd, 0/1 = off) and Gaussian sigma (px, 0 = off) against speckle;
+    #: the Gaussian is off by default: against the renderer's true projections of the tracked
+    #: surface points, σ = 1 px made LK fall short of the true shift by ≈2.5 % of the step
+    #: (σ = 2: ≈5 %), σ = 0 by ≈0.5 %
     median_kernel: int = 5
-    gaussian_sigma_px: float = 1.0
+    gaussian_sigma_px: float = 0.0
     #: log-compress intensities before normalising (for linear-amplitude uint16/32/float data)
     log_scale: bool = False
     #: CLAHE clip limit (0 = off; its tiles are fixed in the image, so they pull toward zero
