@@ -53,11 +53,14 @@ def test_nominal_camera_and_sonar_yaw(nominal_errors: dict[str, np.ndarray]) -> 
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="sonar translation: median 10.4 % of the step on the 640×480 nominal mission "
-    "(12.9 % on the bundled 256-bin sample), surge underestimated by ≈8 % on average: "
-    "a tilted forward-looking sonar sees the vehicle's pitch changes (≈0.3° per ping) "
-    "at clearance h as a surge of h·δθ, and the level-surface projection's height comes "
-    "from each ping's leading edge (the nearest keel)",
+    reason="sonar translation: median 10.6 % of the step on the 640×480 nominal mission "
+    "(12.4 % on the bundled 256-bin sample), surge mean −7.0 % (−7.7 %), sway +0.9 % (−1.8 %). "
+    "The LK tracks are no longer short (test_sonar_tracks_match_true_projections: −0.6 %); "
+    "the floor is the level-plane geometry: with the renderer's TRUE projections as tracks "
+    "the per-pair error is still 8.4 % median (surge −6 %) at the leading-edge plane height, "
+    "which sits 1.5–2.5 m nearer than the median imaged ice point (keels), and 5.7 % (surge "
+    "−3 %) at the true median height: relief and the vehicle's pitch changes move points "
+    "off one plane; needs per-point elevation (multi-ping), not a better fit",
 )
 def test_nominal_sonar_translation(nominal_errors: dict[str, np.ndarray]) -> None:
     assert np.median(nominal_errors["sonar_trans_err_frac"]) <= 0.03
@@ -95,3 +98,94 @@ def test_sim_mcap_and_folder_readers_agree(tmp_path: Path) -> None:
     # ground_truth.csv is read as float seconds (uwfuse.io.trajectory): ~0.2 µs at epoch times
     np.testing.assert_allclose(ga.t_ns, gb.t_ns, rtol=0, atol=1000)
     np.testing.assert_allclose(ga.positions_xyz, gb.positions_xyz, atol=1e-9)
+
+
+def _sonar_to_body_plane(r, b, z_plane, T, sign):
+    """(r, b) in the sonar → body (x, y) of the point at that range/bearing on z_body = z_plane."""
+    es = np.radians(np.linspace(-30, 30, 2001))
+    d = (
+        np.stack(
+            [
+                np.cos(es)[None] * np.cos(b)[:, None],
+                np.cos(es)[None] * np.sin(b)[:, None],
+                -sign * np.sin(es)[None] * np.ones_like(b)[:, None],
+            ],
+            -1,
+        )
+        * r[:, None, None]
+    )
+    pb = d @ T[:3, :3].T + T[:3, 3]
+    k = np.argmin(np.abs(pb[..., 2] - z_plane), axis=1)
+    return pb[np.arange(len(k)), k, :2]
+
+
+def _true_world(scene, T_wb, r, b):
+    """World points on the simulated surface at sonar range/bearing (r, b): the first crossing
+    of the constant-range arc with the height field (the renderer's own geometry)."""
+    W, T_bs = scene.world, scene.sonar.T_bs
+    T_ws = T_wb @ T_bs
+    es = np.radians(np.linspace(-25, 25, 501))
+    ce, se = np.cos(es)[None], np.sin(es)[None]
+    rr, bb = r[:, None], b[:, None]
+    ds = np.stack([rr * ce * np.cos(bb), rr * ce * np.sin(bb), -W.sign * rr * se], -1)
+    pw = ds @ T_ws[:3, :3].T + T_ws[:3, 3]
+    f = W.sign * (
+        pw[..., 2] - W.height(pw[..., 0].astype(np.float32), pw[..., 1].astype(np.float32))
+    )
+    cross = (f[:, :-1] > 0) & (f[:, 1:] <= 0)
+    k = np.argmax(cross, axis=1)
+    i = np.arange(len(k))
+    t = f[i, k] / (f[i, k] - f[i, k + 1])
+    return pw[i, k] + t[:, None] * (pw[i, k + 1] - pw[i, k]), cross.any(axis=1)
+
+
+def test_sonar_tracks_match_true_projections() -> None:
+    """LK tracks on simulated pings against the renderer's true projections of the same surface
+    points (seen at ping t0, projected with the true poses to ping t1, placed on the tracking
+    grid exactly as the estimator places the track): along the true step the tracks must not
+    fall short. Measured: −0.4 % of the step without the Gaussian pre-blur, −2.5 % with σ = 1."""
+    from uwfuse.config import stage_config
+    from uwfuse.estimate.sonar import SonarEstimator, pixels_to_metres
+    from uwfuse.io.frames import SonarFrame, SonarGeometry
+    from uwfuse.sim.mission import Scene, sonar_times_ns
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = stage_config(root / "sample_data" / "sim_nominal.toml", "sim")
+    cfg = cfg.replace(duration_s=20.0, camera={"width": 160, "height": 120})
+    sc = Scene(cfg)
+    ts = sonar_times_ns(cfg)
+    sc.calibrate_sonar(ts[0])
+    R = sc.sonar
+    T = R.T_bs
+    geo = SonarGeometry(
+        R.ranges.astype(float), R.bearings.astype(float), T,
+        float(np.radians(cfg.sonar.vertical_aperture_deg)),
+    )  # fmt: skip
+    est = SonarEstimator(EstimateConfig().sonar)
+    ratios = []
+    for i in range(5, 65, 4):
+        t0, t1 = int(ts[i]), int(ts[i + 1])
+        T0 = sc.path.T_world_body(sc.t_rel(t0))
+        T1 = sc.path.T_world_body(sc.t_rel(t1))
+        f0 = SonarFrame(i, t0, sc.render_sonar(i, t0), geo)
+        f1 = SonarFrame(i + 1, t1, sc.render_sonar(i + 1, t1), geo)
+        v0, v1 = est.view(f0), est.view(f1)
+        z0 = est._surface_z(est._filter(f0.image), geo, -1)
+        z1 = est._surface_z(est._filter(f1.image), geo, -1)
+        q0, q1 = est.match(v0, v1)
+        P, Q = pixels_to_metres(q0, v0), pixels_to_metres(q1, v1)
+        ps = (np.column_stack([P, np.full(len(P), z0)]) - T[:3, 3]) @ T[:3, :3]
+        pw, ok = _true_world(sc, T0, np.linalg.norm(ps, axis=1), np.arctan2(ps[:, 1], ps[:, 0]))
+        ps1 = ((pw - T1[:3, 3]) @ T1[:3, :3] - T[:3, 3]) @ T[:3, :3]
+        r1, b1 = np.linalg.norm(ps1, axis=1), np.arctan2(ps1[:, 1], ps1[:, 0])
+        Qt = _sonar_to_body_plane(r1, b1, z1, T, sc.world.sign)
+        step = (np.linalg.inv(T0) @ T1)[:2, 3]
+        u = step / np.linalg.norm(step)
+        good = ok & (np.linalg.norm(Q - Qt, axis=1) < 0.3)  # outlier tracks are RANSAC's job
+        ratios.append(np.median((Q - P)[good] @ u) / np.median((Qt - P)[good] @ u))
+    ratios = np.array(ratios)
+    print(
+        f"\nLK / true flow along the step: median {np.median(ratios):.4f}, "
+        f"per pair {ratios.round(3)}"
+    )
+    assert abs(np.median(ratios) - 1.0) <= 0.015
