@@ -73,9 +73,6 @@ def test_every_output_exists_and_parses(run_dir):
     assert topics == {"/uwfuse/pose", "/uwfuse/path"}
 
 
-@pytest.mark.xfail(
-    reason="estimators not yet at the accuracy targets (work in progress)", strict=False
-)
 def test_fused_ate_below_both_baselines_on_nominal_sample(run_dir):
     m = json.loads((run_dir / "metrics.json").read_text())["trajectories"]
     ate = {k: v["evaluation"]["ate"]["unaligned"]["translation_m"]["rmse"] for k, v in m.items()}
