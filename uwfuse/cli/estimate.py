@@ -41,6 +41,21 @@ from uwfuse.cli.options import config_option, overwrite_option, show_progress, v
     default=None,
     help="Stop at this time, s from the first camera/sonar frame.",
 )
+@click.option(
+    "--max-gap",
+    "max_gap_s",
+    type=click.FloatRange(min=0, min_open=True),
+    default=2.0,
+    show_default=True,
+    help="Frame pairs further apart than this (s) are written with 0 inliers (warning: gap).",
+)
+@click.option(
+    "--resume",
+    is_flag=True,
+    default=False,
+    help="Continue an interrupted estimate from its checkpoints in OUTPUT/.partial/ "
+    "(same input, config and options; the CSVs are identical to an uninterrupted run).",
+)
 @overwrite_option
 @verbosity_options
 @click.pass_context
@@ -54,6 +69,8 @@ def command(
     workers: int,
     start_s: float | None,
     end_s: float | None,
+    max_gap_s: float,
+    resume: bool,
     overwrite: bool,
 ) -> None:
     """Frame-to-frame sonar (x, y, yaw) and camera (roll, pitch, yaw, direction) motion.
@@ -61,6 +78,12 @@ def command(
     INPUT is an .mcap file (ROS 2) or a mission folder (camera/, sonar/, camera.yaml,
     sonar.yaml). Writes one row per consecutive frame pair, in the body frame at t0; pairs
     that cannot be estimated get 0 inliers and empty motion.
+
+    Faults are warned about, counted in the summary line and in manifest.json ("warnings"),
+    and estimation goes on: undecodable frames are skipped (the pair bridges them), frames
+    with a repeated or backward time are dropped, pairs across a gap longer than --max-gap
+    get 0 inliers, a damaged MCAP is read up to the damage. Interrupted (Ctrl-C, SIGTERM:
+    exit 130)? Run again with --resume.
     """
     from uwfuse.config import stage_config
     from uwfuse.estimate.pipeline import run_estimate
@@ -81,4 +104,6 @@ def command(
         overwrite=overwrite,
         camera_topic=camera_topic,
         sonar_topic=sonar_topic,
+        max_gap_s=max_gap_s,
+        resume=resume,
     )

@@ -10,11 +10,17 @@ threads are set to 1).
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
 import logging
 import math
 import multiprocessing as mp
+import pickle
+import shutil
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,9 +30,9 @@ import numpy as np
 
 from uwfuse import __version__
 from uwfuse.config import to_mapping
-from uwfuse.errors import InputError
+from uwfuse.errors import InputError, UwfuseError
 from uwfuse.estimate.config import EstimateConfig
-from uwfuse.io.atomic import check_overwrite, write_text
+from uwfuse.io.atomic import atomic_open, check_overwrite, write_text
 from uwfuse.io.estimates import (
     CAMERA_FILE,
     SONAR_FILE,
@@ -35,7 +41,7 @@ from uwfuse.io.estimates import (
     write_camera_estimates,
     write_sonar_estimates,
 )
-from uwfuse.io.sources import input_size_bytes, no_stream_error, open_source
+from uwfuse.io.sources import Warnings, input_size_bytes, no_stream_error, open_source
 
 log = logging.getLogger("uwfuse")
 MANIFEST_FILE = "manifest.json"
@@ -56,6 +62,8 @@ class Task:
 # ----------------------------------------------------------------------------- workers
 
 _COUNTER: Any = None
+#: one opened source per process, reused by its tasks (key: path, size, mtime, topics, config)
+_SOURCE_CACHE: dict[Any, Any] = {}
 
 
 def _init_worker(counter: Any) -> None:
@@ -64,6 +72,9 @@ def _init_worker(counter: Any) -> None:
 
     cv2.setNumThreads(1)
     _COUNTER = counter
+    if counter is not None and mp.parent_process() is not None:
+        # pool workers leave Ctrl-C to the main process, which terminates them
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _tick(n: int = 1) -> None:
@@ -72,77 +83,169 @@ def _tick(n: int = 1) -> None:
             _COUNTER.value += n
 
 
-def _frames(it, task: Task):
+def _frames(it, task: Task, warnings: Warnings, kind: str):
     """Frames from ``w0`` on, up to and including the first at or past ``w1`` (which closes
-    the last pair), never one at or past ``end``."""
+    the last pair), never one at or past ``end``. A frame whose time is equal to or before the
+    previous frame's is dropped (``duplicate_timestamps`` / ``backwards_timestamps``)."""
+    last = None
     for f in it:
         if task.end_ns is not None and f.t_ns >= task.end_ns:
             return
+        if last is not None and f.t_ns <= last:
+            what = "duplicate_timestamps" if f.t_ns == last else "backwards_timestamps"
+            warnings.add(
+                what,
+                f"{kind}:{f.t_ns}",
+                f"{kind} frame at {f.t_ns / 1e9:.9f} s is "
+                + ("at the same time as" if f.t_ns == last else "before")
+                + f" the previous frame ({last / 1e9:.9f} s); dropped",
+            )
+            continue
+        last = f.t_ns
         yield f
         if task.w1_ns is not None and f.t_ns >= task.w1_ns:
             return
+        _tick()
 
 
-def run_task(path: str, cfg: EstimateConfig, topics: tuple[str | None, str | None], task: Task):
-    """Run one task in this process; returns a list of motion records in time order."""
-    src = open_source(path, cfg, camera_topic=topics[0], sonar_topic=topics[1])
-    out = []
+def _gap(kind: str, t0: int, t1: int, warnings: Warnings) -> None:
+    warnings.add(
+        "gaps",
+        f"{kind}:{t0}",
+        f"{kind}: {(t1 - t0) / 1e9:.3f} s gap from {t0 / 1e9:.9f} s to {t1 / 1e9:.9f} s "
+        "(longer than --max-gap): the pair is written with 0 inliers",
+    )
+
+
+def _same_geometry(a: Any, b: Any) -> bool:
+    if a is b:
+        return True
+    return (
+        np.array_equal(a.ranges_m, b.ranges_m)
+        and np.array_equal(a.bearings_rad, b.bearings_rad)
+        and a.cartesian_origin_px == b.cartesian_origin_px
+        and a.cartesian_m_per_px == b.cartesian_m_per_px
+    )
+
+
+def _source(path: str, cfg: EstimateConfig, topics: tuple[str | None, str | None]) -> Any:
+    st = Path(path).stat()
+    key = (str(Path(path).resolve()), st.st_size, st.st_mtime_ns, topics, cfg)
+    src = _SOURCE_CACHE.get(key)
+    if src is None:
+        _SOURCE_CACHE.clear()
+        src = open_source(path, cfg, camera_topic=topics[0], sonar_topic=topics[1])
+        _SOURCE_CACHE[key] = src
+    return src
+
+
+def run_task(
+    path: str,
+    cfg: EstimateConfig,
+    topics: tuple[str | None, str | None],
+    task: Task,
+    max_gap_ns: int | None = None,
+    checkpoint: str | None = None,
+) -> TaskResult:
+    """Run one task in this process: motion records in time order, warnings, frames used.
+
+    A pair longer than ``max_gap_ns`` is written failed (0 inliers); a sonar pair across a
+    change of geometry too. With ``checkpoint`` (a file path) the result is saved there
+    atomically before it is returned (``--resume``)."""
+    src = _source(path, cfg, topics)
+    warnings = Warnings()
+    out: list = []
+    n_frames = 0
     if task.kind == "sonar":
-        from uwfuse.estimate.sonar import SonarEstimator
+        from uwfuse.estimate.sonar import SonarEstimator, SonarMotion
 
         est = SonarEstimator(cfg.sonar)
         prev = prev_view = None
-        for f in _frames(src.iter_sonar(task.w0_ns, None), task):
+        for f in _frames(src.iter_sonar(task.w0_ns, None), task, warnings, "sonar"):
+            n_frames += task.w1_ns is None or f.t_ns < task.w1_ns
             try:
                 view = est.view(f)
             except Exception as e:  # cv2.error on a corrupt ping: the pair fails, not the run
-                log.warning("sonar frame at %d ns: %s", f.t_ns, e)
+                warnings.add(
+                    "skipped_frames", f"sonar:{f.t_ns}", f"sonar frame at {f.t_ns} ns: {e}"
+                )
                 view = None
             if prev is not None:
-                if view is None or prev_view is None:
-                    from uwfuse.estimate.sonar import SonarMotion
-
+                if max_gap_ns is not None and f.t_ns - prev.t_ns > max_gap_ns:
+                    _gap("sonar", prev.t_ns, f.t_ns, warnings)
+                    out.append(SonarMotion.failed(prev.t_ns, f.t_ns))
+                elif prev.image.shape != f.image.shape or not _same_geometry(
+                    prev.geometry, f.geometry
+                ):
+                    warnings.add(
+                        "sonar_geometry_changes",
+                        f.t_ns,
+                        f"sonar geometry changes at {f.t_ns / 1e9:.9f} s (image "
+                        f"{prev.image.shape} → {f.image.shape}): that pair is written with "
+                        "0 inliers",
+                    )
+                    out.append(SonarMotion.failed(prev.t_ns, f.t_ns))
+                elif view is None or prev_view is None:
                     out.append(SonarMotion.failed(prev.t_ns, f.t_ns))
                 else:
                     out.append(est.estimate_pair(prev, f, prev_view, view))
             prev, prev_view = f, view
-            _tick()
-        return out
-    from uwfuse.estimate.camera import CameraTracker
+    else:
+        from uwfuse.estimate.camera import CameraMotion, CameraTracker
 
-    tracker = CameraTracker(cfg.camera, src.camera_info())
-    for f in _frames(src.iter_camera(task.w0_ns, None), task):
-        m = tracker.step(f)
-        if m is not None:
-            out.append(m)
-        _tick()
-    return out
+        tracker = CameraTracker(cfg.camera, src.camera_info())
+        first = next(src.iter_camera(), None)
+        shape0 = first.image.shape[:2] if first is not None else None
+        prev_t = None
+        for f in _frames(src.iter_camera(task.w0_ns, None), task, warnings, "camera"):
+            n_frames += task.w1_ns is None or f.t_ns < task.w1_ns
+            if f.image.shape[:2] != shape0:
+                raise InputError(
+                    f"{path}: camera frame at {f.t_ns / 1e9:.9f} s is "
+                    f"{f.image.shape[1]}×{f.image.shape[0]} px but the stream's first frame is "
+                    f"{shape0[1]}×{shape0[0]}: frame size changes are not supported (split the "
+                    "input with --start/--end)"
+                )
+            if prev_t is not None and max_gap_ns is not None and f.t_ns - prev_t > max_gap_ns:
+                _gap("camera", prev_t, f.t_ns, warnings)
+                out.append(CameraMotion.failed(prev_t, f.t_ns))
+                tracker.reset()  # start afresh after the gap
+                tracker.step(f)
+            else:
+                m = tracker.step(f)
+                if m is not None:
+                    out.append(m)
+            prev_t = f.t_ns
+    warnings.merge(getattr(src, "warnings", None))
+    result = TaskResult(out, warnings.items, n_frames)
+    if checkpoint is not None:
+        with atomic_open(checkpoint, "wb") as fh:
+            pickle.dump(result, fh, protocol=pickle.HIGHEST_PROTOCOL)
+    return result
 
 
 def _run_task_star(args):
     return run_task(*args)
 
 
+@dataclass(frozen=True)
+class TaskResult:
+    motions: list
+    warnings: dict
+    frames: int
+
+
 # ----------------------------------------------------------------------------- planning
 
 
-def _windows(times: np.ndarray, n: int, align_ns: int | None) -> list[int]:
-    """Inner window edges splitting ``times`` into ≈ ``n`` equal-count windows, rounded down
-    to multiples of ``align_ns``; strictly increasing and inside the span."""
-    if n <= 1 or len(times) < 4:
-        return []
-    qs = np.quantile(times, np.linspace(0, 1, n + 1)[1:-1]).astype(np.int64)
-    if align_ns:
-        qs = (qs // align_ns) * align_ns
-    edges = sorted({int(q) for q in qs if times[0] < q <= times[-1]})
-    return edges
-
-
 def plan_tasks(
-    src: Any, cfg: EstimateConfig, workers: int, start_ns: int | None, end_ns: int | None
+    src: Any, cfg: EstimateConfig, start_ns: int | None, end_ns: int | None
 ) -> list[Task]:
+    """Tasks over windows of ``camera.reset_period_s`` of stream time (multiples of it, where
+    the camera tracker restarts anyway), for both streams: the unit of parallel work and of
+    ``--resume`` checkpoints. The windows do not depend on ``workers``."""
     tasks: list[Task] = []
-    per = max(1, 3 * workers) if workers > 1 else 1
+    period = int(round(cfg.camera.reset_period_s * 1e9))
     for kind in ("camera", "sonar"):
         if not getattr(src, f"has_{kind}")():
             continue
@@ -153,12 +256,48 @@ def plan_tasks(
             t = t[t < end_ns]
         if len(t) < 2:
             continue
-        align = int(round(cfg.camera.reset_period_s * 1e9)) if kind == "camera" else None
-        edges = _windows(t, per, align)
+        k0, k1 = int(t[0]) // period + 1, int(t[-1]) // period
+        edges = [k * period for k in range(k0, k1 + 1) if t[0] < k * period <= t[-1]]
         bounds = [start_ns, *edges, None]
         for i in range(len(bounds) - 1):
             tasks.append(Task(kind, i, bounds[i], bounds[i + 1], end_ns))
     return tasks
+
+
+def _input_fingerprint(path: str | Path) -> list:
+    """(name, size, mtime_ns) of the input file or of every file of an input folder."""
+    p = Path(path)
+    files = [p] if p.is_file() else sorted(f for f in p.rglob("*") if f.is_file())
+    out = []
+    for f in files:
+        st = f.stat()
+        out.append([str(f.relative_to(p)) if f != p else "", st.st_size, st.st_mtime_ns])
+    return out
+
+
+def _run_key(path: str | Path, cfg: EstimateConfig, extra: dict) -> str:
+    doc = {
+        "version": __version__,
+        "input": str(Path(path).resolve()),
+        "files": _input_fingerprint(path),
+        "config": to_mapping(cfg),
+        **extra,
+    }
+    blob = json.dumps(doc, sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:20]
+
+
+def _task_file(task: Task) -> str:
+    return f"{task.kind}-{task.w0_ns}-{task.w1_ns}-{task.end_ns}.pkl"
+
+
+def _load_checkpoint(path: Path) -> TaskResult | None:
+    try:
+        with path.open("rb") as fh:
+            r = pickle.load(fh)
+        return r if isinstance(r, TaskResult) else None
+    except Exception:  # a damaged checkpoint is recomputed
+        return None
 
 
 # ----------------------------------------------------------------------------- progress
@@ -228,6 +367,57 @@ def _stats(ms: list) -> dict[str, Any]:
     }
 
 
+def _run_tasks(tasks, todo, args, results, workers, bar, base) -> None:
+    """Run the tasks ``todo`` in this process or a pool, filling ``results``."""
+    if workers == 1 or len(todo) <= 1:
+        counter = mp.Value("q", 0, lock=True)
+        import cv2
+
+        n_threads = cv2.getNumThreads()
+        _init_worker(counter)
+        try:
+            for i in todo:
+                results[i] = run_task(*args[i])
+                bar.update(base + counter.value)
+        finally:
+            _init_worker(None)
+            cv2.setNumThreads(n_threads)
+    else:
+        ctx = mp.get_context("spawn")
+        counter = ctx.Value("q", 0, lock=True)
+        with ctx.Pool(
+            min(workers, len(todo)), initializer=_init_worker, initargs=(counter,)
+        ) as pool:
+            # camera tasks (the slower ones) first keeps the cores busy
+            order = sorted(todo, key=lambda i: tasks[i].kind != "camera")
+            pending = {i: pool.apply_async(_run_task_star, (args[i],)) for i in order}
+            while not all(r.ready() for r in pending.values()):
+                bar.update(base + counter.value)
+                time.sleep(0.1)
+            for i in todo:
+                results[i] = pending[i].get()
+
+
+PARTIAL_DIR = ".partial"
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM raises KeyboardInterrupt in the main thread (exit 130, outputs untouched)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    prev = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, prev)
+
+
 def run_estimate(
     input_path: str | Path,
     out_dir: str | Path,
@@ -239,26 +429,75 @@ def run_estimate(
     overwrite: bool = False,
     camera_topic: str | None = None,
     sonar_topic: str | None = None,
+    max_gap_s: float | None = 2.0,
+    resume: bool = False,
 ) -> dict[str, Any]:
     """Estimate every consecutive sonar and camera pair of ``input_path`` into ``out_dir``.
 
     ``start_s`` / ``end_s``: seconds from the first camera or sonar frame of the input
-    (frames with start ≤ t < end). Returns the summary also written into ``manifest.json``.
+    (frames with start ≤ t < end). ``max_gap_s``: a pair of frames further apart than this is
+    written with 0 inliers (warning ``gaps``; None = no limit). Each completed task is saved
+    under ``out_dir/.partial/``; ``resume`` reuses those of an interrupted run with the same
+    input, config and options (the CSVs come out byte-identical), and they are deleted once
+    the outputs are written. Returns the summary also written into ``manifest.json``.
     """
+    with _sigterm_as_interrupt():
+        return _run_estimate(
+            input_path,
+            out_dir,
+            config,
+            workers,
+            start_s,
+            end_s,
+            progress,
+            overwrite,
+            camera_topic,
+            sonar_topic,
+            max_gap_s,
+            resume,
+        )
+
+
+def _run_estimate(
+    input_path,
+    out_dir,
+    config,
+    workers,
+    start_s,
+    end_s,
+    progress,
+    overwrite,
+    camera_topic,
+    sonar_topic,
+    max_gap_s,
+    resume,
+) -> dict[str, Any]:
     t_wall = time.perf_counter()
     cfg = config if config is not None else EstimateConfig()
     if workers < 1:
         raise InputError("--workers must be ≥ 1")
+    if max_gap_s is not None and not max_gap_s > 0:
+        raise InputError("--max-gap must be > 0 s")
     out = Path(out_dir)
     files = [out / SONAR_FILE, out / CAMERA_FILE, out / MANIFEST_FILE]
     check_overwrite(files, overwrite)
+    p_in = Path(input_path)
+    if p_in.is_file() and p_in.stat().st_size == 0:
+        raise InputError(f"{p_in}: empty file")
+    if p_in.is_dir() and not any(p_in.iterdir()):
+        raise InputError(f"{p_in}: empty folder (expected camera/, sonar/, camera.yaml, ...)")
     src = open_source(input_path, cfg, camera_topic=camera_topic, sonar_topic=sonar_topic)
+    warnings = Warnings()
     has_cam, has_son = src.has_camera(), src.has_sonar()
     if not has_cam and not has_son:
         raise no_stream_error("camera/sonar", input_path, src.streams())
     for kind, ok in (("camera", has_cam), ("sonar", has_son)):
         if not ok:
-            log.warning("%s: no %s stream; %s estimates will be empty", input_path, kind, kind)
+            warnings.add(
+                "missing_streams",
+                kind,
+                f"{input_path}: no {kind} stream; {kind} estimates will be empty",
+            )
     firsts = [
         getattr(src, f"{k}_times")()[:1]
         for k, ok in (("camera", has_cam), ("sonar", has_son))
@@ -274,7 +513,7 @@ def run_estimate(
         src.camera_info()  # fail early on bad intrinsics
     if has_son:
         src.sonar_geometry()
-    tasks = plan_tasks(src, cfg, workers, start_ns, end_ns)
+    tasks = plan_tasks(src, cfg, start_ns, end_ns)
     topics = (getattr(src, "camera_topic", None), getattr(src, "sonar_topic", None))
     total = 0
     for kind, ok in (("camera", has_cam), ("sonar", has_son)):
@@ -285,42 +524,64 @@ def run_estimate(
                 sel &= t >= start_ns
             if end_ns is not None:
                 sel &= t < end_ns
-            total += int(sel.sum())
-    bar = Progress(total, progress)
-    args = [(str(input_path), cfg, topics, t) for t in tasks]
-    if workers == 1 or len(tasks) <= 1:
-        counter = mp.Value("q", 0, lock=True)
-        import cv2
+            n = int(sel.sum())
+            total += n
+            if n < 2:
+                warnings.add(
+                    "no_pairs",
+                    kind,
+                    f"{input_path}: the {kind} stream has {n} frame(s) in range: no {kind} pairs",
+                )
+    max_gap_ns = None if max_gap_s is None else int(round(max_gap_s * 1e9))
 
-        n_threads = cv2.getNumThreads()
-        _init_worker(counter)
-        try:
-            results = []
-            for a in args:
-                results.append(run_task(*a))
-                bar.update(counter.value)
-        finally:
-            cv2.setNumThreads(n_threads)
-            _init_worker(None)
-            cv2.setNumThreads(n_threads)
-        done = counter.value
-    else:
-        ctx = mp.get_context("spawn")
-        counter = ctx.Value("q", 0, lock=True)
-        with ctx.Pool(
-            min(workers, len(tasks)), initializer=_init_worker, initargs=(counter,)
-        ) as pool:
-            # longest tasks first keeps the cores busy; results are put back in task order
-            order = sorted(range(len(args)), key=lambda i: args[i][3].kind != "camera")
-            pending = {i: pool.apply_async(_run_task_star, (args[i],)) for i in order}
-            while not all(r.ready() for r in pending.values()):
-                bar.update(counter.value)
-                time.sleep(0.1)
-            results = [pending[i].get() for i in range(len(args))]
-        done = counter.value
+    # checkpoints (--resume)
+    key = _run_key(
+        input_path,
+        cfg,
+        {"topics": topics, "start_ns": start_ns, "end_ns": end_ns, "max_gap_ns": max_gap_ns},
+    )
+    partial_root = out / PARTIAL_DIR
+    ck_dir = partial_root / key
+    if not resume and partial_root.exists():
+        shutil.rmtree(partial_root, ignore_errors=True)
+    elif resume and partial_root.exists():
+        for d in partial_root.iterdir():
+            if d.name != key:  # another input/config: useless now
+                shutil.rmtree(d, ignore_errors=True)
+    ck_dir.mkdir(parents=True, exist_ok=True)
+    results: dict[int, TaskResult] = {}
+    if resume:
+        for i, t in enumerate(tasks):
+            r = _load_checkpoint(ck_dir / _task_file(t))
+            if r is not None:
+                results[i] = r
+        log.info(
+            "estimate --resume: %d of %d tasks already done (%s)", len(results), len(tasks), ck_dir
+        )
+    todo = [i for i in range(len(tasks)) if i not in results]
+    bar = Progress(total, progress)
+    base = sum(r.frames for r in results.values())
+    args = {
+        i: (str(input_path), cfg, topics, tasks[i], max_gap_ns, str(ck_dir / _task_file(tasks[i])))
+        for i in todo
+    }
+    try:
+        _run_tasks(tasks, todo, args, results, workers, bar, base)
+    except UwfuseError:
+        shutil.rmtree(partial_root, ignore_errors=True)  # bad input: nothing worth resuming
+        raise
+    done = sum(r.frames for r in results.values())
     bar.update(done, final=True)
-    cam_ms = [m for t, r in zip(tasks, results, strict=True) if t.kind == "camera" for m in r]
-    son_ms = [m for t, r in zip(tasks, results, strict=True) if t.kind == "sonar" for m in r]
+    ordered = [results[i] for i in range(len(tasks))]
+    for r in ordered:
+        warnings.merge(r.warnings)
+    warnings.merge(getattr(src, "warnings", None))
+    cam_ms = [
+        m for t, r in zip(tasks, ordered, strict=True) if t.kind == "camera" for m in r.motions
+    ]
+    son_ms = [
+        m for t, r in zip(tasks, ordered, strict=True) if t.kind == "sonar" for m in r.motions
+    ]
     out.mkdir(parents=True, exist_ok=True)
     write_sonar_estimates(out / SONAR_FILE, _to_sonar_estimates(son_ms))
     write_camera_estimates(out / CAMERA_FILE, _to_camera_estimates(cam_ms))
@@ -337,21 +598,27 @@ def run_estimate(
         "topics": {"camera": topics[0], "sonar": topics[1]},
         "start_s": start_s,
         "end_s": end_s,
+        "max_gap_s": max_gap_s,
         "workers": workers,
+        "resumed_tasks": len(tasks) - len(todo),
         "config": to_mapping(cfg),
         "counts": {
             "frames": int(done),
+            "tasks": len(tasks),
             "camera": _stats(cam_ms),
             "sonar": _stats(son_ms),
         },
+        "warnings": warnings.summary(),
         "mission_duration_s": duration,
         "wall_time_s": wall,
         "realtime_factor": duration / wall if wall > 0 else None,
     }
     write_text(out / MANIFEST_FILE, json.dumps(summary, indent=2) + "\n")
+    shutil.rmtree(partial_root, ignore_errors=True)
+    wc = warnings.counts()
     log.info(
         "estimate: %d camera pairs (%d failed, median %g inliers), %d sonar pairs (%d failed, "
-        "median %g inliers) in %.1f s (%.2f× real time) → %s",
+        "median %g inliers) in %.1f s (%.2f× real time), %s → %s",
         summary["counts"]["camera"]["pairs"],
         summary["counts"]["camera"]["failed_pairs"],
         summary["counts"]["camera"]["median_inliers"],
@@ -360,6 +627,7 @@ def run_estimate(
         summary["counts"]["sonar"]["median_inliers"],
         wall,
         summary["realtime_factor"] or 0.0,
+        ("warnings: " + ", ".join(f"{n} {k}" for k, n in wc.items())) if wc else "no warnings",
         out,
     )
     return summary

@@ -39,6 +39,7 @@ from uwfuse.io.sources import (
     camera_info_from_mapping,
     no_stream_error,
     read_image_file,
+    require_intrinsics,
     sonar_geometry_from_mapping,
     to_gray,
 )
@@ -79,8 +80,14 @@ def seconds_to_ns(text: str) -> int:
     return -ns if neg else ns
 
 
-def _read_times(path: Path, key: str) -> tuple[list[str], np.ndarray]:
-    """times.csv → (keys, t_ns). ``key`` is the first column name ('file' or 'frame')."""
+def _read_times(
+    path: Path, key: str, warnings: Any = None, sort: bool = True
+) -> tuple[list[str], np.ndarray]:
+    """times.csv → (keys, t_ns). ``key`` is the first column name ('file' or 'frame').
+
+    Rows out of time order are sorted (stable; warning ``reordered_timestamps``), rows with a
+    time equal to an earlier row's are dropped, the first kept (``duplicate_timestamps``).
+    With ``sort=False`` (video frame numbers) such times are an error."""
     try:
         with path.open(newline="", encoding="utf-8") as fh:
             rows = list(csv.reader(fh))
@@ -103,8 +110,29 @@ def _read_times(path: Path, key: str) -> tuple[list[str], np.ndarray]:
         keys.append(r[ik].strip())
     t = np.asarray(ts, dtype=np.int64)
     if len(t) > 1 and np.any(np.diff(t) <= 0):
-        j = int(np.nonzero(np.diff(t) <= 0)[0][0]) + 2
-        raise InputError(f"{path}: row {j}: times must increase")
+        if not sort or warnings is None:
+            j = int(np.nonzero(np.diff(t) <= 0)[0][0]) + 2
+            raise InputError(f"{path}: row {j}: times must increase")
+        order = np.argsort(t, kind="stable")
+        back = np.nonzero(np.diff(t) < 0)[0]
+        for j in back:
+            warnings.add(
+                "reordered_timestamps",
+                int(t[j + 1]),
+                f"{path}: row {j + 2}: time {t[j + 1] / 1e9:.9f} s is before the previous row's "
+                f"({t[j] / 1e9:.9f} s); frames sorted by time",
+            )
+        t, keys = t[order], [keys[i] for i in order]
+        dup = np.nonzero(np.diff(t) == 0)[0] + 1
+        for j in dup:
+            warnings.add(
+                "duplicate_timestamps",
+                int(t[j]),
+                f"{path}: {keys[j]}: time {t[j] / 1e9:.9f} s repeats {keys[j - 1]}'s; dropped",
+            )
+        keep = np.ones(len(t), bool)
+        keep[dup] = False
+        t, keys = t[keep], [k for k, ok in zip(keys, keep, strict=True) if ok]
     return keys, t
 
 
@@ -124,6 +152,9 @@ class FolderSource:
         self._son_dir = self.root / "sonar"
         self._cam_yaml = _read_yaml(self.root / "camera.yaml")
         self._son_yaml = _read_yaml(self.root / "sonar.yaml")
+        from uwfuse.io.sources import Warnings
+
+        self.warnings = Warnings()
 
     def __repr__(self) -> str:
         return f"FolderSource({str(self.root)!r})"
@@ -145,7 +176,7 @@ class FolderSource:
             video = videos[0]
             n = self._video_count(video)
             if times.exists():
-                keys, t = _read_times(times, "frame")
+                keys, t = _read_times(times, "frame", sort=False)
                 try:
                     idx = [int(k) for k in keys]
                 except ValueError:
@@ -169,7 +200,7 @@ class FolderSource:
                 t = np.round((t0 + np.arange(n) / fps) * 1e9).astype(np.int64)
             return "video", [video], t
         if times.exists():
-            keys, t = _read_times(times, "file")
+            keys, t = _read_times(times, "file", self.warnings)
             files = [d / k for k in keys]
             missing = [f for f in files if not f.exists()]
             if missing:
@@ -208,7 +239,7 @@ class FolderSource:
             if any(p.suffix.lower() in IMAGE_SUFFIXES for p in d.iterdir()):
                 raise InputError(f"{d}: sonar frames need times.csv (file, t)")
             return None
-        keys, t = _read_times(times, "file")
+        keys, t = _read_times(times, "file", self.warnings)
         files = [d / k for k in keys]
         missing = [f for f in files if not f.exists()]
         if missing:
@@ -295,9 +326,17 @@ class FolderSource:
             raise no_stream_error("camera", self.root, self.streams())
         y = self._cam_yaml
         if y is None or "fx" not in y:
-            log.warning("%s: no camera.yaml intrinsics; using the [estimate] defaults", self.root)
+            require_intrinsics(
+                self.cfg,
+                f"{self.root / 'camera.yaml'}: "
+                + ("missing" if y is None else "no fx, fy, cx, cy")
+                + " (camera intrinsics)",
+            )
         first = next(self.iter_camera(), None)
-        h, w = first.image.shape[:2] if first is not None else (0, 0)
+        if first is None:
+            ex = self.warnings.summary().get("skipped_frames", {}).get("examples", ["-"])
+            raise InputError(f"{self._cam_dir}: no readable camera frame (first: {ex[0]})")
+        h, w = first.image.shape[:2]
         return camera_info_from_mapping(y, w, h, self.cfg, where=f"{self.root / 'camera.yaml'}: ")
 
     def camera_info(self) -> CameraInfo:
@@ -310,7 +349,15 @@ class FolderSource:
         files, _ = self._sonar
         if not files:
             raise InputError(f"{self._son_dir}: no sonar frames listed")
-        img = to_gray(read_image_file(files[0]))
+        img, err = None, None
+        for f in files:
+            try:
+                img = to_gray(read_image_file(f))
+                break
+            except InputError as e:
+                err = err or e
+        if img is None:
+            raise InputError(f"{self._son_dir}: no readable sonar frame (first: {err})")
         if self._son_yaml is None:
             log.warning("%s: no sonar.yaml; using the [estimate.fan] geometry", self.root)
         return sonar_geometry_from_mapping(
@@ -331,7 +378,9 @@ class FolderSource:
         a, b = _window(t, start_ns, end_ns)
         if kind == "images":
             for i in range(a, b):
-                yield CameraFrame(i, int(t[i]), to_gray(read_image_file(files[i])))
+                img = self._read_frame(files[i], int(t[i]))
+                if img is not None:
+                    yield CameraFrame(i, int(t[i]), img)
             return
         import cv2
 
@@ -366,10 +415,21 @@ class FolderSource:
         geom = self.sonar_geometry()
         a, b = _window(t, start_ns, end_ns)
         for i in range(a, b):
-            img = to_gray(read_image_file(files[i]))
+            img = self._read_frame(files[i], int(t[i]))
+            if img is None:
+                continue
             if not geom.is_cartesian and img.shape != (len(geom.ranges_m), len(geom.bearings_rad)):
                 raise InputError(f"{files[i]}: shape {img.shape} differs from the first frame's")
             yield SonarFrame(i, int(t[i]), img, geom)
+
+    def _read_frame(self, path: Path, t_ns: int) -> np.ndarray | None:
+        """A frame file as grayscale, or None (warning ``skipped_frames``) if it cannot be
+        decoded: the pair around it then bridges the gap (previous → next frame)."""
+        try:
+            return to_gray(read_image_file(path))
+        except InputError as e:
+            self.warnings.add("skipped_frames", t_ns, f"{e}; frame skipped")
+            return None
 
     def ground_truth(self) -> GroundTruth | None:
         p = self.root / "ground_truth.csv"

@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Iterator
+from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -45,6 +46,7 @@ from uwfuse.io.sources import (
     extrinsic_matrix,
     no_stream_error,
     parse_metadata_values,
+    require_intrinsics,
     sonar_geometry_from_mapping,
     to_gray,
 )
@@ -85,6 +87,11 @@ IMAGE_ENCODINGS = {
 }
 
 
+class BadFrame(InputError):
+    """One message's payload is corrupt (too short, undecodable): the frame is skipped with a
+    warning. Unsupported encodings / dtypes stay :class:`InputError` (the stream is unusable)."""
+
+
 def normalize_schema(name: str) -> str:
     """'sensor_msgs/Image' and 'sensor_msgs/msg/Image' → 'sensor_msgs/msg/Image';
     the pre-rename package 'acoustic_msgs' counts as 'marine_acoustic_msgs'."""
@@ -113,7 +120,7 @@ def decode_image(msg: Any, where: str) -> np.ndarray:
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
     buf = np.frombuffer(msg.data, dtype=np.uint8)
     if step < w * ch * dtype.itemsize or len(buf) < step * h:
-        raise InputError(f"{where}: image data too short for {w}×{h} {msg.encoding}")
+        raise BadFrame(f"{where}: image data too short for {w}×{h} {msg.encoding}")
     rows = buf[: step * h].reshape(h, step)[:, : w * ch * dtype.itemsize]
     img = np.ascontiguousarray(rows).view(dtype).reshape(h, w, ch) if ch > 1 else None
     if ch == 1:
@@ -132,7 +139,7 @@ def decode_compressed(msg: Any, where: str) -> np.ndarray:
         raise InputError(f"{where}: unsupported compressed format {msg.format!r}")
     img = cv2.imdecode(np.frombuffer(msg.data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
-        raise InputError(f"{where}: cannot decode {msg.format or 'compressed'} image")
+        raise BadFrame(f"{where}: cannot decode {msg.format or 'compressed'} image")
     order = "rgb" if fmt.startswith("rgb") else "bgr"
     return to_gray(img, order)
 
@@ -158,10 +165,12 @@ def decode_sonar(msg: Any, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarr
     n_b = int(im.beam_count) or len(dirs)
     n_r = len(ranges)
     if len(dirs) != n_b:
-        raise InputError(f"{where}: beam_count {n_b} but {len(dirs)} beam_directions")
+        raise BadFrame(f"{where}: beam_count {n_b} but {len(dirs)} beam_directions")
+    if len(im.data) % dtype.itemsize:
+        raise BadFrame(f"{where}: {len(im.data)} data bytes is not a whole number of samples")
     data = np.frombuffer(im.data, dtype=dtype)
     if data.size != n_r * n_b:
-        raise InputError(
+        raise BadFrame(
             f"{where}: {data.size} samples, expected {n_r} ranges × {n_b} beams = {n_r * n_b}"
         )
     img = data.reshape(n_r, n_b)
@@ -173,8 +182,71 @@ def decode_sonar(msg: Any, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return img, ranges, bearings
 
 
+MAGIC = b"\x89MCAP0\r\n"
+
+
+@dataclass(frozen=True)
+class _Chunk:
+    """A readable chunk (or, in an unchunked file, one top-level message record):
+    byte ``offset`` of its record, log-time span, channel ids inside."""
+
+    offset: int
+    start_ns: int
+    end_ns: int
+    channels: frozenset[int]
+    is_message: bool = False
+
+
+class _NeedScan(Exception):
+    """The summary cannot be used: stream the file once instead (the reason is the text)."""
+
+
+#: (path, size, mtime_ns) → result of a linear scan, so tasks in one process scan once
+_SCAN_CACHE: dict[tuple[str, int, int], tuple] = {}
+
+
+def _read_record_at(fh: Any, off: int, size: int) -> tuple[int, int, Any]:
+    """(opcode, length, stream) of the record at byte ``off``; raises on a record that would
+    run past the end of the file."""
+    from mcap.data_stream import ReadDataStream
+
+    fh.seek(off)
+    stream = ReadDataStream(fh)
+    opcode = stream.read1()
+    length = stream.read8()
+    if off + 9 + length > size:
+        raise EOFError(f"record at byte {off} runs past the end of the file")
+    return opcode, length, stream
+
+
+def _chunk_messages(fh: Any, ref: _Chunk, size: int) -> list:
+    """Message records of one chunk, its CRC checked (raises on any corruption)."""
+    from mcap.opcode import Opcode
+    from mcap.records import Chunk, Message
+    from mcap.stream_reader import breakup_chunk
+
+    opcode, length, stream = _read_record_at(fh, ref.offset, size)
+    if ref.is_message:
+        if opcode != Opcode.MESSAGE:
+            raise ValueError(f"no message record at byte {ref.offset}")
+        return [Message.read(stream, length)]
+    if opcode != Opcode.CHUNK:
+        raise ValueError(f"no chunk record at byte {ref.offset}")
+    chunk = Chunk.read(stream)
+    return [r for r in breakup_chunk(chunk, validate_crc=True) if isinstance(r, Message)]
+
+
 class McapSource:
-    """An MCAP file opened for reading (implements :class:`~uwfuse.io.frames.Source`)."""
+    """An MCAP file opened for reading (implements :class:`~uwfuse.io.frames.Source`).
+
+    Damaged files: with an intact summary the chunk and message indexes are used (no
+    decompression); without one (truncated file, cut mid-chunk, corrupt footer/summary) the
+    file is streamed once, keeping every chunk that reads and passes its CRC up to the first
+    unreadable record. Lost data goes to :attr:`warnings` (``mcap_truncated``,
+    ``mcap_corrupt_chunks``, ``mcap_corrupt_summary``) with byte offsets and log times; a
+    chunk whose CRC fails while streaming frames is skipped the same way. A file with no
+    readable channel at all is an :class:`~uwfuse.errors.InputError`.
+    """
 
     def __init__(
         self,
@@ -183,40 +255,101 @@ class McapSource:
         camera_topic: str | None = None,
         sonar_topic: str | None = None,
     ):
-        from mcap.exceptions import McapError
-        from mcap.reader import make_reader
+        from uwfuse.io.sources import Warnings
 
         self.path = Path(path)
         self.cfg = config
+        self.warnings = Warnings()
         try:
+            st = self.path.stat()
+            self._size = st.st_size
             with self.path.open("rb") as fh:
-                reader = make_reader(fh)
-                summary = reader.get_summary()
-                self._header = reader.get_header()
-                self._metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-                self._index = self._scan_index(fh, summary) if summary is not None else None
-                if summary is None:
-                    self._index, summary = self._scan_linear(reader)
-        except (McapError, OSError, EOFError, ValueError) as e:
-            raise InputError(f"{self.path}: not a readable MCAP file: {e}") from None
-        self._summary = summary
-        self._channels = {cid: ch for cid, ch in summary.channels.items()}
-        self._schemas = summary.schemas
+                if fh.read(8) != MAGIC:
+                    raise InputError(f"{self.path}: not an MCAP file (no MCAP magic at byte 0)")
+                try:
+                    self._open_indexed(fh)
+                except _NeedScan as why:
+                    key = (str(self.path.resolve()), st.st_size, st.st_mtime_ns)
+                    if key not in _SCAN_CACHE:
+                        _SCAN_CACHE.clear()
+                        _SCAN_CACHE[key] = self._scan(fh, str(why))
+                    scan = _SCAN_CACHE[key]
+                    self._chunks, self._index, self._channels, self._schemas = scan[:4]
+                    self._metadata, lost = scan[4], scan[5]
+                    self._statistics = None
+                    for kind, d in lost.items():
+                        for k, msg in d.items():
+                            self.warnings.add(kind, k, msg)
+        except OSError as e:
+            raise InputError(f"{self.path}: cannot read: {e}") from None
+        if not self._channels:
+            raise InputError(
+                f"{self.path}: not a readable MCAP file: no readable channel "
+                f"({self.warnings.summary().get('mcap_truncated', {}).get('examples', [''])[0]})"
+            )
         self._decoders: dict[int, Any] = {}
         self.camera_topic = self._choose("camera", camera_topic)
         self.sonar_topic = self._choose("sonar", sonar_topic)
-        if (
-            camera_topic is None
-            and sonar_topic is None
-            and not (self.camera_topic or self.sonar_topic)
-        ):
-            pass  # the caller decides whether a missing stream is an error
 
     # -------------------------------------------------------------- index
+    def _open_indexed(self, fh: Any) -> None:
+        """Use the summary section and message indexes; :class:`_NeedScan` if unusable."""
+        from mcap.reader import SeekingReader
+
+        size = self._size
+        if size < 8 + 9 + 8:
+            raise _NeedScan("file too short for a footer")
+        fh.seek(size - 8)
+        if fh.read(8) != MAGIC:
+            raise _NeedScan("no closing MCAP magic (file truncated?)")
+        try:
+            fh.seek(0)
+            reader = SeekingReader(fh, validate_crcs=True, record_size_limit=size)
+            summary = reader.get_summary()
+            if summary is None:
+                raise _NeedScan("no summary section")
+            if not summary.chunk_indexes:
+                raise _NeedScan("no chunk index")
+            for ci in summary.chunk_indexes:
+                if ci.chunk_start_offset + ci.chunk_length > size:
+                    raise _NeedScan(
+                        f"chunk index points past the end (byte {ci.chunk_start_offset})"
+                    )
+            metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+            index = self._scan_index(fh, summary)
+        except _NeedScan:
+            raise
+        except Exception as e:  # McapError, struct.error, ValueError, UnicodeDecodeError, ...
+            self.warnings.add(
+                "mcap_corrupt_summary",
+                0,
+                f"{self.path}: summary/index section unreadable ({type(e).__name__}: {e}); "
+                "streaming the file instead",
+            )
+            raise _NeedScan(str(e)) from None
+        self._metadata = metadata
+        self._index = index
+        self._channels = dict(summary.channels)
+        self._schemas = dict(summary.schemas)
+        self._statistics = summary.statistics
+        self._chunks = sorted(
+            (
+                _Chunk(
+                    int(ci.chunk_start_offset),
+                    int(ci.message_start_time),
+                    int(ci.message_end_time),
+                    frozenset(ci.message_index_offsets),
+                )
+                for ci in summary.chunk_indexes
+            ),
+            key=lambda c: (c.start_ns, c.offset),
+        )
+
     @staticmethod
     def _scan_index(fh: Any, summary: Any) -> dict[int, np.ndarray]:
         """Per-channel sorted log times from the chunks' MessageIndex records (no decompression)."""
         from mcap.data_stream import ReadDataStream
+        from mcap.opcode import Opcode
         from mcap.records import MessageIndex
 
         times: dict[int, list[int]] = {}
@@ -224,31 +357,124 @@ class McapSource:
             for cid, off in ci.message_index_offsets.items():
                 fh.seek(off)
                 stream = ReadDataStream(fh)
-                stream.read1()  # opcode
+                if stream.read1() != Opcode.MESSAGE_INDEX:
+                    raise ValueError(f"no message index at byte {off}")
                 stream.read8()  # record length
                 mi = MessageIndex.read(stream)
                 times.setdefault(cid, []).extend(t for t, _ in mi.records)
-        out = {cid: np.sort(np.asarray(v, dtype=np.int64)) for cid, v in times.items()}
-        if not summary.chunk_indexes and summary.statistics and summary.statistics.message_count:
-            return {}  # unchunked file: counts from statistics only
-        return out
+        return {cid: np.sort(np.asarray(v, dtype=np.int64)) for cid, v in times.items()}
 
-    @staticmethod
-    def _scan_linear(reader: Any) -> tuple[dict[int, np.ndarray], Any]:
-        """Unindexed file: one pass over the records for channels, schemas and log times."""
-        from types import SimpleNamespace
+    def _scan(self, fh: Any, why: str) -> tuple:
+        """Stream the whole file once: every readable chunk up to the first unreadable record.
 
+        Returns (chunks, index, channels, schemas, metadata, lost-warnings dict)."""
+        from mcap.data_stream import ReadDataStream
+        from mcap.opcode import Opcode
+        from mcap.records import Channel, Chunk, Message, Metadata, Schema
+        from mcap.stream_reader import breakup_chunk
+
+        from uwfuse.io.sources import Warnings
+
+        size = self._size
+        lost = Warnings()
+        chunks: list[_Chunk] = []
         times: dict[int, list[int]] = {}
-        channels, schemas = {}, {}
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
-            channels[channel.id] = channel
-            if schema is not None:
-                schemas[schema.id] = schema
-            times.setdefault(channel.id, []).append(message.log_time)
-        idx = {cid: np.sort(np.asarray(v, dtype=np.int64)) for cid, v in times.items()}
-        return idx, SimpleNamespace(
-            channels=channels, schemas=schemas, statistics=None, chunk_indexes=[]
-        )
+        channels: dict[int, Any] = {}
+        schemas: dict[int, Any] = {}
+        metadata: dict[str, dict[str, str]] = {}
+        last_t: int | None = None
+        off = 8
+        fh.seek(off)
+        stream = ReadDataStream(fh)
+        n_bad = 0
+        clean_end = False
+
+        def note(rec: Any) -> None:
+            if isinstance(rec, Schema):
+                schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                channels[rec.id] = rec
+
+        while off < size:
+            try:
+                if off + 9 > size:
+                    raise EOFError("record header cut")
+                opcode = stream.read1()
+                length = stream.read8()
+                if off + 9 + length > size:
+                    raise EOFError(f"record of {length} bytes runs past the end")
+                body = stream.read(length)
+            except Exception as e:
+                lost.add(
+                    "mcap_truncated",
+                    off,
+                    f"{self.path}: unreadable from byte {off} of {size} ({type(e).__name__}: "
+                    f"{e}): {size - off} bytes ({100.0 * (size - off) / size:.1f}%) lost"
+                    + (f", after log time {last_t / 1e9:.3f} s" if last_t is not None else "")
+                    + f" [{why}]",
+                )
+                break
+            rec_off, off = off, off + 9 + length
+            if opcode == Opcode.FOOTER:
+                clean_end = True
+                break
+            if opcode not in (
+                Opcode.CHUNK,
+                Opcode.SCHEMA,
+                Opcode.CHANNEL,
+                Opcode.MESSAGE,
+                Opcode.METADATA,
+            ):
+                continue  # indexes, statistics, attachments: not needed
+            from io import BytesIO
+
+            sub = ReadDataStream(BytesIO(body))
+            try:
+                if opcode == Opcode.CHUNK:
+                    recs = breakup_chunk(Chunk.read(sub), validate_crc=True)
+                    msgs = [r for r in recs if isinstance(r, Message)]
+                    for r in recs:
+                        note(r)
+                    if msgs:
+                        ts = [m.log_time for m in msgs]
+                        chunks.append(
+                            _Chunk(rec_off, min(ts), max(ts), frozenset(m.channel_id for m in msgs))
+                        )
+                        for m in msgs:
+                            times.setdefault(m.channel_id, []).append(m.log_time)
+                        last_t = max(ts) if last_t is None else max(last_t, max(ts))
+                elif opcode == Opcode.MESSAGE:
+                    m = Message.read(sub, length)
+                    chunks.append(
+                        _Chunk(rec_off, m.log_time, m.log_time, frozenset([m.channel_id]), True)
+                    )
+                    times.setdefault(m.channel_id, []).append(m.log_time)
+                    last_t = m.log_time if last_t is None else max(last_t, m.log_time)
+                elif opcode == Opcode.METADATA:
+                    md = Metadata.read(sub)
+                    metadata[md.name] = dict(md.metadata)
+                else:
+                    note((Schema if opcode == Opcode.SCHEMA else Channel).read(sub))
+            except Exception as e:  # CRC mismatch, bad compression, garbage fields
+                n_bad += 1
+                lost.add(
+                    "mcap_corrupt_chunks",
+                    rec_off,
+                    f"{self.path}: record at byte {rec_off} ({length} bytes) is corrupt "
+                    f"({type(e).__name__}: {e}); its messages are skipped"
+                    + (f" (after log time {last_t / 1e9:.3f} s)" if last_t is not None else ""),
+                )
+        if not clean_end and "mcap_truncated" not in lost.items and off >= size:
+            lost.add(
+                "mcap_truncated",
+                size,
+                f"{self.path}: ends at byte {size} without a footer; read every complete record "
+                f"[{why}]",
+            )
+        chunks.sort(key=lambda c: (c.start_ns, c.offset))
+        index = {cid: np.sort(np.asarray(v, dtype=np.int64)) for cid, v in times.items()}
+        channels = {cid: ch for cid, ch in channels.items()}
+        return chunks, index, channels, schemas, metadata, lost.items
 
     def _schema_name(self, cid: int) -> str:
         ch = self._channels[cid]
@@ -258,7 +484,7 @@ class McapSource:
     def _count(self, cid: int) -> int:
         if self._index and cid in self._index:
             return len(self._index[cid])
-        st = self._summary.statistics
+        st = self._statistics
         return int(st.channel_message_counts.get(cid, 0)) if st is not None else 0
 
     def _kind(self, cid: int) -> str:
@@ -374,28 +600,54 @@ class McapSource:
         return dec
 
     def _iter_raw(self, topic: str, start_log_ns: int | None = None) -> Iterator[tuple[int, Any]]:
-        """(log_time, decoded message) in log-time order."""
-        from mcap.exceptions import McapError
-        from mcap.reader import make_reader
+        """(log_time, decoded message) of ``topic`` in log-time order, from ``start_log_ns``.
 
+        Chunks are read one at a time with their CRC checked; a corrupt chunk is skipped
+        (warning ``mcap_corrupt_chunks``), a message the CDR decoder rejects too
+        (``skipped_frames``)."""
+        import heapq
+
+        cid = self._topic_cid(topic)
+        t0 = -1 if start_log_ns is None else int(start_log_ns)
+        refs = [c for c in self._chunks if cid in c.channels and c.end_ns >= t0]
+        ch = self._channels[cid]
+        schema = self._schemas.get(ch.schema_id)
+        if schema is None:
+            raise InputError(f"{self.path}: topic {topic} has no schema")
+        decoder = self._decoder(schema)
+        heap: list[tuple[int, int, bytes]] = []
+        seq = 0
         with self.path.open("rb") as fh:
-            reader = make_reader(fh)
-            try:
-                for schema, _ch, message in reader.iter_messages(
-                    topics=[topic], starting_at=start_log_ns
-                ):
-                    if schema is None:
-                        raise InputError(f"{self.path}: topic {topic} has no schema")
+            for i, ref in enumerate(refs):
+                try:
+                    msgs = _chunk_messages(fh, ref, self._size)
+                except Exception as e:  # McapError (CRC), struct.error, ValueError, zstd, ...
+                    self.warnings.add(
+                        "mcap_corrupt_chunks",
+                        ref.offset,
+                        f"{self.path}: chunk at byte {ref.offset} (log times "
+                        f"{ref.start_ns / 1e9:.3f}–{ref.end_ns / 1e9:.3f} s) is corrupt "
+                        f"({type(e).__name__}: {e}); its messages are skipped",
+                    )
+                    msgs = []
+                for m in msgs:
+                    if m.channel_id == cid and m.log_time >= t0:
+                        heapq.heappush(heap, (m.log_time, seq, m.data))
+                        seq += 1
+                nxt = refs[i + 1].start_ns if i + 1 < len(refs) else None
+                while heap and (nxt is None or heap[0][0] < nxt):
+                    log_t, _, data = heapq.heappop(heap)
                     try:
-                        msg = self._decoder(schema)(message.data)
+                        msg = decoder(data)
                     except Exception as e:  # the CDR decoder raises plain exceptions
-                        raise InputError(
-                            f"{self.path}: topic {topic}: cannot decode message at log time "
-                            f"{message.log_time}: {e}"
-                        ) from None
-                    yield message.log_time, msg
-            except McapError as e:
-                raise InputError(f"{self.path}: corrupt MCAP while reading {topic}: {e}") from None
+                        self.warnings.add(
+                            "skipped_frames",
+                            log_t,
+                            f"{self.path}: {topic}: message at log time {log_t} ns cannot be "
+                            f"decoded ({type(e).__name__}: {e}); skipped",
+                        )
+                        continue
+                    yield log_t, msg
 
     def _iter_window(self, topic: str, start_ns: int | None, end_ns: int | None):
         slack = int(self.cfg.stamp_slack_s * 1e9)
@@ -437,11 +689,15 @@ class McapSource:
             raise no_stream_error("camera", self.path, self.streams())
         meta = self._metadata_values("uwfuse.camera") or {}
         first = next(self.iter_camera(), None)
-        h, w = first.image.shape[:2] if first is not None else (0, 0)
+        if first is None:
+            raise InputError(f"{self.path}: camera topic {self.camera_topic}: no readable frame")
+        h, w = first.image.shape[:2]
         info_topic = self._camera_info_topic()
         d = dict(meta)
-        if info_topic is not None:
-            _, m = next(self._iter_raw(info_topic))
+        m = next(self._iter_raw(info_topic), (None, None))[1] if info_topic else None
+        if info_topic is not None and m is None:
+            log.warning("%s: %s: no readable CameraInfo message", self.path, info_topic)
+        if m is not None:
             K = np.asarray(m.k, dtype=float).reshape(3, 3)
             model = (m.distortion_model or "plumb_bob").lower()
             if model not in ("plumb_bob", "rational_polynomial", ""):
@@ -453,8 +709,10 @@ class McapSource:
             if m.width and m.height:
                 d.update(width=int(m.width), height=int(m.height))
         elif "fx" not in meta:
-            log.warning(
-                "%s: no CameraInfo and no uwfuse.camera metadata; default intrinsics", self.path
+            require_intrinsics(
+                self.cfg,
+                f"{self.path}: camera {self.camera_topic}: no intrinsics (no "
+                f"{CAMERA_INFO} topic and no uwfuse.camera metadata)",
             )
         return camera_info_from_mapping(d, w, h, self.cfg, where=f"{self.path}: camera: ")
 
@@ -479,10 +737,16 @@ class McapSource:
         if topic is None:
             raise no_stream_error("camera", self.path, self.streams())
         compressed = self._schema_name(self._topic_cid(topic)) == COMPRESSED
-        for i, (t, msg) in enumerate(self._iter_window(topic, start_ns, end_ns)):
+        i = 0
+        for t, msg in self._iter_window(topic, start_ns, end_ns):
             where = f"{self.path}: {topic} at {t} ns"
-            img = decode_compressed(msg, where) if compressed else decode_image(msg, where)
+            try:
+                img = decode_compressed(msg, where) if compressed else decode_image(msg, where)
+            except BadFrame as e:
+                self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
+                continue
             yield CameraFrame(i, t, img)
+            i += 1
 
     def iter_sonar(
         self, start_ns: int | None = None, end_ns: int | None = None
@@ -497,10 +761,16 @@ class McapSource:
             meta.get("T_body_sensor"), self.cfg.sonar_extrinsic, f"{self.path}: uwfuse.sonar: "
         )
         geom: SonarGeometry | None = None
-        for i, (t, msg) in enumerate(self._iter_window(topic, start_ns, end_ns)):
+        i = -1
+        for t, msg in self._iter_window(topic, start_ns, end_ns):
             where = f"{self.path}: {topic} at {t} ns"
+            i += 1
             if is_fan:
-                img = decode_image(msg, where)
+                try:
+                    img = decode_image(msg, where)
+                except BadFrame as e:
+                    self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
+                    continue
                 if geom is None:
                     layout = meta.get("layout", self.cfg.sonar_image_layout)
                     geom = sonar_geometry_from_mapping(
@@ -508,7 +778,11 @@ class McapSource:
                     )
                 yield SonarFrame(i, t, img, geom)
                 continue
-            img, ranges, bearings = decode_sonar(msg, where)
+            try:
+                img, ranges, bearings = decode_sonar(msg, where)
+            except BadFrame as e:
+                self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
+                continue
             if (
                 geom is None
                 or len(geom.ranges_m) != len(ranges)

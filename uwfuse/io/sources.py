@@ -18,6 +18,7 @@ Sensor description keys (DESIGN.md, "Folder input"):
 
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 from typing import Any
@@ -140,6 +141,19 @@ def parse_metadata_values(d: dict[str, str]) -> dict[str, Any]:
     return out
 
 
+def require_intrinsics(cfg: Any, what: str) -> None:
+    """A camera without intrinsics is an :class:`InputError` unless the ``[estimate]`` config
+    sets ``camera_intrinsics`` (to anything but its default), which is then used."""
+    from uwfuse.estimate.config import EstimateConfig
+
+    if tuple(cfg.camera_intrinsics) == tuple(EstimateConfig().camera_intrinsics):
+        raise InputError(
+            f"{what}; give them, or set camera_intrinsics = [fx, fy, cx, cy] in the "
+            "[estimate] config"
+        )
+    logging.getLogger("uwfuse").info("%s; using [estimate] camera_intrinsics", what)
+
+
 def camera_info_from_mapping(
     d: dict[str, Any] | None, width: int, height: int, cfg: Any, where: str = ""
 ) -> CameraInfo:
@@ -251,10 +265,74 @@ def read_image_file(path: Path) -> np.ndarray:
 
     if path.suffix.lower() == ".npy":
         try:
-            return np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as e:
+            a = np.load(path, allow_pickle=False)
+        except (OSError, ValueError, EOFError) as e:
             raise InputError(f"{path}: unreadable .npy: {e}") from None
+        if a.dtype.kind not in "uif" or a.ndim not in (2, 3):
+            raise InputError(f"{path}: unsupported pixel array {a.dtype} {a.shape}")
+        return a
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise InputError(f"{path}: cannot decode image")
     return img
+
+
+# ----------------------------------------------------------------------------- warnings
+
+#: (kind, key) pairs already logged by this process: a fault seen by several tasks (or by the
+#: reader and again by the pipeline) is logged once
+_LOGGED: set[tuple[str, str]] = set()
+
+
+class Warnings:
+    """Counted, de-duplicated warnings of one run: ``kind`` → {``key``: message}.
+
+    ``key`` identifies the fault (e.g. the frame time or the byte offset), so a fault seen by
+    two overlapping tasks counts once and merging is order-independent. Kinds used:
+    ``skipped_frames``, ``duplicate_timestamps``, ``backwards_timestamps``,
+    ``reordered_timestamps``, ``gaps``, ``sonar_geometry_changes``, ``mcap_truncated``,
+    ``mcap_corrupt_chunks``, ``mcap_corrupt_summary``.
+    """
+
+    def __init__(self) -> None:
+        self.items: dict[str, dict[str, str]] = {}
+
+    def add(self, kind: str, key: Any, message: str, level: int = 30) -> None:
+        """Record (and log once per process, at ``level``, default WARNING) one fault."""
+        import logging
+
+        k = str(key)
+        self.items.setdefault(kind, {}).setdefault(k, message)
+        if (kind, k) not in _LOGGED:
+            _LOGGED.add((kind, k))
+            logging.getLogger("uwfuse").log(level, "%s", message)
+
+    def merge(self, other: Warnings | dict[str, dict[str, str]] | None) -> None:
+        """Union with another run's warnings (no logging)."""
+        if other is None:
+            return
+        items = other.items if isinstance(other, Warnings) else other
+        for kind, d in items.items():
+            mine = self.items.setdefault(kind, {})
+            for k, msg in d.items():
+                mine.setdefault(k, msg)
+
+    def counts(self) -> dict[str, int]:
+        return {k: len(v) for k, v in sorted(self.items.items())}
+
+    def summary(self, examples: int = 3) -> dict[str, dict[str, Any]]:
+        """``{kind: {"count": n, "examples": [first few messages by key]}}`` (manifest.json)."""
+
+        def order(k: str):
+            try:
+                return (0, int(k), k)
+            except ValueError:
+                return (1, 0, k)
+
+        return {
+            kind: {"count": len(d), "examples": [d[k] for k in sorted(d, key=order)[:examples]]}
+            for kind, d in sorted(self.items.items())
+        }
+
+    def total(self) -> int:
+        return sum(len(v) for v in self.items.values())
