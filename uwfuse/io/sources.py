@@ -96,7 +96,10 @@ def extrinsic_matrix(value: Any, default6: tuple[float, ...], where: str = "") -
     if isinstance(value, str):
         import yaml
 
-        value = yaml.safe_load(value)
+        try:
+            value = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise InputError(f"{where}T_body_sensor: not valid YAML: {value[:60]!r}") from None
     try:
         if isinstance(value, dict):
             xyz = np.asarray(value.get("xyz", [0, 0, 0]), dtype=float).reshape(3)

@@ -1,0 +1,348 @@
+"""Defined behaviour of `uwfuse estimate` on bad input, one table row per case.
+
+Each row: how to damage a copy of a tiny simulated dive, the options, the exit code, a pattern
+the one-line error (exit 1) or the log (exit 0) must match, and a check of the outputs: exit 1
+leaves no output at all; exit 0 leaves all three complete, with the faults counted in
+manifest.json "warnings".
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from tests.test_faults_mcap import OUTPUTS, tiny_mission
+from uwfuse.cli.main import cli
+from uwfuse.io.estimates import read_camera_estimates, read_sonar_estimates
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory) -> Path:
+    return tiny_mission(tmp_path_factory.mktemp("faults_inputs") / "dive")
+
+
+def _times(root: Path, sensor: str) -> pd.DataFrame:
+    return pd.read_csv(root / sensor / "times.csv", dtype=str)
+
+
+def _write_times(root: Path, sensor: str, df: pd.DataFrame) -> None:
+    df.to_csv(root / sensor / "times.csv", index=False)
+
+
+# ----------------------------------------------------------------------------- damage
+
+
+def folder(root: Path) -> Path:
+    (root / "mission.mcap").unlink()
+    return root
+
+
+def empty_file(root: Path) -> Path:
+    p = root / "empty.mcap"
+    p.write_bytes(b"")
+    return p
+
+
+def empty_folder(root: Path) -> Path:
+    p = root / "nothing"
+    p.mkdir()
+    return p
+
+
+def no_sonar(root: Path) -> Path:
+    shutil.rmtree(root / "sonar")
+    return folder(root)
+
+
+def no_camera(root: Path) -> Path:
+    shutil.rmtree(root / "camera")
+    return folder(root)
+
+
+def no_streams(root: Path) -> Path:
+    shutil.rmtree(root / "camera")
+    shutil.rmtree(root / "sonar")
+    return folder(root)
+
+
+def corrupt_image(root: Path) -> Path:
+    (root / "camera" / "000010.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
+    return folder(root)
+
+
+def all_sonar_unreadable(root: Path) -> Path:
+    df = _times(root, "sonar")
+    for i, name in enumerate(df["file"]):
+        (root / "sonar" / name).unlink()
+        np.save(root / "sonar" / f"{i:06d}.npy", np.zeros((128, 64), np.complex64))
+    df["file"] = [f"{i:06d}.npy" for i in range(len(df))]
+    _write_times(root, "sonar", df)
+    return folder(root)
+
+
+def size_change(root: Path) -> Path:
+    cv2.imwrite(str(root / "camera" / "000015.png"), np.full((144, 192), 90, np.uint8))
+    return folder(root)
+
+
+def no_intrinsics(root: Path) -> Path:
+    (root / "camera.yaml").unlink()
+    return folder(root)
+
+
+def intrinsics_from_config(root: Path) -> Path:
+    (root / "camera.yaml").unlink()
+    (root / "cfg.toml").write_text("[estimate]\ncamera_intrinsics = [57.2, 57.2, 47.5, 35.5]\n")
+    return folder(root)
+
+
+def duplicate_time(root: Path) -> Path:
+    df = _times(root, "camera")
+    df.loc[12, "t"] = df.loc[11, "t"]
+    _write_times(root, "camera", df)
+    return folder(root)
+
+
+def backwards_time(root: Path) -> Path:
+    df = _times(root, "camera")
+    df.loc[[12, 13], "t"] = df.loc[[13, 12], "t"].to_numpy()  # rows 12 and 13 swapped in time
+    _write_times(root, "camera", df)
+    return folder(root)
+
+
+def gap(root: Path) -> Path:
+    """Camera frames 15.. and sonar pings 3.. shifted 3 s later: one 3.03 s / ~3.2 s gap."""
+    for sensor, k in (("camera", 15), ("sonar", 3)):
+        df = _times(root, sensor)
+        t = df["t"].astype(float).to_numpy().copy()
+        t[k:] += 3.0
+        df["t"] = [f"{x:.9f}" for x in t]
+        _write_times(root, sensor, df)
+    return folder(root)
+
+
+def single_frame(root: Path) -> Path:
+    for sensor in ("camera", "sonar"):
+        _write_times(root, sensor, _times(root, sensor).iloc[:1])
+    return folder(root)
+
+
+def _mcap_with(root: Path, camera_msg: dict | None, sonar_dtype: int | None, info: bool) -> Path:
+    """A 5-frame MCAP written with uwfuse's writer, with chosen damage."""
+    from uwfuse.io.mcap_writer import McapMissionWriter
+
+    p = root / "crafted.mcap"
+    t0 = 1_700_000_000 * 10**9
+    img = (np.random.default_rng(0).random((72, 96)) * 255).astype(np.uint8)
+    K = np.array([[57.2, 0, 47.5], [0, 57.2, 35.5], [0, 0, 1.0]])
+    with open(p, "wb") as fh, McapMissionWriter(fh, encoding="raw") as w:
+        for i in range(5):
+            t = t0 + i * 33_333_333
+            if camera_msg is None:
+                w.write_camera(t, img)
+            else:
+                hdr = {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9}, "frame_id": "c"}
+                w._write(
+                    "/camera/image_raw", "sensor_msgs/msg/Image", {"header": hdr, **camera_msg}, t
+                )
+            if info:
+                w.write_camera_info(t, 96, 72, K, np.zeros(5))
+            if sonar_dtype is not None:
+                b = np.linspace(-0.4, 0.4, 32)
+                sonar = {
+                    "header": {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9}},
+                    "beam_directions": [{"x": np.cos(a), "y": np.sin(a), "z": 0.0} for a in b],
+                    "ranges": [float(x) for x in np.linspace(1, 30, 64)],
+                    "image": {"dtype": sonar_dtype, "beam_count": 32, "data": img[:64, :32].tobytes()},
+                }  # fmt: skip
+                w._write("/sonar/image", "marine_acoustic_msgs/msg/ProjectedSonarImage", sonar, t)
+    return p
+
+
+def mcap_unknown_encoding(root: Path) -> Path:
+    msg = {"height": 72, "width": 96, "encoding": "yuv422", "is_bigendian": 0, "step": 192,
+           "data": bytes(72 * 192)}  # fmt: skip
+    return _mcap_with(root, msg, None, True)
+
+
+def mcap_no_camera_info(root: Path) -> Path:
+    return _mcap_with(root, None, None, False)
+
+
+def mcap_unknown_dtype(root: Path) -> Path:
+    return _mcap_with(root, None, 42, True)
+
+
+# ----------------------------------------------------------------------------- checks
+
+
+def _warn(man: dict, kind: str) -> int:
+    return man["warnings"].get(kind, {}).get("count", 0)
+
+
+def check_no_sonar(out: Path, man: dict) -> None:
+    assert len(read_sonar_estimates(out / "sonar_estimates.csv").t0) == 0
+    assert len(read_camera_estimates(out / "camera_estimates.csv").t0) == 29
+    assert _warn(man, "missing_streams") == 1
+
+
+def check_no_camera(out: Path, man: dict) -> None:
+    assert len(read_camera_estimates(out / "camera_estimates.csv").t0) == 0
+    assert len(read_sonar_estimates(out / "sonar_estimates.csv").t0) == 5
+
+
+def check_corrupt_image(out: Path, man: dict) -> None:
+    cam = read_camera_estimates(out / "camera_estimates.csv")
+    assert len(cam.t0) == 28  # 30 frames, one skipped: the pair 9 → 11 bridges it
+    t0, t1 = np.asarray(cam.t0), np.asarray(cam.t1)
+    j = int(np.argmax(t1 - t0))
+    assert t0[j] == pytest.approx(1_700_000_000 + 9 / 30, abs=1e-6)
+    assert t1[j] == pytest.approx(1_700_000_000 + 11 / 30, abs=1e-6)
+    assert np.asarray(cam.inliers)[j] > 0
+    assert _warn(man, "skipped_frames") == 1
+    assert "000010.png" in man["warnings"]["skipped_frames"]["examples"][0]
+
+
+def check_intrinsics_from_config(out: Path, man: dict) -> None:
+    assert len(read_camera_estimates(out / "camera_estimates.csv").t0) == 29
+
+
+def check_duplicate(out: Path, man: dict) -> None:
+    cam = read_camera_estimates(out / "camera_estimates.csv")
+    assert len(cam.t0) == 28 and np.all(np.diff(np.asarray(cam.t0)) > 0)
+    assert _warn(man, "duplicate_timestamps") == 1
+
+
+def check_backwards(out: Path, man: dict) -> None:
+    cam = read_camera_estimates(out / "camera_estimates.csv")
+    assert len(cam.t0) == 29 and np.all(np.diff(np.asarray(cam.t0)) > 0)
+    assert _warn(man, "reordered_timestamps") == 1
+
+
+def check_gap(out: Path, man: dict) -> None:
+    cam = read_camera_estimates(out / "camera_estimates.csv")
+    son = read_sonar_estimates(out / "sonar_estimates.csv")
+    for e, n in ((cam, 29), (son, 5)):
+        assert len(e.t0) == n
+        dt = np.asarray(e.t1) - np.asarray(e.t0)
+        inl = np.asarray(e.inliers)
+        assert np.all(inl[dt > 2.0] == 0) and (dt > 2.0).sum() == 1
+        assert np.all(inl[dt <= 2.0] > 0)
+    assert _warn(man, "gaps") == 2
+    assert man["max_gap_s"] == 2.0
+
+
+def check_gap_allowed(out: Path, man: dict) -> None:
+    assert _warn(man, "gaps") == 0
+    cam = read_camera_estimates(out / "camera_estimates.csv")
+    dt = np.asarray(cam.t1) - np.asarray(cam.t0)
+    assert np.asarray(cam.inliers)[dt > 2.0][0] >= 0
+
+
+def check_single(out: Path, man: dict) -> None:
+    for f in ("sonar_estimates.csv", "camera_estimates.csv"):
+        lines = (out / f).read_text().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("t0,t1,")
+    assert _warn(man, "no_pairs") == 2
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    damage: Callable[[Path], Path]
+    exit_code: int
+    pattern: str
+    check: Callable[[Path, dict], None] | None = None
+    args: tuple[str, ...] = ()
+
+
+CASES = [
+    Case("missing input", lambda r: r / "nope", 2, r"does not exist"),
+    Case("empty file", empty_file, 1, r"empty\.mcap: empty file"),
+    Case("empty folder", empty_folder, 1, r"nothing: empty folder"),
+    Case("no sonar stream", no_sonar, 0, r"no sonar stream", check_no_sonar),
+    Case("no camera stream", no_camera, 0, r"no camera stream", check_no_camera),
+    Case("no stream at all", no_streams, 1, r"no camera/sonar stream found in .*dive"),
+    Case("corrupt image", corrupt_image, 0, r"000010\.png: cannot decode", check_corrupt_image),
+    Case(
+        "unknown sonar dtype (folder)",
+        all_sonar_unreadable,
+        1,
+        r"sonar: no readable sonar frame .*unsupported pixel array complex64",
+    ),
+    Case("size change", size_change, 1, r"is 192×144 px but the stream's first frame is 96×72"),
+    Case("no intrinsics", no_intrinsics, 1, r"camera\.yaml: missing \(camera intrinsics\)"),
+    Case(
+        "intrinsics from config",
+        intrinsics_from_config,
+        0,
+        r"",
+        check_intrinsics_from_config,
+        ("--config", "{root}/cfg.toml"),
+    ),  # fmt: skip
+    Case("duplicate timestamp", duplicate_time, 0, r"repeats .*dropped", check_duplicate),
+    Case("backwards timestamp", backwards_time, 0, r"before the previous row", check_backwards),
+    Case("gap", gap, 0, r"gap from .*longer than --max-gap", check_gap),
+    Case("gap allowed", gap, 0, r"", check_gap_allowed, ("--max-gap", "5")),
+    Case("bad --max-gap", folder, 2, r"--max-gap", None, ("--max-gap", "0")),
+    Case(
+        "single frame", single_frame, 0, r"has 1 frame\(s\) in range: no camera pairs", check_single
+    ),  # fmt: skip
+    Case(
+        "mcap unknown encoding",
+        mcap_unknown_encoding,
+        1,
+        r"crafted\.mcap: /camera/image_raw at \d+ ns: unsupported image encoding 'yuv422'",
+    ),
+    Case(
+        "mcap unknown sonar dtype",
+        mcap_unknown_dtype,
+        1,
+        r"crafted\.mcap: /sonar/image at \d+ ns: unknown SonarImageData dtype 42",
+    ),
+    Case(
+        "mcap no CameraInfo",
+        mcap_no_camera_info,
+        1,
+        r"crafted\.mcap: camera /camera/image_raw: no intrinsics \(no sensor_msgs/msg/CameraInfo",
+    ),
+]
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
+def test_bad_input(case: Case, base: Path, tmp_path: Path) -> None:
+    root = tmp_path / "dive"
+    shutil.copytree(base, root)
+    inp = case.damage(root)
+    out = tmp_path / "est"
+    args = [a.format(root=root) for a in case.args]
+    r = CliRunner().invoke(cli, ["estimate", str(inp), "-o", str(out), *args])
+    assert r.exit_code == case.exit_code, r.output
+    if case.exit_code == 1:
+        errs = [x for x in r.output.splitlines() if x.startswith("uwfuse: error: ")]
+        assert len(errs) == 1, r.output
+        assert re.search(case.pattern, errs[0]), errs[0]
+        assert "Traceback" not in r.output
+    else:
+        assert re.search(case.pattern, r.output), r.output
+    if case.exit_code != 0:
+        assert not out.exists() or not any(out.iterdir()), list(out.iterdir())
+        return
+    assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUTS)  # complete, no .partial
+    man = json.loads((out / "manifest.json").read_text())
+    counts = {k: v["count"] for k, v in man["warnings"].items()}
+    line = [x for x in r.output.splitlines() if x.startswith("estimate: ")][-1]
+    for k, n in counts.items():  # the summary line counts the warnings too
+        assert f"{n} {k}" in line
+    if case.check is not None:
+        case.check(out, man)
