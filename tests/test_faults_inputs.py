@@ -163,8 +163,12 @@ def _mcap_with(root: Path, camera_msg: dict | None, sonar_dtype: int | None, inf
                     "header": {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9}},
                     "beam_directions": [{"x": np.cos(a), "y": np.sin(a), "z": 0.0} for a in b],
                     "ranges": [float(x) for x in np.linspace(1, 30, 64)],
-                    "image": {"dtype": sonar_dtype, "beam_count": 32, "data": img[:64, :32].tobytes()},
-                }  # fmt: skip
+                    "image": {
+                        "dtype": sonar_dtype,
+                        "beam_count": 32,
+                        "data": img[:64, :32].tobytes(),
+                    },
+                }
                 w._write("/sonar/image", "marine_acoustic_msgs/msg/ProjectedSonarImage", sonar, t)
     return p
 
