@@ -68,6 +68,9 @@ def inspect_table(src, path: str) -> tuple[str, list[dict]]:
     lines.append(
         f"estimate would use: camera {cam[0] if cam else 'none'}, sonar {son[0] if son else 'none'}"
     )
+    w = getattr(src, "warnings", None)
+    for kind, d in (w.summary() if w is not None else {}).items():
+        lines.append(f"warning: {d['count']} {kind}: {d['examples'][0]}")
     return "\n".join(lines), rows
 
 
@@ -88,7 +91,8 @@ def command(
     config_path: str | None,
 ) -> None:
     """List the streams of INPUT (.mcap or mission folder): types, counts, rates, time span,
-    and which ones `uwfuse estimate` would use."""
+    and which ones `uwfuse estimate` would use. A damaged MCAP (truncated, corrupt chunks,
+    no summary) is listed as far as it reads, with what was lost."""
     import json
 
     from uwfuse.config import stage_config
@@ -104,6 +108,7 @@ def command(
             "streams": rows,
             "camera": next((r["stream"] for r in used if r["kind"] == "camera"), None),
             "sonar": next((r["stream"] for r in used if r["kind"] == "sonar"), None),
+            "warnings": src.warnings.summary() if hasattr(src, "warnings") else {},
         }
         click.echo(json.dumps(doc, indent=2))
     else:

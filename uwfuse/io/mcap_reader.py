@@ -283,10 +283,9 @@ class McapSource:
         except OSError as e:
             raise InputError(f"{self.path}: cannot read: {e}") from None
         if not self._channels:
-            raise InputError(
-                f"{self.path}: not a readable MCAP file: no readable channel "
-                f"({self.warnings.summary().get('mcap_truncated', {}).get('examples', [''])[0]})"
-            )
+            why = [m for d in self.warnings.items.values() for m in d.values()]
+            detail = why[0].removeprefix(f"{self.path}: ") if why else "no channel records"
+            raise InputError(f"{self.path}: not a readable MCAP file: {detail}")
         self._decoders: dict[int, Any] = {}
         self.camera_topic = self._choose("camera", camera_topic)
         self.sonar_topic = self._choose("sonar", sonar_topic)
@@ -411,7 +410,7 @@ class McapSource:
                     f"{self.path}: unreadable from byte {off} of {size} ({type(e).__name__}: "
                     f"{e}): {size - off} bytes ({100.0 * (size - off) / size:.1f}%) lost"
                     + (f", after log time {last_t / 1e9:.3f} s" if last_t is not None else "")
-                    + f" [{why}]",
+                    + f" (summary not used: {why})",
                 )
                 break
             rec_off, off = off, off + 9 + length
@@ -469,7 +468,7 @@ class McapSource:
                 "mcap_truncated",
                 size,
                 f"{self.path}: ends at byte {size} without a footer; read every complete record "
-                f"[{why}]",
+                f"(summary not used: {why})",
             )
         chunks.sort(key=lambda c: (c.start_ns, c.offset))
         index = {cid: np.sort(np.asarray(v, dtype=np.int64)) for cid, v in times.items()}

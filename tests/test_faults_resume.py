@@ -1,0 +1,131 @@
+"""`estimate --resume`: interrupt a running estimate (SIGINT, SIGTERM) at seeded random points,
+resume, and get byte-for-byte the CSVs of an uninterrupted run; and the same CSVs for any
+--workers. An interrupted run leaves no final output, only its checkpoints in .partial/."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from tests.test_faults_mcap import tiny_mission
+from uwfuse.cli.main import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+CSVS = ("sonar_estimates.csv", "camera_estimates.csv")
+
+
+@pytest.fixture(scope="module")
+def dive(tmp_path_factory) -> tuple[Path, Path, dict[str, bytes]]:
+    """A 4 s tiny dive, a config with 0.5 s task windows, and its uninterrupted CSVs."""
+    d = tmp_path_factory.mktemp("faults_resume")
+    root = tiny_mission(d / "dive", duration_s=4.0, seed=7)
+    cfg = d / "cfg.toml"
+    cfg.write_text("[estimate.camera]\nreset_period_s = 0.5\n")
+    out = d / "reference"
+    r = CliRunner().invoke(
+        cli, ["estimate", str(root / "mission.mcap"), "-o", str(out), "--config", str(cfg)]
+    )
+    assert r.exit_code == 0, r.output
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["counts"]["tasks"] >= 12  # 8 camera + sonar windows
+    return root, cfg, {f: (out / f).read_bytes() for f in CSVS}
+
+
+def _run(args: list[str]) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen(
+        [sys.executable, "-m", "uwfuse", "estimate", *args],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+
+
+def _interrupt_after(proc: subprocess.Popen, partial: Path, n_tasks: int, sig: int) -> int:
+    """Send ``sig`` once ``n_tasks`` checkpoints exist (or the run ends); return the exit code."""
+    deadline = time.monotonic() + 60
+    while proc.poll() is None and time.monotonic() < deadline:
+        done = len(list(partial.glob("*/*.pkl"))) if partial.exists() else 0
+        if done >= n_tasks:
+            proc.send_signal(sig)
+            break
+        time.sleep(0.005)
+    proc.communicate(timeout=60)
+    return proc.returncode
+
+
+@pytest.mark.parametrize(
+    ("seed", "sig", "workers"),
+    [(1, signal.SIGINT, 1), (2, signal.SIGTERM, 1), (3, signal.SIGINT, 2)],
+    ids=["sigint-w1", "sigterm-w1", "sigint-w2"],
+)
+def test_interrupt_then_resume_is_byte_identical(dive, tmp_path: Path, seed, sig, workers):
+    root, cfg, ref = dive
+    rng = random.Random(seed)
+    out = tmp_path / "est"
+    base = [str(root / "mission.mcap"), "-o", str(out), "--config", str(cfg), "-q"]
+    base += ["--workers", str(workers)]
+    interrupted = 0
+    for _ in range(2):  # interrupt twice, at seeded random task counts, then finish
+        proc = _run(base + (["--resume"] if interrupted else []))
+        rc = _interrupt_after(proc, out / ".partial", rng.randint(1, 10), sig)
+        if rc == 0:
+            break
+        assert rc == 130, rc
+        interrupted += 1
+        assert not any((out / f).exists() for f in (*CSVS, "manifest.json"))
+        assert not list(out.glob("*.part"))  # no temporary left behind
+        assert list((out / ".partial").glob("*/*.pkl"))
+    assert interrupted >= 1
+    r = CliRunner().invoke(cli, ["estimate", *base, "--resume"])
+    assert r.exit_code == 0, r.output
+    for f in CSVS:
+        assert (out / f).read_bytes() == ref[f], f
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["resumed_tasks"] >= 1
+    assert not (out / ".partial").exists()
+
+
+def test_resume_ignores_checkpoints_of_another_config(dive, tmp_path: Path) -> None:
+    root, cfg, ref = dive
+    out = tmp_path / "est"
+    proc = _run([str(root / "mission.mcap"), "-o", str(out), "--config", str(cfg), "-q"])
+    assert _interrupt_after(proc, out / ".partial", 3, signal.SIGINT) == 130
+    other = tmp_path / "other.toml"
+    other.write_text("[estimate.camera]\nreset_period_s = 0.5\nmin_inliers = 6\n")
+    args = ["estimate", str(root / "mission.mcap"), "-o", str(out), "--config", str(other)]
+    r = CliRunner().invoke(cli, [*args, "--resume"])
+    assert r.exit_code == 0, r.output
+    assert json.loads((out / "manifest.json").read_text())["resumed_tasks"] == 0
+
+
+def test_workers_give_identical_outputs(dive, tmp_path: Path) -> None:
+    root, cfg, ref = dive
+    out = tmp_path / "w2"
+    args = ["estimate", str(root / "mission.mcap"), "-o", str(out), "--config", str(cfg)]
+    r = CliRunner().invoke(cli, [*args, "--workers", "2"])
+    assert r.exit_code == 0, r.output
+    for f in CSVS:
+        assert (out / f).read_bytes() == ref[f], f
+    # and the folder form of the same dive gives the same number of pairs
+    out2 = tmp_path / "folder"
+    r = CliRunner().invoke(
+        cli, ["estimate", str(root), "-o", str(out2), "--config", str(cfg), "--workers", "2"]
+    )
+    assert r.exit_code == 0, r.output
+    r1 = CliRunner().invoke(
+        cli, ["estimate", str(root), "-o", str(tmp_path / "f1"), "--config", str(cfg)]
+    )
+    assert r1.exit_code == 0, r1.output
+    for f in CSVS:
+        assert (out2 / f).read_bytes() == (tmp_path / "f1" / f).read_bytes(), f
