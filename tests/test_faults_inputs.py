@@ -137,7 +137,9 @@ def single_frame(root: Path) -> Path:
     return folder(root)
 
 
-def _mcap_with(root: Path, camera_msg: dict | None, sonar_dtype: int | None, info: bool) -> Path:
+def _mcap_with(
+    root: Path, camera_msg: dict | None, sonar_dtype: int | None, info: bool, dup: bool = False
+) -> Path:
     """A 5-frame MCAP written with uwfuse's writer, with chosen damage."""
     from uwfuse.io.mcap_writer import McapMissionWriter
 
@@ -148,8 +150,14 @@ def _mcap_with(root: Path, camera_msg: dict | None, sonar_dtype: int | None, inf
     with open(p, "wb") as fh, McapMissionWriter(fh, encoding="raw") as w:
         for i in range(5):
             t = t0 + i * 33_333_333
-            if camera_msg is None:
-                w.write_camera(t, img)
+            if dup and i == 3:  # frame 3 stamped like frame 2 (log times still increase)
+                ts = t - 33_333_333
+                hdr = {"stamp": {"sec": ts // 10**9, "nanosec": ts % 10**9}, "frame_id": "c"}
+                msg = {"header": hdr, "height": 72, "width": 96, "encoding": "mono8",
+                       "is_bigendian": 0, "step": 96, "data": img.tobytes()}  # fmt: skip
+                w._write("/camera/image_raw", "sensor_msgs/msg/Image", msg, t)
+            elif camera_msg is None:
+                w.write_camera(t, np.roll(img, 2 * i, axis=1))
             else:
                 hdr = {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9}, "frame_id": "c"}
                 w._write(
@@ -181,6 +189,16 @@ def mcap_unknown_encoding(root: Path) -> Path:
 
 def mcap_no_camera_info(root: Path) -> Path:
     return _mcap_with(root, None, None, False)
+
+
+def mcap_duplicate_stamp(root: Path) -> Path:
+    return _mcap_with(root, None, None, True, dup=True)
+
+
+def check_mcap_duplicate(out: Path, man: dict) -> None:
+    cam = read_camera_estimates(out / "camera_estimates.csv")
+    assert len(cam.t0) == 3  # 5 frames, the one with a repeated stamp dropped
+    assert _warn(man, "duplicate_timestamps") == 1
 
 
 def mcap_unknown_dtype(root: Path) -> Path:
@@ -307,6 +325,13 @@ CASES = [
         mcap_unknown_encoding,
         1,
         r"crafted\.mcap: /camera/image_raw at \d+ ns: unsupported image encoding 'yuv422'",
+    ),
+    Case(
+        "mcap duplicate stamp",
+        mcap_duplicate_stamp,
+        0,
+        r"camera frame at \S+ s is at the same time as the previous frame",
+        check_mcap_duplicate,
     ),
     Case(
         "mcap unknown sonar dtype",

@@ -55,7 +55,7 @@ def _interrupt_after(proc: subprocess.Popen, partial: Path, n_tasks: int, sig: i
     """Send ``sig`` once ``n_tasks`` checkpoints exist (or the run ends); return the exit code."""
     deadline = time.monotonic() + 60
     while proc.poll() is None and time.monotonic() < deadline:
-        done = len(list(partial.glob("*/*.pkl"))) if partial.exists() else 0
+        done = len(list(partial.glob("*/*.json"))) if partial.exists() else 0
         if done >= n_tasks:
             proc.send_signal(sig)
             break
@@ -85,7 +85,7 @@ def test_interrupt_then_resume_is_byte_identical(dive, tmp_path: Path, seed, sig
         interrupted += 1
         assert not any((out / f).exists() for f in (*CSVS, "manifest.json"))
         assert not list(out.glob("*.part"))  # no temporary left behind
-        assert list((out / ".partial").glob("*/*.pkl"))
+        assert list((out / ".partial").glob("*/*.json"))
     assert interrupted >= 1
     r = CliRunner().invoke(cli, ["estimate", *base, "--resume"])
     assert r.exit_code == 0, r.output
@@ -129,3 +129,39 @@ def test_workers_give_identical_outputs(dive, tmp_path: Path) -> None:
     assert r1.exit_code == 0, r1.output
     for f in CSVS:
         assert (out2 / f).read_bytes() == (tmp_path / "f1" / f).read_bytes(), f
+
+
+def test_interrupted_overwrite_keeps_earlier_outputs(dive, tmp_path: Path) -> None:
+    """An interrupted `--overwrite` run leaves the earlier complete outputs as they were."""
+    root, cfg, ref = dive
+    out = tmp_path / "est"
+    out.mkdir()
+    for f in CSVS:
+        (out / f).write_bytes(b"earlier " + f.encode())
+    (out / "manifest.json").write_text("{}\n")
+    args = [str(root / "mission.mcap"), "-o", str(out), "--config", str(cfg), "-q"]
+    proc = _run([*args, "--overwrite"])
+    assert _interrupt_after(proc, out / ".partial", 2, signal.SIGINT) == 130
+    for f in CSVS:
+        assert (out / f).read_bytes() == b"earlier " + f.encode()
+    # --resume alone refuses to replace a finished run's outputs
+    r = CliRunner().invoke(cli, ["estimate", *args, "--resume"])
+    assert r.exit_code == 1 and "output exists" in r.output
+    r = CliRunner().invoke(cli, ["estimate", *args, "--resume", "--overwrite"])
+    assert r.exit_code == 0, r.output
+    for f in CSVS:
+        assert (out / f).read_bytes() == ref[f], f
+
+
+def test_resume_replaces_outputs_of_the_interrupted_run(dive, tmp_path: Path) -> None:
+    """CSVs without a manifest (a run stopped while renaming its outputs) are the interrupted
+    run's own: `--resume` replaces them without `--overwrite`."""
+    root, cfg, ref = dive
+    out = tmp_path / "est"
+    args = [str(root / "mission.mcap"), "-o", str(out), "--config", str(cfg), "-q"]
+    proc = _run(args)
+    assert _interrupt_after(proc, out / ".partial", 2, signal.SIGINT) == 130
+    (out / CSVS[0]).write_bytes(b"half-finished rename")
+    r = CliRunner().invoke(cli, ["estimate", *args, "--resume"])
+    assert r.exit_code == 0, r.output
+    assert (out / CSVS[0]).read_bytes() == ref[CSVS[0]]

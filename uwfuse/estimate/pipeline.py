@@ -11,12 +11,12 @@ threads are set to 1).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import json
 import logging
 import math
 import multiprocessing as mp
-import pickle
 import shutil
 import signal
 import sys
@@ -32,7 +32,7 @@ from uwfuse import __version__
 from uwfuse.config import to_mapping
 from uwfuse.errors import InputError, UwfuseError
 from uwfuse.estimate.config import EstimateConfig
-from uwfuse.io.atomic import atomic_open, check_overwrite, write_text
+from uwfuse.io.atomic import atomic_open, atomic_path, check_overwrite, write_text
 from uwfuse.io.estimates import (
     CAMERA_FILE,
     SONAR_FILE,
@@ -219,8 +219,7 @@ def run_task(
     warnings.merge(getattr(src, "warnings", None))
     result = TaskResult(out, warnings.items, n_frames)
     if checkpoint is not None:
-        with atomic_open(checkpoint, "wb") as fh:
-            pickle.dump(result, fh, protocol=pickle.HIGHEST_PROTOCOL)
+        _save_checkpoint(Path(checkpoint), task, result)
     return result
 
 
@@ -288,15 +287,39 @@ def _run_key(path: str | Path, cfg: EstimateConfig, extra: dict) -> str:
 
 
 def _task_file(task: Task) -> str:
-    return f"{task.kind}-{task.w0_ns}-{task.w1_ns}-{task.end_ns}.pkl"
+    return f"{task.kind}-{task.w0_ns}-{task.w1_ns}-{task.end_ns}.json"
 
 
-def _load_checkpoint(path: Path) -> TaskResult | None:
+def _save_checkpoint(path: Path, task: Task, r: TaskResult) -> None:
+    """One task's result as JSON (floats as ``repr``, which round-trips exactly; NaN kept)."""
+    doc = {
+        "task": dataclasses.asdict(task),
+        "motions": [dataclasses.asdict(m) for m in r.motions],
+        "warnings": r.warnings,
+        "frames": r.frames,
+    }
+    with atomic_open(path, "w", encoding="utf-8") as fh:
+        json.dump(doc, fh)
+
+
+def _load_checkpoint(path: Path, task: Task) -> TaskResult | None:
+    """A saved task result, or None when absent or unusable (then the task is rerun)."""
+    from uwfuse.estimate.camera import CameraMotion
+    from uwfuse.estimate.sonar import SonarMotion
+
     try:
-        with path.open("rb") as fh:
-            r = pickle.load(fh)
-        return r if isinstance(r, TaskResult) else None
-    except Exception:  # a damaged checkpoint is recomputed
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        if doc["task"] != dataclasses.asdict(task):
+            return None
+        if task.kind == "sonar":
+            ms = [SonarMotion(**m) for m in doc["motions"]]
+        else:
+            ms = [
+                CameraMotion(**{**m, "u": tuple(m["u"]), "drpy": tuple(m["drpy"])})
+                for m in doc["motions"]
+            ]
+        return TaskResult(ms, {k: dict(v) for k, v in doc["warnings"].items()}, int(doc["frames"]))
+    except (OSError, ValueError, KeyError, TypeError):
         return None
 
 
@@ -480,7 +503,10 @@ def _run_estimate(
         raise InputError("--max-gap must be > 0 s")
     out = Path(out_dir)
     files = [out / SONAR_FILE, out / CAMERA_FILE, out / MANIFEST_FILE]
-    check_overwrite(files, overwrite)
+    # --resume: CSVs without a manifest are the interrupted run's own (it was stopped while
+    # renaming its outputs into place), so they may be replaced
+    leftover = resume and (out / PARTIAL_DIR).exists() and not (out / MANIFEST_FILE).exists()
+    check_overwrite(files, overwrite or leftover)
     p_in = Path(input_path)
     if p_in.is_file() and p_in.stat().st_size == 0:
         raise InputError(f"{p_in}: empty file")
@@ -552,7 +578,7 @@ def _run_estimate(
     results: dict[int, TaskResult] = {}
     if resume:
         for i, t in enumerate(tasks):
-            r = _load_checkpoint(ck_dir / _task_file(t))
+            r = _load_checkpoint(ck_dir / _task_file(t), t)
             if r is not None:
                 results[i] = r
         log.info(
@@ -583,37 +609,41 @@ def _run_estimate(
         m for t, r in zip(tasks, ordered, strict=True) if t.kind == "sonar" for m in r.motions
     ]
     out.mkdir(parents=True, exist_ok=True)
-    write_sonar_estimates(out / SONAR_FILE, _to_sonar_estimates(son_ms))
-    write_camera_estimates(out / CAMERA_FILE, _to_camera_estimates(cam_ms))
-    wall = time.perf_counter() - t_wall
-    span = [m.t1_ns for m in cam_ms + son_ms] + [m.t0_ns for m in cam_ms + son_ms]
-    duration = (max(span) - min(span)) / 1e9 if span else 0.0
-    summary = {
-        "tool": "uwfuse estimate",
-        "version": __version__,
-        "input": {
-            "path": str(Path(input_path).resolve()),
-            "size_bytes": input_size_bytes(input_path),
-        },
-        "topics": {"camera": topics[0], "sonar": topics[1]},
-        "start_s": start_s,
-        "end_s": end_s,
-        "max_gap_s": max_gap_s,
-        "workers": workers,
-        "resumed_tasks": len(tasks) - len(todo),
-        "config": to_mapping(cfg),
-        "counts": {
-            "frames": int(done),
-            "tasks": len(tasks),
-            "camera": _stats(cam_ms),
-            "sonar": _stats(son_ms),
-        },
-        "warnings": warnings.summary(),
-        "mission_duration_s": duration,
-        "wall_time_s": wall,
-        "realtime_factor": duration / wall if wall > 0 else None,
-    }
-    write_text(out / MANIFEST_FILE, json.dumps(summary, indent=2) + "\n")
+    # the outputs are written under temporary names and renamed together at the end, the
+    # manifest last (a folder with CSVs but no manifest.json is an unfinished run)
+    with contextlib.ExitStack() as stack:
+        tmp = {f.name: stack.enter_context(atomic_path(f)) for f in reversed(files)}
+        write_sonar_estimates(tmp[SONAR_FILE], _to_sonar_estimates(son_ms))
+        write_camera_estimates(tmp[CAMERA_FILE], _to_camera_estimates(cam_ms))
+        wall = time.perf_counter() - t_wall
+        span = [m.t1_ns for m in cam_ms + son_ms] + [m.t0_ns for m in cam_ms + son_ms]
+        duration = (max(span) - min(span)) / 1e9 if span else 0.0
+        summary = {
+            "tool": "uwfuse estimate",
+            "version": __version__,
+            "input": {
+                "path": str(Path(input_path).resolve()),
+                "size_bytes": input_size_bytes(input_path),
+            },
+            "topics": {"camera": topics[0], "sonar": topics[1]},
+            "start_s": start_s,
+            "end_s": end_s,
+            "max_gap_s": max_gap_s,
+            "workers": workers,
+            "resumed_tasks": len(tasks) - len(todo),
+            "config": to_mapping(cfg),
+            "counts": {
+                "frames": int(done),
+                "tasks": len(tasks),
+                "camera": _stats(cam_ms),
+                "sonar": _stats(son_ms),
+            },
+            "warnings": warnings.summary(),
+            "mission_duration_s": duration,
+            "wall_time_s": wall,
+            "realtime_factor": duration / wall if wall > 0 else None,
+        }
+        write_text(tmp[MANIFEST_FILE], json.dumps(summary, indent=2) + "\n")
     shutil.rmtree(partial_root, ignore_errors=True)
     wc = warnings.counts()
     log.info(

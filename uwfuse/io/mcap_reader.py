@@ -383,8 +383,6 @@ class McapSource:
         metadata: dict[str, dict[str, str]] = {}
         last_t: int | None = None
         off = 8
-        fh.seek(off)
-        stream = ReadDataStream(fh)
         n_bad = 0
         clean_end = False
 
@@ -394,15 +392,20 @@ class McapSource:
             elif isinstance(rec, Channel):
                 channels[rec.id] = rec
 
+        wanted = (Opcode.CHUNK, Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE, Opcode.METADATA)
         while off < size:
             try:
-                if off + 9 > size:
+                fh.seek(off)
+                head = fh.read(9)
+                if len(head) < 9:
                     raise EOFError("record header cut")
-                opcode = stream.read1()
-                length = stream.read8()
+                opcode, length = head[0], int.from_bytes(head[1:], "little")
                 if off + 9 + length > size:
                     raise EOFError(f"record of {length} bytes runs past the end")
-                body = stream.read(length)
+                # records not needed (indexes, statistics, attachments) are skipped unread
+                body = fh.read(length) if opcode in wanted else b""
+                if len(body) < (length if opcode in wanted else 0):
+                    raise EOFError("record cut")
             except Exception as e:
                 lost.add(
                     "mcap_truncated",
@@ -417,13 +420,7 @@ class McapSource:
             if opcode == Opcode.FOOTER:
                 clean_end = True
                 break
-            if opcode not in (
-                Opcode.CHUNK,
-                Opcode.SCHEMA,
-                Opcode.CHANNEL,
-                Opcode.MESSAGE,
-                Opcode.METADATA,
-            ):
+            if opcode not in wanted:
                 continue  # indexes, statistics, attachments: not needed
             from io import BytesIO
 
