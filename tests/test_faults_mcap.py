@@ -175,7 +175,7 @@ damage = st.tuples(
 
 
 @settings(
-    max_examples=60,
+    max_examples=200,
     deadline=5000,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
@@ -194,7 +194,7 @@ def test_reader_never_crashes_on_damage(dive: Path, tmp_path: Path, d) -> None:
 
 
 @settings(
-    max_examples=8,
+    max_examples=15,
     deadline=20000,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )

@@ -1,11 +1,24 @@
 """``uwfuse estimate`` as a function: stream a dive log through the sonar and camera front ends
 and write ``sonar_estimates.csv``, ``camera_estimates.csv`` and ``manifest.json``.
 
-Work is split into tasks over windows of stream time; each task reopens the input and streams
-its window, so memory stays flat with mission length. Camera windows start at multiples of
-``camera.reset_period_s`` (where the tracker restarts anyway) and sonar pairs are independent,
-so the output is byte-identical whatever ``workers`` is. One process per worker (OpenCV's own
-threads are set to 1).
+Work is split into tasks over windows of stream time, ``camera.reset_period_s`` long (the
+camera tracker restarts at their edges anyway; sonar pairs are independent), so the output is
+byte-identical whatever ``workers`` is. Each task reopens the input (once per process) and
+streams its window, so memory stays flat with mission length. One process per worker
+(OpenCV's own threads are set to 1).
+
+Faults (each counted in ``manifest.json`` "warnings" and the summary line, see
+:class:`~uwfuse.io.sources.Warnings`): frames the reader cannot decode are skipped, so the
+pair bridges them; a frame whose time repeats or goes back is dropped; a pair of frames more
+than ``max_gap_s`` apart is written with 0 inliers (the camera tracker restarts after it); a
+sonar pair across a change of ping geometry is written with 0 inliers; a camera frame whose
+size differs from the first frame's is an :class:`~uwfuse.errors.InputError`.
+
+Interruptions: every finished task is saved to ``OUT/.partial/<run key>/`` (JSON, atomic);
+``resume=True`` reuses the tasks whose window matches under the same key (input files'
+names, sizes and mtimes, config, topics, --start/--end, --max-gap; not ``workers``). The
+outputs are written under temporary names and renamed together, the manifest last; then the
+checkpoints are deleted. SIGTERM is handled as Ctrl-C (KeyboardInterrupt, exit 130).
 """
 
 from __future__ import annotations
@@ -194,8 +207,11 @@ def run_task(
         from uwfuse.estimate.camera import CameraMotion, CameraTracker
 
         tracker = CameraTracker(cfg.camera, src.camera_info())
-        first = next(src.iter_camera(), None)
-        shape0 = first.image.shape[:2] if first is not None else None
+        shape0 = getattr(src, "_first_camera_shape", None)
+        if shape0 is None:  # the stream's first frame sets the size every frame must have
+            first = next(src.iter_camera(), None)
+            shape0 = first.image.shape[:2] if first is not None else None
+            src._first_camera_shape = shape0
         prev_t = None
         for f in _frames(src.iter_camera(task.w0_ns, None), task, warnings, "camera"):
             n_frames += task.w1_ns is None or f.t_ns < task.w1_ns
