@@ -175,7 +175,7 @@ damage = st.tuples(
 
 
 @settings(
-    max_examples=200,
+    max_examples=500,
     deadline=5000,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )

@@ -54,7 +54,13 @@ from uwfuse.io.estimates import (
     write_camera_estimates,
     write_sonar_estimates,
 )
-from uwfuse.io.sources import Warnings, input_size_bytes, no_stream_error, open_source
+from uwfuse.io.sources import (
+    Warnings,
+    input_size_bytes,
+    no_stream_error,
+    open_source,
+    reset_warning_log,
+)
 
 log = logging.getLogger("uwfuse")
 MANIFEST_FILE = "manifest.json"
@@ -512,6 +518,8 @@ def _run_estimate(
     resume,
 ) -> dict[str, Any]:
     t_wall = time.perf_counter()
+    reset_warning_log()
+    _SOURCE_CACHE.clear()
     cfg = config if config is not None else EstimateConfig()
     if workers < 1:
         raise InputError("--workers must be ≥ 1")

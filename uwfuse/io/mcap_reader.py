@@ -92,6 +92,10 @@ class BadFrame(InputError):
     warning. Unsupported encodings / dtypes stay :class:`InputError` (the stream is unusable)."""
 
 
+#: what decoding a message of a damaged-but-parsable schema raises: the frame is skipped
+_MALFORMED = (BadFrame, AttributeError, TypeError, KeyError, IndexError, ValueError, OverflowError)
+
+
 def normalize_schema(name: str) -> str:
     """'sensor_msgs/Image' and 'sensor_msgs/msg/Image' → 'sensor_msgs/msg/Image';
     the pre-rename package 'acoustic_msgs' counts as 'marine_acoustic_msgs'."""
@@ -589,7 +593,13 @@ class McapSource:
         if dec is None:
             from mcap_ros2.decoder import DecoderFactory
 
-            dec = DecoderFactory().decoder_for("cdr", schema)
+            try:
+                dec = DecoderFactory().decoder_for("cdr", schema)
+            except Exception as e:  # a corrupt schema text: the parser raises anything
+                raise InputError(
+                    f"{self.path}: schema {schema.name!r} is unreadable ({type(e).__name__}: "
+                    f"{str(e)[:80]})"
+                ) from None
             if dec is None:
                 raise InputError(f"{self.path}: cannot decode schema {schema.name}")
             self._decoders[schema.id] = dec
@@ -694,8 +704,11 @@ class McapSource:
         if info_topic is not None and m is None:
             log.warning("%s: %s: no readable CameraInfo message", self.path, info_topic)
         if m is not None:
-            K = np.asarray(m.k, dtype=float).reshape(3, 3)
-            model = (m.distortion_model or "plumb_bob").lower()
+            try:
+                K = np.asarray(m.k, dtype=float).reshape(3, 3)
+                model = str(m.distortion_model or "plumb_bob").lower()
+            except _MALFORMED as e:
+                raise InputError(f"{self.path}: {info_topic}: malformed CameraInfo: {e}") from None
             if model not in ("plumb_bob", "rational_polynomial", ""):
                 raise InputError(
                     f"{self.path}: {info_topic}: distortion model "
@@ -738,7 +751,8 @@ class McapSource:
             where = f"{self.path}: {topic} at {t} ns"
             try:
                 img = decode_compressed(msg, where) if compressed else decode_image(msg, where)
-            except BadFrame as e:
+            except _MALFORMED as e:
+                e = e if isinstance(e, BadFrame) else BadFrame(f"{where}: malformed message: {e}")
                 self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
                 continue
             yield CameraFrame(i, t, img)
@@ -764,7 +778,8 @@ class McapSource:
             if is_fan:
                 try:
                     img = decode_image(msg, where)
-                except BadFrame as e:
+                except _MALFORMED as e:
+                    e = e if isinstance(e, BadFrame) else BadFrame(f"{where}: malformed: {e}")
                     self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
                     continue
                 if geom is None:
@@ -776,7 +791,8 @@ class McapSource:
                 continue
             try:
                 img, ranges, bearings = decode_sonar(msg, where)
-            except BadFrame as e:
+            except _MALFORMED as e:
+                e = e if isinstance(e, BadFrame) else BadFrame(f"{where}: malformed: {e}")
                 self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
                 continue
             if (
@@ -811,10 +827,16 @@ class McapSource:
         topic = self._channels[cands[0]].topic
         t, p, q = [], [], []
         for log_t, m in self._iter_raw(topic):
-            t.append(stamp_ns(m, log_t))
-            p.append((m.pose.position.x, m.pose.position.y, m.pose.position.z))
-            o = m.pose.orientation
-            q.append((o.w, o.x, o.y, o.z))
+            try:
+                pos, o = m.pose.position, m.pose.orientation
+                row = (stamp_ns(m, log_t), (pos.x, pos.y, pos.z), (o.w, o.x, o.y, o.z))
+            except _MALFORMED:
+                continue
+            t.append(row[0])
+            p.append(row[1])
+            q.append(row[2])
+        if not t:
+            return None
         rpy = matrix_to_rpy_batch(quat_wxyz_to_matrix_batch(np.asarray(q, dtype=float)))
         order = np.argsort(np.asarray(t), kind="stable")
         return GroundTruth(

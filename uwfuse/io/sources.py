@@ -287,6 +287,11 @@ def read_image_file(path: Path) -> np.ndarray:
 _LOGGED: set[tuple[str, str]] = set()
 
 
+def reset_warning_log() -> None:
+    """Forget which warnings were logged (at the start of each run)."""
+    _LOGGED.clear()
+
+
 class Warnings:
     """Counted, de-duplicated warnings of one run: ``kind`` → {``key``: message}.
 
