@@ -375,3 +375,22 @@ def test_bad_input(case: Case, base: Path, tmp_path: Path) -> None:
         assert f"{n} {k}" in line
     if case.check is not None:
         case.check(out, man)
+
+
+def test_many_warnings_are_counted_but_not_all_logged(base: Path, tmp_path: Path) -> None:
+    root = tmp_path / "dive"
+    shutil.copytree(base, root)
+    df = _times(root, "camera")
+    for i in range(1, 25, 2):  # 12 frames repeat the time of the frame before
+        df.loc[i, "t"] = df.loc[i - 1, "t"]
+    _write_times(root, "camera", df)
+    out = tmp_path / "est"
+    r = CliRunner().invoke(cli, ["estimate", str(folder(root)), "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["warnings"]["duplicate_timestamps"]["count"] == 12
+    assert len(man["warnings"]["duplicate_timestamps"]["examples"]) == 3
+    assert r.output.count("repeats") == 5
+    assert "further duplicate_timestamps warnings at -v only" in r.output
+    assert "12 duplicate_timestamps" in r.output
+    assert len(read_camera_estimates(out / "camera_estimates.csv").t0) == 30 - 12 - 1

@@ -285,11 +285,15 @@ def read_image_file(path: Path) -> np.ndarray:
 #: (kind, key) pairs already logged by this process: a fault seen by several tasks (or by the
 #: reader and again by the pipeline) is logged once
 _LOGGED: set[tuple[str, str]] = set()
+_PER_KIND: dict[str, int] = {}
+#: warnings of one kind logged at WARNING before the rest go to DEBUG
+LOG_PER_KIND = 5
 
 
 def reset_warning_log() -> None:
     """Forget which warnings were logged (at the start of each run)."""
     _LOGGED.clear()
+    _PER_KIND.clear()
 
 
 class Warnings:
@@ -313,7 +317,14 @@ class Warnings:
         self.items.setdefault(kind, {}).setdefault(k, message)
         if (kind, k) not in _LOGGED:
             _LOGGED.add((kind, k))
-            logging.getLogger("uwfuse").log(level, "%s", message)
+            n = _PER_KIND[kind] = _PER_KIND.get(kind, 0) + 1
+            lg = logging.getLogger("uwfuse")
+            if n <= LOG_PER_KIND:
+                lg.log(level, "%s", message)
+            else:  # an hour of dropped frames must not flood stderr: the count is in the summary
+                lg.debug("%s", message)
+            if n == LOG_PER_KIND:
+                lg.log(level, "(further %s warnings at -v only; all are counted)", kind)
 
     def merge(self, other: Warnings | dict[str, dict[str, str]] | None) -> None:
         """Union with another run's warnings (no logging)."""
