@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import click
 
-from uwfuse.cli.options import config_option, overwrite_option, show_progress, verbosity_options
+from uwfuse.cli.options import (
+    camera_topic_option,
+    config_option,
+    overwrite_option,
+    show_progress,
+    sonar_topic_option,
+    verbosity_options,
+    workers_option,
+)
 
 
 @click.command(name="estimate")
@@ -17,16 +25,10 @@ from uwfuse.cli.options import config_option, overwrite_option, show_progress, v
     type=click.Path(file_okay=False, path_type=str),
     help="Folder for sonar_estimates.csv, camera_estimates.csv and manifest.json.",
 )
-@click.option("--camera-topic", default=None, help="MCAP camera topic (when there are several).")
-@click.option("--sonar-topic", default=None, help="MCAP sonar topic (when there are several).")
+@camera_topic_option
+@sonar_topic_option
 @config_option
-@click.option(
-    "--workers",
-    type=click.IntRange(min=1),
-    default=1,
-    show_default=True,
-    help="Processes (one per core); results are identical for any value.",
-)
+@workers_option
 @click.option(
     "--start",
     "start_s",

@@ -74,6 +74,20 @@ config_option = click.option(
     help="TOML file overriding the defaults ([fuse], [estimate], [sim] tables).",
 )
 
+camera_topic_option = click.option(
+    "--camera-topic", default=None, help="MCAP camera topic (when there are several)."
+)
+sonar_topic_option = click.option(
+    "--sonar-topic", default=None, help="MCAP sonar topic (when there are several)."
+)
+workers_option = click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Processes for estimate (one per core); results are identical for any value.",
+)
+
 overwrite_option = click.option(
     "--overwrite", is_flag=True, default=False, help="Replace existing outputs."
 )

@@ -7,7 +7,15 @@ from pathlib import Path
 
 import click
 
-from uwfuse.cli.options import config_option, overwrite_option, show_progress, verbosity_options
+from uwfuse.cli.options import (
+    camera_topic_option,
+    config_option,
+    overwrite_option,
+    show_progress,
+    sonar_topic_option,
+    verbosity_options,
+    workers_option,
+)
 
 log = logging.getLogger("uwfuse")
 
@@ -29,15 +37,9 @@ log = logging.getLogger("uwfuse")
     help="ground_truth.csv (t, x_m…, degrees) or TUM file. Default: the mission "
     "folder's ground_truth.csv or a PoseStamped topic of the MCAP, if any.",
 )
-@click.option(
-    "--workers",
-    type=click.IntRange(min=1),
-    default=1,
-    show_default=True,
-    help="Processes for estimate (one per core).",
-)
-@click.option("--camera-topic", default=None, help="MCAP camera topic, where there are several.")
-@click.option("--sonar-topic", default=None, help="MCAP sonar topic, where there are several.")
+@workers_option
+@camera_topic_option
+@sonar_topic_option
 @config_option
 @overwrite_option
 @verbosity_options
