@@ -19,9 +19,9 @@ import time
 import cv2
 import numpy as np
 
-from uwfuse.estimate.camera import CameraTracker
+from uwfuse.estimate.camera import CameraTracker, flat_field
 from uwfuse.estimate.config import EstimateConfig
-from uwfuse.estimate.sonar import SonarEstimator
+from uwfuse.estimate.sonar import SonarEstimator, flat_field_masked
 from uwfuse.io.frames import CameraFrame, CameraInfo, SonarFrame, SonarGeometry
 
 
@@ -83,15 +83,16 @@ def bench_camera(frames: list[bytes], cfg: EstimateConfig) -> tuple[float, float
     for i, b in enumerate(frames):
         tr.step(CameraFrame(i, i * 33_333_333, decode(b)))
     ours = (len(frames) - 1) / (time.perf_counter() - t)
-    # bare loop: the same OpenCV calls (decode, corners when thin, LK both ways, undistort,
-    # 5-point RANSAC, recoverPose) without uwfuse's bookkeeping
+    # bare loop: the same OpenCV calls (decode, flat-field blur, corners when thin, LK both
+    # ways, undistort, 5-point RANSAC, recoverPose, homography + its decomposition) without
+    # uwfuse's bookkeeping and its numpy refinement (Sampson Gauss-Newton, 20-frame chord)
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, c.flow.max_iterations, c.flow.epsilon)
     win = (c.flow.window_px, c.flow.window_px)
     t = time.perf_counter()
-    prev = decode(frames[0])
+    prev = flat_field(decode(frames[0]), c.flatfield_sigma_px)
     pts = np.zeros((0, 1, 2), np.float32)
     for b in frames[1:]:
-        img = decode(b)
+        img = flat_field(decode(b), c.flatfield_sigma_px)
         if len(pts) < c.redetect_below:
             new = cv2.goodFeaturesToTrack(
                 prev,
@@ -119,6 +120,9 @@ def bench_camera(frames: list[bytes], cfg: EstimateConfig) -> tuple[float, float
         )
         if E is not None and E.shape == (3, 3):
             cv2.recoverPose(E, a, bb, np.eye(3), distanceThresh=1e4, mask=m)
+            H, _ = cv2.findHomography(a, bb, cv2.RANSAC, 1 / 500, maxIters=500, confidence=0.995)
+            if H is not None:
+                cv2.decomposeHomographyMat(H, np.eye(3))
             pts = p1[ok][m.ravel() > 0]
         else:
             pts = p1[ok]
@@ -148,9 +152,11 @@ def bench_sonar(
     prev = None
     for b in pings:
         img = cv2.medianBlur(decode(b), s.median_kernel)
-        cart = cv2.GaussianBlur(
-            cv2.remap(img, m1, m2, cv2.INTER_LINEAR), (0, 0), s.gaussian_sigma_px
-        )
+        cart = cv2.remap(img, m1, m2, cv2.INTER_LINEAR)
+        if s.gaussian_sigma_px > 0:
+            cart = cv2.GaussianBlur(cart, (0, 0), s.gaussian_sigma_px)
+        if s.flatfield_sigma_px > 0:
+            cart = flat_field_masked(cart, s.flatfield_sigma_px)
         if prev is not None:
             p0 = cv2.goodFeaturesToTrack(
                 prev,
