@@ -289,7 +289,7 @@ class Case:
 
 
 CASES = [
-    Case("missing input", lambda r: r / "nope", 2, r"does not exist"),
+    Case("missing input", lambda r: r / "nope", 1, r"nope: no such file or folder"),
     Case("empty file", empty_file, 1, r"empty\.mcap: empty file"),
     Case("empty folder", empty_folder, 1, r"nothing: empty folder"),
     Case("no sonar stream", no_sonar, 0, r"no sonar stream", check_no_sonar),

@@ -16,7 +16,7 @@ from uwfuse.cli.options import (
 
 
 @click.command(name="estimate")
-@click.argument("input_path", metavar="INPUT", type=click.Path(exists=True, path_type=str))
+@click.argument("input_path", metavar="INPUT", type=click.Path(path_type=str))
 @click.option(
     "-o",
     "--output",

@@ -75,7 +75,7 @@ def inspect_table(src, path: str) -> tuple[str, list[dict]]:
 
 
 @click.command(name="inspect")
-@click.argument("input_path", metavar="INPUT", type=click.Path(exists=True, path_type=str))
+@click.argument("input_path", metavar="INPUT", type=click.Path(path_type=str))
 @click.option("--camera-topic", default=None, help="MCAP camera topic estimate should use.")
 @click.option("--sonar-topic", default=None, help="MCAP sonar topic estimate should use.")
 @click.option(
