@@ -463,6 +463,7 @@ def _sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, prev)
 
 
+@_sigterm_as_interrupt()
 def run_estimate(
     input_path: str | Path,
     out_dir: str | Path,
@@ -486,37 +487,7 @@ def run_estimate(
     input, config and options (the CSVs come out byte-identical), and they are deleted once
     the outputs are written. Returns the summary also written into ``manifest.json``.
     """
-    with _sigterm_as_interrupt():
-        return _run_estimate(
-            input_path,
-            out_dir,
-            config,
-            workers,
-            start_s,
-            end_s,
-            progress,
-            overwrite,
-            camera_topic,
-            sonar_topic,
-            max_gap_s,
-            resume,
-        )
 
-
-def _run_estimate(
-    input_path,
-    out_dir,
-    config,
-    workers,
-    start_s,
-    end_s,
-    progress,
-    overwrite,
-    camera_topic,
-    sonar_topic,
-    max_gap_s,
-    resume,
-) -> dict[str, Any]:
     t_wall = time.perf_counter()
     reset_warning_log()
     _SOURCE_CACHE.clear()

@@ -150,6 +150,13 @@ class SonarEstimator:
         rr = np.hypot(x, y)
         bb = np.arctan2(y, x)
         valid = (rr >= r[0]) & (rr <= r[-1]) & (bb >= b[0]) & (bb <= b[-1])
+        return self._cache_maps(key, g, rr, bb, valid, (u0, v0), res, keep=8)
+
+    def _cache_maps(self, key, g, rr, bb, valid, origin, res, keep: int) -> tuple:
+        """Remap tables from polar (range ``rr``, bearing ``bb`` per grid cell) with the
+        invalid cells masked (and the mask eroded by the border margin); cached under
+        ``key``, at most ``keep`` entries."""
+        r, b = np.asarray(g.ranges_m, float), np.asarray(g.bearings_rad, float)
         row = np.interp(rr, r, np.arange(len(r), dtype=float))
         col = np.interp(bb, b, np.arange(len(b), dtype=float))
         row[~valid] = -10
@@ -158,9 +165,9 @@ class SonarEstimator:
         mask = valid.astype(np.uint8) * 255
         if self._erode is not None:
             mask = cv2.erode(mask, self._erode)
-        out = (m1, m2, mask, (u0, v0), res)
+        out = (m1, m2, mask, origin, res)
         self._maps[key] = (g, out)
-        if len(self._maps) > 8:
+        if len(self._maps) > keep:
             self._maps.pop(next(iter(self._maps)))
         return out
 
@@ -275,19 +282,7 @@ class SonarEstimator:
         ee = np.arctan2(-ps[..., 2], np.hypot(ps[..., 0], ps[..., 1]))
         valid = (rr >= r[0]) & (rr <= r[-1]) & (bb >= b[0]) & (bb <= b[-1])
         valid &= np.abs(ee) <= g.vertical_aperture_rad / 2.0 + 1e-9
-        row = np.interp(rr, r, np.arange(len(r), dtype=float))
-        col = np.interp(bb, b, np.arange(len(b), dtype=float))
-        row[~valid] = -10
-        col[~valid] = -10
-        m1, m2 = cv2.convertMaps(col.astype(np.float32), row.astype(np.float32), cv2.CV_16SC2)
-        mask = valid.astype(np.uint8) * 255
-        if self._erode is not None:
-            mask = cv2.erode(mask, self._erode)
-        out = (m1, m2, mask, (u0, v0), res)
-        self._maps[key] = (g, out)
-        if len(self._maps) > 24:
-            self._maps.pop(next(iter(self._maps)))
-        return out
+        return self._cache_maps(key, g, rr, bb, valid, (u0, v0), res, keep=24)
 
     # ---------------------------------------------------------------- tracking
     def match(self, a: TrackingView, b: TrackingView) -> tuple[np.ndarray, np.ndarray]:
