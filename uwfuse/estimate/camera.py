@@ -98,20 +98,42 @@ def _skew(t: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
 
 
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` of two 3-vectors (``np.cross``'s arithmetic without its per-call overhead)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
 def _rodrigues(w: np.ndarray) -> np.ndarray:
     return cv2.Rodrigues(np.asarray(w, dtype=np.float64).reshape(3, 1))[0]
 
 
-def sampson(na: np.ndarray, nb: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Signed Sampson distances (normalised units) of matches under ``E = [t]× R``."""
-    E = _skew(t) @ R
-    x0 = np.column_stack([na, np.ones(len(na))])
-    x1 = np.column_stack([nb, np.ones(len(nb))])
+#: rotation matrices of the numeric Jacobian's steps (h = 1e-6 rad about x, y, z)
+_H = 1e-6
+_DROT = tuple(_rodrigues(np.eye(3)[k] * _H) for k in range(3))
+
+
+def _homogeneous(n: np.ndarray) -> np.ndarray:
+    """(N, 2) normalised points → (N, 3) ``[x, y, 1]``."""
+    x = np.empty((len(n), 3))
+    x[:, :2] = n
+    x[:, 2] = 1.0
+    return x
+
+
+def _sampson_h(x0: np.ndarray, x1: np.ndarray, E: np.ndarray) -> np.ndarray:
+    """Signed Sampson distances of homogeneous matches ``x0``, ``x1`` (N, 3) under ``E``."""
     Ex0 = x0 @ E.T
     Etx1 = x1 @ E
     num = (x1 * Ex0).sum(axis=1)
     den = np.sqrt(Ex0[:, 0] ** 2 + Ex0[:, 1] ** 2 + Etx1[:, 0] ** 2 + Etx1[:, 1] ** 2) + 1e-15
     return num / den
+
+
+def sampson(na: np.ndarray, nb: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Signed Sampson distances (normalised units) of matches under ``E = [t]× R``."""
+    return _sampson_h(_homogeneous(na), _homogeneous(nb), _skew(t) @ R)
 
 
 def sampson_px(na, nb, R, t, f: float) -> np.ndarray:
@@ -123,26 +145,26 @@ def refine_sampson(na, nb, R, t, iterations: int, scale: float):
     """Gauss–Newton (IRLS, Huber at ``scale``) on the Sampson distances over (R, t): 3 rotation
     + 2 direction parameters, numeric Jacobian. Returns the refined (R, unit t)."""
     t = t / np.linalg.norm(t)
-    # tangent basis of the unit sphere at t
+    x0, x1 = _homogeneous(na), _homogeneous(nb)
+    J = np.empty((len(x0), 5))
+    ex, ey = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    reg = 1e-12 * np.eye(5)
     for _ in range(iterations):
-        a = np.array([1.0, 0.0, 0.0]) if abs(t[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        b1 = np.cross(t, a)
+        # tangent basis of the unit sphere at t
+        b1 = _cross3(t, ex if abs(t[0]) < 0.9 else ey)
         b1 /= np.linalg.norm(b1)
-        b2 = np.cross(t, b1)
-        r0 = sampson(na, nb, R, t)
-        h = 1e-6
-        J = np.empty((len(r0), 5))
+        b2 = _cross3(t, b1)
+        S = _skew(t)
+        r0 = _sampson_h(x0, x1, S @ R)
         for k in range(3):
-            dw = np.zeros(3)
-            dw[k] = h
-            J[:, k] = (sampson(na, nb, _rodrigues(dw) @ R, t) - r0) / h
+            J[:, k] = (_sampson_h(x0, x1, S @ (_DROT[k] @ R)) - r0) / _H
         for k, bk in enumerate((b1, b2)):
-            tk = t + h * bk
-            J[:, 3 + k] = (sampson(na, nb, R, tk / np.linalg.norm(tk)) - r0) / h
+            tk = t + _H * bk
+            J[:, 3 + k] = (_sampson_h(x0, x1, _skew(tk / np.linalg.norm(tk)) @ R) - r0) / _H
         ar = np.abs(r0)
         w = np.where(ar <= scale, 1.0, scale / np.maximum(ar, 1e-15))
         JW = J * w[:, None]
-        dx = np.linalg.lstsq(JW.T @ J + 1e-12 * np.eye(5), -(JW.T @ r0), rcond=None)[0]
+        dx = np.linalg.lstsq(JW.T @ J + reg, -(JW.T @ r0), rcond=None)[0]
         R = _rodrigues(dx[:3]) @ R
         t = t + dx[3] * b1 + dx[4] * b2
         t /= np.linalg.norm(t)
@@ -155,11 +177,17 @@ def cheirality_sign(na, nb, R, t) -> float:
     """+1 when most matches triangulate in front of camera 0 with (R, t), −1 for (R, −t)."""
     if len(na) == 0:
         return 1.0
-    x0 = np.column_stack([na, np.ones(len(na))])
-    x1 = np.column_stack([nb, np.ones(len(nb))])
-    a = np.cross(x1, x0 @ R.T)  # x1 × R x0
-    c = np.cross(x1, np.broadcast_to(t, x1.shape))  # x1 × t
-    depth = -(a * c).sum(axis=1)  # ∝ depth of the point in camera 0 (λ0 a = −c)
+    x0 = _homogeneous(na)
+    x1 = _homogeneous(nb)
+    y = x0 @ R.T
+    # a = x1 × R x0, c = x1 × t; depth ∝ −a·c (depth of the point in camera 0: λ0 a = −c)
+    a0 = x1[:, 1] * y[:, 2] - x1[:, 2] * y[:, 1]
+    a1 = x1[:, 2] * y[:, 0] - x1[:, 0] * y[:, 2]
+    a2 = x1[:, 0] * y[:, 1] - x1[:, 1] * y[:, 0]
+    c0 = x1[:, 1] * t[2] - x1[:, 2] * t[1]
+    c1 = x1[:, 2] * t[0] - x1[:, 0] * t[2]
+    c2 = x1[:, 0] * t[1] - x1[:, 1] * t[0]
+    depth = -(a0 * c0 + a1 * c1 + a2 * c2)
     return 1.0 if np.sum(np.sign(depth)) >= 0 else -1.0
 
 
