@@ -77,9 +77,13 @@ def flat_field(g: np.ndarray, sigma_px: float) -> np.ndarray:
     if sigma_px < 0:
         return g
     s = sigma_px if sigma_px > 0 else g.shape[1] / 64.0
-    f = g.astype(np.float32) + 1.0
-    r = f / cv2.GaussianBlur(f, (0, 0), s)
-    return np.clip(128.0 + (r - 1.0) * 255.0, 0, 255).astype(np.uint8)
+    f = g.astype(np.float32)
+    f += 1.0
+    r = np.divide(f, cv2.GaussianBlur(f, (0, 0), s), out=f)  # the same float32 arithmetic,
+    r -= 1.0  # in place: 128 + (r − 1)·255
+    r *= 255.0
+    r += 128.0
+    return np.clip(r, 0, 255, out=r).astype(np.uint8)
 
 
 def camera_to_body(R: np.ndarray, t: np.ndarray, T_body_sensor: np.ndarray):
@@ -131,6 +135,18 @@ def _sampson_h(x0: np.ndarray, x1: np.ndarray, E: np.ndarray) -> np.ndarray:
     return num / den
 
 
+def _sampson_stack(x0: np.ndarray, x1: np.ndarray, Es: np.ndarray) -> np.ndarray:
+    """:func:`_sampson_h` under each of ``Es`` (M, 3, 3) in one go: (M, N). The stacked
+    matmul runs the same (N, 3) × (3, 3) product per E, so the values are the same bits."""
+    Ex0 = x0 @ Es.transpose(0, 2, 1)
+    Etx1 = x1 @ Es
+    num = (x1 * Ex0).sum(axis=2)
+    den = (
+        np.sqrt(Ex0[..., 0] ** 2 + Ex0[..., 1] ** 2 + Etx1[..., 0] ** 2 + Etx1[..., 1] ** 2) + 1e-15
+    )
+    return num / den
+
+
 def sampson(na: np.ndarray, nb: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Signed Sampson distances (normalised units) of matches under ``E = [t]× R``."""
     return _sampson_h(_homogeneous(na), _homogeneous(nb), _skew(t) @ R)
@@ -155,12 +171,16 @@ def refine_sampson(na, nb, R, t, iterations: int, scale: float):
         b1 /= np.linalg.norm(b1)
         b2 = _cross3(t, b1)
         S = _skew(t)
-        r0 = _sampson_h(x0, x1, S @ R)
+        Es = np.empty((6, 3, 3))  # E at (R, t) and at its 5 numeric-Jacobian steps
+        Es[0] = S @ R
         for k in range(3):
-            J[:, k] = (_sampson_h(x0, x1, S @ (_DROT[k] @ R)) - r0) / _H
+            Es[1 + k] = S @ (_DROT[k] @ R)
         for k, bk in enumerate((b1, b2)):
             tk = t + _H * bk
-            J[:, 3 + k] = (_sampson_h(x0, x1, _skew(tk / np.linalg.norm(tk)) @ R) - r0) / _H
+            Es[4 + k] = _skew(tk / np.linalg.norm(tk)) @ R
+        r = _sampson_stack(x0, x1, Es)
+        r0 = r[0]
+        np.divide((r[1:] - r0).T, _H, out=J)
         ar = np.abs(r0)
         w = np.where(ar <= scale, 1.0, scale / np.maximum(ar, 1e-15))
         JW = J * w[:, None]
