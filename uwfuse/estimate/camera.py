@@ -116,6 +116,12 @@ def _rodrigues(w: np.ndarray) -> np.ndarray:
 #: rotation matrices of the numeric Jacobian's steps (h = 1e-6 rad about x, y, z)
 _H = 1e-6
 _DROT = tuple(_rodrigues(np.eye(3)[k] * _H) for k in range(3))
+_DROT3 = np.array(_DROT)
+
+
+def _norm3(v: np.ndarray) -> float:
+    """``np.linalg.norm`` of a 3-vector (the same ``sqrt(v·v)``) without its overhead."""
+    return math.sqrt(v.dot(v))
 
 
 def _homogeneous(n: np.ndarray) -> np.ndarray:
@@ -165,19 +171,21 @@ def refine_sampson(na, nb, R, t, iterations: int, scale: float):
     J = np.empty((len(x0), 5))
     ex, ey = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
     reg = 1e-12 * np.eye(5)
+    Es = np.empty((6, 3, 3))  # E at (R, t) and at its 5 numeric-Jacobian steps
+    S = np.zeros((3, 3, 3))  # [t]×, [t + h b1]×, [t + h b2]× (normalised)
     for _ in range(iterations):
         # tangent basis of the unit sphere at t
         b1 = _cross3(t, ex if abs(t[0]) < 0.9 else ey)
-        b1 /= np.linalg.norm(b1)
+        b1 /= _norm3(b1)
         b2 = _cross3(t, b1)
-        S = _skew(t)
-        Es = np.empty((6, 3, 3))  # E at (R, t) and at its 5 numeric-Jacobian steps
-        Es[0] = S @ R
-        for k in range(3):
-            Es[1 + k] = S @ (_DROT[k] @ R)
-        for k, bk in enumerate((b1, b2)):
-            tk = t + _H * bk
-            Es[4 + k] = _skew(tk / np.linalg.norm(tk)) @ R
+        tk = np.array([t, t + _H * b1, t + _H * b2])
+        tk[1] /= _norm3(tk[1])
+        tk[2] /= _norm3(tk[2])
+        S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -tk[:, 2], tk[:, 1], -tk[:, 0]
+        S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = tk[:, 2], -tk[:, 1], tk[:, 0]
+        Es[0] = S[0] @ R
+        Es[1:4] = S[0] @ (_DROT3 @ R)
+        Es[4:] = S[1:] @ R
         r = _sampson_stack(x0, x1, Es)
         r0 = r[0]
         np.divide((r[1:] - r0).T, _H, out=J)
@@ -187,7 +195,7 @@ def refine_sampson(na, nb, R, t, iterations: int, scale: float):
         dx = np.linalg.lstsq(JW.T @ J + reg, -(JW.T @ r0), rcond=None)[0]
         R = _rodrigues(dx[:3]) @ R
         t = t + dx[3] * b1 + dx[4] * b2
-        t /= np.linalg.norm(t)
+        t /= _norm3(t)
         if np.abs(dx).max() < 1e-10:
             break
     return R, t

@@ -436,9 +436,11 @@ def _run_tasks(tasks, todo, args, results, workers, bar, base) -> None:
             # camera tasks (the slower ones) first keeps the cores busy
             order = sorted(todo, key=lambda i: tasks[i].kind != "camera")
             pending = {i: pool.apply_async(_run_task_star, (args[i],)) for i in order}
-            while not all(r.ready() for r in pending.values()):
+            waiting = list(pending.values())
+            while waiting:  # wake on a task's end (not a fixed tick) so no time is lost after it
+                waiting[0].wait(0.1)
+                waiting = [r for r in waiting if not r.ready()]
                 bar.update(base + counter.value)
-                time.sleep(0.1)
             for i in todo:
                 results[i] = pending[i].get()
 
