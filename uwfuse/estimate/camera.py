@@ -77,9 +77,13 @@ def flat_field(g: np.ndarray, sigma_px: float) -> np.ndarray:
     if sigma_px < 0:
         return g
     s = sigma_px if sigma_px > 0 else g.shape[1] / 64.0
-    f = g.astype(np.float32) + 1.0
-    r = f / cv2.GaussianBlur(f, (0, 0), s)
-    return np.clip(128.0 + (r - 1.0) * 255.0, 0, 255).astype(np.uint8)
+    f = g.astype(np.float32)
+    f += 1.0
+    r = np.divide(f, cv2.GaussianBlur(f, (0, 0), s), out=f)  # the same float32 arithmetic,
+    r -= 1.0  # in place: 128 + (r − 1)·255
+    r *= 255.0
+    r += 128.0
+    return np.clip(r, 0, 255, out=r).astype(np.uint8)
 
 
 def camera_to_body(R: np.ndarray, t: np.ndarray, T_body_sensor: np.ndarray):
@@ -98,20 +102,60 @@ def _skew(t: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
 
 
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` of two 3-vectors (``np.cross``'s arithmetic without its per-call overhead)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
 def _rodrigues(w: np.ndarray) -> np.ndarray:
     return cv2.Rodrigues(np.asarray(w, dtype=np.float64).reshape(3, 1))[0]
 
 
-def sampson(na: np.ndarray, nb: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Signed Sampson distances (normalised units) of matches under ``E = [t]× R``."""
-    E = _skew(t) @ R
-    x0 = np.column_stack([na, np.ones(len(na))])
-    x1 = np.column_stack([nb, np.ones(len(nb))])
+#: rotation matrices of the numeric Jacobian's steps (h = 1e-6 rad about x, y, z)
+_H = 1e-6
+_DROT = tuple(_rodrigues(np.eye(3)[k] * _H) for k in range(3))
+_DROT3 = np.array(_DROT)
+
+
+def _norm3(v: np.ndarray) -> float:
+    """``np.linalg.norm`` of a 3-vector (the same ``sqrt(v·v)``) without its overhead."""
+    return math.sqrt(v.dot(v))
+
+
+def _homogeneous(n: np.ndarray) -> np.ndarray:
+    """(N, 2) normalised points → (N, 3) ``[x, y, 1]``."""
+    x = np.empty((len(n), 3))
+    x[:, :2] = n
+    x[:, 2] = 1.0
+    return x
+
+
+def _sampson_h(x0: np.ndarray, x1: np.ndarray, E: np.ndarray) -> np.ndarray:
+    """Signed Sampson distances of homogeneous matches ``x0``, ``x1`` (N, 3) under ``E``."""
     Ex0 = x0 @ E.T
     Etx1 = x1 @ E
     num = (x1 * Ex0).sum(axis=1)
     den = np.sqrt(Ex0[:, 0] ** 2 + Ex0[:, 1] ** 2 + Etx1[:, 0] ** 2 + Etx1[:, 1] ** 2) + 1e-15
     return num / den
+
+
+def _sampson_stack(x0: np.ndarray, x1: np.ndarray, Es: np.ndarray) -> np.ndarray:
+    """:func:`_sampson_h` under each of ``Es`` (M, 3, 3) in one go: (M, N). The stacked
+    matmul runs the same (N, 3) × (3, 3) product per E, so the values are the same bits."""
+    Ex0 = x0 @ Es.transpose(0, 2, 1)
+    Etx1 = x1 @ Es
+    num = (x1 * Ex0).sum(axis=2)
+    den = (
+        np.sqrt(Ex0[..., 0] ** 2 + Ex0[..., 1] ** 2 + Etx1[..., 0] ** 2 + Etx1[..., 1] ** 2) + 1e-15
+    )
+    return num / den
+
+
+def sampson(na: np.ndarray, nb: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Signed Sampson distances (normalised units) of matches under ``E = [t]× R``."""
+    return _sampson_h(_homogeneous(na), _homogeneous(nb), _skew(t) @ R)
 
 
 def sampson_px(na, nb, R, t, f: float) -> np.ndarray:
@@ -123,29 +167,35 @@ def refine_sampson(na, nb, R, t, iterations: int, scale: float):
     """Gauss–Newton (IRLS, Huber at ``scale``) on the Sampson distances over (R, t): 3 rotation
     + 2 direction parameters, numeric Jacobian. Returns the refined (R, unit t)."""
     t = t / np.linalg.norm(t)
-    # tangent basis of the unit sphere at t
+    x0, x1 = _homogeneous(na), _homogeneous(nb)
+    J = np.empty((len(x0), 5))
+    ex, ey = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    reg = 1e-12 * np.eye(5)
+    Es = np.empty((6, 3, 3))  # E at (R, t) and at its 5 numeric-Jacobian steps
+    S = np.zeros((3, 3, 3))  # [t]×, [t + h b1]×, [t + h b2]× (normalised)
     for _ in range(iterations):
-        a = np.array([1.0, 0.0, 0.0]) if abs(t[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        b1 = np.cross(t, a)
-        b1 /= np.linalg.norm(b1)
-        b2 = np.cross(t, b1)
-        r0 = sampson(na, nb, R, t)
-        h = 1e-6
-        J = np.empty((len(r0), 5))
-        for k in range(3):
-            dw = np.zeros(3)
-            dw[k] = h
-            J[:, k] = (sampson(na, nb, _rodrigues(dw) @ R, t) - r0) / h
-        for k, bk in enumerate((b1, b2)):
-            tk = t + h * bk
-            J[:, 3 + k] = (sampson(na, nb, R, tk / np.linalg.norm(tk)) - r0) / h
+        # tangent basis of the unit sphere at t
+        b1 = _cross3(t, ex if abs(t[0]) < 0.9 else ey)
+        b1 /= _norm3(b1)
+        b2 = _cross3(t, b1)
+        tk = np.array([t, t + _H * b1, t + _H * b2])
+        tk[1] /= _norm3(tk[1])
+        tk[2] /= _norm3(tk[2])
+        S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -tk[:, 2], tk[:, 1], -tk[:, 0]
+        S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = tk[:, 2], -tk[:, 1], tk[:, 0]
+        Es[0] = S[0] @ R
+        Es[1:4] = S[0] @ (_DROT3 @ R)
+        Es[4:] = S[1:] @ R
+        r = _sampson_stack(x0, x1, Es)
+        r0 = r[0]
+        np.divide((r[1:] - r0).T, _H, out=J)
         ar = np.abs(r0)
         w = np.where(ar <= scale, 1.0, scale / np.maximum(ar, 1e-15))
         JW = J * w[:, None]
-        dx = np.linalg.lstsq(JW.T @ J + 1e-12 * np.eye(5), -(JW.T @ r0), rcond=None)[0]
+        dx = np.linalg.lstsq(JW.T @ J + reg, -(JW.T @ r0), rcond=None)[0]
         R = _rodrigues(dx[:3]) @ R
         t = t + dx[3] * b1 + dx[4] * b2
-        t /= np.linalg.norm(t)
+        t /= _norm3(t)
         if np.abs(dx).max() < 1e-10:
             break
     return R, t
@@ -155,11 +205,17 @@ def cheirality_sign(na, nb, R, t) -> float:
     """+1 when most matches triangulate in front of camera 0 with (R, t), −1 for (R, −t)."""
     if len(na) == 0:
         return 1.0
-    x0 = np.column_stack([na, np.ones(len(na))])
-    x1 = np.column_stack([nb, np.ones(len(nb))])
-    a = np.cross(x1, x0 @ R.T)  # x1 × R x0
-    c = np.cross(x1, np.broadcast_to(t, x1.shape))  # x1 × t
-    depth = -(a * c).sum(axis=1)  # ∝ depth of the point in camera 0 (λ0 a = −c)
+    x0 = _homogeneous(na)
+    x1 = _homogeneous(nb)
+    y = x0 @ R.T
+    # a = x1 × R x0, c = x1 × t; depth ∝ −a·c (depth of the point in camera 0: λ0 a = −c)
+    a0 = x1[:, 1] * y[:, 2] - x1[:, 2] * y[:, 1]
+    a1 = x1[:, 2] * y[:, 0] - x1[:, 0] * y[:, 2]
+    a2 = x1[:, 0] * y[:, 1] - x1[:, 1] * y[:, 0]
+    c0 = x1[:, 1] * t[2] - x1[:, 2] * t[1]
+    c1 = x1[:, 2] * t[0] - x1[:, 0] * t[2]
+    c2 = x1[:, 0] * t[1] - x1[:, 1] * t[0]
+    depth = -(a0 * c0 + a1 * c1 + a2 * c2)
     return 1.0 if np.sum(np.sign(depth)) >= 0 else -1.0
 
 
