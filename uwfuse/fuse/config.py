@@ -52,14 +52,9 @@ class NoiseConfig:
         ):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"config key 'fuse.noise.{name}' must be > 0")
-        for a, b in (
-            ("sonar_trans_var", ""),
-            ("sonar_rot_var", ""),
-            ("camera_trans_mult", ""),
-            ("camera_rot_var", ""),
-        ):
+        for a in ("sonar_trans_var", "sonar_rot_var", "camera_trans_mult", "camera_rot_var"):
             if getattr(self, f"{a}_min") > getattr(self, f"{a}_max"):
-                raise ConfigError(f"config key 'fuse.noise.{a}_min' must be ≤ '{a}_max'{b}")
+                raise ConfigError(f"config key 'fuse.noise.{a}_min' must be ≤ '{a}_max'")
 
 
 @dataclass(frozen=True)
