@@ -39,11 +39,15 @@ log = logging.getLogger("uwfuse.run")
 BASELINES = {"sonar": ("sonar",), "camera": ("camera",)}
 
 
-def sha256_of(path: Path) -> str:
+def _files(path: Path) -> list[Path]:
+    """The file itself, or every file below a folder, sorted."""
+    return [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+
+
+def sha256_of(path: Path, files: list[Path] | None = None) -> str:
     """SHA-256 of a file, or of a folder (relative paths and contents of every file, sorted)."""
     h = hashlib.sha256()
-    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
-    for f in files:
+    for f in files if files is not None else _files(path):
         if path.is_dir():
             h.update(str(f.relative_to(path)).encode() + b"\0")
         with f.open("rb") as fh:
@@ -54,12 +58,9 @@ def sha256_of(path: Path) -> str:
 
 def describe_input(path: Path) -> dict[str, Any]:
     """Path, size (bytes) and SHA-256 of one input file or folder, for manifest.json."""
-    size = (
-        path.stat().st_size
-        if path.is_file()
-        else sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
-    )
-    return {"path": str(path.resolve()), "size_bytes": int(size), "sha256": sha256_of(path)}
+    files = _files(path)
+    size = sum(f.stat().st_size for f in files)
+    return {"path": str(path.resolve()), "size_bytes": int(size), "sha256": sha256_of(path, files)}
 
 
 def load_ground_truth(ground_truth: str | Path | None, input_path: Path, est_cfg) -> Any:
@@ -115,7 +116,7 @@ def run_mission(
     from uwfuse.fuse import fuse_estimates
     from uwfuse.fuse.pipeline import read_estimates_dir
     from uwfuse.io.atomic import write_text
-    from uwfuse.io.trajectory import write_ground_truth, write_trajectory, write_tum
+    from uwfuse.io.trajectory import cov_path_for, write_ground_truth, write_trajectory, write_tum
     from uwfuse.io.trajectory_mcap import write_trajectory_mcap
     from uwfuse.report import write_report
 
@@ -147,7 +148,8 @@ def run_mission(
         t = time.perf_counter()
         res = fuse_estimates(sonar, camera, fuse_cfg, sensors=tuple(sensors))
         folder = run_dir if name == "fused" else run_dir / "baselines" / name
-        write_trajectory(folder / "trajectory.csv", res.trajectory, folder / "trajectory_cov.npy")
+        csv_path = folder / "trajectory.csv"
+        write_trajectory(csv_path, res.trajectory, cov_path_for(csv_path))
         write_tum(folder / "trajectory.tum", res.trajectory)
         runs[name] = res
         timings[f"fuse_{name}"] = time.perf_counter() - t

@@ -24,11 +24,6 @@ def _parse_sensors(ctx: click.Context, param: click.Parameter, value: str | None
     return tuple(s for s in ("sonar", "camera") if s in items)
 
 
-def cov_path_for(trajectory_path: Path) -> Path:
-    """``trajectory.csv`` → ``trajectory_cov.npy`` beside it."""
-    return trajectory_path.with_name(trajectory_path.stem + "_cov.npy")
-
-
 @click.command(name="fuse")
 @click.argument("estimates_dir", required=False, type=click.Path(path_type=Path))
 @click.option(

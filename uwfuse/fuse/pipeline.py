@@ -18,12 +18,7 @@ from uwfuse.io.estimates import (
     read_camera_estimates,
     read_sonar_estimates,
 )
-from uwfuse.io.trajectory import write_trajectory, write_tum
-
-
-def _empty_sonar() -> SonarEstimates:
-    z = np.zeros(0)
-    return SonarEstimates(z, z.copy(), np.zeros((0, 2)), z.copy(), np.zeros(0, np.int64))
+from uwfuse.io.trajectory import cov_path_for, write_trajectory, write_tum
 
 
 def _empty_camera() -> CameraEstimates:
@@ -64,7 +59,7 @@ def run_fuse(
     """Fuse ``estimates_dir`` into ``output`` (trajectory.csv), ``<stem>_cov.npy`` and
     optionally a TUM file. Outputs are written atomically, after the solve succeeded."""
     output = Path(output)
-    cov_path = output.with_name(output.stem + "_cov.npy")
+    cov_path = cov_path_for(output)
     outs = [output, cov_path] + ([Path(tum_path)] if tum_path else [])
     check_overwrite(outs, overwrite)
     use = tuple(s for s in ("sonar", "camera") if s in (sensors or cfg.sensors))

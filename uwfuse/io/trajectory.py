@@ -128,6 +128,12 @@ def _write_table(path: str | Path, df: pd.DataFrame, time_col: str = "t") -> Non
             fh.write("\n")
 
 
+def cov_path_for(trajectory_path: str | Path) -> Path:
+    """``…/trajectory.csv`` → ``…/trajectory_cov.npy`` beside it (``<stem>_cov.npy``)."""
+    p = Path(trajectory_path)
+    return p.with_name(p.stem + "_cov.npy")
+
+
 def write_trajectory(
     path: str | Path, traj: Trajectory, cov_path: str | Path | None = None
 ) -> None:

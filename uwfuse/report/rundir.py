@@ -88,7 +88,7 @@ def load_run(run_dir: str | Path) -> RunData:
         read_camera_estimates,
         read_sonar_estimates,
     )
-    from uwfuse.io.trajectory import read_ground_truth, read_trajectory
+    from uwfuse.io.trajectory import cov_path_for, read_ground_truth, read_trajectory
 
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
@@ -96,7 +96,7 @@ def load_run(run_dir: str | Path) -> RunData:
     traj_csv = run_dir / "trajectory.csv"
     if not traj_csv.exists():
         raise InputError(f"{run_dir}: not a run folder (no trajectory.csv)")
-    fused = read_trajectory(traj_csv, run_dir / "trajectory_cov.npy")
+    fused = read_trajectory(traj_csv, cov_path_for(traj_csv))
     data = RunData(run_dir=run_dir, fused=fused)
     notes = data.notes
     if fused.cov6 is None:
@@ -108,7 +108,7 @@ def load_run(run_dir: str | Path) -> RunData:
             notes.append(f"no {name}-only baseline (baselines/{name}/trajectory.csv missing)")
             continue
         try:
-            data.baselines[name] = read_trajectory(p, p.with_name("trajectory_cov.npy"))
+            data.baselines[name] = read_trajectory(p, cov_path_for(p))
         except UwfuseError as e:
             notes.append(f"{name}-only baseline unreadable, skipped: {e}")
 
