@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from uwfuse.estimate.camera import CameraTracker, camera_to_body
+from uwfuse.estimate.camera import CameraTracker, camera_to_body, refine_sampson, sampson
 from uwfuse.estimate.config import CameraConfig
 from uwfuse.geometry import inv_T, make_T, matrix_to_rpy, rpy_to_matrix
 from uwfuse.io.frames import CameraFrame, CameraInfo
@@ -133,3 +133,49 @@ def test_camera_to_body_conversion() -> None:
     R_c = R_BC.T @ Rb_true @ R_BC  # camera-frame motion
     u, R_b = camera_to_body(R_c.T, np.array([0.0, 0.0, -1.0]), make_T(R_BC, np.array([0.5, 0, 0])))
     np.testing.assert_allclose(matrix_to_rpy(R_b), [0.0, 0.0, math.radians(10)], atol=1e-12)
+
+
+def _rot_err_deg(A: np.ndarray, B: np.ndarray) -> float:
+    return math.degrees(math.acos(np.clip((np.trace(A.T @ B) - 1.0) / 2.0, -1.0, 1.0)))
+
+
+def test_planar_twin_resolved_by_the_previous_direction() -> None:
+    """A 3 cm step under a flat ceiling 4.5 m away: the homography's twin explains the noisy
+    flow about as well as the truth but is ~0.5° off in rotation (its translation lies along
+    the plane normal). Given the previous (true) direction, the choice is nearer the truth than
+    the twin in every trial (the rest is the noise of a planar scene); choosing by the Sampson cost alone picks the twin in some of them (checked too, so
+    that the case keeps testing the ambiguity)."""
+    rng = np.random.default_rng(7)
+    T_bc = make_T(np.array([[0.0, 1, 0], [-1, 0, 0], [0, 0, 1]]), np.zeros(3))
+    tr = CameraTracker(CameraConfig(), CameraInfo(W, H, K, D, T_bc))
+    thr = 1.0 / tr.f
+    picked_err, twin_err, cost_only_wrong = [], [], 0
+    for _ in range(20):
+        n_pts = 250
+        Xc0 = np.column_stack(
+            [rng.uniform(-3, 3, n_pts), rng.uniform(-2.2, 2.2, n_pts), np.full(n_pts, 4.5)]
+        )
+        R_cam = rpy_to_matrix(*np.radians(rng.normal(0, 0.05, 3)))  # camera rotation 0 → 1
+        t_cam = np.array([0.03, rng.normal(0, 0.003), rng.normal(0, 0.002)])
+        R_pts, t_pts = R_cam.T, -R_cam.T @ t_cam  # points move: X1 = R X0 + t
+        Xc1 = Xc0 @ R_pts.T + t_pts
+        na = Xc0[:, :2] / Xc0[:, 2:] + rng.normal(0, 0.3 / tr.f, (n_pts, 2))
+        nb = Xc1[:, :2] / Xc1[:, 2:] + rng.normal(0, 0.3 / tr.f, (n_pts, 2))
+        Hm, _ = cv2.findHomography(na, nb, 0)
+        _, Rs, ts, _ = cv2.decomposeHomographyMat(Hm, np.eye(3))
+        cands = [(Ri, ti.ravel() / np.linalg.norm(ti)) for Ri, ti in zip(Rs, ts, strict=True)]
+        R_twin = max(cands, key=lambda c: _rot_err_deg(c[0], R_pts))[0]
+        twin_err.append(_rot_err_deg(R_twin, R_pts))
+        assert twin_err[-1] > 0.3  # the twin is offered
+        tr.t_prior = t_cam / np.linalg.norm(t_cam)
+        R_sel, _ = tr._follow_direction(na, nb, cands, thr)
+        picked_err.append(_rot_err_deg(R_sel, R_pts))
+        assert picked_err[-1] < _rot_err_deg(R_sel, R_twin)  # on the truth's side
+        fits = [refine_sampson(na, nb, Ri, ti, 8, thr) for Ri, ti in cands]
+        cost = [np.mean(np.minimum((sampson(na, nb, Rr, tt) / thr) ** 2, 1.0)) for Rr, tt in fits]
+        cost_only_wrong += _rot_err_deg(fits[int(np.argmin(cost))][0], R_pts) > 0.3
+    print(f"\npicked rotation error median {np.median(picked_err):.3f}° max "
+          f"{max(picked_err):.3f}° (twins {min(twin_err):.2f}–{max(twin_err):.2f}°); by cost "
+          f"alone the twin won {cost_only_wrong}/20")
+    assert np.median(picked_err) < 0.06
+    assert cost_only_wrong >= 1

@@ -46,6 +46,10 @@ def test_nominal_camera_and_sonar_yaw(nominal_errors: dict[str, np.ndarray]) -> 
     assert np.median(e["camera_dir_err_deg"]) <= 3.0
     # no rotation bias: forward-translation flow must not leak into pitch (measured −0.009°)
     assert np.abs(e["camera_rpy_signed_err_deg"].mean(axis=0)).max() <= 0.03
+    # no planar-twin picks (≈0.5° of pitch each, 1.5 % of the pairs before the direction
+    # prior; they summed to −5.5° of pitch over the 20 s): none now, pitch bias −0.001°/pair
+    assert (e["camera_rot_err_deg"] > 0.3).mean() <= 0.002
+    assert abs(e["camera_rpy_signed_err_deg"][:, 1].mean()) <= 0.004
     assert np.median(e["sonar_yaw_err_deg"]) <= 0.2
     assert e["camera_ok_frac"][0] > 0.95 and e["sonar_ok_frac"][0] > 0.9
 

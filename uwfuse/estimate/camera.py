@@ -201,6 +201,11 @@ def refine_sampson(na, nb, R, t, iterations: int, scale: float):
     return R, t
 
 
+def _rot_angle(A: np.ndarray, B: np.ndarray) -> float:
+    """Angle between two rotation matrices, rad."""
+    return math.acos(max(-1.0, min(1.0, (float(np.trace(A.T @ B)) - 1.0) / 2.0)))
+
+
 def cheirality_sign(na, nb, R, t) -> float:
     """+1 when most matches triangulate in front of camera 0 with (R, t), −1 for (R, −t)."""
     if len(na) == 0:
@@ -247,6 +252,8 @@ class CameraTracker:
         #: column −1 is the latest frame
         self.hist = np.full((0, L + 1, 2), np.nan)
         self.rots: list[np.ndarray] = []  # points-move rotations of the last L pairs
+        #: camera-motion direction of the last good pair, camera frame at the next pair's t0
+        self.t_prior: np.ndarray | None = None
         self.frames_since_reset = 0
         self._bucket_prev: int | None = None
 
@@ -293,6 +300,7 @@ class CameraTracker:
             # first pair of a new reset period: start from fresh corners on frame t0
             self.hist = self.hist[:0]
             self.rots = []
+            self.t_prior = None
         self._bucket_prev = self.prev_t // self.period_ns
         if len(self.hist) < self.cfg.redetect_below:
             self._detect(self.prev)
@@ -344,10 +352,14 @@ class CameraTracker:
         )
         inl = mask.ravel() > 0
         t = t.ravel()
+        twins: list = []
         if c.planar_check:
-            R, t, inl = self._planar_twin(na, nb, R, t, inl, thr)
+            R, t, inl, twins = self._planar_twin(na, nb, R, t, inl, thr)
         if c.refine_iterations > 0 and inl.sum() >= 5:
-            R, t = refine_sampson(na[inl], nb[inl], R, t, c.refine_iterations, thr)
+            if self.t_prior is not None and c.direction_prior_cost_ratio > 0:
+                R, t = self._follow_direction(na[inl], nb[inl], [(R, t)] + twins, thr)
+            else:
+                R, t = refine_sampson(na[inl], nb[inl], R, t, c.refine_iterations, thr)
         inl = sampson_px(na, nb, R, t, self.f) < c.ransac_threshold_px
         t = t if cheirality_sign(na[inl], nb[inl], R, t) >= 0 else -t
         ninl = int(inl.sum())
@@ -357,6 +369,7 @@ class CameraTracker:
             return CameraMotion.failed(t0, t1, n)
         self.rots = (self.rots + [R])[-(self.hist.shape[1] - 1) :]
         t_cam = self._chord_direction(R, t)
+        self.t_prior = R @ t_cam  # the same motion direction seen from frame t1 (next pair's t0)
         u, R_b = camera_to_body(R, -R @ t_cam, self.info.T_body_sensor)
         rpy = matrix_to_rpy(R_b)
         return CameraMotion(t0, t1, tuple(map(float, u)), tuple(map(float, rpy)), ninl, n)
@@ -391,10 +404,6 @@ class CameraTracker:
         R_a_prev = R.T @ R_ab  # frame a → frame t0 of the latest pair (for the guess)
         t_init = -R_ab @ (R_a_prev.T @ t_pair)  # points-move guess: t_ab ≈ −R_ab · (motion in a)
         thr = self.cfg.ransac_threshold_px / self.f
-        R_ab, t_ab = refine_sampson(na, nb, R_ab, t_init, max(self.cfg.refine_iterations, 4), thr)
-        if cheirality_sign(na, nb, R_ab, t_ab) < 0:
-            t_ab = -t_ab
-        t_c = -R_ab.T @ t_ab  # camera motion a → now, frame a
         # constant velocity in the moving frame: c = Σ_j R_c(a→j) v over the k steps, so the
         # step direction is v = M⁻¹ c (no lag bias in turns); R_c(a→j) = R_pts(a→j)ᵀ
         M = np.zeros((3, 3))
@@ -402,11 +411,31 @@ class CameraTracker:
         for Ri in self.rots:
             M += R_aj.T
             R_aj = Ri @ R_aj
-        d = np.linalg.solve(M, t_c)
-        n = np.linalg.norm(d)
-        if not np.isfinite(n) or n == 0:
+        seeds = [t_init]
+        if self.t_prior is not None and self.cfg.direction_prior_cost_ratio > 0:
+            seeds.append(-R_ab @ (M @ self.t_prior))  # the previous direction, held
+        its = max(self.cfg.refine_iterations, 4)
+        sols = []
+        for ts in seeds:
+            Rr, tr = refine_sampson(na, nb, R_ab, ts, its, thr)
+            if cheirality_sign(na, nb, Rr, tr) < 0:
+                tr = -tr
+            d = np.linalg.solve(M, -Rr.T @ tr)  # t_c = −Rᵀ t: camera motion a → now, frame a
+            n = np.linalg.norm(d)
+            if not np.isfinite(n) or n == 0:
+                continue
+            s = sampson(na, nb, Rr, tr) / thr
+            sols.append((float(np.mean(np.minimum(s * s, 1.0))), d / n))
+        if not sols:
             return t_pair
-        return d / n
+        if len(sols) == 1:
+            return sols[0][1]
+        # as for the pair (:meth:`_follow_direction`): the long baseline's twin can still win a
+        # turn; among fits costing at most the ratio times the best, the one that keeps the
+        # direction (a step's direction in the body does not jump by tens of degrees)
+        cmin = min(c for c, _ in sols)
+        ok = [(c, d) for c, d in sols if c <= self.cfg.direction_prior_cost_ratio * cmin]
+        return max(ok, key=lambda cd: abs(float(cd[1] @ self.t_prior)))[1]
 
     def _planar_twin(self, na, nb, R, t, inl, thr):
         """Resolve the planar two-fold ambiguity. On a near-planar scene (a flat ice underside
@@ -417,11 +446,16 @@ class CameraTracker:
         instead locks onto the wrong twin for good once it is picked.)"""
         H, hm = cv2.findHomography(na, nb, cv2.RANSAC, thr, maxIters=500, confidence=0.995)
         if H is None or hm is None:
-            return R, t, inl
+            return R, t, inl, []
         hm = hm.ravel() > 0
         if hm.sum() < self.cfg.planar_ratio * max(inl.sum(), 1):
-            return R, t, inl
+            return R, t, inl, []
         _, Rs, ts, ns = cv2.decomposeHomographyMat(H, np.eye(3))
+        twins = [
+            (Ri, ti.ravel() / np.linalg.norm(ti))
+            for Ri, ti in zip(Rs, ts, strict=True)
+            if np.linalg.norm(ti) > 1e-12
+        ]
         best, score = None, -np.inf
         for Ri, ti, ni in zip(Rs, ts, ns, strict=True):
             nv = ni.ravel()
@@ -431,5 +465,41 @@ class CameraTracker:
             if sc > score:
                 best, score = (Ri, ti.ravel(), nv), sc
         if best is None or np.linalg.norm(best[1]) < 1e-12:
-            return R, t, inl
-        return best[0], best[1] / np.linalg.norm(best[1]), inl | hm
+            return R, t, inl, twins
+        return best[0], best[1] / np.linalg.norm(best[1]), inl | hm, twins
+
+    def _follow_direction(self, na, nb, cands: list, thr: float):
+        """Pick among the pair's candidate solutions by continuity of the motion direction.
+
+        The planar twins explain a short step's flow almost equally well (on the simulated
+        nominal dive the wrong one costs 0.5–0.6° of rotation, mostly pitch, and its
+        translation points along the plane normal), and a pair's homography is often too noisy
+        to tell them apart by its normals. The vehicle's velocity direction changes little
+        from one frame to the next, and the previous pair's direction comes from the trailing
+        baseline (:meth:`_chord_direction`), which has no such ambiguity. So: every candidate
+        (the 5-point solution, the homography's decompositions and each rotation seeded with the
+        previous direction) is refined on the Sampson error; among those whose robust cost is
+        within ``direction_prior_cost_ratio`` of the best, keep the one whose direction is
+        nearest the previous one (sign-free: cheirality fixes the sign later)."""
+        c = self.cfg
+        seeds: list = []
+        for Ri, ti in cands:
+            if not any(_rot_angle(Ri, Rj) < 1e-4 and abs(ti @ tj) > 0.9999 for Rj, tj in seeds):
+                seeds.append((Ri, ti))
+        rots: list = []
+        for Ri, _ in seeds:
+            if not any(_rot_angle(Ri, Rj) < 1e-4 for Rj in rots):
+                rots.append(Ri)
+        seeds += [(Ri, -Ri @ self.t_prior) for Ri in rots]
+        best = None
+        out = []
+        for Ri, ti in seeds:
+            Rr, tr = refine_sampson(na, nb, Ri, ti, c.refine_iterations, thr)
+            s = sampson(na, nb, Rr, tr) / thr
+            cost = float(np.mean(np.minimum(s * s, 1.0)))
+            align = abs(float((-Rr.T @ tr) @ self.t_prior))
+            out.append((cost, align, Rr, tr))
+        cmin = min(o[0] for o in out)
+        ok = [o for o in out if o[0] <= c.direction_prior_cost_ratio * cmin]
+        best = max(ok, key=lambda o: o[1])
+        return best[2], best[3]

@@ -116,6 +116,10 @@ class CameraConfig:
     planar_check: bool = True
     #: scene counts as planar when the homography keeps this fraction of the 5-point inliers
     planar_ratio: float = 0.8
+    #: choose between the planar twins by continuity of the motion direction: among refined
+    #: candidates costing at most this many times the best, the one nearest the previous
+    #: pair's direction (0 = off: the homography normal nearest the optical axis decides)
+    direction_prior_cost_ratio: float = 1.5
     #: Gauss–Newton iterations refining (R, t) on the Sampson error of the inliers (0 = off)
     refine_iterations: int = 8
     #: translation direction over a trailing baseline of this many frames (1 = the pair only)
