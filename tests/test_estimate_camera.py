@@ -141,10 +141,10 @@ def _rot_err_deg(A: np.ndarray, B: np.ndarray) -> float:
 
 def test_planar_twin_resolved_by_the_previous_direction() -> None:
     """A 3 cm step under a flat ceiling 4.5 m away: the homography's twin explains the noisy
-    flow about as well as the truth but is ~0.5° off in rotation (its translation lies along
-    the plane normal). Given the previous (true) direction, the choice is nearer the truth than
-    the twin in every trial (the rest is the noise of a planar scene); choosing by the Sampson cost alone picks the twin in some of them (checked too, so
-    that the case keeps testing the ambiguity)."""
+    flow about as well as the truth but is ~0.4° off in rotation (its translation lies along
+    the plane normal). Given the previous (true) direction, the choice is on the truth's side
+    in every trial (the rest is the noise of a planar scene); choosing by the Sampson cost
+    alone picks the twin in some trials (checked too: the case keeps testing the ambiguity)."""
     rng = np.random.default_rng(7)
     T_bc = make_T(np.array([[0.0, 1, 0], [-1, 0, 0], [0, 0, 1]]), np.zeros(3))
     tr = CameraTracker(CameraConfig(), CameraInfo(W, H, K, D, T_bc))
@@ -174,8 +174,10 @@ def test_planar_twin_resolved_by_the_previous_direction() -> None:
         fits = [refine_sampson(na, nb, Ri, ti, 8, thr) for Ri, ti in cands]
         cost = [np.mean(np.minimum((sampson(na, nb, Rr, tt) / thr) ** 2, 1.0)) for Rr, tt in fits]
         cost_only_wrong += _rot_err_deg(fits[int(np.argmin(cost))][0], R_pts) > 0.3
-    print(f"\npicked rotation error median {np.median(picked_err):.3f}° max "
-          f"{max(picked_err):.3f}° (twins {min(twin_err):.2f}–{max(twin_err):.2f}°); by cost "
-          f"alone the twin won {cost_only_wrong}/20")
+    print(
+        f"\npicked rotation error median {np.median(picked_err):.3f}° max "
+        f"{max(picked_err):.3f}° (twins {min(twin_err):.2f}–{max(twin_err):.2f}°); by cost "
+        f"alone the twin won {cost_only_wrong}/20"
+    )
     assert np.median(picked_err) < 0.06
     assert cost_only_wrong >= 1
