@@ -57,14 +57,15 @@ def test_nominal_camera_and_sonar_yaw(nominal_errors: dict[str, np.ndarray]) -> 
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="sonar translation: median 10.6 % of the step on the 640×480 nominal mission "
-    "(12.4 % on the bundled 256-bin sample), surge mean −7.0 % (−7.7 %), sway +0.9 % (−1.8 %). "
-    "The LK tracks are no longer short (test_sonar_tracks_match_true_projections: −0.6 %); "
-    "the floor is the level-plane geometry: with the renderer's TRUE projections as tracks "
-    "the per-pair error is still 8.4 % median (surge −6 %) at the leading-edge plane height, "
-    "which sits 1.5–2.5 m nearer than the median imaged ice point (keels), and 5.7 % (surge "
-    "−3 %) at the true median height: relief and the vehicle's pitch changes move points "
-    "off one plane; needs per-point elevation (multi-ping), not a better fit",
+    reason="sonar translation: median 10.9 % of the 17 cm step on the 640×480 nominal mission "
+    "(p90 33 %), but mean along-step bias only −0.8 %: the error is per pair, not a scale. "
+    "Measured with the renderer's true correspondences (2026-12-15): the "
+    "paper's x, y, yaw model on the leading-edge level plane errs 7.8 % median; a 3-D fit "
+    "(x, y, z, yaw on that plane) given the true roll/pitch change between pings 2.0 %, "
+    "without it 5.8 % — the vehicle's roll rate (0.28°/ping), pitch rate and heave "
+    "(≤ 4 cm/ping) move the tilted fan's returns like a surge of 5–10 % of the step. With LK "
+    "tracks (per-point noise 1.5 cm in range, 2.5 cm across) the same 3-D fit gives 7.5 %: "
+    "needs the camera's roll/pitch per ping and tracks over several pings",
 )
 def test_nominal_sonar_translation(nominal_errors: dict[str, np.ndarray]) -> None:
     assert np.median(nominal_errors["sonar_trans_err_frac"]) <= 0.03

@@ -319,6 +319,7 @@ class CameraTracker:
         if len(self.hist) < 5:
             self.hist = self.hist[:0]
             self.rots = []
+            self.t_prior = None
             return CameraMotion.failed(t0, t1, len(self.hist))
         good, p1 = track_lk_status(img0, img1, self.pts, c.flow)
         h, w = img1.shape
@@ -334,6 +335,7 @@ class CameraTracker:
         if fail is not None:
             self._advance(good, b, None)
             self.rots = []  # the chain of rotations is broken
+            self.t_prior = None
             return fail
         na = cv2.undistortPoints(a.reshape(-1, 1, 2), self.K, self.D).reshape(-1, 2)
         nb = cv2.undistortPoints(b.reshape(-1, 1, 2), self.K, self.D).reshape(-1, 2)
@@ -345,6 +347,7 @@ class CameraTracker:
         if E is None or E.shape != (3, 3) or mask is None:
             self._advance(good, b, None)
             self.rots = []
+            self.t_prior = None
             return CameraMotion.failed(t0, t1, n)
         # distanceThresh in baselines: the default 50 rejects every point of a 1.7 cm step
         _, R, t, _, _ = cv2.recoverPose(
@@ -366,6 +369,7 @@ class CameraTracker:
         self._advance(good, b, inl)
         if ninl < c.min_inliers:
             self.rots = []
+            self.t_prior = None
             return CameraMotion.failed(t0, t1, n)
         self.rots = (self.rots + [R])[-(self.hist.shape[1] - 1) :]
         t_cam = self._chord_direction(R, t)

@@ -1,0 +1,153 @@
+"""Where the sonar's per-pair translation error comes from (a diagnostic, not a benchmark).
+
+Renders pings of the 20 s nominal mission, tracks them with the estimator, and for each tracked
+corner finds the renderer's true surface point, so every track has a TRUE correspondence (range,
+bearing at t0 → at t1) besides the LK one. Then fits the pair's motion with several models and
+prints the median per-pair error against the true body step (% of the step), the mean
+along-step bias and the yaw error:
+
+- ``plane2d``: the estimator's model (level plane at the ping's leading-edge height, 2-D rigid
+  fit of x, y, yaw), on the true and on the LK correspondences;
+- ``3d``: x, y, z, yaw fitted in range/bearing space on that plane, without and with the true
+  roll/pitch change between the pings (what a camera could supply).
+
+Measured 2026-12-15 (40 pairs): plane2d 7.8 % true / 8.7 % LK; 3d without roll/pitch 5.8 % /
+10.3 %; 3d with the true roll/pitch 2.0 % / 7.5 %; bias ≤ 1 % in all. Usage:
+``python benchmarks/sonar_geometry.py [N_PAIRS]``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tests.test_estimate_sim import _true_world  # noqa: E402
+from uwfuse.estimate.config import EstimateConfig  # noqa: E402
+from uwfuse.estimate.sonar import SonarEstimator, pixels_to_metres  # noqa: E402
+from uwfuse.geometry import rpy_to_matrix_batch  # noqa: E402
+from uwfuse.io.frames import SonarFrame, SonarGeometry  # noqa: E402
+from uwfuse.sim.config import SimConfig  # noqa: E402
+from uwfuse.sim.mission import Scene, sonar_times_ns  # noqa: E402
+
+
+def pairs(n_pairs: int, stride: int = 2) -> tuple[list[dict], np.ndarray]:
+    cfg = SimConfig(duration_s=20.0).replace(camera={"width": 160, "height": 120})
+    sc = Scene(cfg)
+    ts = sonar_times_ns(cfg)
+    sc.calibrate_sonar(ts[0])
+    T = sc.sonar.T_bs
+    geo = SonarGeometry(
+        sc.sonar.ranges.astype(float), sc.sonar.bearings.astype(float), T,
+        float(np.radians(cfg.sonar.vertical_aperture_deg)),
+    )  # fmt: skip
+    est = SonarEstimator(EstimateConfig().sonar)
+    out = []
+    for i in range(3, 3 + n_pairs * stride, stride):
+        t0, t1 = int(ts[i]), int(ts[i + 1])
+        T0, T1 = sc.path.T_world_body(sc.t_rel(t0)), sc.path.T_world_body(sc.t_rel(t1))
+        f0 = SonarFrame(i, t0, sc.render_sonar(i, t0), geo)
+        f1 = SonarFrame(i + 1, t1, sc.render_sonar(i + 1, t1), geo)
+        v0, v1 = est.view(f0), est.view(f1)
+        z0 = est._surface_z(est._filter(f0.image), geo, -1)
+        z1 = est._surface_z(est._filter(f1.image), geo, -1)
+        q0, q1 = est.match(v0, v1)
+        rb0 = _range_bearing(pixels_to_metres(q0, v0), z0, T)
+        rb1m = _range_bearing(pixels_to_metres(q1, v1), z1, T)
+        pw, ok = _true_world(sc, T0, *rb0)
+        ps1 = ((pw - T1[:3, 3]) @ T1[:3, :3] - T[:3, 3]) @ T[:3, :3]
+        rb1 = (np.linalg.norm(ps1, axis=1), np.arctan2(ps1[:, 1], ps1[:, 0]))
+        good = ok & (np.hypot(rb1m[0] - rb1[0], rb1[0] * (rb1m[1] - rb1[1])) < 0.3)
+        Tr = np.linalg.inv(T0) @ T1
+        rpy0, rpy1 = sc.path.pose(sc.t_rel(t0))[1][0], sc.path.pose(sc.t_rel(t1))[1][0]
+        out.append(
+            dict(
+                rb0=[a[good] for a in rb0], rb1=[a[good] for a in rb1],
+                rb1m=[a[good] for a in rb1m], z0=z0, z1=z1, step=Tr[:2, 3],
+                dyaw=math.atan2(Tr[1, 0], Tr[0, 0]), drp=(rpy1 - rpy0)[:2],
+            )
+        )  # fmt: skip
+    return out, T
+
+
+def _range_bearing(P: np.ndarray, z: float, T: np.ndarray):
+    ps = (np.column_stack([P, np.full(len(P), z)]) - T[:3, 3]) @ T[:3, :3]
+    return np.linalg.norm(ps, axis=1), np.arctan2(ps[:, 1], ps[:, 0])
+
+
+def to_plane(r, b, z, T):
+    """(range, bearing) → body point on the level plane z_body = z (elevation solved)."""
+    R, tb = T[:3, :3], T[:3, 3]
+    m = R.T @ np.array([0.0, 0.0, 1.0])
+    A = r * (m[0] * np.cos(b) + m[1] * np.sin(b))
+    B = -r * m[2]
+    rho, phi = np.hypot(A, B), np.arctan2(B, A)
+    c = np.arccos(np.clip((z - tb[2]) / rho, -1, 1))
+    e = np.where(np.abs(phi + c) < np.abs(phi - c), phi + c, phi - c)
+    d = np.stack([np.cos(e) * np.cos(b), np.cos(e) * np.sin(b), -np.sin(e)], 1) * r[:, None]
+    return d @ R.T + tb
+
+
+def rigid2d(P, Q):
+    mp, mq = P.mean(0), Q.mean(0)
+    U, _, Vt = np.linalg.svd((P - mp).T @ (Q - mq))
+    Rr = Vt.T @ np.diag([1, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
+    F = np.eye(3)
+    F[:2, :2], F[:2, 2] = Rr, mq - Rr @ mp
+    A = np.linalg.inv(F)
+    return A[:2, 2], math.atan2(A[1, 0], A[0, 0])
+
+
+def fit3d(o, rb1, T, drp):
+    R, tb = T[:3, :3], T[:3, 3]
+    P0 = to_plane(*o["rb0"], o["z0"], T)
+    st0, yw0 = rigid2d(P0[:, :2], to_plane(*rb1, o["z1"], T)[:, :2])
+
+    def res(p):
+        Rm = rpy_to_matrix_batch(np.array([[drp[0], drp[1], p[3]]]))[0]
+        s1 = ((P0 - p[:3]) @ Rm - tb) @ R
+        r1, b1 = np.linalg.norm(s1, axis=1), np.arctan2(s1[:, 1], s1[:, 0])
+        return np.concatenate([r1 - rb1[0], rb1[0] * (b1 - rb1[1])])
+
+    x0 = np.array([st0[0], st0[1], 0.0, yw0])
+    p = least_squares(res, x0, loss="soft_l1", f_scale=0.01, x_scale=[0.1, 0.1, 0.1, 0.01]).x
+    return p[:2], p[3]
+
+
+def main() -> None:
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else 40
+    out, T = pairs(n)
+    models = {
+        "plane2d": lambda o, rb1: rigid2d(
+            to_plane(*o["rb0"], o["z0"], T)[:, :2], to_plane(*rb1, o["z1"], T)[:, :2]
+        ),
+        "3d, no roll/pitch": lambda o, rb1: fit3d(o, rb1, T, (0.0, 0.0)),
+        "3d, true roll/pitch": lambda o, rb1: fit3d(o, rb1, T, o["drp"]),
+    }
+    print(f"{'model':22s} {'tracks':5s} {'median':>8s} {'bias':>8s} {'yaw':>8s}")
+    for name, fn in models.items():
+        for which in ("rb1", "rb1m"):
+            rows = []
+            for o in out:
+                st, yw = fn(o, o[which])
+                s = o["step"]
+                rows.append(
+                    (np.linalg.norm(st - s) / np.linalg.norm(s), (st - s) @ s / (s @ s),
+                     math.degrees(abs(yw - o["dyaw"])))
+                )  # fmt: skip
+            v = np.array(rows)
+            kind = "true" if which == "rb1" else "LK"
+            print(
+                f"{name:22s} {kind:5s} {100 * np.median(v[:, 0]):7.2f}% "
+                f"{100 * v[:, 1].mean():+7.2f}% {np.median(v[:, 2]):7.3f}°"
+            )
+
+
+if __name__ == "__main__":
+    main()
