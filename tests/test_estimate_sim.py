@@ -57,8 +57,8 @@ def test_nominal_camera_and_sonar_yaw(nominal_errors: dict[str, np.ndarray]) -> 
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="sonar translation: median 10.9 % of the 17 cm step on the 640×480 nominal mission "
-    "(p90 33 %), but mean along-step bias only −0.8 %: the error is per pair, not a scale. "
+    reason="sonar translation: median 10.6 % of the 17 cm step on the 640×480 nominal mission "
+    "(p90 35 %), but mean along-step bias only −0.8 %: the error is per pair, not a scale. "
     "Measured with the renderer's true correspondences (2026-12-15): the "
     "paper's x, y, yaw model on the leading-edge level plane errs 7.8 % median; a 3-D fit "
     "(x, y, z, yaw on that plane) given the true roll/pitch change between pings 2.0 %, "

@@ -359,10 +359,14 @@ class CameraTracker:
         if c.planar_check:
             R, t, inl, twins = self._planar_twin(na, nb, R, t, inl, thr)
         if c.refine_iterations > 0 and inl.sum() >= 5:
-            if self.t_prior is not None and c.direction_prior_cost_ratio > 0:
-                R, t = self._follow_direction(na[inl], nb[inl], [(R, t)] + twins, thr)
-            else:
-                R, t = refine_sampson(na[inl], nb[inl], R, t, c.refine_iterations, thr)
+            R0, t0_ = R, t
+            R, t = refine_sampson(na[inl], nb[inl], R, t, c.refine_iterations, thr)
+            if (
+                self.t_prior is not None
+                and c.direction_prior_cost_ratio > 0
+                and abs(float((-R.T @ t) @ self.t_prior)) < math.cos(math.radians(5.0))
+            ):  # the direction jumped by more than 5° in a frame: a planar twin?
+                R, t = self._follow_direction(na[inl], nb[inl], [(R0, t0_)] + twins, thr)
         inl = sampson_px(na, nb, R, t, self.f) < c.ransac_threshold_px
         t = t if cheirality_sign(na[inl], nb[inl], R, t) >= 0 else -t
         ninl = int(inl.sum())
@@ -416,11 +420,10 @@ class CameraTracker:
             M += R_aj.T
             R_aj = Ri @ R_aj
         seeds = [t_init]
-        if self.t_prior is not None and self.cfg.direction_prior_cost_ratio > 0:
-            seeds.append(-R_ab @ (M @ self.t_prior))  # the previous direction, held
         its = max(self.cfg.refine_iterations, 4)
         sols = []
-        for ts in seeds:
+        while seeds:
+            ts = seeds.pop()
             Rr, tr = refine_sampson(na, nb, R_ab, ts, its, thr)
             if cheirality_sign(na, nb, Rr, tr) < 0:
                 tr = -tr
@@ -430,6 +433,13 @@ class CameraTracker:
                 continue
             s = sampson(na, nb, Rr, tr) / thr
             sols.append((float(np.mean(np.minimum(s * s, 1.0))), d / n))
+            if (
+                len(sols) == 1
+                and self.t_prior is not None
+                and self.cfg.direction_prior_cost_ratio > 0
+                and abs(float(sols[0][1] @ self.t_prior)) < math.cos(math.radians(10.0))
+            ):  # it turned by more than 10° in a frame: try the previous direction, held
+                seeds.append(-R_ab @ (M @ self.t_prior))
         if not sols:
             return t_pair
         if len(sols) == 1:
@@ -480,21 +490,18 @@ class CameraTracker:
         translation points along the plane normal), and a pair's homography is often too noisy
         to tell them apart by its normals. The vehicle's velocity direction changes little
         from one frame to the next, and the previous pair's direction comes from the trailing
-        baseline (:meth:`_chord_direction`), which has no such ambiguity. So: every candidate
-        (the 5-point solution, the homography's decompositions and each rotation seeded with the
-        previous direction) is refined on the Sampson error; among those whose robust cost is
-        within ``direction_prior_cost_ratio`` of the best, keep the one whose direction is
-        nearest the previous one (sign-free: cheirality fixes the sign later)."""
+        baseline (:meth:`_chord_direction`), which has no such ambiguity. So: the pair's own
+        solution, and each distinct rotation among it and the homography's decompositions
+        seeded with the previous direction, are refined on the Sampson error; among those whose
+        robust cost is within ``direction_prior_cost_ratio`` of the best, keep the one whose
+        direction is nearest the previous one (sign-free: cheirality fixes the sign later)."""
         c = self.cfg
-        seeds: list = []
-        for Ri, ti in cands:
-            if not any(_rot_angle(Ri, Rj) < 1e-4 and abs(ti @ tj) > 0.9999 for Rj, tj in seeds):
-                seeds.append((Ri, ti))
         rots: list = []
-        for Ri, _ in seeds:
+        for Ri, _ in cands:
             if not any(_rot_angle(Ri, Rj) < 1e-4 for Rj in rots):
                 rots.append(Ri)
-        seeds += [(Ri, -Ri @ self.t_prior) for Ri in rots]
+        # the pair's own solution, and every distinct rotation with the previous direction
+        seeds = [cands[0]] + [(Ri, -Ri @ self.t_prior) for Ri in rots]
         best = None
         out = []
         for Ri, ti in seeds:
