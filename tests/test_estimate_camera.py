@@ -168,10 +168,10 @@ def test_planar_twin_resolved_by_the_previous_direction() -> None:
         twin_err.append(_rot_err_deg(R_twin, R_pts))
         assert twin_err[-1] > 0.3  # the twin is offered
         tr.t_prior = t_cam / np.linalg.norm(t_cam)
-        R_sel, _ = tr._follow_direction(na, nb, cands, thr)
+        fits = [refine_sampson(na, nb, Ri, ti, 8, thr) for Ri, ti in cands]
+        R_sel, _ = tr._follow_direction(na, nb, fits[0], [Ri for Ri, _ in cands], thr)
         picked_err.append(_rot_err_deg(R_sel, R_pts))
         assert picked_err[-1] < _rot_err_deg(R_sel, R_twin)  # on the truth's side
-        fits = [refine_sampson(na, nb, Ri, ti, 8, thr) for Ri, ti in cands]
         cost = [np.mean(np.minimum((sampson(na, nb, Rr, tt) / thr) ** 2, 1.0)) for Rr, tt in fits]
         cost_only_wrong += _rot_err_deg(fits[int(np.argmin(cost))][0], R_pts) > 0.3
     print(

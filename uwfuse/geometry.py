@@ -141,3 +141,12 @@ def world_position_covariance(R_w_b: np.ndarray, cov6: np.ndarray) -> np.ndarray
     """
     S = np.asarray(cov6)[..., TRANS, TRANS]
     return R_w_b @ S @ np.swapaxes(R_w_b, -1, -2)
+
+
+def rotation_angles(R: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotations → their angles (rad), robust near 0 and π."""
+    c = (np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0
+    # sin from the skew part is accurate near 0 where arccos is not
+    w = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], 1)
+    s = np.linalg.norm(w, axis=1) / 2.0
+    return np.arctan2(s, np.clip(c, -1.0, 1.0))

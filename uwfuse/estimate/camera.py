@@ -28,7 +28,7 @@ import numpy as np
 
 from uwfuse.estimate.config import CameraConfig
 from uwfuse.estimate.sonar import track_lk_status
-from uwfuse.geometry import matrix_to_rpy
+from uwfuse.geometry import matrix_to_rpy, rotation_angles
 from uwfuse.io.frames import CameraFrame, CameraInfo
 
 METHODS = {"usac_accurate": "USAC_ACCURATE", "ransac": "RANSAC", "magsac": "USAC_MAGSAC"}
@@ -201,9 +201,19 @@ def refine_sampson(na, nb, R, t, iterations: int, scale: float):
     return R, t
 
 
-def _rot_angle(A: np.ndarray, B: np.ndarray) -> float:
-    """Angle between two rotation matrices, rad."""
-    return math.acos(max(-1.0, min(1.0, (float(np.trace(A.T @ B)) - 1.0) / 2.0)))
+def _robust_cost(na, nb, R, t, scale: float) -> float:
+    """Mean of the squared Sampson distances in units of ``scale``, each capped at 1."""
+    s = sampson(na, nb, R, t) / scale
+    return float(np.mean(np.minimum(s * s, 1.0)))
+
+
+def _continuing(fits: list, prior: np.ndarray, ratio: float):
+    """``fits`` = [(cost, camera-motion direction, payload)]: among those costing at most
+    ``ratio`` × the best, the payload of the one whose direction is nearest ``prior``
+    (sign-free)."""
+    cmin = min(f[0] for f in fits)
+    ok = [f for f in fits if f[0] <= ratio * cmin]
+    return max(ok, key=lambda f: abs(float(f[1] @ prior)))[2]
 
 
 def cheirality_sign(na, nb, R, t) -> float:
@@ -299,14 +309,19 @@ class CameraTracker:
         if self.prev_t // self.period_ns != self._bucket_prev:
             # first pair of a new reset period: start from fresh corners on frame t0
             self.hist = self.hist[:0]
-            self.rots = []
-            self.t_prior = None
+            self._break_chain()
         self._bucket_prev = self.prev_t // self.period_ns
         if len(self.hist) < self.cfg.redetect_below:
             self._detect(self.prev)
         result = self._pair(self.prev, img, t0, t1)
         self.prev, self.prev_t = img, t1
         return result
+
+    def _break_chain(self) -> None:
+        """Forget the chained rotations and the previous direction (a pair failed or a reset
+        period began): the next pair starts its chord and twin choice afresh."""
+        self.rots = []
+        self.t_prior = None
 
     def _advance(self, good: np.ndarray, p1: np.ndarray, keep: np.ndarray | None) -> None:
         """Shift the history one frame: tracks ``good`` move to ``p1``; then keep ``keep``."""
@@ -318,8 +333,7 @@ class CameraTracker:
         c = self.cfg
         if len(self.hist) < 5:
             self.hist = self.hist[:0]
-            self.rots = []
-            self.t_prior = None
+            self._break_chain()
             return CameraMotion.failed(t0, t1, len(self.hist))
         good, p1 = track_lk_status(img0, img1, self.pts, c.flow)
         h, w = img1.shape
@@ -334,8 +348,7 @@ class CameraTracker:
             fail = CameraMotion.failed(t0, t1, n)
         if fail is not None:
             self._advance(good, b, None)
-            self.rots = []  # the chain of rotations is broken
-            self.t_prior = None
+            self._break_chain()
             return fail
         na = cv2.undistortPoints(a.reshape(-1, 1, 2), self.K, self.D).reshape(-1, 2)
         nb = cv2.undistortPoints(b.reshape(-1, 1, 2), self.K, self.D).reshape(-1, 2)
@@ -346,8 +359,7 @@ class CameraTracker:
         )  # fmt: skip
         if E is None or E.shape != (3, 3) or mask is None:
             self._advance(good, b, None)
-            self.rots = []
-            self.t_prior = None
+            self._break_chain()
             return CameraMotion.failed(t0, t1, n)
         # distanceThresh in baselines: the default 50 rejects every point of a 1.7 cm step
         _, R, t, _, _ = cv2.recoverPose(
@@ -359,21 +371,20 @@ class CameraTracker:
         if c.planar_check:
             R, t, inl, twins = self._planar_twin(na, nb, R, t, inl, thr)
         if c.refine_iterations > 0 and inl.sum() >= 5:
-            R0, t0_ = R, t
+            R0 = R
             R, t = refine_sampson(na[inl], nb[inl], R, t, c.refine_iterations, thr)
             if (
                 self.t_prior is not None
                 and c.direction_prior_cost_ratio > 0
                 and abs(float((-R.T @ t) @ self.t_prior)) < math.cos(math.radians(5.0))
             ):  # the direction jumped by more than 5° in a frame: a planar twin?
-                R, t = self._follow_direction(na[inl], nb[inl], [(R0, t0_)] + twins, thr)
+                R, t = self._follow_direction(na[inl], nb[inl], (R, t), [R0] + twins, thr)
         inl = sampson_px(na, nb, R, t, self.f) < c.ransac_threshold_px
         t = t if cheirality_sign(na[inl], nb[inl], R, t) >= 0 else -t
         ninl = int(inl.sum())
         self._advance(good, b, inl)
         if ninl < c.min_inliers:
-            self.rots = []
-            self.t_prior = None
+            self._break_chain()
             return CameraMotion.failed(t0, t1, n)
         self.rots = (self.rots + [R])[-(self.hist.shape[1] - 1) :]
         t_cam = self._chord_direction(R, t)
@@ -431,8 +442,7 @@ class CameraTracker:
             n = np.linalg.norm(d)
             if not np.isfinite(n) or n == 0:
                 continue
-            s = sampson(na, nb, Rr, tr) / thr
-            sols.append((float(np.mean(np.minimum(s * s, 1.0))), d / n))
+            sols.append((_robust_cost(na, nb, Rr, tr, thr), d / n, d / n))
             if (
                 len(sols) == 1
                 and self.t_prior is not None
@@ -445,11 +455,9 @@ class CameraTracker:
         if len(sols) == 1:
             return sols[0][1]
         # as for the pair (:meth:`_follow_direction`): the long baseline's twin can still win a
-        # turn; among fits costing at most the ratio times the best, the one that keeps the
-        # direction (a step's direction in the body does not jump by tens of degrees)
-        cmin = min(c for c, _ in sols)
-        ok = [(c, d) for c, d in sols if c <= self.cfg.direction_prior_cost_ratio * cmin]
-        return max(ok, key=lambda cd: abs(float(cd[1] @ self.t_prior)))[1]
+        # turn; keep the fit that keeps the direction (a step's direction in the body does not
+        # jump by tens of degrees)
+        return _continuing(sols, self.t_prior, self.cfg.direction_prior_cost_ratio)
 
     def _planar_twin(self, na, nb, R, t, inl, thr):
         """Resolve the planar two-fold ambiguity. On a near-planar scene (a flat ice underside
@@ -465,11 +473,7 @@ class CameraTracker:
         if hm.sum() < self.cfg.planar_ratio * max(inl.sum(), 1):
             return R, t, inl, []
         _, Rs, ts, ns = cv2.decomposeHomographyMat(H, np.eye(3))
-        twins = [
-            (Ri, ti.ravel() / np.linalg.norm(ti))
-            for Ri, ti in zip(Rs, ts, strict=True)
-            if np.linalg.norm(ti) > 1e-12
-        ]
+        twins = [Ri for Ri, ti in zip(Rs, ts, strict=True) if np.linalg.norm(ti) > 1e-12]
         best, score = None, -np.inf
         for Ri, ti, ni in zip(Rs, ts, ns, strict=True):
             nv = ni.ravel()
@@ -482,7 +486,7 @@ class CameraTracker:
             return R, t, inl, twins
         return best[0], best[1] / np.linalg.norm(best[1]), inl | hm, twins
 
-    def _follow_direction(self, na, nb, cands: list, thr: float):
+    def _follow_direction(self, na, nb, refined: tuple, rotations: list, thr: float):
         """Pick among the pair's candidate solutions by continuity of the motion direction.
 
         The planar twins explain a short step's flow almost equally well (on the simulated
@@ -491,26 +495,18 @@ class CameraTracker:
         to tell them apart by its normals. The vehicle's velocity direction changes little
         from one frame to the next, and the previous pair's direction comes from the trailing
         baseline (:meth:`_chord_direction`), which has no such ambiguity. So: the pair's own
-        solution, and each distinct rotation among it and the homography's decompositions
+        refined solution, and each distinct rotation among it and the homography's decompositions
         seeded with the previous direction, are refined on the Sampson error; among those whose
         robust cost is within ``direction_prior_cost_ratio`` of the best, keep the one whose
         direction is nearest the previous one (sign-free: cheirality fixes the sign later)."""
         c = self.cfg
-        rots: list = []
-        for Ri, _ in cands:
-            if not any(_rot_angle(Ri, Rj) < 1e-4 for Rj in rots):
-                rots.append(Ri)
-        # the pair's own solution, and every distinct rotation with the previous direction
-        seeds = [cands[0]] + [(Ri, -Ri @ self.t_prior) for Ri in rots]
-        best = None
-        out = []
-        for Ri, ti in seeds:
-            Rr, tr = refine_sampson(na, nb, Ri, ti, c.refine_iterations, thr)
-            s = sampson(na, nb, Rr, tr) / thr
-            cost = float(np.mean(np.minimum(s * s, 1.0)))
-            align = abs(float((-Rr.T @ tr) @ self.t_prior))
-            out.append((cost, align, Rr, tr))
-        cmin = min(o[0] for o in out)
-        ok = [o for o in out if o[0] <= c.direction_prior_cost_ratio * cmin]
-        best = max(ok, key=lambda o: o[1])
-        return best[2], best[3]
+        distinct: list = []
+        for Ri in rotations:
+            if not any(rotation_angles((Ri.T @ Rj)[None])[0] < 1e-4 for Rj in distinct):
+                distinct.append(Ri)
+        sols = [refined] + [
+            refine_sampson(na, nb, Ri, -Ri @ self.t_prior, c.refine_iterations, thr)
+            for Ri in distinct
+        ]
+        fits = [(_robust_cost(na, nb, Rr, tr, thr), -Rr.T @ tr, (Rr, tr)) for Rr, tr in sols]
+        return _continuing(fits, self.t_prior, c.direction_prior_cost_ratio)

@@ -28,6 +28,7 @@ import numpy as np
 
 from uwfuse.errors import InputError
 from uwfuse.evaluate.associate import poses_se3
+from uwfuse.geometry import rotation_angles
 from uwfuse.io.trajectory import Trajectory
 
 
@@ -129,15 +130,6 @@ def _check_pair(est: Trajectory, ref: Trajectory) -> None:
         )
     if len(est) == 0:
         raise InputError("no poses to compare")
-
-
-def rotation_angles(R: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) rotations → their angles (rad), robust near 0 and π."""
-    c = (np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0
-    # sin from the skew part is accurate near 0 where arccos is not
-    w = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], 1)
-    s = np.linalg.norm(w, axis=1) / 2.0
-    return np.arctan2(s, np.clip(c, -1.0, 1.0))
 
 
 def ate_errors(est: Trajectory, ref: Trajectory) -> tuple[np.ndarray, np.ndarray]:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from uwfuse.evaluate.associate import interpolate
-from uwfuse.evaluate.metrics import rotation_angles
+from uwfuse.geometry import rotation_angles
 from uwfuse.io.trajectory import Trajectory
 
 
