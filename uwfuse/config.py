@@ -116,11 +116,11 @@ def to_mapping(obj: Any) -> dict[str, Any]:
     return out
 
 
-def to_toml(obj: Any) -> str:
-    """The effective configuration as TOML text."""
+def to_toml(obj: Any, table: str) -> str:
+    """The effective configuration as TOML text: ``obj`` as the table ``[table]``."""
     import tomli_w
 
-    return tomli_w.dumps(to_mapping(obj))
+    return tomli_w.dumps({table: to_mapping(obj)})
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:

@@ -2,7 +2,7 @@
 
 Conventions (DESIGN.md): world NED, body FRD; Euler angles roll, pitch, yaw composed Z-Y-X,
 ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (GTSAM ``Rot3.Ypr(yaw, pitch, roll)``). Code works in
-radians; files carry degrees and convert at the boundary (:func:`deg`, :func:`rad`).
+radians; files carry degrees and convert at the boundary (``np.degrees``/``np.radians``).
 
 GTSAM's Pose3 tangent vector is ``[rx, ry, rz, tx, ty, tz]``: rotation first. Every 6-vector
 or 6×6 matrix of noise or covariance in uwfuse is in that order; build them only with
@@ -27,16 +27,6 @@ def pose_tangent(
     out[ROT] = rot_xyz
     out[TRANS] = trans_xyz
     return out
-
-
-def deg(x: np.ndarray | float) -> np.ndarray | float:
-    """Radians → degrees (the file boundary)."""
-    return np.degrees(x)
-
-
-def rad(x: np.ndarray | float) -> np.ndarray | float:
-    """Degrees → radians (the file boundary)."""
-    return np.radians(x)
 
 
 def rot_x(a: float) -> np.ndarray:

@@ -165,9 +165,7 @@ def run_mission(
         {f"{k}_only": runs[k].trajectory for k in BASELINES},
         gt,
     )
-    write_text(
-        run_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n"
-    )
+    write_text(run_dir / "metrics.json", json.dumps(metrics, indent=2, allow_nan=False) + "\n")
     timings["evaluate"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -194,6 +192,6 @@ def run_mission(
     t = time.perf_counter()
     write_report(run_dir)
     timings["report"] = time.perf_counter() - t
-    manifest["stage_timings"] = timings
+    # again, now that timings (the manifest's stage_timings) holds the report's too
     write_text(run_dir / "manifest.json", json.dumps(json_safe(manifest), indent=2) + "\n")
     return manifest

@@ -21,7 +21,9 @@ def _parse_sensors(ctx: click.Context, param: click.Parameter, value: str | None
         raise click.BadParameter(
             f"expected 'sonar', 'camera' or 'sonar,camera', got {value!r}", param_hint="--sensors"
         )
-    return tuple(s for s in ("sonar", "camera") if s in items)
+    from uwfuse.fuse.config import sensor_order
+
+    return sensor_order(items)
 
 
 @click.command(name="fuse")
@@ -58,7 +60,7 @@ def command(estimates_dir, output, sensors, tum, show_config, config_path, overw
     optimizes with Levenberg–Marquardt and writes every node's pose with its marginal
     covariance (position covariance in the world frame, m²; rotation standard deviations, °).
     """
-    from uwfuse.config import load_config
+    from uwfuse.config import load_config, to_toml
 
     cfg = load_config(config_path)["fuse"]
     if sensors is not None:
@@ -66,7 +68,7 @@ def command(estimates_dir, output, sensors, tum, show_config, config_path, overw
 
         cfg = dataclasses.replace(cfg, sensors=sensors)
     if show_config:
-        click.echo(_toml_table("fuse", cfg), nl=False)
+        click.echo(to_toml(cfg, "fuse"), nl=False)
         return
     if estimates_dir is None:
         raise click.UsageError("missing argument ESTIMATES_DIR")
@@ -85,11 +87,3 @@ def command(estimates_dir, output, sensors, tum, show_config, config_path, overw
         result.seconds.get("total", 0.0),
     )
     log.debug("fuse: stage seconds %s; counts %s", result.seconds, result.counts)
-
-
-def _toml_table(name: str, obj) -> str:
-    import tomli_w
-
-    from uwfuse.config import to_mapping
-
-    return tomli_w.dumps({name: to_mapping(obj)})

@@ -6,7 +6,6 @@ Exit codes: 0 ok; 1 bad input or failed run (one line on stderr); 2 usage (click
 
 from __future__ import annotations
 
-import logging
 import sys
 
 import click
@@ -14,8 +13,6 @@ import click
 from uwfuse import __version__
 from uwfuse.cli.options import _configure_logging, verbosity_options
 from uwfuse.errors import UwfuseError
-
-log = logging.getLogger("uwfuse")
 
 
 class UwfuseGroup(click.Group):

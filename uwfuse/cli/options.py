@@ -7,8 +7,6 @@ import sys
 
 import click
 
-log = logging.getLogger("uwfuse")
-
 
 def _configure_logging(verbosity: int) -> None:
     """Counted -v minus -q → logging level on stderr: ≥1 DEBUG, 0 INFO (summaries),

@@ -94,7 +94,7 @@ def command(
     import os
     import sys
 
-    from uwfuse.config import stage_config, to_mapping
+    from uwfuse.config import stage_config, to_toml
     from uwfuse.sim.mission import simulate
 
     cfg = stage_config(config_path, "sim")
@@ -118,9 +118,7 @@ def command(
     cfg.validate()
     cfg.camera.validate()
     if show_config:
-        import tomli_w
-
-        click.echo(tomli_w.dumps({"sim": to_mapping(cfg)}), nl=False)
+        click.echo(to_toml(cfg, "sim"), nl=False)
         return
     formats = ("mcap", "folder") if fmt == "both" else (fmt,)
     bar = None

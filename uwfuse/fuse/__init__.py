@@ -8,18 +8,18 @@ Stages (each a plain function): :mod:`~uwfuse.fuse.timing` (Eq. 6–7) and
 
 from __future__ import annotations
 
-import logging
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from uwfuse.errors import InputError, RunError
-from uwfuse.fuse.config import FuseConfig
+from uwfuse.fuse.config import FuseConfig, sensor_order
 from uwfuse.io.estimates import CameraEstimates, SonarEstimates
-from uwfuse.io.trajectory import Trajectory
 
-log = logging.getLogger("uwfuse.fuse")
+if TYPE_CHECKING:
+    from uwfuse.io.trajectory import Trajectory
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,6 @@ def fuse_estimates(
     camera: CameraEstimates,
     config: FuseConfig | None = None,
     sensors: tuple[str, ...] | None = None,
-    marginals: bool = True,
 ) -> FuseResult:
     """Fuse the estimate tables into a trajectory with per-node marginal covariances.
 
@@ -67,9 +66,10 @@ def fuse_estimates(
     from uwfuse.fuse.graph import build_graph, extract_poses, key, optimize
     from uwfuse.fuse.measurements import compute_measurements
     from uwfuse.geometry import matrix_to_rpy_batch
+    from uwfuse.io.trajectory import Trajectory
 
     cfg = config or FuseConfig()
-    use = tuple(s for s in ("sonar", "camera") if s in (sensors or cfg.sensors))
+    use = sensor_order(sensors or cfg.sensors)
     if not use:
         raise InputError("no sensors selected (choose sonar and/or camera)")
     timings: dict[str, float] = {}
@@ -86,17 +86,15 @@ def fuse_estimates(
         timings["build"] = time.perf_counter() - t1
         values, info = optimize(built, cfg)
         timings["optimize"] = info.seconds
-        cov = None
-        if marginals:
-            t2 = time.perf_counter()
-            cov = marginal_covariances(
-                built.graph,
-                values,
-                built.ordering,
-                [key(k) for k in range(n)],
-                method=cfg.optimizer.marginals,
-            )
-            timings["marginals"] = time.perf_counter() - t2
+        t2 = time.perf_counter()
+        cov = marginal_covariances(
+            built.graph,
+            values,
+            built.ordering,
+            [key(k) for k in range(n)],
+            method=cfg.optimizer.marginals,
+        )
+        timings["marginals"] = time.perf_counter() - t2
         R, p = extract_poses(values, n)
         return built, info, R, p, cov
 
@@ -104,7 +102,7 @@ def fuse_estimates(
         built, info, R, p, cov = run_with_stack(solve, cfg.optimizer.stack_mib)
     except RuntimeError as e:  # GTSAM's errors arrive as RuntimeError
         raise RunError(f"GTSAM failed: {e}") from e
-    if cov is not None and not np.isfinite(cov).all():
+    if not np.isfinite(cov).all():
         bad = int(np.nonzero(~np.isfinite(cov).all(axis=(1, 2)))[0][0])
         raise RunError(f"marginal covariance not finite at node {bad} (t={meas.t[bad]:.9f})")
     traj = Trajectory(meas.t.copy(), p, matrix_to_rpy_batch(R), cov)

@@ -13,6 +13,11 @@ from typing import Literal
 from uwfuse.errors import ConfigError
 
 
+def sensor_order(sensors: tuple[str, ...]) -> tuple[str, ...]:
+    """The known sensors among ``sensors``, in the fixed order ("sonar", "camera")."""
+    return tuple(s for s in ("sonar", "camera") if s in sensors)
+
+
 @dataclass(frozen=True)
 class NoiseConfig:
     """Noise model endpoints (Table II) and the inlier threshold (Eq. 11)."""

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from uwfuse.fuse.config import FuseConfig
+from uwfuse.fuse.config import FuseConfig, sensor_order
 from uwfuse.fuse.measurements import Measurements
 from uwfuse.geometry import pose_tangent, rpy_to_matrix_batch
 
@@ -35,6 +35,14 @@ def camera_tangent_variances(var_t: float, var_r: float) -> np.ndarray:
     return pose_tangent([var_r, var_r, var_r], [var_t, var_t, var_t])
 
 
+def _sonar_step(meas: Measurements) -> tuple[np.ndarray, np.ndarray]:
+    """The sonar's motion per interval as roll-pitch-yaw (K, 3) and translation (K, 3): x, y
+    and yaw from the sonar, z, roll and pitch 0 (it does not observe them)."""
+    d = meas.sonar_delta
+    z = np.zeros(len(d))
+    return np.column_stack([z, z, d[:, 2]]), np.column_stack([d[:, :2], z])
+
+
 def relative_motions(meas: Measurements, sensors: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
     """Per-interval initial relative motion: the average of the sensors used (Fig. 3's
     ``avg(sonarEst, cameraEst)``). Returns rotations (K, 3, 3) and translations (K, 3).
@@ -42,8 +50,7 @@ def relative_motions(meas: Measurements, sensors: tuple[str, ...]) -> tuple[np.n
     x, y and yaw are averaged where both sensors are used; z, roll and pitch come from the
     camera alone (the sonar does not observe them).
     """
-    son_rpy = np.column_stack([np.zeros((len(meas.sonar_delta), 2)), meas.sonar_delta[:, 2]])
-    son_t = np.column_stack([meas.sonar_delta[:, :2], np.zeros(len(meas.sonar_delta))])
+    son_rpy, son_t = _sonar_step(meas)
     if sensors == ("sonar",):
         rpy, t = son_rpy, son_t
     elif sensors == ("camera",):
@@ -90,7 +97,6 @@ class Graph:
     graph: object
     initial: object
     ordering: object
-    n_nodes: int
     n_factors: int
 
 
@@ -120,7 +126,7 @@ def build_graph(
     """
     import gtsam
 
-    sensors = tuple(s for s in ("sonar", "camera") if s in (sensors or cfg.sensors))
+    sensors = sensor_order(sensors or cfg.sensors)
     n = len(meas.t)
     g = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
@@ -136,8 +142,8 @@ def build_graph(
     use_son = "sonar" in sensors
     use_cam = "camera" in sensors
     if use_son:
-        R_son = rpy_to_matrix_batch(np.column_stack([np.zeros((n - 1, 2)), meas.sonar_delta[:, 2]]))
-        t_son = np.column_stack([meas.sonar_delta[:, :2], np.zeros(n - 1)])
+        son_rpy, t_son = _sonar_step(meas)
+        R_son = rpy_to_matrix_batch(son_rpy)
     if use_cam:
         R_cam = rpy_to_matrix_batch(meas.camera_rpy)
     Pose3, Rot3, Between = gtsam.Pose3, gtsam.Rot3, gtsam.BetweenFactorPose3
@@ -154,7 +160,7 @@ def build_graph(
     for k in range(n):
         values.insert(key(k), Pose3(Rot3(R[k]), p[k]))
     ordering = gtsam.Ordering([key(k) for k in range(n)])
-    return Graph(g, values, ordering, n, g.size())
+    return Graph(g, values, ordering, g.size())
 
 
 @dataclass(frozen=True)

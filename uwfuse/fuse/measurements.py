@@ -13,7 +13,7 @@ import numpy as np
 
 from uwfuse.fuse import noise
 from uwfuse.fuse.config import FuseConfig
-from uwfuse.fuse.timing import camera_index, node_times, sonar_per_interval
+from uwfuse.fuse.timing import camera_index, forward_fill, node_times, sonar_per_interval
 from uwfuse.io.estimates import CameraEstimates, SonarEstimates
 
 
@@ -23,9 +23,8 @@ class Measurements:
 
     Nodes: ``t`` (N,) s. Intervals k = 0..N-2, each in the body frame at ``t[k]``:
     ``sonar_delta`` (K, 3) [dx m, dy m, dyaw rad] (Eq. 7); ``sonar_var_t`` (K,) m²,
-    ``sonar_var_r`` (K,) rad² (Table I); ``camera_rpy`` (K, 3) rad; ``camera_u`` (K, 3) unit
-    direction (NaN where none is known); ``camera_scale`` (K,) m (Eq. 8–10: translation =
-    scale · u); ``camera_t`` (K, 3) m; ``camera_var_t`` (K,) m² (Eq. 12–14); ``camera_var_r``
+    ``sonar_var_r`` (K,) rad² (Table I); ``camera_rpy`` (K, 3) rad; ``camera_t`` (K, 3) m
+    (Eq. 8–10: scale · unit direction); ``camera_var_t`` (K,) m² (Eq. 12–14); ``camera_var_r``
     (K,) rad²; ``camera_inliers`` (K,) (0 where the camera pair is missing);
     ``sonar_inliers_eff`` (K,) time-weighted effective sonar inliers; ``sonar_coverage`` (K,)
     share of the interval inside a sonar pair; ``camera_present`` (K,) bool;
@@ -39,8 +38,6 @@ class Measurements:
     sonar_var_t: np.ndarray
     sonar_var_r: np.ndarray
     camera_rpy: np.ndarray
-    camera_u: np.ndarray
-    camera_scale: np.ndarray
     camera_t: np.ndarray
     camera_var_t: np.ndarray
     camera_var_r: np.ndarray
@@ -49,9 +46,6 @@ class Measurements:
     sonar_coverage: np.ndarray
     camera_present: np.ndarray
     camera_scale_known: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.t)
 
 
 def _rotvec_from_rpy(rpy: np.ndarray) -> np.ndarray:
@@ -68,12 +62,6 @@ def _rpy_from_rotvec(rv: np.ndarray) -> np.ndarray:
     from uwfuse.geometry import matrix_to_rpy_batch
 
     return matrix_to_rpy_batch(Rotation.from_rotvec(rv).as_matrix())
-
-
-def _forward_fill(valid: np.ndarray) -> np.ndarray:
-    """Index of the latest True at or before each position, -1 before the first."""
-    idx = np.where(valid, np.arange(len(valid)), -1)
-    return np.maximum.accumulate(idx) if len(idx) else idx
 
 
 def camera_scale(
@@ -97,7 +85,7 @@ def camera_scale(
         s_ok = np.einsum("ij,ij->i", u_xy, robust_dxy) / n2
     s[ok] = s_ok[ok]
     speed = np.where(ok, s / dt, 0.0)
-    last = _forward_fill(ok)
+    last = forward_fill(ok)
     held = ~ok & (last >= 0) & np.isfinite(n2)
     s[held] = speed[last[held]] * dt[held]
     return s, ok | held
@@ -141,7 +129,7 @@ def compute_measurements(
 
     # robust camera hold for intervals without a camera motion
     robust = has_motion & (n_cam >= thr)
-    last = _forward_fill(robust)
+    last = forward_fill(robust)
     rate = np.zeros((k, 3))
     if robust.any():
         rate[robust] = _rotvec_from_rpy(rpy[robust]) / dt[robust, None]
@@ -168,8 +156,6 @@ def compute_measurements(
         sonar_var_t=son_var_t,
         sonar_var_r=son_var_r,
         camera_rpy=rpy,
-        camera_u=u,
-        camera_scale=scale,
         camera_t=cam_t,
         camera_var_t=np.where(
             scale_known, noise.camera_trans_var(n_cam, son_var_t, ncfg), ncfg.unobserved_var

@@ -8,7 +8,7 @@ import numpy as np
 
 from uwfuse.errors import InputError
 from uwfuse.fuse import FuseResult, fuse_estimates
-from uwfuse.fuse.config import FuseConfig
+from uwfuse.fuse.config import FuseConfig, sensor_order
 from uwfuse.io.atomic import check_overwrite
 from uwfuse.io.estimates import (
     CAMERA_FILE,
@@ -62,7 +62,7 @@ def run_fuse(
     cov_path = cov_path_for(output)
     outs = [output, cov_path] + ([Path(tum_path)] if tum_path else [])
     check_overwrite(outs, overwrite)
-    use = tuple(s for s in ("sonar", "camera") if s in (sensors or cfg.sensors))
+    use = sensor_order(sensors or cfg.sensors)
     sonar, camera = read_estimates_dir(estimates_dir, use)
     result = fuse_estimates(sonar, camera, cfg, sensors=use)
     write_trajectory(output, result.trajectory, cov_path)

@@ -17,10 +17,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from uwfuse.errors import InputError
+from uwfuse.fuse.noise import inlier_fraction
 from uwfuse.io.estimates import CameraEstimates, SonarEstimates
 
 #: Two timestamps closer than this (s) are the same camera frame.
 TIME_TOL_S = 1e-6
+
+
+def forward_fill(valid: np.ndarray) -> np.ndarray:
+    """Index of the latest True at or before each position, -1 before the first."""
+    idx = np.where(valid, np.arange(len(valid)), -1)
+    return np.maximum.accumulate(idx) if len(idx) else idx
 
 
 def node_times(camera: CameraEstimates) -> np.ndarray:
@@ -105,12 +112,10 @@ def sonar_timeline(
     v = sonar_velocity(sonar)
     finite = np.isfinite(v).all(axis=1)
     robust = finite & (sonar.inliers >= threshold)
-    # latest robust pair index at each pair (forward fill), -1 before the first
-    ridx = np.where(robust, np.arange(n), -1)
-    ridx = np.maximum.accumulate(ridx)
+    ridx = forward_fill(robust)  # latest robust pair at each pair, -1 before the first
     v_rob = np.where((ridx >= 0)[:, None], v[np.maximum(ridx, 0)], 0.0)
     v_fac = np.where(finite[:, None], v, v_rob)
-    frac = np.clip(sonar.inliers / float(threshold), 0.0, 1.0)
+    frac = inlier_fraction(sonar.inliers, threshold)
 
     # segments: [lo, t0_0), then for each pair [t0_j, t1_j) and the gap [t1_j, t0_{j+1}), then
     # [t1_last, hi). Zero-length gaps are harmless (they integrate to 0).
