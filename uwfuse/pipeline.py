@@ -33,21 +33,17 @@ import numpy as np
 
 from uwfuse import __version__
 from uwfuse.errors import InputError, OutputExistsError
+from uwfuse.io.sources import input_files
 
 log = logging.getLogger("uwfuse.run")
 
 BASELINES = {"sonar": ("sonar",), "camera": ("camera",)}
 
 
-def _files(path: Path) -> list[Path]:
-    """The file itself, or every file below a folder, sorted."""
-    return [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
-
-
 def sha256_of(path: Path, files: list[Path] | None = None) -> str:
     """SHA-256 of a file, or of a folder (relative paths and contents of every file, sorted)."""
     h = hashlib.sha256()
-    for f in files if files is not None else _files(path):
+    for f in files if files is not None else input_files(path):
         if path.is_dir():
             h.update(str(f.relative_to(path)).encode() + b"\0")
         with f.open("rb") as fh:
@@ -58,7 +54,7 @@ def sha256_of(path: Path, files: list[Path] | None = None) -> str:
 
 def describe_input(path: Path) -> dict[str, Any]:
     """Path, size (bytes) and SHA-256 of one input file or folder, for manifest.json."""
-    files = _files(path)
+    files = input_files(path)
     size = sum(f.stat().st_size for f in files)
     return {"path": str(path.resolve()), "size_bytes": int(size), "sha256": sha256_of(path, files)}
 

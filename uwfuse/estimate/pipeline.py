@@ -56,7 +56,7 @@ from uwfuse.io.estimates import (
 )
 from uwfuse.io.sources import (
     Warnings,
-    input_size_bytes,
+    input_files,
     no_stream_error,
     open_source,
     reset_warning_log,
@@ -288,19 +288,18 @@ def plan_tasks(
 def _input_fingerprint(path: str | Path) -> list:
     """(name, size, mtime_ns) of the input file or of every file of an input folder."""
     p = Path(path)
-    files = [p] if p.is_file() else sorted(f for f in p.rglob("*") if f.is_file())
     out = []
-    for f in files:
+    for f in input_files(p):
         st = f.stat()
         out.append([str(f.relative_to(p)) if f != p else "", st.st_size, st.st_mtime_ns])
     return out
 
 
-def _run_key(path: str | Path, cfg: EstimateConfig, extra: dict) -> str:
+def _run_key(path: str | Path, fingerprint: list, cfg: EstimateConfig, extra: dict) -> str:
     doc = {
         "version": __version__,
         "input": str(Path(path).resolve()),
-        "files": _input_fingerprint(path),
+        "files": fingerprint,
         "config": to_mapping(cfg),
         **extra,
     }
@@ -558,8 +557,10 @@ def run_estimate(
     max_gap_ns = None if max_gap_s is None else int(round(max_gap_s * 1e9))
 
     # checkpoints (--resume)
+    fingerprint = _input_fingerprint(input_path)
     key = _run_key(
         input_path,
+        fingerprint,
         cfg,
         {"topics": topics, "start_ns": start_ns, "end_ns": end_ns, "max_gap_ns": max_gap_ns},
     )
@@ -620,7 +621,7 @@ def run_estimate(
             "version": __version__,
             "input": {
                 "path": str(Path(input_path).resolve()),
-                "size_bytes": input_size_bytes(input_path),
+                "size_bytes": sum(size for _, size, _ in fingerprint),
             },
             "topics": {"camera": topics[0], "sonar": topics[1]},
             "start_s": start_s,

@@ -63,12 +63,10 @@ def open_source(
     raise InputError(f"{p}: not an .mcap file or a mission folder")
 
 
-def input_size_bytes(path: str | Path) -> int:
-    """Size of an input file, or the summed size of a folder's files."""
+def input_files(path: str | Path) -> list[Path]:
+    """The input file itself, or every file below an input folder, sorted."""
     p = Path(path)
-    if p.is_file():
-        return p.stat().st_size
-    return sum(f.stat().st_size for f in p.rglob("*") if f.is_file())
+    return [p] if p.is_file() else sorted(f for f in p.rglob("*") if f.is_file())
 
 
 def describe_streams(streams: list[StreamInfo], limit: int = 12) -> str:
@@ -311,8 +309,6 @@ class Warnings:
 
     def add(self, kind: str, key: Any, message: str, level: int = 30) -> None:
         """Record (and log once per process, at ``level``, default WARNING) one fault."""
-        import logging
-
         k = str(key)
         self.items.setdefault(kind, {}).setdefault(k, message)
         if (kind, k) not in _LOGGED:
@@ -352,6 +348,3 @@ class Warnings:
             kind: {"count": len(d), "examples": [d[k] for k in sorted(d, key=order)[:examples]]}
             for kind, d in sorted(self.items.items())
         }
-
-    def total(self) -> int:
-        return sum(len(v) for v in self.items.values())
