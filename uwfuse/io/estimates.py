@@ -69,17 +69,20 @@ def _fmt(x: float, spec: str) -> str:
     return "" if not math.isfinite(x) else format(x, spec)
 
 
-def write_sonar_estimates(path: str | Path, est: SonarEstimates) -> None:
-    """Atomically write ``sonar_estimates.csv`` (angles converted rad → deg here)."""
+def _write_rows(path: str | Path, columns: tuple[str, ...], rows: list[list[str]]) -> None:
     with atomic_open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh, lineterminator="\n")
-        w.writerow(SONAR_COLUMNS)
-        for row in sonar_rows(est):
-            w.writerow(row)
+        w.writerow(columns)
+        w.writerows(rows)
+
+
+def write_sonar_estimates(path: str | Path, est: SonarEstimates) -> None:
+    """Atomically write ``sonar_estimates.csv`` (angles converted rad → deg here)."""
+    _write_rows(path, SONAR_COLUMNS, sonar_rows(est))
 
 
 def sonar_rows(est: SonarEstimates) -> list[list[str]]:
-    """Formatted CSV rows of sonar estimates (shared by whole-file and streaming writers)."""
+    """Formatted CSV rows of sonar estimates."""
     rows = []
     for i in range(len(est)):
         ok = bool(np.isfinite(est.dxy_m[i]).all() and np.isfinite(est.dyaw_rad[i]))
@@ -113,11 +116,7 @@ def camera_rows(est: CameraEstimates) -> list[list[str]]:
 
 def write_camera_estimates(path: str | Path, est: CameraEstimates) -> None:
     """Atomically write ``camera_estimates.csv`` (angles converted rad → deg here)."""
-    with atomic_open(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(CAMERA_COLUMNS)
-        for row in camera_rows(est):
-            w.writerow(row)
+    _write_rows(path, CAMERA_COLUMNS, camera_rows(est))
 
 
 def _read_table(path: Path, columns: tuple[str, ...]) -> dict[str, np.ndarray]:

@@ -36,6 +36,7 @@ from uwfuse.io.frames import (
 from uwfuse.io.sources import (
     IMAGE_SUFFIXES,
     VIDEO_SUFFIXES,
+    Warnings,
     camera_info_from_mapping,
     no_stream_error,
     read_image_file,
@@ -80,14 +81,12 @@ def seconds_to_ns(text: str) -> int:
     return -ns if neg else ns
 
 
-def _read_times(
-    path: Path, key: str, warnings: Any = None, sort: bool = True
-) -> tuple[list[str], np.ndarray]:
+def _read_times(path: Path, key: str, warnings: Any = None) -> tuple[list[str], np.ndarray]:
     """times.csv → (keys, t_ns). ``key`` is the first column name ('file' or 'frame').
 
     Rows out of time order are sorted (stable; warning ``reordered_timestamps``), rows with a
     time equal to an earlier row's are dropped, the first kept (``duplicate_timestamps``).
-    With ``sort=False`` (video frame numbers) such times are an error."""
+    Without ``warnings`` (video frame numbers) such times are an error."""
     try:
         with path.open(newline="", encoding="utf-8") as fh:
             rows = list(csv.reader(fh))
@@ -110,7 +109,7 @@ def _read_times(
         keys.append(r[ik].strip())
     t = np.asarray(ts, dtype=np.int64)
     if len(t) > 1 and np.any(np.diff(t) <= 0):
-        if not sort or warnings is None:
+        if warnings is None:
             j = int(np.nonzero(np.diff(t) <= 0)[0][0]) + 2
             raise InputError(f"{path}: row {j}: times must increase")
         order = np.argsort(t, kind="stable")
@@ -136,6 +135,26 @@ def _read_times(
     return keys, t
 
 
+def _listed_files(d: Path, times: Path, warnings: Any) -> tuple[list[Path], np.ndarray]:
+    """The frame files of ``d`` that ``times`` (file, t) lists, and their times."""
+    keys, t = _read_times(times, "file", warnings)
+    files = [d / k for k in keys]
+    missing = [f for f in files if not f.exists()]
+    if missing:
+        raise InputError(f"{times}: listed file not found: {missing[0]}")
+    return files, t
+
+
+def _fps_times(y: dict[str, Any], n: int, no_fps: str) -> np.ndarray:
+    """Times (ns) of ``n`` frames at camera.yaml's ``start_time + i / fps``; ``no_fps`` is
+    the error when camera.yaml has no fps."""
+    if "fps" not in y:
+        raise InputError(no_fps)
+    fps = float(y["fps"])
+    t0 = float(y.get("start_time", 0.0))
+    return np.round((t0 + np.arange(n) / fps) * 1e9).astype(np.int64)
+
+
 def _window(t: np.ndarray, start_ns: int | None, end_ns: int | None) -> tuple[int, int]:
     a = 0 if start_ns is None else int(np.searchsorted(t, start_ns, side="left"))
     b = len(t) if end_ns is None else int(np.searchsorted(t, end_ns, side="left"))
@@ -152,8 +171,6 @@ class FolderSource:
         self._son_dir = self.root / "sonar"
         self._cam_yaml = _read_yaml(self.root / "camera.yaml")
         self._son_yaml = _read_yaml(self.root / "sonar.yaml")
-        from uwfuse.io.sources import Warnings
-
         self.warnings = Warnings()
 
     def __repr__(self) -> str:
@@ -176,7 +193,7 @@ class FolderSource:
             video = videos[0]
             n = self._video_count(video)
             if times.exists():
-                keys, t = _read_times(times, "frame", sort=False)
+                keys, t = _read_times(times, "frame")
                 try:
                     idx = [int(k) for k in keys]
                 except ValueError:
@@ -189,34 +206,25 @@ class FolderSource:
                     )
                     t = t[:n]
             else:
-                y = self._cam_yaml or {}
-                if "fps" not in y:
-                    raise InputError(
-                        f"{d}: video {video.name} needs times.csv (frame, t) or start_time + fps "
-                        "in camera.yaml"
-                    )
-                fps = float(y["fps"])
-                t0 = float(y.get("start_time", 0.0))
-                t = np.round((t0 + np.arange(n) / fps) * 1e9).astype(np.int64)
+                t = _fps_times(
+                    self._cam_yaml or {},
+                    n,
+                    f"{d}: video {video.name} needs times.csv (frame, t) or start_time + fps "
+                    "in camera.yaml",
+                )
             return "video", [video], t
         if times.exists():
-            keys, t = _read_times(times, "file", self.warnings)
-            files = [d / k for k in keys]
-            missing = [f for f in files if not f.exists()]
-            if missing:
-                raise InputError(f"{times}: listed file not found: {missing[0]}")
+            files, t = _listed_files(d, times, self.warnings)
             return "images", files, t
         files = sorted(p for p in d.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
         if not files:
             return None
-        y = self._cam_yaml or {}
-        if "fps" not in y:
-            raise InputError(
-                f"{d}: images need times.csv (file, t) or start_time + fps in camera.yaml"
-            )
-        fps = float(y["fps"])
-        t = np.round((float(y.get("start_time", 0.0)) + np.arange(len(files)) / fps) * 1e9)
-        return "images", files, t.astype(np.int64)
+        t = _fps_times(
+            self._cam_yaml or {},
+            len(files),
+            f"{d}: images need times.csv (file, t) or start_time + fps in camera.yaml",
+        )
+        return "images", files, t
 
     @staticmethod
     def _video_count(video: Path) -> int:
@@ -239,12 +247,7 @@ class FolderSource:
             if any(p.suffix.lower() in IMAGE_SUFFIXES for p in d.iterdir()):
                 raise InputError(f"{d}: sonar frames need times.csv (file, t)")
             return None
-        keys, t = _read_times(times, "file", self.warnings)
-        files = [d / k for k in keys]
-        missing = [f for f in files if not f.exists()]
-        if missing:
-            raise InputError(f"{times}: listed file not found: {missing[0]}")
-        return files, t
+        return _listed_files(d, times, self.warnings)
 
     # -------------------------------------------------------------- Source API
     def streams(self) -> list[StreamInfo]:

@@ -85,7 +85,6 @@ class StreamInfo:
     t_start_ns: int | None
     t_end_ns: int | None
     used: bool = False
-    note: str = ""
 
     @property
     def rate_hz(self) -> float | None:

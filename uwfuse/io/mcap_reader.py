@@ -26,6 +26,7 @@ import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cached_property
+from io import BytesIO
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,7 @@ from uwfuse.io.frames import (
     StreamInfo,
 )
 from uwfuse.io.sources import (
+    Warnings,
     camera_info_from_mapping,
     extrinsic_matrix,
     no_stream_error,
@@ -126,9 +128,7 @@ def decode_image(msg: Any, where: str) -> np.ndarray:
     if step < w * ch * dtype.itemsize or len(buf) < step * h:
         raise BadFrame(f"{where}: image data too short for {w}×{h} {msg.encoding}")
     rows = buf[: step * h].reshape(h, step)[:, : w * ch * dtype.itemsize]
-    img = np.ascontiguousarray(rows).view(dtype).reshape(h, w, ch) if ch > 1 else None
-    if ch == 1:
-        img = np.ascontiguousarray(rows).view(dtype).reshape(h, w)
+    img = np.ascontiguousarray(rows).view(dtype).reshape((h, w, ch) if ch > 1 else (h, w))
     if dtype.byteorder == ">":
         img = img.astype(dtype.newbyteorder("="))
     return to_gray(img, order) if ch > 1 else img
@@ -259,8 +259,6 @@ class McapSource:
         camera_topic: str | None = None,
         sonar_topic: str | None = None,
     ):
-        from uwfuse.io.sources import Warnings
-
         self.path = Path(path)
         self.cfg = config
         self.warnings = Warnings()
@@ -376,8 +374,6 @@ class McapSource:
         from mcap.records import Channel, Chunk, Message, Metadata, Schema
         from mcap.stream_reader import breakup_chunk
 
-        from uwfuse.io.sources import Warnings
-
         size = self._size
         lost = Warnings()
         chunks: list[_Chunk] = []
@@ -426,8 +422,6 @@ class McapSource:
                 break
             if opcode not in wanted:
                 continue  # indexes, statistics, attachments: not needed
-            from io import BytesIO
-
             sub = ReadDataStream(BytesIO(body))
             try:
                 if opcode == Opcode.CHUNK:
@@ -473,7 +467,6 @@ class McapSource:
             )
         chunks.sort(key=lambda c: (c.start_ns, c.offset))
         index = {cid: np.sort(np.asarray(v, dtype=np.int64)) for cid, v in times.items()}
-        channels = {cid: ch for cid, ch in channels.items()}
         return chunks, index, channels, schemas, metadata, lost.items
 
     def _schema_name(self, cid: int) -> str:
@@ -783,9 +776,8 @@ class McapSource:
                     self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
                     continue
                 if geom is None:
-                    layout = meta.get("layout", self.cfg.sonar_image_layout)
                     geom = sonar_geometry_from_mapping(
-                        meta, img.shape[:2], self.cfg, where + ": ", layout=layout
+                        meta, img.shape[:2], self.cfg, where + ": ", self.cfg.sonar_image_layout
                     )
                 yield SonarFrame(i, t, img, geom)
                 continue
@@ -797,8 +789,6 @@ class McapSource:
                 continue
             if (
                 geom is None
-                or len(geom.ranges_m) != len(ranges)
-                or len(geom.bearings_rad) != len(bearings)
                 or not np.array_equal(geom.ranges_m, ranges)
                 or not np.array_equal(geom.bearings_rad, bearings)
             ):

@@ -97,8 +97,18 @@ def _stamp(t_ns: int) -> dict[str, int]:
     return {"sec": int(t_ns // 1_000_000_000), "nanosec": int(t_ns % 1_000_000_000)}
 
 
-def _header(t_ns: int, frame_id: str) -> dict[str, Any]:
+def header_msg(t_ns: int, frame_id: str) -> dict[str, Any]:
+    """``std_msgs/Header`` stamped ``t_ns``."""
     return {"stamp": _stamp(t_ns), "frame_id": frame_id}
+
+
+def pose_msg(position: np.ndarray, quat_wxyz: np.ndarray) -> dict[str, dict[str, float]]:
+    """``geometry_msgs/Pose`` of a position (x, y, z) and a quaternion (w, x, y, z)."""
+    p, q = position, quat_wxyz
+    return {
+        "position": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
+        "orientation": {"x": float(q[1]), "y": float(q[2]), "z": float(q[3]), "w": float(q[0])},
+    }
 
 
 TOPIC_IMAGE_RAW = "/camera/image_raw"
@@ -123,7 +133,6 @@ class McapMissionWriter:
         self.jpeg_quality = int(jpeg_quality)
         self._schemas: dict[str, Any] = {}
         self._seq: dict[str, int] = {}
-        self.counts: dict[str, int] = {}
 
     def _schema(self, datatype: str):
         s = self._schemas.get(datatype)
@@ -139,7 +148,6 @@ class McapMissionWriter:
             sequence=seq,
         )  # fmt: skip
         self._seq[topic] = seq + 1
-        self.counts[topic] = self.counts.get(topic, 0) + 1
 
     def add_metadata(self, name: str, data: dict[str, Any]) -> None:
         """Metadata record; non-string values are JSON-encoded."""
@@ -154,14 +162,14 @@ class McapMissionWriter:
         import cv2
 
         if encoded is not None and self.encoding != "raw":
-            msg = {"header": _header(t_ns, frame_id), "format": self.encoding, "data": encoded}
+            msg = {"header": header_msg(t_ns, frame_id), "format": self.encoding, "data": encoded}
             self._write(TOPIC_IMAGE_COMPRESSED, "sensor_msgs/msg/CompressedImage", msg, t_ns)
             return
         img = np.ascontiguousarray(image, dtype=np.uint8)
         if self.encoding == "raw":
             h, w = img.shape[:2]
             msg = {
-                "header": _header(t_ns, frame_id), "height": h, "width": w,
+                "header": header_msg(t_ns, frame_id), "height": h, "width": w,
                 "encoding": "mono8", "is_bigendian": 0, "step": w, "data": img.tobytes(),
             }  # fmt: skip
             self._write(TOPIC_IMAGE_RAW, "sensor_msgs/msg/Image", msg, t_ns)
@@ -172,7 +180,7 @@ class McapMissionWriter:
             ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 3])
         if not ok:  # pragma: no cover
             raise RuntimeError("image encoding failed")
-        msg = {"header": _header(t_ns, frame_id), "format": self.encoding, "data": buf.tobytes()}
+        msg = {"header": header_msg(t_ns, frame_id), "format": self.encoding, "data": buf.tobytes()}
         self._write(TOPIC_IMAGE_COMPRESSED, "sensor_msgs/msg/CompressedImage", msg, t_ns)
 
     def write_camera_info(
@@ -183,7 +191,7 @@ class McapMissionWriter:
         P = np.zeros((3, 4))
         P[:, :3] = K
         msg = {
-            "header": _header(t_ns, frame_id), "height": int(height), "width": int(width),
+            "header": header_msg(t_ns, frame_id), "height": int(height), "width": int(width),
             "distortion_model": "plumb_bob", "d": [float(x) for x in D],
             "k": [float(x) for x in np.asarray(K).ravel()],
             "r": [float(x) for x in np.eye(3).ravel()],
@@ -210,7 +218,7 @@ class McapMissionWriter:
         b = np.asarray(bearings_rad, float)
         spacing = float(np.abs(np.diff(b)).mean()) if len(b) > 1 else 0.0
         msg = {
-            "header": _header(t_ns, frame_id),
+            "header": header_msg(t_ns, frame_id),
             "ping_info": {
                 "frequency": float(frequency_hz), "sound_speed": float(sound_speed_mps),
                 "tx_beamwidths": [float(vertical_aperture_rad)] * n_beams,
@@ -231,14 +239,7 @@ class McapMissionWriter:
         self, t_ns: int, position: np.ndarray, quat_wxyz: np.ndarray, frame_id: str = "world_ned"
     ) -> None:
         """Ground-truth pose of the body (FRD) in the world (NED)."""
-        p, q = np.asarray(position, float), np.asarray(quat_wxyz, float)
-        msg = {
-            "header": _header(t_ns, frame_id),
-            "pose": {
-                "position": {"x": p[0], "y": p[1], "z": p[2]},
-                "orientation": {"x": q[1], "y": q[2], "z": q[3], "w": q[0]},
-            },
-        }
+        msg = {"header": header_msg(t_ns, frame_id), "pose": pose_msg(position, quat_wxyz)}
         self._write(TOPIC_POSE, "geometry_msgs/msg/PoseStamped", msg, t_ns)
 
     def close(self) -> None:

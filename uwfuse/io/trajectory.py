@@ -147,15 +147,23 @@ def write_trajectory(
 
 def read_trajectory(path: str | Path, cov_path: str | Path | None = None) -> Trajectory:
     """Read ``trajectory.csv`` (and optionally its ``trajectory_cov.npy``)."""
-    path = Path(path)
-    df = _read_csv(path, TRAJECTORY_COLUMNS[:7])
-    rpy = np.radians(df[["roll_deg", "pitch_deg", "yaw_deg"]].to_numpy(float))
+    df = _read_csv(Path(path), TRAJECTORY_COLUMNS[:7])
     cov6 = None
     if cov_path is not None and Path(cov_path).exists():
         cov6 = np.load(cov_path)
         if cov6.shape != (len(df), 6, 6):
             raise InputError(f"{cov_path}: shape {cov6.shape}, expected ({len(df)}, 6, 6)")
-    traj = Trajectory(df["t"].to_numpy(float), df[["x_m", "y_m", "z_m"]].to_numpy(float), rpy, cov6)
+    return _checked_trajectory(df, cov6)
+
+
+def _checked_trajectory(df: pd.DataFrame, cov6: np.ndarray | None = None) -> Trajectory:
+    """The checked :class:`Trajectory` of a table from :func:`_read_csv` (degrees → radians)."""
+    traj = Trajectory(
+        df["t"].to_numpy(float),
+        df[["x_m", "y_m", "z_m"]].to_numpy(float),
+        np.radians(df[["roll_deg", "pitch_deg", "yaw_deg"]].to_numpy(float)),
+        cov6,
+    )
     traj.check()
     return traj
 
@@ -187,15 +195,7 @@ def write_ground_truth(path: str | Path, traj: Trajectory) -> None:
 
 def read_ground_truth(path: str | Path) -> Trajectory:
     """Read ``ground_truth.csv`` into a :class:`Trajectory` without covariances."""
-    path = Path(path)
-    df = _read_csv(path, GROUND_TRUTH_COLUMNS)
-    traj = Trajectory(
-        df["t"].to_numpy(float),
-        df[["x_m", "y_m", "z_m"]].to_numpy(float),
-        np.radians(df[["roll_deg", "pitch_deg", "yaw_deg"]].to_numpy(float)),
-    )
-    traj.check()
-    return traj
+    return _checked_trajectory(_read_csv(Path(path), GROUND_TRUTH_COLUMNS))
 
 
 def write_tum(path: str | Path, traj: Trajectory) -> None:

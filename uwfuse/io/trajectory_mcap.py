@@ -30,6 +30,7 @@ import numpy as np
 from uwfuse.errors import InputError
 from uwfuse.geometry import ROT, TRANS, matrix_to_rpy_batch, quat_wxyz_to_matrix_batch
 from uwfuse.io.atomic import atomic_path
+from uwfuse.io.mcap_writer import header_msg, pose_msg
 from uwfuse.io.trajectory import Trajectory
 
 POSE_TOPIC = "/uwfuse/pose"
@@ -91,10 +92,6 @@ def ros_to_gtsam_covariance(R_w_b: np.ndarray, cov_ros: np.ndarray) -> np.ndarra
     return S[:, order][:, :, order]
 
 
-def _stamp(ns: int) -> dict:
-    return {"sec": int(ns // 1_000_000_000), "nanosec": int(ns % 1_000_000_000)}
-
-
 def write_trajectory_mcap(
     path: str | Path,
     traj: Trajectory,
@@ -122,16 +119,8 @@ def write_trajectory_mcap(
             s_path = w.register_msgdef("nav_msgs/msg/Path", PATH_SCHEMA)
             stamped = []
             for i in range(n):
-                pose = {
-                    "position": dict(zip("xyz", map(float, traj.positions_xyz[i]), strict=True)),
-                    "orientation": {
-                        "x": float(q[i, 1]),
-                        "y": float(q[i, 2]),
-                        "z": float(q[i, 3]),
-                        "w": float(q[i, 0]),
-                    },
-                }
-                header = {"stamp": _stamp(int(t_ns[i])), "frame_id": frame_id}
+                pose = pose_msg(traj.positions_xyz[i], q[i])
+                header = header_msg(int(t_ns[i]), frame_id)
                 w.write_message(
                     pose_topic,
                     s_pose,
@@ -145,10 +134,7 @@ def write_trajectory_mcap(
                 w.write_message(
                     path_topic,
                     s_path,
-                    {
-                        "header": {"stamp": _stamp(int(t_ns[-1])), "frame_id": frame_id},
-                        "poses": stamped,
-                    },
+                    {"header": header_msg(int(t_ns[-1]), frame_id), "poses": stamped},
                     log_time=int(t_ns[-1]),
                     publish_time=int(t_ns[-1]),
                 )
@@ -167,14 +153,13 @@ def read_trajectory_mcap(path: str | Path, pose_topic: str = POSE_TOPIC) -> Traj
     t, p, q, c = [], [], [], []
     with open(path, "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
-        for _, _, msg, ros in reader.iter_decoded_messages(topics=[pose_topic]):
+        for _, _, _, ros in reader.iter_decoded_messages(topics=[pose_topic]):
             st = ros.header.stamp
             t.append(st.sec + st.nanosec * 1e-9)
             pp, oo = ros.pose.pose.position, ros.pose.pose.orientation
             p.append([pp.x, pp.y, pp.z])
             q.append([oo.w, oo.x, oo.y, oo.z])
             c.append(list(ros.pose.covariance))
-            _ = msg
     if not t:
         raise InputError(f"{path}: no messages on {pose_topic}")
     R = quat_wxyz_to_matrix_batch(np.array(q))
