@@ -261,10 +261,10 @@ class CameraTracker:
         #: track positions (N, L + 1, 2) at the last L + 1 frames (NaN: not tracked then);
         #: column −1 is the latest frame
         self.hist = np.full((0, L + 1, 2), np.nan)
+        self.nhist = self.hist.copy()  # the same, undistorted to normalised coordinates
         self.rots: list[np.ndarray] = []  # points-move rotations of the last L pairs
         #: camera-motion direction of the last good pair, camera frame at the next pair's t0
         self.t_prior: np.ndarray | None = None
-        self.frames_since_reset = 0
         self._bucket_prev: int | None = None
 
     @property
@@ -298,7 +298,15 @@ class CameraTracker:
         if new is not None:
             rows = np.full((len(new), self.hist.shape[1], 2), np.nan)
             rows[:, -1] = new.reshape(-1, 2)
+            nrows = np.full_like(rows, np.nan)
+            nrows[:, -1] = self._undistort(rows[:, -1])
             self.hist = np.concatenate([self.hist, rows])
+            self.nhist = np.concatenate([self.nhist, nrows])
+
+    def _undistort(self, p: np.ndarray) -> np.ndarray:
+        """(N, 2) pixels → (N, 2) normalised coordinates (point by point: a subset comes out
+        the same bits)."""
+        return cv2.undistortPoints(p.reshape(-1, 1, 2), self.K, self.D).reshape(-1, 2)
 
     def step(self, frame: CameraFrame) -> CameraMotion | None:
         img = self._prepare(frame.image)
@@ -308,7 +316,7 @@ class CameraTracker:
         t0, t1 = self.prev_t, frame.t_ns
         if self.prev_t // self.period_ns != self._bucket_prev:
             # first pair of a new reset period: start from fresh corners on frame t0
-            self.hist = self.hist[:0]
+            self.hist, self.nhist = self.hist[:0], self.nhist[:0]
             self._break_chain()
         self._bucket_prev = self.prev_t // self.period_ns
         if len(self.hist) < self.cfg.redetect_below:
@@ -323,42 +331,39 @@ class CameraTracker:
         self.rots = []
         self.t_prior = None
 
-    def _advance(self, good: np.ndarray, p1: np.ndarray, keep: np.ndarray | None) -> None:
-        """Shift the history one frame: tracks ``good`` move to ``p1``; then keep ``keep``."""
+    def _advance(
+        self, good: np.ndarray, p1: np.ndarray, n1: np.ndarray, keep: np.ndarray | None
+    ) -> None:
+        """Shift the history one frame: tracks ``good`` move to ``p1`` (normalised ``n1``);
+        then keep ``keep`` (None: all)."""
         h = np.roll(self.hist[good], -1, axis=1)
-        h[:, -1] = p1
-        self.hist = h if keep is None else h[keep]
+        nh = np.roll(self.nhist[good], -1, axis=1)
+        h[:, -1], nh[:, -1] = p1, n1
+        self.hist, self.nhist = (h, nh) if keep is None else (h[keep], nh[keep])
 
     def _pair(self, img0, img1, t0, t1) -> CameraMotion:
         c = self.cfg
         if len(self.hist) < 5:
-            self.hist = self.hist[:0]
+            self.hist, self.nhist = self.hist[:0], self.nhist[:0]
             self._break_chain()
-            return CameraMotion.failed(t0, t1, len(self.hist))
+            return CameraMotion.failed(t0, t1)
         good, p1 = track_lk_status(img0, img1, self.pts, c.flow)
-        h, w = img1.shape
-        good &= (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
         a = self.hist[good, -1]
         b = p1[good]
+        nb = self._undistort(b)  # kept in the history: the next pair's na, the chord's ends
         n = len(a)
-        fail = None
-        if n < c.min_inliers:
-            fail = CameraMotion.failed(t0, t1, n)
-        elif np.median(np.linalg.norm(b - a, axis=1)) < c.min_parallax_px:
-            fail = CameraMotion.failed(t0, t1, n)
-        if fail is not None:
-            self._advance(good, b, None)
+        if n < c.min_inliers or np.median(np.linalg.norm(b - a, axis=1)) < c.min_parallax_px:
+            self._advance(good, b, nb, None)
             self._break_chain()
-            return fail
-        na = cv2.undistortPoints(a.reshape(-1, 1, 2), self.K, self.D).reshape(-1, 2)
-        nb = cv2.undistortPoints(b.reshape(-1, 1, 2), self.K, self.D).reshape(-1, 2)
+            return CameraMotion.failed(t0, t1, n)
+        na = self.nhist[good, -1]
         thr = c.ransac_threshold_px / self.f
         E, mask = cv2.findEssentialMat(
             na, nb, np.eye(3), method=getattr(cv2, METHODS[c.method]), prob=c.ransac_confidence,
             threshold=thr,
         )  # fmt: skip
         if E is None or E.shape != (3, 3) or mask is None:
-            self._advance(good, b, None)
+            self._advance(good, b, nb, None)
             self._break_chain()
             return CameraMotion.failed(t0, t1, n)
         # distanceThresh in baselines: the default 50 rejects every point of a 1.7 cm step
@@ -382,18 +387,18 @@ class CameraTracker:
         inl = sampson_px(na, nb, R, t, self.f) < c.ransac_threshold_px
         t = t if cheirality_sign(na[inl], nb[inl], R, t) >= 0 else -t
         ninl = int(inl.sum())
-        self._advance(good, b, inl)
+        self._advance(good, b, nb, inl)
         if ninl < c.min_inliers:
             self._break_chain()
             return CameraMotion.failed(t0, t1, n)
         self.rots = (self.rots + [R])[-(self.hist.shape[1] - 1) :]
-        t_cam = self._chord_direction(R, t)
+        t_cam = self._chord_direction(R, t, thr)
         self.t_prior = R @ t_cam  # the same motion direction seen from frame t1 (next pair's t0)
         u, R_b = camera_to_body(R, -R @ t_cam, self.info.T_body_sensor)
         rpy = matrix_to_rpy(R_b)
         return CameraMotion(t0, t1, tuple(map(float, u)), tuple(map(float, rpy)), ninl, n)
 
-    def _chord_direction(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    def _chord_direction(self, R: np.ndarray, t: np.ndarray, thr: float) -> np.ndarray:
         """Camera translation direction of the latest pair, in the camera frame at t0.
 
         The pair's own direction is poorly conditioned at video rates (a 2 cm step at 8 m is
@@ -413,23 +418,17 @@ class CameraTracker:
         ok = np.isfinite(self.hist[:, col, 0])
         if ok.sum() < max(self.cfg.min_inliers, 20):
             return t_pair
-        pa = self.hist[ok, col]
-        pb = self.hist[ok, -1]
-        na = cv2.undistortPoints(pa.reshape(-1, 1, 2), self.K, self.D).reshape(-1, 2)
-        nb = cv2.undistortPoints(pb.reshape(-1, 1, 2), self.K, self.D).reshape(-1, 2)
-        R_ab = np.eye(3)
-        for Ri in self.rots:  # points-move rotations compose left to right in time
-            R_ab = Ri @ R_ab
-        R_a_prev = R.T @ R_ab  # frame a → frame t0 of the latest pair (for the guess)
-        t_init = -R_ab @ (R_a_prev.T @ t_pair)  # points-move guess: t_ab ≈ −R_ab · (motion in a)
-        thr = self.cfg.ransac_threshold_px / self.f
+        na = self.nhist[ok, col]
+        nb = self.nhist[ok, -1]
         # constant velocity in the moving frame: c = Σ_j R_c(a→j) v over the k steps, so the
         # step direction is v = M⁻¹ c (no lag bias in turns); R_c(a→j) = R_pts(a→j)ᵀ
         M = np.zeros((3, 3))
-        R_aj = np.eye(3)
-        for Ri in self.rots:
-            M += R_aj.T
-            R_aj = Ri @ R_aj
+        R_ab = np.eye(3)  # R_pts(a→j), at the end a → now
+        for Ri in self.rots:  # points-move rotations compose left to right in time
+            M += R_ab.T
+            R_ab = Ri @ R_ab
+        R_a_prev = R.T @ R_ab  # frame a → frame t0 of the latest pair (for the guess)
+        t_init = -R_ab @ (R_a_prev.T @ t_pair)  # points-move guess: t_ab ≈ −R_ab · (motion in a)
         seeds = [t_init]
         its = max(self.cfg.refine_iterations, 4)
         sols = []

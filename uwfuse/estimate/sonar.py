@@ -360,7 +360,8 @@ def track_lk(
 
 
 def track_lk_status(img0, img1, p0, flow, mask1=None) -> tuple[np.ndarray, np.ndarray]:
-    """As :func:`track_lk` but returns (good mask (N,), p1 (N, 2)) for all input points."""
+    """As :func:`track_lk` but returns (good mask (N,), p1 (N, 2)) for all input points; good
+    points also land inside ``img1``."""
     p0 = np.ascontiguousarray(p0, dtype=np.float32).reshape(-1, 1, 2)
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, flow.max_iterations, flow.epsilon)
     win = (flow.window_px, flow.window_px)
@@ -373,10 +374,10 @@ def track_lk_status(img0, img1, p0, flow, mask1=None) -> tuple[np.ndarray, np.nd
     p0f, p1f = p0.reshape(-1, 2), p1.reshape(-1, 2)
     fb = np.linalg.norm(p0b.reshape(-1, 2) - p0f, axis=1)
     good = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb < flow.fb_threshold_px)
-    if mask1 is not None:
-        h, w = mask1.shape
+    h, w = img1.shape[:2]
+    good &= (p1f[:, 0] >= 0) & (p1f[:, 0] <= w - 1) & (p1f[:, 1] >= 0) & (p1f[:, 1] <= h - 1)
+    if mask1 is not None:  # (the shape of img1)
         ui = np.clip(np.rint(p1f[:, 0]).astype(int), 0, w - 1)
         vi = np.clip(np.rint(p1f[:, 1]).astype(int), 0, h - 1)
-        inside = (p1f[:, 0] >= 0) & (p1f[:, 0] <= w - 1) & (p1f[:, 1] >= 0) & (p1f[:, 1] <= h - 1)
-        good &= inside & (mask1[vi, ui] > 0)
+        good &= mask1[vi, ui] > 0
     return good, p1f.astype(np.float64)
