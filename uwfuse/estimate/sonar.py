@@ -133,30 +133,34 @@ class SonarEstimator:
         if hit is not None and hit[0] is g:
             return hit[1]
         r, b = np.asarray(g.ranges_m, float), np.asarray(g.bearings_rad, float)
-        res = self.cfg.resolution_m or (float(np.median(np.diff(r))) if len(r) > 1 else 0.05)
         bmax = float(np.max(np.abs(b)))
         ymax = r[-1] * math.sin(min(bmax, math.pi / 2))
         xmin = min(r[0] * math.cos(min(bmax, math.pi)), r[-1] * math.cos(min(bmax, math.pi)), r[0])
-        xmax = r[-1]
-        span = max(2 * ymax, xmax - xmin)
-        if span / res > self.cfg.max_image_px:
-            res = span / self.cfg.max_image_px
-        W = int(math.ceil(2 * ymax / res)) + 1
-        H = int(math.ceil((xmax - xmin) / res)) + 1
-        u0, v0 = ymax / res, xmax / res
-        uu, vv = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-        x = (v0 - vv) * res
-        y = (uu - u0) * res
+        x, y, origin, res = self._grid(r, xmin, r[-1], -ymax, ymax)
         rr = np.hypot(x, y)
         bb = np.arctan2(y, x)
         valid = (rr >= r[0]) & (rr <= r[-1]) & (bb >= b[0]) & (bb <= b[-1])
-        return self._cache_maps(key, g, rr, bb, valid, (u0, v0), res, keep=8)
+        return self._cache_maps(key, g, r, b, rr, bb, valid, origin, res, keep=8)
 
-    def _cache_maps(self, key, g, rr, bb, valid, origin, res, keep: int) -> tuple:
-        """Remap tables from polar (range ``rr``, bearing ``bb`` per grid cell) with the
-        invalid cells masked (and the mask eroded by the border margin); cached under
-        ``key``, at most ``keep`` entries."""
-        r, b = np.asarray(g.ranges_m, float), np.asarray(g.bearings_rad, float)
+    def _grid(self, r: np.ndarray, x0: float, x1: float, y0: float, y1: float) -> tuple:
+        """The tracking grid over x ∈ [x0, x1] (up the image), y ∈ [y0, y1] (right) at the range
+        bins' spacing ``r`` (or the configured resolution), coarsened to at most
+        ``max_image_px`` cells along the longer side: (x, y) metres per cell, the origin
+        (u0, v0) in pixels, and m/px."""
+        res = self.cfg.resolution_m or (float(np.median(np.diff(r))) if len(r) > 1 else 0.05)
+        span = max(x1 - x0, y1 - y0)
+        if span / res > self.cfg.max_image_px:
+            res = span / self.cfg.max_image_px
+        W = int(math.ceil((y1 - y0) / res)) + 1
+        H = int(math.ceil((x1 - x0) / res)) + 1
+        u0, v0 = -y0 / res, x1 / res
+        uu, vv = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+        return (v0 - vv) * res, (uu - u0) * res, (u0, v0), res
+
+    def _cache_maps(self, key, g, r, b, rr, bb, valid, origin, res, keep: int) -> tuple:
+        """Remap tables from polar (range ``rr``, bearing ``bb`` per grid cell, on the range
+        bins ``r`` and beams ``b``) with the invalid cells masked (and the mask eroded by the
+        border margin); cached under ``key``, at most ``keep`` entries."""
         row = np.interp(rr, r, np.arange(len(r), dtype=float))
         col = np.interp(bb, b, np.arange(len(b), dtype=float))
         row[~valid] = -10
@@ -261,20 +265,11 @@ class SonarEstimator:
             return hit[1]
         r, b = np.asarray(g.ranges_m, float), np.asarray(g.bearings_rad, float)
         T = g.T_body_sensor
-        res = self.cfg.resolution_m or (float(np.median(np.diff(r))) if len(r) > 1 else 0.05)
         half = float(np.max(np.abs(b)))
-        x0, x1 = T[0, 3] - 1.0, T[0, 3] + r[-1]
         yext = r[-1] * math.sin(min(half, math.pi / 2)) + 1.0
-        y0, y1 = T[1, 3] - yext, T[1, 3] + yext
-        span = max(x1 - x0, y1 - y0)
-        if span / res > self.cfg.max_image_px:
-            res = span / self.cfg.max_image_px
-        W = int(math.ceil((y1 - y0) / res)) + 1
-        H = int(math.ceil((x1 - x0) / res)) + 1
-        u0, v0 = -y0 / res, x1 / res
-        uu, vv = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-        xb = (v0 - vv) * res
-        yb = (uu - u0) * res
+        xb, yb, origin, res = self._grid(
+            r, T[0, 3] - 1.0, T[0, 3] + r[-1], T[1, 3] - yext, T[1, 3] + yext
+        )
         P = np.stack([xb - T[0, 3], yb - T[1, 3], np.full_like(xb, z_plane - T[2, 3])], axis=-1)
         ps = P @ T[:3, :3]  # Rᵀ (p − t), row-wise
         rr = np.linalg.norm(ps, axis=-1)
@@ -282,7 +277,7 @@ class SonarEstimator:
         ee = np.arctan2(-ps[..., 2], np.hypot(ps[..., 0], ps[..., 1]))
         valid = (rr >= r[0]) & (rr <= r[-1]) & (bb >= b[0]) & (bb <= b[-1])
         valid &= np.abs(ee) <= g.vertical_aperture_rad / 2.0 + 1e-9
-        return self._cache_maps(key, g, rr, bb, valid, (u0, v0), res, keep=24)
+        return self._cache_maps(key, g, r, b, rr, bb, valid, origin, res, keep=24)
 
     # ---------------------------------------------------------------- tracking
     def match(self, a: TrackingView, b: TrackingView) -> tuple[np.ndarray, np.ndarray]:
