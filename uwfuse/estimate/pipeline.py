@@ -213,11 +213,7 @@ def run_task(
         from uwfuse.estimate.camera import CameraMotion, CameraTracker
 
         tracker = CameraTracker(cfg.camera, src.camera_info())
-        shape0 = getattr(src, "_first_camera_shape", None)
-        if shape0 is None:  # the stream's first frame sets the size every frame must have
-            first = next(src.iter_camera(), None)
-            shape0 = first.image.shape[:2] if first is not None else None
-            src._first_camera_shape = shape0
+        shape0 = src.first_camera_shape  # the size every frame must have
         prev_t = None
         for f in _frames(src.iter_camera(task.w0_ns, None), task, warnings, "camera"):
             n_frames += task.w1_ns is None or f.t_ns < task.w1_ns
@@ -384,8 +380,8 @@ class Progress:
 def _to_sonar_estimates(ms: list) -> SonarEstimates:
     n = len(ms)
     return SonarEstimates(
-        np.array([m.t0_ns for m in ms], dtype=np.int64) / 1e9 if n else np.zeros(0),
-        np.array([m.t1_ns for m in ms], dtype=np.int64) / 1e9 if n else np.zeros(0),
+        np.array([m.t0_ns for m in ms], dtype=np.int64) / 1e9,
+        np.array([m.t1_ns for m in ms], dtype=np.int64) / 1e9,
         np.array([(m.dx, m.dy) for m in ms], dtype=float).reshape(n, 2),
         np.array([m.dyaw for m in ms], dtype=float),
         np.array([m.inliers for m in ms], dtype=np.int64),
@@ -395,8 +391,8 @@ def _to_sonar_estimates(ms: list) -> SonarEstimates:
 def _to_camera_estimates(ms: list) -> CameraEstimates:
     n = len(ms)
     return CameraEstimates(
-        np.array([m.t0_ns for m in ms], dtype=np.int64) / 1e9 if n else np.zeros(0),
-        np.array([m.t1_ns for m in ms], dtype=np.int64) / 1e9 if n else np.zeros(0),
+        np.array([m.t0_ns for m in ms], dtype=np.int64) / 1e9,
+        np.array([m.t1_ns for m in ms], dtype=np.int64) / 1e9,
         np.array([m.u for m in ms], dtype=float).reshape(n, 3),
         np.array([m.drpy for m in ms], dtype=float).reshape(n, 3),
         np.array([m.inliers for m in ms], dtype=np.int64),

@@ -12,14 +12,13 @@ from dataclasses import dataclass
 import numpy as np
 
 
-def kabsch_batch(P: np.ndarray, Q: np.ndarray, w: np.ndarray | None = None):
+def kabsch_batch(P: np.ndarray, Q: np.ndarray):
     """Least-squares rigid fits for a batch: ``P``, ``Q`` (M, k, 2) → ``R`` (M, 2, 2), ``t`` (M, 2).
 
     Sorkine, "Least-squares rigid motion using SVD": centre both sets, ``H = Pcᵀ W Qc``,
     ``H = U S Vᵀ``, ``R = V diag(1, det(V Uᵀ)) Uᵀ``, ``t = q̄ − R p̄``.
     """
-    if w is None:
-        w = np.ones(P.shape[:2])
+    w = np.ones(P.shape[:2])
     ws = w.sum(axis=1, keepdims=True)
     pc = (w[..., None] * P).sum(axis=1) / ws
     qc = (w[..., None] * Q).sum(axis=1) / ws

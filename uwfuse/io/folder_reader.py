@@ -336,7 +336,7 @@ class FolderSource:
         if first is None:
             ex = self.warnings.summary().get("skipped_frames", {}).get("examples", ["-"])
             raise InputError(f"{self._cam_dir}: no readable camera frame (first: {ex[0]})")
-        h, w = first.image.shape[:2]
+        h, w = self.first_camera_shape = first.image.shape[:2]
         return camera_info_from_mapping(y, w, h, self.cfg, where=f"{self.root / 'camera.yaml'}: ")
 
     def camera_info(self) -> CameraInfo:

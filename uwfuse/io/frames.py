@@ -110,6 +110,9 @@ class Source(Protocol):
 
     def streams(self) -> list[StreamInfo]: ...
 
+    #: (height, width) of the camera stream's first readable frame; set by camera_info()
+    first_camera_shape: tuple[int, int]
+
     def camera_info(self) -> CameraInfo: ...
 
     def sonar_geometry(self) -> SonarGeometry: ...

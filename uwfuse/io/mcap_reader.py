@@ -697,7 +697,7 @@ class McapSource:
         first = next(self.iter_camera(), None)
         if first is None:
             raise InputError(f"{self.path}: camera topic {self.camera_topic}: no readable frame")
-        h, w = first.image.shape[:2]
+        h, w = self.first_camera_shape = first.image.shape[:2]
         info_topic = self._camera_info_topic()
         d = dict(meta)
         m = next(self._iter_raw(info_topic), (None, None))[1] if info_topic else None
