@@ -13,7 +13,6 @@ A second, shorter mission (``--short`` s) shows whether memory grows with the du
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import resource
@@ -28,8 +27,7 @@ from uwfuse.sim.mission import Scene, camera_times_ns, render_stream, simulate, 
 
 def _cfg(duration: float, size: str) -> SimConfig:
     w, h = (int(v) for v in size.split("x"))
-    cfg = SimConfig(duration_s=duration)
-    return dataclasses.replace(cfg, camera=dataclasses.replace(cfg.camera, width=w, height=h))
+    return SimConfig(duration_s=duration).replace(camera={"width": w, "height": h})
 
 
 def _rate(scene: Scene, events, first_ping, workers: int) -> float:

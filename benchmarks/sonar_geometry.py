@@ -28,57 +28,30 @@ from scipy.optimize import least_squares
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.test_estimate_sim import _true_world  # noqa: E402
-from uwfuse.estimate.config import EstimateConfig  # noqa: E402
-from uwfuse.estimate.sonar import SonarEstimator, pixels_to_metres  # noqa: E402
+from tests.sim_eval import SonarRig, range_bearing  # noqa: E402
 from uwfuse.geometry import rpy_to_matrix_batch  # noqa: E402
-from uwfuse.io.frames import SonarFrame, SonarGeometry  # noqa: E402
 from uwfuse.sim.config import SimConfig  # noqa: E402
-from uwfuse.sim.mission import Scene, sonar_times_ns  # noqa: E402
 
 
 def pairs(n_pairs: int, stride: int = 2) -> tuple[list[dict], np.ndarray]:
-    cfg = SimConfig(duration_s=20.0).replace(camera={"width": 160, "height": 120})
-    sc = Scene(cfg)
-    ts = sonar_times_ns(cfg)
-    sc.calibrate_sonar(ts[0])
-    T = sc.sonar.T_bs
-    geo = SonarGeometry(
-        sc.sonar.ranges.astype(float), sc.sonar.bearings.astype(float), T,
-        float(np.radians(cfg.sonar.vertical_aperture_deg)),
-    )  # fmt: skip
-    est = SonarEstimator(EstimateConfig().sonar)
+    rig = SonarRig(SimConfig(duration_s=20.0).replace(camera={"width": 160, "height": 120}))
+    sc, T = rig.scene, rig.T_bs
     out = []
     for i in range(3, 3 + n_pairs * stride, stride):
-        t0, t1 = int(ts[i]), int(ts[i + 1])
-        T0, T1 = sc.path.T_world_body(sc.t_rel(t0)), sc.path.T_world_body(sc.t_rel(t1))
-        f0 = SonarFrame(i, t0, sc.render_sonar(i, t0), geo)
-        f1 = SonarFrame(i + 1, t1, sc.render_sonar(i + 1, t1), geo)
-        v0, v1 = est.view(f0), est.view(f1)
-        z0 = est._surface_z(est._filter(f0.image), geo, -1)
-        z1 = est._surface_z(est._filter(f1.image), geo, -1)
-        q0, q1 = est.match(v0, v1)
-        rb0 = _range_bearing(pixels_to_metres(q0, v0), z0, T)
-        rb1m = _range_bearing(pixels_to_metres(q1, v1), z1, T)
-        pw, ok = _true_world(sc, T0, *rb0)
-        ps1 = ((pw - T1[:3, 3]) @ T1[:3, :3] - T[:3, 3]) @ T[:3, :3]
-        rb1 = (np.linalg.norm(ps1, axis=1), np.arctan2(ps1[:, 1], ps1[:, 0]))
-        good = ok & (np.hypot(rb1m[0] - rb1[0], rb1[0] * (rb1m[1] - rb1[1])) < 0.3)
-        Tr = np.linalg.inv(T0) @ T1
-        rpy0, rpy1 = sc.path.pose(sc.t_rel(t0))[1][0], sc.path.pose(sc.t_rel(t1))[1][0]
+        p = rig.pair(i)
+        rb0, rb1 = p.rb0, p.rb1
+        rb1m = range_bearing(p.Q, p.z1, T)
+        good = p.ok & (np.hypot(rb1m[0] - rb1[0], rb1[0] * (rb1m[1] - rb1[1])) < 0.3)
+        Tr = np.linalg.inv(p.T0) @ p.T1
+        rpy0, rpy1 = sc.path.pose(sc.t_rel(p.t0))[1][0], sc.path.pose(sc.t_rel(p.t1))[1][0]
         out.append(
             dict(
                 rb0=[a[good] for a in rb0], rb1=[a[good] for a in rb1],
-                rb1m=[a[good] for a in rb1m], z0=z0, z1=z1, step=Tr[:2, 3],
+                rb1m=[a[good] for a in rb1m], z0=p.z0, z1=p.z1, step=Tr[:2, 3],
                 dyaw=math.atan2(Tr[1, 0], Tr[0, 0]), drp=(rpy1 - rpy0)[:2],
             )
         )  # fmt: skip
     return out, T
-
-
-def _range_bearing(P: np.ndarray, z: float, T: np.ndarray):
-    ps = (np.column_stack([P, np.full(len(P), z)]) - T[:3, 3]) @ T[:3, :3]
-    return np.linalg.norm(ps, axis=1), np.arctan2(ps[:, 1], ps[:, 0])
 
 
 def to_plane(r, b, z, T):

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.sim_eval import sim_errors, summary
+from tests.sim_eval import SonarRig, sim_errors, summary
 from uwfuse.estimate.config import EstimateConfig
 from uwfuse.estimate.pipeline import run_estimate
 
@@ -124,70 +124,25 @@ def _sonar_to_body_plane(r, b, z_plane, T, sign):
     return pb[np.arange(len(k)), k, :2]
 
 
-def _true_world(scene, T_wb, r, b):
-    """World points on the simulated surface at sonar range/bearing (r, b): the first crossing
-    of the constant-range arc with the height field (the renderer's own geometry)."""
-    W, T_bs = scene.world, scene.sonar.T_bs
-    T_ws = T_wb @ T_bs
-    es = np.radians(np.linspace(-25, 25, 501))
-    ce, se = np.cos(es)[None], np.sin(es)[None]
-    rr, bb = r[:, None], b[:, None]
-    ds = np.stack([rr * ce * np.cos(bb), rr * ce * np.sin(bb), -W.sign * rr * se], -1)
-    pw = ds @ T_ws[:3, :3].T + T_ws[:3, 3]
-    f = W.sign * (
-        pw[..., 2] - W.height(pw[..., 0].astype(np.float32), pw[..., 1].astype(np.float32))
-    )
-    cross = (f[:, :-1] > 0) & (f[:, 1:] <= 0)
-    k = np.argmax(cross, axis=1)
-    i = np.arange(len(k))
-    t = f[i, k] / (f[i, k] - f[i, k + 1])
-    return pw[i, k] + t[:, None] * (pw[i, k + 1] - pw[i, k]), cross.any(axis=1)
-
-
 def test_sonar_tracks_match_true_projections() -> None:
     """LK tracks on simulated pings against the renderer's true projections of the same surface
     points (seen at ping t0, projected with the true poses to ping t1, placed on the tracking
     grid exactly as the estimator places the track): along the true step the tracks must not
     fall short. Measured: −0.4 % of the step without the Gaussian pre-blur, −2.5 % with σ = 1."""
     from uwfuse.config import stage_config
-    from uwfuse.estimate.sonar import SonarEstimator, pixels_to_metres
-    from uwfuse.io.frames import SonarFrame, SonarGeometry
-    from uwfuse.sim.mission import Scene, sonar_times_ns
 
     root = Path(__file__).resolve().parents[1]
     cfg = stage_config(root / "sample_data" / "sim_nominal.toml", "sim")
     cfg = cfg.replace(duration_s=20.0, camera={"width": 160, "height": 120})
-    sc = Scene(cfg)
-    ts = sonar_times_ns(cfg)
-    sc.calibrate_sonar(ts[0])
-    R = sc.sonar
-    T = R.T_bs
-    geo = SonarGeometry(
-        R.ranges.astype(float), R.bearings.astype(float), T,
-        float(np.radians(cfg.sonar.vertical_aperture_deg)),
-    )  # fmt: skip
-    est = SonarEstimator(EstimateConfig().sonar)
+    rig = SonarRig(cfg)
     ratios = []
     for i in range(5, 65, 4):
-        t0, t1 = int(ts[i]), int(ts[i + 1])
-        T0 = sc.path.T_world_body(sc.t_rel(t0))
-        T1 = sc.path.T_world_body(sc.t_rel(t1))
-        f0 = SonarFrame(i, t0, sc.render_sonar(i, t0), geo)
-        f1 = SonarFrame(i + 1, t1, sc.render_sonar(i + 1, t1), geo)
-        v0, v1 = est.view(f0), est.view(f1)
-        z0 = est._surface_z(est._filter(f0.image), geo, -1)
-        z1 = est._surface_z(est._filter(f1.image), geo, -1)
-        q0, q1 = est.match(v0, v1)
-        P, Q = pixels_to_metres(q0, v0), pixels_to_metres(q1, v1)
-        ps = (np.column_stack([P, np.full(len(P), z0)]) - T[:3, 3]) @ T[:3, :3]
-        pw, ok = _true_world(sc, T0, np.linalg.norm(ps, axis=1), np.arctan2(ps[:, 1], ps[:, 0]))
-        ps1 = ((pw - T1[:3, 3]) @ T1[:3, :3] - T[:3, 3]) @ T[:3, :3]
-        r1, b1 = np.linalg.norm(ps1, axis=1), np.arctan2(ps1[:, 1], ps1[:, 0])
-        Qt = _sonar_to_body_plane(r1, b1, z1, T, sc.world.sign)
-        step = (np.linalg.inv(T0) @ T1)[:2, 3]
+        p = rig.pair(i)
+        Qt = _sonar_to_body_plane(*p.rb1, p.z1, rig.T_bs, rig.scene.world.sign)
+        step = (np.linalg.inv(p.T0) @ p.T1)[:2, 3]
         u = step / np.linalg.norm(step)
-        good = ok & (np.linalg.norm(Q - Qt, axis=1) < 0.3)  # outlier tracks are RANSAC's job
-        ratios.append(np.median((Q - P)[good] @ u) / np.median((Qt - P)[good] @ u))
+        good = p.ok & (np.linalg.norm(p.Q - Qt, axis=1) < 0.3)  # outlier tracks are RANSAC's job
+        ratios.append(np.median((p.Q - p.P)[good] @ u) / np.median((Qt - p.P)[good] @ u))
     ratios = np.array(ratios)
     print(
         f"\nLK / true flow along the step: median {np.median(ratios):.4f}, "

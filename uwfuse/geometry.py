@@ -121,6 +121,15 @@ def make_T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     return T
 
 
+def make_T_batch(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) homogeneous transforms from (N, 3, 3) rotations and (N, 3) translations."""
+    T = np.zeros((len(R), 4, 4))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = t
+    T[:, 3, 3] = 1.0
+    return T
+
+
 def inv_T(T: np.ndarray) -> np.ndarray:
     """Inverse of a 4×4 rigid transform."""
     R, t = T[:3, :3], T[:3, 3]

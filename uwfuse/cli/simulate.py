@@ -90,7 +90,6 @@ def command(
     PoseStamped) and/or the folder layout (camera/, sonar/, camera.yaml, sonar.yaml,
     ground_truth.csv), plus OUT/scenario.json. Refuses a non-empty OUT without --overwrite.
     """
-    import dataclasses
     import os
     import sys
 
@@ -109,12 +108,10 @@ def command(
         top["seed"] = seed
     if surface is not None:
         top["surface"] = surface
-    if top:
-        cfg = dataclasses.replace(cfg, **top)
     if camera_size is not None:
-        cfg = dataclasses.replace(
-            cfg, camera=dataclasses.replace(cfg.camera, width=camera_size[0], height=camera_size[1])
-        )
+        top["camera"] = {"width": camera_size[0], "height": camera_size[1]}
+    if top:
+        cfg = cfg.replace(**top)
     cfg.validate()
     cfg.camera.validate()
     if show_config:

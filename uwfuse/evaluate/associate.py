@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from uwfuse.errors import InputError
-from uwfuse.geometry import matrix_to_rpy_batch, rpy_to_matrix_batch
+from uwfuse.geometry import make_T_batch, matrix_to_rpy_batch
 from uwfuse.io.trajectory import Trajectory
 
 
@@ -50,18 +50,17 @@ def subset(traj: Trajectory, idx: np.ndarray) -> Trajectory:
 
 
 def associate(
-    est: Trajectory, ref: Trajectory, max_dt: float = 0.01, offset: float = 0.0
+    est: Trajectory, ref: Trajectory, max_dt: float = 0.01
 ) -> tuple[Trajectory, Trajectory]:
     """Pair estimate and reference poses by nearest timestamp within ``max_dt`` seconds.
 
-    ``offset`` (s) is added to the reference stamps for matching only. Like evo, the shorter
-    trajectory drives the search. Returns (est, ref) subsets of equal length; raises
-    :class:`InputError` if nothing matches.
+    Like evo, the shorter trajectory drives the search. Returns (est, ref) subsets of equal
+    length; raises :class:`InputError` if nothing matches.
     """
     if len(ref) > len(est):
-        i_est, i_ref = matching_time_indices(est.t, ref.t, max_dt, offset)
+        i_est, i_ref = matching_time_indices(est.t, ref.t, max_dt)
     else:
-        i_ref, i_est = matching_time_indices(ref.t, est.t, max_dt, -offset)
+        i_ref, i_est = matching_time_indices(ref.t, est.t, max_dt)
     if len(i_est) == 0:
         raise InputError(
             f"no estimate/ground-truth timestamps match within {max_dt} s "
@@ -104,13 +103,16 @@ def resample(traj: Trajectory, t: np.ndarray) -> Trajectory:
     return Trajectory(np.asarray(t, dtype=float), p, matrix_to_rpy_batch(R))
 
 
+def poses_at(traj: Trajectory, t: np.ndarray) -> np.ndarray:
+    """(M, 4, 4) body → world transforms of ``traj`` interpolated at times ``t`` (s), clamped to
+    its ends (:func:`interpolate`)."""
+    p, R = interpolate(traj, t)
+    return make_T_batch(R, p)
+
+
 def poses_se3(traj: Trajectory) -> np.ndarray:
     """(N, 4, 4) homogeneous body → world transforms of a trajectory."""
-    T = np.zeros((len(traj), 4, 4))
-    T[:, :3, :3] = rpy_to_matrix_batch(traj.orientations_rpy)
-    T[:, :3, 3] = traj.positions_xyz
-    T[:, 3, 3] = 1.0
-    return T
+    return make_T_batch(traj.rotations, traj.positions_xyz)
 
 
 def from_poses(t: np.ndarray, T: np.ndarray, cov6: np.ndarray | None = None) -> Trajectory:

@@ -24,7 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from uwfuse.evaluate.metrics import _check_pair, statistics
+from uwfuse.evaluate.associate import poses_se3
+from uwfuse.evaluate.metrics import _check_pair, _rel, statistics
 from uwfuse.io.trajectory import Trajectory
 
 P_3SIGMA = 0.9973002039367398  # P(|x| ≤ 3σ) in 1-D
@@ -105,9 +106,6 @@ def position_nees(est: Trajectory, ref: Trajectory) -> np.ndarray:
 
 def pose_errors(est: Trajectory, ref: Trajectory) -> np.ndarray:
     """Per-node right-perturbation errors ``ξ = Log(T_est⁻¹ T_gt)``, (N, 6) GTSAM order."""
-    from uwfuse.evaluate.associate import poses_se3
-    from uwfuse.evaluate.metrics import _rel
-
     _check_pair(est, ref)
     return se3_log(_rel(poses_se3(est), poses_se3(ref)))
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from uwfuse.errors import InputError
 from uwfuse.evaluate.associate import poses_se3
-from uwfuse.geometry import rotation_angles
+from uwfuse.geometry import TRANS, matrix_to_rpy_batch, rotation_angles
 from uwfuse.io.trajectory import Trajectory
 
 
@@ -58,12 +58,6 @@ class Alignment:
     R: np.ndarray
     t: np.ndarray
     s: float = 1.0
-
-    def as_matrix(self) -> np.ndarray:
-        T = np.eye(4)
-        T[:3, :3] = self.s * self.R
-        T[:3, 3] = self.t
-        return T
 
 
 def umeyama(x: np.ndarray, y: np.ndarray, with_scale: bool = False) -> Alignment:
@@ -100,14 +94,10 @@ def apply_alignment(traj: Trajectory, a: Alignment) -> Trajectory:
     under a change of world frame, so ``cov6`` is kept as is (a scale ``s`` would scale the
     translation block by s²; it is applied too).
     """
-    from uwfuse.geometry import matrix_to_rpy_batch
-
     p = a.s * traj.positions_xyz @ a.R.T + a.t
     R = a.R @ traj.rotations
     cov = traj.cov6
     if cov is not None and a.s != 1.0:
-        from uwfuse.geometry import TRANS
-
         cov = cov.copy()
         cov[:, TRANS, :] *= a.s
         cov[:, :, TRANS] *= a.s

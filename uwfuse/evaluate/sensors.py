@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from uwfuse.evaluate.associate import interpolate
-from uwfuse.geometry import rotation_angles
+from uwfuse.evaluate.associate import poses_at
+from uwfuse.evaluate.metrics import _rel
+from uwfuse.geometry import rotation_angles, rpy_to_matrix_batch
 from uwfuse.io.trajectory import Trajectory
 
 
@@ -27,26 +28,16 @@ def outage_windows(
     return [(float(t0[a]), float(t1[b])) for a, b in zip(starts, ends, strict=True)]
 
 
-def _poses_at(fused: Trajectory, t: np.ndarray) -> np.ndarray:
-    p, R = interpolate(fused, t)
-    T = np.zeros((len(t), 4, 4))
-    T[:, :3, :3] = R
-    T[:, :3, 3] = p
-    T[:, 3, 3] = 1.0
-    return T
-
-
 def fused_relative_motion(fused: Trajectory, t0: np.ndarray, t1: np.ndarray) -> np.ndarray:
     """Fused motion of each pair, ``T_t0_t1 = T_w_t0⁻¹ T_w_t1`` (``geometry.relative_T``,
     batched), the fused poses interpolated at the pair times. (M, 4, 4); pairs outside the
     fused time span are NaN."""
-    from uwfuse.evaluate.metrics import _rel
-
     t0 = np.asarray(t0, dtype=float)
     t1 = np.asarray(t1, dtype=float)
     if len(t0) == 0 or len(fused) == 0:
         return np.full((len(t0), 4, 4), np.nan)
-    out = _rel(_poses_at(fused, t0), _poses_at(fused, t1))
+    T = poses_at(fused, np.concatenate([t0, t1]))  # one interpolation for both ends
+    out = _rel(T[: len(t0)], T[len(t0) :])
     tol = 1e-6
     outside = (t0 < fused.t[0] - tol) | (t1 > fused.t[-1] + tol)
     out[outside] = np.nan
@@ -79,8 +70,6 @@ def camera_disagreement(fused: Trajectory, camera) -> dict[str, np.ndarray]:
     direction, so ``direction_deg`` is the angle between ``u`` and the fused translation
     direction (NaN where the fused translation is below 1 mm); ``rotation_deg`` is the angle of
     ``R_camᵀ R_fused`` and ``yaw_deg`` the wrapped yaw difference (camera − fused)."""
-    from uwfuse.geometry import rpy_to_matrix_batch
-
     T = fused_relative_motion(fused, camera.t0, camera.t1)
     tf = T[:, :3, 3]
     nf = np.linalg.norm(tf, axis=1)

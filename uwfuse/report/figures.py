@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from uwfuse.evaluate.metrics import path_lengths
 from uwfuse.io.trajectory import Trajectory
 from uwfuse.report.rundir import RunData, load_run
 
@@ -53,11 +54,9 @@ def _nice(x: float) -> float:
     return float(10 * e)
 
 
-def ellipse_nodes(traj: Trajectory, spacing_m: float) -> np.ndarray:
-    """Indices of nodes every ``spacing_m`` metres of path (first and last included)."""
-    from uwfuse.evaluate.metrics import path_lengths
-
-    s = path_lengths(traj.positions_xyz)
+def ellipse_nodes(s: np.ndarray, spacing_m: float) -> np.ndarray:
+    """Indices of nodes every ``spacing_m`` metres of path (first and last included), from the
+    accumulated path length ``s`` (m) at every node (:func:`path_lengths`)."""
     if len(s) == 0:
         return np.zeros(0, dtype=int)
     marks = np.arange(0.0, s[-1] + 1e-9, spacing_m)
@@ -86,14 +85,13 @@ def fig_top_view(data: RunData):
             continue
         ax.plot(tr.positions_xyz[:, 1], tr.positions_xyz[:, 0], **STYLE[name])
     f = data.fused
-    from uwfuse.evaluate.metrics import path_lengths
-
-    L = float(path_lengths(f.positions_xyz)[-1]) if len(f) else 0.0
+    s = path_lengths(f.positions_xyz)
+    L = float(s[-1]) if len(f) else 0.0
     spacing = _nice(max(L / 20.0, 0.5))
     P = f.position_cov_world
     title = "Top view (north up)"
     if P is not None and len(f):
-        idx = ellipse_nodes(f, spacing)
+        idx = ellipse_nodes(s, spacing)
         C = P[idx][:, :2, :2][:, ::-1, ::-1]  # (north, east) → (east, north)
         centers = f.positions_xyz[idx][:, [1, 0]]
         polys = ellipse_polygons(centers, C)

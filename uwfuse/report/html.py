@@ -122,8 +122,8 @@ def _kv_table(d: dict) -> str:
     return "<table>" + "".join(rows) + "</table>"
 
 
-#: (label, unit, path inside a trajectory's metrics, lower-is-better)
-def _metric_rows(m: dict) -> list[tuple[str, list]]:
+def _metric_rows(m: dict) -> tuple[list[str], list[tuple[str, list, bool]]]:
+    """The run names and the table rows (label, value per run, lower-is-better)."""
     names = list(_get(m, "trajectories") or {})
     s = _get(m, "settings") or {}
     spec: list[tuple[str, tuple, bool]] = [

@@ -246,11 +246,3 @@ class CameraRenderer:
         img += np.float32(0.5)
         np.clip(img, 0, 255, out=img)
         return img.astype(np.uint8)
-
-    def render(
-        self, T_wb: np.ndarray, rng: np.random.Generator, degrade: str | None = None
-    ) -> np.ndarray:
-        """One frame at body pose ``T_wb`` (4×4), advancing the auto-exposure state."""
-        S, lg = self.signal(T_wb, degrade)
-        self.log_gain = self.next_gain(self.log_gain, lg)
-        return self.finish(S, self.log_gain, rng)

@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 
-from uwfuse.geometry import matrix_to_quat_wxyz_batch, rpy_to_matrix_batch
 from uwfuse.io.trajectory import Trajectory, write_ground_truth
 from uwfuse.sim.camera import CameraRenderer
 from uwfuse.sim.config import SimConfig
@@ -250,7 +249,7 @@ def simulate(
     )  # fmt: skip
     result = SimResult(out=out)
     gt = scene.ground_truth(cam_t)
-    quats = matrix_to_quat_wxyz_batch(rpy_to_matrix_batch(gt.orientations_rpy))
+    quats = gt.orientations_quat_wxyz
     record = scenario_record(cfg, scene.windows)
     cam_yaml, son_yaml = camera_yaml(cfg), sonar_yaml(cfg)
     staging = Staging(out)

@@ -98,10 +98,8 @@ class SonarRenderer:
         refl = w.reflectance(
             px, py, footprint, contrast=float(w.contrast) * 1.6, gain=gain, feat=feat, z=pz
         )
-        tilt = np.radians(self.cfg.sonar.tilt_deg)
         # elevation relative to the fan centre (the sonar frame is already tilted: e is in it)
         pattern = np.exp(-((e / np.float32(self.sigma_e)) ** 2))  # two-way Gaussian
-        del tilt
         area = u * np.float32(self.dbear * self.du)
         energy = refl * cos_i * cos_i * pattern * area / (r**4) * r**3
         energy = np.where(visible & (r >= self.ranges[0]) & (r <= self.ranges[-1]), energy, 0.0)

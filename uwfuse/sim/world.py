@@ -97,7 +97,6 @@ class World:
         gx, gy = np.gradient(self.Z, self.res)
         self.gx = gx.astype(np.float32)  # dZ/dx
         self.gy = gy.astype(np.float32)  # dZ/dy
-        self.lead = lead
 
         # --- reflectance ---
         contrast = wc.texture_contrast * (0.3 if featureless else 1.0)

@@ -174,7 +174,6 @@ class FolderMissionWriter:
         self.son_dir.mkdir(parents=True, exist_ok=True)
         self.image_ext = image_ext
         self.sonar_format = sonar_format
-        self.jpeg_quality = 92
         self._cam_times = open(self.cam_dir / "times.csv", "w", encoding="utf-8", newline="")
         self._son_times = open(self.son_dir / "times.csv", "w", encoding="utf-8", newline="")
         self._cam_times.write("file,t\n")
@@ -240,11 +239,3 @@ def encode_image(image: np.ndarray, fmt: str, jpeg_quality: int = 92) -> bytes:
 def write_scenario(root: Path, scenario: dict[str, Any]) -> None:
     """``scenario.json``: name, seed, duration, and the outage windows (float seconds)."""
     write_text(Path(root) / "scenario.json", json.dumps(scenario, indent=2) + "\n")
-
-
-def read_scenario(path: str | Path) -> dict[str, Any]:
-    """Read ``scenario.json`` (or the folder containing it)."""
-    p = Path(path)
-    if p.is_dir():
-        p = p / "scenario.json"
-    return json.loads(p.read_text(encoding="utf-8"))
