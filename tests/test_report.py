@@ -200,6 +200,23 @@ def test_full_report_is_well_formed_and_self_contained(tmp_path):
     )
 
 
+def test_metrics_table_headers_for_the_keys_uwfuse_run_writes(tmp_path):
+    """``uwfuse run`` keys the baselines ``sonar_only`` / ``camera_only`` in metrics.json; the
+    table header reads "sonar only" / "camera only", not the raw keys."""
+    run = make_run_dir(tmp_path)
+    path = run / "metrics.json"
+    m = json.loads(path.read_text())
+    m["trajectories"] = {
+        {"sonar": "sonar_only", "camera": "camera_only"}.get(k, k): v
+        for k, v in m["trajectories"].items()
+    }
+    path.write_text(json.dumps(m, allow_nan=False), encoding="utf-8")
+    text = write_report(run).read_text(encoding="utf-8")
+    head = '<tr><th class="k">metric</th><th>fused</th><th>sonar only</th><th>camera only</th></tr>'
+    assert head in text
+    assert "<th>sonar_only</th>" not in text and "<th>camera_only</th>" not in text
+
+
 def test_sensor_summary_finds_the_outages(tmp_path):
     from uwfuse.evaluate.sensors import (
         camera_disagreement,

@@ -68,6 +68,15 @@ font-size:.85em}
 
 E = html.escape
 
+#: Column headers of the metrics table: ``uwfuse run`` keys the baselines ``sonar_only`` /
+#: ``camera_only`` in metrics.json, a report recomputed from the run folder ``sonar`` / ``camera``.
+RUN_LABELS = {
+    "sonar": "sonar only",
+    "camera": "camera only",
+    "sonar_only": "sonar only",
+    "camera_only": "camera only",
+}
+
 
 def _fmt(v, digits: int = 4) -> str:
     if v is None:
@@ -177,8 +186,7 @@ def _metric_rows(m: dict) -> tuple[list[str], list[tuple[str, list, bool]]]:
 def metrics_table(m: dict) -> str:
     """The side-by-side metrics table (fused | sonar only | camera only)."""
     names, rows = _metric_rows(m)
-    head = "".join(f"<th>{E({'sonar': 'sonar only', 'camera': 'camera only'}.get(n, n))}</th>"
-                   for n in names)  # fmt: skip
+    head = "".join(f"<th>{E(RUN_LABELS.get(n, n))}</th>" for n in names)
     out = [f'<table class="metrics"><tr><th class="k">metric</th>{head}</tr>']
     for label, vals, lower in rows:
         nums = [v for v in vals if isinstance(v, int | float) and v == v]
