@@ -11,6 +11,7 @@ same run; then, given a mission (``--mission DIR``, e.g. from ``uwfuse simulate`
 from __future__ import annotations
 
 import argparse
+import math
 import resource
 import shutil
 import tempfile
@@ -74,21 +75,42 @@ def decode(b: bytes) -> np.ndarray:
     return cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_UNCHANGED)
 
 
-def bench_camera(frames: list[bytes], cfg: EstimateConfig) -> tuple[float, float]:
+def best_of(repeats: int, ours, bare) -> tuple[float, float]:
+    """Seconds of the fastest of ``repeats`` runs of each loop, the two alternating (this VM's
+    neighbours come and go; the minimum is the run least disturbed, as ``timeit`` takes)."""
+    t_ours, t_bare = math.inf, math.inf
+    for _ in range(repeats):
+        for fn, which in ((ours, 0), (bare, 1)):
+            t = time.perf_counter()
+            fn()
+            dt = time.perf_counter() - t
+            if which == 0:
+                t_ours = min(t_ours, dt)
+            else:
+                t_bare = min(t_bare, dt)
+    return t_ours, t_bare
+
+
+def bench_camera(frames: list[bytes], cfg: EstimateConfig, repeats: int) -> tuple[float, float]:
     c = cfg.camera
     K = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])
     info = CameraInfo(640, 480, K, np.zeros(5), np.eye(4))
-    t = time.perf_counter()
-    tr = CameraTracker(c, info)
-    for i, b in enumerate(frames):
-        tr.step(CameraFrame(i, i * 33_333_333, decode(b)))
-    ours = (len(frames) - 1) / (time.perf_counter() - t)
+
+    def ours() -> None:
+        tr = CameraTracker(c, info)
+        for i, b in enumerate(frames):
+            tr.step(CameraFrame(i, i * 33_333_333, decode(b)))
+
+    t_ours, t_bare = best_of(repeats, ours, lambda: bare_camera(frames, c, K))
+    return (len(frames) - 1) / t_ours, (len(frames) - 1) / t_bare
+
+
+def bare_camera(frames: list[bytes], c, K: np.ndarray) -> None:
     # bare loop: the same OpenCV calls (decode, flat-field blur, corners when thin, LK both
     # ways, undistort, 5-point RANSAC, recoverPose, homography + its decomposition) without
     # uwfuse's bookkeeping and its numpy refinement (Sampson Gauss-Newton, 20-frame chord)
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, c.flow.max_iterations, c.flow.epsilon)
     win = (c.flow.window_px, c.flow.window_px)
-    t = time.perf_counter()
     prev = flat_field(decode(frames[0]), c.flatfield_sigma_px)
     pts = np.zeros((0, 1, 2), np.float32)
     for b in frames[1:]:
@@ -127,28 +149,31 @@ def bench_camera(frames: list[bytes], cfg: EstimateConfig) -> tuple[float, float
         else:
             pts = p1[ok]
         prev = img
-    bare = (len(frames) - 1) / (time.perf_counter() - t)
-    return ours, bare
 
 
 def bench_sonar(
-    pings: list[bytes], geom: SonarGeometry, cfg: EstimateConfig
+    pings: list[bytes], geom: SonarGeometry, cfg: EstimateConfig, repeats: int
 ) -> tuple[float, float]:
     s = cfg.sonar
-    est = SonarEstimator(s)
-    t = time.perf_counter()
-    prev = None
-    for i, b in enumerate(pings):
-        f = SonarFrame(i, i * 10**8, decode(b), geom)
-        v = est.view(f)
-        if prev is not None:
-            est.estimate_pair(prev[0], f, prev[1], v)
-        prev = (f, v)
-    ours = (len(pings) - 1) / (time.perf_counter() - t)
-    m1, m2, mask, _, _ = est._polar_maps(geom)
+
+    def ours() -> None:
+        est = SonarEstimator(s)
+        prev = None
+        for i, b in enumerate(pings):
+            f = SonarFrame(i, i * 10**8, decode(b), geom)
+            v = est.view(f)
+            if prev is not None:
+                est.estimate_pair(prev[0], f, prev[1], v)
+            prev = (f, v)
+
+    maps = SonarEstimator(s)._polar_maps(geom)[:3]
+    t_ours, t_bare = best_of(repeats, ours, lambda: bare_sonar(pings, s, *maps))
+    return (len(pings) - 1) / t_ours, (len(pings) - 1) / t_bare
+
+
+def bare_sonar(pings: list[bytes], s, m1, m2, mask) -> None:
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, s.flow.max_iterations, s.flow.epsilon)
     win = (s.flow.window_px, s.flow.window_px)
-    t = time.perf_counter()
     prev = None
     for b in pings:
         img = cv2.medianBlur(decode(b), s.median_kernel)
@@ -174,8 +199,6 @@ def bench_sonar(
             )
             cv2.estimateAffinePartial2D(p0, p1, method=cv2.RANSAC, ransacReprojThreshold=1.5)
         prev = cart
-    bare = (len(pings) - 1) / (time.perf_counter() - t)
-    return ours, bare
 
 
 def main() -> None:
@@ -183,17 +206,18 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=300, help="camera frames (sonar: a fifth)")
     ap.add_argument("--mission", default=None, help="mission folder or .mcap for the whole run")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=3, help="runs of each loop; the best counts")
     a = ap.parse_args()
     cv2.setNumThreads(1)
     cfg = EstimateConfig()
     cam = camera_frames(a.frames)
-    ours, bare = bench_camera(cam, cfg)
+    ours, bare = bench_camera(cam, cfg, a.repeats)
     print(
         f"camera 640x480 pairs: uwfuse {ours:6.1f} pairs/s, bare OpenCV loop {bare:6.1f} "
         f"pairs/s, overhead {100 * (bare / ours - 1):5.1f} %"
     )
     pings, geom = sonar_pings(max(10, a.frames // 5))
-    ours, bare = bench_sonar(pings, geom, cfg)
+    ours, bare = bench_sonar(pings, geom, cfg, a.repeats)
     print(
         f"sonar 512x1000 pairs: uwfuse {ours:6.1f} pairs/s, bare OpenCV loop {bare:6.1f} "
         f"pairs/s, overhead {100 * (bare / ours - 1):5.1f} %"

@@ -142,14 +142,15 @@ def _sampson_h(x0: np.ndarray, x1: np.ndarray, E: np.ndarray) -> np.ndarray:
 
 
 def _sampson_stack(x0: np.ndarray, x1: np.ndarray, Es: np.ndarray) -> np.ndarray:
-    """:func:`_sampson_h` under each of ``Es`` (M, 3, 3) in one go: (M, N). The stacked
-    matmul runs the same (N, 3) × (3, 3) product per E, so the values are the same bits."""
-    Ex0 = x0 @ Es.transpose(0, 2, 1)
-    Etx1 = x1 @ Es
-    num = (x1 * Ex0).sum(axis=2)
-    den = (
-        np.sqrt(Ex0[..., 0] ** 2 + Ex0[..., 1] ** 2 + Etx1[..., 0] ** 2 + Etx1[..., 1] ** 2) + 1e-15
-    )
+    """:func:`_sampson_h` under each of ``Es`` (M, 3, 3) in one go: (M, N), the products of
+    all M matrices as one (N, 3) × (3, 3M) multiplication each way (equal to ``_sampson_h``
+    to rounding)."""
+    m = len(Es)
+    Ex0 = (x0 @ Es.transpose(2, 0, 1).reshape(3, 3 * m)).reshape(-1, m, 3)  # (N, M, 3): E x0
+    Etx1 = (x1 @ Es.transpose(1, 0, 2).reshape(3, 3 * m)).reshape(-1, m, 3)  # Eᵀ x1
+    num = np.einsum("nk,nmk->mn", x1, Ex0)
+    q, p = Ex0[..., :2], Etx1[..., :2]
+    den = np.sqrt(np.einsum("nmk,nmk->mn", q, q) + np.einsum("nmk,nmk->mn", p, p)) + 1e-15
     return num / den
 
 
@@ -163,12 +164,17 @@ def sampson_px(na, nb, R, t, f: float) -> np.ndarray:
     return np.abs(sampson(na, nb, R, t)) * f
 
 
+#: Gauss–Newton stops when no parameter moves more than this (rad, or unit-direction
+#: components): the numeric Jacobian (step 1e-6) leaves steps of ~1e-9 that never settle
+#: below it, so a tighter tolerance only spends the iteration cap (half the calls did)
+_GN_TOL = 1e-5
+
+
 def refine_sampson(na, nb, R, t, iterations: int, scale: float):
     """Gauss–Newton (IRLS, Huber at ``scale``) on the Sampson distances over (R, t): 3 rotation
     + 2 direction parameters, numeric Jacobian. Returns the refined (R, unit t)."""
     t = t / np.linalg.norm(t)
     x0, x1 = _homogeneous(na), _homogeneous(nb)
-    J = np.empty((len(x0), 5))
     ex, ey = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
     reg = 1e-12 * np.eye(5)
     Es = np.empty((6, 3, 3))  # E at (R, t) and at its 5 numeric-Jacobian steps
@@ -188,15 +194,17 @@ def refine_sampson(na, nb, R, t, iterations: int, scale: float):
         Es[4:] = S[1:] @ R
         r = _sampson_stack(x0, x1, Es)
         r0 = r[0]
-        np.divide((r[1:] - r0).T, _H, out=J)
+        Jt = r[1:]  # (5, N): the Jacobian, transposed
+        Jt -= r0
+        Jt /= _H
         ar = np.abs(r0)
         w = np.where(ar <= scale, 1.0, scale / np.maximum(ar, 1e-15))
-        JW = J * w[:, None]
-        dx = np.linalg.lstsq(JW.T @ J + reg, -(JW.T @ r0), rcond=None)[0]
+        JtW = Jt * w
+        dx = np.linalg.solve(JtW @ Jt.T + reg, -(JtW @ r0))
         R = _rodrigues(dx[:3]) @ R
         t = t + dx[3] * b1 + dx[4] * b2
         t /= _norm3(t)
-        if np.abs(dx).max() < 1e-10:
+        if np.abs(dx).max() < _GN_TOL:
             break
     return R, t
 
@@ -336,10 +344,14 @@ class CameraTracker:
     ) -> None:
         """Shift the history one frame: tracks ``good`` move to ``p1`` (normalised ``n1``);
         then keep ``keep`` (None: all)."""
-        h = np.roll(self.hist[good], -1, axis=1)
-        nh = np.roll(self.nhist[good], -1, axis=1)
+        idx = np.flatnonzero(good)
+        if keep is not None:
+            idx, p1, n1 = idx[keep], p1[keep], n1[keep]
+        h = np.empty((len(idx),) + self.hist.shape[1:])
+        nh = np.empty_like(h)
+        h[:, :-1], nh[:, :-1] = self.hist[idx, 1:], self.nhist[idx, 1:]
         h[:, -1], nh[:, -1] = p1, n1
-        self.hist, self.nhist = (h, nh) if keep is None else (h[keep], nh[keep])
+        self.hist, self.nhist = h, nh
 
     def _pair(self, img0, img1, t0, t1) -> CameraMotion:
         c = self.cfg
@@ -352,7 +364,8 @@ class CameraTracker:
         b = p1[good]
         nb = self._undistort(b)  # kept in the history: the next pair's na, the chord's ends
         n = len(a)
-        if n < c.min_inliers or np.median(np.linalg.norm(b - a, axis=1)) < c.min_parallax_px:
+        d2 = ((b - a) ** 2).sum(axis=1)  # median parallax < min: fewer than half move that far
+        if n < c.min_inliers or 2 * np.count_nonzero(d2 >= c.min_parallax_px**2) < n:
             self._advance(good, b, nb, None)
             self._break_chain()
             return CameraMotion.failed(t0, t1, n)
