@@ -11,8 +11,10 @@ along-step bias and the yaw error:
 - ``3d``: x, y, z, yaw fitted in range/bearing space on that plane, without and with the true
   roll/pitch change between the pings (what a camera could supply).
 
-Measured 2026-12-15 (40 pairs): plane2d 7.8 % true / 8.7 % LK; 3d without roll/pitch 5.8 % /
-10.3 %; 3d with the true roll/pitch 2.0 % / 7.5 %; bias ≤ 1 % in all. Usage:
+Measured 2026-12-15 (40 pairs, pings 3–83 only: the along-track bias grows later in the
+dive, to −4.7 % over all 111 pairs; see the README): plane2d 7.8 % true / 8.7 % LK; 3d
+without roll/pitch 5.8 % / 10.3 %; 3d with the true roll/pitch 2.0 % / 7.5 %; bias ≤ 1 % in
+all. Usage:
 ``python benchmarks/sonar_geometry.py [N_PAIRS]``.
 """
 

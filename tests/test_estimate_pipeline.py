@@ -164,6 +164,9 @@ def test_folder_estimate_cli_and_workers_identical(mission: Path, tmp_path: Path
     )
     assert man["config"]["camera"]["reset_period_s"] == 0.3 and man["workers"] == 2
     assert man["input"]["size_bytes"] > 0 and man["wall_time_s"] > 0
+    for kind in ("camera", "sonar"):  # the mounts used (fuse takes the camera's lever arm)
+        T = np.asarray(man["T_body_sensor"][kind])
+        assert T.shape == (4, 4) and np.allclose(T[3], [0, 0, 0, 1])
     # outputs exist: refuse without --overwrite
     r3 = CliRunner().invoke(cli, ["estimate", str(mission), "-o", str(tmp_path / "w1")])
     assert r3.exit_code == 1 and "--overwrite" in r3.output

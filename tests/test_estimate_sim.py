@@ -57,15 +57,14 @@ def test_nominal_camera_and_sonar_yaw(nominal_errors: dict[str, np.ndarray]) -> 
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="sonar translation: median 10.6 % of the 17 cm step on the 640×480 nominal mission "
-    "(p90 35 %), but mean along-step bias only −0.8 %: the error is per pair, not a scale. "
-    "Measured with the renderer's true correspondences (2026-12-15): the "
-    "paper's x, y, yaw model on the leading-edge level plane errs 7.8 % median; a 3-D fit "
-    "(x, y, z, yaw on that plane) given the true roll/pitch change between pings 2.0 %, "
-    "without it 5.8 % — the vehicle's roll rate (0.28°/ping), pitch rate and heave "
-    "(≤ 4 cm/ping) move the tilted fan's returns like a surge of 5–10 % of the step. With LK "
-    "tracks (per-point noise 1.5 cm in range, 2.5 cm across) the same 3-D fit gives 7.5 %: "
-    "needs the camera's roll/pitch per ping and tracks over several pings",
+    reason="sonar translation: median 10.9 % of the 17 cm step on the 640×480 nominal mission "
+    "(p90 33 %), and the along-track sum is 4.7 % short (2026-12-15). Per pair: the vehicle's "
+    "roll rate (0.28°/ping), pitch rate and heave move the tilted fan's returns like a sway or "
+    "surge (with the TRUE roll/pitch/heave taken out through each pair's sensitivity: 7.9 %); "
+    "the shortfall: the leading-edge plane is 2-3 m nearer than the tracked ice (keels; a level "
+    "ceiling rises ahead of a nose-down vehicle) — with the true height of the tracked ice the "
+    "along-track sum goes from 0.941 to 0.971 of the truth. One ping does not observe that "
+    "height; needs the vehicle's attitude (camera) and tracks over several pings",
 )
 def test_nominal_sonar_translation(nominal_errors: dict[str, np.ndarray]) -> None:
     assert np.median(nominal_errors["sonar_trans_err_frac"]) <= 0.03

@@ -158,3 +158,54 @@ def test_missing_camera_pair_holds_robust_camera_rotation_rate():
 def test_nodes_are_camera_timestamps():
     c = camera([0.0, 0.033, 0.066, 0.1])
     np.testing.assert_allclose(node_times(c), [0.0, 0.033, 0.066, 0.1])
+
+
+# --- the camera's lever arm ------------------------------------------------------------------
+def _turning_with_lever_arm(p_lens: np.ndarray):
+    """Ten 0.1 s intervals of a body going 0.2 m forward while yawing 3° per interval, seen
+    by a lens at ``p_lens`` (body, m): the lens's own direction (what ``estimate`` writes),
+    the body's true translation and a sonar that measures the body origin's x, y exactly."""
+    from uwfuse.geometry import rpy_to_matrix_batch
+
+    t = np.arange(11) * 0.1
+    yaw = np.radians(3.0)
+    R = rpy_to_matrix_batch(np.array([[0.0, 0.0, yaw]]))[0]
+    t_body = np.array([0.2, 0.0, 0.01])
+    t_lens = t_body + R @ p_lens - p_lens  # T_lens = T_bl⁻¹ T_body T_bl, in body axes
+    u = t_lens / np.linalg.norm(t_lens)
+    son = sonar(t, np.full(10, t_body[0]), np.full(10, t_body[1]), np.full(10, yaw))
+    return son, camera(t, u=u, drpy=(0.0, 0.0, yaw)), t_body
+
+
+def test_lever_arm_swing_is_taken_out_of_the_camera_translation():
+    p = np.array([0.4, 0.0, -0.15])
+    son, cam, t_body = _turning_with_lever_arm(p)
+    with_arm = compute_measurements(son, cam, FuseConfig(camera_lever_arm_m=tuple(p)))
+    np.testing.assert_allclose(with_arm.camera_t, np.tile(t_body, (10, 1)), atol=1e-12)
+    # the paper's body-frame assumption reads the lens's swing as sway: 2 cm per 20 cm here
+    without = compute_measurements(son, cam, FuseConfig())
+    lateral = np.abs(without.camera_t[:, 1] - t_body[1])
+    assert lateral.min() > 0.015
+    # straight ahead there is no swing: the lever arm changes nothing
+    son0, cam0, _ = _turning_with_lever_arm(np.zeros(3))
+    a = compute_measurements(
+        son0, camera(np.arange(11) * 0.1), FuseConfig(camera_lever_arm_m=(0.4, 0, 0))
+    )
+    b = compute_measurements(son0, camera(np.arange(11) * 0.1), FuseConfig())
+    np.testing.assert_allclose(a.camera_t, b.camera_t, atol=1e-15)
+
+
+def test_lever_arm_comes_from_the_estimates_manifest_unless_configured(tmp_path):
+    import json
+
+    from uwfuse.fuse.pipeline import with_camera_lever_arm
+
+    assert with_camera_lever_arm(FuseConfig(), tmp_path).camera_lever_arm_m is None
+    T = np.eye(4)
+    T[:3, 3] = [0.4, 0.05, -0.15]
+    (tmp_path / "manifest.json").write_text(json.dumps({"T_body_sensor": {"camera": T.tolist()}}))
+    assert with_camera_lever_arm(FuseConfig(), tmp_path).camera_lever_arm_m == (0.4, 0.05, -0.15)
+    mine = FuseConfig(camera_lever_arm_m=(0.0, 0.0, 0.0))
+    assert with_camera_lever_arm(mine, tmp_path).camera_lever_arm_m == (0.0, 0.0, 0.0)
+    (tmp_path / "manifest.json").write_text("{}")  # an older manifest: no lever arm
+    assert with_camera_lever_arm(FuseConfig(), tmp_path).camera_lever_arm_m is None

@@ -110,7 +110,7 @@ def run_mission(
     from uwfuse.estimate.pipeline import run_estimate
     from uwfuse.evaluate.summary import evaluate_run, json_safe
     from uwfuse.fuse import fuse_estimates
-    from uwfuse.fuse.pipeline import read_estimates_dir
+    from uwfuse.fuse.pipeline import read_estimates_dir, with_camera_lever_arm
     from uwfuse.io.atomic import write_text
     from uwfuse.io.trajectory import cov_path_for, write_ground_truth, write_trajectory, write_tum
     from uwfuse.io.trajectory_mcap import write_trajectory_mcap
@@ -134,7 +134,7 @@ def run_mission(
 
     gt = load_ground_truth(ground_truth, input_path, cfgs["estimate"])
     sonar, camera = read_estimates_dir(run_dir / "estimates", ("sonar", "camera"))
-    fuse_cfg = cfgs["fuse"]
+    fuse_cfg = with_camera_lever_arm(cfgs["fuse"], run_dir / "estimates")
     if gt is not None and len(camera):
         fuse_cfg = prior_from_ground_truth(fuse_cfg, gt, float(camera.t0[0]))
         write_ground_truth(run_dir / "ground_truth.csv", gt)

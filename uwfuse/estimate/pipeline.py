@@ -527,10 +527,11 @@ def run_estimate(
     end_ns = origin + round(end_s * 1e9) if end_s is not None else None
     if start_ns is not None and end_ns is not None and end_ns <= start_ns:
         raise InputError(f"--end ({end_s} s) must be after --start ({start_s} s)")
+    mounts: dict[str, list] = {}  # T_body_sensor used, for the manifest (fuse reads the camera's)
     if has_cam:
-        src.camera_info()  # fail early on bad intrinsics
+        mounts["camera"] = src.camera_info().T_body_sensor.tolist()  # fails early if bad
     if has_son:
-        src.sonar_geometry()
+        mounts["sonar"] = src.sonar_geometry().T_body_sensor.tolist()
     tasks = plan_tasks(src, cfg, start_ns, end_ns)
     topics = (getattr(src, "camera_topic", None), getattr(src, "sonar_topic", None))
     total = 0
@@ -620,6 +621,7 @@ def run_estimate(
                 "size_bytes": sum(size for _, size, _ in fingerprint),
             },
             "topics": {"camera": topics[0], "sonar": topics[1]},
+            "T_body_sensor": mounts,
             "start_s": start_s,
             "end_s": end_s,
             "max_gap_s": max_gap_s,

@@ -7,6 +7,7 @@ units).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -117,6 +118,11 @@ class FuseConfig:
     scale_guard: float = 0.1
     #: Sensors whose factors enter the graph: "sonar", "camera" or both.
     sensors: tuple[str, ...] = ("sonar", "camera")
+    #: Camera lens position in the body frame, m (FRD). The camera's direction is that of the
+    #: lens, which in a turn also swings by (I − R)·p about the body origin; Eq. 8's scale
+    #: and the factor take it out. Unset: from the estimates folder's manifest.json (where
+    #: ``uwfuse estimate`` records the mount it used), else 0 (the paper: no lever arm).
+    camera_lever_arm_m: tuple[float, float, float] | None = None
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     prior: PriorConfig = field(default_factory=PriorConfig)
     optimizer: OptimizerConfig = field(default_factory=OptimizerConfig)
@@ -124,6 +130,9 @@ class FuseConfig:
     def validate(self) -> None:
         if not 0 < self.scale_guard < 1:
             raise ConfigError("config key 'fuse.scale_guard' must be in (0, 1)")
+        arm = self.camera_lever_arm_m
+        if arm is not None and (len(arm) != 3 or not all(math.isfinite(v) for v in arm)):
+            raise ConfigError("config key 'fuse.camera_lever_arm_m' must be 3 finite numbers (m)")
         bad = [s for s in self.sensors if s not in ("sonar", "camera")]
         if bad or not self.sensors:
             raise ConfigError(

@@ -24,13 +24,13 @@ class Measurements:
     Nodes: ``t`` (N,) s. Intervals k = 0..N-2, each in the body frame at ``t[k]``:
     ``sonar_delta`` (K, 3) [dx m, dy m, dyaw rad] (Eq. 7); ``sonar_var_t`` (K,) m²,
     ``sonar_var_r`` (K,) rad² (Table I); ``camera_rpy`` (K, 3) rad; ``camera_t`` (K, 3) m
-    (Eq. 8–10: scale · unit direction); ``camera_var_t`` (K,) m² (Eq. 12–14); ``camera_var_r``
-    (K,) rad²; ``camera_inliers`` (K,) (0 where the camera pair is missing);
-    ``sonar_inliers_eff`` (K,) time-weighted effective sonar inliers; ``sonar_coverage`` (K,)
-    share of the interval inside a sonar pair; ``camera_present`` (K,) bool;
-    ``camera_scale_known`` (K,) bool: a robust sonar velocity gave the camera its scale (where
-    not, the camera factor carries rotation only: its translation variance is
-    ``unobserved_var``).
+    (Eq. 8–10: scale · unit direction, plus the lens's swing ``(I − R)·p`` in a turn);
+    ``camera_var_t`` (K,) m² (Eq. 12–14); ``camera_var_r`` (K,) rad²; ``camera_inliers`` (K,)
+    (0 where the camera pair is missing); ``sonar_inliers_eff`` (K,) time-weighted effective
+    sonar inliers; ``sonar_coverage`` (K,) share of the interval inside a sonar pair;
+    ``camera_present`` (K,) bool; ``camera_scale_known`` (K,) bool: a robust sonar velocity
+    gave the camera its scale (where not, the camera factor carries rotation only: its
+    translation variance is ``unobserved_var``).
     """
 
     t: np.ndarray
@@ -91,6 +91,17 @@ def camera_scale(
     return s, ok | held
 
 
+def lever_arm_swing(rpy: np.ndarray, lever_arm_m) -> np.ndarray:
+    """(K, 3) m: ``(I − R_k)·p``, how far the lens at ``p`` (body frame, m) moves about the body
+    origin when the body turns by ``R_k`` (from ``rpy`` (K, 3) rad); zeros for no lever arm."""
+    from uwfuse.geometry import rpy_to_matrix_batch
+
+    if lever_arm_m is None or not np.any(lever_arm_m):
+        return np.zeros((len(rpy), 3))
+    p = np.asarray(lever_arm_m, dtype=float)
+    return p - rpy_to_matrix_batch(rpy) @ p
+
+
 def compute_measurements(
     sonar: SonarEstimates, camera: CameraEstimates, cfg: FuseConfig
 ) -> Measurements:
@@ -140,12 +151,17 @@ def compute_measurements(
         rpy[held] = _rpy_from_rotvec(rate[last[held]] * dt[held, None])
         u[held] = u[last[held]]
 
-    scale, scale_ok = camera_scale(u, son.robust_delta[:, :2], dt, cfg.scale_guard)
+    # the lens at p swings by (I − R)·p about the body origin as the body turns by R: body
+    # translation = s·u + (I − R)·p with u the lens's direction, so the scale fits the sonar's
+    # displacement less that swing
+    swing = lever_arm_swing(rpy, cfg.camera_lever_arm_m)
+    scale, scale_ok = camera_scale(u, son.robust_delta[:, :2] - swing[:, :2], dt, cfg.scale_guard)
     cam_t = np.where(np.isfinite(u), u, 0.0) * scale[:, None]
     # Before the first robust sonar velocity the camera translation is 0 (the paper's rule)
     # and, having no scale, says nothing about translation: "relies only on the camera inputs
     # for rotational information" (Sec. V). It gets the unobserved variance, not a confident 0.
     scale_known = scale_ok & (son.robust_known > 0.0) & np.isfinite(u).all(axis=1)
+    cam_t[scale_known] += swing[scale_known]
 
     n_son = son.fraction * thr
     son_var_t = noise.sonar_trans_var(n_son, ncfg)

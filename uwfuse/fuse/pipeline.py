@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +22,29 @@ from uwfuse.io.estimates import (
     read_sonar_estimates,
 )
 from uwfuse.io.trajectory import cov_path_for, write_trajectory, write_tum
+
+log = logging.getLogger("uwfuse.fuse")
+
+
+def with_camera_lever_arm(cfg: FuseConfig, estimates_dir: str | Path) -> FuseConfig:
+    """``cfg`` with ``camera_lever_arm_m`` taken from the estimates folder's ``manifest.json``
+    (the camera mount ``uwfuse estimate`` used, ``T_body_sensor.camera``) when the config
+    leaves it unset; unchanged when it is set or the manifest does not say (then 0)."""
+    if cfg.camera_lever_arm_m is not None:
+        return cfg
+    path = Path(estimates_dir) / "manifest.json"
+    try:
+        T = json.loads(path.read_text(encoding="utf-8"))["T_body_sensor"]["camera"]
+        arm = tuple(float(v) for v in np.asarray(T, dtype=float)[:3, 3])
+    except FileNotFoundError:
+        return cfg
+    except (OSError, ValueError, KeyError, TypeError, IndexError):
+        log.debug("%s: no camera mount recorded; camera lever arm 0", path)
+        return cfg
+    if not all(np.isfinite(arm)):
+        return cfg
+    log.debug("camera lever arm %s m from %s", arm, path)
+    return dataclasses.replace(cfg, camera_lever_arm_m=arm)
 
 
 def _empty_camera() -> CameraEstimates:
@@ -64,6 +90,7 @@ def run_fuse(
     check_overwrite(outs, overwrite)
     use = sensor_order(sensors or cfg.sensors)
     sonar, camera = read_estimates_dir(estimates_dir, use)
+    cfg = with_camera_lever_arm(cfg, estimates_dir)
     result = fuse_estimates(sonar, camera, cfg, sensors=use)
     write_trajectory(output, result.trajectory, cov_path)
     if tum_path:
