@@ -179,3 +179,26 @@ def test_kabsch_and_ransac_recover_rigid_motion() -> None:
     # deterministic
     fit2 = ransac_rigid2d(P, Q, threshold=0.01, iterations=300, seed=0)
     np.testing.assert_array_equal(fit.R, fit2.R)
+
+
+@pytest.mark.parametrize("k", [0, 5])
+def test_motion_prior_helps_lk_through_a_fast_turn(k: int) -> None:
+    """A turn of 6–10° a ping (a slow ping rate on a turning vehicle) moves the far range by
+    tens of pixels; LK started where the previous pair's motion puts the corners keeps more
+    of them than LK started at no motion, and the yaw stays within 0.05°."""
+    from uwfuse.estimate.sonar import SonarMotion
+
+    img = _aris(k)
+    est = SonarEstimator(SonarConfig())
+    g = _fan_geometry()
+    for dx, yaw_deg in [(0.2, 6.0), (0.3, 10.0)]:
+        f0 = SonarFrame(0, 0, img, g)
+        f1 = SonarFrame(1, 10**8, sonar_moved(img, dx, 0.0, math.radians(yaw_deg)), g)
+        cold = est.estimate_pair(f0, f1)
+        # the previous ping pair, 15 % slower: the guess is close, not exact
+        prior = SonarMotion(-(10**8), 0, 0.85 * dx, 0.0, math.radians(0.85 * yaw_deg), 300)
+        warm = est.estimate_pair(f0, f1, prior=prior)
+        print(f"aris {k} {yaw_deg}°: inliers {cold.inliers} cold, {warm.inliers} with the prior")
+        assert warm.inliers > 1.1 * cold.inliers
+        assert abs(math.degrees(warm.dyaw) - yaw_deg) <= 0.05
+        assert abs(warm.dx - dx) <= 0.01 * dx + 0.003

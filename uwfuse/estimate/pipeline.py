@@ -64,6 +64,9 @@ from uwfuse.io.sources import (
 
 log = logging.getLogger("uwfuse")
 MANIFEST_FILE = "manifest.json"
+#: a sonar pair's LK starts from the motion of the last pair that had one, if it is at most
+#: this many pairs back (a gap or a geometry change fails the pairs in between)
+SONAR_PRIOR_PAIRS = 3
 
 
 @dataclass(frozen=True)
@@ -180,6 +183,7 @@ def run_task(
 
         est = SonarEstimator(cfg.sonar)
         prev = prev_view = None
+        prior, since = None, 0  # the last pair with a motion, and pairs since it
         for f in _frames(src.iter_sonar(task.w0_ns, None), task, warnings, "sonar"):
             n_frames += task.w1_ns is None or f.t_ns < task.w1_ns
             try:
@@ -193,6 +197,7 @@ def run_task(
                 if max_gap_ns is not None and f.t_ns - prev.t_ns > max_gap_ns:
                     _gap("sonar", prev.t_ns, f.t_ns, warnings)
                     out.append(SonarMotion.failed(prev.t_ns, f.t_ns))
+                    prior = None  # the motion before a gap says nothing of the one after
                 elif prev.image.shape != f.image.shape or not _same_geometry(
                     prev.geometry, f.geometry
                 ):
@@ -204,10 +209,16 @@ def run_task(
                         "0 inliers",
                     )
                     out.append(SonarMotion.failed(prev.t_ns, f.t_ns))
+                    prior = None
                 elif view is None or prev_view is None:
                     out.append(SonarMotion.failed(prev.t_ns, f.t_ns))
                 else:
-                    out.append(est.estimate_pair(prev, f, prev_view, view))
+                    use = prior if since < SONAR_PRIOR_PAIRS else None
+                    out.append(est.estimate_pair(prev, f, prev_view, view, prior=use))
+                if out[-1].inliers > 0:
+                    prior, since = out[-1], 0
+                else:
+                    since += 1
             prev, prev_view = f, view
     else:
         from uwfuse.estimate.camera import CameraMotion, CameraTracker

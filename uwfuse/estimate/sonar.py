@@ -108,6 +108,21 @@ def sensor_to_body_2d(R: np.ndarray, t: np.ndarray, T_body_sensor: np.ndarray):
     return float(C[0, 2]), float(C[1, 2]), float(math.atan2(C[1, 0], C[0, 0]))
 
 
+def body_to_sensor_2d(dx: float, dy: float, dyaw: float, T_body_sensor: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`sensor_to_body_2d`: body motion (dx, dy m, dyaw rad) → the 3×3
+    homogeneous point motion ``p1 = R p0 + t`` in the sonar frame it came from."""
+    c, s = math.cos(dyaw), math.sin(dyaw)
+    C = np.array([[c, -s, dx], [s, c, dy], [0.0, 0.0, 1.0]])
+    B = _horizontal_mount(T_body_sensor)
+    return np.linalg.inv(np.linalg.inv(B) @ C @ B)
+
+
+def predicted_motion(prior: SonarMotion, t0_ns: int, t1_ns: int) -> tuple[float, float, float]:
+    """``prior``'s body motion carried over to the pair (t0, t1) at the same velocity (m, rad)."""
+    k = (t1_ns - t0_ns) / max(prior.t1_ns - prior.t0_ns, 1)
+    return prior.dx * k, prior.dy * k, prior.dyaw * k
+
+
 class SonarEstimator:
     """Stateless per pair (apart from cached resampling maps); one instance per stream."""
 
@@ -280,8 +295,12 @@ class SonarEstimator:
         return self._cache_maps(key, g, r, b, rr, bb, valid, origin, res, keep=24)
 
     # ---------------------------------------------------------------- tracking
-    def match(self, a: TrackingView, b: TrackingView) -> tuple[np.ndarray, np.ndarray]:
-        """Corners of ``a`` tracked into ``b``: (N, 2) pixel positions in each (FB-checked)."""
+    def match(
+        self, a: TrackingView, b: TrackingView, guess: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Corners of ``a`` tracked into ``b``: (N, 2) pixel positions in each (FB-checked).
+        ``guess``: 3×3 point motion in ``a``'s metres where the corners are expected to have
+        gone (LK starts there instead of at no motion)."""
         c = self.cfg
         p0 = cv2.goodFeaturesToTrack(
             a.image,
@@ -293,7 +312,12 @@ class SonarEstimator:
         )
         if p0 is None or len(p0) < 3:
             return np.zeros((0, 2)), np.zeros((0, 2))
-        return track_lk(a.image, b.image, p0.reshape(-1, 2), c.flow, b.mask)
+        p0 = p0.reshape(-1, 2)
+        p1 = None
+        if guess is not None:
+            P = pixels_to_metres(p0.astype(np.float64), a)
+            p1 = metres_to_pixels(P @ guess[:2, :2].T + guess[:2, 2], b)
+        return track_lk(a.image, b.image, p0, c.flow, b.mask, p1)
 
     def estimate_pair(
         self,
@@ -301,12 +325,21 @@ class SonarEstimator:
         f1: SonarFrame,
         v0: TrackingView | None = None,
         v1: TrackingView | None = None,
+        prior: SonarMotion | None = None,
     ) -> SonarMotion:
-        """Body-frame motion from ping ``f0`` to ping ``f1`` (Eq. 5)."""
+        """Body-frame motion from ping ``f0`` to ping ``f1`` (Eq. 5).
+
+        ``prior``: a recent pair's motion (not failed); LK then starts from where that motion,
+        at the same velocity, puts the corners (a turn of several degrees a ping moves the far
+        range by more than LK's pyramid reaches from no motion)."""
         c = self.cfg
         v0 = v0 or self.view(f0)
         v1 = v1 or self.view(f1)
-        q0, q1 = self.match(v0, v1)
+        guess = None
+        if prior is not None and prior.inliers > 0:
+            T_mount = f0.geometry.T_body_sensor if v0.frame == "sensor" else np.eye(4)
+            guess = body_to_sensor_2d(*predicted_motion(prior, f0.t_ns, f1.t_ns), T_mount)
+        q0, q1 = self.match(v0, v1, guess)
         n = len(q0)
         if n < c.min_inliers:
             return SonarMotion.failed(f0.t_ns, f1.t_ns, n)
@@ -345,24 +378,46 @@ def pixels_to_metres(q: np.ndarray, v: TrackingView) -> np.ndarray:
     return np.stack([(v0 - q[:, 1]) * s, (q[:, 0] - u0) * s], axis=1)
 
 
+def metres_to_pixels(P: np.ndarray, v: TrackingView) -> np.ndarray:
+    """Inverse of :func:`pixels_to_metres`: (N, 2) metres → (N, 2) pixel (u, v)."""
+    u0, v0 = v.origin
+    s = v.m_per_px
+    return np.stack([u0 + P[:, 1] / s, v0 - P[:, 0] / s], axis=1)
+
+
 def track_lk(
-    img0: np.ndarray, img1: np.ndarray, p0: np.ndarray, flow, mask1: np.ndarray | None = None
+    img0: np.ndarray,
+    img1: np.ndarray,
+    p0: np.ndarray,
+    flow,
+    mask1: np.ndarray | None = None,
+    p1_init: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Pyramidal LK ``img0 → img1`` and back; keep points whose round trip returns within
-    ``flow.fb_threshold_px`` and (if given) that land inside ``mask1``."""
-    good, p1 = track_lk_status(img0, img1, p0, flow, mask1)
+    ``flow.fb_threshold_px`` and (if given) that land inside ``mask1``. ``p1_init``: where
+    to start looking in ``img1`` (default: where they were)."""
+    good, p1 = track_lk_status(img0, img1, p0, flow, mask1, p1_init)
     return p0[good], p1[good]
 
 
-def track_lk_status(img0, img1, p0, flow, mask1=None) -> tuple[np.ndarray, np.ndarray]:
+def track_lk_status(
+    img0, img1, p0, flow, mask1=None, p1_init=None
+) -> tuple[np.ndarray, np.ndarray]:
     """As :func:`track_lk` but returns (good mask (N,), p1 (N, 2)) for all input points; good
     points also land inside ``img1``."""
     p0 = np.ascontiguousarray(p0, dtype=np.float32).reshape(-1, 1, 2)
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, flow.max_iterations, flow.epsilon)
     win = (flow.window_px, flow.window_px)
-    p1, st1, _ = cv2.calcOpticalFlowPyrLK(
-        img0, img1, p0, None, winSize=win, maxLevel=flow.max_level, criteria=crit
-    )
+    if p1_init is None:
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(
+            img0, img1, p0, None, winSize=win, maxLevel=flow.max_level, criteria=crit
+        )
+    else:  # both ways from the guess: the round trip must come back to where it started
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(
+            img0, img1, p0, np.ascontiguousarray(p1_init, dtype=np.float32).reshape(-1, 1, 2),
+            winSize=win, maxLevel=flow.max_level, criteria=crit,
+            flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+        )  # fmt: skip
     p0b, st2, _ = cv2.calcOpticalFlowPyrLK(
         img1, img0, p1, None, winSize=win, maxLevel=flow.max_level, criteria=crit
     )
