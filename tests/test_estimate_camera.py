@@ -181,3 +181,35 @@ def test_planar_twin_resolved_by_the_previous_direction() -> None:
     )
     assert np.median(picked_err) < 0.06
     assert cost_only_wrong >= 1
+
+
+def test_rotation_with_the_direction_held_loses_the_roll_sway_trade() -> None:
+    """A 2 cm step under relief 2.4–3.7 m away: 1–3 px of parallax, so the pair's own
+    direction is noisy and its rotation absorbs that noise (a rotation about the step trades
+    for a sideways step). Refined with the direction held at a better one (``fix_t``; the
+    trailing chord's in the tracker), the rotation error falls several-fold."""
+    rng = np.random.default_rng(3)
+    f = 381.0
+    free, held = [], []
+    for _ in range(30):
+        n = 400
+        xy = rng.uniform(-0.8, 0.8, (n, 2))
+        X0 = np.column_stack([xy, np.ones(n)]) * rng.uniform(2.4, 3.7, (n, 1))
+        R = rpy_to_matrix(*np.radians(rng.normal(0, 0.3, 3)))
+        t_cam = np.array([0.02, 0.004, 0.001])  # camera motion, camera-0 frame (m)
+        X1 = (X0 - t_cam) @ R  # points in camera 1: R_10 = Rᵀ
+        na = X0[:, :2] / X0[:, 2:]
+        nb = X1[:, :2] / X1[:, 2:] + rng.normal(0, 0.3 / f, (n, 2))
+        E, m = cv2.findEssentialMat(na, nb, np.eye(3), method=cv2.USAC_ACCURATE, threshold=1 / f)
+        _, R_est, t_est, _, _ = cv2.recoverPose(
+            E, na, nb, np.eye(3), distanceThresh=1e4, mask=m.copy()
+        )
+        R_true = R.T  # points move: x1 = R_10 x0 + t
+        R1, _ = refine_sampson(na, nb, R_est, t_est.ravel(), 8, 1 / f)
+        t_true = -R_true @ t_cam
+        R2, _ = refine_sampson(na, nb, R1, t_true, 8, 1 / f, fix_t=True)
+        free.append(_rot_err_deg(R1, R_true))
+        held.append(_rot_err_deg(R2, R_true))
+    rms_free, rms_held = np.sqrt(np.mean(np.square(free))), np.sqrt(np.mean(np.square(held)))
+    print(f"rotation error RMS: free {rms_free:.4f}°, direction held {rms_held:.4f}°")
+    assert rms_held < 0.4 * rms_free

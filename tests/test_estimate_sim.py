@@ -50,6 +50,10 @@ def test_nominal_camera_and_sonar_yaw(nominal_errors: dict[str, np.ndarray]) -> 
     # prior; they summed to −5.5° of pitch over the 20 s): none now, pitch bias −0.001°/pair
     assert (e["camera_rot_err_deg"] > 0.3).mean() <= 0.002
     assert abs(e["camera_rpy_signed_err_deg"][:, 1].mean()) <= 0.004
+    # no roll bias: with each pair's own noisy direction the rotation traded roll for sway
+    # over the keels (+0.014°/pair, 8° over the 20 s); held at the chord's direction: +0.002
+    assert abs(e["camera_rpy_signed_err_deg"][:, 0].mean()) <= 0.005
+    assert np.median(e["camera_rot_err_deg"]) <= 0.022  # 0.028° before, 0.016° now
     assert np.median(e["sonar_yaw_err_deg"]) <= 0.2
     assert e["camera_ok_frac"][0] > 0.95 and e["sonar_ok_frac"][0] > 0.9
 

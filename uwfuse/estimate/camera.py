@@ -8,14 +8,18 @@ how ``--workers`` split the stream). Per pair, the tracked points are undistorte
 normalised coordinates, Nistér's 5-point algorithm runs in RANSAC (``cv2.findEssentialMat``;
 by default OpenCV's USAC "accurate" variant: 5-point minimal samples plus local optimisation,
 which on rendered pairs halves the rotation error of plain RANSAC) and ``cv2.recoverPose``
-picks the (R, t) with points in front of both cameras.
+picks the (R, t) with points in front of both cameras. (R, t) is refined on the Sampson error;
+the direction written is the trailing chord's (up to ``direction_baseline_frames`` back), and
+the pair's rotation is refined once more with its direction held at the chord's: the pair's
+own direction is noisy at video rates and its rotation absorbs that noise (roll for sway).
 
 Signs: OpenCV's ``(R, t)`` maps points from camera-0 to camera-1 coordinates
 (``X1 = R X0 + t``): "points move". The camera's motion, the pose of camera 1 in camera 0, is the
 inverse: ``R_c = Rᵀ``, ``t_c = −Rᵀ t``. Through the mount ``T_body_sensor = (R_bc, t_bc)``:
 ``R_b = R_bc R_c R_bcᵀ`` and ``t_b = R_bc t_c + (I − R_b) t_bc``; only the direction of ``t_c``
-is known, so the lever-arm term (second order in the rotation) is dropped and
-``u = R_bc t_c / |t_c|``. Output: Z-Y-X roll/pitch/yaw of ``R_b`` and ``u``, body frame at t0.
+is known, so the lever-arm term is left to the fusion (which has the scale: see
+``fuse.measurements.lever_arm_swing``) and ``u = R_bc t_c / |t_c|``, the lens's direction in
+body axes. Output: Z-Y-X roll/pitch/yaw of ``R_b`` and ``u``, body frame at t0.
 """
 
 from __future__ import annotations
@@ -170,10 +174,12 @@ def sampson_px(na, nb, R, t, f: float) -> np.ndarray:
 _GN_TOL = 1e-5
 
 
-def refine_sampson(na, nb, R, t, iterations: int, scale: float):
+def refine_sampson(na, nb, R, t, iterations: int, scale: float, fix_t: bool = False):
     """Gauss–Newton (IRLS, Huber at ``scale``) on the Sampson distances over (R, t): 3 rotation
-    + 2 direction parameters, numeric Jacobian. Returns the refined (R, unit t)."""
+    + 2 direction parameters (``fix_t``: the rotation alone, t held), numeric Jacobian.
+    Returns the refined (R, unit t)."""
     t = t / np.linalg.norm(t)
+    k = 3 if fix_t else 5
     x0, x1 = _homogeneous(na), _homogeneous(nb)
     ex, ey = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
     reg = 1e-12 * np.eye(5)
@@ -199,11 +205,13 @@ def refine_sampson(na, nb, R, t, iterations: int, scale: float):
         Jt /= _H
         ar = np.abs(r0)
         w = np.where(ar <= scale, 1.0, scale / np.maximum(ar, 1e-15))
-        JtW = Jt * w
-        dx = np.linalg.solve(JtW @ Jt.T + reg, -(JtW @ r0))
+        Jk = Jt[:k]
+        JtW = Jk * w
+        dx = np.linalg.solve(JtW @ Jk.T + reg[:k, :k], -(JtW @ r0))
         R = _rodrigues(dx[:3]) @ R
-        t = t + dx[3] * b1 + dx[4] * b2
-        t /= _norm3(t)
+        if not fix_t:
+            t = t + dx[3] * b1 + dx[4] * b2
+            t /= _norm3(t)
         if np.abs(dx).max() < _GN_TOL:
             break
     return R, t
@@ -406,6 +414,12 @@ class CameraTracker:
             return CameraMotion.failed(t0, t1, n)
         self.rots = (self.rots + [R])[-(self.hist.shape[1] - 1) :]
         t_cam = self._chord_direction(R, t, thr)
+        if c.rotation_given_direction and c.refine_iterations > 0:
+            # the pair's rotation again, its direction held at the chord's: a 2 cm step's own
+            # direction is noisy, and the rotation absorbs that noise through the rotation–
+            # translation ambiguity (a roll trades for a sway), with a bias on relief
+            R = refine_sampson(na[inl], nb[inl], R, -R @ t_cam, c.refine_iterations, thr, True)[0]
+            self.rots[-1] = R
         self.t_prior = R @ t_cam  # the same motion direction seen from frame t1 (next pair's t0)
         u, R_b = camera_to_body(R, -R @ t_cam, self.info.T_body_sensor)
         rpy = matrix_to_rpy(R_b)

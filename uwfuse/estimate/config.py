@@ -120,6 +120,8 @@ class CameraConfig:
     #: candidates costing at most this many times the best, the one nearest the previous
     #: pair's direction (0 = off: the homography normal nearest the optical axis decides)
     direction_prior_cost_ratio: float = 1.5
+    #: refine each pair's rotation once more with its direction held at the trailing chord's
+    rotation_given_direction: bool = True
     #: Gauss–Newton iterations refining (R, t) on the Sampson error of the inliers (0 = off)
     refine_iterations: int = 8
     #: translation direction over a trailing baseline of this many frames (1 = the pair only)
