@@ -379,7 +379,8 @@ def test_cartesian_fan_sonar_image(tmp_path: Path) -> None:
     assert g.cartesian_m_per_px == pytest.approx(cfg.fan.range_max_m / 200)
 
 
-def test_ground_truth_pose_and_several_cameras(tmp_path: Path) -> None:
+def _two_cameras_with_truth(tmp_path: Path) -> Path:
+    """An MCAP with cameras /cam_a (3 frames), /cam_b (5) and a ground-truth pose topic."""
     p = tmp_path / "g.mcap"
     f = McapFixture(p)
     img = _gradient(8, 8)[:, :, 0]
@@ -396,6 +397,11 @@ def test_ground_truth_pose_and_several_cameras(tmp_path: Path) -> None:
         t = 10**9 + i * 10**8
         f.write("/cam_b/image_raw", "sensor_msgs/msg/Image", image_msg(t, img, "mono8"), t)
     f.close()
+    return p
+
+
+def test_ground_truth_pose_and_several_cameras(tmp_path: Path) -> None:
+    p = _two_cameras_with_truth(tmp_path)
     src = open_source(p, EstimateConfig())
     assert src.camera_topic == "/cam_b/image_raw"  # the busiest
     assert (
@@ -427,3 +433,19 @@ def test_real_mcap_without_images() -> None:
         r".*/odom \(nav_msgs/msg/Odometry, 2639 msgs\)",
     ):
         src.camera_info()
+
+
+def test_run_reads_ground_truth_with_the_users_topics(tmp_path: Path, caplog) -> None:
+    """`run` opens the input again for ground truth, with the topics the user chose: no
+    second "several camera topics" warning."""
+    import logging
+
+    from uwfuse.pipeline import load_ground_truth
+
+    p = _two_cameras_with_truth(tmp_path)
+    with caplog.at_level(logging.WARNING):
+        gt = load_ground_truth(None, p, EstimateConfig(), camera_topic="/cam_a/image_raw")
+    assert len(gt.t) == 3 and "several" not in caplog.text
+    with caplog.at_level(logging.WARNING):
+        load_ground_truth(None, p, EstimateConfig())
+    assert "several camera topics" in caplog.text

@@ -59,8 +59,15 @@ def describe_input(path: Path) -> dict[str, Any]:
     return {"path": str(path.resolve()), "size_bytes": int(size), "sha256": sha256_of(path, files)}
 
 
-def load_ground_truth(ground_truth: str | Path | None, input_path: Path, est_cfg) -> Any:
-    """Ground truth as a :class:`~uwfuse.io.trajectory.Trajectory`, or None (see module doc)."""
+def load_ground_truth(
+    ground_truth: str | Path | None,
+    input_path: Path,
+    est_cfg,
+    camera_topic: str | None = None,
+    sonar_topic: str | None = None,
+) -> Any:
+    """Ground truth as a :class:`~uwfuse.io.trajectory.Trajectory`, or None (see module doc).
+    The topics are the ones ``estimate`` was given (so the input opens the same way)."""
     from uwfuse.io.trajectory import Trajectory, read_ground_truth, read_tum
 
     if ground_truth is not None:
@@ -70,7 +77,7 @@ def load_ground_truth(ground_truth: str | Path | None, input_path: Path, est_cfg
         return read_ground_truth(p)
     from uwfuse.io.sources import open_source
 
-    gt = open_source(input_path, est_cfg).ground_truth()
+    gt = open_source(input_path, est_cfg, camera_topic, sonar_topic).ground_truth()
     if gt is None or len(gt.t_ns) == 0:
         return None
     return Trajectory(gt.t_ns * 1e-9, gt.positions_xyz, gt.orientations_rpy)
@@ -132,7 +139,7 @@ def run_mission(
     )  # fmt: skip
     timings["estimate"] = time.perf_counter() - t
 
-    gt = load_ground_truth(ground_truth, input_path, cfgs["estimate"])
+    gt = load_ground_truth(ground_truth, input_path, cfgs["estimate"], camera_topic, sonar_topic)
     sonar, camera = read_estimates_dir(run_dir / "estimates", ("sonar", "camera"))
     fuse_cfg = with_camera_lever_arm(cfgs["fuse"], run_dir / "estimates")
     if gt is not None and len(camera):
