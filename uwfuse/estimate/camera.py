@@ -106,13 +106,6 @@ def _skew(t: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
 
 
-def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a × b`` of two 3-vectors (``np.cross``'s arithmetic without its per-call overhead)."""
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
-
-
 def _rodrigues(w: np.ndarray) -> np.ndarray:
     return cv2.Rodrigues(np.asarray(w, dtype=np.float64).reshape(3, 1))[0]
 
@@ -169,48 +162,55 @@ def sampson_px(na, nb, R, t, f: float) -> np.ndarray:
 
 
 #: Gauss–Newton stops when no parameter moves more than this (rad, or unit-direction
-#: components): the numeric Jacobian (step 1e-6) leaves steps of ~1e-9 that never settle
-#: below it, so a tighter tolerance only spends the iteration cap (half the calls did)
-_GN_TOL = 1e-5
+#: components). It converges ~100× a step, so what is left is ~1e-6 rad (the numeric Jacobian,
+#: step 1e-6, leaves ~1e-9 steps: a tolerance below that only spent the iteration cap)
+_GN_TOL = 1e-4
+
+
+def _skew_rows(t: tuple[float, float, float]) -> list[list[float]]:
+    return [[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]]
+
+
+def _unit(x: float, y: float, z: float) -> tuple[float, float, float]:
+    n = math.sqrt(x * x + y * y + z * z)
+    return x / n, y / n, z / n
 
 
 def refine_sampson(na, nb, R, t, iterations: int, scale: float, fix_t: bool = False):
     """Gauss–Newton (IRLS, Huber at ``scale``) on the Sampson distances over (R, t): 3 rotation
     + 2 direction parameters (``fix_t``: the rotation alone, t held), numeric Jacobian.
     Returns the refined (R, unit t)."""
-    t = t / np.linalg.norm(t)
+    t = t / _norm3(t)
     k = 3 if fix_t else 5
     x0, x1 = _homogeneous(na), _homogeneous(nb)
-    ex, ey = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
-    reg = 1e-12 * np.eye(5)
-    Es = np.empty((6, 3, 3))  # E at (R, t) and at its 5 numeric-Jacobian steps
-    S = np.zeros((3, 3, 3))  # [t]×, [t + h b1]×, [t + h b2]× (normalised)
+    reg = 1e-12 * np.eye(k)
+    Es = np.empty((k + 1, 3, 3))  # E at (R, t) and at its k numeric-Jacobian steps
     for _ in range(iterations):
-        # tangent basis of the unit sphere at t
-        b1 = _cross3(t, ex if abs(t[0]) < 0.9 else ey)
-        b1 /= _norm3(b1)
-        b2 = _cross3(t, b1)
-        tk = np.array([t, t + _H * b1, t + _H * b2])
-        tk[1] /= _norm3(tk[1])
-        tk[2] /= _norm3(tk[2])
-        S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -tk[:, 2], tk[:, 1], -tk[:, 0]
-        S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = tk[:, 2], -tk[:, 1], tk[:, 0]
-        Es[0] = S[0] @ R
-        Es[1:4] = S[0] @ (_DROT3 @ R)
-        Es[4:] = S[1:] @ R
+        # tangent basis of the unit sphere at t (3-vectors in plain floats: cheaper than numpy)
+        tx, ty, tz = float(t[0]), float(t[1]), float(t[2])
+        ax, ay, az = (1.0, 0.0, 0.0) if abs(tx) < 0.9 else (0.0, 1.0, 0.0)
+        b1 = _unit(ty * az - tz * ay, tz * ax - tx * az, tx * ay - ty * ax)
+        b2 = (ty * b1[2] - tz * b1[1], tz * b1[0] - tx * b1[2], tx * b1[1] - ty * b1[0])
+        St = np.array(_skew_rows((tx, ty, tz)))
+        Es[0] = St @ R
+        Es[1:4] = St @ (_DROT3 @ R)
+        if not fix_t:
+            h = _H
+            S1 = _skew_rows(_unit(tx + h * b1[0], ty + h * b1[1], tz + h * b1[2]))
+            S2 = _skew_rows(_unit(tx + h * b2[0], ty + h * b2[1], tz + h * b2[2]))
+            Es[4:] = np.array([S1, S2]) @ R
         r = _sampson_stack(x0, x1, Es)
         r0 = r[0]
-        Jt = r[1:]  # (5, N): the Jacobian, transposed
+        Jt = r[1:]  # (k, N): the Jacobian, transposed
         Jt -= r0
         Jt /= _H
         ar = np.abs(r0)
         w = np.where(ar <= scale, 1.0, scale / np.maximum(ar, 1e-15))
-        Jk = Jt[:k]
-        JtW = Jk * w
-        dx = np.linalg.solve(JtW @ Jk.T + reg[:k, :k], -(JtW @ r0))
+        JtW = Jt * w
+        dx = np.linalg.solve(JtW @ Jt.T + reg, -(JtW @ r0))
         R = _rodrigues(dx[:3]) @ R
         if not fix_t:
-            t = t + dx[3] * b1 + dx[4] * b2
+            t = t + dx[3] * np.array(b1) + dx[4] * np.array(b2)
             t /= _norm3(t)
         if np.abs(dx).max() < _GN_TOL:
             break
@@ -468,22 +468,23 @@ class CameraTracker:
             n = np.linalg.norm(d)
             if not np.isfinite(n) or n == 0:
                 continue
-            sols.append((_robust_cost(na, nb, Rr, tr, thr), d / n, d / n))
+            sols.append((Rr, tr, d / n))
             if (
                 len(sols) == 1
                 and self.t_prior is not None
                 and self.cfg.direction_prior_cost_ratio > 0
-                and abs(float(sols[0][1] @ self.t_prior)) < math.cos(math.radians(10.0))
+                and abs(float(sols[0][2] @ self.t_prior)) < math.cos(math.radians(10.0))
             ):  # it turned by more than 10° in a frame: try the previous direction, held
                 seeds.append(-R_ab @ (M @ self.t_prior))
         if not sols:
             return t_pair
         if len(sols) == 1:
-            return sols[0][1]
+            return sols[0][2]
         # as for the pair (:meth:`_follow_direction`): the long baseline's twin can still win a
         # turn; keep the fit that keeps the direction (a step's direction in the body does not
         # jump by tens of degrees)
-        return _continuing(sols, self.t_prior, self.cfg.direction_prior_cost_ratio)
+        fits = [(_robust_cost(na, nb, Rr, tr, thr), d, d) for Rr, tr, d in sols]
+        return _continuing(fits, self.t_prior, self.cfg.direction_prior_cost_ratio)
 
     def _planar_twin(self, na, nb, R, t, inl, thr):
         """Resolve the planar two-fold ambiguity. On a near-planar scene (a flat ice underside
