@@ -209,3 +209,29 @@ def test_lever_arm_comes_from_the_estimates_manifest_unless_configured(tmp_path)
     assert with_camera_lever_arm(mine, tmp_path).camera_lever_arm_m == (0.0, 0.0, 0.0)
     (tmp_path / "manifest.json").write_text("{}")  # an older manifest: no lever arm
     assert with_camera_lever_arm(FuseConfig(), tmp_path).camera_lever_arm_m is None
+
+
+def test_sonar_heave_reading_is_taken_out_with_the_camera_heave():
+    """A body going 0.2 m forward and 0.02 m down per interval, seen by a sonar that reads
+    −0.3 m of surge per metre of heave (a tilted fan under ice): with its heave column the
+    fusion recovers 0.2 m in the sonar factor and in the camera's scale; without it (or in a
+    sonar-only run) the sonar's 0.194 m stands."""
+    t = np.arange(11) * 0.1
+    t_body = np.array([0.2, 0.0, 0.02])
+    J = np.array([-0.3, 0.01, 0.002])  # d(dx m, dy m, dyaw rad) per metre of heave
+    read = t_body[:2] + J[:2] * t_body[2]
+    base = sonar(t, np.full(10, read[0]), np.full(10, read[1]), np.full(10, J[2] * t_body[2]))
+    son = SonarEstimates(
+        base.t0, base.t1, base.dxy_m, base.dyaw_rad, base.inliers, np.tile(J, (10, 1))
+    )
+    cam = camera(t, u=t_body / np.linalg.norm(t_body))
+    m = compute_measurements(son, cam, FuseConfig(), camera_heave=True)
+    np.testing.assert_allclose(m.camera_t[1:], np.tile(t_body, (9, 1)), atol=1e-12)
+    np.testing.assert_allclose(m.sonar_delta[1:, :2], np.tile(t_body[:2], (9, 1)), atol=1e-12)
+    np.testing.assert_allclose(m.sonar_delta[1:, 2], 0.0, atol=1e-12)
+    for off in (
+        compute_measurements(son, cam, FuseConfig(), camera_heave=False),  # sonar-only
+        compute_measurements(son, cam, FuseConfig(sonar_heave_correction=False), True),
+        compute_measurements(base, cam, FuseConfig(), camera_heave=True),  # no heave columns
+    ):
+        np.testing.assert_allclose(off.sonar_delta[1:, 0], read[0], atol=1e-12)

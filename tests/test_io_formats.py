@@ -158,3 +158,23 @@ def test_atomic_outputs_get_ordinary_permissions_and_leave_no_temp(tmp_path):
     mask = os.umask(0)
     os.umask(mask)
     assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~mask
+
+
+def test_sonar_heave_columns_round_trip_and_are_optional(tmp_path):
+    """The optional heave columns (m/m, m/m, deg/m in the file; rad/m in memory) survive a
+    round trip; a failed pair writes them empty; a file without them reads as None."""
+    s = SonarEstimates(
+        np.array([0.0, 1.0]), np.array([1.0, 2.0]), np.array([[0.3, 0.01], [np.nan, np.nan]]),
+        np.array([0.1, np.nan]), np.array([250, 0]),
+        np.array([[-0.25, 0.01, np.radians(0.5)], [0.0, 0.0, 0.0]]),
+    )  # fmt: skip
+    write_sonar_estimates(tmp_path / "s.csv", s)
+    lines = (tmp_path / "s.csv").read_text().splitlines()
+    assert lines[0].endswith("inliers,heave_dx,heave_dy,heave_dyaw_deg")
+    assert lines[1].endswith(",-0.250000,0.010000,0.500000") and lines[2].endswith(",0,,,")
+    back = read_sonar_estimates(tmp_path / "s.csv")
+    np.testing.assert_allclose(back.heave, [[-0.25, 0.01, np.radians(0.5)], [0, 0, 0]], atol=1e-9)
+    plain = SonarEstimates(s.t0, s.t1, s.dxy_m, s.dyaw_rad, s.inliers)
+    write_sonar_estimates(tmp_path / "p.csv", plain)
+    assert read_sonar_estimates(tmp_path / "p.csv").heave is None
+    assert "heave" not in (tmp_path / "p.csv").read_text()

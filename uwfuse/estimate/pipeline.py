@@ -340,7 +340,7 @@ def _load_checkpoint(path: Path, task: Task) -> TaskResult | None:
         if doc["task"] != dataclasses.asdict(task):
             return None
         if task.kind == "sonar":
-            ms = [SonarMotion(**m) for m in doc["motions"]]
+            ms = [SonarMotion(**{**m, "heave": tuple(m["heave"])}) for m in doc["motions"]]
         else:
             ms = [
                 CameraMotion(**{**m, "u": tuple(m["u"]), "drpy": tuple(m["drpy"])})
@@ -389,12 +389,16 @@ class Progress:
 
 def _to_sonar_estimates(ms: list) -> SonarEstimates:
     n = len(ms)
+    heave = None
+    if any(m.heave for m in ms):  # pairs without one (failed) get zeros
+        heave = np.array([m.heave or (0.0, 0.0, 0.0) for m in ms], dtype=float).reshape(n, 3)
     return SonarEstimates(
         np.array([m.t0_ns for m in ms], dtype=np.int64) / 1e9,
         np.array([m.t1_ns for m in ms], dtype=np.int64) / 1e9,
         np.array([(m.dx, m.dy) for m in ms], dtype=float).reshape(n, 2),
         np.array([m.dyaw for m in ms], dtype=float),
         np.array([m.inliers for m in ms], dtype=np.int64),
+        heave,
     )
 
 

@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from uwfuse.estimate.config import SonarConfig
-from uwfuse.estimate.rigid2d import ransac_rigid2d
+from uwfuse.estimate.rigid2d import kabsch, ransac_rigid2d
 from uwfuse.io.frames import SonarFrame, SonarGeometry
 
 
@@ -31,7 +31,9 @@ class SonarMotion:
     """Motion of one ping pair in the body frame at t0: ``dx``, ``dy`` (m), ``dyaw`` (rad).
 
     ``inliers`` = matches consistent with the one rigid motion (0 = failed, motion NaN);
-    ``matches`` = tracked corners offered to RANSAC.
+    ``matches`` = tracked corners offered to RANSAC; ``heave``: (ddx, ddy m, ddyaw rad) per
+    metre of body heave between the pings (:func:`heave_sensitivity`; empty where not
+    computed: sonar-plane views and failed pairs).
     """
 
     t0_ns: int
@@ -41,6 +43,7 @@ class SonarMotion:
     dyaw: float
     inliers: int
     matches: int = 0
+    heave: tuple[float, ...] = ()
 
     @staticmethod
     def failed(t0_ns: int, t1_ns: int, matches: int = 0) -> SonarMotion:
@@ -61,6 +64,8 @@ class TrackingView:
     #: "sensor": metres in the sonar's own plane (the mount still applies); "body": metres on
     #: the imaged surface in the body's horizontal axes (already in the body frame)
     frame: str = "sensor"
+    #: body-frame z of that surface plane, m ("body" views only)
+    z_plane: float = math.nan
 
 
 def to_uint8(img: np.ndarray, log_scale: bool = False) -> np.ndarray:
@@ -228,7 +233,8 @@ class SonarEstimator:
         cart = cv2.remap(
             img8, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
         )
-        return TrackingView(self._post(cart), mask, origin, res, frame)
+        z_plane = z if side != 0 else math.nan
+        return TrackingView(self._post(cart), mask, origin, res, frame, z_plane)
 
     # ---------------------------------------------------------------- surface projection
     def _surface_side(self, g: SonarGeometry) -> int:
@@ -351,7 +357,11 @@ class SonarEstimator:
             return SonarMotion.failed(f0.t_ns, f1.t_ns, n)
         T_mount = f0.geometry.T_body_sensor if v0.frame == "sensor" else np.eye(4)
         dx, dy, dyaw = sensor_to_body_2d(fit.R, fit.t, T_mount)
-        return SonarMotion(f0.t_ns, f1.t_ns, dx, dy, dyaw, fit.n_inliers, n)
+        heave: tuple[float, ...] = ()
+        if v0.frame == "body":
+            P_in, Q_in = P[fit.inliers], Q[fit.inliers]
+            heave = heave_sensitivity(P_in, Q_in, v1.z_plane, f0.geometry.T_body_sensor)
+        return SonarMotion(f0.t_ns, f1.t_ns, dx, dy, dyaw, fit.n_inliers, n, heave)
 
 
 def flat_field_masked(img8: np.ndarray, sigma_px: float) -> np.ndarray:
@@ -383,6 +393,53 @@ def metres_to_pixels(P: np.ndarray, v: TrackingView) -> np.ndarray:
     u0, v0 = v.origin
     s = v.m_per_px
     return np.stack([u0 + P[:, 1] / s, v0 - P[:, 0] / s], axis=1)
+
+
+def _on_plane(ps: np.ndarray, z_to: float, T_body_sensor: np.ndarray) -> np.ndarray:
+    """Sonar-frame points (N, 3) → body (x, y) m of the points at the same sonar range and
+    bearing on the level plane z_body = ``z_to`` (the elevation root nearest their own): what
+    the surface projection makes of an echo from ``ps``."""
+    R, t = T_body_sensor[:3, :3], T_body_sensor[:3, 3]
+    r = np.linalg.norm(ps, axis=1)
+    b = np.arctan2(ps[:, 1], ps[:, 0])
+    e0 = np.arctan2(-ps[:, 2], np.hypot(ps[:, 0], ps[:, 1]))
+    # body z of the ray (r, b, e): t_z + A cos e + B sin e = t_z + rho cos(e − phi)
+    A = r * (R[2, 0] * np.cos(b) + R[2, 1] * np.sin(b))
+    B = -r * R[2, 2]
+    rho, phi = np.hypot(A, B), np.arctan2(B, A)
+    d = np.arccos(np.clip((z_to - t[2]) / np.maximum(rho, 1e-12), -1.0, 1.0))
+    e1, e2 = phi + d, phi - d
+    near1 = np.abs(np.angle(np.exp(1j * (e1 - e0)))) <= np.abs(np.angle(np.exp(1j * (e2 - e0))))
+    e = np.where(near1, e1, e2)
+    ds = np.column_stack([np.cos(e) * np.cos(b), np.cos(e) * np.sin(b), -np.sin(e)]) * r[:, None]
+    return (ds @ R.T + t)[:, :2]
+
+
+#: finite-difference step of :func:`heave_sensitivity`, m
+_HEAVE_STEP_M = 0.01
+
+
+def heave_sensitivity(
+    P: np.ndarray, Q: np.ndarray, z_plane: float, T_body_sensor: np.ndarray
+) -> tuple[float, float, float]:
+    """What the x, y, yaw model reads from a heave it does not model.
+
+    ``P``, ``Q``: inlier tracks (N, 2) at t0 / t1 in body metres, ``Q`` on the level plane
+    z_body = ``z_plane``. Returns (ddx m, ddy m, ddyaw rad) per metre of extra body heave
+    (down) between the pings: the fitted motion is ``truth + J·dz`` to first order. By finite
+    differences: the t1 echoes moved as that heave moves them, put back on the plane and
+    refitted. A tilted fan reads a descent away from the ice above as a backward step (the
+    ranges grow); the fusion takes it out with the camera's heave.
+    """
+    R_bs, t_bs = T_body_sensor[:3, :3], T_body_sensor[:3, 3]
+    Qb = np.column_stack([Q, np.full(len(Q), z_plane)])
+    Qb[:, 2] -= _HEAVE_STEP_M  # the same points seen from a body moved down by the step
+    Qh = _on_plane((Qb - t_bs) @ R_bs, z_plane, T_body_sensor)
+    base = sensor_to_body_2d(*kabsch(P, Q), np.eye(4))
+    moved = sensor_to_body_2d(*kabsch(P, Qh), np.eye(4))
+    dyaw = (moved[2] - base[2] + math.pi) % (2 * math.pi) - math.pi
+    h = _HEAVE_STEP_M
+    return ((moved[0] - base[0]) / h, (moved[1] - base[1]) / h, dyaw / h)
 
 
 def track_lk(

@@ -123,6 +123,11 @@ class FuseConfig:
     #: and the factor take it out. Unset: from the estimates folder's manifest.json (where
     #: ``uwfuse estimate`` records the mount it used), else 0 (the paper: no lever arm).
     camera_lever_arm_m: tuple[float, float, float] | None = None
+    #: A tilted sonar fan reads the body's heave as a surge (a descent away from the ice above
+    #: lengthens every range): where the sonar CSV gives each pair's heave columns, the
+    #: camera's heave (its direction's z times Eq. 8's scale) is taken out of the sonar's x,
+    #: y, yaw, in the scale and in the sonar factor (not in a sonar-only run).
+    sonar_heave_correction: bool = True
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     prior: PriorConfig = field(default_factory=PriorConfig)
     optimizer: OptimizerConfig = field(default_factory=OptimizerConfig)

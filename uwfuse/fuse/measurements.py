@@ -65,7 +65,12 @@ def _rpy_from_rotvec(rv: np.ndarray) -> np.ndarray:
 
 
 def camera_scale(
-    u: np.ndarray, robust_dxy: np.ndarray, dt: np.ndarray, guard: float
+    u: np.ndarray,
+    robust_dxy: np.ndarray,
+    dt: np.ndarray,
+    guard: float,
+    heave_xy: np.ndarray | None = None,
+    offset_z: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Camera translation magnitude per interval (Eq. 8–10), m.
 
@@ -76,13 +81,26 @@ def camera_scale(
     held; before any, the scale is 0. Before the first robust sonar estimate ``d_xy`` is 0 and
     so is the camera translation (the paper's rule). Returns (scale m, valid) where ``valid``
     marks the intervals whose scale came from a direction (not a 0 for want of one).
+
+    ``heave_xy`` (K, 2): the sonar's apparent dx, dy per metre of body heave (the sonar read
+    ``d_xy = s·u_xy + heave_xy·(s·u_z + offset_z)``, which is solved for s); ``offset_z``
+    (K,) m: heave besides s·u_z (the lens's swing). None: the paper's Eq. 8.
     """
     u_xy = u[:, :2]
     n2 = np.einsum("ij,ij->i", u_xy, u_xy)
     ok = np.isfinite(n2) & (np.sqrt(np.where(np.isfinite(n2), n2, 0.0)) >= guard)
     s = np.zeros(len(u))
+    num_xy, den = robust_dxy, n2
+    if heave_xy is not None:
+        oz = np.zeros(len(u)) if offset_z is None else offset_z
+        den_h = n2 + np.einsum("ij,ij->i", u_xy, heave_xy) * u[:, 2]
+        # a direction steep enough for the heave term to halve the denominator is not
+        # trusted with it (the scale would run away): the paper's Eq. 8 there
+        use = np.isfinite(den_h) & (den_h >= 0.5 * n2)
+        num_xy = np.where(use[:, None], robust_dxy - heave_xy * oz[:, None], robust_dxy)
+        den = np.where(use, den_h, n2)
     with np.errstate(invalid="ignore", divide="ignore"):
-        s_ok = np.einsum("ij,ij->i", u_xy, robust_dxy) / n2
+        s_ok = np.einsum("ij,ij->i", u_xy, num_xy) / den
     s[ok] = s_ok[ok]
     speed = np.where(ok, s / dt, 0.0)
     last = forward_fill(ok)
@@ -103,7 +121,10 @@ def lever_arm_swing(rpy: np.ndarray, lever_arm_m) -> np.ndarray:
 
 
 def compute_measurements(
-    sonar: SonarEstimates, camera: CameraEstimates, cfg: FuseConfig
+    sonar: SonarEstimates,
+    camera: CameraEstimates,
+    cfg: FuseConfig,
+    camera_heave: bool = False,
 ) -> Measurements:
     """Both sensors' relative motions and variances per camera interval (Eq. 6–14).
 
@@ -113,6 +134,10 @@ def compute_measurements(
     maximal camera variance; before any robust one they rotate by nothing and their direction is
     unknown (translation 0). Estimates with motion but few inliers are used as measured, with
     the variance their inlier count gives (Table I).
+
+    ``camera_heave`` (with ``cfg.sonar_heave_correction`` and sonar heave columns): the
+    sonar's reading of the body's heave is taken out with the camera's heave, s·u_z (plus the
+    lens's swing), in Eq. 8's scale and in the sonar factor. Off for a sonar-only run.
     """
     ncfg = cfg.noise
     thr = ncfg.inlier_threshold
@@ -155,20 +180,31 @@ def compute_measurements(
     # translation = s·u + (I − R)·p with u the lens's direction, so the scale fits the sonar's
     # displacement less that swing
     swing = lever_arm_swing(rpy, cfg.camera_lever_arm_m)
-    scale, scale_ok = camera_scale(u, son.robust_delta[:, :2] - swing[:, :2], dt, cfg.scale_guard)
+    heave = camera_heave and cfg.sonar_heave_correction and sonar.heave is not None
+    # only a robust camera pair's own direction is trusted for the heave (a turbid or held
+    # one may point anywhere); elsewhere the sonar stands as read
+    J_rob = np.where(robust[:, None], son.robust_heave, 0.0) if heave else None
+    scale, scale_ok = camera_scale(
+        u, son.robust_delta[:, :2] - swing[:, :2], dt, cfg.scale_guard,
+        None if J_rob is None else J_rob[:, :2], swing[:, 2],
+    )  # fmt: skip
     cam_t = np.where(np.isfinite(u), u, 0.0) * scale[:, None]
     # Before the first robust sonar velocity the camera translation is 0 (the paper's rule)
     # and, having no scale, says nothing about translation: "relies only on the camera inputs
     # for rotational information" (Sec. V). It gets the unobserved variance, not a confident 0.
     scale_known = scale_ok & (son.robust_known > 0.0) & np.isfinite(u).all(axis=1)
     cam_t[scale_known] += swing[scale_known]
+    sonar_delta = son.delta
+    if heave:  # the tilted fan read the body's heave as surge: take the camera's heave out
+        dz = np.where(scale_known & robust, cam_t[:, 2], 0.0)
+        sonar_delta = son.delta - son.heave * dz[:, None]
 
     n_son = son.fraction * thr
     son_var_t = noise.sonar_trans_var(n_son, ncfg)
     son_var_r = noise.sonar_rot_var(n_son, ncfg)
     return Measurements(
         t=t,
-        sonar_delta=son.delta,
+        sonar_delta=sonar_delta,
         sonar_var_t=son_var_t,
         sonar_var_r=son_var_r,
         camera_rpy=rpy,

@@ -68,7 +68,9 @@ class SonarTimeline:
     Per segment m: ``velocity`` (M, 3) [vx m/s, vy m/s, vyaw rad/s] used for the sonar factor,
     ``robust_velocity`` (M, 3) the latest robust velocity (Eq. 8's input), ``fraction`` (M,)
     inlier fraction in [0, 1] (Eq. 11), ``covered`` (M,) 1 inside a sonar interval, 0 in gaps,
-    ``robust_known`` (M,) 1 where some robust sonar velocity is known, 0 before the first.
+    ``robust_known`` (M,) 1 where some robust sonar velocity is known, 0 before the first;
+    ``heave`` / ``robust_heave`` (M, 3): the apparent (dx, dy m, dyaw rad) per metre of body
+    heave of the pair behind ``velocity`` / ``robust_velocity`` (zeros where not given).
     """
 
     edges: np.ndarray
@@ -77,6 +79,8 @@ class SonarTimeline:
     fraction: np.ndarray
     covered: np.ndarray
     robust_known: np.ndarray
+    heave: np.ndarray
+    robust_heave: np.ndarray
 
 
 def sonar_velocity(sonar: SonarEstimates) -> np.ndarray:
@@ -101,7 +105,10 @@ def sonar_timeline(
     hi = max(t_max, sonar.t1[-1] if n else t_max) + 1.0
     if n == 0:
         z = np.zeros((1, 3))
-        return SonarTimeline(np.array([lo, hi]), z, z.copy(), np.zeros(1), np.zeros(1), np.zeros(1))
+        return SonarTimeline(
+            np.array([lo, hi]), z, z.copy(), np.zeros(1), np.zeros(1), np.zeros(1), z.copy(),
+            z.copy(),
+        )  # fmt: skip
     overlap = np.nonzero(sonar.t0[1:] < sonar.t1[:-1] - TIME_TOL_S)[0]
     if len(overlap):
         j = int(overlap[0]) + 1
@@ -116,6 +123,9 @@ def sonar_timeline(
     v_rob = np.where((ridx >= 0)[:, None], v[np.maximum(ridx, 0)], 0.0)
     v_fac = np.where(finite[:, None], v, v_rob)
     frac = inlier_fraction(sonar.inliers, threshold)
+    J = np.zeros((n, 3)) if sonar.heave is None else np.nan_to_num(sonar.heave)
+    J_rob = np.where((ridx >= 0)[:, None], J[np.maximum(ridx, 0)], 0.0)
+    J_fac = np.where(finite[:, None], J, J_rob)
 
     # segments: [lo, t0_0), then for each pair [t0_j, t1_j) and the gap [t1_j, t0_{j+1}), then
     # [t1_last, hi). Zero-length gaps are harmless (they integrate to 0).
@@ -140,7 +150,11 @@ def sonar_timeline(
     # pair nothing is known: zero
     vel[2::2] = v_rob
     vrob[2::2] = v_rob
-    return SonarTimeline(edges, vel, vrob, fr, cov, known)
+    jh = np.zeros((m, 3))
+    jr = np.zeros((m, 3))
+    jh[1::2], jr[1::2] = J_fac, J_rob
+    jh[2::2] = jr[2::2] = J_rob
+    return SonarTimeline(edges, vel, vrob, fr, cov, known, jh, jr)
 
 
 def integrate(tl: SonarTimeline, values: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -165,7 +179,9 @@ class SonarPerInterval:
     ``delta`` (K, 3) [dx m, dy m, dyaw rad] (Eq. 7), ``robust_delta`` (K, 3) the robust
     velocity integrated over the interval (input to Eq. 8), ``fraction`` (K,) time-averaged
     inlier fraction, ``coverage`` (K,) fraction of the interval inside sonar pairs,
-    ``robust_known`` (K,) share of the interval after the first robust sonar velocity.
+    ``robust_known`` (K,) share of the interval after the first robust sonar velocity;
+    ``heave`` / ``robust_heave`` (K, 3) the time-weighted heave sensitivity behind ``delta`` /
+    ``robust_delta`` (per metre of body heave).
     """
 
     delta: np.ndarray
@@ -173,6 +189,8 @@ class SonarPerInterval:
     fraction: np.ndarray
     coverage: np.ndarray
     robust_known: np.ndarray
+    heave: np.ndarray
+    robust_heave: np.ndarray
 
 
 def sonar_per_interval(
@@ -181,7 +199,9 @@ def sonar_per_interval(
     """Eq. 6–7 over every camera interval: exact integral of the sonar velocity."""
     if len(nodes) < 2:
         z = np.zeros((0, 3))
-        return SonarPerInterval(z, z.copy(), np.zeros(0), np.zeros(0), np.zeros(0))
+        return SonarPerInterval(
+            z, z.copy(), np.zeros(0), np.zeros(0), np.zeros(0), z.copy(), z.copy()
+        )
     tl = sonar_timeline(sonar, float(nodes[0]), float(nodes[-1]), threshold)
     a, b = nodes[:-1], nodes[1:]
     dt = b - a
@@ -191,4 +211,6 @@ def sonar_per_interval(
         fraction=integrate(tl, tl.fraction, a, b) / dt,
         coverage=integrate(tl, tl.covered, a, b) / dt,
         robust_known=integrate(tl, tl.robust_known, a, b) / dt,
+        heave=integrate(tl, tl.heave, a, b) / dt[:, None],
+        robust_heave=integrate(tl, tl.robust_heave, a, b) / dt[:, None],
     )

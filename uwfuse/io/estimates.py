@@ -1,6 +1,9 @@
 """The public estimates CSVs between ``estimate`` and ``fuse`` (DESIGN.md, "Public file formats").
 
-``sonar_estimates.csv``: ``t0, t1, dx_m, dy_m, dyaw_deg, inliers``
+``sonar_estimates.csv``: ``t0, t1, dx_m, dy_m, dyaw_deg, inliers`` and, optionally,
+``heave_dx, heave_dy, heave_dyaw_deg``: what the pair's x, y, yaw read per metre of body heave
+(m/m, m/m, deg/m; ``uwfuse estimate`` writes them for a tilted fan, ``fuse`` removes that with
+the camera's heave)
 ``camera_estimates.csv``: ``t0, t1, ux, uy, uz, droll_deg, dpitch_deg, dyaw_deg, inliers``
 
 One row per consecutive frame pair, times in float seconds (``%.9f``), motion of t1 seen from
@@ -26,6 +29,8 @@ from uwfuse.io.atomic import atomic_open
 SONAR_FILE = "sonar_estimates.csv"
 CAMERA_FILE = "camera_estimates.csv"
 SONAR_COLUMNS = ("t0", "t1", "dx_m", "dy_m", "dyaw_deg", "inliers")
+#: optional sonar columns: the pair's apparent (dx m, dy m, dyaw deg) per metre of body heave
+HEAVE_COLUMNS = ("heave_dx", "heave_dy", "heave_dyaw_deg")
 CAMERA_COLUMNS = ("t0", "t1", "ux", "uy", "uz", "droll_deg", "dpitch_deg", "dyaw_deg", "inliers")
 
 
@@ -42,6 +47,8 @@ class SonarEstimates:
     dxy_m: np.ndarray
     dyaw_rad: np.ndarray
     inliers: np.ndarray
+    #: (N, 3) apparent (dx m, dy m, dyaw rad) per metre of body heave, or None (not given)
+    heave: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.t0)
@@ -69,6 +76,11 @@ def _fmt(x: float, spec: str) -> str:
     return "" if not math.isfinite(x) else format(x, spec)
 
 
+def _printable(text: str) -> str:
+    """``text`` with control characters escaped (an error message stays one line)."""
+    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in text)
+
+
 def _write_rows(path: str | Path, columns: tuple[str, ...], rows: list[list[str]]) -> None:
     with atomic_open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh, lineterminator="\n")
@@ -77,25 +89,31 @@ def _write_rows(path: str | Path, columns: tuple[str, ...], rows: list[list[str]
 
 
 def write_sonar_estimates(path: str | Path, est: SonarEstimates) -> None:
-    """Atomically write ``sonar_estimates.csv`` (angles converted rad → deg here)."""
-    _write_rows(path, SONAR_COLUMNS, sonar_rows(est))
+    """Atomically write ``sonar_estimates.csv`` (angles converted rad → deg here), with the
+    heave columns when ``est`` has them."""
+    cols = SONAR_COLUMNS + (HEAVE_COLUMNS if est.heave is not None else ())
+    _write_rows(path, cols, sonar_rows(est))
 
 
 def sonar_rows(est: SonarEstimates) -> list[list[str]]:
-    """Formatted CSV rows of sonar estimates."""
+    """Formatted CSV rows of sonar estimates (with the heave columns if it has them)."""
     rows = []
     for i in range(len(est)):
         ok = bool(np.isfinite(est.dxy_m[i]).all() and np.isfinite(est.dyaw_rad[i]))
-        rows.append(
-            [
-                f"{est.t0[i]:.9f}",
-                f"{est.t1[i]:.9f}",
-                _fmt(est.dxy_m[i, 0], ".6f") if ok else "",
-                _fmt(est.dxy_m[i, 1], ".6f") if ok else "",
-                _fmt(math.degrees(est.dyaw_rad[i]), ".6f") if ok else "",
-                str(int(est.inliers[i]) if ok else 0),  # no motion: no inliers
-            ]
-        )
+        row = [
+            f"{est.t0[i]:.9f}",
+            f"{est.t1[i]:.9f}",
+            _fmt(est.dxy_m[i, 0], ".6f") if ok else "",
+            _fmt(est.dxy_m[i, 1], ".6f") if ok else "",
+            _fmt(math.degrees(est.dyaw_rad[i]), ".6f") if ok else "",
+            str(int(est.inliers[i]) if ok else 0),  # no motion: no inliers
+        ]
+        if est.heave is not None:
+            h = est.heave[i]
+            row += [_fmt(h[0], ".6f"), _fmt(h[1], ".6f"), _fmt(math.degrees(h[2]), ".6f")]
+            if not ok:
+                row[-3:] = ["", "", ""]
+        rows.append(row)
     return rows
 
 
@@ -119,11 +137,14 @@ def write_camera_estimates(path: str | Path, est: CameraEstimates) -> None:
     _write_rows(path, CAMERA_COLUMNS, camera_rows(est))
 
 
-def _read_table(path: Path, columns: tuple[str, ...]) -> dict[str, np.ndarray]:
+def _read_table(
+    path: Path, columns: tuple[str, ...], optional: tuple[str, ...] = ()
+) -> dict[str, np.ndarray]:
     """Read a CSV with the given columns (extra columns ignored), validating every row.
 
-    Motion columns may be empty only where ``inliers`` is 0. Raises :class:`InputError`
-    naming file, row (1-based data row; line = row + 1) and column.
+    Motion columns may be empty only where ``inliers`` is 0; ``optional`` columns are read
+    when the header has all of them (empty cells: NaN). Raises :class:`InputError` naming
+    file, row (1-based data row; line = row + 1) and column.
     """
     if not path.exists():
         raise InputError(f"{path}: file not found")
@@ -136,9 +157,13 @@ def _read_table(path: Path, columns: tuple[str, ...]) -> dict[str, np.ndarray]:
                 raise InputError(f"{path}: empty file (no header)") from None
             missing = [c for c in columns if c not in header]
             if missing:
+                shown = _printable(", ".join(header))
                 raise InputError(
-                    f"{path}: missing column(s) {', '.join(missing)} (header: {', '.join(header)})"
+                    f"{path}: missing column(s) {', '.join(missing)} (header: {shown})"
                 )
+            required = columns
+            if optional and all(c in header for c in optional):
+                columns = columns + optional
             idx = [header.index(c) for c in columns]
             data = {c: [] for c in columns}
             motion = [c for c in columns if c not in ("t0", "t1", "inliers")]
@@ -169,12 +194,13 @@ def _read_table(path: Path, columns: tuple[str, ...]) -> dict[str, np.ndarray]:
                 n = vals["inliers"]
                 if n < 0 or n != int(n):
                     raise InputError(
-                        f"{path}: row {rowno}: column inliers: {row[idx[-1]]!r} is not a count ≥ 0"
+                        f"{path}: row {rowno}: column inliers: "
+                        f"{row[header.index('inliers')]!r} is not a count ≥ 0"
                     )
                 if vals["t1"] <= vals["t0"]:
                     raise InputError(f"{path}: row {rowno}: t1 ≤ t0 ({vals['t1']} ≤ {vals['t0']})")
-                if n > 0 and any(math.isnan(vals[c]) for c in motion):
-                    empty = [c for c in motion if math.isnan(vals[c])]
+                if n > 0 and any(math.isnan(vals[c]) for c in motion if c in required):
+                    empty = [c for c in motion if c in required and math.isnan(vals[c])]
                     raise InputError(
                         f"{path}: row {rowno}: column {empty[0]} is empty but inliers = {int(n)}"
                     )
@@ -197,14 +223,19 @@ def _read_table(path: Path, columns: tuple[str, ...]) -> dict[str, np.ndarray]:
 
 def read_sonar_estimates(path: str | Path) -> SonarEstimates:
     """Read and validate ``sonar_estimates.csv`` (degrees → radians here)."""
-    d = _read_table(Path(path), SONAR_COLUMNS)
+    d = _read_table(Path(path), SONAR_COLUMNS, HEAVE_COLUMNS)
     inl = d["inliers"].astype(np.int64)
     dxy = np.stack([d["dx_m"], d["dy_m"]], axis=1) if len(inl) else np.zeros((0, 2))
     dyaw = np.radians(d["dyaw_deg"])
     failed = ~(np.isfinite(dxy).all(axis=1) & np.isfinite(dyaw))
     dxy[failed] = np.nan
     dyaw[failed] = np.nan
-    return SonarEstimates(d["t0"], d["t1"], dxy, dyaw, inl)
+    heave = None
+    if HEAVE_COLUMNS[0] in d:  # empty cells: no correction
+        heave = np.nan_to_num(
+            np.column_stack([d["heave_dx"], d["heave_dy"], np.radians(d["heave_dyaw_deg"])])
+        ).reshape(-1, 3)
+    return SonarEstimates(d["t0"], d["t1"], dxy, dyaw, inl, heave)
 
 
 def read_camera_estimates(path: str | Path) -> CameraEstimates:
