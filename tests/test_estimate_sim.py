@@ -65,10 +65,11 @@ def test_nominal_camera_and_sonar_yaw(nominal_errors: dict[str, np.ndarray]) -> 
     "(p90 33 %), and the along-track sum is 4.7 % short (2026-12-15). Per pair: the vehicle's "
     "roll rate (0.28°/ping), pitch rate and heave move the tilted fan's returns like a sway or "
     "surge (with the TRUE roll/pitch/heave taken out through each pair's sensitivity: 7.9 %); "
-    "the shortfall: the leading-edge plane is 2-3 m nearer than the tracked ice (keels; a level "
-    "ceiling rises ahead of a nose-down vehicle) — with the true height of the tracked ice the "
-    "along-track sum goes from 0.941 to 0.971 of the truth. One ping does not observe that "
-    "height; needs the vehicle's attitude (camera) and tracks over several pings",
+    "the shortfall: half is the heave (fuse now takes it out with the camera's heave, from the "
+    "heave columns), the rest the leading-edge plane, 2-3 m nearer than the tracked ice (the "
+    "nearest ice is a keel; tilting the plane by the true pitch does not help) — with the true "
+    "height of the tracked ice the along-track sum goes from 0.941 to 0.971 of the truth. One "
+    "ping does not observe that height",
 )
 def test_nominal_sonar_translation(nominal_errors: dict[str, np.ndarray]) -> None:
     assert np.median(nominal_errors["sonar_trans_err_frac"]) <= 0.03
