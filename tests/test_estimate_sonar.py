@@ -204,10 +204,13 @@ def test_motion_prior_helps_lk_through_a_fast_turn(k: int) -> None:
         assert abs(warm.dx - dx) <= 0.01 * dx + 0.003
 
 
-def test_heave_sensitivity_of_a_tilted_fan_under_a_ceiling() -> None:
+@pytest.mark.parametrize("side", [-1, 1])
+def test_heave_sensitivity_of_a_tilted_fan_under_a_ceiling(side: int) -> None:
     """Under a level ceiling H above the sonar, a body heave dz (down) moves a static echo at
     horizontal distance x out to sqrt(x² + 2 H dz) on the estimator's plane: the fan reads a
-    step backwards of H/x per metre of heave. The finite-difference sensitivity has it."""
+    step backwards of H/x per metre of heave. Over a floor (``side`` +1, the fan tilted down)
+    the same heave brings the echoes nearer: a step forwards. The finite-difference
+    sensitivity has both."""
     from uwfuse.estimate.sonar import heave_sensitivity
     from uwfuse.geometry import make_T
 
@@ -216,9 +219,9 @@ def test_heave_sensitivity_of_a_tilted_fan_under_a_ceiling() -> None:
     x = rng.uniform(10.0, 25.0, 300)
     y = rng.uniform(-0.3, 0.3, 300) * x
     P = np.column_stack([x, y])
-    T = make_T(_rot3_pitch(math.radians(12.0)), np.zeros(3))  # fan tilted up 12°
-    jx, jy, jyaw = heave_sensitivity(P, P, -H, T)
-    expect = -np.mean(H / np.hypot(x, y) * x / np.hypot(x, y))  # radial, projected on x
+    T = make_T(_rot3_pitch(-side * math.radians(12.0)), np.zeros(3))  # tilted 12° toward it
+    jx, jy, jyaw = heave_sensitivity(P, P, side * H, T)
+    expect = side * np.mean(H / np.hypot(x, y) * x / np.hypot(x, y))  # radial, projected on x
     print(f"heave sensitivity: dx {jx:.4f} m/m (expected ≈ {expect:.4f}), dy {jy:.4f}")
     assert jx == pytest.approx(expect, rel=0.1)
     assert abs(jy) < 0.02 and abs(jyaw) < 0.01
