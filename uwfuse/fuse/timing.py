@@ -120,12 +120,7 @@ def sonar_timeline(
     finite = np.isfinite(v).all(axis=1)
     robust = finite & (sonar.inliers >= threshold)
     ridx = forward_fill(robust)  # latest robust pair at each pair, -1 before the first
-    v_rob = np.where((ridx >= 0)[:, None], v[np.maximum(ridx, 0)], 0.0)
-    v_fac = np.where(finite[:, None], v, v_rob)
     frac = inlier_fraction(sonar.inliers, threshold)
-    J = np.zeros((n, 3)) if sonar.heave is None else np.nan_to_num(sonar.heave)
-    J_rob = np.where((ridx >= 0)[:, None], J[np.maximum(ridx, 0)], 0.0)
-    J_fac = np.where(finite[:, None], J, J_rob)
 
     # segments: [lo, t0_0), then for each pair [t0_j, t1_j) and the gap [t1_j, t0_{j+1}), then
     # [t1_last, hi). Zero-length gaps are harmless (they integrate to 0).
@@ -135,26 +130,33 @@ def sonar_timeline(
     edges[2 : 2 * n + 2 : 2] = sonar.t1
     edges[2 * n + 1] = hi
     m = 2 * n + 1
-    vel = np.zeros((m, 3))
-    vrob = np.zeros((m, 3))
+    vel, vrob = _factor_and_robust(v, finite, ridx)
+    J = np.zeros((n, 3)) if sonar.heave is None else np.nan_to_num(sonar.heave)
+    jh, jr = _factor_and_robust(J, finite, ridx)
     fr = np.zeros(m)
     cov = np.zeros(m)
     known = np.zeros(m)
     known[1::2] = ridx >= 0
     known[2::2] = ridx >= 0
-    vel[1::2] = v_fac
-    vrob[1::2] = v_rob
     fr[1::2] = frac
     cov[1::2] = 1.0
-    # gaps after pair j hold the robust velocity known at the end of pair j; before the first
-    # pair nothing is known: zero
-    vel[2::2] = v_rob
-    vrob[2::2] = v_rob
-    jh = np.zeros((m, 3))
-    jr = np.zeros((m, 3))
-    jh[1::2], jr[1::2] = J_fac, J_rob
-    jh[2::2] = jr[2::2] = J_rob
     return SonarTimeline(edges, vel, vrob, fr, cov, known, jh, jr)
+
+
+def _factor_and_robust(
+    x: np.ndarray, finite: np.ndarray, ridx: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """A per-pair sonar signal ``x`` (n, d) on the timeline's 2n + 1 segments: the factor's
+    (the pair's own where it has a motion, else the latest robust pair's) and the robust one
+    (the latest robust pair's, index ``ridx``; 0 before the first). The gap after pair j holds
+    the robust value known at the end of pair j; before the first pair nothing is known."""
+    held = np.where((ridx >= 0)[:, None], x[np.maximum(ridx, 0)], 0.0)
+    fac = np.zeros((2 * len(x) + 1,) + x.shape[1:])
+    rob = np.zeros_like(fac)
+    fac[1::2] = np.where(finite[:, None], x, held)
+    rob[1::2] = held
+    fac[2::2] = rob[2::2] = held
+    return fac, rob
 
 
 def integrate(tl: SonarTimeline, values: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
