@@ -110,9 +110,11 @@ def sonar_rows(est: SonarEstimates) -> list[list[str]]:
         ]
         if est.heave is not None:
             h = est.heave[i]
-            row += [_fmt(h[0], ".6f"), _fmt(h[1], ".6f"), _fmt(math.degrees(h[2]), ".6f")]
-            if not ok:
-                row[-3:] = ["", "", ""]
+            row += (
+                [_fmt(h[0], ".6f"), _fmt(h[1], ".6f"), _fmt(math.degrees(h[2]), ".6f")]
+                if ok
+                else ["", "", ""]
+            )
         rows.append(row)
     return rows
 
@@ -161,12 +163,12 @@ def _read_table(
                 raise InputError(
                     f"{path}: missing column(s) {', '.join(missing)} (header: {shown})"
                 )
-            required = columns
+            motion = [c for c in columns if c not in ("t0", "t1", "inliers")]
             if optional and all(c in header for c in optional):
                 columns = columns + optional
+            may_be_empty = set(motion) | set(optional)
             idx = [header.index(c) for c in columns]
             data = {c: [] for c in columns}
-            motion = [c for c in columns if c not in ("t0", "t1", "inliers")]
             for rowno, row in enumerate(reader, start=1):
                 if not row or all(not x.strip() for x in row):
                     continue
@@ -178,7 +180,7 @@ def _read_table(
                 for c, j in zip(columns, idx, strict=True):
                     s = row[j].strip()
                     if s == "":
-                        if c not in motion:
+                        if c not in may_be_empty:
                             raise InputError(f"{path}: row {rowno}: column {c} is empty")
                         vals[c] = math.nan
                         continue
@@ -199,8 +201,8 @@ def _read_table(
                     )
                 if vals["t1"] <= vals["t0"]:
                     raise InputError(f"{path}: row {rowno}: t1 ≤ t0 ({vals['t1']} ≤ {vals['t0']})")
-                if n > 0 and any(math.isnan(vals[c]) for c in motion if c in required):
-                    empty = [c for c in motion if c in required and math.isnan(vals[c])]
+                if n > 0 and any(math.isnan(vals[c]) for c in motion):
+                    empty = [c for c in motion if math.isnan(vals[c])]
                     raise InputError(
                         f"{path}: row {rowno}: column {empty[0]} is empty but inliers = {int(n)}"
                     )
