@@ -102,10 +102,6 @@ def camera_to_body(R: np.ndarray, t: np.ndarray, T_body_sensor: np.ndarray):
     return (u / n if n > 0 else u), R_b
 
 
-def _skew(t: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
-
-
 def _rodrigues(w: np.ndarray) -> np.ndarray:
     return cv2.Rodrigues(np.asarray(w, dtype=np.float64).reshape(3, 1))[0]
 
@@ -167,8 +163,13 @@ def sampson_px(na, nb, R, t, f: float) -> np.ndarray:
 _GN_TOL = 1e-4
 
 
-def _skew_rows(t: tuple[float, float, float]) -> list[list[float]]:
+def _skew_rows(t) -> list[list[float]]:
+    """``[t]×`` as nested lists (a numpy array from them is :func:`_skew`)."""
     return [[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]]
+
+
+def _skew(t: np.ndarray) -> np.ndarray:
+    return np.array(_skew_rows(t))
 
 
 def _unit(x: float, y: float, z: float) -> tuple[float, float, float]:
@@ -191,7 +192,7 @@ def refine_sampson(na, nb, R, t, iterations: int, scale: float, fix_t: bool = Fa
         ax, ay, az = (1.0, 0.0, 0.0) if abs(tx) < 0.9 else (0.0, 1.0, 0.0)
         b1 = _unit(ty * az - tz * ay, tz * ax - tx * az, tx * ay - ty * ax)
         b2 = (ty * b1[2] - tz * b1[1], tz * b1[0] - tx * b1[2], tx * b1[1] - ty * b1[0])
-        St = np.array(_skew_rows((tx, ty, tz)))
+        St = _skew((tx, ty, tz))
         Es[0] = St @ R
         Es[1:4] = St @ (_DROT3 @ R)
         if not fix_t:
@@ -406,7 +407,8 @@ class CameraTracker:
             ):  # the direction jumped by more than 5° in a frame: a planar twin?
                 R, t = self._follow_direction(na[inl], nb[inl], (R, t), [R0] + twins, thr)
         inl = sampson_px(na, nb, R, t, self.f) < c.ransac_threshold_px
-        t = t if cheirality_sign(na[inl], nb[inl], R, t) >= 0 else -t
+        na_in, nb_in = na[inl], nb[inl]
+        t = t if cheirality_sign(na_in, nb_in, R, t) >= 0 else -t
         ninl = int(inl.sum())
         self._advance(good, b, nb, inl)
         if ninl < c.min_inliers:
@@ -418,7 +420,7 @@ class CameraTracker:
             # the pair's rotation again, its direction held at the chord's: a 2 cm step's own
             # direction is noisy, and the rotation absorbs that noise through the rotation–
             # translation ambiguity (a roll trades for a sway), with a bias on relief
-            R = refine_sampson(na[inl], nb[inl], R, -R @ t_cam, c.refine_iterations, thr, True)[0]
+            R = refine_sampson(na_in, nb_in, R, -R @ t_cam, c.refine_iterations, thr, True)[0]
             self.rots[-1] = R
         self.t_prior = R @ t_cam  # the same motion direction seen from frame t1 (next pair's t0)
         u, R_b = camera_to_body(R, -R @ t_cam, self.info.T_body_sensor)

@@ -341,9 +341,10 @@ class SonarEstimator:
         c = self.cfg
         v0 = v0 or self.view(f0)
         v1 = v1 or self.view(f1)
+        # body-frame views are already in body axes; sonar-plane ones go through the mount
+        T_mount = f0.geometry.T_body_sensor if v0.frame == "sensor" else np.eye(4)
         guess = None
         if prior is not None and prior.inliers > 0:
-            T_mount = f0.geometry.T_body_sensor if v0.frame == "sensor" else np.eye(4)
             guess = body_to_sensor_2d(*predicted_motion(prior, f0.t_ns, f1.t_ns), T_mount)
         q0, q1 = self.match(v0, v1, guess)
         n = len(q0)
@@ -355,7 +356,6 @@ class SonarEstimator:
         fit = ransac_rigid2d(P, Q, thr, c.ransac_iterations, seed=c.seed + (f0.t_ns % 1_000_003))
         if fit is None or fit.n_inliers < c.min_inliers:
             return SonarMotion.failed(f0.t_ns, f1.t_ns, n)
-        T_mount = f0.geometry.T_body_sensor if v0.frame == "sensor" else np.eye(4)
         dx, dy, dyaw = sensor_to_body_2d(fit.R, fit.t, T_mount)
         heave: tuple[float, ...] = ()
         if v0.frame == "body":
@@ -469,7 +469,7 @@ def track_lk_status(
         p1, st1, _ = cv2.calcOpticalFlowPyrLK(
             img0, img1, p0, None, winSize=win, maxLevel=flow.max_level, criteria=crit
         )
-    else:  # both ways from the guess: the round trip must come back to where it started
+    else:  # forward from the guess; the way back starts where the forward pass ended
         p1, st1, _ = cv2.calcOpticalFlowPyrLK(
             img0, img1, p0, np.ascontiguousarray(p1_init, dtype=np.float32).reshape(-1, 1, 2),
             winSize=win, maxLevel=flow.max_level, criteria=crit,
