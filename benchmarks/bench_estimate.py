@@ -78,17 +78,13 @@ def decode(b: bytes) -> np.ndarray:
 def best_of(repeats: int, ours, bare) -> tuple[float, float]:
     """Seconds of the fastest of ``repeats`` runs of each loop, the two alternating (this VM's
     neighbours come and go; the minimum is the run least disturbed, as ``timeit`` takes)."""
-    t_ours, t_bare = math.inf, math.inf
+    best = [math.inf, math.inf]
     for _ in range(repeats):
-        for fn, which in ((ours, 0), (bare, 1)):
+        for i, fn in enumerate((ours, bare)):
             t = time.perf_counter()
             fn()
-            dt = time.perf_counter() - t
-            if which == 0:
-                t_ours = min(t_ours, dt)
-            else:
-                t_bare = min(t_bare, dt)
-    return t_ours, t_bare
+            best[i] = min(best[i], time.perf_counter() - t)
+    return best[0], best[1]
 
 
 def bench_camera(frames: list[bytes], cfg: EstimateConfig, repeats: int) -> tuple[float, float]:

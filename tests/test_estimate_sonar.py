@@ -212,22 +212,16 @@ def test_heave_sensitivity_of_a_tilted_fan_under_a_ceiling(side: int) -> None:
     the same heave brings the echoes nearer: a step forwards. The finite-difference
     sensitivity has both."""
     from uwfuse.estimate.sonar import heave_sensitivity
-    from uwfuse.geometry import make_T
 
     H = 5.0
     rng = np.random.default_rng(0)
     x = rng.uniform(10.0, 25.0, 300)
     y = rng.uniform(-0.3, 0.3, 300) * x
     P = np.column_stack([x, y])
-    T = make_T(_rot3_pitch(-side * math.radians(12.0)), np.zeros(3))  # tilted 12° toward it
+    # tilted 12° toward it (FRD: up is −z, so a positive pitch tilts the fan up)
+    T = make_T(rpy_to_matrix(0.0, -side * math.radians(12.0), 0.0), np.zeros(3))
     jx, jy, jyaw = heave_sensitivity(P, P, side * H, T)
     expect = side * np.mean(H / np.hypot(x, y) * x / np.hypot(x, y))  # radial, projected on x
     print(f"heave sensitivity: dx {jx:.4f} m/m (expected ≈ {expect:.4f}), dy {jy:.4f}")
     assert jx == pytest.approx(expect, rel=0.1)
     assert abs(jy) < 0.02 and abs(jyaw) < 0.01
-
-
-def _rot3_pitch(a: float) -> np.ndarray:
-    """Body → sonar rotation of a fan pitched up by ``a`` (FRD: up is −z, so pitch +a)."""
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
