@@ -48,6 +48,7 @@ from uwfuse.estimate.config import EstimateConfig
 from uwfuse.io.atomic import atomic_open, atomic_path, check_overwrite, write_text
 from uwfuse.io.estimates import (
     CAMERA_FILE,
+    MANIFEST_FILE,
     SONAR_FILE,
     CameraEstimates,
     SonarEstimates,
@@ -63,7 +64,6 @@ from uwfuse.io.sources import (
 )
 
 log = logging.getLogger("uwfuse")
-MANIFEST_FILE = "manifest.json"
 #: a sonar pair's LK starts from the motion of the last pair that had one, if it is at most
 #: this many pairs back (a gap or a geometry change fails the pairs in between)
 SONAR_PRIOR_PAIRS = 3

@@ -15,6 +15,7 @@ from uwfuse.fuse.config import FuseConfig, sensor_order
 from uwfuse.io.atomic import check_overwrite
 from uwfuse.io.estimates import (
     CAMERA_FILE,
+    MANIFEST_FILE,
     SONAR_FILE,
     CameraEstimates,
     SonarEstimates,
@@ -32,7 +33,7 @@ def with_camera_lever_arm(cfg: FuseConfig, estimates_dir: str | Path) -> FuseCon
     leaves it unset; unchanged when it is set or the manifest does not say (then 0)."""
     if cfg.camera_lever_arm_m is not None:
         return cfg
-    path = Path(estimates_dir) / "manifest.json"
+    path = Path(estimates_dir) / MANIFEST_FILE
     try:
         T = json.loads(path.read_text(encoding="utf-8"))["T_body_sensor"]["camera"]
         arm = tuple(float(v) for v in np.asarray(T, dtype=float)[:3, 3])

@@ -28,6 +28,8 @@ from uwfuse.io.atomic import atomic_open
 
 SONAR_FILE = "sonar_estimates.csv"
 CAMERA_FILE = "camera_estimates.csv"
+#: the estimates folder's manifest (tool version, input, config, counts, the sensor mounts used)
+MANIFEST_FILE = "manifest.json"
 SONAR_COLUMNS = ("t0", "t1", "dx_m", "dy_m", "dyaw_deg", "inliers")
 #: optional sonar columns: the pair's apparent (dx m, dy m, dyaw deg) per metre of body heave
 HEAVE_COLUMNS = ("heave_dx", "heave_dy", "heave_dyaw_deg")

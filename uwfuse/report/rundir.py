@@ -84,6 +84,7 @@ def load_run(run_dir: str | Path) -> RunData:
     """Load a run folder. Raises :class:`InputError` if it is not one (no ``trajectory.csv``)."""
     from uwfuse.io.estimates import (
         CAMERA_FILE,
+        MANIFEST_FILE,
         SONAR_FILE,
         read_camera_estimates,
         read_sonar_estimates,
@@ -137,7 +138,7 @@ def load_run(run_dir: str | Path) -> RunData:
 
     data.metrics = _read_json(run_dir / "metrics.json", notes)
     data.manifest = _read_json(run_dir / "manifest.json", notes)
-    data.estimates_manifest = _read_json(est_dir / "manifest.json", notes)
+    data.estimates_manifest = _read_json(est_dir / MANIFEST_FILE, notes)
     if data.manifest is None:
         notes.append("manifest.json missing: no run summary or config")
     return data
