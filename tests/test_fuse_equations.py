@@ -225,13 +225,55 @@ def test_sonar_heave_reading_is_taken_out_with_the_camera_heave():
         base.t0, base.t1, base.dxy_m, base.dyaw_rad, base.inliers, np.tile(J, (10, 1))
     )
     cam = camera(t, u=t_body / np.linalg.norm(t_body))
-    m = compute_measurements(son, cam, FuseConfig(), camera_heave=True)
+    m = compute_measurements(son, cam, FuseConfig(), camera_in_graph=True)
     np.testing.assert_allclose(m.camera_t[1:], np.tile(t_body, (9, 1)), atol=1e-12)
     np.testing.assert_allclose(m.sonar_delta[1:, :2], np.tile(t_body[:2], (9, 1)), atol=1e-12)
     np.testing.assert_allclose(m.sonar_delta[1:, 2], 0.0, atol=1e-12)
     for off in (
-        compute_measurements(son, cam, FuseConfig(), camera_heave=False),  # sonar-only
+        compute_measurements(son, cam, FuseConfig(), camera_in_graph=False),  # sonar-only
         compute_measurements(son, cam, FuseConfig(sonar_heave_correction=False), True),
-        compute_measurements(base, cam, FuseConfig(), camera_heave=True),  # no heave columns
+        compute_measurements(base, cam, FuseConfig(), camera_in_graph=True),  # no heave columns
     ):
         np.testing.assert_allclose(off.sonar_delta[1:, 0], read[0], atol=1e-12)
+
+
+def test_weak_sonar_pairs_give_way_to_a_robust_camera():
+    """Sonar pairs 2–3 read 30 inliers and a wrong motion (a turn the fan lost): with a robust
+    camera over them they are treated as failed, so their intervals carry the held robust
+    sonar velocity (0.1 m per interval) at the largest variance; as measured when the gate is
+    off, in a sonar-only run, or where the camera is not robust on average over the pair."""
+    from uwfuse.fuse.measurements import weak_sonar_pairs
+
+    t = np.arange(9) * 0.2  # sonar pairs of 0.2 s, camera intervals of 0.1 s
+    dx = np.array([0.2, 0.2, 0.5, 0.5, 0.2, 0.2, 0.2, 0.2])
+    son = sonar(t, dx, inliers=[300, 300, 30, 30, 300, 300, 300, 300])
+    tc = np.arange(17) * 0.1
+    cam = camera(tc)
+    m = compute_measurements(son, cam, FuseConfig(), camera_in_graph=True)
+    held = slice(4, 8)  # the camera intervals inside sonar pairs 2 and 3
+    np.testing.assert_allclose(m.sonar_delta[held, 0], 0.1, atol=1e-12)
+    np.testing.assert_allclose(m.sonar_var_t[held], CFG.sonar_trans_var_max)
+    np.testing.assert_allclose(m.sonar_delta[:4, 0], 0.1, atol=1e-12)  # untouched before
+    for measured in (
+        compute_measurements(son, cam, FuseConfig(sonar_min_inliers=0), camera_in_graph=True),
+        compute_measurements(son, cam, FuseConfig(), camera_in_graph=False),  # sonar-only
+        compute_measurements(son, camera(tc, inliers=150), FuseConfig(), camera_in_graph=True),
+    ):
+        np.testing.assert_allclose(measured.sonar_delta[held, 0], 0.25, atol=1e-12)
+    # the camera's own average decides: one failed camera pair among the pair's two halves
+    inl = np.full(16, 300)
+    inl[4] = 0  # mean over pair 2's intervals 4–5: 150 < 200
+    cam2 = CameraEstimates(cam.t0, cam.t1, cam.u, cam.drpy_rad, inl)
+    weak = weak_sonar_pairs(son, node_times(cam2), inl.astype(float), 50, 200)
+    np.testing.assert_array_equal(weak, [False, False, False, True, False, False, False, False])
+    # a pair outside the camera's span is never gated
+    late = sonar(np.arange(9) * 0.2 + 10.0, dx, inliers=[30] * 8)
+    assert not weak_sonar_pairs(late, node_times(cam), np.full(16, 300.0), 50, 200).any()
+
+
+def test_sonar_min_inliers_is_validated():
+    from uwfuse.errors import ConfigError
+
+    for bad in (-1, 201):
+        with pytest.raises(ConfigError, match="sonar_min_inliers"):
+            FuseConfig(sonar_min_inliers=bad).validate()

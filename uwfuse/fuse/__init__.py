@@ -74,7 +74,7 @@ def fuse_estimates(
         raise InputError("no sensors selected (choose sonar and/or camera)")
     timings: dict[str, float] = {}
     t = time.perf_counter()
-    meas = compute_measurements(sonar, camera, cfg, camera_heave="camera" in use)
+    meas = compute_measurements(sonar, camera, cfg, camera_in_graph="camera" in use)
     n = len(meas.t)
     if n == 0:
         raise InputError("no frame pairs in the estimates: nothing to fuse")

@@ -128,6 +128,15 @@ class FuseConfig:
     #: camera's heave (its direction's z times Eq. 8's scale) is taken out of the sonar's x,
     #: y, yaw, in the scale and in the sonar factor (not in a sonar-only run).
     sonar_heave_correction: bool = True
+    #: With the camera in the graph, a sonar pair with motion but fewer inliers than this,
+    #: over which the camera is robust on average (its intervals' inliers, 0 where it has no
+    #: motion, average ≥ noise.inlier_threshold), is treated as a failed pair (held at the
+    #: latest robust sonar velocity, at the largest variance). Table I's largest variance
+    #: (0.01 m² at 0 inliers) is far below the error of such pairs (a tight turn, a pitched
+    #: fan losing the ice: 30–250 % of the step on the simulated turns dive), and with Eq. 13
+    #: tying the camera's variance to the sonar's, ~10 % of that error leaks into the track.
+    #: 0: every pair as measured (the paper). Not in a sonar-only run.
+    sonar_min_inliers: int = 50
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     prior: PriorConfig = field(default_factory=PriorConfig)
     optimizer: OptimizerConfig = field(default_factory=OptimizerConfig)
@@ -135,6 +144,10 @@ class FuseConfig:
     def validate(self) -> None:
         if not 0 < self.scale_guard < 1:
             raise ConfigError("config key 'fuse.scale_guard' must be in (0, 1)")
+        if not 0 <= self.sonar_min_inliers <= self.noise.inlier_threshold:
+            raise ConfigError(
+                "config key 'fuse.sonar_min_inliers' must be in [0, fuse.noise.inlier_threshold]"
+            )
         arm = self.camera_lever_arm_m
         if arm is not None and (len(arm) != 3 or not all(math.isfinite(v) for v in arm)):
             raise ConfigError("config key 'fuse.camera_lever_arm_m' must be 3 finite numbers (m)")

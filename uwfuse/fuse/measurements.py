@@ -7,7 +7,7 @@ variances, ready to become ``BetweenFactorPose3`` factors.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -120,11 +120,40 @@ def lever_arm_swing(rpy: np.ndarray, lever_arm_m) -> np.ndarray:
     return p - rpy_to_matrix_batch(rpy) @ p
 
 
+def weak_sonar_pairs(
+    sonar: SonarEstimates, t: np.ndarray, camera_inliers: np.ndarray, min_inliers: int,
+    threshold: int,
+) -> np.ndarray:  # fmt: skip
+    """(M,) bool: sonar pairs with a motion but fewer than ``min_inliers`` inliers whose whole
+    interval [t0, t1] lies in camera intervals (node times ``t`` s) whose camera inliers
+    (K,) (0 where the camera has no motion) average at least ``threshold`` (robust)."""
+    k = len(camera_inliers)
+    finite = np.isfinite(sonar.dxy_m).all(axis=1) & np.isfinite(sonar.dyaw_rad)
+    weak = finite & (sonar.inliers < min_inliers)
+    if k == 0 or not weak.any():
+        return np.zeros(len(sonar), dtype=bool)
+    lo = np.searchsorted(t, sonar.t0, side="right") - 1  # interval holding t0
+    hi = np.searchsorted(t, sonar.t1, side="left") - 1  # interval holding t1
+    inside = (lo >= 0) & (hi < k) & (hi >= lo)
+    cum = np.concatenate([[0.0], np.cumsum(camera_inliers)])
+    a, b = np.clip(lo, 0, k - 1), np.clip(hi, 0, k - 1)
+    mean = (cum[b + 1] - cum[a]) / (b - a + 1)
+    return weak & inside & (mean >= threshold)
+
+
+def _as_failed(sonar: SonarEstimates, rows: np.ndarray) -> SonarEstimates:
+    """``sonar`` with ``rows`` turned into failed pairs (no motion, 0 inliers, no heave)."""
+    dxy, dyaw, inl = sonar.dxy_m.copy(), sonar.dyaw_rad.copy(), sonar.inliers.copy()
+    dxy[rows], dyaw[rows], inl[rows] = np.nan, np.nan, 0
+    heave = None if sonar.heave is None else np.where(rows[:, None], 0.0, sonar.heave)
+    return replace(sonar, dxy_m=dxy, dyaw_rad=dyaw, inliers=inl, heave=heave)
+
+
 def compute_measurements(
     sonar: SonarEstimates,
     camera: CameraEstimates,
     cfg: FuseConfig,
-    camera_heave: bool = False,
+    camera_in_graph: bool = False,
 ) -> Measurements:
     """Both sensors' relative motions and variances per camera interval (Eq. 6–14).
 
@@ -135,9 +164,11 @@ def compute_measurements(
     unknown (translation 0). Estimates with motion but few inliers are used as measured, with
     the variance their inlier count gives (Table I).
 
-    ``camera_heave`` (with ``cfg.sonar_heave_correction`` and sonar heave columns): the
-    sonar's reading of the body's heave is taken out with the camera's heave, s·u_z (plus the
-    lens's swing), in Eq. 8's scale and in the sonar factor. Off for a sonar-only run.
+    ``camera_in_graph`` (the camera's factors are in the graph; off for a sonar-only run):
+    (with ``cfg.sonar_heave_correction`` and sonar heave columns) the sonar's reading of the
+    body's heave is taken out with the camera's heave, s·u_z (plus the lens's swing), in Eq.
+    8's scale and in the sonar factor; and sonar pairs below ``cfg.sonar_min_inliers`` where
+    the camera is robust on average are treated as failed (:func:`weak_sonar_pairs`).
     """
     ncfg = cfg.noise
     thr = ncfg.inlier_threshold
@@ -148,7 +179,6 @@ def compute_measurements(
             sonar.t0, sonar.t1, np.full((n, 3), np.nan), np.full((n, 3), np.nan), np.zeros(n, int)
         )
     t = node_times(camera)
-    son = sonar_per_interval(sonar, t, thr)
     k = max(len(t) - 1, 0)
     dt = np.diff(t)
 
@@ -165,6 +195,10 @@ def compute_measurements(
 
     # robust camera hold for intervals without a camera motion
     robust = has_motion & (n_cam >= thr)
+    if camera_in_graph and cfg.sonar_min_inliers > 0:
+        weak = weak_sonar_pairs(sonar, t, n_cam, cfg.sonar_min_inliers, thr)
+        sonar = _as_failed(sonar, weak)
+    son = sonar_per_interval(sonar, t, thr)
     last = forward_fill(robust)
     rate = np.zeros((k, 3))
     if robust.any():
@@ -180,7 +214,7 @@ def compute_measurements(
     # translation = s·u + (I − R)·p with u the lens's direction, so the scale fits the sonar's
     # displacement less that swing
     swing = lever_arm_swing(rpy, cfg.camera_lever_arm_m)
-    heave = camera_heave and cfg.sonar_heave_correction and sonar.heave is not None
+    heave = camera_in_graph and cfg.sonar_heave_correction and sonar.heave is not None
     # only a robust camera pair's own direction is trusted for the heave (a turbid or held
     # one may point anywhere); elsewhere the sonar stands as read
     J_rob = np.where(robust[:, None], son.robust_heave, 0.0) if heave else None
