@@ -11,11 +11,18 @@ along-step bias and the yaw error:
 - ``3d``: x, y, z, yaw fitted in range/bearing space on that plane, without and with the true
   roll/pitch change between the pings (what a camera could supply).
 
-Measured 2026-12-15 (40 pairs, pings 3–83 only: the along-track bias grows later in the
-dive, to −4.7 % over all 111 pairs; see the README): plane2d 7.8 % true / 8.7 % LK; 3d
-without roll/pitch 5.8 % / 10.3 %; 3d with the true roll/pitch 2.0 % / 7.5 %; bias ≤ 1 % in
-all. Usage:
-``python benchmarks/sonar_geometry.py [N_PAIRS]``.
+``--motion`` switches parts of the dive's motion off (planar: no roll, pitch or depth change;
+roll / pitch / depth: that one only), to see which unmodelled motion makes which error.
+
+Measured 2026-12-15, 54 pairs (every other ping of the dive), median error / Σ forward steps
+over the truth, true tracks | LK tracks:
+
+- nominal: plane2d 9.4 % 0.974 | 11.8 % 0.960; 3d with the true roll/pitch 2.6 % 1.008 |
+  9.8 % 1.036;
+- planar: plane2d 2.0 % 0.997 | 6.1 % 1.002; depth only: plane2d 6.1 % 0.957 | 8.7 % 0.943,
+  3d 2.0 % 1.009 | 7.6 % 1.030; roll only: plane2d 6.1 % | 7.3 %, 3d with roll 2.6 % | 7.0 %.
+
+Usage: ``python benchmarks/sonar_geometry.py [N_PAIRS] [--stride 2] [--motion nominal]``.
 """
 
 from __future__ import annotations
@@ -34,12 +41,23 @@ from tests.sim_eval import SonarRig, range_bearing  # noqa: E402
 from uwfuse.geometry import rpy_to_matrix_batch  # noqa: E402
 from uwfuse.sim.config import SimConfig  # noqa: E402
 
+#: vehicle motions of the dive: the nominal one, and with parts of it switched off (which
+#: part of the 2-D model's error each unmodelled motion makes)
+MOTIONS = {
+    "nominal": {},
+    "planar": {"roll_amplitude_deg": 0.0, "pitch_amplitude_deg": 0.0, "depth_change_m": 0.0},
+    "roll": {"pitch_amplitude_deg": 0.0, "depth_change_m": 0.0},
+    "pitch": {"roll_amplitude_deg": 0.0, "depth_change_m": 0.0},
+    "depth": {"roll_amplitude_deg": 0.0, "pitch_amplitude_deg": 0.0},
+}
 
-def pairs(n_pairs: int, stride: int = 2) -> tuple[list[dict], np.ndarray]:
-    rig = SonarRig(SimConfig(duration_s=20.0).replace(camera={"width": 160, "height": 120}))
+
+def pairs(n_pairs: int, stride: int = 2, motion: str = "nominal") -> tuple[list[dict], np.ndarray]:
+    cfg = SimConfig(duration_s=20.0).replace(camera={"width": 160, "height": 120})
+    rig = SonarRig(cfg.replace(vehicle=MOTIONS[motion]) if MOTIONS[motion] else cfg)
     sc, T = rig.scene, rig.T_bs
     out = []
-    for i in range(3, 3 + n_pairs * stride, stride):
+    for i in range(3, min(3 + n_pairs * stride, len(rig.times_ns) - 1), stride):
         p = rig.pair(i)
         rb0, rb1 = p.rb0, p.rb1
         rb1m = range_bearing(p.Q, p.z1, T)
@@ -96,8 +114,15 @@ def fit3d(o, rb1, T, drp):
 
 
 def main() -> None:
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 40
-    out, T = pairs(n)
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("n_pairs", nargs="?", type=int, default=40)
+    ap.add_argument("--stride", type=int, default=2, help="pings between the pairs used")
+    ap.add_argument("--motion", choices=sorted(MOTIONS), default="nominal")
+    a = ap.parse_args()
+    out, T = pairs(a.n_pairs, a.stride, a.motion)
+    print(f"{len(out)} pairs, motion {a.motion!r}")
     models = {
         "plane2d": lambda o, rb1: rigid2d(
             to_plane(*o["rb0"], o["z0"], T)[:, :2], to_plane(*rb1, o["z1"], T)[:, :2]
@@ -105,7 +130,7 @@ def main() -> None:
         "3d, no roll/pitch": lambda o, rb1: fit3d(o, rb1, T, (0.0, 0.0)),
         "3d, true roll/pitch": lambda o, rb1: fit3d(o, rb1, T, o["drp"]),
     }
-    print(f"{'model':22s} {'tracks':5s} {'median':>8s} {'bias':>8s} {'yaw':>8s}")
+    print(f"{'model':22s} {'tracks':5s} {'median':>8s} {'bias':>8s} {'yaw':>8s} {'x sum':>7s}")
     for name, fn in models.items():
         for which in ("rb1", "rb1m"):
             rows = []
@@ -114,13 +139,14 @@ def main() -> None:
                 s = o["step"]
                 rows.append(
                     (np.linalg.norm(st - s) / np.linalg.norm(s), (st - s) @ s / (s @ s),
-                     math.degrees(abs(yw - o["dyaw"])))
+                     math.degrees(abs(yw - o["dyaw"])), st[0], s[0])
                 )  # fmt: skip
             v = np.array(rows)
             kind = "true" if which == "rb1" else "LK"
             print(
                 f"{name:22s} {kind:5s} {100 * np.median(v[:, 0]):7.2f}% "
-                f"{100 * v[:, 1].mean():+7.2f}% {np.median(v[:, 2]):7.3f}°"
+                f"{100 * v[:, 1].mean():+7.2f}% {np.median(v[:, 2]):7.3f}° "
+                f"{v[:, 3].sum() / v[:, 4].sum():7.4f}"
             )
 
 

@@ -62,14 +62,11 @@ def test_nominal_camera_and_sonar_yaw(nominal_errors: dict[str, np.ndarray]) -> 
 @pytest.mark.xfail(
     strict=True,
     reason="sonar translation: median 10.9 % of the 17 cm step on the 640×480 nominal mission "
-    "(p90 33 %), and the along-track sum is 4.7 % short (2026-12-15). Per pair: the vehicle's "
-    "roll rate (0.28°/ping), pitch rate and heave move the tilted fan's returns like a sway or "
-    "surge (with the TRUE roll/pitch/heave taken out through each pair's sensitivity: 7.9 %); "
-    "the shortfall: half is the heave (fuse now takes it out with the camera's heave, from the "
-    "heave columns), the rest the leading-edge plane, 2-3 m nearer than the tracked ice (the "
-    "nearest ice is a keel; tilting the plane by the true pitch does not help) — with the true "
-    "height of the tracked ice the along-track sum goes from 0.941 to 0.971 of the truth. One "
-    "ping does not observe that height",
+    "(p90 33 %; 2026-12-15). The paper's x, y, yaw model cannot reach 3 % on this motion: "
+    "with the renderer's TRUE correspondences it is still 9.4 % (benchmarks/sonar_geometry.py; "
+    "2.0 % on the same dive without roll, pitch or depth change, where LK's tracks give 6 %). "
+    "The roll rate reads as sway and the descent as a backward surge; a 3-D fit with the "
+    "camera's roll/pitch gets 2.6 % on true tracks but 9.8 % on LK's",
 )
 def test_nominal_sonar_translation(nominal_errors: dict[str, np.ndarray]) -> None:
     assert np.median(nominal_errors["sonar_trans_err_frac"]) <= 0.03

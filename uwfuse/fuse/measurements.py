@@ -162,7 +162,8 @@ def compute_measurements(
     the latest robust camera estimate (rotation rate and direction, ≥ threshold inliers) at the
     maximal camera variance; before any robust one they rotate by nothing and their direction is
     unknown (translation 0). Estimates with motion but few inliers are used as measured, with
-    the variance their inlier count gives (Table I).
+    the variance their inlier count gives (Table I), except weak sonar pairs under a robust
+    camera (below).
 
     ``camera_in_graph`` (the camera's factors are in the graph; off for a sonar-only run):
     (with ``cfg.sonar_heave_correction`` and sonar heave columns) the sonar's reading of the
