@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -52,14 +53,15 @@ def _run(args: list[str]) -> subprocess.Popen:
 
 
 def _interrupt_after(proc: subprocess.Popen, partial: Path, n_tasks: int, sig: int) -> int:
-    """Send ``sig`` once ``n_tasks`` checkpoints exist (or the run ends); return the exit code."""
+    """Send ``sig`` once ``n_tasks`` checkpoints exist (or the run ends); return the exit code
+    (0 when the run ended first: a tiny dive's tasks take milliseconds)."""
     deadline = time.monotonic() + 60
     while proc.poll() is None and time.monotonic() < deadline:
         done = len(list(partial.glob("*/*.json"))) if partial.exists() else 0
         if done >= n_tasks:
             proc.send_signal(sig)
             break
-        time.sleep(0.005)
+        time.sleep(0.001)
     proc.communicate(timeout=60)
     return proc.returncode
 
@@ -75,17 +77,24 @@ def test_interrupt_then_resume_is_byte_identical(dive, tmp_path: Path, seed, sig
     out = tmp_path / "est"
     base = [str(root / "mission.mcap"), "-o", str(out), "--config", str(cfg), "-q"]
     base += ["--workers", str(workers)]
-    interrupted = 0
-    for _ in range(2):  # interrupt twice, at seeded random task counts, then finish
+    interrupted, n = 0, rng.randint(1, 10)
+    for _ in range(8):  # interrupt twice, at seeded random task counts, then finish
         proc = _run(base + (["--resume"] if interrupted else []))
-        rc = _interrupt_after(proc, out / ".partial", rng.randint(1, 10), sig)
-        if rc == 0:
+        rc = _interrupt_after(proc, out / ".partial", n, sig)
+        if rc == 0 and interrupted:
             break
+        if rc == 0:  # the tiny tasks all ran before the signal landed: again, from scratch
+            shutil.rmtree(out, ignore_errors=True)
+            n = max(1, n // 2)
+            continue
         assert rc == 130, rc
         interrupted += 1
         assert not any((out / f).exists() for f in (*CSVS, "manifest.json"))
         assert not list(out.glob("*.part"))  # no temporary left behind
         assert list((out / ".partial").glob("*/*.json"))
+        if interrupted == 2:
+            break
+        n = rng.randint(1, 10)
     assert interrupted >= 1
     r = CliRunner().invoke(cli, ["estimate", *base, "--resume"])
     assert r.exit_code == 0, r.output
