@@ -250,6 +250,7 @@ def test_weak_sonar_pairs_give_way_to_a_robust_camera():
     tc = np.arange(17) * 0.1
     cam = camera(tc)
     m = compute_measurements(son, cam, FuseConfig(), camera_in_graph=True)
+    assert m.sonar_set_aside == 2
     held = slice(4, 8)  # the camera intervals inside sonar pairs 2 and 3
     np.testing.assert_allclose(m.sonar_delta[held, 0], 0.1, atol=1e-12)
     np.testing.assert_allclose(m.sonar_var_t[held], CFG.sonar_trans_var_max)
@@ -260,6 +261,7 @@ def test_weak_sonar_pairs_give_way_to_a_robust_camera():
         compute_measurements(son, camera(tc, inliers=150), FuseConfig(), camera_in_graph=True),
     ):
         np.testing.assert_allclose(measured.sonar_delta[held, 0], 0.25, atol=1e-12)
+        assert measured.sonar_set_aside == 0
     # the camera's own average decides: one failed camera pair among the pair's two halves
     inl = np.full(16, 300)
     inl[4] = 0  # mean over pair 2's intervals 4–5: 150 < 200

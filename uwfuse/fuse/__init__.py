@@ -113,6 +113,7 @@ def fuse_estimates(
         "camera_below_threshold": int((meas.camera_inliers < thr).sum()),
         "sonar_uncovered": int((meas.sonar_coverage < 1.0 - 1e-9).sum()),
         "sonar_below_threshold": int((meas.sonar_inliers_eff < thr - 1e-9).sum()),
+        "sonar_pairs_set_aside": meas.sonar_set_aside,
     }
     timings["total"] = sum(timings.values())
     return FuseResult(

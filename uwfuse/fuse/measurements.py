@@ -30,7 +30,8 @@ class Measurements:
     sonar inliers; ``sonar_coverage`` (K,) share of the interval inside a sonar pair;
     ``camera_present`` (K,) bool; ``camera_scale_known`` (K,) bool: a robust sonar velocity
     gave the camera its scale (where not, the camera factor carries rotation only: its
-    translation variance is ``unobserved_var``).
+    translation variance is ``unobserved_var``); ``sonar_set_aside``: weak sonar pairs treated
+    as failed under a robust camera (:func:`weak_sonar_pairs`).
     """
 
     t: np.ndarray
@@ -46,6 +47,7 @@ class Measurements:
     sonar_coverage: np.ndarray
     camera_present: np.ndarray
     camera_scale_known: np.ndarray
+    sonar_set_aside: int = 0
 
 
 def _rotvec_from_rpy(rpy: np.ndarray) -> np.ndarray:
@@ -196,9 +198,11 @@ def compute_measurements(
 
     # robust camera hold for intervals without a camera motion
     robust = has_motion & (n_cam >= thr)
+    set_aside = 0
     if camera_in_graph and cfg.sonar_min_inliers > 0:
         weak = weak_sonar_pairs(sonar, t, n_cam, cfg.sonar_min_inliers, thr)
         sonar = _as_failed(sonar, weak)
+        set_aside = int(weak.sum())
     son = sonar_per_interval(sonar, t, thr)
     last = forward_fill(robust)
     rate = np.zeros((k, 3))
@@ -253,4 +257,5 @@ def compute_measurements(
         sonar_coverage=son.coverage,
         camera_present=present,
         camera_scale_known=scale_known,
+        sonar_set_aside=set_aside,
     )
