@@ -279,3 +279,17 @@ def test_sonar_min_inliers_is_validated():
     for bad in (-1, 201):
         with pytest.raises(ConfigError, match="sonar_min_inliers"):
             FuseConfig(sonar_min_inliers=bad).validate()
+
+
+def test_weak_sonar_rule_is_counted_in_fused_runs_only():
+    """The run's counts give the sonar pairs set aside; a camera-only baseline has no sonar
+    factors to set aside, and its camera factors are those of the rule switched off."""
+    t = np.arange(9) * 0.2
+    son = sonar(t, np.full(8, 0.2), inliers=[300, 300, 30, 30, 300, 300, 300, 300])
+    cam = camera(np.arange(17) * 0.1, u=(1.0, 0.0, 0.0))
+    fused = fuse_estimates(son, cam, FuseConfig())
+    assert fused.counts["sonar_pairs_set_aside"] == 2
+    cam_only = fuse_estimates(son, cam, FuseConfig(), sensors=("camera",))
+    off = fuse_estimates(son, cam, FuseConfig(sonar_min_inliers=0), sensors=("camera",))
+    assert cam_only.counts["sonar_pairs_set_aside"] == 0
+    np.testing.assert_array_equal(cam_only.trajectory.cov6, off.trajectory.cov6)
