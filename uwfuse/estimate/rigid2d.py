@@ -15,16 +15,14 @@ import numpy as np
 def kabsch_batch(P: np.ndarray, Q: np.ndarray):
     """Least-squares rigid fits for a batch: ``P``, ``Q`` (M, k, 2) → ``R`` (M, 2, 2), ``t`` (M, 2).
 
-    Sorkine, "Least-squares rigid motion using SVD": centre both sets, ``H = Pcᵀ W Qc``,
+    Sorkine, "Least-squares rigid motion using SVD": centre both sets, ``H = Pcᵀ Qc``,
     ``H = U S Vᵀ``, ``R = V diag(1, det(V Uᵀ)) Uᵀ``, ``t = q̄ − R p̄``.
     """
-    w = np.ones(P.shape[:2])
-    ws = w.sum(axis=1, keepdims=True)
-    pc = (w[..., None] * P).sum(axis=1) / ws
-    qc = (w[..., None] * Q).sum(axis=1) / ws
+    pc = P.mean(axis=1)
+    qc = Q.mean(axis=1)
     A = P - pc[:, None, :]
     B = Q - qc[:, None, :]
-    H = np.einsum("mk,mki,mkj->mij", w, A, B)
+    H = np.einsum("mki,mkj->mij", A, B)
     U, _, Vt = np.linalg.svd(H)
     V = np.swapaxes(Vt, 1, 2)
     Ut = np.swapaxes(U, 1, 2)
