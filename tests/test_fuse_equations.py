@@ -12,6 +12,7 @@ from uwfuse.fuse.timing import node_times, sonar_per_interval, sonar_velocity
 from uwfuse.io.estimates import CameraEstimates, SonarEstimates
 
 CFG = NoiseConfig()
+BOTH, SONAR_ONLY = ("sonar", "camera"), ("sonar",)  # the sensors whose factors are in the graph
 
 
 def sonar(t, dx, dy=None, dyaw=None, inliers=None):
@@ -225,14 +226,14 @@ def test_sonar_heave_reading_is_taken_out_with_the_camera_heave():
         base.t0, base.t1, base.dxy_m, base.dyaw_rad, base.inliers, np.tile(J, (10, 1))
     )
     cam = camera(t, u=t_body / np.linalg.norm(t_body))
-    m = compute_measurements(son, cam, FuseConfig(), camera_in_graph=True)
+    m = compute_measurements(son, cam, FuseConfig(), in_graph=BOTH)
     np.testing.assert_allclose(m.camera_t[1:], np.tile(t_body, (9, 1)), atol=1e-12)
     np.testing.assert_allclose(m.sonar_delta[1:, :2], np.tile(t_body[:2], (9, 1)), atol=1e-12)
     np.testing.assert_allclose(m.sonar_delta[1:, 2], 0.0, atol=1e-12)
     for off in (
-        compute_measurements(son, cam, FuseConfig(), camera_in_graph=False),  # sonar-only
-        compute_measurements(son, cam, FuseConfig(sonar_heave_correction=False), True),
-        compute_measurements(base, cam, FuseConfig(), camera_in_graph=True),  # no heave columns
+        compute_measurements(son, cam, FuseConfig(), in_graph=SONAR_ONLY),  # sonar-only
+        compute_measurements(son, cam, FuseConfig(sonar_heave_correction=False), in_graph=BOTH),
+        compute_measurements(base, cam, FuseConfig(), in_graph=BOTH),  # no heave columns
     ):
         np.testing.assert_allclose(off.sonar_delta[1:, 0], read[0], atol=1e-12)
 
@@ -249,16 +250,16 @@ def test_weak_sonar_pairs_give_way_to_a_robust_camera():
     son = sonar(t, dx, inliers=[300, 300, 30, 30, 300, 300, 300, 300])
     tc = np.arange(17) * 0.1
     cam = camera(tc)
-    m = compute_measurements(son, cam, FuseConfig(), camera_in_graph=True)
+    m = compute_measurements(son, cam, FuseConfig(), in_graph=BOTH)
     assert m.sonar_set_aside == 2
     held = slice(4, 8)  # the camera intervals inside sonar pairs 2 and 3
     np.testing.assert_allclose(m.sonar_delta[held, 0], 0.1, atol=1e-12)
     np.testing.assert_allclose(m.sonar_var_t[held], CFG.sonar_trans_var_max)
     np.testing.assert_allclose(m.sonar_delta[:4, 0], 0.1, atol=1e-12)  # untouched before
     for measured in (
-        compute_measurements(son, cam, FuseConfig(sonar_min_inliers=0), camera_in_graph=True),
-        compute_measurements(son, cam, FuseConfig(), camera_in_graph=False),  # sonar-only
-        compute_measurements(son, camera(tc, inliers=150), FuseConfig(), camera_in_graph=True),
+        compute_measurements(son, cam, FuseConfig(sonar_min_inliers=0), in_graph=BOTH),
+        compute_measurements(son, cam, FuseConfig(), in_graph=SONAR_ONLY),  # sonar-only
+        compute_measurements(son, camera(tc, inliers=150), FuseConfig(), in_graph=BOTH),
     ):
         np.testing.assert_allclose(measured.sonar_delta[held, 0], 0.25, atol=1e-12)
         assert measured.sonar_set_aside == 0

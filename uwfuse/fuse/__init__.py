@@ -9,7 +9,7 @@ Stages (each a plain function): :mod:`~uwfuse.fuse.timing` (Eq. 6–7) and
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -74,9 +74,7 @@ def fuse_estimates(
         raise InputError("no sensors selected (choose sonar and/or camera)")
     timings: dict[str, float] = {}
     t = time.perf_counter()
-    # the weak-sonar rule only concerns the sonar factors: not in a camera-only run
-    mcfg = cfg if "sonar" in use else replace(cfg, sonar_min_inliers=0)
-    meas = compute_measurements(sonar, camera, mcfg, camera_in_graph="camera" in use)
+    meas = compute_measurements(sonar, camera, cfg, in_graph=use)
     n = len(meas.t)
     if n == 0:
         raise InputError("no frame pairs in the estimates: nothing to fuse")

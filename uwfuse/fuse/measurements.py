@@ -155,7 +155,7 @@ def compute_measurements(
     sonar: SonarEstimates,
     camera: CameraEstimates,
     cfg: FuseConfig,
-    camera_in_graph: bool = False,
+    in_graph: tuple[str, ...] = (),
 ) -> Measurements:
     """Both sensors' relative motions and variances per camera interval (Eq. 6–14).
 
@@ -167,11 +167,12 @@ def compute_measurements(
     the variance their inlier count gives (Table I), except weak sonar pairs under a robust
     camera (below).
 
-    ``camera_in_graph`` (the camera's factors are in the graph; off for a sonar-only run):
-    (with ``cfg.sonar_heave_correction`` and sonar heave columns) the sonar's reading of the
-    body's heave is taken out with the camera's heave, s·u_z (plus the lens's swing), in Eq.
-    8's scale and in the sonar factor; and sonar pairs below ``cfg.sonar_min_inliers`` where
-    the camera is robust on average are treated as failed (:func:`weak_sonar_pairs`).
+    ``in_graph``: the sensors whose factors the graph gets (() = neither rule below). With the
+    camera (not in a sonar-only run), and with ``cfg.sonar_heave_correction`` and sonar heave
+    columns, the sonar's reading of the body's heave is taken out with the camera's heave,
+    s·u_z (plus the lens's swing), in Eq. 8's scale and in the sonar factor. With both, sonar
+    pairs below ``cfg.sonar_min_inliers`` where the camera is robust on average are treated
+    as failed (:func:`weak_sonar_pairs`).
     """
     ncfg = cfg.noise
     thr = ncfg.inlier_threshold
@@ -199,7 +200,8 @@ def compute_measurements(
     # robust camera hold for intervals without a camera motion
     robust = has_motion & (n_cam >= thr)
     set_aside = 0
-    if camera_in_graph and cfg.sonar_min_inliers > 0:
+    camera_in_graph = "camera" in in_graph
+    if camera_in_graph and "sonar" in in_graph and cfg.sonar_min_inliers > 0:
         weak = weak_sonar_pairs(sonar, t, n_cam, cfg.sonar_min_inliers, thr)
         sonar = _as_failed(sonar, weak)
         set_aside = int(weak.sum())
