@@ -7,7 +7,8 @@ prints the median per-pair error against the true body step (% of the step), the
 along-step bias and the yaw error:
 
 - ``plane2d``: the estimator's model (level plane at the ping's leading-edge height, 2-D rigid
-  fit of x, y, yaw), on the true and on the LK correspondences;
+  fit of x, y, yaw), on the true and on the LK correspondences; ``plane2d, one plane``: the
+  same with ping t0's plane for both pings;
 - ``3d``: x, y, z, yaw fitted in range/bearing space on that plane, without and with the true
   roll/pitch change between the pings (what a camera could supply).
 
@@ -21,6 +22,12 @@ over the truth, true tracks | LK tracks:
   9.8 % 1.036;
 - planar: plane2d 2.0 % 0.997 | 6.1 % 1.002; depth only: plane2d 6.1 % 0.957 | 8.7 % 0.943,
   3d 2.0 % 1.009 | 7.6 % 1.030; roll only: plane2d 6.1 % | 7.3 %, 3d with roll 2.6 % | 7.0 %.
+
+The last two columns split Σ forward between the legs and the turns (true yaw ≥ 0.5° a ping).
+Every pair of the nominal dive (``200 --stride 1``, 108 pairs), true | LK: plane2d legs
+0.985 | 0.971, turns 0.802 | 0.802 (in the dive's last turn the leading-edge plane moves 7–9 cm
+a ping with the relief, the vehicle ~1 cm); one plane: legs 0.938 | 0.924, turns 0.931 | 0.931;
+3d without roll/pitch: legs 1.013 | 1.025, turns 0.991 | 0.996.
 
 Usage: ``python benchmarks/sonar_geometry.py [N_PAIRS] [--stride 2] [--motion nominal]``.
 """
@@ -72,6 +79,10 @@ def pairs(n_pairs: int, stride: int = 2, motion: str = "nominal") -> tuple[list[
             )
         )  # fmt: skip
     return out, T
+
+
+#: a pair whose true yaw exceeds this (deg) counts as in a turn (the "Σx turns" column)
+TURN_DEG = 0.5
 
 
 def to_plane(r, b, z, T):
@@ -127,10 +138,17 @@ def main() -> None:
         "plane2d": lambda o, rb1: rigid2d(
             to_plane(*o["rb0"], o["z0"], T)[:, :2], to_plane(*rb1, o["z1"], T)[:, :2]
         ),
+        "plane2d, one plane": lambda o, rb1: rigid2d(
+            to_plane(*o["rb0"], o["z0"], T)[:, :2], to_plane(*rb1, o["z0"], T)[:, :2]
+        ),
         "3d, no roll/pitch": lambda o, rb1: fit3d(o, rb1, T, (0.0, 0.0)),
         "3d, true roll/pitch": lambda o, rb1: fit3d(o, rb1, T, o["drp"]),
     }
-    print(f"{'model':22s} {'tracks':5s} {'median':>8s} {'bias':>8s} {'yaw':>8s} {'x sum':>7s}")
+    print(
+        f"{'model':22s} {'tracks':5s} {'median':>8s} {'bias':>8s} {'yaw':>8s} {'x sum':>7s}"
+        f" {'Σx legs':>8s} {'Σx turns':>8s}"
+    )
+    turn = np.array([abs(o["dyaw"]) >= math.radians(TURN_DEG) for o in out])
     for name, fn in models.items():
         for which in ("rb1", "rb1m"):
             rows = []
@@ -143,10 +161,11 @@ def main() -> None:
                 )  # fmt: skip
             v = np.array(rows)
             kind = "true" if which == "rb1" else "LK"
+            seg = [v[m, 3].sum() / v[m, 4].sum() if m.any() else math.nan for m in (~turn, turn)]
             print(
                 f"{name:22s} {kind:5s} {100 * np.median(v[:, 0]):7.2f}% "
                 f"{100 * v[:, 1].mean():+7.2f}% {np.median(v[:, 2]):7.3f}° "
-                f"{v[:, 3].sum() / v[:, 4].sum():7.4f}"
+                f"{v[:, 3].sum() / v[:, 4].sum():7.4f} {seg[0]:8.4f} {seg[1]:8.4f}"
             )
 
 
