@@ -1,0 +1,263 @@
+"""What a better sonar model would buy the fusion (a diagnostic, not a benchmark).
+
+Simulates a 20 s dive (seed 0, the camera at ``--camera-size``), runs ``estimate`` on it, then
+re-fits every sonar pair from the estimator's own LK tracks (and, with ``--true-tracks``, from
+the renderer's true correspondences) with several sonar models, some of them oracles that use
+the ground truth. Each variant's sonar table is fused with the estimator's camera table (start
+pose known, as ``uwfuse run`` does) and the fused, camera-only and sonar-only drifts are
+printed beside the per-pair median error and the forward steps' sum over the truth (raw, and
+with each pair's heave taken out exactly: heave column × true heave).
+
+Variants (``plane``: the level plane the echoes are placed on; ``J``: the pair's heave column):
+
+- ``as now``: each ping on its own leading-edge plane, J on it (what ``estimate`` does);
+- ``own planes, exact J``: J from the renderer's true echo positions (oracle);
+- ``one plane, exact J``: ping t0's plane for both pings;
+- ``true height, exact J``: one plane at the true median height of the tracked ice (oracle);
+- ``… + roll/pitch out``: the same, the true roll/pitch change taken out through the plane's
+  sensitivity to them (what the camera could supply);
+- ``3-D, z free``: x, y, z, yaw fitted in range/bearing space, no heave column;
+- ``camera-aided ×K``: x, y, yaw fitted in range/bearing space with the heave, roll and pitch
+  given (the truth's), on a plane K× as far above the sonar as the leading edge's.
+
+Measured 2026-12-15, LK tracks, fused / camera-only drift (%), nominal | planar | depth only:
+
+- as now: 2.90 / 3.37 | 1.89 / 2.27 | 3.29 / 4.13
+- own planes, exact J: 2.30 / 3.03 | 1.88 / 2.27 | 2.71 / 3.91
+- one plane, exact J: 4.37 / 4.27 | 2.34 / 2.60 | 4.48 / 4.39
+- true height, exact J: 1.94 / 0.82 | 1.72 / 2.14 | 1.86 / 1.37
+- + roll/pitch out: 1.54 / 1.18 | 1.85 / 2.17 | 1.50 / 1.91
+- 3-D, z free: 1.88 / 2.47 | 3.98 / 4.47 | 1.77 / 3.08
+- camera-aided ×1.5: 1.71 / 1.39 | 1.27 / 1.84 | 1.84 / 2.13 (per pair 5.2 | 3.9 | 5.3 %)
+
+Usage: ``python benchmarks/sonar_oracles.py [--motion nominal] [--camera-size 640x480]
+[--true-tracks] [--ratio 1.5]`` (about a minute per motion).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from sonar_geometry import MOTIONS, rigid2d, to_plane  # noqa: E402
+
+from tests.sim_eval import SonarRig, range_bearing, true_world  # noqa: E402
+from uwfuse.config import load_config  # noqa: E402
+from uwfuse.estimate.config import EstimateConfig  # noqa: E402
+from uwfuse.estimate.pipeline import _to_sonar_estimates, run_estimate  # noqa: E402
+from uwfuse.estimate.rigid2d import ransac_rigid2d  # noqa: E402
+from uwfuse.estimate.sonar import SonarMotion, heave_sensitivity  # noqa: E402
+from uwfuse.evaluate.associate import associate  # noqa: E402
+from uwfuse.evaluate.metrics import drift  # noqa: E402
+from uwfuse.fuse import fuse_estimates  # noqa: E402
+from uwfuse.fuse.pipeline import read_estimates_dir, with_camera_lever_arm  # noqa: E402
+from uwfuse.geometry import matrix_to_rpy_batch, rpy_to_matrix_batch  # noqa: E402
+from uwfuse.io.trajectory import read_ground_truth  # noqa: E402
+from uwfuse.pipeline import BASELINES, prior_from_ground_truth  # noqa: E402
+from uwfuse.sim.config import SimConfig  # noqa: E402
+from uwfuse.sim.mission import simulate  # noqa: E402
+
+#: finite-difference steps: heave (m) and roll/pitch (rad)
+H_STEP, ANGLE_STEP = 0.01, 1e-3
+
+
+class Pair:
+    """One ping pair: the estimator's tracks (RANSAC inliers), their truth, the true motion."""
+
+    def __init__(self, rig: SonarRig, i: int, use_true: bool) -> None:
+        T = rig.T_bs
+        p = rig.pair(i)
+        self.t0, self.t1, self.z0, self.z1, self.T1 = p.t0, p.t1, p.z0, p.z1, p.T1
+        self.T_bs = T
+        self.n = len(p.P)
+        fit = None
+        if self.n >= 12:
+            thr = 1.5 * float(np.median(np.diff(rig.geometry.ranges_m)))
+            fit = ransac_rigid2d(p.P, p.Q, thr, 400, seed=i)
+        self.ok = fit is not None and fit.n_inliers >= 12
+        if not self.ok:
+            return
+        pw, found = true_world(rig.scene, p.T0, *p.rb0)
+        keep = fit.inliers & p.ok & found
+        self.rb0 = (p.rb0[0][keep], p.rb0[1][keep])
+        lk = range_bearing(p.Q[keep], p.z1, T)
+        self.rb1 = (p.rb1[0][keep], p.rb1[1][keep]) if use_true else lk
+        self.pw = pw[keep]
+        Tr = np.linalg.inv(p.T0) @ p.T1
+        self.step, self.heave = Tr[:2, 3], float(Tr[2, 3])
+        self.rpy = matrix_to_rpy_batch(Tr[None, :3, :3])[0]
+        pb = (self.pw - p.T0[:3, 3]) @ p.T0[:3, :3]
+        self.z_true = float(np.median(pb[:, 2]))  # body z of the tracked ice at t0
+
+    def seen(self, T_wb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Range/bearing of the true echoes from body pose ``T_wb``."""
+        R, t = self.T_bs[:3, :3], self.T_bs[:3, 3]
+        ps = ((self.pw - T_wb[:3, 3]) @ T_wb[:3, :3] - t) @ R
+        return np.linalg.norm(ps, axis=1), np.arctan2(ps[:, 1], ps[:, 0])
+
+    def moved_t1(self, heave: float = 0.0, roll: float = 0.0, pitch: float = 0.0) -> np.ndarray:
+        T = self.T1.copy()
+        T[:3, 3] += self.T1[:3, :3] @ np.array([0.0, 0.0, heave])
+        T[:3, :3] = self.T1[:3, :3] @ rpy_to_matrix_batch(np.array([[roll, pitch, 0.0]]))[0]
+        return T
+
+
+def fit_plane(pr: Pair, za: float, zb: float, rb1=None) -> np.ndarray:
+    """2-D rigid fit, t0 echoes on z_body = za, t1 on zb: body (dx, dy, dyaw)."""
+    rb1 = pr.rb1 if rb1 is None else rb1
+    P0 = to_plane(*pr.rb0, za, pr.T_bs)[:, :2]
+    st, yaw = rigid2d(P0, to_plane(*rb1, zb, pr.T_bs)[:, :2])
+    return np.array([st[0], st[1], yaw])
+
+
+def exact_j(pr: Pair, za: float, zb: float) -> np.ndarray:
+    """Heave sensitivity of :func:`fit_plane` from the true echoes (per metre, down)."""
+    a = fit_plane(pr, za, zb, pr.seen(pr.T1))
+    b = fit_plane(pr, za, zb, pr.seen(pr.moved_t1(heave=H_STEP)))
+    return (b - a) / H_STEP
+
+
+def plane_rp_sensitivity(pr: Pair, z: float) -> np.ndarray:
+    """(3, 2): the one-plane fit's change per radian of roll / pitch, from the t1 echoes as
+    placed on the plane (no truth used)."""
+    R, t = pr.T_bs[:3, :3], pr.T_bs[:3, 3]
+    Q = to_plane(*pr.rb1, z, pr.T_bs)
+    ref = fit_plane(pr, z, z)
+    out = np.zeros((3, 2))
+    for k in range(2):
+        ang = [0.0, 0.0, 0.0]
+        ang[k] = ANGLE_STEP
+        ps = (Q @ rpy_to_matrix_batch(np.array([ang]))[0] - t) @ R
+        moved = fit_plane(pr, z, z, (np.linalg.norm(ps, axis=1), np.arctan2(ps[:, 1], ps[:, 0])))
+        out[:, k] = (moved - ref) / ANGLE_STEP
+    return out
+
+
+def fit_range_bearing(pr: Pair, z_plane: float, given: dict | None) -> np.ndarray:
+    """x, y, yaw (and z unless ``given``) fitted on the t1 ranges/bearings, t0 echoes on the
+    plane; ``given``: heave, roll, pitch held."""
+    R, t = pr.T_bs[:3, :3], pr.T_bs[:3, 3]
+    P0 = to_plane(*pr.rb0, z_plane, pr.T_bs)
+
+    def res(q):
+        roll, pitch = (given["roll"], given["pitch"]) if given else (0.0, 0.0)
+        z = given["heave"] if given else q[3]
+        Rm = rpy_to_matrix_batch(np.array([[roll, pitch, q[2]]]))[0]
+        s1 = ((P0 - np.array([q[0], q[1], z])) @ Rm - t) @ R
+        r1, b1 = np.linalg.norm(s1, axis=1), np.arctan2(s1[:, 1], s1[:, 0])
+        return np.concatenate([r1 - pr.rb1[0], pr.rb1[0] * (b1 - pr.rb1[1])])
+
+    x0 = [0.15, 0.0, 0.0] + ([] if given else [0.0])
+    return least_squares(res, x0, loss="soft_l1", f_scale=0.01).x[:3]
+
+
+def variants(ratio: float) -> dict:
+    """name → fn(pair) → (motion (3,), heave column (3,))."""
+    zero = np.zeros(3)
+
+    def lifted(pr: Pair) -> float:
+        tz = pr.T_bs[2, 3]
+        return tz + ratio * (pr.z0 - tz)
+
+    def true_height(pr: Pair, rp: bool):
+        z = pr.z_true
+        m = fit_plane(pr, z, z)
+        if rp:
+            m = m - plane_rp_sensitivity(pr, z) @ pr.rpy[:2]
+        return m, exact_j(pr, z, z)
+
+    def as_now(pr: Pair):
+        m = fit_plane(pr, pr.z0, pr.z1)
+        P0 = to_plane(*pr.rb0, pr.z0, pr.T_bs)[:, :2]
+        Q = to_plane(*pr.rb1, pr.z1, pr.T_bs)[:, :2]
+        return m, np.array(heave_sensitivity(P0, Q, pr.z1, pr.T_bs))
+
+    def given(pr: Pair) -> dict:
+        return {"heave": pr.heave, "roll": pr.rpy[0], "pitch": pr.rpy[1]}
+
+    return {
+        "as now": as_now,
+        "own planes, exact J": lambda pr: (
+            fit_plane(pr, pr.z0, pr.z1),
+            exact_j(pr, pr.z0, pr.z1),
+        ),
+        "one plane, exact J": lambda pr: (fit_plane(pr, pr.z0, pr.z0), exact_j(pr, pr.z0, pr.z0)),
+        "true height, exact J": lambda pr: true_height(pr, False),
+        "  + roll/pitch out": lambda pr: true_height(pr, True),
+        "3-D, z free": lambda pr: (fit_range_bearing(pr, pr.z0, None), zero),
+        f"camera-aided ×{ratio:g}": lambda pr: (fit_range_bearing(pr, lifted(pr), given(pr)), zero),
+    }
+
+
+def drifts(est_dir: Path, sonar, gt) -> list[float]:
+    """Final drift (% of path) of the fused, camera-only and sonar-only runs."""
+    _, camera = read_estimates_dir(est_dir, ("sonar", "camera"))
+    fc = load_config(None)["fuse"]
+    fc = prior_from_ground_truth(with_camera_lever_arm(fc, est_dir), gt, float(camera.t0[0]))
+    out = []
+    for sensors in (fc.sensors, BASELINES["camera"], BASELINES["sonar"]):
+        traj = fuse_estimates(sonar, camera, fc, sensors=tuple(sensors)).trajectory
+        e, g = associate(traj, gt)
+        out.append(drift(e, g)["final_pct"])
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--motion", choices=sorted(MOTIONS), default="nominal")
+    ap.add_argument("--camera-size", default="640x480")
+    ap.add_argument("--true-tracks", action="store_true", help="also on the true tracks")
+    ap.add_argument("--ratio", type=float, default=1.5, help="camera-aided plane lift")
+    a = ap.parse_args()
+    w, h = (int(v) for v in a.camera_size.split("x"))
+    cfg = SimConfig(duration_s=20.0).replace(camera={"width": w, "height": h})
+    if MOTIONS[a.motion]:
+        cfg = cfg.replace(vehicle=MOTIONS[a.motion])
+    with tempfile.TemporaryDirectory() as tmp:
+        mission, est_dir = Path(tmp) / "mission", Path(tmp) / "est"
+        simulate(cfg, mission, formats=("folder",), workers=2)
+        run_estimate(mission, est_dir, EstimateConfig(), workers=2)
+        gt = read_ground_truth(mission / "ground_truth.csv")
+        sonar0, _ = read_estimates_dir(est_dir, ("sonar", "camera"))
+        rig = SonarRig(cfg)
+        kinds = [False, True] if a.true_tracks else [False]
+        print(f"motion {a.motion!r}, {len(rig.times_ns) - 1} pairs; drift % fused / camera / sonar")
+        base = drifts(est_dir, sonar0, gt)
+        print(f"{'estimate as run':31s} {'':38s} {base[0]:5.2f} {base[1]:5.2f} {base[2]:6.2f}")
+        for use_true in kinds:
+            pairs = [Pair(rig, i, use_true) for i in range(len(rig.times_ns) - 1)]
+            for name, fn in variants(a.ratio).items():
+                ms, rows = [], []
+                for pr in pairs:
+                    if not pr.ok:
+                        ms.append(SonarMotion.failed(pr.t0, pr.t1, pr.n))
+                        continue
+                    m, J = fn(pr)
+                    n_in = len(pr.rb0[0])
+                    ms.append(SonarMotion(pr.t0, pr.t1, *map(float, m), n_in, pr.n, tuple(J)))
+                    rows.append([*pr.step, m[0], m[1], pr.heave, J[0]])
+                v = np.array(rows)
+                step = np.hypot(v[:, 0], v[:, 1])
+                med = np.median(np.hypot(v[:, 2] - v[:, 0], v[:, 3] - v[:, 1]) / step)
+                fx = v[:, 0].sum()
+                raw, net = v[:, 2].sum() / fx, (v[:, 2] - v[:, 5] * v[:, 4]).sum() / fx
+                sonar = _to_sonar_estimates(ms)
+                d = drifts(est_dir, sonar, gt)
+                print(
+                    f"{name:26s} {'true' if use_true else 'LK':4s} per pair {100 * med:5.2f} %  "
+                    f"Σx {raw:.4f} net {net:.4f}  {d[0]:5.2f} {d[1]:5.2f} {d[2]:6.2f}",
+                    flush=True,
+                )
+
+
+if __name__ == "__main__":
+    main()
