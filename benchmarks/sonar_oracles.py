@@ -18,7 +18,9 @@ Variants (``plane``: the level plane the echoes are placed on; ``J``: the pair's
   sensitivity to them (what the camera could supply);
 - ``3-D, z free``: x, y, z, yaw fitted in range/bearing space, no heave column;
 - ``camera-aided ×K``: x, y, yaw fitted in range/bearing space with the heave, roll and pitch
-  given (the truth's), on a plane K× as far above the sonar as the leading edge's.
+  given (the truth's), on a plane K× as far above the sonar as the leading edge's;
+- ``camera-aided, height fitted``: the same on a plane whose height each pair fits (a 4th
+  parameter), as its offset from the leading-edge plane, median over ±10 pairs.
 
 Measured 2026-12-15, LK tracks, fused / camera-only drift (%), nominal | planar | depth only:
 
@@ -29,6 +31,7 @@ Measured 2026-12-15, LK tracks, fused / camera-only drift (%), nominal | planar 
 - + roll/pitch out: 1.54 / 1.18 | 1.85 / 2.17 | 1.50 / 1.91
 - 3-D, z free: 1.88 / 2.47 | 3.98 / 4.47 | 1.77 / 3.08
 - camera-aided ×1.5: 1.71 / 1.39 | 1.27 / 1.84 | 1.84 / 2.13 (per pair 5.2 | 3.9 | 5.3 %)
+- camera-aided, height fitted: 2.25 / 2.17 | 1.53 / 2.16 | 2.71 / 2.95 (5.4 | 4.0 | 5.7 %)
 
 Usage: ``python benchmarks/sonar_oracles.py [--motion nominal] [--camera-size 640x480]
 [--true-tracks] [--ratio 1.5]`` (about a minute per motion).
@@ -160,6 +163,30 @@ def fit_range_bearing(pr: Pair, z_plane: float, given: dict | None) -> np.ndarra
     return least_squares(res, x0, loss="soft_l1", f_scale=0.01).x[:3]
 
 
+def fit_height(pr: Pair, given: dict) -> float:
+    """The plane height (body z, m) that best explains the pair with x, y, yaw free and the
+    heave, roll and pitch given."""
+    R, t = pr.T_bs[:3, :3], pr.T_bs[:3, 3]
+
+    def res(q):
+        P0 = to_plane(*pr.rb0, q[3], pr.T_bs)
+        Rm = rpy_to_matrix_batch(np.array([[given["roll"], given["pitch"], q[2]]]))[0]
+        s1 = ((P0 - np.array([q[0], q[1], given["heave"]])) @ Rm - t) @ R
+        r1, b1 = np.linalg.norm(s1, axis=1), np.arctan2(s1[:, 1], s1[:, 0])
+        return np.concatenate([r1 - pr.rb1[0], pr.rb1[0] * (b1 - pr.rb1[1])])
+
+    lo, hi = (-30.0, t[2] - 0.5) if pr.z0 < t[2] else (t[2] + 0.5, 30.0)
+    z0 = min(max(pr.z0, lo + 1e-3), hi - 1e-3)
+    q = least_squares(
+        res,
+        [0.15, 0.0, 0.0, z0],
+        loss="soft_l1",
+        f_scale=0.01,
+        bounds=([-2, -2, -1, lo], [2, 2, 1, hi]),
+    ).x
+    return float(q[3])
+
+
 def variants(ratio: float) -> dict:
     """name → fn(pair) → (motion (3,), heave column (3,))."""
     zero = np.zeros(3)
@@ -195,6 +222,10 @@ def variants(ratio: float) -> dict:
         "  + roll/pitch out": lambda pr: true_height(pr, True),
         "3-D, z free": lambda pr: (fit_range_bearing(pr, pr.z0, None), zero),
         f"camera-aided ×{ratio:g}": lambda pr: (fit_range_bearing(pr, lifted(pr), given(pr)), zero),
+        "camera-aided, height fitted": lambda pr: (
+            fit_range_bearing(pr, pr.z_fit, given(pr)),
+            zero,
+        ),
     }
 
 
@@ -235,6 +266,23 @@ def main() -> None:
         print(f"{'estimate as run':31s} {'':38s} {base[0]:5.2f} {base[1]:5.2f} {base[2]:6.2f}")
         for use_true in kinds:
             pairs = [Pair(rig, i, use_true) for i in range(len(rig.times_ns) - 1)]
+            # the camera-aided height: each pair's own fit, then a running median over ±10 pairs
+            own = np.array(
+                [fit_height(pr, {"heave": pr.heave, "roll": pr.rpy[0], "pitch": pr.rpy[1]})
+                 if pr.ok else np.nan for pr in pairs]
+            )  # fmt: skip
+            for k, pr in enumerate(pairs):
+                if pr.ok:
+                    w = own[max(0, k - 10) : k + 11]
+                    pr.z_fit = (
+                        float(
+                            np.nanmedian(
+                                w
+                                - [q.z0 if q.ok else np.nan for q in pairs[max(0, k - 10) : k + 11]]
+                            )
+                        )
+                        + pr.z0
+                    )
             for name, fn in variants(a.ratio).items():
                 ms, rows = [], []
                 for pr in pairs:
