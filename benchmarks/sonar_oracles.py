@@ -20,7 +20,10 @@ Variants (``plane``: the level plane the echoes are placed on; ``J``: the pair's
 - ``camera-aided ×K``: x, y, yaw fitted in range/bearing space with the heave, roll and pitch
   given (the truth's), on a plane K× as far above the sonar as the leading edge's;
 - ``camera-aided, height fitted``: the same on a plane whose height each pair fits (a 4th
-  parameter), as its offset from the leading-edge plane, median over ±10 pairs.
+  parameter), as its offset from the leading-edge plane, median over ±10 pairs;
+- ``camera's aid ×K``: as ``camera-aided ×K`` but with what the camera table gives instead of
+  the truth: its roll and pitch over the pair and its climb ratio (z = climb · x); the 2-D fit
+  where a camera pair over it failed. No oracle: what a two-pass ``estimate`` could do.
 
 Measured 2026-12-15, LK tracks, fused / camera-only drift (%), nominal | planar | depth only:
 
@@ -32,6 +35,7 @@ Measured 2026-12-15, LK tracks, fused / camera-only drift (%), nominal | planar 
 - 3-D, z free: 1.88 / 2.47 | 3.98 / 4.47 | 1.77 / 3.08
 - camera-aided ×1.5: 1.71 / 1.39 | 1.27 / 1.84 | 1.84 / 2.13 (per pair 5.2 | 3.9 | 5.3 %)
 - camera-aided, height fitted: 2.25 / 2.17 | 1.53 / 2.16 | 2.71 / 2.95 (5.4 | 4.0 | 5.7 %)
+- camera's aid ×1.5: 1.86 / 1.47 | 1.48 / 1.89 | 2.15 / 2.16 (5.9 | 4.1 | 5.4 %)
 
 Usage: ``python benchmarks/sonar_oracles.py [--motion nominal] [--camera-size 640x480]
 [--true-tracks] [--ratio 1.5]`` (about a minute per motion).
@@ -153,7 +157,10 @@ def fit_range_bearing(pr: Pair, z_plane: float, given: dict | None) -> np.ndarra
 
     def res(q):
         roll, pitch = (given["roll"], given["pitch"]) if given else (0.0, 0.0)
-        z = given["heave"] if given else q[3]
+        if given and "climb" in given:
+            z = given["climb"] * q[0]
+        else:
+            z = given["heave"] if given else q[3]
         Rm = rpy_to_matrix_batch(np.array([[roll, pitch, q[2]]]))[0]
         s1 = ((P0 - np.array([q[0], q[1], z])) @ Rm - t) @ R
         r1, b1 = np.linalg.norm(s1, axis=1), np.arctan2(s1[:, 1], s1[:, 0])
@@ -185,6 +192,24 @@ def fit_height(pr: Pair, given: dict) -> float:
         bounds=([-2, -2, -1, lo], [2, 2, 1, hi]),
     ).x
     return float(q[3])
+
+
+def camera_aid(camera, t0: float, t1: float) -> dict | None:
+    """Roll, pitch (rad) of the camera's motion over [t0, t1] s (its pair rotations composed,
+    the end intervals in part) and its climb ratio (z over x of the summed, time-weighted
+    directions, body frame at t0); None where a camera pair over it failed."""
+    k = np.flatnonzero((camera.t1 > t0) & (camera.t0 < t1))
+    if len(k) == 0 or (camera.inliers[k] == 0).any():
+        return None
+    R = np.eye(3)
+    D = np.zeros(3)
+    for i in k:
+        a, b = max(camera.t0[i], t0), min(camera.t1[i], t1)
+        f = (b - a) / (camera.t1[i] - camera.t0[i])
+        D += R @ camera.u[i] * (b - a)
+        R = R @ rpy_to_matrix_batch(camera.drpy_rad[i][None] * f)[0]
+    rpy = matrix_to_rpy_batch(R[None])[0]
+    return {"roll": rpy[0], "pitch": rpy[1], "climb": D[2] / D[0] if abs(D[0]) > 1e-9 else 0.0}
 
 
 def variants(ratio: float) -> dict:
@@ -225,6 +250,10 @@ def variants(ratio: float) -> dict:
         "camera-aided, height fitted": lambda pr: (
             fit_range_bearing(pr, pr.z_fit, given(pr)),
             zero,
+        ),
+        f"camera's aid ×{ratio:g}": lambda pr: (
+            fit_range_bearing(pr, lifted(pr), pr.aid) if pr.aid else as_now(pr)[0],
+            zero if pr.aid else as_now(pr)[1],
         ),
     }
 
@@ -271,6 +300,9 @@ def main() -> None:
                 [fit_height(pr, {"heave": pr.heave, "roll": pr.rpy[0], "pitch": pr.rpy[1]})
                  if pr.ok else np.nan for pr in pairs]
             )  # fmt: skip
+            _, cam = read_estimates_dir(est_dir, ("sonar", "camera"))
+            for pr in pairs:
+                pr.aid = camera_aid(cam, pr.t0 / 1e9, pr.t1 / 1e9) if pr.ok else None
             for k, pr in enumerate(pairs):
                 if pr.ok:
                     w = own[max(0, k - 10) : k + 11]
