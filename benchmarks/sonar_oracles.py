@@ -233,9 +233,6 @@ def variants(ratio: float) -> dict:
         Q = to_plane(*pr.rb1, pr.z1, pr.T_bs)[:, :2]
         return m, np.array(heave_sensitivity(P0, Q, pr.z1, pr.T_bs))
 
-    def given(pr: Pair) -> dict:
-        return {"heave": pr.heave, "roll": pr.rpy[0], "pitch": pr.rpy[1]}
-
     return {
         "as now": as_now,
         "own planes, exact J": lambda pr: (
@@ -246,9 +243,12 @@ def variants(ratio: float) -> dict:
         "true height, exact J": lambda pr: true_height(pr, False),
         "  + roll/pitch out": lambda pr: true_height(pr, True),
         "3-D, z free": lambda pr: (fit_range_bearing(pr, pr.z0, None), zero),
-        f"camera-aided ×{ratio:g}": lambda pr: (fit_range_bearing(pr, lifted(pr), given(pr)), zero),
+        f"camera-aided ×{ratio:g}": lambda pr: (
+            fit_range_bearing(pr, lifted(pr), true_aid(pr)),
+            zero,
+        ),
         "camera-aided, height fitted": lambda pr: (
-            fit_range_bearing(pr, pr.z_fit, given(pr)),
+            fit_range_bearing(pr, pr.z_fit, true_aid(pr)),
             zero,
         ),
         f"camera's aid ×{ratio:g}": lambda pr: (
@@ -256,6 +256,20 @@ def variants(ratio: float) -> dict:
             zero if pr.aid else as_now(pr)[1],
         ),
     }
+
+
+def true_aid(pr: Pair) -> dict:
+    """The truth's heave, roll and pitch of the pair (what the camera could give)."""
+    return {"heave": pr.heave, "roll": pr.rpy[0], "pitch": pr.rpy[1]}
+
+
+def attach_heights(pairs: list[Pair], half: int = 10) -> None:
+    """``z_fit`` of each pair: its leading-edge plane plus the running median (±``half``
+    pairs) of the fitted plane's offset from the leading-edge plane (:func:`fit_height`)."""
+    off = np.array([fit_height(pr, true_aid(pr)) - pr.z0 if pr.ok else np.nan for pr in pairs])
+    for k, pr in enumerate(pairs):
+        if pr.ok:
+            pr.z_fit = pr.z0 + float(np.nanmedian(off[max(0, k - half) : k + half + 1]))
 
 
 def drifts(est_dir: Path, sonar, gt) -> list[float]:
@@ -295,26 +309,10 @@ def main() -> None:
         print(f"{'estimate as run':31s} {'':38s} {base[0]:5.2f} {base[1]:5.2f} {base[2]:6.2f}")
         for use_true in kinds:
             pairs = [Pair(rig, i, use_true) for i in range(len(rig.times_ns) - 1)]
-            # the camera-aided height: each pair's own fit, then a running median over ±10 pairs
-            own = np.array(
-                [fit_height(pr, {"heave": pr.heave, "roll": pr.rpy[0], "pitch": pr.rpy[1]})
-                 if pr.ok else np.nan for pr in pairs]
-            )  # fmt: skip
+            attach_heights(pairs)
             _, cam = read_estimates_dir(est_dir, ("sonar", "camera"))
             for pr in pairs:
                 pr.aid = camera_aid(cam, pr.t0 / 1e9, pr.t1 / 1e9) if pr.ok else None
-            for k, pr in enumerate(pairs):
-                if pr.ok:
-                    w = own[max(0, k - 10) : k + 11]
-                    pr.z_fit = (
-                        float(
-                            np.nanmedian(
-                                w
-                                - [q.z0 if q.ok else np.nan for q in pairs[max(0, k - 10) : k + 11]]
-                            )
-                        )
-                        + pr.z0
-                    )
             for name, fn in variants(a.ratio).items():
                 ms, rows = [], []
                 for pr in pairs:
