@@ -36,6 +36,8 @@ Measured 2026-12-15, LK tracks, fused / camera-only drift (%), nominal | planar 
 - camera-aided ×1.5: 1.71 / 1.39 | 1.27 / 1.84 | 1.84 / 2.13 (per pair 5.2 | 3.9 | 5.3 %)
 - camera-aided, height fitted: 2.25 / 2.17 | 1.53 / 2.16 | 2.71 / 2.95 (5.4 | 4.0 | 5.7 %)
 - camera's aid ×1.5: 1.86 / 1.47 | 1.48 / 1.89 | 2.15 / 2.16 (5.9 | 4.1 | 5.4 %)
+- camera's aid, ``--ratio 1.3``: 3.36 / 3.06 | 1.82 / 2.10 | 3.49 / 3.35; ``--ratio 1.7``:
+  0.60 / 1.32 | 1.42 / 1.99 | 1.59 / 2.28 (the lift also absorbs LK's pull: Σ forward 1.01–1.02)
 
 Usage: ``python benchmarks/sonar_oracles.py [--motion nominal] [--camera-size 640x480]
 [--true-tracks] [--ratio 1.5]`` (about a minute per motion).
