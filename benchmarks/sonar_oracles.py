@@ -21,6 +21,7 @@ Variants (``plane``: the level plane the echoes are placed on; ``J``: the pair's
   given (the truth's), on a plane K× as far above the sonar as the leading edge's;
 - ``camera-aided, height fitted``: the same on a plane whose height each pair fits (a 4th
   parameter), as its offset from the leading-edge plane, median over ±10 pairs;
+- ``camera's aid, height fitted``: the height-fitted variant fed by the camera table (below);
 - ``camera's aid ×K``: as ``camera-aided ×K`` but with what the camera table gives instead of
   the truth: its roll and pitch over the pair and its climb ratio (z = climb · x); the 2-D fit
   where a camera pair over it failed. No oracle: what a two-pass ``estimate`` could do.
@@ -35,6 +36,8 @@ Measured 2026-12-15, LK tracks, fused / camera-only drift (%), nominal | planar 
 - 3-D, z free: 1.88 / 2.47 | 3.98 / 4.47 | 1.77 / 3.08
 - camera-aided ×1.5: 1.71 / 1.39 | 1.27 / 1.84 | 1.84 / 2.13 (per pair 5.2 | 3.9 | 5.3 %)
 - camera-aided, height fitted: 2.25 / 2.17 | 1.53 / 2.16 | 2.71 / 2.95 (5.4 | 4.0 | 5.7 %)
+- camera's aid, height fitted (no oracle, no fitted constant): 2.41 / 2.24 | 1.65 / 2.11 |
+  2.94 / 2.92 (6.1 | 3.9 | 5.8 %)
 - camera's aid ×1.5: 1.86 / 1.47 | 1.48 / 1.89 | 2.15 / 2.16 (5.9 | 4.1 | 5.4 %)
 - camera's aid, ``--ratio 1.3``: 3.36 / 3.06 | 1.82 / 2.10 | 3.49 / 3.35; ``--ratio 1.7``:
   0.60 / 1.32 | 1.42 / 1.99 | 1.59 / 2.28 (the lift also absorbs LK's pull: Σ forward 1.01–1.02)
@@ -174,13 +177,14 @@ def fit_range_bearing(pr: Pair, z_plane: float, given: dict | None) -> np.ndarra
 
 def fit_height(pr: Pair, given: dict) -> float:
     """The plane height (body z, m) that best explains the pair with x, y, yaw free and the
-    heave, roll and pitch given."""
+    heave (or the climb ratio), roll and pitch given."""
     R, t = pr.T_bs[:3, :3], pr.T_bs[:3, 3]
 
     def res(q):
         P0 = to_plane(*pr.rb0, q[3], pr.T_bs)
         Rm = rpy_to_matrix_batch(np.array([[given["roll"], given["pitch"], q[2]]]))[0]
-        s1 = ((P0 - np.array([q[0], q[1], given["heave"]])) @ Rm - t) @ R
+        z = given["climb"] * q[0] if "climb" in given else given["heave"]
+        s1 = ((P0 - np.array([q[0], q[1], z])) @ Rm - t) @ R
         r1, b1 = np.linalg.norm(s1, axis=1), np.arctan2(s1[:, 1], s1[:, 0])
         return np.concatenate([r1 - pr.rb1[0], pr.rb1[0] * (b1 - pr.rb1[1])])
 
@@ -253,6 +257,10 @@ def variants(ratio: float) -> dict:
             fit_range_bearing(pr, pr.z_fit, true_aid(pr)),
             zero,
         ),
+        "camera's aid, height fitted": lambda pr: (
+            fit_range_bearing(pr, pr.z_fit_cam, pr.aid) if pr.aid else as_now(pr)[0],
+            zero if pr.aid else as_now(pr)[1],
+        ),
         f"camera's aid ×{ratio:g}": lambda pr: (
             fit_range_bearing(pr, lifted(pr), pr.aid) if pr.aid else as_now(pr)[0],
             zero if pr.aid else as_now(pr)[1],
@@ -265,13 +273,20 @@ def true_aid(pr: Pair) -> dict:
     return {"heave": pr.heave, "roll": pr.rpy[0], "pitch": pr.rpy[1]}
 
 
-def attach_heights(pairs: list[Pair], half: int = 10) -> None:
-    """``z_fit`` of each pair: its leading-edge plane plus the running median (±``half``
-    pairs) of the fitted plane's offset from the leading-edge plane (:func:`fit_height`)."""
-    off = np.array([fit_height(pr, true_aid(pr)) - pr.z0 if pr.ok else np.nan for pr in pairs])
+def running_heights(pairs: list[Pair], aid, half: int = 10) -> list[float]:
+    """Per pair: its leading-edge plane plus the running median (±``half`` pairs) of the
+    fitted plane's offset from the leading-edge plane (:func:`fit_height` under ``aid(pr)``,
+    a dict or None where there is none)."""
+    off = np.full(len(pairs), np.nan)
     for k, pr in enumerate(pairs):
-        if pr.ok:
-            pr.z_fit = pr.z0 + float(np.nanmedian(off[max(0, k - half) : k + half + 1]))
+        a = aid(pr) if pr.ok else None
+        if a is not None:
+            off[k] = fit_height(pr, a) - pr.z0
+    out = []
+    for k, pr in enumerate(pairs):
+        w = off[max(0, k - half) : k + half + 1]
+        out.append(pr.z0 + float(np.nanmedian(w)) if np.isfinite(w).any() else pr.z0)
+    return out
 
 
 def drifts(est_dir: Path, sonar, gt) -> list[float]:
@@ -311,10 +326,16 @@ def main() -> None:
         print(f"{'estimate as run':31s} {'':38s} {base[0]:5.2f} {base[1]:5.2f} {base[2]:6.2f}")
         for use_true in kinds:
             pairs = [Pair(rig, i, use_true) for i in range(len(rig.times_ns) - 1)]
-            attach_heights(pairs)
             _, cam = read_estimates_dir(est_dir, ("sonar", "camera"))
             for pr in pairs:
                 pr.aid = camera_aid(cam, pr.t0 / 1e9, pr.t1 / 1e9) if pr.ok else None
+            for pr, z, zc in zip(
+                pairs,
+                running_heights(pairs, true_aid),
+                running_heights(pairs, lambda pr: pr.aid),
+                strict=True,
+            ):
+                pr.z_fit, pr.z_fit_cam = z, zc
             for name, fn in variants(a.ratio).items():
                 ms, rows = [], []
                 for pr in pairs:
