@@ -108,16 +108,22 @@ def rigid2d(P, Q):
     return A[:2, 2], math.atan2(A[1, 0], A[0, 0])
 
 
-def fit3d(o, rb1, T, drp):
+def rb_residual(P0, shift, rpy, rb1, T) -> np.ndarray:
+    """Range (m) and bearing-arc (m) residuals of the t1 echoes ``rb1`` against the body points
+    ``P0`` (N, 3) at t0 seen from a body moved by ``shift`` (3,) m and turned by ``rpy`` (rad)."""
     R, tb = T[:3, :3], T[:3, 3]
+    Rm = rpy_to_matrix_batch(np.array([rpy], dtype=float))[0]
+    s1 = ((P0 - np.asarray(shift, dtype=float)) @ Rm - tb) @ R
+    r1, b1 = np.linalg.norm(s1, axis=1), np.arctan2(s1[:, 1], s1[:, 0])
+    return np.concatenate([r1 - rb1[0], rb1[0] * (b1 - rb1[1])])
+
+
+def fit3d(o, rb1, T, drp):
     P0 = to_plane(*o["rb0"], o["z0"], T)
     st0, yw0 = rigid2d(P0[:, :2], to_plane(*rb1, o["z1"], T)[:, :2])
 
     def res(p):
-        Rm = rpy_to_matrix_batch(np.array([[drp[0], drp[1], p[3]]]))[0]
-        s1 = ((P0 - p[:3]) @ Rm - tb) @ R
-        r1, b1 = np.linalg.norm(s1, axis=1), np.arctan2(s1[:, 1], s1[:, 0])
-        return np.concatenate([r1 - rb1[0], rb1[0] * (b1 - rb1[1])])
+        return rb_residual(P0, p[:3], (drp[0], drp[1], p[3]), rb1, T)
 
     x0 = np.array([st0[0], st0[1], 0.0, yw0])
     p = least_squares(res, x0, loss="soft_l1", f_scale=0.01, x_scale=[0.1, 0.1, 0.1, 0.01]).x

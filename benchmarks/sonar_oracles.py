@@ -60,7 +60,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from sonar_geometry import MOTIONS, rigid2d, to_plane  # noqa: E402
+from sonar_geometry import MOTIONS, rb_residual, rigid2d, to_plane  # noqa: E402
 
 from tests.sim_eval import SonarRig, range_bearing, true_world  # noqa: E402
 from uwfuse.config import load_config  # noqa: E402
@@ -116,10 +116,10 @@ class Pair:
         ps = ((self.pw - T_wb[:3, 3]) @ T_wb[:3, :3] - t) @ R
         return np.linalg.norm(ps, axis=1), np.arctan2(ps[:, 1], ps[:, 0])
 
-    def moved_t1(self, heave: float = 0.0, roll: float = 0.0, pitch: float = 0.0) -> np.ndarray:
+    def t1_lowered(self, heave: float) -> np.ndarray:
+        """The body pose at t1 moved down (body z) by ``heave`` m."""
         T = self.T1.copy()
         T[:3, 3] += self.T1[:3, :3] @ np.array([0.0, 0.0, heave])
-        T[:3, :3] = self.T1[:3, :3] @ rpy_to_matrix_batch(np.array([[roll, pitch, 0.0]]))[0]
         return T
 
 
@@ -134,7 +134,7 @@ def fit_plane(pr: Pair, za: float, zb: float, rb1=None) -> np.ndarray:
 def exact_j(pr: Pair, za: float, zb: float) -> np.ndarray:
     """Heave sensitivity of :func:`fit_plane` from the true echoes (per metre, down)."""
     a = fit_plane(pr, za, zb, pr.seen(pr.T1))
-    b = fit_plane(pr, za, zb, pr.seen(pr.moved_t1(heave=H_STEP)))
+    b = fit_plane(pr, za, zb, pr.seen(pr.t1_lowered(H_STEP)))
     return (b - a) / H_STEP
 
 
@@ -154,39 +154,35 @@ def plane_rp_sensitivity(pr: Pair, z: float) -> np.ndarray:
     return out
 
 
+def aid_heave(given: dict, dx: float) -> float:
+    """The heave (m) an aid gives for a surge ``dx`` (m): its own, or its climb ratio × dx."""
+    return given["climb"] * dx if "climb" in given else given["heave"]
+
+
 def fit_range_bearing(pr: Pair, z_plane: float, given: dict | None) -> np.ndarray:
     """x, y, yaw (and z unless ``given``) fitted on the t1 ranges/bearings, t0 echoes on the
-    plane; ``given``: heave, roll, pitch held."""
-    R, t = pr.T_bs[:3, :3], pr.T_bs[:3, 3]
+    plane; ``given``: heave (or climb ratio), roll, pitch held."""
     P0 = to_plane(*pr.rb0, z_plane, pr.T_bs)
 
     def res(q):
-        roll, pitch = (given["roll"], given["pitch"]) if given else (0.0, 0.0)
-        if given and "climb" in given:
-            z = given["climb"] * q[0]
-        else:
-            z = given["heave"] if given else q[3]
-        Rm = rpy_to_matrix_batch(np.array([[roll, pitch, q[2]]]))[0]
-        s1 = ((P0 - np.array([q[0], q[1], z])) @ Rm - t) @ R
-        r1, b1 = np.linalg.norm(s1, axis=1), np.arctan2(s1[:, 1], s1[:, 0])
-        return np.concatenate([r1 - pr.rb1[0], pr.rb1[0] * (b1 - pr.rb1[1])])
+        if given is None:
+            return rb_residual(P0, (q[0], q[1], q[3]), (0.0, 0.0, q[2]), pr.rb1, pr.T_bs)
+        shift = (q[0], q[1], aid_heave(given, q[0]))
+        return rb_residual(P0, shift, (given["roll"], given["pitch"], q[2]), pr.rb1, pr.T_bs)
 
     x0 = [0.15, 0.0, 0.0] + ([] if given else [0.0])
-    return least_squares(res, x0, loss="soft_l1", f_scale=0.01).x[:3]
+    return least_squares(res, x0, loss="soft_l1", f_scale=0.01).x[:3]  # x, y, yaw
 
 
 def fit_height(pr: Pair, given: dict) -> float:
     """The plane height (body z, m) that best explains the pair with x, y, yaw free and the
     heave (or the climb ratio), roll and pitch given."""
-    R, t = pr.T_bs[:3, :3], pr.T_bs[:3, 3]
+    t = pr.T_bs[:3, 3]
 
     def res(q):
         P0 = to_plane(*pr.rb0, q[3], pr.T_bs)
-        Rm = rpy_to_matrix_batch(np.array([[given["roll"], given["pitch"], q[2]]]))[0]
-        z = given["climb"] * q[0] if "climb" in given else given["heave"]
-        s1 = ((P0 - np.array([q[0], q[1], z])) @ Rm - t) @ R
-        r1, b1 = np.linalg.norm(s1, axis=1), np.arctan2(s1[:, 1], s1[:, 0])
-        return np.concatenate([r1 - pr.rb1[0], pr.rb1[0] * (b1 - pr.rb1[1])])
+        shift = (q[0], q[1], aid_heave(given, q[0]))
+        return rb_residual(P0, shift, (given["roll"], given["pitch"], q[2]), pr.rb1, pr.T_bs)
 
     lo, hi = (-30.0, t[2] - 0.5) if pr.z0 < t[2] else (t[2] + 0.5, 30.0)
     z0 = min(max(pr.z0, lo + 1e-3), hi - 1e-3)
@@ -239,6 +235,10 @@ def variants(ratio: float) -> dict:
         Q = to_plane(*pr.rb1, pr.z1, pr.T_bs)[:, :2]
         return m, np.array(heave_sensitivity(P0, Q, pr.z1, pr.T_bs))
 
+    def camera_aided(pr: Pair, z_plane: float):
+        """The camera table's aid on ``z_plane``; the estimator's fit where the camera failed."""
+        return (fit_range_bearing(pr, z_plane, pr.aid), zero) if pr.aid else as_now(pr)
+
     return {
         "as now": as_now,
         "own planes, exact J": lambda pr: (
@@ -257,14 +257,8 @@ def variants(ratio: float) -> dict:
             fit_range_bearing(pr, pr.z_fit, true_aid(pr)),
             zero,
         ),
-        "camera's aid, height fitted": lambda pr: (
-            fit_range_bearing(pr, pr.z_fit_cam, pr.aid) if pr.aid else as_now(pr)[0],
-            zero if pr.aid else as_now(pr)[1],
-        ),
-        f"camera's aid ×{ratio:g}": lambda pr: (
-            fit_range_bearing(pr, lifted(pr), pr.aid) if pr.aid else as_now(pr)[0],
-            zero if pr.aid else as_now(pr)[1],
-        ),
+        "camera's aid, height fitted": lambda pr: camera_aided(pr, pr.z_fit_cam),
+        f"camera's aid ×{ratio:g}": lambda pr: camera_aided(pr, lifted(pr)),
     }
 
 
@@ -289,11 +283,9 @@ def running_heights(pairs: list[Pair], aid, half: int = 10) -> list[float]:
     return out
 
 
-def drifts(est_dir: Path, sonar, gt) -> list[float]:
-    """Final drift (% of path) of the fused, camera-only and sonar-only runs."""
-    _, camera = read_estimates_dir(est_dir, ("sonar", "camera"))
-    fc = load_config(None)["fuse"]
-    fc = prior_from_ground_truth(with_camera_lever_arm(fc, est_dir), gt, float(camera.t0[0]))
+def drifts(sonar, camera, fc, gt) -> list[float]:
+    """Final drift (% of path) of the fused, camera-only and sonar-only runs (``fc``: the fuse
+    config, start pose from the truth)."""
     out = []
     for sensors in (fc.sensors, BASELINES["camera"], BASELINES["sonar"]):
         traj = fuse_estimates(sonar, camera, fc, sensors=tuple(sensors)).trajectory
@@ -318,15 +310,16 @@ def main() -> None:
         simulate(cfg, mission, formats=("folder",), workers=2)
         run_estimate(mission, est_dir, EstimateConfig(), workers=2)
         gt = read_ground_truth(mission / "ground_truth.csv")
-        sonar0, _ = read_estimates_dir(est_dir, ("sonar", "camera"))
+        sonar0, cam = read_estimates_dir(est_dir, ("sonar", "camera"))
+        fc = with_camera_lever_arm(load_config(None)["fuse"], est_dir)
+        fc = prior_from_ground_truth(fc, gt, float(cam.t0[0]))
         rig = SonarRig(cfg)
         kinds = [False, True] if a.true_tracks else [False]
         print(f"motion {a.motion!r}, {len(rig.times_ns) - 1} pairs; drift % fused / camera / sonar")
-        base = drifts(est_dir, sonar0, gt)
+        base = drifts(sonar0, cam, fc, gt)
         print(f"{'estimate as run':31s} {'':38s} {base[0]:5.2f} {base[1]:5.2f} {base[2]:6.2f}")
         for use_true in kinds:
             pairs = [Pair(rig, i, use_true) for i in range(len(rig.times_ns) - 1)]
-            _, cam = read_estimates_dir(est_dir, ("sonar", "camera"))
             for pr in pairs:
                 pr.aid = camera_aid(cam, pr.t0 / 1e9, pr.t1 / 1e9) if pr.ok else None
             for pr, z, zc in zip(
@@ -352,7 +345,7 @@ def main() -> None:
                 fx = v[:, 0].sum()
                 raw, net = v[:, 2].sum() / fx, (v[:, 2] - v[:, 5] * v[:, 4]).sum() / fx
                 sonar = _to_sonar_estimates(ms)
-                d = drifts(est_dir, sonar, gt)
+                d = drifts(sonar, cam, fc, gt)
                 print(
                     f"{name:26s} {'true' if use_true else 'LK':4s} per pair {100 * med:5.2f} %  "
                     f"Σx {raw:.4f} net {net:.4f}  {d[0]:5.2f} {d[1]:5.2f} {d[2]:6.2f}",
