@@ -1,5 +1,7 @@
 """The paper's own numbers (Sec. VI): Table III, Fig. 7 and Fig. 8, through the whole fusion
-(GTSAM graph, Levenberg–Marquardt, QR marginals)."""
+(GTSAM graph, Levenberg–Marquardt, QR marginals), with the paper's isotropic camera
+translation variance (``camera_direction_sd_deg = 0``); the default's anisotropic one is
+tested against the same cases at the end."""
 
 from __future__ import annotations
 
@@ -7,6 +9,7 @@ import numpy as np
 import pytest
 
 from uwfuse.fuse import fuse_estimates
+from uwfuse.fuse.config import FuseConfig, NoiseConfig
 from uwfuse.fuse.synthetic import constant_motion, fig8_inliers
 from uwfuse.io.estimates import CameraEstimates, SonarEstimates
 
@@ -20,6 +23,8 @@ TABLE_III = {
     ("MIN", "MAX"): (0.000099, (0.99, 0.0099)),
 }
 INLIERS = {"MAX": MAX, "MIN": MIN}
+#: the paper's noise model: Eq. 13's camera translation variance on all three axes
+PAPER = FuseConfig(noise=NoiseConfig(camera_direction_sd_deg=0.0))
 
 
 def three_node_mission(son: str, cam: str, equal: bool):
@@ -40,7 +45,7 @@ def three_node_mission(son: str, cam: str, equal: bool):
 def test_table_iii(case, equal):
     var_expected, (w_son, w_cam) = TABLE_III[case]
     sonar, camera = three_node_mission(*case, equal=equal)
-    res = fuse_estimates(sonar, camera)
+    res = fuse_estimates(sonar, camera, PAPER)
     P = res.trajectory.position_cov_world
     step_var = P[2, 0, 0] - P[1, 0, 0]
     print(f"{case} {'equal' if equal else 'unequal'}: step variance {step_var:.6g}")
@@ -64,7 +69,7 @@ def test_table_iii(case, equal):
 
 
 def _cov_xx(sonar, camera, sensors=None):
-    res = fuse_estimates(sonar, camera, sensors=sensors)
+    res = fuse_estimates(sonar, camera, PAPER, sensors=sensors)
     return res.trajectory.position_cov_world[:, 0, 0]
 
 
@@ -96,3 +101,33 @@ def test_fig8_alternating_dropouts():
     assert np.max(np.diff(fused)) < 1e-3
     # while each single sensor jumps by two orders of magnitude during its outage
     assert np.max(np.diff(son_only)) > 5e-3 and np.max(np.diff(cam_only)) > 5e-3
+
+
+def test_anisotropic_camera_translation_variance():
+    """The default: a robust camera pair's translation is its direction times the sonar's
+    scale, so Eq. 13's variance holds along the direction and the direction's error, (|t| ·
+    tan 1°)², across it. Table III's MIN–MIN case: along the motion the fused step variance
+    stays the paper's 5e-5 m²; across it the camera's 3.05e-6 m² dominates the sonar's 1e-4."""
+    sonar, camera = three_node_mission("MIN", "MIN", equal=True)
+    P = fuse_estimates(sonar, camera).trajectory.position_cov_world
+    step = P[2] - P[1]
+    across = (0.1 * np.tan(np.radians(1.0))) ** 2
+    # node 1's heading (fused 5e-6 rad²) and pitch (camera 1e-5 rad²) swing the 0.1 m step
+    assert step[0, 0] == pytest.approx(5e-5, rel=0.02)
+    fused_y = 1e-4 * across / (1e-4 + across)
+    assert step[1, 1] == pytest.approx(fused_y + 0.1**2 * 5e-6, rel=0.01)
+    assert step[2, 2] == pytest.approx(across + 0.1**2 * 1e-5, rel=0.01)  # z: the camera alone
+    # with the camera's direction u 30° off the sonar's step s = (0.1, 0), the step follows
+    # u: along it both agree (0.1 cos 30°, Eq. 8's scale), across it the sonar's 0.05 m gets
+    # the weight across / (across + 1e-4) = 0.03 (Eq. 16 per axis)
+    sonar, camera = three_node_mission("MIN", "MIN", equal=False)
+    p = fuse_estimates(sonar, camera).trajectory.positions_xyz
+    d = p[2] - p[1]
+    a = np.radians(30.0)
+    u, u_perp = np.array([np.cos(a), np.sin(a)]), np.array([np.sin(a), -np.cos(a)])
+    expected = 0.1 * np.cos(a) * u + across / (across + 1e-4) * 0.1 * np.sin(a) * u_perp
+    assert d[1] / d[0] == pytest.approx(expected[1] / expected[0], rel=0.02)
+    # the paper's isotropic model weighs the two equally (Table III: 0.5 / 0.5)
+    p = fuse_estimates(sonar, camera, PAPER).trajectory.positions_xyz
+    d = p[2] - p[1]
+    assert d[1] / d[0] < 0.5 * np.tan(np.radians(30.0))

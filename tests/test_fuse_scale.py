@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from uwfuse.fuse import fuse_estimates
-from uwfuse.fuse.config import FuseConfig
+from uwfuse.fuse.config import FuseConfig, NoiseConfig
 from uwfuse.fuse.covariance import run_with_stack
 from uwfuse.fuse.graph import build_graph, optimize
 from uwfuse.fuse.measurements import compute_measurements
@@ -127,12 +127,27 @@ def test_250k_nodes_need_and_get_the_large_stack(stack_mib, marginals, solver, o
 
 
 @pytest.mark.parametrize("n", [3, 2_000])
-def test_chain_marginals_equal_gtsam_bayes_tree_marginals(n):
+@pytest.mark.parametrize("direction_sd_deg", [0.0, 1.0], ids=["isotropic", "anisotropic"])
+def test_chain_marginals_equal_gtsam_bayes_tree_marginals(n, direction_sd_deg):
+    """Both QR routes give the same marginals. With the paper's isotropic camera translation
+    variance, every entry within 1e-8 of the node's largest. The default's anisotropic one
+    (across the direction ~1e-7 m², against 1e6 on the axes nothing observes) conditions the
+    unobserved axes worse: there the two differ by ~1e-6 of the largest entry (a z variance
+    of ~1e6 m² where no sensor sees z); so entries are compared as correlations, on the axes
+    with a variance below 100 (m², rad²): within 1e-5 (measured 1.2e-6 at n = 2000)."""
     sonar, camera = survey_mission(n, seed=4)
-    chain = fuse_estimates(sonar, camera).trajectory.cov6
-    cfg = FuseConfig()
+    cfg = FuseConfig(noise=NoiseConfig(camera_direction_sd_deg=direction_sd_deg))
+    chain = fuse_estimates(sonar, camera, cfg).trajectory.cov6
     tree_opt = dataclasses.replace(cfg.optimizer, marginals="bayes_tree")
     cfg = dataclasses.replace(cfg, optimizer=tree_opt)
     tree = fuse_estimates(sonar, camera, cfg).trajectory.cov6
-    scale = np.abs(tree).max(axis=(1, 2))[:, None, None]
-    np.testing.assert_allclose(chain / scale, tree / scale, atol=1e-8)
+    if direction_sd_deg == 0.0:
+        scale = np.abs(tree).max(axis=(1, 2))[:, None, None]
+        np.testing.assert_allclose(chain / scale, tree / scale, atol=1e-8)
+        return
+    var = np.einsum("nii->ni", tree)
+    sd = np.sqrt(var)
+    seen = (var < 100.0)[:, :, None] & (var < 100.0)[:, None, :]
+    corr_diff = np.abs(chain - tree) / (sd[:, :, None] * sd[:, None, :])
+    assert seen.mean() > 0.25
+    assert corr_diff[seen].max() < 1e-5

@@ -141,6 +141,8 @@ def run_mission(
 
     gt = load_ground_truth(ground_truth, input_path, cfgs["estimate"], camera_topic, sonar_topic)
     sonar, camera = read_estimates_dir(run_dir / "estimates", ("sonar", "camera"))
+    # the sonar-only baseline is the sonar alone: its table without the camera's aid
+    sonar_alone = read_estimates_dir(run_dir / "estimates", BASELINES["sonar"])[0]
     fuse_cfg = with_camera_lever_arm(cfgs["fuse"], run_dir / "estimates")
     if gt is not None and len(camera):
         fuse_cfg = prior_from_ground_truth(fuse_cfg, gt, float(camera.t0[0]))
@@ -149,7 +151,8 @@ def run_mission(
     runs: dict[str, Any] = {}
     for name, sensors in {"fused": fuse_cfg.sensors, **BASELINES}.items():
         t = time.perf_counter()
-        res = fuse_estimates(sonar, camera, fuse_cfg, sensors=tuple(sensors))
+        son = sonar_alone if tuple(sensors) == BASELINES["sonar"] else sonar
+        res = fuse_estimates(son, camera, fuse_cfg, sensors=tuple(sensors))
         folder = run_dir if name == "fused" else run_dir / "baselines" / name
         csv_path = folder / "trajectory.csv"
         write_trajectory(csv_path, res.trajectory, cov_path_for(csv_path))

@@ -83,6 +83,13 @@ class SonarConfig:
     #: fewer inliers than this: the pair is a failure (written with 0 inliers)
     min_inliers: int = 12
     seed: int = 0
+    #: second pass (surface projection only): refit each pair in range/bearing with the
+    #: camera's roll, pitch and climb over it, on a fitted plane height (uwfuse.estimate.
+    #: sonar_aid); sonar_estimates.csv then carries it, sonar_only_estimates.csv the sonar alone
+    camera_aid: bool = True
+    #: the fitted plane height's offset from the leading-edge plane: running median over
+    #: ± this many pairs
+    aid_window_pairs: int = 10
 
     def validate(self) -> None:
         if self.median_kernel > 1 and self.median_kernel % 2 == 0:
@@ -91,6 +98,8 @@ class SonarConfig:
             raise ConfigError("estimate.sonar.min_inliers must be ≥ 3 (the 3-point model)")
         if self.ransac_iterations < 1 or self.ransac_threshold_px <= 0:
             raise ConfigError("estimate.sonar: ransac_iterations ≥ 1, ransac_threshold_px > 0")
+        if self.aid_window_pairs < 0:
+            raise ConfigError("estimate.sonar.aid_window_pairs must be ≥ 0")
 
 
 @dataclass(frozen=True)

@@ -50,6 +50,7 @@ from uwfuse.io.estimates import (
     CAMERA_FILE,
     MANIFEST_FILE,
     SONAR_FILE,
+    SONAR_ONLY_FILE,
     CameraEstimates,
     SonarEstimates,
     write_camera_estimates,
@@ -177,11 +178,14 @@ def run_task(
     src = _source(path, cfg, topics)
     warnings = Warnings()
     out: list = []
+    tracks: list = []  # the sonar pairs' inlier tracks, for the camera's aid
     n_frames = 0
     if task.kind == "sonar":
         from uwfuse.estimate.sonar import SonarEstimator, SonarMotion
 
         est = SonarEstimator(cfg.sonar)
+        if cfg.sonar.camera_aid:  # its second pass runs in this process too: import it now
+            import scipy.optimize  # noqa: F401
         prev = prev_view = None
         prior, since = None, 0  # the last pair with a motion, and pairs since it
         for f in _frames(src.iter_sonar(task.w0_ns, None), task, warnings, "sonar"):
@@ -214,7 +218,10 @@ def run_task(
                     out.append(SonarMotion.failed(prev.t_ns, f.t_ns))
                 else:
                     use = prior if since < SONAR_PRIOR_PAIRS else None
-                    out.append(est.estimate_pair(prev, f, prev_view, view, prior=use))
+                    m, tr = est.estimate_pair_tracks(prev, f, prev_view, view, prior=use)
+                    out.append(m)
+                    if tr is not None and cfg.sonar.camera_aid:
+                        tracks.append(tr)
                 if out[-1].inliers > 0:
                     prior, since = out[-1], 0
                 else:
@@ -246,7 +253,11 @@ def run_task(
                     out.append(m)
             prev_t = f.t_ns
     warnings.merge(getattr(src, "warnings", None))
-    result = TaskResult(out, warnings.items, n_frames)
+    kept: Any = tracks if tracks else None
+    if tracks and checkpoint is not None:  # to disk, so memory stays flat in mission length
+        kept = str(_tracks_file(Path(checkpoint)))
+        save_tracks(Path(kept), tracks)
+    result = TaskResult(out, warnings.items, n_frames, kept)
     if checkpoint is not None:
         _save_checkpoint(Path(checkpoint), task, result)
     return result
@@ -261,6 +272,139 @@ class TaskResult:
     motions: list
     warnings: dict
     frames: int
+    #: the sonar pairs' inlier tracks (:class:`~uwfuse.estimate.sonar_aid.PairTracks`): a
+    #: list, or the path of the file holding them (:func:`save_tracks`); None = none kept
+    tracks: Any = None
+
+
+def _tracks_file(checkpoint: Path) -> Path:
+    return checkpoint.with_name(checkpoint.stem + ".tracks.npz")
+
+
+def save_tracks(path: Path, tracks: list) -> None:
+    """Pair tracks to one ``.npz`` (ranges and bearings as float32), atomically."""
+    n = np.array([len(t.r0) for t in tracks], dtype=np.int64)
+    cat = {k: np.concatenate([getattr(t, k) for t in tracks]).astype(np.float32)
+           for k in ("r0", "b0", "r1", "b1")}  # fmt: skip
+    with atomic_open(path, "wb") as fh:
+        np.savez(
+            fh,
+            t_ns=np.array([(t.t0_ns, t.t1_ns) for t in tracks], dtype=np.int64),
+            z=np.array([(t.z0, t.z1) for t in tracks], dtype=float),
+            n=n,
+            **cat,
+        )
+
+
+def load_tracks(src: Any) -> list:
+    """The pair tracks of a :class:`TaskResult` (its list, or read from its file)."""
+    from uwfuse.estimate.sonar_aid import PairTracks
+
+    if src is None or isinstance(src, list):
+        return src or []
+    with np.load(src) as d:
+        edges = np.concatenate([[0], np.cumsum(d["n"])])
+        cols = {k: d[k].astype(float) for k in ("r0", "b0", "r1", "b1")}
+        return [
+            PairTracks(
+                int(t[0]),
+                int(t[1]),
+                *(cols[k][edges[i] : edges[i + 1]] for k in ("r0", "b0", "r1", "b1")),
+                float(z[0]),
+                float(z[1]),
+            )  # fmt: skip
+            for i, (t, z) in enumerate(zip(d["t_ns"], d["z"], strict=True))
+        ]
+
+
+# ----------------------------------------------------------------------------- camera's aid
+
+
+def _camera_window(cam: CameraEstimates, t0_s: float, t1_s: float) -> CameraEstimates:
+    """The camera pairs overlapping [t0, t1] s (what a sonar task's aid needs)."""
+    k = (cam.t1 > t0_s) & (cam.t0 < t1_s)
+    return CameraEstimates(cam.t0[k], cam.t1[k], cam.u[k], cam.drpy_rad[k], cam.inliers[k])
+
+
+def aid_task(
+    step: str,
+    tracks_src: Any,
+    motions: list,
+    camera: CameraEstimates,
+    T_body_sensor: np.ndarray,
+    offsets: np.ndarray | None = None,
+) -> list:
+    """The camera's aid to one sonar task's pairs (:mod:`uwfuse.estimate.sonar_aid`).
+
+    ``step`` "height": per pair, the fitted plane's offset from its leading-edge plane (m;
+    NaN where the pair has no tracks or no aid). ``step`` "motion": the pairs with their
+    motion refitted on the plane ``z0 + offsets[i]`` (heave column 0: the climb is modelled),
+    the first pass's motion where the pair has no tracks, aid or offset."""
+    from uwfuse.estimate.sonar_aid import camera_aid, fit_aided, fit_plane_height
+
+    by_t0 = {t.t0_ns: t for t in load_tracks(tracks_src)}
+    out: list = []
+    for i, m in enumerate(motions):
+        tr = by_t0.get(m.t0_ns) if m.inliers > 0 else None
+        aid = camera_aid(camera, tr.t0_ns / 1e9, tr.t1_ns / 1e9) if tr is not None else None
+        start = (m.dx, m.dy, m.dyaw)
+        if step == "height":
+            z = math.nan if aid is None else fit_plane_height(tr, aid, T_body_sensor, start)
+            out.append(z - tr.z0 if aid is not None else math.nan)
+        elif aid is None or not math.isfinite(offsets[i]):
+            out.append(m)
+        else:
+            dx, dy, dyaw = fit_aided(tr, tr.z0 + float(offsets[i]), aid, T_body_sensor, start)
+            out.append(dataclasses.replace(m, dx=dx, dy=dy, dyaw=dyaw, heave=(0.0, 0.0, 0.0)))
+    return out
+
+
+def _aid_task_star(args):
+    return aid_task(*args)
+
+
+def camera_aided(
+    sonar: list[TaskResult],
+    camera_ms: list,
+    T_body_sensor: np.ndarray,
+    window: int,
+    run: Any,
+) -> list:
+    """Second pass: the sonar tasks' motions refitted with the camera's roll, pitch and climb
+    on a per-pair fitted plane smoothed over ±``window`` pairs (:mod:`~uwfuse.estimate.
+    sonar_aid`). ``run(fn, args_list)`` maps the jobs (in this process or a pool)."""
+    cam = _to_camera_estimates(camera_ms)
+
+    def jobs(step: str, offs: list | None) -> list:
+        out = []
+        for k, r in enumerate(sonar):
+            if not r.motions:
+                out.append(None)
+                continue
+            t0, t1 = r.motions[0].t0_ns / 1e9, r.motions[-1].t1_ns / 1e9
+            sub = _camera_window(cam, t0, t1)
+            out.append((step, r.tracks, r.motions, sub, T_body_sensor, offs and offs[k]))
+        return out
+
+    def mapped(job_list: list) -> list:
+        todo = [j for j in job_list if j is not None and j[1] is not None]
+        res = iter(run(_aid_task_star, todo))
+        return [next(res) if j is not None and j[1] is not None else None for j in job_list]
+
+    heights = mapped(jobs("height", None))
+    flat = np.concatenate(
+        [h if h is not None else np.full(len(r.motions), math.nan)
+         for h, r in zip(heights, sonar, strict=True)]
+    ) if sonar else np.zeros(0)  # fmt: skip
+    from uwfuse.estimate.sonar_aid import running_median
+
+    smooth = running_median(flat, window)
+    edges = np.cumsum([0] + [len(r.motions) for r in sonar])
+    offs = [smooth[edges[k] : edges[k + 1]] for k in range(len(sonar))]
+    refit = mapped(jobs("motion", offs))
+    return [
+        m for r, ms in zip(sonar, refit, strict=True) for m in (ms if ms is not None else r.motions)
+    ]
 
 
 # ----------------------------------------------------------------------------- planning
@@ -325,6 +469,7 @@ def _save_checkpoint(path: Path, task: Task, r: TaskResult) -> None:
         "motions": [dataclasses.asdict(m) for m in r.motions],
         "warnings": r.warnings,
         "frames": r.frames,
+        "tracks": r.tracks if isinstance(r.tracks, str) else None,
     }
     with atomic_open(path, "w", encoding="utf-8") as fh:
         json.dump(doc, fh)
@@ -346,7 +491,11 @@ def _load_checkpoint(path: Path, task: Task) -> TaskResult | None:
                 CameraMotion(**{**m, "u": tuple(m["u"]), "drpy": tuple(m["drpy"])})
                 for m in doc["motions"]
             ]
-        return TaskResult(ms, {k: dict(v) for k, v in doc["warnings"].items()}, int(doc["frames"]))
+        tracks = doc.get("tracks")
+        if tracks is not None and not Path(tracks).is_file():
+            return None
+        warnings = {k: dict(v) for k, v in doc["warnings"].items()}
+        return TaskResult(ms, warnings, int(doc["frames"]), tracks)
     except (OSError, ValueError, KeyError, TypeError):
         return None
 
@@ -422,37 +571,55 @@ def _stats(ms: list) -> dict[str, Any]:
     }
 
 
-def _run_tasks(tasks, todo, args, results, workers, bar, base) -> None:
-    """Run the tasks ``todo`` in this process or a pool, filling ``results``."""
-    if workers == 1 or len(todo) <= 1:
+@contextlib.contextmanager
+def _workers(workers: int):
+    """(pool or None, progress counter): a spawn pool of ``workers`` processes (OpenCV's own
+    threads at 1 in each), or this process alone (its OpenCV threads restored after)."""
+    if workers == 1:
         counter = mp.Value("q", 0, lock=True)
         import cv2
 
         n_threads = cv2.getNumThreads()
         _init_worker(counter)
         try:
-            for i in todo:
-                results[i] = run_task(*args[i])
-                bar.update(base + counter.value)
+            yield None, counter
         finally:
             _init_worker(None)
             cv2.setNumThreads(n_threads)
-    else:
-        ctx = mp.get_context("spawn")
-        counter = ctx.Value("q", 0, lock=True)
-        with ctx.Pool(
-            min(workers, len(todo)), initializer=_init_worker, initargs=(counter,)
-        ) as pool:
-            # camera tasks (the slower ones) first keeps the cores busy
-            order = sorted(todo, key=lambda i: tasks[i].kind != "camera")
-            pending = {i: pool.apply_async(_run_task_star, (args[i],)) for i in order}
-            waiting = list(pending.values())
-            while waiting:  # wake on a task's end (not a fixed tick) so no time is lost after it
-                waiting[0].wait(0.1)
-                waiting = [r for r in waiting if not r.ready()]
+        return
+    ctx = mp.get_context("spawn")
+    counter = ctx.Value("q", 0, lock=True)
+    with ctx.Pool(workers, initializer=_init_worker, initargs=(counter,)) as pool:
+        yield pool, counter
+
+
+def _map(pool, fn, jobs: list, bar=None, base: int = 0, counter=None) -> list:
+    """``[fn(j) for j in jobs]`` in this process (``pool`` None) or the pool, in order; the
+    progress bar updated as they finish."""
+    if pool is None or len(jobs) <= 1:
+        out = []
+        for j in jobs:
+            out.append(fn(j))
+            if bar is not None:
                 bar.update(base + counter.value)
-            for i in todo:
-                results[i] = pending[i].get()
+        return out
+    pending = [pool.apply_async(fn, (j,)) for j in jobs]
+    waiting = list(pending)
+    while waiting:  # wake on a task's end (not a fixed tick) so no time is lost after it
+        waiting[0].wait(0.1)
+        waiting = [r for r in waiting if not r.ready()]
+        if bar is not None:
+            bar.update(base + counter.value)
+    return [r.get() for r in pending]
+
+
+def _run_tasks(tasks, todo, args, results, pool, counter, bar, base) -> None:
+    """Run the tasks ``todo`` in this process or the pool, filling ``results``."""
+    # camera tasks (the slower ones) first keeps the cores busy
+    order = sorted(todo, key=lambda i: tasks[i].kind != "camera") if pool else list(todo)
+    out = _map(pool, _run_task_star, [args[i] for i in order], bar, base, counter)
+    for i, r in zip(order, out, strict=True):
+        results[i] = r
 
 
 PARTIAL_DIR = ".partial"
@@ -509,7 +676,7 @@ def run_estimate(
     if max_gap_s is not None and not max_gap_s > 0:
         raise InputError("--max-gap must be > 0 s")
     out = Path(out_dir)
-    files = [out / SONAR_FILE, out / CAMERA_FILE, out / MANIFEST_FILE]
+    files = [out / SONAR_FILE, out / SONAR_ONLY_FILE, out / CAMERA_FILE, out / MANIFEST_FILE]
     # --resume: CSVs without a manifest are the interrupted run's own (it was stopped while
     # renaming its outputs into place), so they may be replaced
     leftover = resume and (out / PARTIAL_DIR).exists() and not (out / MANIFEST_FILE).exists()
@@ -601,29 +768,45 @@ def run_estimate(
         i: (str(input_path), cfg, topics, tasks[i], max_gap_ns, str(ck_dir / _task_file(tasks[i])))
         for i in todo
     }
-    try:
-        _run_tasks(tasks, todo, args, results, workers, bar, base)
-    except UwfuseError:
-        shutil.rmtree(partial_root, ignore_errors=True)  # bad input: nothing worth resuming
-        raise
-    done = sum(r.frames for r in results.values())
-    bar.update(done, final=True)
-    ordered = [results[i] for i in range(len(tasks))]
+    with _workers(min(workers, max(len(todo), 2 if cfg.sonar.camera_aid else 1))) as (
+        pool,
+        counter,
+    ):
+        try:
+            _run_tasks(tasks, todo, args, results, pool, counter, bar, base)
+        except UwfuseError:
+            shutil.rmtree(partial_root, ignore_errors=True)  # bad input: nothing worth resuming
+            raise
+        done = sum(r.frames for r in results.values())
+        bar.update(done, final=True)
+        ordered = [results[i] for i in range(len(tasks))]
+        cam_ms = [
+            m for t, r in zip(tasks, ordered, strict=True) if t.kind == "camera" for m in r.motions
+        ]
+        son_tasks = [r for t, r in zip(tasks, ordered, strict=True) if t.kind == "sonar"]
+        son_ms = [m for r in son_tasks for m in r.motions]  # the sonar's own (first pass)
+        aided_ms = son_ms
+        if cfg.sonar.camera_aid and cam_ms and any(r.tracks is not None for r in son_tasks):
+            t_aid = time.perf_counter()
+            aided_ms = camera_aided(
+                son_tasks,
+                cam_ms,
+                np.asarray(mounts["sonar"], dtype=float),
+                cfg.sonar.aid_window_pairs,
+                lambda fn, jobs: _map(pool, fn, jobs),
+            )
+            log.debug("camera's aid to the sonar: %.2f s", time.perf_counter() - t_aid)
     for r in ordered:
         warnings.merge(r.warnings)
     warnings.merge(getattr(src, "warnings", None))
-    cam_ms = [
-        m for t, r in zip(tasks, ordered, strict=True) if t.kind == "camera" for m in r.motions
-    ]
-    son_ms = [
-        m for t, r in zip(tasks, ordered, strict=True) if t.kind == "sonar" for m in r.motions
-    ]
+    n_aided = sum(a is not m for a, m in zip(aided_ms, son_ms, strict=True))
     out.mkdir(parents=True, exist_ok=True)
     # the outputs are written under temporary names and renamed together at the end, the
     # manifest last (a folder with CSVs but no manifest.json is an unfinished run)
     with contextlib.ExitStack() as stack:
         tmp = {f.name: stack.enter_context(atomic_path(f)) for f in reversed(files)}
-        write_sonar_estimates(tmp[SONAR_FILE], _to_sonar_estimates(son_ms))
+        write_sonar_estimates(tmp[SONAR_FILE], _to_sonar_estimates(aided_ms))
+        write_sonar_estimates(tmp[SONAR_ONLY_FILE], _to_sonar_estimates(son_ms))
         write_camera_estimates(tmp[CAMERA_FILE], _to_camera_estimates(cam_ms))
         wall = time.perf_counter() - t_wall
         span = [m.t1_ns for m in cam_ms + son_ms] + [m.t0_ns for m in cam_ms + son_ms]
@@ -647,7 +830,7 @@ def run_estimate(
                 "frames": int(done),
                 "tasks": len(tasks),
                 "camera": _stats(cam_ms),
-                "sonar": _stats(son_ms),
+                "sonar": {**_stats(son_ms), "camera_aided_pairs": n_aided},
             },
             "warnings": warnings.summary(),
             "mission_duration_s": duration,

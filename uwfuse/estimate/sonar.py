@@ -23,6 +23,7 @@ import numpy as np
 
 from uwfuse.estimate.config import SonarConfig
 from uwfuse.estimate.rigid2d import kabsch, ransac_rigid2d
+from uwfuse.estimate.sonar_aid import PairTracks, range_bearing
 from uwfuse.io.frames import SonarFrame, SonarGeometry
 
 
@@ -338,6 +339,19 @@ class SonarEstimator:
         ``prior``: a recent pair's motion (not failed); LK then starts from where that motion,
         at the same velocity, puts the corners (a turn of several degrees a ping moves the far
         range by more than LK's pyramid reaches from no motion)."""
+        return self.estimate_pair_tracks(f0, f1, v0, v1, prior)[0]
+
+    def estimate_pair_tracks(
+        self,
+        f0: SonarFrame,
+        f1: SonarFrame,
+        v0: TrackingView | None = None,
+        v1: TrackingView | None = None,
+        prior: SonarMotion | None = None,
+    ) -> tuple[SonarMotion, PairTracks | None]:
+        """As :meth:`estimate_pair`, with the inlier tracks in range/bearing where the pings
+        were projected on the imaged surface (for the camera's aid,
+        :mod:`uwfuse.estimate.sonar_aid`; None for sonar-plane views and failed pairs)."""
         c = self.cfg
         v0 = v0 or self.view(f0)
         v1 = v1 or self.view(f1)
@@ -349,19 +363,25 @@ class SonarEstimator:
         q0, q1 = self.match(v0, v1, guess)
         n = len(q0)
         if n < c.min_inliers:
-            return SonarMotion.failed(f0.t_ns, f1.t_ns, n)
+            return SonarMotion.failed(f0.t_ns, f1.t_ns, n), None
         P = pixels_to_metres(q0, v0)
         Q = pixels_to_metres(q1, v1)
         thr = c.ransac_threshold_px * max(v0.m_per_px, v1.m_per_px)
         fit = ransac_rigid2d(P, Q, thr, c.ransac_iterations, seed=c.seed + (f0.t_ns % 1_000_003))
         if fit is None or fit.n_inliers < c.min_inliers:
-            return SonarMotion.failed(f0.t_ns, f1.t_ns, n)
+            return SonarMotion.failed(f0.t_ns, f1.t_ns, n), None
         dx, dy, dyaw = sensor_to_body_2d(fit.R, fit.t, T_mount)
         heave: tuple[float, ...] = ()
+        tracks = None
         if v0.frame == "body":
+            T_bs = f0.geometry.T_body_sensor
             P_in, Q_in = P[fit.inliers], Q[fit.inliers]
-            heave = heave_sensitivity(P_in, Q_in, v1.z_plane, f0.geometry.T_body_sensor)
-        return SonarMotion(f0.t_ns, f1.t_ns, dx, dy, dyaw, fit.n_inliers, n, heave)
+            heave = heave_sensitivity(P_in, Q_in, v1.z_plane, T_bs)
+            r0, b0 = range_bearing(P_in, v0.z_plane, T_bs)
+            r1, b1 = range_bearing(Q_in, v1.z_plane, T_bs)
+            tracks = PairTracks(f0.t_ns, f1.t_ns, r0, b0, r1, b1, v0.z_plane, v1.z_plane)
+        motion = SonarMotion(f0.t_ns, f1.t_ns, dx, dy, dyaw, fit.n_inliers, n, heave)
+        return motion, tracks
 
 
 def flat_field_masked(img8: np.ndarray, sigma_px: float) -> np.ndarray:

@@ -41,6 +41,12 @@ class NoiseConfig:
     #: Variance given to the axes a sonar factor does not observe (z, roll, pitch): large
     #: enough to add no information, m² and rad².
     unobserved_var: float = 1e6
+    #: A robust camera pair's translation is its direction times the sonar's scale: Eq. 13's
+    #: variance holds along the direction (the scale's), across it the direction's own error,
+    #: (|t| · tan(this))² m², floored at ``camera_across_var_min``. 0 = Eq. 13 on all three
+    #: axes (the paper; Tables II–III). Default: about the estimator's median direction error.
+    camera_direction_sd_deg: float = 1.0
+    camera_across_var_min: float = 1e-9
 
     def validate(self) -> None:
         if self.inlier_threshold <= 0:
@@ -55,9 +61,12 @@ class NoiseConfig:
             "camera_rot_var_max",
             "camera_rot_var_min",
             "unobserved_var",
+            "camera_across_var_min",
         ):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"config key 'fuse.noise.{name}' must be > 0")
+        if not 0 <= self.camera_direction_sd_deg < 90:
+            raise ConfigError("config key 'fuse.noise.camera_direction_sd_deg' must be in [0, 90)")
         for a in ("sonar_trans_var", "sonar_rot_var", "camera_trans_mult", "camera_rot_var"):
             if getattr(self, f"{a}_min") > getattr(self, f"{a}_max"):
                 raise ConfigError(f"config key 'fuse.noise.{a}_min' must be ≤ '{a}_max'")

@@ -2,8 +2,10 @@
 
 One ``Pose3`` node per camera frame (key ``X(k)``), a prior on ``X(0)``, and per camera
 interval one sonar and one camera ``BetweenFactorPose3(X(k), X(k+1), T_k_k+1)``. Noise models
-are diagonal in GTSAM's tangent order [rx, ry, rz, tx, ty, tz] (:mod:`uwfuse.geometry`). The
-sonar factor observes x, y and yaw only: z, roll and pitch get ``unobserved_var``.
+are in GTSAM's tangent order [rx, ry, rz, tx, ty, tz] (:mod:`uwfuse.geometry`): diagonal, but
+for a robust camera pair's translation, whose variance along its direction (the sonar's scale,
+Eq. 13) and across it (the direction's error) differ. The sonar factor observes x, y and yaw
+only: z, roll and pitch get ``unobserved_var``.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import numpy as np
 
 from uwfuse.fuse.config import FuseConfig, sensor_order
 from uwfuse.fuse.measurements import Measurements
-from uwfuse.geometry import pose_tangent, rpy_to_matrix_batch
+from uwfuse.geometry import ROT, TRANS, pose_tangent, rpy_to_matrix_batch
 
 
 def key(k: int) -> int:
@@ -33,6 +35,21 @@ def sonar_tangent_variances(var_t: float, var_r: float, unobserved: float) -> np
 def camera_tangent_variances(var_t: float, var_r: float) -> np.ndarray:
     """Camera factor variances in tangent order: all six observed (Table I, Eq. 13)."""
     return pose_tangent([var_r, var_r, var_r], [var_t, var_t, var_t])
+
+
+def camera_tangent_covariance(
+    var_along: float, var_across: float, var_r: float, R_meas: np.ndarray, t_meas: np.ndarray
+) -> np.ndarray:
+    """6×6 camera factor covariance, tangent order: rotation ``var_r`` rad² on each axis;
+    translation ``var_along`` m² along the measured translation's direction and
+    ``var_across`` across it. The factor's translation error is ``R_measᵀ (t − t_meas)``
+    (the frame of node k+1), so the direction is turned into it."""
+    cov = np.zeros((6, 6))
+    cov[ROT, ROT] = np.eye(3) * var_r
+    n = float(np.linalg.norm(t_meas))
+    d = R_meas.T @ (t_meas / n) if n > 0 else np.zeros(3)
+    cov[TRANS, TRANS] = var_across * np.eye(3) + (var_along - var_across) * np.outer(d, d)
+    return cov
 
 
 def _sonar_step(meas: Measurements) -> tuple[np.ndarray, np.ndarray]:
@@ -146,6 +163,7 @@ def build_graph(
         R_son = rpy_to_matrix_batch(son_rpy)
     if use_cam:
         R_cam = rpy_to_matrix_batch(meas.camera_rpy)
+        across = meas.camera_var_across
     Pose3, Rot3, Between = gtsam.Pose3, gtsam.Rot3, gtsam.BetweenFactorPose3
     for k in range(n - 1):
         a, b = key(k), key(k + 1)
@@ -153,7 +171,12 @@ def build_graph(
             nm = noise(sonar_tangent_variances(meas.sonar_var_t[k], meas.sonar_var_r[k], unobs))
             g.add(Between(a, b, Pose3(Rot3(R_son[k]), t_son[k]), nm))
         if use_cam:
-            nm = noise(camera_tangent_variances(meas.camera_var_t[k], meas.camera_var_r[k]))
+            v_t, v_r = meas.camera_var_t[k], meas.camera_var_r[k]
+            if across is not None and across[k] < v_t:
+                cov = camera_tangent_covariance(v_t, across[k], v_r, R_cam[k], meas.camera_t[k])
+                nm = gtsam.noiseModel.Gaussian.Covariance(cov)
+            else:
+                nm = noise(camera_tangent_variances(v_t, v_r))
             g.add(Between(a, b, Pose3(Rot3(R_cam[k]), meas.camera_t[k]), nm))
     R_rel, t_rel = relative_motions(meas, sensors)
     R, p = accumulate(T0, R_rel, t_rel)

@@ -25,7 +25,9 @@ class Measurements:
     ``sonar_delta`` (K, 3) [dx m, dy m, dyaw rad] (Eq. 7); ``sonar_var_t`` (K,) m²,
     ``sonar_var_r`` (K,) rad² (Table I); ``camera_rpy`` (K, 3) rad; ``camera_t`` (K, 3) m
     (Eq. 8–10: scale · unit direction, plus the lens's swing ``(I − R)·p`` in a turn);
-    ``camera_var_t`` (K,) m² (Eq. 12–14); ``camera_var_r`` (K,) rad²; ``camera_inliers`` (K,)
+    ``camera_var_t`` (K,) m² (Eq. 12–14) along the camera's direction, ``camera_var_across``
+    (K,) m² across it (equal where isotropic, :func:`~uwfuse.fuse.noise.camera_across_var`);
+    ``camera_var_r`` (K,) rad²; ``camera_inliers`` (K,)
     (0 where the camera pair is missing); ``sonar_inliers_eff`` (K,) time-weighted effective
     sonar inliers; ``sonar_coverage`` (K,) share of the interval inside a sonar pair;
     ``camera_present`` (K,) bool; ``camera_scale_known`` (K,) bool: a robust sonar velocity
@@ -48,6 +50,7 @@ class Measurements:
     camera_present: np.ndarray
     camera_scale_known: np.ndarray
     sonar_set_aside: int = 0
+    camera_var_across: np.ndarray | None = None
 
 
 def _rotvec_from_rpy(rpy: np.ndarray) -> np.ndarray:
@@ -243,6 +246,13 @@ def compute_measurements(
     n_son = son.fraction * thr
     son_var_t = noise.sonar_trans_var(n_son, ncfg)
     son_var_r = noise.sonar_rot_var(n_son, ncfg)
+    cam_var_t = np.where(
+        scale_known, noise.camera_trans_var(n_cam, son_var_t, ncfg), ncfg.unobserved_var
+    )
+    # across the direction: the direction's error, for robust pairs with a scale
+    across = np.where(
+        scale_known & robust, noise.camera_across_var(cam_t, cam_var_t, ncfg), cam_var_t
+    )
     return Measurements(
         t=t,
         sonar_delta=sonar_delta,
@@ -250,9 +260,8 @@ def compute_measurements(
         sonar_var_r=son_var_r,
         camera_rpy=rpy,
         camera_t=cam_t,
-        camera_var_t=np.where(
-            scale_known, noise.camera_trans_var(n_cam, son_var_t, ncfg), ncfg.unobserved_var
-        ),
+        camera_var_t=cam_var_t,
+        camera_var_across=across,
         camera_var_r=noise.camera_rot_var(n_cam, ncfg),
         camera_inliers=n_cam.astype(np.int64),
         sonar_inliers_eff=n_son,

@@ -17,6 +17,7 @@ from uwfuse.io.estimates import (
     CAMERA_FILE,
     MANIFEST_FILE,
     SONAR_FILE,
+    SONAR_ONLY_FILE,
     CameraEstimates,
     SonarEstimates,
     read_camera_estimates,
@@ -58,11 +59,16 @@ def read_estimates_dir(
 ) -> tuple[SonarEstimates, CameraEstimates]:
     """Read both estimate tables from a folder. The sonar table is required whenever the
     sonar is used or scales the camera (always); the camera table may be absent only for a
-    sonar-only run (nodes then sit at the sonar frames)."""
+    sonar-only run (nodes then sit at the sonar frames). A sonar-only run reads
+    ``sonar_only_estimates.csv`` where the folder has it (the sonar without the camera's
+    aid, so the run is the sonar alone), else ``sonar_estimates.csv``."""
     d = Path(estimates_dir)
     if not d.is_dir():
         raise InputError(f"{d}: estimates folder not found")
     son_p, cam_p = d / SONAR_FILE, d / CAMERA_FILE
+    if sensors == ("sonar",) and (d / SONAR_ONLY_FILE).exists():
+        son_p = d / SONAR_ONLY_FILE
+        log.info("sonar-only run: %s (the sonar without the camera's aid)", son_p)
     if not son_p.exists():
         raise InputError(f"{son_p}: file not found (the sonar estimates are needed for scale)")
     sonar = read_sonar_estimates(son_p)

@@ -27,6 +27,9 @@ from uwfuse.errors import InputError
 from uwfuse.io.atomic import atomic_open
 
 SONAR_FILE = "sonar_estimates.csv"
+#: the sonar's own motion, without the camera's aid (``estimate``'s first pass; same columns):
+#: what a sonar-only run fuses, so that baseline is the sonar alone
+SONAR_ONLY_FILE = "sonar_only_estimates.csv"
 CAMERA_FILE = "camera_estimates.csv"
 #: the estimates folder's manifest (tool version, input, config, counts, the sensor mounts used)
 MANIFEST_FILE = "manifest.json"
