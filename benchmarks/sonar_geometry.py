@@ -45,7 +45,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from tests.sim_eval import SonarRig, range_bearing  # noqa: E402
-from uwfuse.geometry import rpy_to_matrix_batch  # noqa: E402
+from uwfuse.estimate.sonar_aid import plane_points  # noqa: E402
+from uwfuse.estimate.sonar_aid import rb_residual as library_rb_residual  # noqa: E402
 from uwfuse.sim.config import SimConfig  # noqa: E402
 
 #: vehicle motions of the dive: the nominal one, and with parts of it switched off (which
@@ -87,15 +88,7 @@ TURN_DEG = 0.5
 
 def to_plane(r, b, z, T):
     """(range, bearing) → body point on the level plane z_body = z (elevation solved)."""
-    R, tb = T[:3, :3], T[:3, 3]
-    m = R.T @ np.array([0.0, 0.0, 1.0])
-    A = r * (m[0] * np.cos(b) + m[1] * np.sin(b))
-    B = -r * m[2]
-    rho, phi = np.hypot(A, B), np.arctan2(B, A)
-    c = np.arccos(np.clip((z - tb[2]) / rho, -1, 1))
-    e = np.where(np.abs(phi + c) < np.abs(phi - c), phi + c, phi - c)
-    d = np.stack([np.cos(e) * np.cos(b), np.cos(e) * np.sin(b), -np.sin(e)], 1) * r[:, None]
-    return d @ R.T + tb
+    return plane_points(np.asarray(r, float), np.asarray(b, float), z, T)
 
 
 def rigid2d(P, Q):
@@ -111,11 +104,7 @@ def rigid2d(P, Q):
 def rb_residual(P0, shift, rpy, rb1, T) -> np.ndarray:
     """Range (m) and bearing-arc (m) residuals of the t1 echoes ``rb1`` against the body points
     ``P0`` (N, 3) at t0 seen from a body moved by ``shift`` (3,) m and turned by ``rpy`` (rad)."""
-    R, tb = T[:3, :3], T[:3, 3]
-    Rm = rpy_to_matrix_batch(np.array([rpy], dtype=float))[0]
-    s1 = ((P0 - np.asarray(shift, dtype=float)) @ Rm - tb) @ R
-    r1, b1 = np.linalg.norm(s1, axis=1), np.arctan2(s1[:, 1], s1[:, 0])
-    return np.concatenate([r1 - rb1[0], rb1[0] * (b1 - rb1[1])])
+    return library_rb_residual(P0, shift, rpy, rb1[0], rb1[1], T)
 
 
 def fit3d(o, rb1, T, drp):

@@ -26,6 +26,13 @@ Variants (``plane``: the level plane the echoes are placed on; ``J``: the pair's
   the truth: its roll and pitch over the pair and its climb ratio (z = climb · x); the 2-D fit
   where a camera pair over it failed. No oracle: what a two-pass ``estimate`` could do.
 
+``estimate`` with ``[estimate.sonar] camera_aid = true`` is the "camera's aid, height fitted"
+variant (then "as now" is its first pass, ``sonar_only_estimates.csv``); this script runs
+``estimate`` with the default config, so "estimate as run" is the first pass. The numbers
+below use the paper's isotropic camera variance (the default; ``--isotropic`` forces it).
+The camera-aided profile (``estimate`` with the aid, ``fuse`` with ``camera_direction_sd_deg
+= 1``) measured 2.19 / 2.25 | 1.81 / 2.14 | 2.70 / 2.95 (2026-12-15, README).
+
 Measured 2026-12-15, LK tracks, fused / camera-only drift (%), nominal | planar | depth only:
 
 - as now: 2.90 / 3.37 | 1.89 / 2.27 | 3.29 / 4.13
@@ -43,7 +50,7 @@ Measured 2026-12-15, LK tracks, fused / camera-only drift (%), nominal | planar 
   0.60 / 1.32 | 1.42 / 1.99 | 1.59 / 2.28 (the lift also absorbs LK's pull: Σ forward 1.01–1.02)
 
 Usage: ``python benchmarks/sonar_oracles.py [--motion nominal] [--camera-size 640x480]
-[--true-tracks] [--ratio 1.5]`` (about a minute per motion).
+[--true-tracks] [--ratio 1.5] [--isotropic]`` (about a minute per motion).
 """
 
 from __future__ import annotations
@@ -51,6 +58,7 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -68,6 +76,7 @@ from uwfuse.estimate.config import EstimateConfig  # noqa: E402
 from uwfuse.estimate.pipeline import _to_sonar_estimates, run_estimate  # noqa: E402
 from uwfuse.estimate.rigid2d import ransac_rigid2d  # noqa: E402
 from uwfuse.estimate.sonar import SonarMotion, heave_sensitivity  # noqa: E402
+from uwfuse.estimate.sonar_aid import camera_aid as library_camera_aid  # noqa: E402
 from uwfuse.evaluate.associate import associate  # noqa: E402
 from uwfuse.evaluate.metrics import drift  # noqa: E402
 from uwfuse.fuse import fuse_estimates  # noqa: E402
@@ -197,21 +206,11 @@ def fit_height(pr: Pair, given: dict) -> float:
 
 
 def camera_aid(camera, t0: float, t1: float) -> dict | None:
-    """Roll, pitch (rad) of the camera's motion over [t0, t1] s (its pair rotations composed,
-    the end intervals in part) and its climb ratio (z over x of the summed, time-weighted
-    directions, body frame at t0); None where a camera pair over it failed."""
-    k = np.flatnonzero((camera.t1 > t0) & (camera.t0 < t1))
-    if len(k) == 0 or (camera.inliers[k] == 0).any():
-        return None
-    R = np.eye(3)
-    D = np.zeros(3)
-    for i in k:
-        a, b = max(camera.t0[i], t0), min(camera.t1[i], t1)
-        f = (b - a) / (camera.t1[i] - camera.t0[i])
-        D += R @ camera.u[i] * (b - a)
-        R = R @ rpy_to_matrix_batch(camera.drpy_rad[i][None] * f)[0]
-    rpy = matrix_to_rpy_batch(R[None])[0]
-    return {"roll": rpy[0], "pitch": rpy[1], "climb": D[2] / D[0] if abs(D[0]) > 1e-9 else 0.0}
+    """The camera table's roll, pitch (rad) and climb ratio over [t0, t1] s, as ``estimate``'s
+    second pass takes them (:func:`uwfuse.estimate.sonar_aid.camera_aid`); None where a camera
+    pair over it failed."""
+    a = library_camera_aid(camera, t0, t1)
+    return None if a is None else {"roll": a.roll, "pitch": a.pitch, "climb": a.climb}
 
 
 def variants(ratio: float) -> dict:
@@ -300,6 +299,9 @@ def main() -> None:
     ap.add_argument("--camera-size", default="640x480")
     ap.add_argument("--true-tracks", action="store_true", help="also on the true tracks")
     ap.add_argument("--ratio", type=float, default=1.5, help="camera-aided plane lift")
+    ap.add_argument(
+        "--isotropic", action="store_true", help="the paper's isotropic camera variance"
+    )
     a = ap.parse_args()
     w, h = (int(v) for v in a.camera_size.split("x"))
     cfg = SimConfig(duration_s=20.0).replace(camera={"width": w, "height": h})
@@ -313,6 +315,8 @@ def main() -> None:
         sonar0, cam = read_estimates_dir(est_dir, ("sonar", "camera"))
         fc = with_camera_lever_arm(load_config(None)["fuse"], est_dir)
         fc = prior_from_ground_truth(fc, gt, float(cam.t0[0]))
+        if a.isotropic:
+            fc = replace(fc, noise=replace(fc.noise, camera_direction_sd_deg=0.0))
         rig = SonarRig(cfg)
         kinds = [False, True] if a.true_tracks else [False]
         print(f"motion {a.motion!r}, {len(rig.times_ns) - 1} pairs; drift % fused / camera / sonar")

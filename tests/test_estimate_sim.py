@@ -61,7 +61,7 @@ def test_nominal_camera_and_sonar_yaw(nominal_errors: dict[str, np.ndarray]) -> 
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="sonar translation: median 10.9 % of the 17 cm step on the 640×480 nominal mission "
+    reason="sonar translation: median 10.3 % of the 17 cm step on the 640×480 nominal mission "
     "(p90 33 %; 2026-12-15). The paper's x, y, yaw model cannot reach 3 % on this motion: "
     "with the renderer's TRUE correspondences it is still 9.4 % (benchmarks/sonar_geometry.py; "
     "2.0 % on the same dive without roll, pitch or depth change, where LK's tracks give 6 %). "
@@ -150,3 +150,55 @@ def test_sonar_tracks_match_true_projections() -> None:
         f"per pair {ratios.round(3)}"
     )
     assert abs(np.median(ratios) - 1.0) <= 0.015
+
+
+@pytest.fixture(scope="module")
+def aided_drift(nominal: Path, tmp_path_factory) -> dict[str, float]:
+    """The camera-aided profile on the nominal mission (``estimate.sonar.camera_aid`` and
+    ``fuse.noise.camera_direction_sd_deg = 1``): per-pair sonar error and the final drift (%)
+    of the fused, camera-only and sonar-only runs, start pose known (printed)."""
+    import dataclasses
+
+    from uwfuse.config import load_config
+    from uwfuse.estimate.config import SonarConfig
+    from uwfuse.evaluate.associate import associate
+    from uwfuse.evaluate.metrics import drift
+    from uwfuse.fuse import fuse_estimates
+    from uwfuse.fuse.pipeline import read_estimates_dir, with_camera_lever_arm
+    from uwfuse.io.trajectory import read_ground_truth
+    from uwfuse.pipeline import BASELINES, prior_from_ground_truth
+
+    est = tmp_path_factory.mktemp("aided") / "est"
+    run_estimate(nominal, est, EstimateConfig(sonar=SonarConfig(camera_aid=True)), workers=2)
+    gt = read_ground_truth(nominal / "ground_truth.csv")
+    fc = with_camera_lever_arm(load_config(None)["fuse"], est)
+    fc = prior_from_ground_truth(fc, gt, float(read_estimates_dir(est, ("camera",))[1].t0[0]))
+    fc = dataclasses.replace(fc, noise=dataclasses.replace(fc.noise, camera_direction_sd_deg=1.0))
+    out = {"sonar_per_pair": float(np.median(sim_errors(nominal, est)["sonar_trans_err_frac"]))}
+    for name, sensors in {"fused": fc.sensors, **BASELINES}.items():
+        sonar, camera = read_estimates_dir(est, tuple(sensors))
+        e, g = associate(fuse_estimates(sonar, camera, fc, sensors=tuple(sensors)).trajectory, gt)
+        out[name] = drift(e, g)["final_pct"]
+    print("\ncamera-aided profile:", out)
+    return out
+
+
+@pytest.mark.slow
+def test_camera_aided_profile_beats_both_single_sensors(aided_drift: dict[str, float]) -> None:
+    """Measured 2026-12-15: per pair 6.1 % (the sonar alone 10.9 %); fused 2.19 %, camera-only
+    2.25 %, sonar-only (the sonar alone) 18.1 % (default profile: 2.94 / 3.32 / 18.1 %)."""
+    d = aided_drift
+    assert d["sonar_per_pair"] <= 0.07
+    assert d["fused"] < d["camera"] and d["fused"] < d["sonar"]
+    assert d["fused"] <= 2.5
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="fused drift 2.19 % on the 640×480 nominal mission with the camera-aided profile "
+    "(2.94 % by default; 2026-12-15): the fitted plane height of the tracked ice is the limit "
+    "(one plane at the true height gives 1.94 %, benchmarks/sonar_oracles.py)",
+)
+def test_camera_aided_profile_drifts_under_2_percent(aided_drift: dict[str, float]) -> None:
+    assert aided_drift["fused"] < 2.0

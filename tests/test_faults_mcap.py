@@ -22,12 +22,7 @@ from uwfuse.cli.main import cli
 from uwfuse.errors import InputError
 from uwfuse.io.estimates import read_camera_estimates, read_sonar_estimates
 
-OUTPUTS = (
-    "sonar_estimates.csv",
-    "sonar_only_estimates.csv",
-    "camera_estimates.csv",
-    "manifest.json",
-)
+OUTPUTS = ("sonar_estimates.csv", "camera_estimates.csv", "manifest.json")
 
 
 def tiny_mission(out: Path, duration_s: float = 1.0, seed: int = 3) -> Path:

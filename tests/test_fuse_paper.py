@@ -1,7 +1,7 @@
 """The paper's own numbers (Sec. VI): Table III, Fig. 7 and Fig. 8, through the whole fusion
 (GTSAM graph, Levenberg–Marquardt, QR marginals), with the paper's isotropic camera
-translation variance (``camera_direction_sd_deg = 0``); the default's anisotropic one is
-tested against the same cases at the end."""
+translation variance (``camera_direction_sd_deg = 0``, the default); the anisotropic option
+is tested against the same cases at the end."""
 
 from __future__ import annotations
 
@@ -23,8 +23,10 @@ TABLE_III = {
     ("MIN", "MAX"): (0.000099, (0.99, 0.0099)),
 }
 INLIERS = {"MAX": MAX, "MIN": MIN}
-#: the paper's noise model: Eq. 13's camera translation variance on all three axes
+#: the paper's noise model (the default): Eq. 13's camera translation variance on all axes
 PAPER = FuseConfig(noise=NoiseConfig(camera_direction_sd_deg=0.0))
+#: the anisotropic option: across the camera's direction, (|t| · tan 1°)² (floor 1 mm²)
+ANISO = FuseConfig(noise=NoiseConfig(camera_direction_sd_deg=1.0))
 
 
 def three_node_mission(son: str, cam: str, equal: bool):
@@ -104,12 +106,12 @@ def test_fig8_alternating_dropouts():
 
 
 def test_anisotropic_camera_translation_variance():
-    """The default: a robust camera pair's translation is its direction times the sonar's
+    """The option: a robust camera pair's translation is its direction times the sonar's
     scale, so Eq. 13's variance holds along the direction and the direction's error, (|t| ·
     tan 1°)², across it. Table III's MIN–MIN case: along the motion the fused step variance
     stays the paper's 5e-5 m²; across it the camera's 3.05e-6 m² dominates the sonar's 1e-4."""
     sonar, camera = three_node_mission("MIN", "MIN", equal=True)
-    P = fuse_estimates(sonar, camera).trajectory.position_cov_world
+    P = fuse_estimates(sonar, camera, ANISO).trajectory.position_cov_world
     step = P[2] - P[1]
     across = (0.1 * np.tan(np.radians(1.0))) ** 2
     # node 1's heading (fused 5e-6 rad²) and pitch (camera 1e-5 rad²) swing the 0.1 m step
@@ -121,7 +123,7 @@ def test_anisotropic_camera_translation_variance():
     # u: along it both agree (0.1 cos 30°, Eq. 8's scale), across it the sonar's 0.05 m gets
     # the weight across / (across + 1e-4) = 0.03 (Eq. 16 per axis)
     sonar, camera = three_node_mission("MIN", "MIN", equal=False)
-    p = fuse_estimates(sonar, camera).trajectory.positions_xyz
+    p = fuse_estimates(sonar, camera, ANISO).trajectory.positions_xyz
     d = p[2] - p[1]
     a = np.radians(30.0)
     u, u_perp = np.array([np.cos(a), np.sin(a)]), np.array([np.sin(a), -np.cos(a)])

@@ -153,3 +153,63 @@ def test_analytic_jacobian_matches_finite_differences(with_height):
     np.testing.assert_allclose(f.residual(q), ref, atol=1e-12)
     num = approx_derivative(f.residual, q, method="3-point")
     np.testing.assert_allclose(f.jacobian(q), num, atol=1e-6)
+
+
+# ----------------------------------------------------------------------------- in estimate
+
+
+@pytest.fixture(scope="module")
+def short_dive(tmp_path_factory):
+    """A 4 s simulated nominal dive (tilted fan, small camera) as folders."""
+    from uwfuse.sim.config import SimConfig
+    from uwfuse.sim.mission import simulate
+
+    out = tmp_path_factory.mktemp("dive")
+    cfg = SimConfig(duration_s=4.0).replace(camera={"width": 320, "height": 240})
+    simulate(cfg, out, formats=("folder",), workers=2)
+    return out
+
+
+def test_estimate_writes_the_aided_and_the_sonar_only_tables(short_dive, tmp_path):
+    """With ``camera_aid`` the folder holds the aided table and the sonar alone; the sonar
+    alone is byte-identical to a run without the aid; workers do not change a byte; the
+    aided pairs carry no heave column (their climb is modelled) and are closer to the truth;
+    a sonar-only fusion reads the sonar alone; a later run without the aid removes it."""
+    from tests.sim_eval import relative_truth
+    from uwfuse.estimate.config import EstimateConfig, SonarConfig
+    from uwfuse.estimate.pipeline import run_estimate
+    from uwfuse.fuse.pipeline import read_estimates_dir
+    from uwfuse.io.estimates import SONAR_ONLY_FILE, read_sonar_estimates
+    from uwfuse.io.trajectory import read_ground_truth
+
+    aided = EstimateConfig(sonar=SonarConfig(camera_aid=True))
+    man = run_estimate(short_dive, tmp_path / "a1", aided, workers=1)
+    run_estimate(short_dive, tmp_path / "a2", aided, workers=2)
+    run_estimate(short_dive, tmp_path / "plain", EstimateConfig(), workers=2)
+    for name in ("sonar_estimates.csv", SONAR_ONLY_FILE, "camera_estimates.csv"):
+        assert (tmp_path / "a1" / name).read_bytes() == (tmp_path / "a2" / name).read_bytes()
+    assert (tmp_path / "a1" / SONAR_ONLY_FILE).read_bytes() == (
+        tmp_path / "plain" / "sonar_estimates.csv"
+    ).read_bytes()
+    assert not (tmp_path / "plain" / SONAR_ONLY_FILE).exists()
+    a = read_sonar_estimates(tmp_path / "a1" / "sonar_estimates.csv")
+    b = read_sonar_estimates(tmp_path / "a1" / SONAR_ONLY_FILE)
+    ok = a.inliers > 0
+    # aided: every pair the camera covers (the last ping outlasts the camera's last frame)
+    is_aided = ok & (a.heave == 0.0).all(axis=1)
+    assert man["counts"]["sonar"]["camera_aided_pairs"] == is_aided.sum() >= ok.sum() - 1 >= 15
+    assert (np.abs(b.heave[ok, 0]) > 0.05).all()  # the first pass's own sensitivity
+    np.testing.assert_array_equal(a.dxy_m[ok & ~is_aided], b.dxy_m[ok & ~is_aided])
+    gt = read_ground_truth(short_dive / "ground_truth.csv")
+    step = relative_truth(gt, a.t0[ok], a.t1[ok])[:, :2, 3]
+    err_a = np.linalg.norm(a.dxy_m[ok] - step, axis=1) / np.linalg.norm(step, axis=1)
+    err_b = np.linalg.norm(b.dxy_m[ok] - step, axis=1) / np.linalg.norm(step, axis=1)
+    print(f"per-pair sonar translation error, median: aided {np.median(err_a):.3f}, "
+          f"sonar alone {np.median(err_b):.3f}")  # fmt: skip
+    assert np.median(err_a) < np.median(err_b)
+    son_only, _ = read_estimates_dir(tmp_path / "a1", ("sonar",))
+    np.testing.assert_array_equal(son_only.dxy_m, b.dxy_m)
+    fused_in, _ = read_estimates_dir(tmp_path / "a1", ("sonar", "camera"))
+    np.testing.assert_array_equal(fused_in.dxy_m, a.dxy_m)
+    run_estimate(short_dive, tmp_path / "a1", EstimateConfig(), workers=1, overwrite=True)
+    assert not (tmp_path / "a1" / SONAR_ONLY_FILE).exists()

@@ -85,8 +85,10 @@ class SonarConfig:
     seed: int = 0
     #: second pass (surface projection only): refit each pair in range/bearing with the
     #: camera's roll, pitch and climb over it, on a fitted plane height (uwfuse.estimate.
-    #: sonar_aid); sonar_estimates.csv then carries it, sonar_only_estimates.csv the sonar alone
-    camera_aid: bool = True
+    #: sonar_aid); sonar_estimates.csv then carries it, sonar_only_estimates.csv the sonar
+    #: alone. Off by default: it halves the fused drift on steady dives but doubles it on the
+    #: simulated `turns` dive (README, "Camera-aided sonar")
+    camera_aid: bool = False
     #: the fitted plane height's offset from the leading-edge plane: running median over
     #: ± this many pairs
     aid_window_pairs: int = 10

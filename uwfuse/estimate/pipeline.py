@@ -676,11 +676,15 @@ def run_estimate(
     if max_gap_s is not None and not max_gap_s > 0:
         raise InputError("--max-gap must be > 0 s")
     out = Path(out_dir)
+    # the sonar alone beside the aided table (and an earlier aided run's removed when this run
+    # has no aid, so a sonar-only fusion of the folder never reads a stale one)
     files = [out / SONAR_FILE, out / SONAR_ONLY_FILE, out / CAMERA_FILE, out / MANIFEST_FILE]
     # --resume: CSVs without a manifest are the interrupted run's own (it was stopped while
     # renaming its outputs into place), so they may be replaced
     leftover = resume and (out / PARTIAL_DIR).exists() and not (out / MANIFEST_FILE).exists()
     check_overwrite(files, overwrite or leftover)
+    if not cfg.sonar.camera_aid:
+        files.remove(out / SONAR_ONLY_FILE)
     p_in = Path(input_path)
     if p_in.is_file() and p_in.stat().st_size == 0:
         raise InputError(f"{p_in}: empty file")
@@ -801,12 +805,15 @@ def run_estimate(
     warnings.merge(getattr(src, "warnings", None))
     n_aided = sum(a is not m for a, m in zip(aided_ms, son_ms, strict=True))
     out.mkdir(parents=True, exist_ok=True)
+    if not cfg.sonar.camera_aid:
+        (out / SONAR_ONLY_FILE).unlink(missing_ok=True)
     # the outputs are written under temporary names and renamed together at the end, the
     # manifest last (a folder with CSVs but no manifest.json is an unfinished run)
     with contextlib.ExitStack() as stack:
         tmp = {f.name: stack.enter_context(atomic_path(f)) for f in reversed(files)}
         write_sonar_estimates(tmp[SONAR_FILE], _to_sonar_estimates(aided_ms))
-        write_sonar_estimates(tmp[SONAR_ONLY_FILE], _to_sonar_estimates(son_ms))
+        if cfg.sonar.camera_aid:
+            write_sonar_estimates(tmp[SONAR_ONLY_FILE], _to_sonar_estimates(son_ms))
         write_camera_estimates(tmp[CAMERA_FILE], _to_camera_estimates(cam_ms))
         wall = time.perf_counter() - t_wall
         span = [m.t1_ns for m in cam_ms + son_ms] + [m.t0_ns for m in cam_ms + son_ms]

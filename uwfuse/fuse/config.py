@@ -41,12 +41,14 @@ class NoiseConfig:
     #: Variance given to the axes a sonar factor does not observe (z, roll, pitch): large
     #: enough to add no information, m² and rad².
     unobserved_var: float = 1e6
-    #: A robust camera pair's translation is its direction times the sonar's scale: Eq. 13's
-    #: variance holds along the direction (the scale's), across it the direction's own error,
-    #: (|t| · tan(this))² m², floored at ``camera_across_var_min``. 0 = Eq. 13 on all three
-    #: axes (the paper; Tables II–III). Default: about the estimator's median direction error.
-    camera_direction_sd_deg: float = 1.0
-    camera_across_var_min: float = 1e-9
+    #: > 0: a robust camera pair's translation (its direction times the sonar's scale) gets
+    #: Eq. 13's variance along the direction (the scale's) and the direction's own error
+    #: across it, max((|t| · tan(this))², ``camera_across_var_min``) m² (1° is about the
+    #: estimator's median direction error; the floor, 1 mm a frame, binds below 57 mm steps).
+    #: 0 (default) = Eq. 13 on all three axes, the paper (Tables II–III). It pays with the
+    #: camera-aided sonar (``estimate.sonar.camera_aid``), not alone (README)
+    camera_direction_sd_deg: float = 0.0
+    camera_across_var_min: float = 1e-6
 
     def validate(self) -> None:
         if self.inlier_threshold <= 0:
