@@ -5,7 +5,8 @@ default: 20 s, 320×240 JPEG, sample_data/sim_nominal.toml), ``uwfuse run`` it, 
 markdown table of the unaligned ATE (start pose known), final drift (% of distance travelled)
 and the share of nodes inside their 3σ ellipsoid, for the fused run and both baselines.
 
-Usage: ``python benchmarks/accuracy.py [--duration 20] [--size 320x240] [SCENARIO ...]``
+Usage: ``python benchmarks/accuracy.py [--duration 20] [--size 320x240] [--run-config FILE]
+[SCENARIO ...]`` (``--run-config``: a TOML for ``uwfuse run``, e.g. the camera-aided profile)
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ def main() -> None:
     ap.add_argument("--duration", default="20")
     ap.add_argument("--size", default="320x240")
     ap.add_argument("--config", default=str(ROOT / "sample_data" / "sim_nominal.toml"))
+    ap.add_argument("--run-config", help="config TOML for uwfuse run ([estimate], [fuse])")
     a = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as d:
@@ -39,7 +41,8 @@ def main() -> None:
             mission, run = Path(d) / sc, Path(d) / f"{sc}_run"
             uwfuse("simulate", str(mission), "--scenario", sc, "--duration", a.duration,
                    "--camera-size", a.size, "--format", "mcap", "--config", a.config)  # fmt: skip
-            uwfuse("run", str(mission / "mission.mcap"), "-o", str(run), "--workers", "2")
+            extra = ["--config", a.run_config] if a.run_config else []
+            uwfuse("run", str(mission / "mission.mcap"), "-o", str(run), "--workers", "2", *extra)
             m = json.loads((run / "metrics.json").read_text())["trajectories"]
             for r in RUNS:
                 e = m[r]["evaluation"]

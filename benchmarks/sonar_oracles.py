@@ -31,7 +31,10 @@ variant (then "as now" is its first pass, ``sonar_only_estimates.csv``); this sc
 ``estimate`` with the default config, so "estimate as run" is the first pass. The numbers
 below use the paper's isotropic camera variance (the default; ``--isotropic`` forces it).
 The camera-aided profile (``estimate`` with the aid, ``fuse`` with ``camera_direction_sd_deg
-= 1``) measured 2.19 / 2.25 | 1.81 / 2.14 | 2.70 / 2.95 (2026-12-15, README).
+= 1``, inverse-variance weighted heights) measured 1.55 / 1.61 | 1.81 / 2.09 | 2.08 / 2.32
+(2026-12-15, README). ``--scenario turns --config sample_data/sim_nominal.toml --camera-size
+320x240``: as now 4.43 / 5.88, true height 9.33 / 10.37, camera-aided height fitted 9.27 /
+9.93, 3-D z free 3.79 / 4.71: one plane per pair fails there.
 
 Measured 2026-12-15, LK tracks, fused / camera-only drift (%), nominal | planar | depth only:
 
@@ -71,7 +74,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from sonar_geometry import MOTIONS, rb_residual, rigid2d, to_plane  # noqa: E402
 
 from tests.sim_eval import SonarRig, range_bearing, true_world  # noqa: E402
-from uwfuse.config import load_config  # noqa: E402
+from uwfuse.config import load_config, stage_config  # noqa: E402
 from uwfuse.estimate.config import EstimateConfig  # noqa: E402
 from uwfuse.estimate.pipeline import _to_sonar_estimates, run_estimate  # noqa: E402
 from uwfuse.estimate.rigid2d import ransac_rigid2d  # noqa: E402
@@ -299,12 +302,15 @@ def main() -> None:
     ap.add_argument("--camera-size", default="640x480")
     ap.add_argument("--true-tracks", action="store_true", help="also on the true tracks")
     ap.add_argument("--ratio", type=float, default=1.5, help="camera-aided plane lift")
+    ap.add_argument("--scenario", default="nominal", help="uwfuse simulate's scenario")
+    ap.add_argument("--config", help="a [sim] TOML (e.g. sample_data/sim_nominal.toml)")
     ap.add_argument(
         "--isotropic", action="store_true", help="the paper's isotropic camera variance"
     )
     a = ap.parse_args()
     w, h = (int(v) for v in a.camera_size.split("x"))
-    cfg = SimConfig(duration_s=20.0).replace(camera={"width": w, "height": h})
+    cfg = stage_config(a.config, "sim") if a.config else SimConfig()
+    cfg = cfg.replace(duration_s=20.0, scenario=a.scenario, camera={"width": w, "height": h})
     if MOTIONS[a.motion]:
         cfg = cfg.replace(vehicle=MOTIONS[a.motion])
     with tempfile.TemporaryDirectory() as tmp:

@@ -184,21 +184,12 @@ def aided_drift(nominal: Path, tmp_path_factory) -> dict[str, float]:
 
 
 @pytest.mark.slow
-def test_camera_aided_profile_beats_both_single_sensors(aided_drift: dict[str, float]) -> None:
-    """Measured 2026-12-15: per pair 6.1 % (the sonar alone 10.9 %); fused 2.19 %, camera-only
-    2.25 %, sonar-only (the sonar alone) 18.1 % (default profile: 2.94 / 3.32 / 18.1 %)."""
+def test_camera_aided_profile_meets_the_drift_target(aided_drift: dict[str, float]) -> None:
+    """Issue 4's drift criterion, with the camera-aided profile: fused < 2 % and below both
+    single-sensor runs. Measured 2026-12-15: fused 1.55 %, camera-only 1.61 %, sonar-only (the
+    sonar alone) 18.1 % (default profile: 2.94 / 3.32 / 18.1 %). Per pair 5.6 % of the step
+    (the sonar alone 10.3 %): the ≤ 3 % per-pair target is still missed."""
     d = aided_drift
-    assert d["sonar_per_pair"] <= 0.07
+    assert d["fused"] < 2.0
     assert d["fused"] < d["camera"] and d["fused"] < d["sonar"]
-    assert d["fused"] <= 2.5
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="fused drift 2.19 % on the 640×480 nominal mission with the camera-aided profile "
-    "(2.94 % by default; 2026-12-15): the fitted plane height of the tracked ice is the limit "
-    "(one plane at the true height gives 1.94 %, benchmarks/sonar_oracles.py)",
-)
-def test_camera_aided_profile_drifts_under_2_percent(aided_drift: dict[str, float]) -> None:
-    assert aided_drift["fused"] < 2.0
+    assert d["sonar_per_pair"] <= 0.065

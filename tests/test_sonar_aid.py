@@ -21,7 +21,7 @@ from uwfuse.estimate.sonar_aid import (
     fit_plane_height,
     plane_points,
     range_bearing,
-    running_median,
+    smoothed_heights,
 )
 from uwfuse.geometry import make_T, rpy_to_matrix
 from uwfuse.io.estimates import CameraEstimates
@@ -77,7 +77,8 @@ def test_aided_fit_recovers_the_motion(motion):
     assert dx == pytest.approx(motion[0], abs=1e-6)
     assert dy == pytest.approx(motion[1], abs=1e-6)
     assert dyaw == pytest.approx(motion[5], abs=1e-8)
-    assert fit_plane_height(tr, aid, T_BS, (dx, dy, dyaw)) == pytest.approx(ICE_Z, abs=1e-3)
+    z, sd = fit_plane_height(tr, aid, T_BS, (dx, dy, dyaw))
+    assert z == pytest.approx(ICE_Z, abs=1e-3) and sd == 1e-3  # exact echoes: the 1 mm floor
 
 
 def test_unmodelled_roll_pitch_and_climb_bias_the_fit():
@@ -128,11 +129,14 @@ def test_camera_aid_composes_the_pairs_over_the_ping_pair():
     assert camera_aid(_camera_table(30, 1 / 30, [0.1, 1.0, 0.0], [0, 0, 0]), 0.1, 0.3) is None
 
 
-def test_running_median_skips_nans():
-    v = np.array([np.nan, 1.0, 5.0, np.nan, 2.0, np.nan, np.nan, np.nan])
-    out = running_median(v, 1)
-    np.testing.assert_array_equal(out[:5], [1.0, 3.0, 3.0, 3.5, 2.0])
-    assert out[5] == 2.0 and np.isnan(out[6]) and np.isnan(out[7])
+def test_smoothed_heights_weigh_by_inverse_variance():
+    off = np.array([-2.0, -1.0, 5.0, np.nan, -1.5, 3.0])
+    sd = np.array([0.5, 0.5, 4.0, 0.5, 0.5, np.inf])  # the 5 m outlier barely counts
+    med, s = smoothed_heights(off, sd, 2)
+    np.testing.assert_allclose(med[:5], [-1.0, -1.0, -1.5, -1.0, -1.5])
+    assert s[0] == pytest.approx((2 / 0.25 + 1 / 16) ** -0.5)  # entries 0, 1, 2
+    med, s = smoothed_heights(np.array([1.0, np.nan]), np.array([np.inf, 1.0]), 0)
+    assert np.isnan(med).all() and np.isinf(s).all()
 
 
 @pytest.mark.parametrize("with_height", [False, True])

@@ -336,10 +336,11 @@ def aid_task(
 ) -> list:
     """The camera's aid to one sonar task's pairs (:mod:`uwfuse.estimate.sonar_aid`).
 
-    ``step`` "height": per pair, the fitted plane's offset from its leading-edge plane (m;
-    NaN where the pair has no tracks or no aid). ``step`` "motion": the pairs with their
-    motion refitted on the plane ``z0 + offsets[i]`` (heave column 0: the climb is modelled),
-    the first pass's motion where the pair has no tracks, aid or offset."""
+    ``step`` "height": per pair, the fitted plane's offset from its leading-edge plane and its
+    standard deviation (m; NaN, inf where the pair has no tracks or no aid). ``step``
+    "motion": the pairs with their motion refitted on the plane ``z0 + offsets[i]`` (heave
+    column 0: the climb is modelled), the first pass's motion where the pair has no tracks,
+    aid or offset."""
     from uwfuse.estimate.sonar_aid import camera_aid, fit_aided, fit_plane_height
 
     by_t0 = {t.t0_ns: t for t in load_tracks(tracks_src)}
@@ -349,8 +350,11 @@ def aid_task(
         aid = camera_aid(camera, tr.t0_ns / 1e9, tr.t1_ns / 1e9) if tr is not None else None
         start = (m.dx, m.dy, m.dyaw)
         if step == "height":
-            z = math.nan if aid is None else fit_plane_height(tr, aid, T_body_sensor, start)
-            out.append(z - tr.z0 if aid is not None else math.nan)
+            if aid is None:
+                out.append((math.nan, math.inf))
+            else:
+                z, sd = fit_plane_height(tr, aid, T_body_sensor, start)
+                out.append((z - tr.z0, sd))
         elif aid is None or not math.isfinite(offsets[i]):
             out.append(m)
         else:
@@ -371,7 +375,8 @@ def camera_aided(
     run: Any,
 ) -> list:
     """Second pass: the sonar tasks' motions refitted with the camera's roll, pitch and climb
-    on a per-pair fitted plane smoothed over ±``window`` pairs (:mod:`~uwfuse.estimate.
+    on a per-pair fitted plane height, its inverse-variance weighted median over ±``window``
+    pairs (:mod:`~uwfuse.estimate.
     sonar_aid`). ``run(fn, args_list)`` maps the jobs (in this process or a pool)."""
     cam = _to_camera_estimates(camera_ms)
 
@@ -393,12 +398,15 @@ def camera_aided(
 
     heights = mapped(jobs("height", None))
     flat = np.concatenate(
-        [h if h is not None else np.full(len(r.motions), math.nan)
+        [np.asarray(h, dtype=float).reshape(-1, 2) if h is not None
+         else np.tile([math.nan, math.inf], (len(r.motions), 1))
          for h, r in zip(heights, sonar, strict=True)]
-    ) if sonar else np.zeros(0)  # fmt: skip
-    from uwfuse.estimate.sonar_aid import running_median
+    ) if sonar else np.zeros((0, 2))  # fmt: skip
+    from uwfuse.estimate.sonar_aid import smoothed_heights
 
-    smooth = running_median(flat, window)
+    # each pair's height weighed by its inverse variance: a pair whose fit hardly fixes the
+    # height (few tracks, grazing echoes) has little say
+    smooth = smoothed_heights(flat[:, 0], flat[:, 1], window)[0]
     edges = np.cumsum([0] + [len(r.motions) for r in sonar])
     offs = [smooth[edges[k] : edges[k + 1]] for k in range(len(sonar))]
     refit = mapped(jobs("motion", offs))

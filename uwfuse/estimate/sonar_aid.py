@@ -12,10 +12,11 @@ This pass refits each sonar pair in the sonar's own measurement space (range, be
 - the body moves by (x, y, climb·x) and turns by (roll, pitch, yaw), with roll, pitch and the
   climb ratio (heave per metre of surge) from the camera pairs over the ping pair
   (:func:`camera_aid`), and x, y, yaw fitted (:func:`fit_aided`);
-- the plane's height is fitted per pair as a fourth parameter (:func:`fit_plane_height`) and
-  smoothed as a running median of its offset from the leading-edge plane over ±``window``
-  pairs (one pair's 4-parameter fit is poorly conditioned: under a forward motion the scale
-  and the echoes' elevation are confounded).
+- the plane's height is fitted per pair as a fourth parameter (:func:`fit_plane_height`, with
+  its standard deviation) and smoothed as the inverse-variance weighted median of its offset
+  from the leading-edge plane over ±``window`` pairs (:func:`smoothed_heights`; one pair's
+  4-parameter fit is poorly conditioned: under a forward motion the scale and the echoes'
+  elevation are confounded).
 
 Where a camera pair over the ping pair failed or has no translation direction, the first
 pass's motion stands. Frames: body FRD at t0 (DESIGN.md); ranges m, bearings rad (sonar frame,
@@ -203,24 +204,40 @@ def _height_bounds(z0: float, T_body_sensor: np.ndarray) -> tuple[float, float]:
 
 def fit_plane_height(
     tr: PairTracks, aid: CameraAid, T_body_sensor: np.ndarray, start: tuple[float, float, float]
-) -> float:
+) -> tuple[float, float]:
     """The plane height (body z, m) that best explains the pair with x, y, yaw free and the
-    camera's roll, pitch and climb held; ``start``: the first pass's (dx m, dy m, dyaw rad)."""
+    camera's roll, pitch and climb held, and its standard deviation (m); ``start``: the first
+    pass's (dx m, dy m, dyaw rad)."""
     from scipy.optimize import least_squares
 
     lo, hi = _height_bounds(tr.z0, T_body_sensor)
     z_start = min(max(tr.z0, lo + 1e-3), hi - 1e-3)
     f = _AidedResidual(tr, aid, T_body_sensor, None)
     x0 = np.clip([*start, z_start], [-5.0, -5.0, -1.0, lo + 1e-3], [5.0, 5.0, 1.0, hi - 1e-3])
-    q = least_squares(
+    sol = least_squares(
         f.residual,
         x0,
         jac=f.jacobian,
         loss="soft_l1",
         f_scale=RESIDUAL_SCALE_M,
         bounds=([-5.0, -5.0, -1.0, lo], [5.0, 5.0, 1.0, hi]),
-    ).x
-    return float(q[3])
+    )
+    # at a bound the height is not fitted, only clipped: no information
+    sd = math.inf if sol.active_mask[3] != 0 else _height_sd(sol)
+    return float(sol.x[3]), sd
+
+
+def _height_sd(sol) -> float:
+    """Standard deviation (m) of the fitted height: Gauss–Newton covariance of the robust
+    fit, ``σ² (JᵀJ)⁻¹`` with σ² from its cost, at least 1 mm (inf where singular)."""
+    J = sol.jac
+    m, n = J.shape
+    try:
+        cov = np.linalg.inv(J.T @ J) * (2.0 * sol.cost / max(m - n, 1))
+    except np.linalg.LinAlgError:
+        return math.inf
+    v = float(cov[3, 3])
+    return max(math.sqrt(v), 1e-3) if v >= 0 and math.isfinite(v) else math.inf  # ≥ 1 mm
 
 
 def fit_aided(
@@ -246,13 +263,24 @@ def fit_aided(
     return float(q[0]), float(q[1]), float(q[2])
 
 
-def running_median(values: np.ndarray, half: int) -> np.ndarray:
-    """Median over ±``half`` neighbours of each entry, NaNs left out (NaN where all are)."""
-    v = np.asarray(values, dtype=float)
-    out = np.full(len(v), math.nan)
+def smoothed_heights(
+    offsets: np.ndarray, sds: np.ndarray, half: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per pair: the inverse-variance weighted median of the height offsets (m) over ±``half``
+    neighbours, and its standard deviation as the weighted mean's, ``(Σ sd⁻²)^-½`` (m). NaN
+    offsets and infinite sds are left out; (NaN, inf) where none is left."""
+    v = np.asarray(offsets, dtype=float)
+    w = np.asarray(sds, dtype=float) ** -2.0
+    med = np.full(len(v), math.nan)
+    sd = np.full(len(v), math.inf)
     for k in range(len(v)):
-        w = v[max(0, k - half) : k + half + 1]
-        w = w[np.isfinite(w)]
-        if len(w):
-            out[k] = float(np.median(w))
-    return out
+        sl = slice(max(0, k - half), k + half + 1)
+        vv, ww = v[sl], w[sl]
+        ok = np.isfinite(vv) & np.isfinite(ww) & (ww > 0)
+        if not ok.any():
+            continue
+        order = np.argsort(vv[ok])
+        c = np.cumsum(ww[ok][order])
+        med[k] = float(vv[ok][order][np.searchsorted(c, 0.5 * c[-1])])
+        sd[k] = float(c[-1] ** -0.5)
+    return med, sd
