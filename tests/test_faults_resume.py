@@ -174,3 +174,41 @@ def test_resume_replaces_outputs_of_the_interrupted_run(dive, tmp_path: Path) ->
     r = CliRunner().invoke(cli, ["estimate", *args, "--resume"])
     assert r.exit_code == 0, r.output
     assert (out / CSVS[0]).read_bytes() == ref[CSVS[0]]
+
+
+def test_resume_with_the_camera_aid_is_byte_identical(dive, tmp_path: Path) -> None:
+    """The camera's aid reads the sonar tasks' tracks back from their checkpoint files: an
+    interrupted aided run, resumed, writes the CSVs (aided and sonar-only) of an uninterrupted
+    one, and a checkpoint whose tracks file is gone is rerun, not trusted."""
+    root, _, _ = dive
+    cfg = tmp_path / "aid.toml"
+    cfg.write_text("[estimate.camera]\nreset_period_s = 0.5\n[estimate.sonar]\ncamera_aid = true\n")
+    files = (*CSVS, "sonar_only_estimates.csv")
+    ref_dir = tmp_path / "ref"
+    args = [str(root / "mission.mcap"), "--config", str(cfg), "-q"]
+    r = CliRunner().invoke(cli, ["estimate", *args, "-o", str(ref_dir)])
+    assert r.exit_code == 0, r.output
+    ref = {f: (ref_dir / f).read_bytes() for f in files}
+    assert (
+        json.loads((ref_dir / "manifest.json").read_text())["counts"]["sonar"]["camera_aided_pairs"]
+        > 0
+    )
+    out = tmp_path / "est"
+    # camera tasks run first (8 of 0.5 s): stop once a sonar task is saved too (the tiny
+    # tasks may all finish before the signal lands)
+    for n in (10, 9, 10, 9):
+        shutil.rmtree(out, ignore_errors=True)
+        if _interrupt_after(_run([*args, "-o", str(out)]), out / ".partial", n, signal.SIGINT):
+            break
+    else:
+        pytest.skip("every run finished before the interrupt")
+    tracks = sorted((out / ".partial").glob("*/sonar-*.tracks.npz"))
+    if tracks:  # one tracks file lost: its task must be rerun
+        tracks[0].unlink()
+    print(f"interrupted after {n} tasks; {len(tracks)} tracks files, one removed")
+    assert tracks
+    r = CliRunner().invoke(cli, ["estimate", *args, "-o", str(out), "--resume"])
+    assert r.exit_code == 0, r.output
+    for f in files:
+        assert (out / f).read_bytes() == ref[f], f
+    assert json.loads((out / "manifest.json").read_text())["resumed_tasks"] >= 1

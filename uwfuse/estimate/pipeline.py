@@ -349,17 +349,26 @@ def aid_task(
         tr = by_t0.get(m.t0_ns) if m.inliers > 0 else None
         aid = camera_aid(camera, tr.t0_ns / 1e9, tr.t1_ns / 1e9) if tr is not None else None
         start = (m.dx, m.dy, m.dyaw)
-        if step == "height":
-            if aid is None:
-                out.append((math.nan, math.inf))
+        try:  # a fit that fails numerically leaves the pair as the first pass had it
+            if step == "height":
+                if aid is None:
+                    out.append((math.nan, math.inf))
+                else:
+                    z, sd = fit_plane_height(tr, aid, T_body_sensor, start)
+                    out.append((z - tr.z0, sd))
+            elif aid is None or not math.isfinite(offsets[i]):
+                out.append(m)
             else:
-                z, sd = fit_plane_height(tr, aid, T_body_sensor, start)
-                out.append((z - tr.z0, sd))
-        elif aid is None or not math.isfinite(offsets[i]):
-            out.append(m)
-        else:
-            dx, dy, dyaw = fit_aided(tr, tr.z0 + float(offsets[i]), aid, T_body_sensor, start)
-            out.append(dataclasses.replace(m, dx=dx, dy=dy, dyaw=dyaw, heave=(0.0, 0.0, 0.0)))
+                z = tr.z0 + float(offsets[i])
+                dx, dy, dyaw = fit_aided(tr, z, aid, T_body_sensor, start)
+                ok = all(math.isfinite(v) for v in (dx, dy, dyaw))
+                heave = (0.0, 0.0, 0.0)
+                out.append(
+                    dataclasses.replace(m, dx=dx, dy=dy, dyaw=dyaw, heave=heave) if ok else m
+                )
+        except (ValueError, np.linalg.LinAlgError) as e:
+            log.debug("camera's aid: sonar pair at %d ns not refitted: %s", m.t0_ns, e)
+            out.append((math.nan, math.inf) if step == "height" else m)
     return out
 
 
