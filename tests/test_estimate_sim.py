@@ -193,3 +193,38 @@ def test_camera_aided_profile_meets_the_drift_target(aided_drift: dict[str, floa
     assert d["fused"] < 2.0
     assert d["fused"] < d["camera"] and d["fused"] < d["sonar"]
     assert d["sonar_per_pair"] <= 0.065
+
+
+@pytest.mark.slow
+def test_cold_start_direction_keeps_the_true_twin_at_a_reset(tmp_path: Path) -> None:
+    """The nominal dive's tracker reset at 30 s (a `reset_period_s` edge): with no previous
+    direction the homography normal picked the planar twin (direction straight up) and the
+    direction prior then kept it for 88 pairs, −0.43° of pitch each (−36° over 2.9 s, fused
+    drift of the 60 s dive 10.8 % → 5.8 % with the fix). With the assumed forward direction
+    every pair's rotation stays within 0.3° of the truth."""
+    import dataclasses
+
+    from tests.sim_eval import relative_truth
+    from uwfuse.estimate.config import CameraConfig
+    from uwfuse.geometry import matrix_to_rpy_batch
+    from uwfuse.io.estimates import read_camera_estimates
+    from uwfuse.io.trajectory import read_ground_truth
+    from uwfuse.sim.config import SimConfig
+    from uwfuse.sim.mission import simulate
+
+    mission = tmp_path / "m"
+    simulate(SimConfig(duration_s=60.0), mission, formats=("folder",), workers=2)
+    gt = read_ground_truth(mission / "ground_truth.csv")
+    worst = {}
+    for name, d in (("forward", (1.0, 0.0, 0.0)), ("none", (0.0, 0.0, 0.0))):
+        cfg = EstimateConfig(camera=dataclasses.replace(CameraConfig(), cold_start_direction=d))
+        out = tmp_path / name
+        run_estimate(mission, out, cfg, workers=2, start_s=29.5, end_s=31.5)
+        cam = read_camera_estimates(out / "camera_estimates.csv")
+        ok = cam.inliers > 0
+        T = relative_truth(gt, cam.t0[ok], cam.t1[ok])
+        err = np.degrees(cam.drpy_rad[ok] - matrix_to_rpy_batch(T[:, :3, :3]))
+        worst[name] = float(np.abs(err[:, 1]).max())
+    print("worst pitch error per pair (deg):", worst)
+    assert worst["forward"] < 0.3
+    assert worst["none"] > 0.3  # the failure it fixes (so the test can fail)

@@ -280,8 +280,12 @@ class CameraTracker:
         self.hist = np.full((0, L + 1, 2), np.nan)
         self.nhist = self.hist.copy()  # the same, undistorted to normalised coordinates
         self.rots: list[np.ndarray] = []  # points-move rotations of the last L pairs
+        #: direction assumed with no previous pair (``cold_start_direction``), camera frame
+        d = np.asarray(self.cfg.cold_start_direction, dtype=float)
+        R_bc = np.asarray(self.info.T_body_sensor, dtype=float)[:3, :3]
+        self._t_cold = R_bc.T @ (d / np.linalg.norm(d)) if np.linalg.norm(d) > 0 else None
         #: camera-motion direction of the last good pair, camera frame at the next pair's t0
-        self.t_prior: np.ndarray | None = None
+        self.t_prior: np.ndarray | None = self._t_cold
         self._bucket_prev: int | None = None
 
     @property
@@ -344,9 +348,10 @@ class CameraTracker:
 
     def _break_chain(self) -> None:
         """Forget the chained rotations and the previous direction (a pair failed or a reset
-        period began): the next pair starts its chord and twin choice afresh."""
+        period began): the next pair starts its chord afresh, its twin choice from the
+        assumed direction of travel (``cold_start_direction``)."""
         self.rots = []
-        self.t_prior = None
+        self.t_prior = self._t_cold
 
     def _advance(
         self, good: np.ndarray, p1: np.ndarray, n1: np.ndarray, keep: np.ndarray | None

@@ -133,6 +133,12 @@ class CameraConfig:
     direction_prior_cost_ratio: float = 1.5
     #: refine each pair's rotation once more with its direction held at the trailing chord's
     rotation_given_direction: bool = True
+    #: body-frame direction of travel assumed where the tracker has no previous direction
+    #: (the stream's start, each reset period, after a failed pair): the planar twins are
+    #: then told apart by it as by the previous direction. A survey vehicle moves forward;
+    #: (0, 0, 0) = none (the homography normal alone decides, which on the 60 s nominal dive
+    #: picked the twin at the 30 s reset and kept it for 88 pairs: −36° of pitch)
+    cold_start_direction: tuple[float, float, float] = (1.0, 0.0, 0.0)
     #: Gauss–Newton iterations refining (R, t) on the Sampson error of the inliers (0 = off)
     refine_iterations: int = 8
     #: translation direction over a trailing baseline of this many frames (1 = the pair only)
