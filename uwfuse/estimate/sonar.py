@@ -23,7 +23,7 @@ import numpy as np
 
 from uwfuse.estimate.config import SonarConfig
 from uwfuse.estimate.rigid2d import kabsch, ransac_rigid2d
-from uwfuse.estimate.sonar_aid import PairTracks, range_bearing
+from uwfuse.estimate.sonar_aid import PairTracks, plane_points, range_bearing
 from uwfuse.io.frames import SonarFrame, SonarGeometry
 
 
@@ -419,20 +419,10 @@ def _on_plane(ps: np.ndarray, z_to: float, T_body_sensor: np.ndarray) -> np.ndar
     """Sonar-frame points (N, 3) → body (x, y) m of the points at the same sonar range and
     bearing on the level plane z_body = ``z_to`` (the elevation root nearest their own): what
     the surface projection makes of an echo from ``ps``."""
-    R, t = T_body_sensor[:3, :3], T_body_sensor[:3, 3]
     r = np.linalg.norm(ps, axis=1)
     b = np.arctan2(ps[:, 1], ps[:, 0])
     e0 = np.arctan2(-ps[:, 2], np.hypot(ps[:, 0], ps[:, 1]))
-    # body z of the ray (r, b, e): t_z + A cos e + B sin e = t_z + rho cos(e − phi)
-    A = r * (R[2, 0] * np.cos(b) + R[2, 1] * np.sin(b))
-    B = -r * R[2, 2]
-    rho, phi = np.hypot(A, B), np.arctan2(B, A)
-    d = np.arccos(np.clip((z_to - t[2]) / np.maximum(rho, 1e-12), -1.0, 1.0))
-    e1, e2 = phi + d, phi - d
-    near1 = np.abs(np.angle(np.exp(1j * (e1 - e0)))) <= np.abs(np.angle(np.exp(1j * (e2 - e0))))
-    e = np.where(near1, e1, e2)
-    ds = np.column_stack([np.cos(e) * np.cos(b), np.cos(e) * np.sin(b), -np.sin(e)]) * r[:, None]
-    return (ds @ R.T + t)[:, :2]
+    return plane_points(r, b, z_to, T_body_sensor, e_near=e0)[:, :2]
 
 
 #: finite-difference step of :func:`heave_sensitivity`, m

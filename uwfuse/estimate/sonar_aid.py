@@ -72,16 +72,27 @@ def range_bearing(P_xy: np.ndarray, z: float, T_body_sensor: np.ndarray) -> tupl
     return np.linalg.norm(ps, axis=1), np.arctan2(ps[:, 1], ps[:, 0])
 
 
-def plane_points(r: np.ndarray, b: np.ndarray, z: float, T_body_sensor: np.ndarray) -> np.ndarray:
+def plane_points(
+    r: np.ndarray, b: np.ndarray, z: float, T_body_sensor: np.ndarray, e_near=None
+) -> np.ndarray:
     """Sonar (range m, bearing rad) → body points (N, 3) on the level plane z_body = ``z``: the
-    elevation of each echo solved for, the root nearest the fan's centre."""
+    elevation of each echo solved for, of the two roots the one nearest ``e_near`` (rad, per
+    echo; default the fan's centre, 0)."""
     R, t = T_body_sensor[:3, :3], T_body_sensor[:3, 3]
     m = R[2]  # body z axis in the sonar frame
+    # body z of the ray (r, b, e): t_z + A cos e + B sin e = t_z + rho cos(e − phi)
     A = r * (m[0] * np.cos(b) + m[1] * np.sin(b))
     B = -r * m[2]
     rho, phi = np.hypot(A, B), np.arctan2(B, A)
     c = np.arccos(np.clip((z - t[2]) / np.maximum(rho, 1e-12), -1.0, 1.0))
-    e = np.where(np.abs(phi + c) < np.abs(phi - c), phi + c, phi - c)
+    if e_near is None:
+        e = np.where(np.abs(phi + c) < np.abs(phi - c), phi + c, phi - c)
+    else:
+        e1, e2 = phi + c, phi - c
+        near1 = np.abs(np.angle(np.exp(1j * (e1 - e_near)))) <= np.abs(
+            np.angle(np.exp(1j * (e2 - e_near)))
+        )
+        e = np.where(near1, e1, e2)
     d = np.column_stack([np.cos(e) * np.cos(b), np.cos(e) * np.sin(b), -np.sin(e)]) * r[:, None]
     return d @ R.T + t
 
