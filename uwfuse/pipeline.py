@@ -117,8 +117,9 @@ def run_mission(
     from uwfuse.estimate.pipeline import run_estimate
     from uwfuse.evaluate.summary import evaluate_run, json_safe
     from uwfuse.fuse import fuse_estimates
-    from uwfuse.fuse.pipeline import read_estimates_dir, with_camera_lever_arm
+    from uwfuse.fuse.pipeline import read_estimates_dir, sonar_table, with_camera_lever_arm
     from uwfuse.io.atomic import write_text
+    from uwfuse.io.estimates import SONAR_FILE, read_sonar_estimates
     from uwfuse.io.trajectory import cov_path_for, write_ground_truth, write_trajectory, write_tum
     from uwfuse.io.trajectory_mcap import write_trajectory_mcap
     from uwfuse.report import write_report
@@ -141,8 +142,9 @@ def run_mission(
 
     gt = load_ground_truth(ground_truth, input_path, cfgs["estimate"], camera_topic, sonar_topic)
     sonar, camera = read_estimates_dir(run_dir / "estimates", ("sonar", "camera"))
-    # the sonar-only baseline is the sonar alone: its table without the camera's aid
-    sonar_alone = read_estimates_dir(run_dir / "estimates", BASELINES["sonar"])[0]
+    # the sonar-only baseline is the sonar alone: its table without the camera's aid, if any
+    alone_p = sonar_table(run_dir / "estimates", BASELINES["sonar"])
+    sonar_alone = sonar if alone_p.name == SONAR_FILE else read_sonar_estimates(alone_p)
     fuse_cfg = with_camera_lever_arm(cfgs["fuse"], run_dir / "estimates")
     if gt is not None and len(camera):
         fuse_cfg = prior_from_ground_truth(fuse_cfg, gt, float(camera.t0[0]))

@@ -54,20 +54,27 @@ def _empty_camera() -> CameraEstimates:
     return CameraEstimates(z, z.copy(), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64))
 
 
+def sonar_table(estimates_dir: str | Path, sensors: tuple[str, ...]) -> Path:
+    """The sonar CSV a run with ``sensors`` fuses: ``sonar_only_estimates.csv`` for a
+    sonar-only run where the folder has it (the sonar without the camera's aid, so the run is
+    the sonar alone), else ``sonar_estimates.csv``."""
+    d = Path(estimates_dir)
+    if sensors == ("sonar",) and (d / SONAR_ONLY_FILE).exists():
+        return d / SONAR_ONLY_FILE
+    return d / SONAR_FILE
+
+
 def read_estimates_dir(
     estimates_dir: str | Path, sensors: tuple[str, ...]
 ) -> tuple[SonarEstimates, CameraEstimates]:
     """Read both estimate tables from a folder. The sonar table is required whenever the
     sonar is used or scales the camera (always); the camera table may be absent only for a
-    sonar-only run (nodes then sit at the sonar frames). A sonar-only run reads
-    ``sonar_only_estimates.csv`` where the folder has it (the sonar without the camera's
-    aid, so the run is the sonar alone), else ``sonar_estimates.csv``."""
+    sonar-only run (nodes then sit at the sonar frames). The sonar table: :func:`sonar_table`."""
     d = Path(estimates_dir)
     if not d.is_dir():
         raise InputError(f"{d}: estimates folder not found")
-    son_p, cam_p = d / SONAR_FILE, d / CAMERA_FILE
-    if sensors == ("sonar",) and (d / SONAR_ONLY_FILE).exists():
-        son_p = d / SONAR_ONLY_FILE
+    son_p, cam_p = sonar_table(d, sensors), d / CAMERA_FILE
+    if son_p.name == SONAR_ONLY_FILE:
         log.info("sonar-only run: %s (the sonar without the camera's aid)", son_p)
     if not son_p.exists():
         raise InputError(f"{son_p}: file not found (the sonar estimates are needed for scale)")
