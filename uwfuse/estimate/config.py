@@ -89,8 +89,8 @@ class SonarConfig:
     #: alone. Off by default: it halves the fused drift on steady dives but doubles it on the
     #: simulated `turns` dive (README, "Camera-aided sonar")
     camera_aid: bool = False
-    #: the fitted plane height's offset from the leading-edge plane: running median over
-    #: ± this many pairs
+    #: the fitted plane height's offset from the leading-edge plane: its inverse-variance
+    #: weighted median over ± this many pairs
     aid_window_pairs: int = 10
 
     def validate(self) -> None:

@@ -385,8 +385,8 @@ def camera_aided(
 ) -> list:
     """Second pass: the sonar tasks' motions refitted with the camera's roll, pitch and climb
     on a per-pair fitted plane height, its inverse-variance weighted median over ±``window``
-    pairs (:mod:`~uwfuse.estimate.
-    sonar_aid`). ``run(fn, args_list)`` maps the jobs (in this process or a pool)."""
+    pairs (:mod:`~uwfuse.estimate.sonar_aid`). ``run(fn, args_list)`` maps the jobs (in this
+    process or a pool)."""
     cam = _to_camera_estimates(camera_ms)
 
     def jobs(step: str, offs: list | None) -> list:
@@ -789,10 +789,9 @@ def run_estimate(
         i: (str(input_path), cfg, topics, tasks[i], max_gap_ns, str(ck_dir / _task_file(tasks[i])))
         for i in todo
     }
-    with _workers(min(workers, max(len(todo), 2 if cfg.sonar.camera_aid else 1))) as (
-        pool,
-        counter,
-    ):
+    # no more processes than jobs; the camera's aid has jobs of its own, even on a resume
+    n_jobs = max(len(todo), 2 if cfg.sonar.camera_aid else 1)
+    with _workers(min(workers, n_jobs)) as (pool, counter):
         try:
             _run_tasks(tasks, todo, args, results, pool, counter, bar, base)
         except UwfuseError:

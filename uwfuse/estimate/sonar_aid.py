@@ -65,11 +65,22 @@ class CameraAid:
     climb: float
 
 
+def _polar(ps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sonar-frame points (N, 3) → range (m), bearing (rad)."""
+    return np.linalg.norm(ps, axis=1), np.arctan2(ps[:, 1], ps[:, 0])
+
+
+def _rb_residual_of(ps: np.ndarray, r1: np.ndarray, b1: np.ndarray) -> np.ndarray:
+    """Range (m) and bearing-arc (m) residuals of predicted sonar-frame points ``ps`` against
+    the measured echoes (``r1``, ``b1``)."""
+    rr, bb = _polar(ps)
+    return np.concatenate([rr - r1, r1 * (bb - b1)])
+
+
 def range_bearing(P_xy: np.ndarray, z: float, T_body_sensor: np.ndarray) -> tuple:
     """Body points (N, 2) on the plane z_body = ``z`` → sonar range (m), bearing (rad)."""
     P = np.column_stack([P_xy, np.full(len(P_xy), z)])
-    ps = (P - T_body_sensor[:3, 3]) @ T_body_sensor[:3, :3]
-    return np.linalg.norm(ps, axis=1), np.arctan2(ps[:, 1], ps[:, 0])
+    return _polar((P - T_body_sensor[:3, 3]) @ T_body_sensor[:3, :3])
 
 
 def plane_points(
@@ -105,10 +116,7 @@ def rb_residual(
     ``rpy`` (roll, pitch, yaw rad, Z-Y-X)."""
     R, tb = T_body_sensor[:3, :3], T_body_sensor[:3, 3]
     Rm = rpy_to_matrix_batch(np.array([rpy], dtype=float))[0]
-    s1 = ((P0 - np.asarray(shift, dtype=float)) @ Rm - tb) @ R
-    rr = np.linalg.norm(s1, axis=1)
-    bb = np.arctan2(s1[:, 1], s1[:, 0])
-    return np.concatenate([rr - r1, r1 * (bb - b1)])
+    return _rb_residual_of(((P0 - np.asarray(shift, dtype=float)) @ Rm - tb) @ R, r1, b1)
 
 
 def camera_aid(camera: CameraEstimates, t0: float, t1: float) -> CameraAid | None:
@@ -169,10 +177,7 @@ class _AidedResidual:
 
     def residual(self, q: np.ndarray) -> np.ndarray:
         self._eval(q)
-        s1, tr = self.s1, self.tr
-        rr = np.linalg.norm(s1, axis=1)
-        bb = np.arctan2(s1[:, 1], s1[:, 0])
-        return np.concatenate([rr - tr.r1, tr.r1 * (bb - tr.b1)])
+        return _rb_residual_of(self.s1, self.tr.r1, self.tr.b1)
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         self._eval(q)
@@ -222,9 +227,8 @@ def fit_plane_height(
     from scipy.optimize import least_squares
 
     lo, hi = _height_bounds(tr.z0, T_body_sensor)
-    z_start = min(max(tr.z0, lo + 1e-3), hi - 1e-3)
     f = _AidedResidual(tr, aid, T_body_sensor, None)
-    x0 = np.clip([*start, z_start], [-5.0, -5.0, -1.0, lo + 1e-3], [5.0, 5.0, 1.0, hi - 1e-3])
+    x0 = np.clip([*start, tr.z0], [-5.0, -5.0, -1.0, lo + 1e-3], [5.0, 5.0, 1.0, hi - 1e-3])
     sol = least_squares(
         f.residual,
         x0,
