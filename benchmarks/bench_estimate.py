@@ -87,39 +87,64 @@ def best_of(repeats: int, ours, bare) -> tuple[float, float]:
     return best[0], best[1]
 
 
-def bench_camera(frames: list[bytes], cfg: EstimateConfig, repeats: int) -> tuple[float, float]:
+class _RecordingTracker(CameraTracker):
+    """The tracker, noting per pair the points it hands to LK and whether it re-detected
+    corners first (an untimed run: what the bare loop replays)."""
+
+    def __init__(self, *args) -> None:
+        super().__init__(*args)
+        self.replay: list[tuple[np.ndarray, int]] = []
+        self._wanted = 0
+
+    def _detect(self, img: np.ndarray) -> None:
+        self._wanted = self.cfg.corners.max_corners - len(self.hist)
+        super()._detect(img)
+
+    def _pair(self, img0, img1, t0, t1):
+        self.replay.append((self.pts.reshape(-1, 1, 2).copy(), self._wanted))
+        self._wanted = 0
+        return super()._pair(img0, img1, t0, t1)
+
+
+def bench_camera(frames: list[bytes], cfg: EstimateConfig, repeats: int) -> tuple[float, ...]:
+    """(uwfuse pairs/s, bare loop pairs/s, tracks per pair): the bare loop replays the points
+    uwfuse tracked, so both run LK on the same point sets."""
     c = cfg.camera
     K = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])
     info = CameraInfo(640, 480, K, np.zeros(5), np.eye(4))
 
-    def ours() -> None:
-        tr = CameraTracker(c, info)
+    def ours(tracker=CameraTracker) -> CameraTracker:
+        tr = tracker(c, info)
         for i, b in enumerate(frames):
             tr.step(CameraFrame(i, i * 33_333_333, decode(b)))
+        return tr
 
-    t_ours, t_bare = best_of(repeats, ours, lambda: bare_camera(frames, c, K))
-    return (len(frames) - 1) / t_ours, (len(frames) - 1) / t_bare
+    replay = ours(_RecordingTracker).replay
+    t_ours, t_bare = best_of(repeats, ours, lambda: bare_camera(frames, replay, c, K))
+    tracks = float(np.mean([len(p) for p, _ in replay]))
+    return (len(frames) - 1) / t_ours, (len(frames) - 1) / t_bare, tracks
 
 
-def bare_camera(frames: list[bytes], c, K: np.ndarray) -> None:
-    # bare loop: the same OpenCV calls (decode, flat-field blur, corners when thin, LK both
-    # ways, undistort, 5-point RANSAC, recoverPose, homography + its decomposition) without
-    # uwfuse's bookkeeping and its numpy refinement (Sampson Gauss-Newton, 20-frame chord)
+def bare_camera(frames: list[bytes], replay: list, c, K: np.ndarray) -> None:
+    # bare loop: the same OpenCV calls (decode, flat-field blur, corners where uwfuse
+    # re-detected, LK both ways on the points uwfuse tracked, undistort, 5-point RANSAC,
+    # recoverPose, homography + its decomposition) without uwfuse's bookkeeping and its numpy
+    # refinement (Sampson Gauss-Newton, 20-frame chord). It tracks uwfuse's points: which
+    # tracks survive a pair is uwfuse's choice (Sampson inliers of the refined motion, ~14 %
+    # more than the 5-point mask keeps here), and LK's cost grows with their number
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, c.flow.max_iterations, c.flow.epsilon)
     win = (c.flow.window_px, c.flow.window_px)
     prev = flat_field(decode(frames[0]), c.flatfield_sigma_px)
-    pts = np.zeros((0, 1, 2), np.float32)
-    for b in frames[1:]:
+    for b, (pts, want) in zip(frames[1:], replay, strict=True):
         img = flat_field(decode(b), c.flatfield_sigma_px)
-        if len(pts) < c.redetect_below:
-            new = cv2.goodFeaturesToTrack(
+        if want > 0:
+            cv2.goodFeaturesToTrack(
                 prev,
-                c.corners.max_corners - len(pts),
+                want,
                 c.corners.quality_level,
                 c.corners.min_distance_px,
                 blockSize=c.corners.block_size,
             )
-            pts = np.concatenate([pts, new]) if new is not None else pts
         p1, st, _ = cv2.calcOpticalFlowPyrLK(
             prev, img, pts, None, winSize=win, maxLevel=c.flow.max_level, criteria=crit
         )
@@ -141,9 +166,6 @@ def bare_camera(frames: list[bytes], c, K: np.ndarray) -> None:
             H, _ = cv2.findHomography(a, bb, cv2.RANSAC, 1 / 500, maxIters=500, confidence=0.995)
             if H is not None:
                 cv2.decomposeHomographyMat(H, np.eye(3))
-            pts = p1[ok][m.ravel() > 0]
-        else:
-            pts = p1[ok]
         prev = img
 
 
@@ -207,10 +229,10 @@ def main() -> None:
     cv2.setNumThreads(1)
     cfg = EstimateConfig()
     cam = camera_frames(a.frames)
-    ours, bare = bench_camera(cam, cfg, a.repeats)
+    ours, bare, tracks = bench_camera(cam, cfg, a.repeats)
     print(
         f"camera 640x480 pairs: uwfuse {ours:6.1f} pairs/s, bare OpenCV loop {bare:6.1f} "
-        f"pairs/s, overhead {100 * (bare / ours - 1):5.1f} %"
+        f"pairs/s, overhead {100 * (bare / ours - 1):5.1f} % ({tracks:.0f} tracks a pair)"
     )
     pings, geom = sonar_pings(max(10, a.frames // 5))
     ours, bare = bench_sonar(pings, geom, cfg, a.repeats)

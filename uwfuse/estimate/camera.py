@@ -134,17 +134,28 @@ def _sampson_h(x0: np.ndarray, x1: np.ndarray, E: np.ndarray) -> np.ndarray:
     return num / den
 
 
-def _sampson_stack(x0: np.ndarray, x1: np.ndarray, Es: np.ndarray) -> np.ndarray:
-    """:func:`_sampson_h` under each of ``Es`` (M, 3, 3) in one go: (M, N), the products of
-    all M matrices as one (N, 3) × (3, 3M) multiplication each way (equal to ``_sampson_h``
-    to rounding)."""
+def _sampson_stack(x0t: np.ndarray, x1t: np.ndarray, Es: np.ndarray) -> np.ndarray:
+    """:func:`_sampson_h` under each of ``Es`` (M, 3, 3) in one go: (M, N), for matches given
+    transposed, ``x0t``, ``x1t`` (3, N) homogeneous. The products of all M matrices are one
+    (3M, 3) × (3, N) multiplication each way, row ``k·M + j`` the component k of ``E_j x0``
+    (``E_jᵀ x1``): rows, not columns, so every later operation runs on contiguous memory
+    (equal to ``_sampson_h`` to rounding)."""
     m = len(Es)
-    Ex0 = (x0 @ Es.transpose(2, 0, 1).reshape(3, 3 * m)).reshape(-1, m, 3)  # (N, M, 3): E x0
-    Etx1 = (x1 @ Es.transpose(1, 0, 2).reshape(3, 3 * m)).reshape(-1, m, 3)  # Eᵀ x1
-    num = np.einsum("nk,nmk->mn", x1, Ex0)
-    q, p = Ex0[..., :2], Etx1[..., :2]
-    den = np.sqrt(np.einsum("nmk,nmk->mn", q, q) + np.einsum("nmk,nmk->mn", p, p)) + 1e-15
-    return num / den
+    Ex0 = Es.transpose(1, 0, 2).reshape(3 * m, 3) @ x0t  # (3M, N): rows (E_j x0)_k
+    Etx1 = Es.transpose(2, 0, 1).reshape(3 * m, 3) @ x1t  # rows (E_jᵀ x1)_k
+    a0, a1 = Ex0[:m], Ex0[m : 2 * m]
+    num = a0 * x1t[0]
+    num += a1 * x1t[1]
+    num += Ex0[2 * m :]  # x1's third component is 1
+    b0, b1 = Etx1[:m], Etx1[m : 2 * m]
+    den = a0 * a0
+    den += a1 * a1
+    den += b0 * b0
+    den += b1 * b1
+    np.sqrt(den, out=den)
+    den += 1e-15
+    num /= den
+    return num
 
 
 def sampson(na: np.ndarray, nb: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -183,7 +194,7 @@ def refine_sampson(na, nb, R, t, iterations: int, scale: float, fix_t: bool = Fa
     Returns the refined (R, unit t)."""
     t = t / _norm3(t)
     k = 3 if fix_t else 5
-    x0, x1 = _homogeneous(na), _homogeneous(nb)
+    x0t, x1t = _homogeneous(na).T.copy(), _homogeneous(nb).T.copy()
     reg = 1e-12 * np.eye(k)
     Es = np.empty((k + 1, 3, 3))  # E at (R, t) and at its k numeric-Jacobian steps
     for _ in range(iterations):
@@ -200,13 +211,13 @@ def refine_sampson(na, nb, R, t, iterations: int, scale: float, fix_t: bool = Fa
             S1 = _skew_rows(_unit(tx + h * b1[0], ty + h * b1[1], tz + h * b1[2]))
             S2 = _skew_rows(_unit(tx + h * b2[0], ty + h * b2[1], tz + h * b2[2]))
             Es[4:] = np.array([S1, S2]) @ R
-        r = _sampson_stack(x0, x1, Es)
+        r = _sampson_stack(x0t, x1t, Es)
         r0 = r[0]
         Jt = r[1:]  # (k, N): the Jacobian, transposed
         Jt -= r0
         Jt /= _H
         ar = np.abs(r0)
-        w = np.where(ar <= scale, 1.0, scale / np.maximum(ar, 1e-15))
+        w = np.minimum(scale / np.maximum(ar, 1e-15), 1.0)  # Huber: 1 inside, scale/|r| out
         JtW = Jt * w
         dx = np.linalg.solve(JtW @ Jt.T + reg, -(JtW @ r0))
         R = _rodrigues(dx[:3]) @ R
