@@ -216,8 +216,16 @@ def test_cold_start_direction_keeps_the_true_twin_at_a_reset(tmp_path: Path) -> 
     simulate(SimConfig(duration_s=60.0), mission, formats=("folder",), workers=2)
     gt = read_ground_truth(mission / "ground_truth.csv")
     worst = {}
-    for name, d in (("forward", (1.0, 0.0, 0.0)), ("none", (0.0, 0.0, 0.0))):
-        cfg = EstimateConfig(camera=dataclasses.replace(CameraConfig(), cold_start_direction=d))
+    # the failure showed before the tracking image was blurred (presmooth_sigma_px); with the
+    # blur the twin is not picked here even without the prior (0.12°), so the failure and its
+    # fix are shown without the blur, and the default (both on) is checked too
+    for name, d, blur in (
+        ("forward", (1.0, 0.0, 0.0), -1.0),
+        ("none", (0.0, 0.0, 0.0), -1.0),
+        ("default", (1.0, 0.0, 0.0), 0.0),
+    ):
+        cc = dataclasses.replace(CameraConfig(), cold_start_direction=d, presmooth_sigma_px=blur)
+        cfg = EstimateConfig(camera=cc)
         out = tmp_path / name
         run_estimate(mission, out, cfg, workers=2, start_s=29.5, end_s=31.5)
         cam = read_camera_estimates(out / "camera_estimates.csv")
@@ -226,5 +234,5 @@ def test_cold_start_direction_keeps_the_true_twin_at_a_reset(tmp_path: Path) -> 
         err = np.degrees(cam.drpy_rad[ok] - matrix_to_rpy_batch(T[:, :3, :3]))
         worst[name] = float(np.abs(err[:, 1]).max())
     print("worst pitch error per pair (deg):", worst)
-    assert worst["forward"] < 0.3
+    assert worst["forward"] < 0.3 and worst["default"] < 0.3
     assert worst["none"] > 0.3  # the failure it fixes (so the test can fail)

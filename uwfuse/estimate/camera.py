@@ -308,7 +308,11 @@ class CameraTracker:
         if self.cfg.downscale > 1:
             k = self.cfg.downscale
             g = cv2.resize(g, (g.shape[1] // k, g.shape[0] // k), interpolation=cv2.INTER_AREA)
-        return flat_field(g, self.cfg.flatfield_sigma_px)
+        g = flat_field(g, self.cfg.flatfield_sigma_px)
+        s = self.cfg.presmooth_sigma_px
+        if s >= 0:
+            g = cv2.GaussianBlur(g, (0, 0), s if s > 0 else g.shape[1] / 400.0)
+        return g
 
     def _detect(self, img: np.ndarray) -> None:
         c = self.cfg.corners

@@ -113,6 +113,11 @@ class CameraConfig:
     #: illumination flat-field before tracking: divide by a Gaussian blur of this σ, px
     #: (0 = image width / 64, < 0 = off); removes the lamp's fixed-in-image light field
     flatfield_sigma_px: float = 0.0
+    #: Gaussian smoothing of the (flat-fielded) tracking image, σ px (0 = image width / 400,
+    #: 1.6 px at 640; < 0 = off), against the sensor's pixel noise. On the simulated 640×480
+    #: frames, LK on the raw pixels missed the true flow by 0.42 px (median) and fell ~1 %
+    #: short of it, which read as ~1 % less rotation in turns; σ = 1 px: 0.16 px, 0.1 %
+    presmooth_sigma_px: float = 0.0
     #: re-detect corners when fewer tracks than this survive
     redetect_below: int = 200
     #: drop all tracks and re-detect at every multiple of this many seconds of stream time;
