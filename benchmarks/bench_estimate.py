@@ -126,7 +126,7 @@ def bench_camera(frames: list[bytes], cfg: EstimateConfig, repeats: int) -> tupl
 
 
 def bare_camera(frames: list[bytes], replay: list, c, K: np.ndarray) -> None:
-    # bare loop: the same OpenCV calls (decode, flat-field blur, corners where uwfuse
+    # bare loop: the same OpenCV calls (decode, flat-field, blur, corners where uwfuse
     # re-detected, LK both ways on the points uwfuse tracked, undistort, 5-point RANSAC,
     # recoverPose, homography + its decomposition) without uwfuse's bookkeeping and its numpy
     # refinement (Sampson Gauss-Newton, 20-frame chord). It tracks uwfuse's points: which
@@ -134,9 +134,15 @@ def bare_camera(frames: list[bytes], replay: list, c, K: np.ndarray) -> None:
     # more than the 5-point mask keeps here), and LK's cost grows with their number
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, c.flow.max_iterations, c.flow.epsilon)
     win = (c.flow.window_px, c.flow.window_px)
-    prev = flat_field(decode(frames[0]), c.flatfield_sigma_px)
+    sigma = c.presmooth_sigma_px if c.presmooth_sigma_px > 0 else 640 / 400.0
+
+    def prepare(b: bytes) -> np.ndarray:
+        g = flat_field(decode(b), c.flatfield_sigma_px)
+        return cv2.GaussianBlur(g, (0, 0), sigma) if c.presmooth_sigma_px >= 0 else g
+
+    prev = prepare(frames[0])
     for b, (pts, want) in zip(frames[1:], replay, strict=True):
-        img = flat_field(decode(b), c.flatfield_sigma_px)
+        img = prepare(b)
         if want > 0:
             cv2.goodFeaturesToTrack(
                 prev,

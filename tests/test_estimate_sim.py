@@ -152,6 +152,79 @@ def test_sonar_tracks_match_true_projections() -> None:
     assert abs(np.median(ratios) - 1.0) <= 0.015
 
 
+def _camera_true_flow(scene, T0: np.ndarray, T1: np.ndarray, px: np.ndarray) -> np.ndarray:
+    """Where the renderer puts, at body pose ``T1``, the surface points seen at pixels ``px``
+    (N, 2) from pose ``T0``: each pixel's ray cast onto the surface, then projected (NaN: no
+    hit)."""
+    import cv2
+
+    cam = scene.camera
+    T_wc0, T_wc1 = T0 @ cam.T_bs, T1 @ cam.T_bs
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+    n = cv2.undistortPoints(px.reshape(-1, 1, 2), cam.K, cam.D, None, None, None, crit)
+    r = np.column_stack([n.reshape(-1, 2), np.ones(len(px))])
+    d = (r / np.linalg.norm(r, axis=1, keepdims=True)) @ T_wc0[:3, :3].T
+    X = T_wc0[:3, 3] + cam.raycast_coarse(T_wc0[:3, 3], d)[:, None] * d
+    T_cw = np.linalg.inv(T_wc1)
+    q, _ = cv2.projectPoints(
+        np.nan_to_num(X).reshape(-1, 1, 3), cv2.Rodrigues(T_cw[:3, :3])[0], T_cw[:3, 3],
+        cam.K, cam.D,
+    )  # fmt: skip
+    q = q.reshape(-1, 2)
+    q[~np.isfinite(X).all(axis=1)] = np.nan
+    return q
+
+
+def test_camera_tracks_match_true_projections() -> None:
+    """LK on the camera's tracking image against the renderer's geometry, on 640×480 frames of
+    the 60 s nominal dive's first turn: with the sensor's pixel noise LK misses the true flow
+    by 0.42 px (median) and falls 1.3 % short of it, read as ~1 % less yaw in turns; the
+    tracking image's Gaussian blur (``presmooth_sigma_px``, default width / 400) takes the miss
+    to 0.15 px and the shortfall to 0.2 % (2026-12-15). On dimmer ice the raw miss is smaller
+    (0.19 px in the 20 s dive's closing turn; 0.12 px blurred)."""
+    import dataclasses
+
+    import cv2
+
+    from uwfuse.estimate.camera import CameraTracker
+    from uwfuse.estimate.config import CameraConfig
+    from uwfuse.estimate.sonar import track_lk_status
+    from uwfuse.io.frames import CameraInfo
+    from uwfuse.sim.config import SimConfig
+    from uwfuse.sim.mission import Scene, camera_times_ns
+
+    cfg = SimConfig(duration_s=60.0)
+    sc = Scene(cfg)
+    tns = camera_times_ns(cfg)
+    info = CameraInfo(640, 480, sc.camera.K, sc.camera.D, sc.camera.T_bs)
+    frames = {}
+    pairs = range(480, 620, 20)  # 16–20.7 s of the 60 s dive: its first turn, 89.6° in 7 s
+    for i in pairs:
+        for j in (i, i + 1):
+            frames[j] = sc.camera_finish(j, sc.camera_signal(j, int(tns[j])), None)[0]
+    stats = {}
+    for name, blur in (("raw", -1.0), ("blurred", 0.0)):
+        c = dataclasses.replace(CameraConfig(), presmooth_sigma_px=blur)
+        tr = CameraTracker(c, info)
+        miss, along = [], []
+        for i in pairs:
+            g0, g1 = tr._prepare(frames[i]), tr._prepare(frames[i + 1])
+            p0 = cv2.goodFeaturesToTrack(g0, 400, 0.01, 8, blockSize=5).reshape(-1, 2)
+            good, p1 = track_lk_status(g0, g1, p0.astype(np.float64), c.flow)
+            T0 = sc.path.T_world_body(sc.t_rel(int(tns[i])))
+            T1 = sc.path.T_world_body(sc.t_rel(int(tns[i + 1])))
+            q1 = _camera_true_flow(sc, T0, T1, p0.astype(np.float64))
+            ok = good & np.isfinite(q1[:, 0])
+            e, f = p1[ok] - q1[ok], q1[ok] - p0[ok]
+            miss.append(np.median(np.linalg.norm(e, axis=1)))
+            along.append(np.median((e * f).sum(axis=1) / (f * f).sum(axis=1)))
+        stats[name] = (float(np.mean(miss)), float(np.mean(along)))
+    print("\nLK against the true flow (median miss px, median shortfall along it):", stats)
+    assert stats["raw"][0] > 0.3 and stats["raw"][1] < -0.004  # the failure (so it can fail)
+    assert stats["blurred"][0] < 0.6 * stats["raw"][0]
+    assert abs(stats["blurred"][1]) < 0.5 * abs(stats["raw"][1])
+
+
 @pytest.fixture(scope="module")
 def aided_drift(nominal: Path, tmp_path_factory) -> dict[str, float]:
     """The camera-aided profile on the nominal mission (``estimate.sonar.camera_aid`` and
