@@ -180,7 +180,7 @@ def test_camera_tracks_match_true_projections() -> None:
     the 60 s nominal dive's first turn: with the sensor's pixel noise LK misses the true flow
     by 0.42 px (median) and falls 1.3 % short of it, read as ~1 % less yaw in turns; the
     tracking image's Gaussian blur (``presmooth_sigma_px``, default width / 400) takes the miss
-    to 0.15 px and the shortfall to 0.2 % (2026-12-15). On dimmer ice the raw miss is smaller
+    to 0.15 px and the shortfall to 0.2 % (2026-12-15). Elsewhere the raw miss can be smaller
     (0.19 px in the 20 s dive's closing turn; 0.12 px blurred)."""
     import dataclasses
 
