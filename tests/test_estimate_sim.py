@@ -259,13 +259,14 @@ def aided_drift(nominal: Path, tmp_path_factory) -> dict[str, float]:
 @pytest.mark.slow
 def test_camera_aided_profile_meets_the_drift_target(aided_drift: dict[str, float]) -> None:
     """Issue 4's drift criterion, with the camera-aided profile: fused < 2 % and below both
-    single-sensor runs. Measured 2026-12-15: fused 1.55 %, camera-only 1.61 %, sonar-only (the
-    sonar alone) 18.1 % (default profile: 2.94 / 3.32 / 18.1 %). Per pair 5.6 % of the step
-    (the sonar alone 10.3 %): the ≤ 3 % per-pair target is still missed."""
+    single-sensor runs. Measured 2026-12-15 (with the camera's tracking-image blur): fused
+    1.40 %, camera-only 1.44 %, sonar-only (the sonar alone) 18.1 % (default profile: 2.71 /
+    2.98 / 18.1 %; both before the blur: 1.55 / 1.61 and 2.94 / 3.32 %). Per pair 5.3 % of the
+    step (the sonar alone 10.3 %): the ≤ 3 % per-pair target is still missed."""
     d = aided_drift
     assert d["fused"] < 2.0
     assert d["fused"] < d["camera"] and d["fused"] < d["sonar"]
-    assert d["sonar_per_pair"] <= 0.065
+    assert d["sonar_per_pair"] <= 0.06
 
 
 @pytest.mark.slow
