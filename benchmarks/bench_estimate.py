@@ -20,7 +20,7 @@ import time
 import cv2
 import numpy as np
 
-from uwfuse.estimate.camera import CameraTracker, flat_field
+from uwfuse.estimate.camera import CameraTracker, flat_field, presmooth_sigma
 from uwfuse.estimate.config import EstimateConfig
 from uwfuse.estimate.sonar import SonarEstimator, flat_field_masked
 from uwfuse.io.frames import CameraFrame, CameraInfo, SonarFrame, SonarGeometry
@@ -134,11 +134,11 @@ def bare_camera(frames: list[bytes], replay: list, c, K: np.ndarray) -> None:
     # more than the 5-point mask keeps here), and LK's cost grows with their number
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, c.flow.max_iterations, c.flow.epsilon)
     win = (c.flow.window_px, c.flow.window_px)
-    sigma = c.presmooth_sigma_px if c.presmooth_sigma_px > 0 else 640 / 400.0
+    sigma = presmooth_sigma(c.presmooth_sigma_px, 640)
 
     def prepare(b: bytes) -> np.ndarray:
         g = flat_field(decode(b), c.flatfield_sigma_px)
-        return cv2.GaussianBlur(g, (0, 0), sigma) if c.presmooth_sigma_px >= 0 else g
+        return g if sigma is None else cv2.GaussianBlur(g, (0, 0), sigma)
 
     prev = prepare(frames[0])
     for b, (pts, want) in zip(frames[1:], replay, strict=True):

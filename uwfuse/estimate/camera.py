@@ -1,17 +1,19 @@
 """Camera frame-to-frame motion (roll, pitch, yaw + unit translation): paper Sec. IV, Eq. 4,
 refs [12], [13].
 
-Corners (Shi–Tomasi) are tracked from frame to frame with pyramidal LK and a forward–backward
-check; tracks are kept and corners re-detected only when fewer than ``redetect_below`` survive
-(and at every ``reset_period_s`` boundary of stream time, which makes the result independent of
-how ``--workers`` split the stream). Per pair, the tracked points are undistorted to
-normalised coordinates, Nistér's 5-point algorithm runs in RANSAC (``cv2.findEssentialMat``;
-by default OpenCV's USAC "accurate" variant: 5-point minimal samples plus local optimisation,
-which on rendered pairs halves the rotation error of plain RANSAC) and ``cv2.recoverPose``
-picks the (R, t) with points in front of both cameras. (R, t) is refined on the Sampson error;
-the direction written is the trailing chord's (up to ``direction_baseline_frames`` back), and
-the pair's rotation is refined once more with its direction held at the chord's: the pair's
-own direction is noisy at video rates and its rotation absorbs that noise (roll for sway).
+Each frame is flat-fielded (the lamp's light field divided out) and blurred a little (against
+pixel noise, which makes LK read short). Corners (Shi–Tomasi) are tracked from frame to frame
+with pyramidal LK and a forward–backward check; tracks are kept and corners re-detected only
+when fewer than ``redetect_below`` survive (and at every ``reset_period_s`` boundary of stream
+time, which makes the result independent of how ``--workers`` split the stream). Per pair, the
+tracked points are undistorted to normalised coordinates, Nistér's 5-point algorithm runs in
+RANSAC (``cv2.findEssentialMat``; by default OpenCV's USAC "accurate" variant: 5-point minimal
+samples plus local optimisation, which on rendered pairs halves the rotation error of plain
+RANSAC) and ``cv2.recoverPose`` picks the (R, t) with points in front of both cameras. (R, t)
+is refined on the Sampson error; the direction written is the trailing chord's (up to
+``direction_baseline_frames`` back), and the pair's rotation is refined once more with its
+direction held at the chord's: the pair's own direction is noisy at video rates and its
+rotation absorbs that noise (roll for sway).
 
 Signs: OpenCV's ``(R, t)`` maps points from camera-0 to camera-1 coordinates
 (``X1 = R X0 + t``): "points move". The camera's motion, the pose of camera 1 in camera 0, is the
@@ -88,6 +90,16 @@ def flat_field(g: np.ndarray, sigma_px: float) -> np.ndarray:
     r *= 255.0
     r += 128.0
     return np.clip(r, 0, 255, out=r).astype(np.uint8)
+
+
+def presmooth_sigma(sigma_px: float, width: int) -> float | None:
+    """σ (px) of the Gaussian blur of a tracking image ``width`` px wide, from
+    ``presmooth_sigma_px`` (0 = width / 400, < 0 = off: None). Pixel noise makes LK read
+    short of the flow (~1 % on the simulated 640×480 frames, 0.42 px per track); the blur
+    takes that to ~0.1 %."""
+    if sigma_px < 0:
+        return None
+    return sigma_px if sigma_px > 0 else width / 400.0
 
 
 def camera_to_body(R: np.ndarray, t: np.ndarray, T_body_sensor: np.ndarray):
@@ -309,10 +321,8 @@ class CameraTracker:
             k = self.cfg.downscale
             g = cv2.resize(g, (g.shape[1] // k, g.shape[0] // k), interpolation=cv2.INTER_AREA)
         g = flat_field(g, self.cfg.flatfield_sigma_px)
-        s = self.cfg.presmooth_sigma_px
-        if s >= 0:
-            g = cv2.GaussianBlur(g, (0, 0), s if s > 0 else g.shape[1] / 400.0)
-        return g
+        s = presmooth_sigma(self.cfg.presmooth_sigma_px, g.shape[1])
+        return g if s is None else cv2.GaussianBlur(g, (0, 0), s)
 
     def _detect(self, img: np.ndarray) -> None:
         c = self.cfg.corners
