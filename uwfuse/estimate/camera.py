@@ -292,6 +292,10 @@ class CameraTracker:
         self.D = np.asarray(info.D, dtype=float)
         self.f = float(0.5 * (K[0, 0] + K[1, 1]))
         self.period_ns = int(round(cfg.reset_period_s * 1e9))
+        #: direction assumed with no previous pair (``cold_start_direction``), camera frame
+        d = np.asarray(cfg.cold_start_direction, dtype=float)
+        R_bc = np.asarray(info.T_body_sensor, dtype=float)[:3, :3]
+        self._t_cold = R_bc.T @ (d / np.linalg.norm(d)) if np.linalg.norm(d) > 0 else None
         self.reset()
 
     def reset(self) -> None:
@@ -303,10 +307,6 @@ class CameraTracker:
         self.hist = np.full((0, L + 1, 2), np.nan)
         self.nhist = self.hist.copy()  # the same, undistorted to normalised coordinates
         self.rots: list[np.ndarray] = []  # points-move rotations of the last L pairs
-        #: direction assumed with no previous pair (``cold_start_direction``), camera frame
-        d = np.asarray(self.cfg.cold_start_direction, dtype=float)
-        R_bc = np.asarray(self.info.T_body_sensor, dtype=float)[:3, :3]
-        self._t_cold = R_bc.T @ (d / np.linalg.norm(d)) if np.linalg.norm(d) > 0 else None
         #: camera-motion direction of the last good pair, camera frame at the next pair's t0
         self.t_prior: np.ndarray | None = self._t_cold
         self._bucket_prev: int | None = None
