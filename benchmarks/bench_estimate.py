@@ -117,6 +117,7 @@ def bench_camera(frames: list[bytes], cfg: EstimateConfig, repeats: int) -> tupl
         tr = tracker(c, info)
         for i, b in enumerate(frames):
             tr.step(CameraFrame(i, i * 33_333_333, decode(b)))
+        tr.flush()
         return tr
 
     replay = ours(_RecordingTracker).replay

@@ -25,6 +25,15 @@ def relative_truth(gt, t0: np.ndarray, t1: np.ndarray) -> np.ndarray:
     return np.linalg.inv(A) @ B
 
 
+def _camera_lever_arm(est_dir: Path) -> np.ndarray:
+    """The camera mount's lever arm (3,) m, body frame, as ``uwfuse estimate`` recorded it."""
+    from uwfuse.config import load_config
+    from uwfuse.fuse.pipeline import with_camera_lever_arm
+
+    arm = with_camera_lever_arm(load_config(None)["fuse"], est_dir).camera_lever_arm_m
+    return np.zeros(3) if arm is None else np.asarray(arm, dtype=float)
+
+
 def sim_errors(mission: Path, est_dir: Path) -> dict[str, np.ndarray]:
     gt = read_ground_truth(mission / "ground_truth.csv")
     son = read_sonar_estimates(est_dir / "sonar_estimates.csv")
@@ -49,7 +58,12 @@ def sim_errors(mission: Path, est_dir: Path) -> dict[str, np.ndarray]:
     out["camera_rpy_signed_err_deg"] = np.degrees(
         cam.drpy_rad[ok] - matrix_to_rpy_batch(Tc[:, :3, :3])
     )
-    tt = Tc[:, :3, 3] / np.linalg.norm(Tc[:, :3, 3], axis=1, keepdims=True)
+    # the CSV's direction is the lens's (DESIGN.md): the body's step plus the lens's swing
+    # (R − I)·p about the body origin (p: the mount's lever arm, from manifest.json); on the
+    # simulated turns dive the two differ by up to ~10° (0.4 m arm, 25°/s of yaw)
+    arm = _camera_lever_arm(est_dir)
+    lens = Tc[:, :3, 3] + (Tc[:, :3, :3] @ arm - arm)
+    tt = lens / np.linalg.norm(lens, axis=1, keepdims=True)
     out["camera_dir_err_deg"] = np.degrees(np.arccos(np.clip((cam.u[ok] * tt).sum(axis=1), -1, 1)))
     out["camera_ok_frac"] = np.array([ok.mean()])
     return out

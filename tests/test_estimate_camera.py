@@ -74,8 +74,8 @@ def test_rendered_pairs_recover_body_motion(mount_rpy_deg, motion) -> None:
     T1 = make_T(rpy_to_matrix(*np.radians([r, p, y])), np.array([dx, dy, dz]))
     info = CameraInfo(W, H, K, D, T_bc)
     tr = CameraTracker(CameraConfig(), info)
-    assert tr.step(CameraFrame(0, 0, render(X, vals, T_bc, np.eye(4)))) is None
-    m = tr.step(CameraFrame(1, 33_000_000, render(X, vals, T_bc, T1)))
+    assert tr.step(CameraFrame(0, 0, render(X, vals, T_bc, np.eye(4)))) == []
+    (m,) = tr.step(CameraFrame(1, 33_000_000, render(X, vals, T_bc, T1))) + tr.flush()
     rot_err = np.degrees(np.array(m.drpy)) - np.array([r, p, y])
     dir_err = _angle_deg(np.array(m.u), np.array([dx, dy, dz]))
     print(
@@ -98,10 +98,9 @@ def test_sequence_keeps_tracks_and_resets_on_period() -> None:
     orig = tr._detect
     tr._detect = lambda img: (detections.append(len(tr.pts)), orig(img))
     for i in range(8):
-        m = tr.step(CameraFrame(i, i * 33_333_333, render(X, vals, T_bc, pose)))
+        results += tr.step(CameraFrame(i, i * 33_333_333, render(X, vals, T_bc, pose)))
         pose = pose @ step
-        if m is not None:
-            results.append(m)
+    results += tr.flush()
     assert len(results) == 7
     dir_err = [_angle_deg(np.array(m.u), np.array([0.05, 0.0, 0.0])) for m in results]
     print("5 cm steps: direction errors", np.round(dir_err, 2))
@@ -120,7 +119,7 @@ def test_static_camera_is_failure_not_motion() -> None:
     tr = CameraTracker(CameraConfig(), CameraInfo(W, H, K, D, T_bc))
     img = render(X, vals, T_bc, np.eye(4))
     tr.step(CameraFrame(0, 0, img))
-    m = tr.step(CameraFrame(1, 1, img))
+    (m,) = tr.step(CameraFrame(1, 1, img))
     assert m.inliers == 0 and all(math.isnan(v) for v in m.u)
 
 
@@ -213,3 +212,43 @@ def test_rotation_with_the_direction_held_loses_the_roll_sway_trade() -> None:
     rms_free, rms_held = np.sqrt(np.mean(np.square(free))), np.sqrt(np.mean(np.square(held)))
     print(f"rotation error RMS: free {rms_free:.4f}°, direction held {rms_held:.4f}°")
     assert rms_held < 0.4 * rms_free
+
+
+def _sideslip_run(centred: bool) -> tuple[np.ndarray, list]:
+    """A body that does not turn while its direction of travel in the body frame swings from
+    straight ahead to 25° to starboard over 30 frames (a growing sideslip, as in a turn's
+    entry): the direction errors (deg) of the tracker's pairs, and the motions."""
+    X, vals = scene(seed=3)
+    T_bc = make_T(R_BC, np.zeros(3))
+    cfg = CameraConfig(direction_centred=centred, reset_period_s=100.0)
+    tr = CameraTracker(cfg, CameraInfo(W, H, K, D, T_bc))
+    pose, truth, out = np.eye(4), [], []
+    n = 31
+    for i in range(n):
+        out += tr.step(CameraFrame(i, i * 33_333_333, render(X, vals, T_bc, pose)))
+        a = math.radians(25.0) * i / (n - 2)
+        v = 0.06 * np.array([math.cos(a), math.sin(a), 0.0])
+        truth.append(v)
+        pose = pose @ make_T(np.eye(3), v)
+    out += tr.flush()
+    err = np.array([_angle_deg(np.array(m.u), t) for m, t in zip(out, truth, strict=False)])
+    return err, out
+
+
+def test_centred_chord_follows_a_changing_direction_of_travel() -> None:
+    """The trailing chord (20 frames) averages the last 20 steps, so it lags a direction that
+    turns in the body frame by about half its baseline; the chord centred on each pair does
+    not. Measured on the pairs with a full chord behind them: trailing 6.7° median, centred
+    0.4°; the largest rotation (the body does not turn) 0.071° / 0.009°."""
+    trail, out_t = _sideslip_run(False)
+    cent, out_c = _sideslip_run(True)
+    assert len(out_t) == len(out_c) == 30 and all(m.inliers > 200 for m in out_c)
+    assert [m.t0_ns for m in out_c] == [m.t0_ns for m in out_t]  # all of them, in order
+    mid = slice(10, 20)  # a full chord behind and the centred one ahead
+    print(f"\ndirection error, trailing {np.median(trail[mid]):.2f}°, centred "
+          f"{np.median(cent[mid]):.2f}°")  # fmt: skip
+    assert np.median(trail[mid]) > 3.0  # the lag (so the test can fail)
+    assert np.median(cent[mid]) < 0.25 * np.median(trail[mid])
+    # rotation: the body does not turn; held at a lagging direction, it absorbs the lag
+    rot_c = max(abs(math.degrees(v)) for m in out_c[mid] for v in m.drpy)
+    assert rot_c < 0.03

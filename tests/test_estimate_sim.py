@@ -227,10 +227,9 @@ def test_camera_tracks_match_true_projections() -> None:
 
 @pytest.fixture(scope="module")
 def aided_drift(nominal: Path, tmp_path_factory) -> dict[str, float]:
-    """The camera-aided profile on the nominal mission (``estimate.sonar.camera_aid`` and
-    ``fuse.noise.camera_direction_sd_deg = 1``): per-pair sonar error and the final drift (%)
-    of the fused, camera-only and sonar-only runs, start pose known (printed)."""
-    import dataclasses
+    """The camera-aided profile on the nominal mission (``estimate.sonar.camera_aid``; the
+    fusion's defaults): per-pair sonar error and the final drift (%) of the fused, camera-only
+    and sonar-only runs, start pose known (printed)."""
 
     from uwfuse.config import load_config
     from uwfuse.estimate.config import SonarConfig
@@ -246,7 +245,6 @@ def aided_drift(nominal: Path, tmp_path_factory) -> dict[str, float]:
     gt = read_ground_truth(nominal / "ground_truth.csv")
     fc = with_camera_lever_arm(load_config(None)["fuse"], est)
     fc = prior_from_ground_truth(fc, gt, float(read_estimates_dir(est, ("camera",))[1].t0[0]))
-    fc = dataclasses.replace(fc, noise=dataclasses.replace(fc.noise, camera_direction_sd_deg=1.0))
     out = {"sonar_per_pair": float(np.median(sim_errors(nominal, est)["sonar_trans_err_frac"]))}
     for name, sensors in {"fused": fc.sensors, **BASELINES}.items():
         sonar, camera = read_estimates_dir(est, tuple(sensors))
@@ -259,12 +257,12 @@ def aided_drift(nominal: Path, tmp_path_factory) -> dict[str, float]:
 @pytest.mark.slow
 def test_camera_aided_profile_meets_the_drift_target(aided_drift: dict[str, float]) -> None:
     """Issue 4's drift criterion, with the camera-aided profile: fused < 2 % and below both
-    single-sensor runs. Measured 2026-12-15 (with the camera's tracking-image blur): fused
-    1.40 %, camera-only 1.44 %, sonar-only (the sonar alone) 18.1 % (default profile: 2.71 /
-    2.98 / 18.1 %; both before the blur: 1.55 / 1.61 and 2.94 / 3.32 %). Per pair 5.3 % of the
-    step (the sonar alone 10.3 %): the ≤ 3 % per-pair target is still missed."""
+    single-sensor runs. Measured 2026-12-15 (with the camera's centred chord): fused 0.86 %,
+    camera-only 0.92 %, sonar-only (the sonar alone) 18.1 % (default: 2.51 / 2.52 / 18.1 %;
+    before the centred chord 1.40 / 1.44 %, default 2.71 / 2.98 %). Per pair 5.1 % of the step
+    (the sonar alone 10.3 %): the ≤ 3 % per-pair target is still missed."""
     d = aided_drift
-    assert d["fused"] < 2.0
+    assert d["fused"] < 1.2
     assert d["fused"] < d["camera"] and d["fused"] < d["sonar"]
     assert d["sonar_per_pair"] <= 0.06
 

@@ -1,6 +1,6 @@
 """The paper's own numbers (Sec. VI): Table III, Fig. 7 and Fig. 8, through the whole fusion
 (GTSAM graph, Levenberg–Marquardt, QR marginals), with the paper's isotropic camera
-translation variance (``camera_direction_sd_deg = 0``, the default); the anisotropic option
+translation variance (``camera_direction_sd_deg = 0``; the default is 1°); the anisotropic option
 is tested against the same cases at the end."""
 
 from __future__ import annotations

@@ -10,10 +10,13 @@ tracked points are undistorted to normalised coordinates, Nistér's 5-point algo
 RANSAC (``cv2.findEssentialMat``; by default OpenCV's USAC "accurate" variant: 5-point minimal
 samples plus local optimisation, which on rendered pairs halves the rotation error of plain
 RANSAC) and ``cv2.recoverPose`` picks the (R, t) with points in front of both cameras. (R, t)
-is refined on the Sampson error; the direction written is the trailing chord's (up to
-``direction_baseline_frames`` back), and the pair's rotation is refined once more with its
+is refined on the Sampson error; the direction written is a chord's over up to
+``direction_baseline_frames`` frames, and the pair's rotation is refined once more with its
 direction held at the chord's: the pair's own direction is noisy at video rates and its
-rotation absorbs that noise (roll for sway).
+rotation absorbs that noise (roll for sway). The chord is the one centred on the pair (the
+trailing chord of a pair up to half a baseline later, ``direction_centred``), so a pair's
+motion is final only that many frames later: :meth:`CameraTracker.step` hands out the pairs
+that are, :meth:`CameraTracker.flush` the rest.
 
 Signs: OpenCV's ``(R, t)`` maps points from camera-0 to camera-1 coordinates
 (``X1 = R X0 + t``): "points move". The camera's motion, the pose of camera 1 in camera 0, is the
@@ -56,6 +59,23 @@ class CameraMotion:
     def failed(t0_ns: int, t1_ns: int, tracks: int = 0) -> CameraMotion:
         nan3 = (math.nan, math.nan, math.nan)
         return CameraMotion(t0_ns, t1_ns, nan3, nan3, 0, tracks)
+
+
+@dataclass(frozen=True)
+class _Pending:
+    """A good pair waiting for the chord centred on it: its times, its rotation before the
+    direction hold (points move), its Sampson inliers (normalised, t0 / t1), counts, and its
+    own trailing chord's direction with the rotation held at it (camera frame at t0)."""
+
+    t0_ns: int
+    t1_ns: int
+    R: np.ndarray
+    na: np.ndarray
+    nb: np.ndarray
+    inliers: int
+    tracks: int
+    t_cam: np.ndarray
+    R_held: np.ndarray
 
 
 def to_gray8(img: np.ndarray) -> np.ndarray:
@@ -296,6 +316,13 @@ class CameraTracker:
         d = np.asarray(cfg.cold_start_direction, dtype=float)
         R_bc = np.asarray(info.T_body_sensor, dtype=float)[:3, :3]
         self._t_cold = R_bc.T @ (d / np.linalg.norm(d)) if np.linalg.norm(d) > 0 else None
+        #: motions final and not yet handed out, in time order
+        self._ready: list[CameraMotion] = []
+        #: the current chain of good pairs (chain position p): (midpoint of the pairs its chord
+        #: spans, the chord's direction, camera frame) and the pair (None once handed out)
+        self._chords: list[tuple[float, np.ndarray]] = []
+        self._waiting: list[_Pending | None] = []
+        self._chain_done = 0  # chain positions below this are handed out
         self.reset()
 
     def reset(self) -> None:
@@ -310,6 +337,7 @@ class CameraTracker:
         #: camera-motion direction of the last good pair, camera frame at the next pair's t0
         self.t_prior: np.ndarray | None = self._t_cold
         self._bucket_prev: int | None = None
+        self._finish_chain()  # the pairs waiting are handed out by the next step() or flush()
 
     @property
     def pts(self) -> np.ndarray:
@@ -354,11 +382,14 @@ class CameraTracker:
         the same bits)."""
         return cv2.undistortPoints(p.reshape(-1, 1, 2), self.K, self.D).reshape(-1, 2)
 
-    def step(self, frame: CameraFrame) -> CameraMotion | None:
+    def step(self, frame: CameraFrame) -> list[CameraMotion]:
+        """Track ``frame``; the pairs whose motion is now final, in time order (none for the
+        first frame; with ``direction_centred`` a good pair is final once the chord centred on
+        it is known, up to half a baseline of frames later: :meth:`flush` hands out the rest)."""
         img = self._prepare(frame.image)
         if self.prev is None:
             self.prev, self.prev_t = img, frame.t_ns
-            return None
+            return self._take()
         t0, t1 = self.prev_t, frame.t_ns
         if self.prev_t // self.period_ns != self._bucket_prev:
             # first pair of a new reset period: start from fresh corners on frame t0
@@ -368,15 +399,72 @@ class CameraTracker:
         if len(self.hist) < self.cfg.redetect_below:
             self._detect(self.prev)
         result = self._pair(self.prev, img, t0, t1)
+        if result is not None:  # a failed pair (the chain before it is already handed out)
+            self._ready.append(result)
         self.prev, self.prev_t = img, t1
-        return result
+        return self._take()
+
+    def flush(self) -> list[CameraMotion]:
+        """The pairs still waiting for a later chord (end of the stream or before a
+        :meth:`reset`), each with the chord nearest centred on it that is known."""
+        self._finish_chain()
+        return self._take()
+
+    def _take(self) -> list[CameraMotion]:
+        out, self._ready = self._ready, []
+        return out
 
     def _break_chain(self) -> None:
         """Forget the chained rotations and the previous direction (a pair failed or a reset
         period began): the next pair starts its chord afresh, its twin choice from the
-        assumed direction of travel (``cold_start_direction``)."""
+        assumed direction of travel (``cold_start_direction``); the pairs waiting for a
+        centred chord take the best one the chain has."""
         self.rots = []
         self.t_prior = self._t_cold
+        self._finish_chain()
+
+    # ------------------------------------------------------------------ centred chords
+    def _finish_chain(self) -> None:
+        """Finalise every waiting pair with the chord nearest centred on it; a new chain."""
+        for i in range(self._chain_done, len(self._chords)):
+            self._ready.append(self._final(i))
+        self._chords, self._waiting, self._chain_done = [], [], 0
+
+    def _queue(self, rec: _Pending, k: int) -> None:
+        """Add a good pair whose trailing chord spans its last ``k`` pairs; hand out the
+        waiting pairs the chords now known centre on (all at once without centring)."""
+        p = len(self._chords)
+        self._chords.append((p - (k - 1) / 2.0, rec.t_cam))
+        self._waiting.append(rec)
+        mid = self._chords[-1][0]
+        while self._chain_done <= p and (not self.cfg.direction_centred or mid >= self._chain_done):
+            self._ready.append(self._final(self._chain_done))
+            self._chain_done += 1
+
+    def _final(self, i: int) -> CameraMotion:
+        """Chain position ``i``'s motion: the direction of the known chord that covers it
+        with its midpoint nearest it (its own without centring), the rotation held at it."""
+        rec = self._waiting[i]
+        self._waiting[i] = None
+        best, dist = i, abs(self._chords[i][0] - i)
+        if self.cfg.direction_centred:
+            for q in range(i + 1, len(self._chords)):
+                mid = self._chords[q][0]
+                k = 2.0 * (q - mid) + 1.0  # pairs the chord of q spans: q − k + 1 … q
+                if q - k + 1 <= i + 1e-9 and abs(mid - i) < dist:
+                    best, dist = q, abs(mid - i)
+        v = self._chords[best][1]
+        R = rec.R_held
+        c = self.cfg
+        if best != i and c.rotation_given_direction and c.refine_iterations > 0:
+            thr = c.ransac_threshold_px / self.f
+            R = refine_sampson(rec.na, rec.nb, rec.R, -rec.R @ v, c.refine_iterations, thr, True)[0]
+        u, R_b = camera_to_body(R, -R @ v, self.info.T_body_sensor)
+        rpy = matrix_to_rpy(R_b)
+        return CameraMotion(
+            rec.t0_ns, rec.t1_ns, tuple(map(float, u)), tuple(map(float, rpy)), rec.inliers,
+            rec.tracks,
+        )  # fmt: skip
 
     def _advance(
         self, good: np.ndarray, p1: np.ndarray, n1: np.ndarray, keep: np.ndarray | None
@@ -392,7 +480,8 @@ class CameraTracker:
         h[:, -1], nh[:, -1] = p1, n1
         self.hist, self.nhist = h, nh
 
-    def _pair(self, img0, img1, t0, t1) -> CameraMotion:
+    def _pair(self, img0, img1, t0, t1) -> CameraMotion | None:
+        """The pair's motion if it failed; None once a good pair is queued (:meth:`_queue`)."""
         c = self.cfg
         if len(self.hist) < 5:
             self.hist, self.nhist = self.hist[:0], self.nhist[:0]
@@ -445,7 +534,8 @@ class CameraTracker:
             self._break_chain()
             return CameraMotion.failed(t0, t1, n)
         self.rots = (self.rots + [R])[-(self.hist.shape[1] - 1) :]
-        t_cam = self._chord_direction(R, t, thr)
+        t_cam, k = self._chord_direction(R, t, thr)
+        R_pair = R
         if c.rotation_given_direction and c.refine_iterations > 0:
             # the pair's rotation again, its direction held at the chord's: a 2 cm step's own
             # direction is noisy, and the rotation absorbs that noise through the rotation–
@@ -453,12 +543,12 @@ class CameraTracker:
             R = refine_sampson(na_in, nb_in, R, -R @ t_cam, c.refine_iterations, thr, True)[0]
             self.rots[-1] = R
         self.t_prior = R @ t_cam  # the same motion direction seen from frame t1 (next pair's t0)
-        u, R_b = camera_to_body(R, -R @ t_cam, self.info.T_body_sensor)
-        rpy = matrix_to_rpy(R_b)
-        return CameraMotion(t0, t1, tuple(map(float, u)), tuple(map(float, rpy)), ninl, n)
+        self._queue(_Pending(t0, t1, R_pair, na_in, nb_in, ninl, n, t_cam, R), k)
+        return None
 
-    def _chord_direction(self, R: np.ndarray, t: np.ndarray, thr: float) -> np.ndarray:
-        """Camera translation direction of the latest pair, in the camera frame at t0.
+    def _chord_direction(self, R: np.ndarray, t: np.ndarray, thr: float) -> tuple[np.ndarray, int]:
+        """Camera translation direction of the latest pair, in the camera frame at t0, and the
+        number of pairs its chord spans (1: the pair's own direction).
 
         The pair's own direction is poorly conditioned at video rates (a 2 cm step at 8 m is
         ~1 px of parallax, easily traded for a little rotation), so it is re-estimated over a
@@ -472,11 +562,11 @@ class CameraTracker:
         t_pair = -R.T @ t  # camera motion of the pair, frame t0
         k = len(self.rots)
         if k < 2 or self.cfg.direction_baseline_frames < 2:
-            return t_pair
+            return t_pair, 1
         col = self.hist.shape[1] - 1 - k  # column of frame a (k pairs back)
         ok = np.isfinite(self.hist[:, col, 0])
         if ok.sum() < max(self.cfg.min_inliers, 20):
-            return t_pair
+            return t_pair, 1
         na = self.nhist[ok, col]
         nb = self.nhist[ok, -1]
         # constant velocity in the moving frame: c = Σ_j R_c(a→j) v over the k steps, so the
@@ -509,14 +599,14 @@ class CameraTracker:
             ):  # it turned by more than 10° in a frame: try the previous direction, held
                 seeds.append(-R_ab @ (M @ self.t_prior))
         if not sols:
-            return t_pair
+            return t_pair, 1
         if len(sols) == 1:
-            return sols[0][2]
+            return sols[0][2], k
         # as for the pair (:meth:`_follow_direction`): the long baseline's twin can still win a
         # turn; keep the fit that keeps the direction (a step's direction in the body does not
         # jump by tens of degrees)
         fits = [(_robust_cost(na, nb, Rr, tr, thr), d, d) for Rr, tr, d in sols]
-        return _continuing(fits, self.t_prior, self.cfg.direction_prior_cost_ratio)
+        return _continuing(fits, self.t_prior, self.cfg.direction_prior_cost_ratio), k
 
     def _planar_twin(self, na, nb, R, t, inl, thr):
         """Resolve the planar two-fold ambiguity. On a near-planar scene (a flat ice underside

@@ -148,6 +148,12 @@ class CameraConfig:
     refine_iterations: int = 8
     #: translation direction over a trailing baseline of this many frames (1 = the pair only)
     direction_baseline_frames: int = 20
+    #: write for each pair the direction of the chord centred on it (the trailing chord of the
+    #: pair up to half a baseline later), its rotation held at that direction, instead of its
+    #: own trailing chord: a manoeuvre turns the direction of travel in the body frame, which
+    #: a trailing chord follows half a baseline late (simulated turns dive: 3.7 → 1.7° median
+    #: in a turn). A pair's motion is then written up to half a baseline of frames later
+    direction_centred: bool = True
     #: cheirality test: points beyond this many baselines count as at infinity
     max_depth_baselines: float = 10000.0
     #: fewer inliers than this (after cheirality): failure

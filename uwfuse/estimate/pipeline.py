@@ -244,14 +244,14 @@ def run_task(
                 )
             if prev_t is not None and max_gap_ns is not None and f.t_ns - prev_t > max_gap_ns:
                 _gap("camera", prev_t, f.t_ns, warnings)
+                out.extend(tracker.flush())  # the pairs before the gap, then the gap itself
                 out.append(CameraMotion.failed(prev_t, f.t_ns))
                 tracker.reset()  # start afresh after the gap
                 tracker.step(f)
             else:
-                m = tracker.step(f)
-                if m is not None:
-                    out.append(m)
+                out.extend(tracker.step(f))
             prev_t = f.t_ns
+        out.extend(tracker.flush())
     warnings.merge(getattr(src, "warnings", None))
     kept: Any = tracks if tracks else None
     if tracks and checkpoint is not None:  # to disk, so memory stays flat in mission length

@@ -44,10 +44,12 @@ class NoiseConfig:
     #: > 0: a robust camera pair's translation (its direction times the sonar's scale) gets
     #: Eq. 13's variance along the direction (the scale's) and the direction's own error
     #: across it, max((|t| · tan(this))², ``camera_across_var_min``) m² (1° is about the
-    #: estimator's median direction error; the floor, 1 mm a frame, binds below 57 mm steps).
-    #: 0 (default) = Eq. 13 on all three axes, the paper (Tables II–III). It pays with the
-    #: camera-aided sonar (``estimate.sonar.camera_aid``), not alone (README)
-    camera_direction_sd_deg: float = 0.0
+    #: estimator's direction error at its 90th percentile on the simulated 640×480 dives, its
+    #: median at 320×240; the floor, 1 mm a frame, binds below 57 mm steps). 0 = Eq. 13 on
+    #: all three axes, the paper (Tables II–III), which ties the direction's error to the
+    #: sonar's translation (~10 % of a step a pair): with the camera's centred chord the fused
+    #: run then fell behind the camera-only one (README, "The camera direction's weight")
+    camera_direction_sd_deg: float = 1.0
     camera_across_var_min: float = 1e-6
 
     def validate(self) -> None:
@@ -108,7 +110,8 @@ class OptimizerConfig:
     ] = "SEQUENTIAL_CHOLESKY"
     #: Marginals from the QR factors: "chain" (backward recursion over the sequential Bayes
     #: net, the fast default) or "bayes_tree" (GTSAM's ``GaussianBayesTree.marginalCovariance``
-    #: per node; same numbers).
+    #: per node; same numbers, but on a 250k-node chain with the anisotropic camera variance it
+    #: reports an indeterminate system, which "chain" does not).
     marginals: Literal["chain", "bayes_tree"] = "chain"
     #: Stack for the thread that runs GTSAM's recursive elimination, MiB (GTSAM recurses
     #: once per Bayes-tree level; the default 8 MiB overflows near 100k chained nodes).

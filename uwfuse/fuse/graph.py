@@ -3,10 +3,10 @@
 One ``Pose3`` node per camera frame (key ``X(k)``), a prior on ``X(0)``, and per camera
 interval one sonar and one camera ``BetweenFactorPose3(X(k), X(k+1), T_k_k+1)``. Noise models
 are in GTSAM's tangent order [rx, ry, rz, tx, ty, tz] (:mod:`uwfuse.geometry`): diagonal,
-except, with ``[fuse.noise] camera_direction_sd_deg`` > 0, a robust camera pair's translation,
-whose variance along its direction (the sonar's scale, Eq. 13) and across it (the direction's
-error) then differ. The sonar factor observes x, y and yaw only: z, roll and pitch get
-``unobserved_var``.
+except, with ``[fuse.noise] camera_direction_sd_deg`` > 0 (the default, 1°), a robust camera
+pair's translation, whose variance along its direction (the sonar's scale, Eq. 13) and
+across it (the direction's error) then differ. The sonar factor observes x, y and yaw only:
+z, roll and pitch get ``unobserved_var``.
 """
 
 from __future__ import annotations
