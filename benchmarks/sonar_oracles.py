@@ -29,10 +29,12 @@ Variants (``plane``: the level plane the echoes are placed on; ``J``: the pair's
 ``estimate`` with ``[estimate.sonar] camera_aid = true`` is the "camera's aid, height fitted"
 variant (then "as now" is its first pass, ``sonar_only_estimates.csv``); this script runs
 ``estimate`` with the default config, so "estimate as run" is the first pass. The numbers
-below use the paper's isotropic camera variance (the default; ``--isotropic`` forces it).
-The camera-aided profile (``estimate`` with the aid, ``fuse`` with ``camera_direction_sd_deg
-= 1``, inverse-variance weighted heights) measured 1.55 / 1.61 | 1.81 / 2.09 | 2.08 / 2.32
-(2026-12-15, README). ``--scenario turns --config sample_data/sim_nominal.toml --camera-size
+below were measured with the camera's trailing chord and the paper's isotropic camera
+variance, both then the defaults (now the centred chord and ``camera_direction_sd_deg = 1``;
+``--isotropic`` gives the paper's variance back). The camera-aided profile (the aid and
+``camera_direction_sd_deg = 1``, inverse-variance weighted heights) measured 1.55 / 1.61 |
+1.81 / 2.09 | 2.08 / 2.32 then, 0.86 / 0.92 | 1.45 / 1.60 | 1.11 / 1.10 with the centred
+chord (2026-12-15, README). ``--scenario turns --config sample_data/sim_nominal.toml --camera-size
 320x240``: as now 4.43 / 5.88, true height 9.33 / 10.37, camera-aided height fitted 9.27 /
 9.93, 3-D z free 3.79 / 4.71: one plane per pair fails there.
 
