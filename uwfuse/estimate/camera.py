@@ -318,9 +318,9 @@ class CameraTracker:
         self._t_cold = R_bc.T @ (d / np.linalg.norm(d)) if np.linalg.norm(d) > 0 else None
         #: motions final and not yet handed out, in time order
         self._ready: list[CameraMotion] = []
-        #: the current chain of good pairs (chain position p): (midpoint of the pairs its chord
-        #: spans, the chord's direction, camera frame) and the pair (None once handed out)
-        self._chords: list[tuple[float, np.ndarray]] = []
+        #: the current chain of good pairs (chain position p): (the first chain position its
+        #: chord spans, the chord's direction, camera frame) and the pair (None once handed out)
+        self._chords: list[tuple[int, np.ndarray]] = []
         self._waiting: list[_Pending | None] = []
         self._chain_done = 0  # chain positions below this are handed out
         self.reset()
@@ -333,11 +333,8 @@ class CameraTracker:
         #: column −1 is the latest frame
         self.hist = np.full((0, L + 1, 2), np.nan)
         self.nhist = self.hist.copy()  # the same, undistorted to normalised coordinates
-        self.rots: list[np.ndarray] = []  # points-move rotations of the last L pairs
-        #: camera-motion direction of the last good pair, camera frame at the next pair's t0
-        self.t_prior: np.ndarray | None = self._t_cold
         self._bucket_prev: int | None = None
-        self._finish_chain()  # the pairs waiting are handed out by the next step() or flush()
+        self._break_chain()  # the pairs waiting are handed out by the next step() or flush()
 
     @property
     def pts(self) -> np.ndarray:
@@ -419,8 +416,9 @@ class CameraTracker:
         period began): the next pair starts its chord afresh, its twin choice from the
         assumed direction of travel (``cold_start_direction``); the pairs waiting for a
         centred chord take the best one the chain has."""
-        self.rots = []
-        self.t_prior = self._t_cold
+        self.rots: list[np.ndarray] = []  # points-move rotations of the last L pairs
+        #: camera-motion direction of the last good pair, camera frame at the next pair's t0
+        self.t_prior: np.ndarray | None = self._t_cold
         self._finish_chain()
 
     # ------------------------------------------------------------------ centred chords
@@ -434,9 +432,9 @@ class CameraTracker:
         """Add a good pair whose trailing chord spans its last ``k`` pairs; hand out the
         waiting pairs the chords now known centre on (all at once without centring)."""
         p = len(self._chords)
-        self._chords.append((p - (k - 1) / 2.0, rec.t_cam))
+        self._chords.append((p - k + 1, rec.t_cam))
         self._waiting.append(rec)
-        mid = self._chords[-1][0]
+        mid = (2 * p - k + 1) / 2.0  # of the pairs the chord spans, p − k + 1 … p
         while self._chain_done <= p and (not self.cfg.direction_centred or mid >= self._chain_done):
             self._ready.append(self._final(self._chain_done))
             self._chain_done += 1
@@ -446,12 +444,12 @@ class CameraTracker:
         with its midpoint nearest it (its own without centring), the rotation held at it."""
         rec = self._waiting[i]
         self._waiting[i] = None
-        best, dist = i, abs(self._chords[i][0] - i)
+        best, dist = i, abs((self._chords[i][0] + i) / 2.0 - i)
         if self.cfg.direction_centred:
             for q in range(i + 1, len(self._chords)):
-                mid = self._chords[q][0]
-                k = 2.0 * (q - mid) + 1.0  # pairs the chord of q spans: q − k + 1 … q
-                if q - k + 1 <= i + 1e-9 and abs(mid - i) < dist:
+                first = self._chords[q][0]  # the chord of q spans first … q
+                mid = (first + q) / 2.0
+                if first <= i and abs(mid - i) < dist:
                     best, dist = q, abs(mid - i)
         v = self._chords[best][1]
         R = rec.R_held
