@@ -136,7 +136,7 @@ class CameraConfig:
     #: candidates costing at most this many times the best, the one nearest the previous
     #: pair's direction (0 = off: the homography normal nearest the optical axis decides)
     direction_prior_cost_ratio: float = 1.5
-    #: refine each pair's rotation once more with its direction held at the trailing chord's
+    #: refine each pair's rotation once more with its direction held at the chord's
     rotation_given_direction: bool = True
     #: body-frame direction of travel assumed where the tracker has no previous direction
     #: (the stream's start, each reset period, after a failed pair): the planar twins are
@@ -146,7 +146,7 @@ class CameraConfig:
     cold_start_direction: tuple[float, float, float] = (1.0, 0.0, 0.0)
     #: Gauss–Newton iterations refining (R, t) on the Sampson error of the inliers (0 = off)
     refine_iterations: int = 8
-    #: translation direction over a trailing baseline of this many frames (1 = the pair only)
+    #: translation direction over a baseline of this many frames (1 = the pair only)
     direction_baseline_frames: int = 20
     #: write for each pair the direction of the chord centred on it (the trailing chord of the
     #: pair up to half a baseline later), its rotation held at that direction, instead of its

@@ -44,11 +44,12 @@ class NoiseConfig:
     #: > 0: a robust camera pair's translation (its direction times the sonar's scale) gets
     #: Eq. 13's variance along the direction (the scale's) and the direction's own error
     #: across it, max((|t| · tan(this))², ``camera_across_var_min``) m² (1° is about the
-    #: estimator's direction error at its 90th percentile on the simulated 640×480 dives, its
-    #: median at 320×240; the floor, 1 mm a frame, binds below 57 mm steps). 0 = Eq. 13 on
-    #: all three axes, the paper (Tables II–III), which ties the direction's error to the
-    #: sonar's translation (~10 % of a step a pair): with the camera's centred chord the fused
-    #: run then fell behind the camera-only one (README, "The camera direction's weight")
+    #: estimator's median direction error at 320×240, 0.88° on the simulated sample dive; at
+    #: 640×480 its 90th percentile is 0.52°; the floor, 1 mm a frame, binds below 57 mm
+    #: steps). 0 = Eq. 13 on all three axes, the paper (Tables II–III), which ties the
+    #: direction's error to the sonar's translation (~10 % of a step a pair): with the camera's
+    #: centred chord the fused run then fell behind the camera-only one (README, "Camera: the
+    #: centred chord")
     camera_direction_sd_deg: float = 1.0
     camera_across_var_min: float = 1e-6
 
