@@ -214,10 +214,11 @@ def test_rotation_with_the_direction_held_loses_the_roll_sway_trade() -> None:
     assert rms_held < 0.4 * rms_free
 
 
-def _sideslip_run(centred: bool) -> tuple[np.ndarray, list]:
+def _sideslip_run(centred: bool, kept: list[int] | None = None) -> tuple[np.ndarray, list]:
     """A body that does not turn while its direction of travel in the body frame swings from
     straight ahead to 25° to starboard over 30 frames (a growing sideslip, as in a turn's
-    entry): the direction errors (deg) of the tracker's pairs, and the motions."""
+    entry): the direction errors (deg) of the tracker's pairs, and the motions. ``kept``
+    collects how many chords the tracker holds after each frame."""
     X, vals = scene(seed=3)
     T_bc = make_T(R_BC, np.zeros(3))
     cfg = CameraConfig(direction_centred=centred, reset_period_s=100.0)
@@ -226,6 +227,8 @@ def _sideslip_run(centred: bool) -> tuple[np.ndarray, list]:
     n = 31
     for i in range(n):
         out += tr.step(CameraFrame(i, i * 33_333_333, render(X, vals, T_bc, pose)))
+        if kept is not None:
+            kept.append(len(tr._chords))
         a = math.radians(25.0) * i / (n - 2)
         v = 0.06 * np.array([math.cos(a), math.sin(a), 0.0])
         truth.append(v)
@@ -252,3 +255,19 @@ def test_centred_chord_follows_a_changing_direction_of_travel() -> None:
     # rotation: the body does not turn; held at a lagging direction, it absorbs the lag
     rot_c = max(abs(math.degrees(v)) for m in out_c[mid] for v in m.drpy)
     assert rot_c < 0.03
+
+
+def test_centred_chords_are_trimmed_without_changing_the_motions(monkeypatch) -> None:
+    """Over a long reset period the tracker drops the chords of the pairs it has handed out
+    (every TRIM_BLOCK of them), so its memory stays flat; the motions are the same bits."""
+    import uwfuse.estimate.camera as camera_module
+
+    full_kept: list[int] = []
+    _, full = _sideslip_run(True, full_kept)
+    monkeypatch.setattr(camera_module, "TRIM_BLOCK", 3)
+    kept: list[int] = []
+    _, trimmed = _sideslip_run(True, kept)
+    assert trimmed == full  # frozen dataclasses: every field, bit for bit
+    assert max(full_kept) == 30  # untrimmed, one chord per pair of the chain
+    # trimmed: the pairs waiting for their centred chord (half the 20-frame baseline) + < 3
+    assert max(kept) <= 10 + 3

@@ -42,6 +42,9 @@ from uwfuse.io.frames import CameraFrame, CameraInfo
 
 METHODS = {"usac_accurate": "USAC_ACCURATE", "ransac": "RANSAC", "magsac": "USAC_MAGSAC"}
 
+#: the tracker drops the chords of pairs handed out once this many have gathered
+TRIM_BLOCK = 256
+
 
 @dataclass(frozen=True)
 class CameraMotion:
@@ -318,10 +321,13 @@ class CameraTracker:
         self._t_cold = R_bc.T @ (d / np.linalg.norm(d)) if np.linalg.norm(d) > 0 else None
         #: motions final and not yet handed out, in time order
         self._ready: list[CameraMotion] = []
-        #: the current chain of good pairs (chain position p): (the first chain position its
-        #: chord spans, the chord's direction, camera frame) and the pair (None once handed out)
+        #: the current chain of good pairs from chain position ``_base`` on (entry p − _base
+        #: for position p): (the first chain position its chord spans, the chord's direction,
+        #: camera frame) and the pair (None once handed out). Positions handed out are dropped
+        #: (in blocks of TRIM_BLOCK), so a long reset period keeps only the last few chords
         self._chords: list[tuple[int, np.ndarray]] = []
         self._waiting: list[_Pending | None] = []
+        self._base = 0
         self._chain_done = 0  # chain positions below this are handed out
         self.reset()
 
@@ -424,34 +430,39 @@ class CameraTracker:
     # ------------------------------------------------------------------ centred chords
     def _finish_chain(self) -> None:
         """Finalise every waiting pair with the chord nearest centred on it; a new chain."""
-        for i in range(self._chain_done, len(self._chords)):
+        for i in range(self._chain_done, self._base + len(self._chords)):
             self._ready.append(self._final(i))
-        self._chords, self._waiting, self._chain_done = [], [], 0
+        self._chords, self._waiting, self._base, self._chain_done = [], [], 0, 0
 
     def _queue(self, rec: _Pending, k: int) -> None:
         """Add a good pair whose trailing chord spans its last ``k`` pairs; hand out the
         waiting pairs the chords now known centre on (all at once without centring)."""
-        p = len(self._chords)
+        p = self._base + len(self._chords)
         self._chords.append((p - k + 1, rec.t_cam))
         self._waiting.append(rec)
         mid = (2 * p - k + 1) / 2.0  # of the pairs the chord spans, p − k + 1 … p
         while self._chain_done <= p and (not self.cfg.direction_centred or mid >= self._chain_done):
             self._ready.append(self._final(self._chain_done))
             self._chain_done += 1
+        done = self._chain_done - self._base
+        if done >= TRIM_BLOCK:  # no later pair reads a chord below _chain_done (_final)
+            del self._chords[:done], self._waiting[:done]
+            self._base = self._chain_done
 
     def _final(self, i: int) -> CameraMotion:
         """Chain position ``i``'s motion: the direction of the known chord that covers it
         with its midpoint nearest it (its own without centring), the rotation held at it."""
-        rec = self._waiting[i]
-        self._waiting[i] = None
-        best, dist = i, abs((self._chords[i][0] + i) / 2.0 - i)
+        b = self._base
+        rec = self._waiting[i - b]
+        self._waiting[i - b] = None
+        best, dist = i, abs((self._chords[i - b][0] + i) / 2.0 - i)
         if self.cfg.direction_centred:
-            for q in range(i + 1, len(self._chords)):
-                first = self._chords[q][0]  # the chord of q spans first … q
+            for q in range(i + 1, b + len(self._chords)):
+                first = self._chords[q - b][0]  # the chord of q spans first … q
                 mid = (first + q) / 2.0
                 if first <= i and abs(mid - i) < dist:
                     best, dist = q, abs(mid - i)
-        v = self._chords[best][1]
+        v = self._chords[best - b][1]
         R = rec.R_held
         c = self.cfg
         if best != i and c.rotation_given_direction and c.refine_iterations > 0:
