@@ -44,7 +44,7 @@ from scipy.optimize import least_squares
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.sim_eval import SonarRig, range_bearing  # noqa: E402
+from tests.sim_eval import SonarRig, range_bearing, true_world  # noqa: E402
 from uwfuse.estimate.sonar_aid import plane_points  # noqa: E402
 from uwfuse.estimate.sonar_aid import rb_residual as library_rb_residual  # noqa: E402
 from uwfuse.sim.config import SimConfig  # noqa: E402
@@ -60,9 +60,17 @@ MOTIONS = {
 }
 
 
-def pairs(n_pairs: int, stride: int = 2, motion: str = "nominal") -> tuple[list[dict], np.ndarray]:
+def pairs(
+    n_pairs: int, stride: int = 2, motion: str = "nominal", sonar: dict | None = None
+) -> tuple[list[dict], np.ndarray]:
+    """The dive's pairs (every ``stride``-th from ping 3): the LK tracks (``rb1m``) beside the
+    true correspondences (``rb1``), the leading-edge planes, the true step, yaw, roll/pitch
+    change and heave (``dz``, body z at t0), and the tracked echoes' true median height
+    (``z_true``, body z at t0). ``sonar``: [sim.sonar] overrides (e.g. no speckle)."""
     cfg = SimConfig(duration_s=20.0).replace(camera={"width": 160, "height": 120})
-    rig = SonarRig(cfg.replace(vehicle=MOTIONS[motion]) if MOTIONS[motion] else cfg)
+    if MOTIONS[motion]:
+        cfg = cfg.replace(vehicle=MOTIONS[motion])
+    rig = SonarRig(cfg.replace(sonar=sonar) if sonar else cfg)
     sc, T = rig.scene, rig.T_bs
     out = []
     for i in range(3, min(3 + n_pairs * stride, len(rig.times_ns) - 1), stride):
@@ -72,11 +80,14 @@ def pairs(n_pairs: int, stride: int = 2, motion: str = "nominal") -> tuple[list[
         good = p.ok & (np.hypot(rb1m[0] - rb1[0], rb1[0] * (rb1m[1] - rb1[1])) < 0.3)
         Tr = np.linalg.inv(p.T0) @ p.T1
         rpy0, rpy1 = sc.path.pose(sc.t_rel(p.t0))[1][0], sc.path.pose(sc.t_rel(p.t1))[1][0]
+        pw, _ = true_world(sc, p.T0, *rb0)
+        z_body = ((pw - p.T0[:3, 3]) @ p.T0[:3, :3])[:, 2]
         out.append(
             dict(
                 rb0=[a[good] for a in rb0], rb1=[a[good] for a in rb1],
                 rb1m=[a[good] for a in rb1m], z0=p.z0, z1=p.z1, step=Tr[:2, 3],
-                dyaw=math.atan2(Tr[1, 0], Tr[0, 0]), drp=(rpy1 - rpy0)[:2],
+                dyaw=math.atan2(Tr[1, 0], Tr[0, 0]), drp=(rpy1 - rpy0)[:2], dz=Tr[2, 3],
+                z_true=float(np.median(z_body[good])),
             )
         )  # fmt: skip
     return out, T
