@@ -25,6 +25,11 @@ Variants (``plane``: the level plane the echoes are placed on; ``J``: the pair's
 - ``camera's aid ×K``: as ``camera-aided ×K`` but with what the camera table gives instead of
   the truth: its roll and pitch over the pair and its climb ratio (z = climb · x); the 2-D fit
   where a camera pair over it failed. No oracle: what a two-pass ``estimate`` could do.
+- ``one plane ×K, J``: the first pass's 2-D fit with both pings on one plane K× as far above
+  the sonar as ping t0's leading edge, and the estimator's heave column on it (the fusion
+  takes the heave out with the camera's); no oracle;
+- ``one plane × dive ratio, J``: the same with K the median over the dive of the height
+  fitted under the camera's aid over the leading edge's (a self-calibration; no oracle).
 
 ``estimate`` with ``[estimate.sonar] camera_aid = true`` is the "camera's aid, height fitted"
 variant (then "as now" is its first pass, ``sonar_only_estimates.csv``); this script runs
@@ -53,6 +58,14 @@ Measured 2026-12-15, LK tracks, fused / camera-only drift (%), nominal | planar 
 - camera's aid ×1.5: 1.86 / 1.47 | 1.48 / 1.89 | 2.15 / 2.16 (5.9 | 4.1 | 5.4 %)
 - camera's aid, ``--ratio 1.3``: 3.36 / 3.06 | 1.82 / 2.10 | 3.49 / 3.35; ``--ratio 1.7``:
   0.60 / 1.32 | 1.42 / 1.99 | 1.59 / 2.28 (the lift also absorbs LK's pull: Σ forward 1.01–1.02)
+
+With the current camera (centred chord, ``camera_direction_sd_deg = 1``; 2026-12-15), fused /
+camera-only drift, nominal | planar | depth only: estimate as run 2.51 / 2.51 | 1.25 / 1.35 |
+2.63 / 2.54; true height, exact J 0.63 / 0.47 | 1.16 / 1.21 | 1.04 / 0.87; one plane ×1.5, J
+0.92 / 0.57 | 0.79 / 0.85 | 1.27 / 0.97 (per pair 8.7 | 3.8 | 6.9 %); one plane × dive ratio,
+J 2.00 / 1.65 | 0.87 / 0.96 | 2.42 / 2.08, with dive ratios 1.37 | 1.58 | 1.36 where the
+tracked ice's median height over the leading edge's is 1.53 | 1.26 | — (the fitted heights
+lean on the near-range tracks, which LK reads 5–16 % short).
 
 Usage: ``python benchmarks/sonar_oracles.py [--motion nominal] [--camera-size 640x480]
 [--true-tracks] [--ratio 1.5] [--isotropic]`` (about a minute per motion).
@@ -239,6 +252,16 @@ def variants(ratio: float) -> dict:
         Q = to_plane(*pr.rb1, pr.z1, pr.T_bs)[:, :2]
         return m, np.array(heave_sensitivity(P0, Q, pr.z1, pr.T_bs))
 
+    def one_plane(pr: Pair, z: float):
+        """The first pass's 2-D fit with both pings on one plane ``z``, J on it."""
+        P0 = to_plane(*pr.rb0, z, pr.T_bs)[:, :2]
+        Q = to_plane(*pr.rb1, z, pr.T_bs)[:, :2]
+        return fit_plane(pr, z, z), np.array(heave_sensitivity(P0, Q, z, pr.T_bs))
+
+    def scaled(pr: Pair, k: float) -> float:
+        tz = pr.T_bs[2, 3]
+        return tz + k * (pr.z0 - tz)
+
     def camera_aided(pr: Pair, z_plane: float):
         """The camera table's aid on ``z_plane``; the estimator's fit where the camera failed."""
         return (fit_range_bearing(pr, z_plane, pr.aid), zero) if pr.aid else as_now(pr)
@@ -262,6 +285,8 @@ def variants(ratio: float) -> dict:
             zero,
         ),
         "camera's aid, height fitted": lambda pr: camera_aided(pr, pr.z_fit_cam),
+        f"one plane ×{ratio:g}, J": lambda pr: one_plane(pr, scaled(pr, ratio)),
+        "one plane × dive ratio, J": lambda pr: one_plane(pr, scaled(pr, pr.dive_ratio)),
         f"camera's aid ×{ratio:g}": lambda pr: camera_aided(pr, lifted(pr)),
     }
 
@@ -341,6 +366,15 @@ def main() -> None:
                 strict=True,
             ):
                 pr.z_fit, pr.z_fit_cam = z, zc
+            # one ratio for the dive: the median over the pairs of the height fitted under
+            # the camera's aid over the leading edge's, both from the sonar head
+            tz = rig.T_bs[2, 3]
+            ks = [(fit_height(pr, pr.aid) - tz) / (pr.z0 - tz) for pr in pairs if pr.ok and pr.aid]
+            k_dive = float(np.median(ks)) if ks else 1.0
+            print(f"dive ratio {k_dive:.3f} ({len(ks)} pairs, p10–p90 "
+                  f"{np.percentile(ks, 10):.2f}–{np.percentile(ks, 90):.2f})")  # fmt: skip
+            for pr in pairs:
+                pr.dive_ratio = k_dive
             for name, fn in variants(a.ratio).items():
                 ms, rows = [], []
                 for pr in pairs:
