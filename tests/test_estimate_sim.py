@@ -66,7 +66,9 @@ def test_nominal_camera_and_sonar_yaw(nominal_errors: dict[str, np.ndarray]) -> 
     "with the renderer's TRUE correspondences it is still 9.4 % (benchmarks/sonar_geometry.py; "
     "2.0 % on the same dive without roll, pitch or depth change, where LK's tracks give 6 %). "
     "The roll rate reads as sway and the descent as a backward surge; a 3-D fit with the "
-    "camera's roll/pitch gets 2.6 % on true tracks but 9.8 % on LK's",
+    "camera's roll/pitch gets 2.6 % on true tracks but 9.8 % on LK's. And with every "
+    "geometric unknown from the truth, LK's tracks give 5.8 %: their speckle errors correlate "
+    "over the LK window (benchmarks/sonar_speckle.py)",
 )
 def test_nominal_sonar_translation(nominal_errors: dict[str, np.ndarray]) -> None:
     assert np.median(nominal_errors["sonar_trans_err_frac"]) <= 0.03
