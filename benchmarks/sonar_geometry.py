@@ -44,7 +44,7 @@ from scipy.optimize import least_squares
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.sim_eval import SonarRig, range_bearing, true_world  # noqa: E402
+from tests.sim_eval import SonarRig, range_bearing  # noqa: E402
 from uwfuse.estimate.sonar_aid import plane_points  # noqa: E402
 from uwfuse.estimate.sonar_aid import rb_residual as library_rb_residual  # noqa: E402
 from uwfuse.sim.config import SimConfig  # noqa: E402
@@ -80,8 +80,7 @@ def pairs(
         good = p.ok & (np.hypot(rb1m[0] - rb1[0], rb1[0] * (rb1m[1] - rb1[1])) < 0.3)
         Tr = np.linalg.inv(p.T0) @ p.T1
         rpy0, rpy1 = sc.path.pose(sc.t_rel(p.t0))[1][0], sc.path.pose(sc.t_rel(p.t1))[1][0]
-        pw, _ = true_world(sc, p.T0, *rb0)
-        z_body = ((pw - p.T0[:3, 3]) @ p.T0[:3, :3])[:, 2]
+        z_body = ((p.pw - p.T0[:3, 3]) @ p.T0[:3, :3])[:, 2]
         out.append(
             dict(
                 rb0=[a[good] for a in rb0], rb1=[a[good] for a in rb1],

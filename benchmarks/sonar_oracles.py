@@ -88,7 +88,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from sonar_geometry import MOTIONS, rb_residual, rigid2d, to_plane  # noqa: E402
 
-from tests.sim_eval import SonarRig, range_bearing, true_world  # noqa: E402
+from tests.sim_eval import SonarRig, range_bearing  # noqa: E402
 from uwfuse.config import load_config, stage_config  # noqa: E402
 from uwfuse.estimate.config import EstimateConfig  # noqa: E402
 from uwfuse.estimate.pipeline import _to_sonar_estimates, run_estimate  # noqa: E402
@@ -125,12 +125,11 @@ class Pair:
         self.ok = fit is not None and fit.n_inliers >= 12
         if not self.ok:
             return
-        pw, found = true_world(rig.scene, p.T0, *p.rb0)
-        keep = fit.inliers & p.ok & found
+        keep = fit.inliers & p.ok
         self.rb0 = (p.rb0[0][keep], p.rb0[1][keep])
         lk = range_bearing(p.Q[keep], p.z1, T)
         self.rb1 = (p.rb1[0][keep], p.rb1[1][keep]) if use_true else lk
-        self.pw = pw[keep]
+        self.pw = p.pw[keep]
         Tr = np.linalg.inv(p.T0) @ p.T1
         self.step, self.heave = Tr[:2, 3], float(Tr[2, 3])
         self.rpy = matrix_to_rpy_batch(Tr[None, :3, :3])[0]
@@ -235,9 +234,10 @@ def variants(ratio: float) -> dict:
     """name → fn(pair) → (motion (3,), heave column (3,))."""
     zero = np.zeros(3)
 
-    def lifted(pr: Pair) -> float:
+    def scaled(pr: Pair, k: float) -> float:
+        """Body z of a plane k× as far above the sonar head as ping t0's leading edge."""
         tz = pr.T_bs[2, 3]
-        return tz + ratio * (pr.z0 - tz)
+        return tz + k * (pr.z0 - tz)
 
     def true_height(pr: Pair, rp: bool):
         z = pr.z_true
@@ -258,10 +258,6 @@ def variants(ratio: float) -> dict:
         Q = to_plane(*pr.rb1, z, pr.T_bs)[:, :2]
         return fit_plane(pr, z, z), np.array(heave_sensitivity(P0, Q, z, pr.T_bs))
 
-    def scaled(pr: Pair, k: float) -> float:
-        tz = pr.T_bs[2, 3]
-        return tz + k * (pr.z0 - tz)
-
     def camera_aided(pr: Pair, z_plane: float):
         """The camera table's aid on ``z_plane``; the estimator's fit where the camera failed."""
         return (fit_range_bearing(pr, z_plane, pr.aid), zero) if pr.aid else as_now(pr)
@@ -277,7 +273,7 @@ def variants(ratio: float) -> dict:
         "  + roll/pitch out": lambda pr: true_height(pr, True),
         "3-D, z free": lambda pr: (fit_range_bearing(pr, pr.z0, None), zero),
         f"camera-aided ×{ratio:g}": lambda pr: (
-            fit_range_bearing(pr, lifted(pr), true_aid(pr)),
+            fit_range_bearing(pr, scaled(pr, ratio), true_aid(pr)),
             zero,
         ),
         "camera-aided, height fitted": lambda pr: (
@@ -287,7 +283,7 @@ def variants(ratio: float) -> dict:
         "camera's aid, height fitted": lambda pr: camera_aided(pr, pr.z_fit_cam),
         f"one plane ×{ratio:g}, J": lambda pr: one_plane(pr, scaled(pr, ratio)),
         "one plane × dive ratio, J": lambda pr: one_plane(pr, scaled(pr, pr.dive_ratio)),
-        f"camera's aid ×{ratio:g}": lambda pr: camera_aided(pr, lifted(pr)),
+        f"camera's aid ×{ratio:g}": lambda pr: camera_aided(pr, scaled(pr, ratio)),
     }
 
 
@@ -296,15 +292,21 @@ def true_aid(pr: Pair) -> dict:
     return {"heave": pr.heave, "roll": pr.rpy[0], "pitch": pr.rpy[1]}
 
 
-def running_heights(pairs: list[Pair], aid, half: int = 10) -> list[float]:
-    """Per pair: its leading-edge plane plus the running median (±``half`` pairs) of the
-    fitted plane's offset from the leading-edge plane (:func:`fit_height` under ``aid(pr)``,
-    a dict or None where there is none)."""
-    off = np.full(len(pairs), np.nan)
+def fitted_heights(pairs: list[Pair], aid) -> np.ndarray:
+    """Per pair: the plane height :func:`fit_height` fits under ``aid(pr)`` (a dict, or None
+    where there is none: NaN)."""
+    z = np.full(len(pairs), np.nan)
     for k, pr in enumerate(pairs):
         a = aid(pr) if pr.ok else None
         if a is not None:
-            off[k] = fit_height(pr, a) - pr.z0
+            z[k] = fit_height(pr, a)
+    return z
+
+
+def running_heights(pairs: list[Pair], z_fit: np.ndarray, half: int = 10) -> list[float]:
+    """Per pair: its leading-edge plane plus the running median (±``half`` pairs) of the
+    fitted plane's offset from it (``z_fit``: :func:`fitted_heights`)."""
+    off = z_fit - np.array([pr.z0 for pr in pairs])
     out = []
     for k, pr in enumerate(pairs):
         w = off[max(0, k - half) : k + half + 1]
@@ -359,17 +361,19 @@ def main() -> None:
             pairs = [Pair(rig, i, use_true) for i in range(len(rig.times_ns) - 1)]
             for pr in pairs:
                 pr.aid = camera_aid(cam, pr.t0 / 1e9, pr.t1 / 1e9) if pr.ok else None
+            z_cam = fitted_heights(pairs, lambda pr: pr.aid)
             for pr, z, zc in zip(
                 pairs,
-                running_heights(pairs, true_aid),
-                running_heights(pairs, lambda pr: pr.aid),
+                running_heights(pairs, fitted_heights(pairs, true_aid)),
+                running_heights(pairs, z_cam),
                 strict=True,
             ):
                 pr.z_fit, pr.z_fit_cam = z, zc
             # one ratio for the dive: the median over the pairs of the height fitted under
             # the camera's aid over the leading edge's, both from the sonar head
             tz = rig.T_bs[2, 3]
-            ks = [(fit_height(pr, pr.aid) - tz) / (pr.z0 - tz) for pr in pairs if pr.ok and pr.aid]
+            z0 = np.array([pr.z0 for pr in pairs])
+            ks = list(((z_cam - tz) / (z0 - tz))[np.isfinite(z_cam)])
             k_dive = float(np.median(ks)) if ks else 1.0
             print(f"dive ratio {k_dive:.3f} ({len(ks)} pairs, p10–p90 "
                   f"{np.percentile(ks, 10):.2f}–{np.percentile(ks, 90):.2f})")  # fmt: skip

@@ -125,6 +125,7 @@ class SonarPair:
     rb0: tuple[np.ndarray, np.ndarray]  # (range, bearing) of P on the z0 plane
     rb1: tuple[np.ndarray, np.ndarray]  # true (range, bearing) at t1 of the points seen at rb0
     ok: np.ndarray  # the surface point of the track was found
+    pw: np.ndarray  # (N, 3) that surface point, world (the renderer's truth for rb0)
 
 
 class SonarRig:
@@ -158,4 +159,4 @@ class SonarRig:
         pw, ok = true_world(sc, T0, *rb0)
         ps1 = ((pw - T1[:3, 3]) @ T1[:3, :3] - T[:3, 3]) @ T[:3, :3]
         rb1 = (np.linalg.norm(ps1, axis=1), np.arctan2(ps1[:, 1], ps1[:, 0]))
-        return SonarPair(t0, t1, T0, T1, z0, z1, P, Q, rb0, rb1, ok)
+        return SonarPair(t0, t1, T0, T1, z0, z1, P, Q, rb0, rb1, ok, pw)
