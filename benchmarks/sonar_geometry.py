@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +46,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from tests.sim_eval import SonarRig, range_bearing  # noqa: E402
+from uwfuse.estimate.config import EstimateConfig  # noqa: E402
+from uwfuse.estimate.sonar import SonarEstimator  # noqa: E402
 from uwfuse.estimate.sonar_aid import plane_points  # noqa: E402
 from uwfuse.estimate.sonar_aid import rb_residual as library_rb_residual  # noqa: E402
 from uwfuse.sim.config import SimConfig  # noqa: E402
@@ -61,16 +64,23 @@ MOTIONS = {
 
 
 def pairs(
-    n_pairs: int, stride: int = 2, motion: str = "nominal", sonar: dict | None = None
+    n_pairs: int,
+    stride: int = 2,
+    motion: str = "nominal",
+    sonar: dict | None = None,
+    estimator: dict | None = None,
 ) -> tuple[list[dict], np.ndarray]:
     """The dive's pairs (every ``stride``-th from ping 3): the LK tracks (``rb1m``) beside the
     true correspondences (``rb1``), the leading-edge planes, the true step, yaw, roll/pitch
     change and heave (``dz``, body z at t0), and the tracked echoes' true median height
-    (``z_true``, body z at t0). ``sonar``: [sim.sonar] overrides (e.g. no speckle)."""
+    (``z_true``, body z at t0). ``sonar``: [sim.sonar] overrides (e.g. no speckle);
+    ``estimator``: [estimate.sonar] overrides."""
     cfg = SimConfig(duration_s=20.0).replace(camera={"width": 160, "height": 120})
     if MOTIONS[motion]:
         cfg = cfg.replace(vehicle=MOTIONS[motion])
     rig = SonarRig(cfg.replace(sonar=sonar) if sonar else cfg)
+    if estimator:
+        rig.estimator = SonarEstimator(replace(EstimateConfig().sonar, **estimator))
     sc, T = rig.scene, rig.T_bs
     out = []
     for i in range(3, min(3 + n_pairs * stride, len(rig.times_ns) - 1), stride):

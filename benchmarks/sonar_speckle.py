@@ -79,9 +79,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("n_pairs", nargs="?", type=int, default=54)
     ap.add_argument("--no-speckle", action="store_true", help="render without speckle/noise")
+    ap.add_argument(
+        "--median", action="store_true", help="the 5 × 5 median despeckle (before 2026-12-15)"
+    )
     a = ap.parse_args()
     sonar = {"speckle_looks": 1e6, "noise_floor_db": -100.0} if a.no_speckle else None
-    out, T = pairs(a.n_pairs, 2, "nominal", sonar)
+    out, T = pairs(
+        a.n_pairs, 2, "nominal", sonar, {"speckle_beam_fwhm_deg": 0.0} if a.median else None
+    )
     rng = np.random.default_rng(0)
     kinds = ("true", "LK", "true + iid", "true + LK permuted")
     errs: dict[str, list[float]] = {k: [] for k in kinds}

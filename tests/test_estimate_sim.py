@@ -61,14 +61,15 @@ def test_nominal_camera_and_sonar_yaw(nominal_errors: dict[str, np.ndarray]) -> 
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="sonar translation: median 10.3 % of the 17 cm step on the 640×480 nominal mission "
+    reason="sonar translation: median 9.8 % of the 17 cm step on the 640×480 nominal mission "
     "(p90 33 %; 2026-12-15). The paper's x, y, yaw model cannot reach 3 % on this motion: "
-    "with the renderer's TRUE correspondences it is still 9.4 % (benchmarks/sonar_geometry.py; "
-    "2.0 % on the same dive without roll, pitch or depth change, where LK's tracks give 6 %). "
+    "with the renderer's TRUE correspondences it is still 9.5 % (benchmarks/sonar_geometry.py; "
+    "2.1 % on the same dive without roll, pitch or depth change, where LK's tracks give 5.3 %). "
     "The roll rate reads as sway and the descent as a backward surge; a 3-D fit with the "
-    "camera's roll/pitch gets 2.6 % on true tracks but 9.8 % on LK's. And with every "
-    "geometric unknown from the truth, LK's tracks give 5.8 %: their speckle errors correlate "
-    "over the LK window (benchmarks/sonar_speckle.py)",
+    "camera's roll/pitch gets 2.6 % on true tracks but 7.6 % on LK's. And with every "
+    "geometric unknown from the truth, LK's tracks give 4.4 % (5.8 % with the median "
+    "despeckle): their speckle errors correlate over the LK window "
+    "(benchmarks/sonar_speckle.py)",
 )
 def test_nominal_sonar_translation(nominal_errors: dict[str, np.ndarray]) -> None:
     assert np.median(nominal_errors["sonar_trans_err_frac"]) <= 0.03
@@ -152,6 +153,36 @@ def test_sonar_tracks_match_true_projections() -> None:
         f"per pair {ratios.round(3)}"
     )
     assert abs(np.median(ratios) - 1.0) <= 0.015
+
+
+def test_matched_despeckle_makes_sonar_tracks_more_precise() -> None:
+    """The polar pings' speckle is independent from cell to cell, the echo smooth over the
+    beam width: the Gaussian of the beam width across beams (``speckle_beam_fwhm_deg``, the
+    default) against the 5 × 5 median it replaced, on the LK tracks' errors against the
+    renderer's true correspondences (10 pairs of the nominal dive). Measured 2026-12-15:
+    median |range error| 13.6 against 15.0 mm, |bearing arc error| 19.5 against 23.9 mm."""
+    from dataclasses import replace
+
+    from tests.sim_eval import range_bearing
+    from uwfuse.estimate.sonar import SonarEstimator
+    from uwfuse.sim.config import SimConfig
+
+    rig = SonarRig(SimConfig(duration_s=20.0).replace(camera={"width": 160, "height": 120}))
+    base = EstimateConfig().sonar
+    errs = {}
+    for name, sc in {"matched": base, "median": replace(base, speckle_beam_fwhm_deg=0.0)}.items():
+        rig.estimator = SonarEstimator(sc)
+        e_range, e_arc = [], []
+        for i in range(3, 23, 2):
+            p = rig.pair(i)
+            r, b = range_bearing(p.Q, p.z1, rig.T_bs)
+            r1, b1 = p.rb1
+            e_range.append(np.median(np.abs(r - r1)[p.ok]))
+            e_arc.append(np.median(np.abs(r1 * (b - b1))[p.ok]))
+        errs[name] = (float(np.median(e_range)), float(np.median(e_arc)))
+    print("\nmedian |range|, |arc| error of the tracks (m):", errs)
+    assert errs["matched"][0] < 0.95 * errs["median"][0]
+    assert errs["matched"][1] < 0.88 * errs["median"][1]
 
 
 def _camera_true_flow(scene, T0: np.ndarray, T1: np.ndarray, px: np.ndarray) -> np.ndarray:
@@ -259,10 +290,11 @@ def aided_drift(nominal: Path, tmp_path_factory) -> dict[str, float]:
 @pytest.mark.slow
 def test_camera_aided_profile_meets_the_drift_target(aided_drift: dict[str, float]) -> None:
     """Issue 4's drift criterion, with the camera-aided profile: fused < 2 % and below both
-    single-sensor runs. Measured 2026-12-15 (with the camera's centred chord): fused 0.86 %,
-    camera-only 0.92 %, sonar-only (the sonar alone) 18.1 % (default: 2.51 / 2.52 / 18.1 %;
-    before the centred chord 1.40 / 1.44 %, default 2.71 / 2.98 %). Per pair 5.1 % of the step
-    (the sonar alone 10.3 %): the ≤ 3 % per-pair target is still missed."""
+    single-sensor runs. Measured 2026-12-15 (with the beam-width despeckle): fused 0.79 %,
+    camera-only 0.86 %, sonar-only (the sonar alone) 18.1 % (default: 2.59 / 2.59 / 18.1 %;
+    with the median despeckle 0.86 / 0.92 %, default 2.51 / 2.52 %; before the centred chord
+    1.40 / 1.44 %). Per pair 4.9 % of the step (the sonar alone 9.8 %; median despeckle 5.1 /
+    10.3 %): the ≤ 3 % per-pair target is still missed."""
     d = aided_drift
     assert d["fused"] < 1.2
     assert d["fused"] < d["camera"] and d["fused"] < d["sonar"]

@@ -40,11 +40,21 @@ class FlowConfig:
 class SonarConfig:
     """Sonar front end: preprocessing, tracking image, 3-point rigid RANSAC (paper Sec. IV)."""
 
-    #: median-blur kernel (odd, 0/1 = off) and Gaussian sigma (px, 0 = off) against speckle;
-    #: the Gaussian is off by default: against the renderer's true projections of the tracked
-    #: surface points, σ = 1 px made LK fall short of the true shift by ≈2.5 % of the step
-    #: (σ = 2: ≈5 %), σ = 0 by ≈0.5 %
+    #: against speckle on polar pings: a Gaussian of the sonar's horizontal beam width across
+    #: the beams (its FWHM, deg; 0 = off, then the median kernel below) and of this σ along
+    #: range (range bins). Speckle is independent from cell to cell while the echo is already
+    #: smooth over one beam width and the pulse, so this keeps the echo and averages the
+    #: speckle away (the matched filter); the median's 5 × 5 cells also blur the echo along
+    #: range, where the step shows. Set it to your sonar's beam width (BlueView P900-45 and
+    #: Oculus M750d (750 kHz): 1°; ARIS 3000: 0.25°)
+    speckle_beam_fwhm_deg: float = 1.0
+    speckle_range_sigma_bins: float = 1.0
+    #: median-blur kernel (odd, 0/1 = off): Cartesian fans, polar pings without the Gaussian
+    #: above, and the leading edge (the surface projection's plane height) of every ping
     median_kernel: int = 5
+    #: Gaussian sigma on the tracking image (px, 0 = off); off by default: against the
+    #: renderer's true projections of the tracked surface points, σ = 1 px made LK fall short
+    #: of the true shift by ≈2.5 % of the step (σ = 2: ≈5 %), σ = 0 by ≈0.5 %
     gaussian_sigma_px: float = 0.0
     #: log-compress intensities before normalising (for linear-amplitude uint16/32/float data)
     log_scale: bool = False
@@ -96,6 +106,8 @@ class SonarConfig:
     def validate(self) -> None:
         if self.median_kernel > 1 and self.median_kernel % 2 == 0:
             raise ConfigError("estimate.sonar.median_kernel must be odd (or 0 for off)")
+        if self.speckle_beam_fwhm_deg < 0 or self.speckle_range_sigma_bins < 0:
+            raise ConfigError("estimate.sonar.speckle_beam_fwhm_deg/range_sigma_bins must be ≥ 0")
         if self.min_inliers < 3:
             raise ConfigError("estimate.sonar.min_inliers must be ≥ 3 (the 3-point model)")
         if self.ransac_iterations < 1 or self.ransac_threshold_px <= 0:

@@ -26,6 +26,9 @@ from uwfuse.estimate.rigid2d import kabsch, ransac_rigid2d
 from uwfuse.estimate.sonar_aid import PairTracks, plane_points, range_bearing
 from uwfuse.io.frames import SonarFrame, SonarGeometry
 
+#: full width at half maximum of a Gaussian, in standard deviations (2 √(2 ln 2))
+FWHM_PER_SIGMA = 2.0 * math.sqrt(2.0 * math.log(2.0))
+
 
 @dataclass(frozen=True)
 class SonarMotion:
@@ -202,6 +205,19 @@ class SonarEstimator:
             img8 = cv2.medianBlur(img8, c.median_kernel)
         return img8
 
+    def _despeckle(self, img8: np.ndarray, g: SonarGeometry) -> np.ndarray:
+        """The polar ping (uint8) smoothed against speckle for tracking: a Gaussian across
+        the beams of the configured beam width (σ = FWHM / 2.355, in beams at the median
+        beam spacing) and along range (σ in bins); the median kernel where it is off."""
+        c = self.cfg
+        b = np.asarray(g.bearings_rad, float)
+        spacing = float(np.median(np.abs(np.diff(b)))) if len(b) > 1 else 0.0
+        if c.speckle_beam_fwhm_deg <= 0 or spacing <= 0:
+            return self._filter(img8)
+        sigma_beams = math.radians(c.speckle_beam_fwhm_deg) / FWHM_PER_SIGMA / spacing
+        sigma_bins = max(c.speckle_range_sigma_bins, 0.01)  # OpenCV: 0 means "from sigmaX"
+        return cv2.GaussianBlur(img8, (0, 0), sigmaX=sigma_beams, sigmaY=sigma_bins)
+
     def _post(self, img8: np.ndarray) -> np.ndarray:
         c = self.cfg
         if self._clahe is not None:
@@ -215,8 +231,9 @@ class SonarEstimator:
     def view(self, frame: SonarFrame) -> TrackingView:
         """Preprocess one ping onto the Cartesian tracking grid."""
         g = frame.geometry
-        img8 = self._filter(to_uint8(np.asarray(frame.image), self.cfg.log_scale))
+        raw8 = to_uint8(np.asarray(frame.image), self.cfg.log_scale)
         if g.is_cartesian:
+            img8 = self._filter(raw8)
             mask = ((img8 > 0).astype(np.uint8)) * 255
             if self._erode is not None:
                 mask = cv2.erode(mask, self._erode)
@@ -225,14 +242,19 @@ class SonarEstimator:
             )
         side = self._surface_side(g)
         if side != 0:
-            z = self._surface_z(img8, g, side)
+            z = self._surface_z(self._filter(raw8), g, side)
             m1, m2, mask, origin, res = self._surface_maps(g, z)
             frame = "body"
         else:
             m1, m2, mask, origin, res = self._polar_maps(g)
             frame = "sensor"
         cart = cv2.remap(
-            img8, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+            self._despeckle(raw8, g),
+            m1,
+            m2,
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0,
         )
         z_plane = z if side != 0 else math.nan
         return TrackingView(self._post(cart), mask, origin, res, frame, z_plane)
