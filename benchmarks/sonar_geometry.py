@@ -23,6 +23,10 @@ over the truth, true tracks | LK tracks:
 - planar: plane2d 2.0 % 0.997 | 6.1 % 1.002; depth only: plane2d 6.1 % 0.957 | 8.7 % 0.943,
   3d 2.0 % 1.009 | 7.6 % 1.030; roll only: plane2d 6.1 % | 7.3 %, 3d with roll 2.6 % | 7.0 %.
 
+With the beam-width despeckle (the default since; the true-track columns barely move), LK
+tracks: nominal plane2d 10.6 %, 0.959, 3d with the true roll/pitch 7.6 %, 1.035; planar
+plane2d 5.3 %, 0.989; depth only plane2d 7.8 %, 0.943, 3d 7.5 %.
+
 The last two columns split Σ forward between the legs and the turns (true yaw ≥ 0.5° a ping).
 Every pair of the nominal dive (``200 --stride 1``, 108 pairs), true | LK: plane2d legs
 0.985 | 0.971, turns 0.802 | 0.802 (in the dive's last turn the leading-edge plane moves 7–9 cm

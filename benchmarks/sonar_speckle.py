@@ -19,24 +19,27 @@ and prints the median per-pair error (% of the step), and the correlation of LK'
 errors between two tracks against their distance. ``--no-speckle`` renders the pings without
 speckle and noise floor.
 
-Measured 2026-12-15 (54 pairs, every other ping), median per-pair error:
+Measured 2026-12-15 (54 pairs, every other ping), median per-pair error, with the 5 × 5
+median despeckle of before (``--median``) and with the beam-width Gaussian (the default now);
+691 / 710 tracks a pair with speckle, 220 / 235 without:
 
-| tracks | speckle (6 looks; 691 tracks a pair) | no speckle (220 tracks a pair) |
-| --- | --- | --- |
-| true | 2.0 % | 1.6 % |
-| LK | 5.8 % | 2.0 % |
-| true + iid (LK's spread: ~24 mm range, ~37 mm arc) | 3.0 % | 1.7 % |
-| true + LK permuted | 3.4 % | 1.9 % |
+| tracks | speckle (6 looks), median | Gaussian | no speckle, median | Gaussian |
+| --- | --- | --- | --- | --- |
+| true | 2.0 % | 2.2 % | 1.6 % | 1.7 % |
+| LK | 5.8 % | 4.4 % | 2.0 % | 1.8 % |
+| true + iid (LK's spread: ~24 mm range, ~37 mm arc) | 3.0 % | 2.6 % | 1.7 % | 1.7 % |
+| true + LK permuted | 3.4 % | 3.2 % | 1.9 % | 1.6 % |
 
 LK's range errors correlate +0.57 between tracks 0.2–0.4 m apart, +0.31 at 0.4–0.8 m,
-+0.06 at 0.8–1.6 m and 0 beyond: the 21 px LK window is 1.2 m on the 57 mm grid, and
-neighbouring windows see the same speckle. The correlation inflates the variance of a pair's
-mean error about 4×, so ~700 tracks a pair carry the information of ~150–200 independent
-ones. Even with every geometric unknown given, LK's tracks on these pings give 5.8 % per
-pair, and the same errors without their spatial pattern 3.4 %: the speckle, not the motion
-model, sets the floor above 3 %. Without speckle the same LK gives 2.0 %.
++0.06 at 0.8–1.6 m and 0 beyond (+0.62 / +0.34 / +0.07 / 0 with the Gaussian): the 21 px
+LK window is 1.2 m on the 57 mm grid, and neighbouring windows see the same speckle. The
+correlation inflates the variance of a pair's mean error about 4×, so ~700 tracks a pair
+carry the information of ~150–200 independent ones. Even with every geometric unknown given,
+LK's tracks on these pings give 5.8 % per pair with the median (4.4 % with the Gaussian), and
+the same errors without their spatial pattern 3.4 % (3.2 %): the speckle, not the motion
+model, sets the floor above 3 %. Without speckle the same LK gives 2.0 % (1.8 %).
 
-Usage: ``python benchmarks/sonar_speckle.py [N_PAIRS] [--no-speckle]`` (about 15 s).
+Usage: ``python benchmarks/sonar_speckle.py [N_PAIRS] [--no-speckle] [--median]`` (about 15 s).
 """
 
 from __future__ import annotations
