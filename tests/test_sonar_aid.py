@@ -132,11 +132,9 @@ def test_camera_aid_composes_the_pairs_over_the_ping_pair():
 def test_smoothed_heights_weigh_by_inverse_variance():
     off = np.array([-2.0, -1.0, 5.0, np.nan, -1.5, 3.0])
     sd = np.array([0.5, 0.5, 4.0, 0.5, 0.5, np.inf])  # the 5 m outlier barely counts
-    med, s = smoothed_heights(off, sd, 2)
+    med = smoothed_heights(off, sd, 2)
     np.testing.assert_allclose(med[:5], [-1.0, -1.0, -1.5, -1.0, -1.5])
-    assert s[0] == pytest.approx((2 / 0.25 + 1 / 16) ** -0.5)  # entries 0, 1, 2
-    med, s = smoothed_heights(np.array([1.0, np.nan]), np.array([np.inf, 1.0]), 0)
-    assert np.isnan(med).all() and np.isinf(s).all()
+    assert np.isnan(smoothed_heights(np.array([1.0, np.nan]), np.array([np.inf, 1.0]), 0)).all()
 
 
 @pytest.mark.parametrize("with_height", [False, True])

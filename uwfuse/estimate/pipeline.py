@@ -415,7 +415,7 @@ def camera_aided(
 
     # each pair's height weighed by its inverse variance: a pair whose fit hardly fixes the
     # height (few tracks, grazing echoes) has little say
-    smooth = smoothed_heights(flat[:, 0], flat[:, 1], window)[0]
+    smooth = smoothed_heights(flat[:, 0], flat[:, 1], window)
     edges = np.cumsum([0] + [len(r.motions) for r in sonar])
     offs = [smooth[edges[k] : edges[k + 1]] for k in range(len(sonar))]
     refit = mapped(jobs("motion", offs))

@@ -96,14 +96,10 @@ def plane_points(
     B = -r * m[2]
     rho, phi = np.hypot(A, B), np.arctan2(B, A)
     c = np.arccos(np.clip((z - t[2]) / np.maximum(rho, 1e-12), -1.0, 1.0))
-    if e_near is None:
-        e = np.where(np.abs(phi + c) < np.abs(phi - c), phi + c, phi - c)
-    else:
-        e1, e2 = phi + c, phi - c
-        near1 = np.abs(np.angle(np.exp(1j * (e1 - e_near)))) <= np.abs(
-            np.angle(np.exp(1j * (e2 - e_near)))
-        )
-        e = np.where(near1, e1, e2)
+    e1, e2 = phi + c, phi - c
+    near = 0.0 if e_near is None else e_near
+    near1 = np.abs(np.angle(np.exp(1j * (e1 - near)))) <= np.abs(np.angle(np.exp(1j * (e2 - near))))
+    e = np.where(near1, e1, e2)
     d = np.column_stack([np.cos(e) * np.cos(b), np.cos(e) * np.sin(b), -np.sin(e)]) * r[:, None]
     return d @ R.T + t
 
@@ -278,16 +274,12 @@ def fit_aided(
     return float(q[0]), float(q[1]), float(q[2])
 
 
-def smoothed_heights(
-    offsets: np.ndarray, sds: np.ndarray, half: int
-) -> tuple[np.ndarray, np.ndarray]:
+def smoothed_heights(offsets: np.ndarray, sds: np.ndarray, half: int) -> np.ndarray:
     """Per pair: the inverse-variance weighted median of the height offsets (m) over ±``half``
-    neighbours, and its standard deviation as the weighted mean's, ``(Σ sd⁻²)^-½`` (m). NaN
-    offsets and infinite sds are left out; (NaN, inf) where none is left."""
+    neighbours. NaN offsets and infinite sds are left out; NaN where none is left."""
     v = np.asarray(offsets, dtype=float)
     w = np.asarray(sds, dtype=float) ** -2.0
     med = np.full(len(v), math.nan)
-    sd = np.full(len(v), math.inf)
     for k in range(len(v)):
         sl = slice(max(0, k - half), k + half + 1)
         vv, ww = v[sl], w[sl]
@@ -297,5 +289,4 @@ def smoothed_heights(
         order = np.argsort(vv[ok])
         c = np.cumsum(ww[ok][order])
         med[k] = float(vv[ok][order][np.searchsorted(c, 0.5 * c[-1])])
-        sd[k] = float(c[-1] ** -0.5)
-    return med, sd
+    return med
