@@ -225,3 +225,34 @@ def test_heave_sensitivity_of_a_tilted_fan_under_a_ceiling(side: int) -> None:
     print(f"heave sensitivity: dx {jx:.4f} m/m (expected ≈ {expect:.4f}), dy {jy:.4f}")
     assert jx == pytest.approx(expect, rel=0.1)
     assert abs(jy) < 0.02 and abs(jyaw) < 0.01
+
+
+def test_despeckle_is_the_beam_width_across_beams_and_bins_along_range() -> None:
+    """``speckle_beam_fwhm_deg`` is the beam width in degrees, whatever the beam spacing: a step
+    edge comes out blurred by a Gaussian of that full width at half maximum across the beams
+    and of σ = ``speckle_range_sigma_bins`` along range; negative values are refused."""
+    from dataclasses import replace
+
+    from uwfuse.errors import ConfigError
+
+    def sd(edge: np.ndarray) -> float:  # σ of a blurred step edge, from its derivative
+        d = np.diff(edge.astype(float))
+        x = np.arange(len(d))
+        m = (d * x).sum() / d.sum()
+        return float(np.sqrt((d * (x - m) ** 2).sum() / d.sum()))
+
+    ranges = np.linspace(1.0, 30.0, 201)
+    cfg = replace(SonarConfig(), speckle_beam_fwhm_deg=1.0, speckle_range_sigma_bins=2.0)
+    for spacing_deg in (0.1, 0.25):
+        bearings = np.radians(spacing_deg * (np.arange(101) - 50))
+        g = SonarGeometry(ranges, bearings, np.eye(4))
+        img = np.zeros((201, 101), np.uint8)
+        img[:, 50:] = 255
+        across = SonarEstimator(cfg)._despeckle(img, g)[100]
+        fwhm_deg = sd(across) * 2.0 * math.sqrt(2.0 * math.log(2.0)) * spacing_deg
+        assert fwhm_deg == pytest.approx(1.0, rel=0.05)
+        img = np.zeros((201, 101), np.uint8)
+        img[100:] = 255
+        assert sd(SonarEstimator(cfg)._despeckle(img, g)[:, 50]) == pytest.approx(2.0, rel=0.05)
+    with pytest.raises(ConfigError, match="speckle_beam_fwhm_deg"):
+        replace(SonarConfig(), speckle_beam_fwhm_deg=-1.0).validate()
