@@ -45,8 +45,8 @@ class SonarConfig:
     #: range (range bins). Speckle is independent from cell to cell while the echo is already
     #: smooth over one beam width and the pulse, so this keeps the echo and averages the
     #: speckle away (the matched filter); the median's 5 × 5 cells also blur the echo along
-    #: range, where the step shows. Set it to your sonar's beam width (BlueView P900-45 and
-    #: Oculus M750d (750 kHz): 1°; ARIS 3000: 0.25°)
+    #: range, where the step shows. Set it to your sonar's horizontal beam width from its
+    #: data sheet (the simulator's P900-45 class, ``sim.sonar.azimuth_beamwidth_deg``: 1°)
     speckle_beam_fwhm_deg: float = 1.0
     speckle_range_sigma_bins: float = 1.0
     #: median-blur kernel (odd, 0/1 = off): Cartesian fans, polar pings without the Gaussian
