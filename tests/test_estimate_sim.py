@@ -132,7 +132,8 @@ def test_sonar_tracks_match_true_projections() -> None:
     """LK tracks on simulated pings against the renderer's true projections of the same surface
     points (seen at ping t0, projected with the true poses to ping t1, placed on the tracking
     grid exactly as the estimator places the track): along the true step the tracks must not
-    fall short. Measured: −0.4 % of the step without the Gaussian pre-blur, −2.5 % with σ = 1."""
+    fall short. Measured: −1.1 % of the step with the beam-width despeckle (−0.4 % with the
+    5 × 5 median before it), −2.5 % with the tracking image's Gaussian at σ = 1 px."""
     from uwfuse.config import stage_config
 
     root = Path(__file__).resolve().parents[1]
