@@ -22,7 +22,7 @@ import numpy as np
 
 from uwfuse.estimate.camera import CameraTracker, flat_field, presmooth_sigma
 from uwfuse.estimate.config import EstimateConfig
-from uwfuse.estimate.sonar import FWHM_PER_SIGMA, SonarEstimator, flat_field_masked
+from uwfuse.estimate.sonar import SonarEstimator, flat_field_masked
 from uwfuse.io.frames import CameraFrame, CameraInfo, SonarFrame, SonarGeometry
 
 
@@ -191,21 +191,22 @@ def bench_sonar(
                 est.estimate_pair(prev[0], f, prev[1], v)
             prev = (f, v)
 
-    maps = SonarEstimator(s)._polar_maps(geom)[:3]
-    spacing = float(np.median(np.diff(geom.bearings_rad)))
-    sigma_beams = math.radians(s.speckle_beam_fwhm_deg) / FWHM_PER_SIGMA / spacing
-    t_ours, t_bare = best_of(repeats, ours, lambda: bare_sonar(pings, s, sigma_beams, *maps))
+    est = SonarEstimator(s)
+    maps = est._polar_maps(geom)[:3]
+    sigmas = est.despeckle_sigmas(geom)
+    t_ours, t_bare = best_of(repeats, ours, lambda: bare_sonar(pings, s, sigmas, *maps))
     return (len(pings) - 1) / t_ours, (len(pings) - 1) / t_bare
 
 
-def bare_sonar(pings: list[bytes], s, sigma_beams: float, m1, m2, mask) -> None:
+def bare_sonar(pings: list[bytes], s, sigmas: tuple[float, float] | None, m1, m2, mask) -> None:
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, s.flow.max_iterations, s.flow.epsilon)
     win = (s.flow.window_px, s.flow.window_px)
     prev = None
     for b in pings:
-        img = cv2.GaussianBlur(
-            decode(b), (0, 0), sigmaX=sigma_beams, sigmaY=s.speckle_range_sigma_bins
-        )
+        if sigmas is None:
+            img = cv2.medianBlur(decode(b), s.median_kernel)
+        else:
+            img = cv2.GaussianBlur(decode(b), (0, 0), sigmaX=sigmas[0], sigmaY=sigmas[1])
         cart = cv2.remap(img, m1, m2, cv2.INTER_LINEAR)
         if s.gaussian_sigma_px > 0:
             cart = cv2.GaussianBlur(cart, (0, 0), s.gaussian_sigma_px)

@@ -205,18 +205,28 @@ class SonarEstimator:
             img8 = cv2.medianBlur(img8, c.median_kernel)
         return img8
 
-    def _despeckle(self, img8: np.ndarray, g: SonarGeometry) -> np.ndarray:
-        """The polar ping (uint8) smoothed against speckle for tracking: a Gaussian across
-        the beams of the configured beam width (σ = FWHM / 2.355, in beams at the median
-        beam spacing) and along range (σ in bins); the median kernel where it is off."""
+    def despeckle_sigmas(self, g: SonarGeometry) -> tuple[float, float] | None:
+        """σ of the despeckle Gaussian (across beams, along range bins) for pings of ``g``:
+        the configured beam width's FWHM in beams at the median beam spacing, and the range
+        σ (at least 0.01: OpenCV reads 0 as "from σx"); None where it is off."""
         c = self.cfg
         b = np.asarray(g.bearings_rad, float)
         spacing = float(np.median(np.abs(np.diff(b)))) if len(b) > 1 else 0.0
         if c.speckle_beam_fwhm_deg <= 0 or spacing <= 0:
-            return self._filter(img8)
+            return None
         sigma_beams = math.radians(c.speckle_beam_fwhm_deg) / FWHM_PER_SIGMA / spacing
-        sigma_bins = max(c.speckle_range_sigma_bins, 0.01)  # OpenCV: 0 means "from sigmaX"
-        return cv2.GaussianBlur(img8, (0, 0), sigmaX=sigma_beams, sigmaY=sigma_bins)
+        return sigma_beams, max(c.speckle_range_sigma_bins, 0.01)
+
+    def _despeckle(
+        self, img8: np.ndarray, g: SonarGeometry, median: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The polar ping (uint8) smoothed against speckle for tracking: the Gaussian of
+        :meth:`despeckle_sigmas`; where it is off, the median kernel (``median``: that image
+        already filtered)."""
+        sig = self.despeckle_sigmas(g)
+        if sig is None:
+            return self._filter(img8) if median is None else median
+        return cv2.GaussianBlur(img8, (0, 0), sigmaX=sig[0], sigmaY=sig[1])
 
     def _post(self, img8: np.ndarray) -> np.ndarray:
         c = self.cfg
@@ -241,15 +251,17 @@ class SonarEstimator:
                 self._post(img8), mask, tuple(g.cartesian_origin_px), float(g.cartesian_m_per_px)
             )
         side = self._surface_side(g)
+        med8 = None
         if side != 0:
-            z = self._surface_z(self._filter(raw8), g, side)
+            med8 = self._filter(raw8)  # the leading edge reads the median-filtered ping
+            z = self._surface_z(med8, g, side)
             m1, m2, mask, origin, res = self._surface_maps(g, z)
             frame = "body"
         else:
             m1, m2, mask, origin, res = self._polar_maps(g)
             frame = "sensor"
         cart = cv2.remap(
-            self._despeckle(raw8, g),
+            self._despeckle(raw8, g, med8),
             m1,
             m2,
             cv2.INTER_LINEAR,
