@@ -438,9 +438,10 @@ class CameraTracker:
         """Add a good pair whose trailing chord spans its last ``k`` pairs; hand out the
         waiting pairs the chords now known centre on (all at once without centring)."""
         p = self._base + len(self._chords)
-        self._chords.append((p - k + 1, rec.t_cam))
+        first = p - k + 1  # the chord spans first … p
+        self._chords.append((first, rec.t_cam))
         self._waiting.append(rec)
-        mid = (2 * p - k + 1) / 2.0  # of the pairs the chord spans, p − k + 1 … p
+        mid = (first + p) / 2.0
         while self._chain_done <= p and (not self.cfg.direction_centred or mid >= self._chain_done):
             self._ready.append(self._final(self._chain_done))
             self._chain_done += 1
