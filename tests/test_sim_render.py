@@ -68,7 +68,7 @@ def test_sonar_target_at_true_range_and_bearing(scene: Scene, ping, rng_m, beari
     t_ns = int(sonar_times_ns(scene.cfg)[ping])
     T_ws = scene.path.T_world_body(scene.t_rel(t_ns)) @ son.T_bs
     # a surface point in the beam's half-plane at about the wanted range
-    r, e = son._surface_samples(T_ws)
+    r, _ = son._surface_samples(T_ws)
     b = int(np.argmin(np.abs(son.bearings - np.radians(bearing_deg))))
     j = int(np.argmin(np.abs(r[b] - rng_m)))
     u = son.u[j]

@@ -197,8 +197,21 @@ class SonarConfig:
     ping_jitter: float = 0.1
     #: Start of the first ping after the first camera frame, s (not synchronised).
     ping_offset_s: float = 0.0137
-    #: Per-ping multiplicative speckle: gamma with this many looks (mean 1).
+    #: Per-ping multiplicative speckle: gamma with this many looks (mean 1), drawn afresh for
+    #: every ping and cell.
     speckle_looks: float = 6.0
+    #: "ping": the only speckle is the per-ping gamma above (two pings from the same pose share
+    #: none of it). "scene": the echo is summed coherently from point scatterers fixed on the
+    #: surface (a lattice of ``scene_speckle_cell_m``, complex Gaussian amplitudes, each with the
+    #: two-way phase of its own range at ``frequency_hz``), so pings from one pose share their
+    #: speckle, a turn carries it along, and a move decorrelates it as the aspect of each
+    #: resolution cell changes (on the centre beam slowly, off axis within centimetres), as a
+    #: real sonar's; the per-ping gamma then stands for what else differs between pings (30
+    #: looks make two pings from one pose correlate as three real near-static Oculus pings do).
+    #: The lattice must be at least two samples (2 / ``samples_per_m``); 8 cm is coarser than a
+    #: 30 m fan's beams are apart at 256 beams, so far-range cells hold few scatterers.
+    speckle_model: Literal["ping", "scene"] = "ping"
+    scene_speckle_cell_m: float = 0.08
     #: Noise floor after gain, dB re the mean surface return at 10 m, and its rise per m.
     noise_floor_db: float = -22.0
     noise_floor_db_per_m: float = 0.25
@@ -221,6 +234,14 @@ class SonarConfig:
             raise ConfigError("config keys 'sim.sonar.fov_deg/vertical_aperture_deg' out of range")
         if self.speckle_looks <= 0:
             raise ConfigError("config key 'sim.sonar.speckle_looks' must be > 0")
+        if self.speckle_model not in ("ping", "scene"):
+            raise ConfigError("config key 'sim.sonar.speckle_model' must be 'ping' or 'scene'")
+        if self.speckle_model == "scene" and self.scene_speckle_cell_m < 2.0 / self.samples_per_m:
+            raise ConfigError(
+                "config key 'sim.sonar.scene_speckle_cell_m' must be at least two surface "
+                f"samples (2 / samples_per_m = {2.0 / self.samples_per_m:g} m): a finer "
+                "scatterer lattice would be aliased by the samples and decorrelate at random"
+            )
 
     def ping_period_s(self) -> float:
         """Nominal ping period for the configured range, s (67 ms … 1 s, as the P900-45)."""

@@ -17,6 +17,12 @@ blurred across beams by the horizontal beam width and along range by the pulse; 
 gamma speckle (``speckle_looks``) and an additive exponential noise floor rising with range;
 log-compressed into the ``display_*_db`` window, uint8 (or uint16). A dropout ping is the
 noise floor alone (raised by 6 dB).
+
+With ``speckle_model = "scene"`` the samples' amplitudes (√energy times the complex amplitude of
+the surface's point scatterers with their two-way propagation phase, :meth:`World.scatterers`)
+are summed coherently, through the amplitude beam pattern and pulse, and the intensity is the
+squared magnitude: the speckle is then the surface's, shared by pings from one pose, carried
+by a turn and decorrelated by a move as a real sonar's is; the per-ping gamma comes on top.
 """
 
 from __future__ import annotations
@@ -66,7 +72,9 @@ class SonarRenderer:
         ).astype(np.float32)[:, None]
 
     def _surface_samples(self, T_ws: np.ndarray):
-        """(r, e, weight) arrays (n_render_beams, n_u) of the surface in each beam's half-plane."""
+        """Slant range r (n_render_beams, n_u) of the surface samples in each beam's half-plane,
+        and their echo energy, as (energy,), or as the (real, imaginary) parts of their complex
+        amplitude where the speckle is the scene's (``speckle_model = "scene"``)."""
         w = self.world
         R = T_ws[:3, :3]
         o = T_ws[:3, 3]
@@ -103,13 +111,20 @@ class SonarRenderer:
         area = u * np.float32(self.dbear * self.du)
         energy = refl * cos_i * cos_i * pattern * area / (r**4) * r**3
         energy = np.where(visible & (r >= self.ranges[0]) & (r <= self.ranges[-1]), energy, 0.0)
-        return r, energy
+        if self.cfg.sonar.speckle_model == "scene":  # amplitudes of the surface's scatterers
+            s = self.cfg.sonar
+            c_re, c_im = w.scatterers(
+                px, py, s.scene_speckle_cell_m, o, s.sound_speed_mps / s.frequency_hz
+            )
+            amp = np.sqrt(energy)
+            return r, (amp * c_re, amp * c_im)
+        return r, (energy,)
 
     def _echo(self, T_wb: np.ndarray) -> np.ndarray:
         """Noise-free echo image (n_ranges, n_beams) float32 before normalisation."""
         nbr = len(self.render_bearings)
         T_ws = T_wb @ self.T_bs
-        r, energy = self._surface_samples(T_ws)
+        r, parts = self._surface_samples(T_ws)
         f = (r - np.float32(self.ranges[0])) / np.float32(self.dr)
         i0 = np.floor(f).astype(np.int64)
         frac = (f - i0).astype(np.float32)
@@ -117,10 +132,18 @@ class SonarRenderer:
         beam = np.broadcast_to(np.arange(nbr)[:, None], r.shape)
         flat = (i0 * nbr + beam).ravel()
         n = self.n_ranges * nbr
-        img = np.bincount(flat, (energy * (1 - frac)).ravel(), minlength=n)
-        img += np.bincount(flat + nbr, (energy * frac).ravel(), minlength=n)
-        img = img.reshape(self.n_ranges, nbr).astype(np.float32)
-        img = cv2.GaussianBlur(img, (0, 0), sigmaX=float(self.sigma_beam), sigmaY=0.8)
+        # energies add (the per-ping speckle comes later); amplitudes add coherently, through
+        # the amplitude beam pattern and pulse (σ √2 those of the intensity)
+        k = 1.0 if len(parts) == 1 else float(np.sqrt(2.0))
+        binned = []
+        for v in parts:
+            img = np.bincount(flat, (v * (1 - frac)).ravel(), minlength=n)
+            img += np.bincount(flat + nbr, (v * frac).ravel(), minlength=n)
+            img = img.reshape(self.n_ranges, nbr).astype(np.float32)
+            binned.append(
+                cv2.GaussianBlur(img, (0, 0), sigmaX=k * float(self.sigma_beam), sigmaY=k * 0.8)
+            )
+        img = binned[0] if len(binned) == 1 else binned[0] ** 2 + binned[1] ** 2
         if self.ss > 1:
             img = img.reshape(self.n_ranges, self.n_beams, self.ss).mean(axis=2)
         return img

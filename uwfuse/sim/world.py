@@ -133,6 +133,8 @@ class World:
         self.texture_gain = (1.0 - 0.6 * lead).astype(np.float32)
         self.feat = (feat * (1 - lead)).astype(np.float32)
         self.markers: list[tuple[float, float, float, float]] = []
+        self._scatter_seed = [cfg.seed, 8]  # its own stream: the worlds above stay as they were
+        self._scatter: tuple | None = None
 
     # ----- lookups -----
     def _maps(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -220,6 +222,65 @@ class World:
             d2 = (x2 - mx0) ** 2 + (y2 - my0) ** 2
             refl = np.where(d2 < radius * radius, np.float32(value), refl)
         return _from2d(np.maximum(refl, 0.02), shape)
+
+    def scatterers(
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        cell_m: float,
+        sonar_xyz: np.ndarray | None = None,
+        wavelength_m: float = 0.0,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The surface's complex scatterer amplitude at world (x, y) (real, imaginary parts;
+        E|c|² = 1 at every point), as a sonar at world ``sonar_xyz`` (m) receives it.
+
+        Point scatterers sit on the surface on a lattice of ``cell_m`` (rotated and offset, in
+        plan view), each with a complex Gaussian amplitude (a periodic tile, seeded) and, with
+        ``sonar_xyz``, the two-way propagation phase 4π·range/``wavelength_m`` of its own
+        position. A point's amplitude interpolates its four lattice neighbours bilinearly
+        (normalised to unit power), so it is continuous at any sample spacing and fixed to
+        the surface; as the sonar moves, the neighbours' phases change by their own range
+        changes, which decorrelates speckle as the aspect of a resolution cell changes."""
+        if self._scatter is None or self._scatter[0] != cell_m:
+            rng = np.random.default_rng(self._scatter_seed)
+            re_t, im_t = rng.standard_normal((2, _TILE, _TILE)) * np.sqrt(0.5)
+            a = rng.uniform(0, 2 * np.pi)
+            geo = (float(np.cos(a)), float(np.sin(a)), *map(float, rng.uniform(0, _TILE, 2)))
+            self._scatter = (cell_m, re_t, im_t, geo)
+        _, re_t, im_t, (c, s_, off_u, off_v) = self._scatter
+        shape = np.shape(x)
+        x = np.asarray(x, np.float64)
+        y = np.asarray(y, np.float64)
+        U = (c * x + s_ * y) / cell_m + off_u
+        V = (-s_ * x + c * y) / cell_m + off_v
+        u0, v0 = np.floor(U), np.floor(V)
+        fu, fv = U - u0, V - v0
+        k = 4.0 * np.pi / wavelength_m if sonar_xyz is not None else 0.0
+        acc_re = np.zeros(shape)
+        acc_im = np.zeros(shape)
+        w2 = np.zeros(shape)
+        for du, dv in ((0, 0), (1, 0), (0, 1), (1, 1)):
+            w = (fu if du else 1.0 - fu) * (fv if dv else 1.0 - fv)
+            un, vn = u0 + du, v0 + dv
+            iu = np.mod(un, _TILE).astype(np.intp)
+            iv = np.mod(vn, _TILE).astype(np.intp)
+            cr, ci = re_t[iv, iu], im_t[iv, iu]
+            if sonar_xyz is not None:  # the lattice point's own position on the surface
+                a_, b_ = (un - off_u) * cell_m, (vn - off_v) * cell_m
+                xn, yn = c * a_ - s_ * b_, s_ * a_ + c * b_
+                zn = self.height(xn.astype(np.float32), yn.astype(np.float32))
+                d = np.sqrt(
+                    (xn - sonar_xyz[0]) ** 2 + (yn - sonar_xyz[1]) ** 2
+                    + (zn.astype(np.float64) - sonar_xyz[2]) ** 2
+                )  # fmt: skip
+                ph = np.mod(k * d, 2.0 * np.pi)
+                cp, sp = np.cos(ph), np.sin(ph)
+                cr, ci = cr * cp - ci * sp, cr * sp + ci * cp
+            acc_re += w * cr
+            acc_im += w * ci
+            w2 += w * w
+        norm = 1.0 / np.sqrt(w2)
+        return (acc_re * norm).astype(np.float32), (acc_im * norm).astype(np.float32)
 
     def add_marker(self, x: float, y: float, radius_m: float, value: float) -> None:
         """A disc of constant reflectance (tests: a known bright target)."""
