@@ -97,7 +97,7 @@ class SonarConfig:
     #: camera's roll, pitch and climb over it, on a fitted plane height (uwfuse.estimate.
     #: sonar_aid); sonar_estimates.csv then carries it, sonar_only_estimates.csv the sonar
     #: alone. Off by default: it halves the fused drift on steady dives but doubles it on the
-    #: simulated `turns` dive (README, "Camera-aided sonar")
+    #: simulated `turns` dive (docs/accuracy.md, "Camera-aided sonar")
     camera_aid: bool = False
     #: the fitted plane height's offset from the leading-edge plane: its inverse-variance
     #: weighted median over ± this many pairs

@@ -48,8 +48,8 @@ class NoiseConfig:
     #: 640×480 its 90th percentile is 0.52°; the floor, 1 mm a frame, binds below 57 mm
     #: steps). 0 = Eq. 13 on all three axes, the paper (Tables II–III), which ties the
     #: direction's error to the sonar's translation (~10 % of a step a pair): with the camera's
-    #: centred chord the fused run then fell behind the camera-only one (README, "Camera: the
-    #: centred chord")
+    #: centred chord the fused run then fell behind the camera-only one (docs/accuracy.md,
+    #: "Camera: the centred chord")
     camera_direction_sd_deg: float = 1.0
     camera_across_var_min: float = 1e-6
 
