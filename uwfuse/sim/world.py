@@ -241,6 +241,8 @@ class World:
         (normalised to unit power), so it is continuous at any sample spacing and fixed to
         the surface; as the sonar moves, the neighbours' phases change by their own range
         changes, which decorrelates speckle as the aspect of a resolution cell changes."""
+        if sonar_xyz is not None and not wavelength_m > 0:
+            raise ValueError(f"scatterers: wavelength_m must be > 0, not {wavelength_m}")
         if self._scatter is None or self._scatter[0] != cell_m:
             rng = np.random.default_rng(self._scatter_seed)
             re_t, im_t = rng.standard_normal((2, _TILE, _TILE)) * np.sqrt(0.5)
