@@ -56,6 +56,15 @@ def scenes() -> dict[str, Scene]:
     return {"ping": _scene("ping", 6.0), "scene": _scene("scene", 30.0)}
 
 
+def _from_the_head_moved(sc: Scene, T_move: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ping 10's pose and that pose with the sonar head moved by ``T_move`` (4×4, in the sonar
+    frame), each rendered with its own per-ping draw."""
+    son = sc.sonar
+    T = sc.path.T_world_body(sc.t_rel(int(sonar_times_ns(sc.cfg)[10])))
+    T_moved = T @ son.T_bs @ T_move @ np.linalg.inv(son.T_bs)
+    return son.render(T, np.random.default_rng(1)), son.render(T_moved, np.random.default_rng(2))
+
+
 def test_scene_speckle_is_shared_by_pings_from_one_pose(scenes) -> None:
     """Two pings rendered from the same pose (their own per-ping draws): the fine texture
     correlates 0.89 with the scene's speckle and 30 looks on top (the real pings above:
@@ -76,13 +85,9 @@ def test_scene_speckle_turns_with_the_scene(scenes) -> None:
     Measured: 0.88 shifted back, 0.07 the wrong way; per-ping speckle 0.09 and 0.06."""
     got = {}
     for name, sc in scenes.items():
-        son = sc.sonar
-        T = sc.path.T_world_body(sc.t_rel(int(sonar_times_ns(sc.cfg)[10])))
-        step = float(son.bearings[1] - son.bearings[0])
+        step = float(sc.sonar.bearings[1] - sc.sonar.bearings[0])
         # turned to starboard about the sonar head itself (no range changes)
-        T_yawed = T @ son.T_bs @ make_T(rot_z(3 * step), np.zeros(3)) @ np.linalg.inv(son.T_bs)
-        a = son.render(T, np.random.default_rng(1))
-        b = son.render(T_yawed, np.random.default_rng(2))
+        a, b = _from_the_head_moved(sc, make_T(rot_z(3 * step), np.zeros(3)))
         # a world point at bearing β is at β − 3 steps after the turn: 3 columns to port
         got[name] = [fine_correlation(a[:, 3:-3], np.roll(b, k, axis=1)[:, 3:-3]) for k in (3, -3)]
     print("yawed 3 beams, shifted back / the wrong way", got)
@@ -100,11 +105,8 @@ def test_scene_speckle_decorrelates_off_axis_as_the_sonar_moves(scenes) -> None:
     got = {}
     for name, sc in scenes.items():
         son = sc.sonar
-        T = sc.path.T_world_body(sc.t_rel(int(sonar_times_ns(sc.cfg)[10])))
-        ahead = make_T(np.eye(3), np.array([2 * son.dr, 0.0, 0.0]))
-        T_moved = T @ son.T_bs @ ahead @ np.linalg.inv(son.T_bs)
-        a = son.render(T, np.random.default_rng(1))[100:450]
-        b = np.roll(son.render(T_moved, np.random.default_rng(2)), 2, axis=0)[100:450]
+        a, b = _from_the_head_moved(sc, make_T(np.eye(3), np.array([2 * son.dr, 0.0, 0.0])))
+        a, b = a[100:450], np.roll(b, 2, axis=0)[100:450]
         deg = np.abs(np.degrees(son.bearings))
         got[name] = [
             fine_correlation(a[:, (deg >= lo) & (deg < hi)], b[:, (deg >= lo) & (deg < hi)])

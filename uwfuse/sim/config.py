@@ -234,8 +234,6 @@ class SonarConfig:
             raise ConfigError("config keys 'sim.sonar.fov_deg/vertical_aperture_deg' out of range")
         if self.speckle_looks <= 0:
             raise ConfigError("config key 'sim.sonar.speckle_looks' must be > 0")
-        if self.speckle_model not in ("ping", "scene"):
-            raise ConfigError("config key 'sim.sonar.speckle_model' must be 'ping' or 'scene'")
         if self.speckle_model == "scene" and self.scene_speckle_cell_m < 2.0 / self.samples_per_m:
             raise ConfigError(
                 "config key 'sim.sonar.scene_speckle_cell_m' must be at least two surface "

@@ -134,7 +134,7 @@ class World:
         self.feat = (feat * (1 - lead)).astype(np.float32)
         self.markers: list[tuple[float, float, float, float]] = []
         self._scatter_seed = [cfg.seed, 8]  # its own stream: the worlds above stay as they were
-        self._scatter: tuple | None = None
+        self._scatter: tuple | None = None  # the lattice's tiles and placement, made on first use
 
     # ----- lookups -----
     def _maps(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -243,13 +243,13 @@ class World:
         changes, which decorrelates speckle as the aspect of a resolution cell changes."""
         if sonar_xyz is not None and not wavelength_m > 0:
             raise ValueError(f"scatterers: wavelength_m must be > 0, not {wavelength_m}")
-        if self._scatter is None or self._scatter[0] != cell_m:
+        if self._scatter is None:  # in lattice units: the same for any cell_m
             rng = np.random.default_rng(self._scatter_seed)
             re_t, im_t = rng.standard_normal((2, _TILE, _TILE)) * np.sqrt(0.5)
             a = rng.uniform(0, 2 * np.pi)
             geo = (float(np.cos(a)), float(np.sin(a)), *map(float, rng.uniform(0, _TILE, 2)))
-            self._scatter = (cell_m, re_t, im_t, geo)
-        _, re_t, im_t, (c, s_, off_u, off_v) = self._scatter
+            self._scatter = (re_t, im_t, geo)
+        re_t, im_t, (c, s_, off_u, off_v) = self._scatter
         shape = np.shape(x)
         x = np.asarray(x, np.float64)
         y = np.asarray(y, np.float64)
