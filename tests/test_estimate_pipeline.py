@@ -17,8 +17,8 @@ from tests.test_estimate_camera import R_BC, D, H, K, W, render, scene
 from tests.test_estimate_sonar import _aris, _polar_from_scene, sonar_moved
 from tests.test_io_mcap import McapFixture, camera_info_msg, image_msg, sonar_msg
 from uwfuse.cli.main import cli
-from uwfuse.estimate.config import EstimateConfig
 from uwfuse.geometry import make_T, rpy_to_matrix
+from uwfuse.io.config import InputConfig
 from uwfuse.io.estimates import read_camera_estimates, read_sonar_estimates
 from uwfuse.io.sources import open_source
 
@@ -188,7 +188,7 @@ def test_start_end_window(mission: Path, tmp_path: Path) -> None:
 def test_mcap_and_folder_give_same_frames_and_estimates(
     mission: Path, mission_mcap: Path, tmp_path: Path
 ) -> None:
-    a, b = open_source(mission, EstimateConfig()), open_source(mission_mcap, EstimateConfig())
+    a, b = open_source(mission, InputConfig()), open_source(mission_mcap, InputConfig())
     for fa, fb in zip(a.iter_camera(), b.iter_camera(), strict=True):
         assert fa.t_ns == fb.t_ns
         np.testing.assert_array_equal(fa.image, fb.image)

@@ -77,6 +77,7 @@ def test_nominal_sonar_translation(nominal_errors: dict[str, np.ndarray]) -> Non
 
 def test_sim_mcap_and_folder_readers_agree(tmp_path: Path) -> None:
     """Both readers yield the same frames, times and sensor descriptions for one mission."""
+    from uwfuse.io.config import InputConfig
     from uwfuse.io.sources import open_source
     from uwfuse.sim.config import SimConfig
     from uwfuse.sim.mission import simulate
@@ -84,8 +85,8 @@ def test_sim_mcap_and_folder_readers_agree(tmp_path: Path) -> None:
     cfg = SimConfig(duration_s=0.5)
     cfg = cfg.replace(camera={"width": 160, "height": 120})
     simulate(cfg, tmp_path, formats=("mcap", "folder"))
-    a = open_source(tmp_path, EstimateConfig())
-    b = open_source(tmp_path / "mission.mcap", EstimateConfig())
+    a = open_source(tmp_path, InputConfig())
+    b = open_source(tmp_path / "mission.mcap", InputConfig())
     ca, cb = list(a.iter_camera()), list(b.iter_camera())
     assert len(ca) == len(cb) == 15
     for fa, fb in zip(ca, cb, strict=True):

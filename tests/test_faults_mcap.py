@@ -77,10 +77,10 @@ def dive(tmp_path_factory) -> Path:
 
 def _read_all(path: Path) -> tuple[int, int, object]:
     """Open with the uwfuse reader and stream every camera and sonar frame."""
-    from uwfuse.estimate.config import EstimateConfig
+    from uwfuse.io.config import InputConfig
     from uwfuse.io.sources import open_source
 
-    src = open_source(path, EstimateConfig())
+    src = open_source(path, InputConfig())
     n_cam = sum(1 for _ in src.iter_camera()) if src.has_camera() else 0
     n_son = sum(1 for _ in src.iter_sonar()) if src.has_sonar() else 0
     return n_cam, n_son, src
@@ -241,3 +241,31 @@ def test_estimate_on_truncated_file_counts_the_loss(dive: Path, tmp_path: Path) 
     assert f"from byte {off} " in man["warnings"]["mcap_truncated"]["examples"][0]
     assert "1 mcap_truncated" in r.output  # the summary line counts it
     assert 15 <= man["counts"]["camera"]["pairs"] < 29
+
+
+def test_bad_chunk_in_intact_file_salvages_the_rest_in_order(dive: Path, tmp_path: Path) -> None:
+    """A chunk failing its CRC under an intact summary: ``mcap``'s reader stops there and the
+    chunk-by-chunk path yields the rest; the frames equal those of the salvage path alone."""
+    from uwfuse.io.config import InputConfig
+    from uwfuse.io.sources import open_source
+
+    data = bytearray((dive / "small_chunks.mcap").read_bytes())
+    chunks = _chunk_offsets(dive / "small_chunks.mcap")
+    off, length = chunks[len(chunks) // 2]
+    data[off + length - 40] ^= 0x5A
+    p = tmp_path / "flip_mid.mcap"
+    p.write_bytes(bytes(data))
+    both = open_source(p, InputConfig())
+    salvage = open_source(p, InputConfig())
+    salvage._intact = False  # the chunk-by-chunk path from the start
+    intact = open_source(dive / "small_chunks.mcap", InputConfig())
+    for kind in ("camera", "sonar"):
+        a = [f.t_ns for f in getattr(both, f"iter_{kind}")()]
+        b = [f.t_ns for f in getattr(salvage, f"iter_{kind}")()]
+        full = [f.t_ns for f in getattr(intact, f"iter_{kind}")()]
+        assert a == b
+        assert set(a) < set(full) or a == full  # only the bad chunk's frames are missing
+        assert a == sorted(a)
+    assert both.warnings.counts() == {"mcap_corrupt_chunks": 1}
+    lost_cam = 30 - sum(1 for _ in both.iter_camera())
+    assert 1 <= lost_cam <= 10

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from uwfuse.errors import InputError, StreamNotFoundError
-from uwfuse.estimate.config import EstimateConfig
+from uwfuse.io.config import InputConfig
 from uwfuse.io.sources import open_source
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
@@ -232,7 +232,7 @@ def test_image_encodings(tmp_path: Path, encoding: str) -> None:
             10**9 + i * 33_000_000 + 5,
         )
     f.close()
-    src = open_source(p, EstimateConfig())
+    src = open_source(p, InputConfig())
     frames = list(src.iter_camera())
     assert [fr.t_ns for fr in frames] == [10**9, 10**9 + 33_000_000, 10**9 + 66_000_000]
     assert frames[0].image.dtype == expect.dtype
@@ -267,7 +267,7 @@ def test_compressed_image_and_camera_info(tmp_path: Path, fmt: str) -> None:
         )
     f.metadata("uwfuse.camera", {"T_body_sensor": [0.5, 0.1, 0.2, 90.0, 0.0, 90.0]})
     f.close()
-    src = open_source(p, EstimateConfig())
+    src = open_source(p, InputConfig())
     fr = next(src.iter_camera())
     if fmt == "png":
         np.testing.assert_array_equal(fr.image, gray)
@@ -315,7 +315,7 @@ def test_projected_sonar_all_dtypes_range_major(tmp_path: Path, code: int, dt) -
         2 * 10**9,
     )
     f.close()
-    src = open_source(p, EstimateConfig())
+    src = open_source(p, InputConfig())
     fr = next(src.iter_sonar())
     assert fr.image.dtype == np.dtype(dt)
     np.testing.assert_array_equal(fr.image, img)
@@ -346,14 +346,14 @@ def test_sonar_beam_conventions_and_zero_stamp(tmp_path: Path) -> None:
     f.metadata("uwfuse.sonar", {"T_body_sensor": "[1.0, 0.0, 0.3, 0.0, 10.0, 0.0]"})
     f.close()
     for topic, t in (("/sonar/old", 7_000), ("/sonar/new", 5_000)):
-        src = open_source(p, EstimateConfig(), sonar_topic=topic)
+        src = open_source(p, InputConfig(), sonar_topic=topic)
         fr = next(src.iter_sonar())
         assert fr.t_ns == t  # zero stamp → log time
         np.testing.assert_allclose(fr.geometry.bearings_rad, bearings, atol=1e-9)
         np.testing.assert_array_equal(fr.image, img)
         np.testing.assert_allclose(fr.geometry.T_body_sensor[:3, 3], [1.0, 0.0, 0.3])
     with pytest.raises(StreamNotFoundError, match="no topic /nope stream found"):
-        open_source(p, EstimateConfig(), sonar_topic="/nope")
+        open_source(p, InputConfig(), sonar_topic="/nope")
 
 
 def test_cartesian_fan_sonar_image(tmp_path: Path) -> None:
@@ -368,7 +368,7 @@ def test_cartesian_fan_sonar_image(tmp_path: Path) -> None:
             10**9 * (i + 1),
         )
     f.close()
-    cfg = EstimateConfig()
+    cfg = InputConfig()
     src = open_source(p, cfg)
     assert src.sonar_topic == "/blueview/sonar/image_mono" and src.camera_topic is None
     fr = next(src.iter_sonar())
@@ -402,14 +402,14 @@ def _two_cameras_with_truth(tmp_path: Path) -> Path:
 
 def test_ground_truth_pose_and_several_cameras(tmp_path: Path) -> None:
     p = _two_cameras_with_truth(tmp_path)
-    src = open_source(p, EstimateConfig())
+    src = open_source(p, InputConfig())
     assert src.camera_topic == "/cam_b/image_raw"  # the busiest
     assert (
-        open_source(p, EstimateConfig(), camera_topic="/cam_a/image_raw").camera_topic
+        open_source(p, InputConfig(), camera_topic="/cam_a/image_raw").camera_topic
         == "/cam_a/image_raw"
     )
     with pytest.raises(InputError, match="not a camera type"):
-        open_source(p, EstimateConfig(), camera_topic="/ground_truth/pose")
+        open_source(p, InputConfig(), camera_topic="/ground_truth/pose")
     gt = src.ground_truth()
     np.testing.assert_allclose(gt.positions_xyz[2], [2, 4, 3])
     np.testing.assert_allclose(gt.orientations_rpy[:, 2], [0.0, 0.1, 0.2], atol=1e-12)
@@ -423,7 +423,7 @@ def test_real_mcap_without_images() -> None:
     p = DATA / "mcap" / "nav2_turtlebot.mcap"
     if not p.exists():
         pytest.skip(f"shared test data not found: {p}")
-    src = open_source(p, EstimateConfig())
+    src = open_source(p, InputConfig())
     counts = {s.name: s.count for s in src.streams()}
     assert counts["/odom"] == 2639 and counts["/tf"] == 5422 and counts["/amcl_pose"] == 135
     assert not src.has_camera() and not src.has_sonar()
@@ -444,8 +444,8 @@ def test_run_reads_ground_truth_with_the_users_topics(tmp_path: Path, caplog) ->
 
     p = _two_cameras_with_truth(tmp_path)
     with caplog.at_level(logging.WARNING):
-        gt = load_ground_truth(None, p, EstimateConfig(), camera_topic="/cam_a/image_raw")
+        gt = load_ground_truth(None, p, InputConfig(), camera_topic="/cam_a/image_raw")
     assert len(gt.t) == 3 and "several" not in caplog.text
     with caplog.at_level(logging.WARNING):
-        load_ground_truth(None, p, EstimateConfig())
+        load_ground_truth(None, p, InputConfig())
     assert "several camera topics" in caplog.text

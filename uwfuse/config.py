@@ -1,6 +1,7 @@
 """Typed configuration: frozen dataclasses, loaded from TOML, printed as TOML.
 
-One file configures every stage, one table per stage (``[fuse]``, ``[estimate]``, ``[sim]``).
+One file configures every stage, one table per stage (``[input]``, ``[fuse]``, ``[estimate]``,
+``[sim]``).
 Unknown keys and wrong types are rejected with a :class:`~uwfuse.errors.ConfigError` that
 names the key. Defaults equal the paper's values.
 """
@@ -8,6 +9,7 @@ names the key. Defaults equal the paper's values.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import tomllib
 import types
 import typing
@@ -138,16 +140,45 @@ def read_toml(path: str | Path) -> dict[str, Any]:
 def _stage_configs() -> dict[str, type]:
     from uwfuse.estimate.config import EstimateConfig
     from uwfuse.fuse.config import FuseConfig
+    from uwfuse.io.config import InputConfig
     from uwfuse.sim.config import SimConfig
 
-    return {"fuse": FuseConfig, "estimate": EstimateConfig, "sim": SimConfig}
+    return {"input": InputConfig, "fuse": FuseConfig, "estimate": EstimateConfig, "sim": SimConfig}
+
+
+def _move_renamed(data: dict[str, Any], where: str) -> dict[str, Any]:
+    """``data`` with the ``[estimate]`` keys that moved to ``[input]`` moved there, each
+    reported (logged warning naming old → new key); the same key in both is a ConfigError."""
+    from uwfuse.io.config import MOVED_FROM_ESTIMATE
+
+    est, inp = data.get("estimate"), data.get("input", {})
+    if not isinstance(est, dict) or not isinstance(inp, dict):
+        return data
+    if "input" in est:
+        raise ConfigError(f"{where}unknown config key 'estimate.input' (use the [input] table)")
+    moved = [k for k in est if k in MOVED_FROM_ESTIMATE]
+    if not moved:
+        return data
+    est, inp = dict(est), dict(inp)
+    for k in moved:
+        if k in inp:
+            raise ConfigError(
+                f"{where}config key 'estimate.{k}' is renamed 'input.{k}' and both are set"
+            )
+        logging.getLogger("uwfuse").warning(
+            "%sconfig key 'estimate.%s' is renamed 'input.%s'; reading it as that", where, k, k
+        )
+        inp[k] = est.pop(k)
+    return {**data, "estimate": est, "input": inp}
 
 
 def load_config(path: str | Path | None) -> dict[str, Any]:
     """Load every stage's config from one TOML file (or defaults when ``path`` is None).
 
-    Returns ``{"fuse": FuseConfig, "estimate": EstimateConfig, "sim": SimConfig}``.
-    Unknown top-level tables are rejected.
+    Returns ``{"input": InputConfig, "fuse": FuseConfig, "estimate": EstimateConfig,
+    "sim": SimConfig}``; the estimate config carries the same ``InputConfig`` (its readers
+    use it). Unknown top-level tables are rejected; ``[estimate]`` keys that moved to
+    ``[input]`` are read there with a warning.
     """
     stages = _stage_configs()
     data = read_toml(path) if path is not None else {}
@@ -158,6 +189,7 @@ def load_config(path: str | Path | None) -> dict[str, Any]:
             raise ConfigError(
                 f"{where}unknown config table '{key}' (known: {', '.join(sorted(stages))})"
             )
+    data = _move_renamed(data, where)
     for name, cls in stages.items():
         table = data.get(name, {})
         if not isinstance(table, dict):
@@ -166,9 +198,11 @@ def load_config(path: str | Path | None) -> dict[str, Any]:
             out[name] = from_mapping(cls, table, prefix=name)
         except ConfigError as e:
             raise ConfigError(f"{where}{e}") from None
+    out["estimate"] = dataclasses.replace(out["estimate"], input=out["input"])
     return out
 
 
 def stage_config(path: str | Path | None, stage: str) -> Any:
-    """The config of one stage (``"fuse"``, ``"estimate"`` or ``"sim"``) from a TOML file."""
+    """The config of one table (``"input"``, ``"fuse"``, ``"estimate"`` or ``"sim"``) from a
+    TOML file."""
     return load_config(path)[stage]

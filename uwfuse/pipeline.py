@@ -33,6 +33,7 @@ import numpy as np
 
 from uwfuse import __version__
 from uwfuse.errors import InputError, OutputExistsError
+from uwfuse.io.config import InputConfig
 from uwfuse.io.sources import input_files
 
 log = logging.getLogger("uwfuse.run")
@@ -62,7 +63,7 @@ def describe_input(path: Path) -> dict[str, Any]:
 def load_ground_truth(
     ground_truth: str | Path | None,
     input_path: Path,
-    est_cfg,
+    input_cfg: InputConfig | None = None,
     camera_topic: str | None = None,
     sonar_topic: str | None = None,
 ) -> Any:
@@ -77,7 +78,7 @@ def load_ground_truth(
         return read_ground_truth(p)
     from uwfuse.io.sources import open_source
 
-    gt = open_source(input_path, est_cfg, camera_topic, sonar_topic).ground_truth()
+    gt = open_source(input_path, input_cfg, camera_topic, sonar_topic).ground_truth()
     if gt is None or len(gt.t_ns) == 0:
         return None
     return Trajectory(gt.t_ns * 1e-9, gt.positions_xyz, gt.orientations_rpy)
@@ -140,7 +141,7 @@ def run_mission(
     )  # fmt: skip
     timings["estimate"] = time.perf_counter() - t
 
-    gt = load_ground_truth(ground_truth, input_path, cfgs["estimate"], camera_topic, sonar_topic)
+    gt = load_ground_truth(ground_truth, input_path, cfgs["input"], camera_topic, sonar_topic)
     sonar, camera = read_estimates_dir(run_dir / "estimates", ("sonar", "camera"))
     # the sonar-only baseline is the sonar alone: its table without the camera's aid, if any
     alone_p = sonar_table(run_dir / "estimates", BASELINES["sonar"])
@@ -185,7 +186,9 @@ def run_mission(
         "version": __version__,
         "inputs": [describe_input(input_path)]
         + ([describe_input(Path(ground_truth))] if ground_truth else []),
-        "config": {k: to_mapping(v) for k, v in cfgs.items()} | {"fuse": to_mapping(fuse_cfg)},
+        # [input] is in the estimate's config (its readers use it)
+        "config": {k: to_mapping(v) for k, v in cfgs.items() if k != "input"}
+        | {"fuse": to_mapping(fuse_cfg)},
         "stage_timings": timings,
         "counts": {
             "estimate": est_summary.get("counts", {}),

@@ -2,16 +2,21 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import click
 
 from uwfuse.cli.options import config_option, verbosity_options
+
+if TYPE_CHECKING:
+    from uwfuse.io.frames import Source
 
 
 def _fmt_t(t_ns: int | None) -> str:
     return "-" if t_ns is None else f"{t_ns / 1e9:.3f}"
 
 
-def inspect_table(src, path: str) -> tuple[str, list[dict]]:
+def inspect_table(src: Source, path: str) -> tuple[str, list[dict]]:
     """(text table, rows) of the streams of an opened source."""
     streams = src.streams()
     rows = []
@@ -68,8 +73,7 @@ def inspect_table(src, path: str) -> tuple[str, list[dict]]:
     lines.append(
         f"estimate would use: camera {cam[0] if cam else 'none'}, sonar {son[0] if son else 'none'}"
     )
-    w = getattr(src, "warnings", None)
-    for kind, d in (w.summary() if w is not None else {}).items():
+    for kind, d in src.warnings.summary().items():
         lines.append(f"warning: {d['count']} {kind}: {d['examples'][0]}")
     return "\n".join(lines), rows
 
@@ -98,7 +102,7 @@ def command(
     from uwfuse.config import stage_config
     from uwfuse.io.sources import open_source
 
-    cfg = stage_config(config_path, "estimate")
+    cfg = stage_config(config_path, "input")
     src = open_source(input_path, cfg, camera_topic=camera_topic, sonar_topic=sonar_topic)
     text, rows = inspect_table(src, input_path)
     if as_json:
@@ -108,7 +112,7 @@ def command(
             "streams": rows,
             "camera": next((r["stream"] for r in used if r["kind"] == "camera"), None),
             "sonar": next((r["stream"] for r in used if r["kind"] == "sonar"), None),
-            "warnings": src.warnings.summary() if hasattr(src, "warnings") else {},
+            "warnings": src.warnings.summary(),
         }
         click.echo(json.dumps(doc, indent=2))
     else:

@@ -2,9 +2,8 @@
 
 Nested frozen dataclasses; every field has a default, so an empty table is valid. Pixel
 quantities refer to the image the tracker works on (the camera image; the sonar's Cartesian
-tracking image). Extrinsics are ``[x, y, z, roll_deg, pitch_deg, yaw_deg]`` of the sensor frame
-in the body (FRD) frame: they are used only where the input carries none (camera.yaml /
-sonar.yaml / MCAP metadata ``uwfuse.camera`` / ``uwfuse.sonar``).
+tracking image). The sensor description the readers fall back on (mounts, intrinsics, fan
+geometry) is the ``[input]`` table, :class:`~uwfuse.io.config.InputConfig`.
 """
 
 from __future__ import annotations
@@ -13,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from uwfuse.errors import ConfigError
+from uwfuse.io.config import InputConfig
 
 
 @dataclass(frozen=True)
@@ -185,45 +185,14 @@ class CameraConfig:
 
 
 @dataclass(frozen=True)
-class FanConfig:
-    """Geometry of a sonar published as a Cartesian fan image (BlueView ``image_mono``).
-
-    Fan apex at pixel (``origin_col``, ``origin_row``), forward = up the image, starboard = right.
-    Negative origins mean "bottom centre"; ``m_per_px`` 0 means ``range_max_m / height``.
-    """
-
-    range_min_m: float = 0.0
-    range_max_m: float = 30.0
-    fov_deg: float = 45.0
-    origin_col: float = -1.0
-    origin_row: float = -1.0
-    m_per_px: float = 0.0
-
-
-@dataclass(frozen=True)
 class EstimateConfig:
     """Front-end parameters (paper Sec. IV, refs [11]–[14])."""
 
     sonar: SonarConfig = field(default_factory=SonarConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
-    fan: FanConfig = field(default_factory=FanConfig)
-    #: default mounts [x, y, z, roll_deg, pitch_deg, yaw_deg]; the camera default looks forward
-    #: (optical z = body x, optical x = body y, optical y = body z)
-    camera_extrinsic: tuple[float, float, float, float, float, float] = (
-        0.0,
-        0.0,
-        0.0,
-        90.0,
-        0.0,
-        90.0,
-    )
-    sonar_extrinsic: tuple[float, float, float, float, float, float] = (0.0,) * 6
-    #: default intrinsics when the input has none: fx, fy, cx, cy (cx, cy < 0: image centre)
-    camera_intrinsics: tuple[float, float, float, float] = (500.0, 500.0, -1.0, -1.0)
-    #: header stamps may lag the MCAP log time by up to this much (s); used for seeking
-    stamp_slack_s: float = 10.0
-    #: how the sonar image is laid out when it comes as a plain sensor_msgs/Image
-    sonar_image_layout: Literal["cartesian", "polar"] = "cartesian"
+    #: what the readers need where the input lacks it: the ``[input]`` table (the config
+    #: loader fills it in; ``uwfuse.config.load_config``)
+    input: InputConfig = field(default_factory=InputConfig)
 
     def validate(self) -> None:
         self.sonar.validate()

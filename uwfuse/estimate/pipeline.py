@@ -153,11 +153,11 @@ def _same_geometry(a: Any, b: Any) -> bool:
 
 def _source(path: str, cfg: EstimateConfig, topics: tuple[str | None, str | None]) -> Any:
     st = Path(path).stat()
-    key = (str(Path(path).resolve()), st.st_size, st.st_mtime_ns, topics, cfg)
+    key = (str(Path(path).resolve()), st.st_size, st.st_mtime_ns, topics, cfg.input)
     src = _SOURCE_CACHE.get(key)
     if src is None:
         _SOURCE_CACHE.clear()
-        src = open_source(path, cfg, camera_topic=topics[0], sonar_topic=topics[1])
+        src = open_source(path, cfg.input, camera_topic=topics[0], sonar_topic=topics[1])
         _SOURCE_CACHE[key] = src
     return src
 
@@ -707,7 +707,7 @@ def run_estimate(
         raise InputError(f"{p_in}: empty file")
     if p_in.is_dir() and not any(p_in.iterdir()):
         raise InputError(f"{p_in}: empty folder (expected camera/, sonar/, camera.yaml, ...)")
-    src = open_source(input_path, cfg, camera_topic=camera_topic, sonar_topic=sonar_topic)
+    src = open_source(input_path, cfg.input, camera_topic=camera_topic, sonar_topic=sonar_topic)
     warnings = Warnings()
     has_cam, has_son = src.has_camera(), src.has_sonar()
     if not has_cam and not has_son:

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from uwfuse.errors import InputError
+from uwfuse.io.config import InputConfig
 from uwfuse.io.frames import (
     CameraFrame,
     CameraInfo,
@@ -32,20 +33,20 @@ from uwfuse.io.frames import (
     SonarFrame,
     SonarGeometry,
     StreamInfo,
-)
-from uwfuse.io.sources import (
-    IMAGE_SUFFIXES,
-    VIDEO_SUFFIXES,
-    Warnings,
-    camera_info_from_mapping,
     no_stream_error,
-    read_image_file,
+)
+from uwfuse.io.images import read_image_file, to_gray
+from uwfuse.io.sensors import (
+    camera_info_from_mapping,
     require_intrinsics,
     sonar_geometry_from_mapping,
-    to_gray,
 )
+from uwfuse.io.warnings import Warnings
 
 log = logging.getLogger("uwfuse")
+
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".npy")
 
 
 def _read_yaml(path: Path) -> dict[str, Any] | None:
@@ -164,7 +165,11 @@ def _window(t: np.ndarray, start_ns: int | None, end_ns: int | None) -> tuple[in
 class FolderSource:
     """A mission folder opened for reading (implements :class:`~uwfuse.io.frames.Source`)."""
 
-    def __init__(self, root: Path, config: Any):
+    #: a folder has no topics
+    camera_topic: str | None = None
+    sonar_topic: str | None = None
+
+    def __init__(self, root: Path, config: InputConfig):
         self.root = Path(root)
         self.cfg = config
         self._cam_dir = self.root / "camera"
@@ -324,6 +329,16 @@ class FolderSource:
         return self._sonar[1]
 
     @cached_property
+    def first_camera_shape(self) -> tuple[int, int]:
+        """(height, width) of the first readable camera frame."""
+        first = next(self.iter_camera(), None)
+        if first is None:
+            ex = self.warnings.summary().get("skipped_frames", {}).get("examples", ["-"])
+            raise InputError(f"{self._cam_dir}: no readable camera frame (first: {ex[0]})")
+        h, w = first.image.shape[:2]
+        return h, w
+
+    @cached_property
     def _camera_info(self) -> CameraInfo:
         if self._camera is None:
             raise no_stream_error("camera", self.root, self.streams())
@@ -335,11 +350,7 @@ class FolderSource:
                 + ("missing" if y is None else "no fx, fy, cx, cy")
                 + " (camera intrinsics)",
             )
-        first = next(self.iter_camera(), None)
-        if first is None:
-            ex = self.warnings.summary().get("skipped_frames", {}).get("examples", ["-"])
-            raise InputError(f"{self._cam_dir}: no readable camera frame (first: {ex[0]})")
-        h, w = self.first_camera_shape = first.image.shape[:2]
+        h, w = self.first_camera_shape
         return camera_info_from_mapping(y, w, h, self.cfg, where=f"{self.root / 'camera.yaml'}: ")
 
     def camera_info(self) -> CameraInfo:
@@ -362,7 +373,7 @@ class FolderSource:
         if img is None:
             raise InputError(f"{self._son_dir}: no readable sonar frame (first: {err})")
         if self._son_yaml is None:
-            log.warning("%s: no sonar.yaml; using the [estimate.fan] geometry", self.root)
+            log.warning("%s: no sonar.yaml; using the [input.fan] geometry", self.root)
         return sonar_geometry_from_mapping(
             self._son_yaml, img.shape[:2], self.cfg, where=f"{self.root / 'sonar.yaml'}: "
         )

@@ -8,9 +8,13 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
+
+from uwfuse.errors import StreamNotFoundError
+from uwfuse.io.warnings import Warnings
 
 
 @dataclass(frozen=True)
@@ -94,6 +98,21 @@ class StreamInfo:
         return (self.count - 1) / span if span > 0 else None
 
 
+def describe_streams(streams: list[StreamInfo], limit: int = 12) -> str:
+    """``/odom (nav_msgs/msg/Odometry, 2639 msgs), ...`` for error messages."""
+    parts = [f"{s.name} ({s.message_type}, {s.count} msgs)" for s in streams[:limit]]
+    if len(streams) > limit:
+        parts.append(f"... {len(streams) - limit} more")
+    return ", ".join(parts) if parts else "nothing readable"
+
+
+def no_stream_error(what: str, where: str | Path, streams: list[StreamInfo]) -> StreamNotFoundError:
+    """The error for a stream the input lacks, listing what it has."""
+    return StreamNotFoundError(
+        f"no {what} stream found in {where}; it has: {describe_streams(streams)}"
+    )
+
+
 @dataclass(frozen=True)
 class GroundTruth:
     """Ground-truth poses: ``t_ns`` (N,), ``positions_xyz`` (N,3) NED metres,
@@ -105,12 +124,33 @@ class GroundTruth:
 
 
 class Source(Protocol):
-    """A dive log opened for reading, streaming frame by frame."""
+    """A dive log opened for reading, streaming frame by frame.
+
+    ``camera_topic`` / ``sonar_topic``: the MCAP topics used (None for a folder, or without
+    such a stream); ``warnings``: faults met while reading so far."""
+
+    camera_topic: str | None
+    sonar_topic: str | None
+    warnings: Warnings
 
     def streams(self) -> list[StreamInfo]: ...
 
-    #: (height, width) of the camera stream's first readable frame; set by camera_info()
-    first_camera_shape: tuple[int, int]
+    def has_camera(self) -> bool: ...
+
+    def has_sonar(self) -> bool: ...
+
+    def camera_times(self) -> np.ndarray:
+        """(n,) int64 ns of the camera frames, increasing (MCAP: log times)."""
+        ...
+
+    def sonar_times(self) -> np.ndarray:
+        """(n,) int64 ns of the sonar pings, increasing (MCAP: log times)."""
+        ...
+
+    @property
+    def first_camera_shape(self) -> tuple[int, int]:
+        """(height, width) of the camera stream's first readable frame."""
+        ...
 
     def camera_info(self) -> CameraInfo: ...
 

@@ -1,22 +1,20 @@
 """ROS 2 MCAP reader (``mcap`` + ``mcap-ros2-support``), streaming one message at a time.
 
-Topics are found by schema name:
+Topics are found by schema name (payloads decoded in :mod:`uwfuse.io.ros_messages`):
 
-- camera: ``sensor_msgs/msg/Image`` (mono8, mono16, rgb8, bgr8, bgra8, rgba8) or
-  ``sensor_msgs/msg/CompressedImage`` (jpeg, png); intrinsics from ``sensor_msgs/msg/CameraInfo``
-  (K, D, plumb_bob); an Image topic whose name contains "sonar" is taken as a sonar.
-- sonar: ``marine_acoustic_msgs/msg/ProjectedSonarImage`` (every SonarImageData dtype, data
-  range-major as ``sonar_image_proc`` reads it: ``data[(range * n_beams + beam) * size]``), or a
-  Cartesian fan ``sensor_msgs/msg/Image`` (BlueView ``image_mono``, mono16) with the geometry of
-  the ``[estimate.fan]`` config / ``uwfuse.sonar`` metadata.
+- camera: ``sensor_msgs/msg/Image`` or ``sensor_msgs/msg/CompressedImage``; intrinsics from
+  ``sensor_msgs/msg/CameraInfo`` (K, D, plumb_bob); an Image topic whose name contains "sonar"
+  is taken as a sonar.
+- sonar: ``marine_acoustic_msgs/msg/ProjectedSonarImage``, or a Cartesian fan
+  ``sensor_msgs/msg/Image`` (BlueView ``image_mono``, mono16) with the geometry of the
+  ``[input.fan]`` config / ``uwfuse.sonar`` metadata.
 - ground truth: ``geometry_msgs/msg/PoseStamped`` (body FRD in world NED).
-
-Beam directions: current convention X forward, Z down (bearing = atan2(y, x)); the older
-convention has Z forward, X up (bearing = atan2(y, z)); detected per message from which of |x|,
-|z| dominates. In both, +y is starboard, so bearings are positive to starboard.
 
 Frame times: ``header.stamp``, or the log time where the stamp is zero. Extrinsics from the
 metadata records ``uwfuse.camera`` / ``uwfuse.sonar`` (keys as camera.yaml / sonar.yaml).
+
+Intact files are read through ``mcap``'s ``SeekingReader.iter_messages`` (log-time order);
+damaged ones through :mod:`uwfuse.io.mcap_salvage`.
 """
 
 from __future__ import annotations
@@ -24,9 +22,8 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass
 from functools import cached_property
-from io import BytesIO
+from itertools import islice
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +31,7 @@ import numpy as np
 
 from uwfuse.errors import InputError
 from uwfuse.geometry import matrix_to_rpy_batch, quat_wxyz_to_matrix_batch
+from uwfuse.io.config import InputConfig
 from uwfuse.io.frames import (
     CameraFrame,
     CameraInfo,
@@ -41,203 +39,34 @@ from uwfuse.io.frames import (
     SonarFrame,
     SonarGeometry,
     StreamInfo,
+    no_stream_error,
 )
-from uwfuse.io.sources import (
-    Warnings,
+from uwfuse.io.mcap_index import MAGIC, NeedScan, read_index
+from uwfuse.io.mcap_salvage import cached_scan, salvage_messages
+from uwfuse.io.ros_messages import (
+    CAMERA_INFO,
+    COMPRESSED,
+    IMAGE,
+    MALFORMED,
+    POSE,
+    SONAR,
+    BadFrame,
+    decode_compressed,
+    decode_image,
+    decode_sonar,
+    normalize_schema,
+    stamp_ns,
+)
+from uwfuse.io.sensors import (
     camera_info_from_mapping,
     extrinsic_matrix,
-    no_stream_error,
     parse_metadata_values,
     require_intrinsics,
     sonar_geometry_from_mapping,
-    to_gray,
 )
+from uwfuse.io.warnings import Warnings
 
 log = logging.getLogger("uwfuse")
-
-IMAGE = "sensor_msgs/msg/Image"
-COMPRESSED = "sensor_msgs/msg/CompressedImage"
-CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
-SONAR = "marine_acoustic_msgs/msg/ProjectedSonarImage"
-POSE = "geometry_msgs/msg/PoseStamped"
-
-#: SonarImageData.dtype → numpy dtype (little-endian; byte-swapped when is_bigendian)
-SONAR_DTYPES = {
-    0: np.uint8,
-    1: np.int8,
-    2: np.uint16,
-    3: np.int16,
-    4: np.uint32,
-    5: np.int32,
-    6: np.uint64,
-    7: np.int64,
-    8: np.float32,
-    9: np.float64,
-}
-
-#: sensor_msgs/Image encodings: (numpy dtype, channels, channel order)
-IMAGE_ENCODINGS = {
-    "mono8": (np.uint8, 1, ""),
-    "8uc1": (np.uint8, 1, ""),
-    "mono16": (np.uint16, 1, ""),
-    "16uc1": (np.uint16, 1, ""),
-    "rgb8": (np.uint8, 3, "rgb"),
-    "bgr8": (np.uint8, 3, "bgr"),
-    "8uc3": (np.uint8, 3, "bgr"),
-    "bgra8": (np.uint8, 4, "bgra"),
-    "rgba8": (np.uint8, 4, "rgba"),
-}
-
-
-class BadFrame(InputError):
-    """One message's payload is corrupt (too short, undecodable): the frame is skipped with a
-    warning. Unsupported encodings / dtypes stay :class:`InputError` (the stream is unusable)."""
-
-
-#: what decoding a message of a damaged-but-parsable schema raises: the frame is skipped
-_MALFORMED = (BadFrame, AttributeError, TypeError, KeyError, IndexError, ValueError, OverflowError)
-
-
-def normalize_schema(name: str) -> str:
-    """'sensor_msgs/Image' and 'sensor_msgs/msg/Image' → 'sensor_msgs/msg/Image';
-    the pre-rename package 'acoustic_msgs' counts as 'marine_acoustic_msgs'."""
-    parts = name.split("/")
-    if len(parts) == 2:
-        parts = [parts[0], "msg", parts[1]]
-    if parts[0] == "acoustic_msgs":
-        parts[0] = "marine_acoustic_msgs"
-    return "/".join(parts)
-
-
-def stamp_ns(msg: Any, log_time: int) -> int:
-    """``header.stamp`` in ns, or the log time when the stamp is zero."""
-    st = msg.header.stamp
-    t = int(st.sec) * 1_000_000_000 + int(st.nanosec)
-    return t if t != 0 else int(log_time)
-
-
-def decode_image(msg: Any, where: str) -> np.ndarray:
-    """sensor_msgs/Image → grayscale array (uint8 or uint16)."""
-    enc = msg.encoding.lower()
-    if enc not in IMAGE_ENCODINGS:
-        raise InputError(f"{where}: unsupported image encoding {msg.encoding!r}")
-    dt, ch, order = IMAGE_ENCODINGS[enc]
-    dtype = np.dtype(dt).newbyteorder(">" if msg.is_bigendian else "<")
-    h, w, step = int(msg.height), int(msg.width), int(msg.step)
-    buf = np.frombuffer(msg.data, dtype=np.uint8)
-    if step < w * ch * dtype.itemsize or len(buf) < step * h:
-        raise BadFrame(f"{where}: image data too short for {w}×{h} {msg.encoding}")
-    rows = buf[: step * h].reshape(h, step)[:, : w * ch * dtype.itemsize]
-    img = np.ascontiguousarray(rows).view(dtype).reshape((h, w, ch) if ch > 1 else (h, w))
-    if dtype.byteorder == ">":
-        img = img.astype(dtype.newbyteorder("="))
-    return to_gray(img, order) if ch > 1 else img
-
-
-def decode_compressed(msg: Any, where: str) -> np.ndarray:
-    """sensor_msgs/CompressedImage (jpeg, png) → grayscale array."""
-    import cv2
-
-    fmt = msg.format.lower()
-    if fmt and not any(k in fmt for k in ("jpeg", "jpg", "png")):
-        raise InputError(f"{where}: unsupported compressed format {msg.format!r}")
-    img = cv2.imdecode(np.frombuffer(msg.data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise BadFrame(f"{where}: cannot decode {msg.format or 'compressed'} image")
-    order = "rgb" if fmt.startswith("rgb") else "bgr"
-    return to_gray(img, order)
-
-
-def beam_bearings(dirs: np.ndarray) -> np.ndarray:
-    """(n, 3) beam direction vectors → bearings (rad, positive to starboard), detecting the
-    X-forward/Z-down or the older Z-forward/X-up convention."""
-    if len(dirs) == 0:
-        return np.zeros(0)
-    ax, az = np.abs(dirs[:, 0]).mean(), np.abs(dirs[:, 2]).mean()
-    fwd = dirs[:, 2] if az > ax else dirs[:, 0]
-    return np.arctan2(dirs[:, 1], fwd)
-
-
-def decode_sonar(msg: Any, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """ProjectedSonarImage → (image (n_ranges, n_beams), ranges_m, bearings_rad)."""
-    im = msg.image
-    if int(im.dtype) not in SONAR_DTYPES:
-        raise InputError(f"{where}: unknown SonarImageData dtype {im.dtype}")
-    dtype = np.dtype(SONAR_DTYPES[int(im.dtype)]).newbyteorder(">" if im.is_bigendian else "<")
-    ranges = np.asarray(msg.ranges, dtype=float)
-    dirs = np.array([(d.x, d.y, d.z) for d in msg.beam_directions], dtype=float).reshape(-1, 3)
-    n_b = int(im.beam_count) or len(dirs)
-    n_r = len(ranges)
-    if len(dirs) != n_b:
-        raise BadFrame(f"{where}: beam_count {n_b} but {len(dirs)} beam_directions")
-    if len(im.data) % dtype.itemsize:
-        raise BadFrame(f"{where}: {len(im.data)} data bytes is not a whole number of samples")
-    data = np.frombuffer(im.data, dtype=dtype)
-    if data.size != n_r * n_b:
-        raise BadFrame(
-            f"{where}: {data.size} samples, expected {n_r} ranges × {n_b} beams = {n_r * n_b}"
-        )
-    img = data.reshape(n_r, n_b)
-    if dtype.byteorder == ">":
-        img = img.astype(dtype.newbyteorder("="))
-    bearings = beam_bearings(dirs)
-    if n_b > 1 and bearings[-1] < bearings[0]:  # beams listed port-last: flip to increasing
-        img, bearings = img[:, ::-1], bearings[::-1]
-    return img, ranges, bearings
-
-
-MAGIC = b"\x89MCAP0\r\n"
-
-
-@dataclass(frozen=True)
-class _Chunk:
-    """A readable chunk (or, in an unchunked file, one top-level message record):
-    byte ``offset`` of its record, log-time span, channel ids inside."""
-
-    offset: int
-    start_ns: int
-    end_ns: int
-    channels: frozenset[int]
-    is_message: bool = False
-
-
-class _NeedScan(Exception):
-    """The summary cannot be used: stream the file once instead (the reason is the text)."""
-
-
-#: (path, size, mtime_ns) → result of a linear scan, so tasks in one process scan once
-_SCAN_CACHE: dict[tuple[str, int, int], tuple] = {}
-
-
-def _read_record_at(fh: Any, off: int, size: int) -> tuple[int, int, Any]:
-    """(opcode, length, stream) of the record at byte ``off``; raises on a record that would
-    run past the end of the file."""
-    from mcap.data_stream import ReadDataStream
-
-    fh.seek(off)
-    stream = ReadDataStream(fh)
-    opcode = stream.read1()
-    length = stream.read8()
-    if off + 9 + length > size:
-        raise EOFError(f"record at byte {off} runs past the end of the file")
-    return opcode, length, stream
-
-
-def _chunk_messages(fh: Any, ref: _Chunk, size: int) -> list:
-    """Message records of one chunk, its CRC checked (raises on any corruption)."""
-    from mcap.opcode import Opcode
-    from mcap.records import Chunk, Message
-    from mcap.stream_reader import breakup_chunk
-
-    opcode, length, stream = _read_record_at(fh, ref.offset, size)
-    if ref.is_message:
-        if opcode != Opcode.MESSAGE:
-            raise ValueError(f"no message record at byte {ref.offset}")
-        return [Message.read(stream, length)]
-    if opcode != Opcode.CHUNK:
-        raise ValueError(f"no chunk record at byte {ref.offset}")
-    chunk = Chunk.read(stream)
-    return [r for r in breakup_chunk(chunk, validate_crc=True) if isinstance(r, Message)]
 
 
 class McapSource:
@@ -255,13 +84,18 @@ class McapSource:
     def __init__(
         self,
         path: Path,
-        config: Any,
+        config: InputConfig,
         camera_topic: str | None = None,
         sonar_topic: str | None = None,
     ):
         self.path = Path(path)
         self.cfg = config
         self.warnings = Warnings()
+        #: None until the topics are chosen (streams() marks the used ones from then on)
+        self.camera_topic: str | None = None
+        self.sonar_topic: str | None = None
+        #: the summary and its chunk index are usable (else the file was scanned)
+        self._intact = True
         try:
             st = self.path.stat()
             self._size = st.st_size
@@ -269,21 +103,18 @@ class McapSource:
                 if fh.read(8) != MAGIC:
                     raise InputError(f"{self.path}: not an MCAP file (no MCAP magic at byte 0)")
                 try:
-                    self._open_indexed(fh)
-                except _NeedScan as why:
-                    key = (str(self.path.resolve()), st.st_size, st.st_mtime_ns)
-                    if key not in _SCAN_CACHE:
-                        _SCAN_CACHE.clear()
-                        _SCAN_CACHE[key] = self._scan(fh, str(why))
-                    scan = _SCAN_CACHE[key]
-                    self._chunks, self._index, self._channels, self._schemas = scan[:4]
-                    self._metadata, lost = scan[4], scan[5]
-                    self._statistics = None
-                    for kind, d in lost.items():
+                    idx = read_index(fh, self.path, self._size, self.warnings)
+                except NeedScan as why:
+                    scan = cached_scan(fh, self.path, st.st_size, st.st_mtime_ns, str(why))
+                    idx, self._intact = scan.index, False
+                    for kind, d in scan.lost.items():
                         for k, msg in d.items():
                             self.warnings.add(kind, k, msg)
         except OSError as e:
             raise InputError(f"{self.path}: cannot read: {e}") from None
+        self._chunks, self._index = idx.chunks, idx.times
+        self._channels, self._schemas = idx.channels, idx.schemas
+        self._metadata, self._statistics = idx.metadata, idx.statistics
         if not self._channels:
             why = [m for d in self.warnings.items.values() for m in d.values()]
             detail = why[0].removeprefix(f"{self.path}: ") if why else "no channel records"
@@ -292,183 +123,7 @@ class McapSource:
         self.camera_topic = self._choose("camera", camera_topic)
         self.sonar_topic = self._choose("sonar", sonar_topic)
 
-    # -------------------------------------------------------------- index
-    def _open_indexed(self, fh: Any) -> None:
-        """Use the summary section and message indexes; :class:`_NeedScan` if unusable."""
-        from mcap.reader import SeekingReader
-
-        size = self._size
-        if size < 8 + 9 + 8:
-            raise _NeedScan("file too short for a footer")
-        fh.seek(size - 8)
-        if fh.read(8) != MAGIC:
-            raise _NeedScan("no closing MCAP magic (file truncated?)")
-        try:
-            fh.seek(0)
-            reader = SeekingReader(fh, validate_crcs=True, record_size_limit=size)
-            summary = reader.get_summary()
-            if summary is None:
-                raise _NeedScan("no summary section")
-            if not summary.chunk_indexes:
-                raise _NeedScan("no chunk index")
-            for ci in summary.chunk_indexes:
-                if ci.chunk_start_offset + ci.chunk_length > size:
-                    raise _NeedScan(
-                        f"chunk index points past the end (byte {ci.chunk_start_offset})"
-                    )
-            metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-            index = self._scan_index(fh, summary)
-        except _NeedScan:
-            raise
-        except Exception as e:  # McapError, struct.error, ValueError, UnicodeDecodeError, ...
-            self.warnings.add(
-                "mcap_corrupt_summary",
-                0,
-                f"{self.path}: summary/index section unreadable ({type(e).__name__}: {e}); "
-                "streaming the file instead",
-            )
-            raise _NeedScan(str(e)) from None
-        self._metadata = metadata
-        self._index = index
-        self._channels = dict(summary.channels)
-        self._schemas = dict(summary.schemas)
-        self._statistics = summary.statistics
-        self._chunks = sorted(
-            (
-                _Chunk(
-                    int(ci.chunk_start_offset),
-                    int(ci.message_start_time),
-                    int(ci.message_end_time),
-                    frozenset(ci.message_index_offsets),
-                )
-                for ci in summary.chunk_indexes
-            ),
-            key=lambda c: (c.start_ns, c.offset),
-        )
-
-    @staticmethod
-    def _scan_index(fh: Any, summary: Any) -> dict[int, np.ndarray]:
-        """Per-channel sorted log times from the chunks' MessageIndex records (no decompression)."""
-        from mcap.data_stream import ReadDataStream
-        from mcap.opcode import Opcode
-        from mcap.records import MessageIndex
-
-        times: dict[int, list[int]] = {}
-        for ci in summary.chunk_indexes:
-            for cid, off in ci.message_index_offsets.items():
-                fh.seek(off)
-                stream = ReadDataStream(fh)
-                if stream.read1() != Opcode.MESSAGE_INDEX:
-                    raise ValueError(f"no message index at byte {off}")
-                stream.read8()  # record length
-                mi = MessageIndex.read(stream)
-                times.setdefault(cid, []).extend(t for t, _ in mi.records)
-        return {cid: np.sort(np.asarray(v, dtype=np.int64)) for cid, v in times.items()}
-
-    def _scan(self, fh: Any, why: str) -> tuple:
-        """Stream the whole file once: every readable chunk up to the first unreadable record.
-
-        Returns (chunks, index, channels, schemas, metadata, lost-warnings dict)."""
-        from mcap.data_stream import ReadDataStream
-        from mcap.opcode import Opcode
-        from mcap.records import Channel, Chunk, Message, Metadata, Schema
-        from mcap.stream_reader import breakup_chunk
-
-        size = self._size
-        lost = Warnings()
-        chunks: list[_Chunk] = []
-        times: dict[int, list[int]] = {}
-        channels: dict[int, Any] = {}
-        schemas: dict[int, Any] = {}
-        metadata: dict[str, dict[str, str]] = {}
-        last_t: int | None = None
-        off = 8
-        n_bad = 0
-        clean_end = False
-
-        def note(rec: Any) -> None:
-            if isinstance(rec, Schema):
-                schemas[rec.id] = rec
-            elif isinstance(rec, Channel):
-                channels[rec.id] = rec
-
-        wanted = (Opcode.CHUNK, Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE, Opcode.METADATA)
-        while off < size:
-            try:
-                fh.seek(off)
-                head = fh.read(9)
-                if len(head) < 9:
-                    raise EOFError("record header cut")
-                opcode, length = head[0], int.from_bytes(head[1:], "little")
-                if off + 9 + length > size:
-                    raise EOFError(f"record of {length} bytes runs past the end")
-                # records not needed (indexes, statistics, attachments) are skipped unread
-                body = fh.read(length) if opcode in wanted else b""
-                if len(body) < (length if opcode in wanted else 0):
-                    raise EOFError("record cut")
-            except Exception as e:
-                lost.add(
-                    "mcap_truncated",
-                    off,
-                    f"{self.path}: unreadable from byte {off} of {size} ({type(e).__name__}: "
-                    f"{e}): {size - off} bytes ({100.0 * (size - off) / size:.1f}%) lost"
-                    + (f", after log time {last_t / 1e9:.3f} s" if last_t is not None else "")
-                    + f" (summary not used: {why})",
-                )
-                break
-            rec_off, off = off, off + 9 + length
-            if opcode == Opcode.FOOTER:
-                clean_end = True
-                break
-            if opcode not in wanted:
-                continue  # indexes, statistics, attachments: not needed
-            sub = ReadDataStream(BytesIO(body))
-            try:
-                if opcode == Opcode.CHUNK:
-                    recs = breakup_chunk(Chunk.read(sub), validate_crc=True)
-                    msgs = [r for r in recs if isinstance(r, Message)]
-                    for r in recs:
-                        note(r)
-                    if msgs:
-                        ts = [m.log_time for m in msgs]
-                        chunks.append(
-                            _Chunk(rec_off, min(ts), max(ts), frozenset(m.channel_id for m in msgs))
-                        )
-                        for m in msgs:
-                            times.setdefault(m.channel_id, []).append(m.log_time)
-                        last_t = max(ts) if last_t is None else max(last_t, max(ts))
-                elif opcode == Opcode.MESSAGE:
-                    m = Message.read(sub, length)
-                    chunks.append(
-                        _Chunk(rec_off, m.log_time, m.log_time, frozenset([m.channel_id]), True)
-                    )
-                    times.setdefault(m.channel_id, []).append(m.log_time)
-                    last_t = m.log_time if last_t is None else max(last_t, m.log_time)
-                elif opcode == Opcode.METADATA:
-                    md = Metadata.read(sub)
-                    metadata[md.name] = dict(md.metadata)
-                else:
-                    note((Schema if opcode == Opcode.SCHEMA else Channel).read(sub))
-            except Exception as e:  # CRC mismatch, bad compression, garbage fields
-                n_bad += 1
-                lost.add(
-                    "mcap_corrupt_chunks",
-                    rec_off,
-                    f"{self.path}: record at byte {rec_off} ({length} bytes) is corrupt "
-                    f"({type(e).__name__}: {e}); its messages are skipped"
-                    + (f" (after log time {last_t / 1e9:.3f} s)" if last_t is not None else ""),
-                )
-        if not clean_end and "mcap_truncated" not in lost.items and off >= size:
-            lost.add(
-                "mcap_truncated",
-                size,
-                f"{self.path}: ends at byte {size} without a footer; read every complete record "
-                f"(summary not used: {why})",
-            )
-        chunks.sort(key=lambda c: (c.start_ns, c.offset))
-        index = {cid: np.sort(np.asarray(v, dtype=np.int64)) for cid, v in times.items()}
-        return chunks, index, channels, schemas, metadata, lost.items
-
+    # -------------------------------------------------------------- channels
     def _schema_name(self, cid: int) -> str:
         ch = self._channels[cid]
         s = self._schemas.get(ch.schema_id)
@@ -532,20 +187,14 @@ class McapSource:
     # -------------------------------------------------------------- Source API
     def streams(self, mark: bool = True) -> list[StreamInfo]:
         out = []
-        used = (
-            {getattr(self, "camera_topic", None), getattr(self, "sonar_topic", None)}
-            if mark
-            else set()
-        )
-        info_topic = (
-            self._camera_info_topic() if mark and getattr(self, "camera_topic", None) else None
-        )
+        used = {self.camera_topic, self.sonar_topic} if mark else set()
+        info_topic = self._camera_info_topic() if mark and self.camera_topic else None
         for cid in sorted(self._channels, key=lambda c: self._channels[c].topic):
             ch = self._channels[cid]
             t = self._index.get(cid) if self._index else None
             n = self._count(cid)
             kind = self._kind(cid)
-            if mark and kind == "camera" and ch.topic == getattr(self, "sonar_topic", None):
+            if mark and kind == "camera" and ch.topic == self.sonar_topic:
                 kind = "sonar"
             out.append(
                 StreamInfo(
@@ -601,52 +250,52 @@ class McapSource:
     def _iter_raw(self, topic: str, start_log_ns: int | None = None) -> Iterator[tuple[int, Any]]:
         """(log_time, decoded message) of ``topic`` in log-time order, from ``start_log_ns``.
 
-        Chunks are read one at a time with their CRC checked; a corrupt chunk is skipped
-        (warning ``mcap_corrupt_chunks``), a message the CDR decoder rejects too
-        (``skipped_frames``)."""
-        import heapq
-
+        A message the CDR decoder rejects is skipped (warning ``skipped_frames``)."""
         cid = self._topic_cid(topic)
-        t0 = -1 if start_log_ns is None else int(start_log_ns)
-        refs = [c for c in self._chunks if cid in c.channels and c.end_ns >= t0]
+        if cid is None:
+            raise no_stream_error(f"topic {topic}", self.path, self.streams(mark=False))
         ch = self._channels[cid]
         schema = self._schemas.get(ch.schema_id)
         if schema is None:
             raise InputError(f"{self.path}: topic {topic} has no schema")
         decoder = self._decoder(schema)
-        heap: list[tuple[int, int, bytes]] = []
-        seq = 0
-        with self.path.open("rb") as fh:
-            for i, ref in enumerate(refs):
+        t0 = -1 if start_log_ns is None else int(start_log_ns)
+        for log_t, data in self._payloads(topic, cid, t0):
+            try:
+                msg = decoder(data)
+            except Exception as e:  # the CDR decoder raises plain exceptions
+                self.warnings.add(
+                    "skipped_frames",
+                    log_t,
+                    f"{self.path}: {topic}: message at log time {log_t} ns cannot be "
+                    f"decoded ({type(e).__name__}: {e}); skipped",
+                )
+                continue
+            yield log_t, msg
+
+    def _payloads(self, topic: str, cid: int, t0: int) -> Iterator[tuple[int, bytes]]:
+        """(log_time, payload) of channel ``cid`` from log time ``t0``: through ``mcap``'s
+        ``SeekingReader`` while the file is intact; from the first chunk that fails (CRC,
+        decompression) on, chunk by chunk, skipping the bad ones, in the same order."""
+        refs = [c for c in self._chunks if cid in c.channels and c.end_ns >= t0]
+        done = 0
+        if self._intact:
+            from mcap.reader import SeekingReader
+
+            with self.path.open("rb") as fh:
+                reader = SeekingReader(fh, validate_crcs=True, record_size_limit=self._size)
                 try:
-                    msgs = _chunk_messages(fh, ref, self._size)
-                except Exception as e:  # McapError (CRC), struct.error, ValueError, zstd, ...
-                    self.warnings.add(
-                        "mcap_corrupt_chunks",
-                        ref.offset,
-                        f"{self.path}: chunk at byte {ref.offset} (log times "
-                        f"{ref.start_ns / 1e9:.3f}–{ref.end_ns / 1e9:.3f} s) is corrupt "
-                        f"({type(e).__name__}: {e}); its messages are skipped",
-                    )
-                    msgs = []
-                for m in msgs:
-                    if m.channel_id == cid and m.log_time >= t0:
-                        heapq.heappush(heap, (m.log_time, seq, m.data))
-                        seq += 1
-                nxt = refs[i + 1].start_ns if i + 1 < len(refs) else None
-                while heap and (nxt is None or heap[0][0] < nxt):
-                    log_t, _, data = heapq.heappop(heap)
-                    try:
-                        msg = decoder(data)
-                    except Exception as e:  # the CDR decoder raises plain exceptions
-                        self.warnings.add(
-                            "skipped_frames",
-                            log_t,
-                            f"{self.path}: {topic}: message at log time {log_t} ns cannot be "
-                            f"decoded ({type(e).__name__}: {e}); skipped",
-                        )
-                        continue
-                    yield log_t, msg
+                    for _, _, m in reader.iter_messages(
+                        topics=[topic], starting_at=max(t0, 0), log_time_order=True
+                    ):
+                        if m.channel_id == cid:
+                            yield m.log_time, m.data
+                            done += 1
+                    return
+                except Exception:  # McapError (CRC), struct.error, zstd, ...: salvage the rest
+                    pass
+        rest = salvage_messages(self.path, refs, cid, t0, self._size, self.warnings)
+        yield from islice(rest, done, None)
 
     def _iter_window(self, topic: str, start_ns: int | None, end_ns: int | None):
         slack = int(self.cfg.stamp_slack_s * 1e9)
@@ -683,14 +332,20 @@ class McapSource:
         return self._channels[cands[0]].topic
 
     @cached_property
+    def first_camera_shape(self) -> tuple[int, int]:
+        """(height, width) of the first readable camera frame."""
+        first = next(self.iter_camera(), None)
+        if first is None:
+            raise InputError(f"{self.path}: camera topic {self.camera_topic}: no readable frame")
+        h, w = first.image.shape[:2]
+        return h, w
+
+    @cached_property
     def _camera_info(self) -> CameraInfo:
         if self.camera_topic is None:
             raise no_stream_error("camera", self.path, self.streams())
         meta = self._metadata_values("uwfuse.camera") or {}
-        first = next(self.iter_camera(), None)
-        if first is None:
-            raise InputError(f"{self.path}: camera topic {self.camera_topic}: no readable frame")
-        h, w = self.first_camera_shape = first.image.shape[:2]
+        h, w = self.first_camera_shape
         info_topic = self._camera_info_topic()
         d = dict(meta)
         m = next(self._iter_raw(info_topic), (None, None))[1] if info_topic else None
@@ -700,7 +355,7 @@ class McapSource:
             try:
                 K = np.asarray(m.k, dtype=float).reshape(3, 3)
                 model = str(m.distortion_model or "plumb_bob").lower()
-            except _MALFORMED as e:
+            except MALFORMED as e:
                 raise InputError(f"{self.path}: {info_topic}: malformed CameraInfo: {e}") from None
             if model not in ("plumb_bob", "rational_polynomial", ""):
                 raise InputError(
@@ -744,7 +399,7 @@ class McapSource:
             where = f"{self.path}: {topic} at {t} ns"
             try:
                 img = decode_compressed(msg, where) if compressed else decode_image(msg, where)
-            except _MALFORMED as e:
+            except MALFORMED as e:
                 e = e if isinstance(e, BadFrame) else BadFrame(f"{where}: malformed message: {e}")
                 self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
                 continue
@@ -771,7 +426,7 @@ class McapSource:
             if is_fan:
                 try:
                     img = decode_image(msg, where)
-                except _MALFORMED as e:
+                except MALFORMED as e:
                     e = e if isinstance(e, BadFrame) else BadFrame(f"{where}: malformed: {e}")
                     self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
                     continue
@@ -783,7 +438,7 @@ class McapSource:
                 continue
             try:
                 img, ranges, bearings = decode_sonar(msg, where)
-            except _MALFORMED as e:
+            except MALFORMED as e:
                 e = e if isinstance(e, BadFrame) else BadFrame(f"{where}: malformed: {e}")
                 self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
                 continue
@@ -820,7 +475,7 @@ class McapSource:
             try:
                 pos, o = m.pose.position, m.pose.orientation
                 row = (stamp_ns(m, log_t), (pos.x, pos.y, pos.z), (o.w, o.x, o.y, o.z))
-            except _MALFORMED:
+            except MALFORMED:
                 continue
             t.append(row[0])
             p.append(row[1])

@@ -1,0 +1,63 @@
+"""Configuration of the readers (the ``[input]`` table): what the input does not say itself.
+
+Every value here is used only where the input carries none (camera.yaml / sonar.yaml / MCAP
+metadata ``uwfuse.camera`` / ``uwfuse.sonar`` / ``sensor_msgs/msg/CameraInfo``). Mounts are
+``[x, y, z, roll_deg, pitch_deg, yaw_deg]`` of the sensor frame in the body (FRD) frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+#: keys of the ``[input]`` table that older configs set in ``[estimate]`` (same names there)
+MOVED_FROM_ESTIMATE = (
+    "fan",
+    "camera_extrinsic",
+    "sonar_extrinsic",
+    "camera_intrinsics",
+    "stamp_slack_s",
+    "sonar_image_layout",
+)
+
+
+@dataclass(frozen=True)
+class FanConfig:
+    """Geometry of a sonar published as a Cartesian fan image (BlueView ``image_mono``).
+
+    Fan apex at pixel (``origin_col``, ``origin_row``), forward = up the image, starboard = right.
+    Negative origins mean "bottom centre"; ``m_per_px`` 0 means ``range_max_m / height``.
+    """
+
+    range_min_m: float = 0.0
+    range_max_m: float = 30.0
+    fov_deg: float = 45.0
+    origin_col: float = -1.0
+    origin_row: float = -1.0
+    m_per_px: float = 0.0
+
+
+@dataclass(frozen=True)
+class InputConfig:
+    """Sensor description for inputs that lack it (DESIGN.md, "Folder input")."""
+
+    fan: FanConfig = field(default_factory=FanConfig)
+    #: camera mount [x, y, z, roll_deg, pitch_deg, yaw_deg]; the default looks forward
+    #: (optical z = body x, optical x = body y, optical y = body z)
+    camera_extrinsic: tuple[float, float, float, float, float, float] = (
+        0.0,
+        0.0,
+        0.0,
+        90.0,
+        0.0,
+        90.0,
+    )
+    #: sonar mount [x, y, z, roll_deg, pitch_deg, yaw_deg]
+    sonar_extrinsic: tuple[float, float, float, float, float, float] = (0.0,) * 6
+    #: intrinsics for a camera whose input has none: fx, fy, cx, cy (px; cx, cy < 0: image
+    #: centre). Unset: such a camera is an error
+    camera_intrinsics: tuple[float, float, float, float] | None = None
+    #: header stamps may lag the MCAP log time by up to this much (s); used for seeking
+    stamp_slack_s: float = 10.0
+    #: how the sonar image is laid out when it comes as a plain sensor_msgs/Image
+    sonar_image_layout: Literal["cartesian", "polar"] = "cartesian"

@@ -1,0 +1,210 @@
+"""Damaged MCAP files: find what still reads, and read it chunk by chunk.
+
+Used where the summary section cannot be (truncated file, cut mid-chunk, corrupt footer or
+summary: :func:`scan` streams the file once, keeping every chunk that reads and passes its CRC
+up to the first unreadable record) and where a chunk is bad (:func:`salvage_messages` reads
+the chunks one at a time and skips those that fail). Lost data is reported with byte offsets
+and log times (warnings ``mcap_truncated``, ``mcap_corrupt_chunks``).
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Iterator
+from dataclasses import dataclass
+from io import BytesIO
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uwfuse.io.mcap_index import ChunkRef, McapIndex
+from uwfuse.io.warnings import Warnings
+
+
+@dataclass(frozen=True)
+class Scan:
+    """What a linear scan found, and what was lost (:attr:`Warnings.items`)."""
+
+    index: McapIndex
+    lost: dict[str, dict[str, str]]
+
+
+#: (path, size, mtime_ns) → result of a linear scan, so tasks in one process scan once
+_SCAN_CACHE: dict[tuple[str, int, int], Scan] = {}
+
+
+def cached_scan(fh: Any, path: Path, size: int, mtime_ns: int, why: str) -> Scan:
+    """:func:`scan`, once per file version and process."""
+    key = (str(path.resolve()), size, mtime_ns)
+    if key not in _SCAN_CACHE:
+        _SCAN_CACHE.clear()
+        _SCAN_CACHE[key] = scan(fh, path, size, why)
+    return _SCAN_CACHE[key]
+
+
+def read_record_at(fh: Any, off: int, size: int) -> tuple[int, int, Any]:
+    """(opcode, length, stream) of the record at byte ``off``; raises on a record that would
+    run past the end of the file."""
+    from mcap.data_stream import ReadDataStream
+
+    fh.seek(off)
+    stream = ReadDataStream(fh)
+    opcode = stream.read1()
+    length = stream.read8()
+    if off + 9 + length > size:
+        raise EOFError(f"record at byte {off} runs past the end of the file")
+    return opcode, length, stream
+
+
+def chunk_messages(fh: Any, ref: ChunkRef, size: int) -> list:
+    """Message records of one chunk, its CRC checked (raises on any corruption)."""
+    from mcap.opcode import Opcode
+    from mcap.records import Chunk, Message
+    from mcap.stream_reader import breakup_chunk
+
+    opcode, length, stream = read_record_at(fh, ref.offset, size)
+    if ref.is_message:
+        if opcode != Opcode.MESSAGE:
+            raise ValueError(f"no message record at byte {ref.offset}")
+        return [Message.read(stream, length)]
+    if opcode != Opcode.CHUNK:
+        raise ValueError(f"no chunk record at byte {ref.offset}")
+    chunk = Chunk.read(stream)
+    return [r for r in breakup_chunk(chunk, validate_crc=True) if isinstance(r, Message)]
+
+
+def scan(fh: Any, path: Path, size: int, why: str) -> Scan:
+    """Stream the whole file once: every readable chunk up to the first unreadable record.
+
+    ``why`` (the reason the summary is not used) goes into the warnings."""
+    from mcap.data_stream import ReadDataStream
+    from mcap.opcode import Opcode
+    from mcap.records import Channel, Chunk, Message, Metadata, Schema
+    from mcap.stream_reader import breakup_chunk
+
+    lost = Warnings()
+    chunks: list[ChunkRef] = []
+    times: dict[int, list[int]] = {}
+    channels: dict[int, Any] = {}
+    schemas: dict[int, Any] = {}
+    metadata: dict[str, dict[str, str]] = {}
+    last_t: int | None = None
+    off = 8
+    n_bad = 0
+    clean_end = False
+
+    def note(rec: Any) -> None:
+        if isinstance(rec, Schema):
+            schemas[rec.id] = rec
+        elif isinstance(rec, Channel):
+            channels[rec.id] = rec
+
+    wanted = (Opcode.CHUNK, Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE, Opcode.METADATA)
+    while off < size:
+        try:
+            fh.seek(off)
+            head = fh.read(9)
+            if len(head) < 9:
+                raise EOFError("record header cut")
+            opcode, length = head[0], int.from_bytes(head[1:], "little")
+            if off + 9 + length > size:
+                raise EOFError(f"record of {length} bytes runs past the end")
+            # records not needed (indexes, statistics, attachments) are skipped unread
+            body = fh.read(length) if opcode in wanted else b""
+            if len(body) < (length if opcode in wanted else 0):
+                raise EOFError("record cut")
+        except Exception as e:
+            lost.add(
+                "mcap_truncated",
+                off,
+                f"{path}: unreadable from byte {off} of {size} ({type(e).__name__}: "
+                f"{e}): {size - off} bytes ({100.0 * (size - off) / size:.1f}%) lost"
+                + (f", after log time {last_t / 1e9:.3f} s" if last_t is not None else "")
+                + f" (summary not used: {why})",
+            )
+            break
+        rec_off, off = off, off + 9 + length
+        if opcode == Opcode.FOOTER:
+            clean_end = True
+            break
+        if opcode not in wanted:
+            continue  # indexes, statistics, attachments: not needed
+        sub = ReadDataStream(BytesIO(body))
+        try:
+            if opcode == Opcode.CHUNK:
+                recs = breakup_chunk(Chunk.read(sub), validate_crc=True)
+                msgs = [r for r in recs if isinstance(r, Message)]
+                for r in recs:
+                    note(r)
+                if msgs:
+                    ts = [m.log_time for m in msgs]
+                    chunks.append(
+                        ChunkRef(rec_off, min(ts), max(ts), frozenset(m.channel_id for m in msgs))
+                    )
+                    for m in msgs:
+                        times.setdefault(m.channel_id, []).append(m.log_time)
+                    last_t = max(ts) if last_t is None else max(last_t, max(ts))
+            elif opcode == Opcode.MESSAGE:
+                m = Message.read(sub, length)
+                chunks.append(
+                    ChunkRef(rec_off, m.log_time, m.log_time, frozenset([m.channel_id]), True)
+                )
+                times.setdefault(m.channel_id, []).append(m.log_time)
+                last_t = m.log_time if last_t is None else max(last_t, m.log_time)
+            elif opcode == Opcode.METADATA:
+                md = Metadata.read(sub)
+                metadata[md.name] = dict(md.metadata)
+            else:
+                note((Schema if opcode == Opcode.SCHEMA else Channel).read(sub))
+        except Exception as e:  # CRC mismatch, bad compression, garbage fields
+            n_bad += 1
+            lost.add(
+                "mcap_corrupt_chunks",
+                rec_off,
+                f"{path}: record at byte {rec_off} ({length} bytes) is corrupt "
+                f"({type(e).__name__}: {e}); its messages are skipped"
+                + (f" (after log time {last_t / 1e9:.3f} s)" if last_t is not None else ""),
+            )
+    if not clean_end and "mcap_truncated" not in lost.items and off >= size:
+        lost.add(
+            "mcap_truncated",
+            size,
+            f"{path}: ends at byte {size} without a footer; read every complete record "
+            f"(summary not used: {why})",
+        )
+    chunks.sort(key=lambda c: (c.start_ns, c.offset))
+    index = {cid: np.sort(np.asarray(v, dtype=np.int64)) for cid, v in times.items()}
+    return Scan(McapIndex(chunks, index, channels, schemas, metadata), lost.items)
+
+
+def salvage_messages(
+    path: Path, refs: list[ChunkRef], cid: int, t0: int, size: int, warnings: Warnings
+) -> Iterator[tuple[int, bytes]]:
+    """(log_time, payload) of channel ``cid`` from ``t0`` on, read from the chunks ``refs``
+    (sorted by start time, then offset) one at a time, each CRC checked; a corrupt chunk is
+    skipped (warning ``mcap_corrupt_chunks``).
+
+    Order: log time, then the chunk's byte offset, then the position in the chunk, as
+    ``mcap``'s ``SeekingReader.iter_messages(log_time_order=True)``."""
+    heap: list[tuple[int, int, int, bytes]] = []
+    with path.open("rb") as fh:
+        for i, ref in enumerate(refs):
+            try:
+                msgs = chunk_messages(fh, ref, size)
+            except Exception as e:  # McapError (CRC), struct.error, ValueError, zstd, ...
+                warnings.add(
+                    "mcap_corrupt_chunks",
+                    ref.offset,
+                    f"{path}: chunk at byte {ref.offset} (log times "
+                    f"{ref.start_ns / 1e9:.3f}–{ref.end_ns / 1e9:.3f} s) is corrupt "
+                    f"({type(e).__name__}: {e}); its messages are skipped",
+                )
+                msgs = []
+            for k, m in enumerate(msgs):
+                if m.channel_id == cid and m.log_time >= t0:
+                    heapq.heappush(heap, (m.log_time, ref.offset, k, m.data))
+            nxt = (refs[i + 1].start_ns, refs[i + 1].offset) if i + 1 < len(refs) else None
+            while heap and (nxt is None or heap[0][:2] < nxt):
+                log_t, _, _, data = heapq.heappop(heap)
+                yield log_t, data

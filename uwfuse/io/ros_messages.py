@@ -1,0 +1,150 @@
+"""ROS 2 message payloads → numpy: images, compressed images, sonar pings, stamps.
+
+- camera: ``sensor_msgs/msg/Image`` (mono8, mono16, rgb8, bgr8, bgra8, rgba8) or
+  ``sensor_msgs/msg/CompressedImage`` (jpeg, png).
+- sonar: ``marine_acoustic_msgs/msg/ProjectedSonarImage`` (every SonarImageData dtype, data
+  range-major as ``sonar_image_proc`` reads it: ``data[(range * n_beams + beam) * size]``).
+
+Beam directions: current convention X forward, Z down (bearing = atan2(y, x)); the older
+convention has Z forward, X up (bearing = atan2(y, z)); detected per message from which of |x|,
+|z| dominates. In both, +y is starboard, so bearings are positive to starboard.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from uwfuse.errors import InputError
+from uwfuse.io.images import to_gray
+
+IMAGE = "sensor_msgs/msg/Image"
+COMPRESSED = "sensor_msgs/msg/CompressedImage"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+SONAR = "marine_acoustic_msgs/msg/ProjectedSonarImage"
+POSE = "geometry_msgs/msg/PoseStamped"
+
+#: SonarImageData.dtype → numpy dtype (little-endian; byte-swapped when is_bigendian)
+SONAR_DTYPES = {
+    0: np.uint8,
+    1: np.int8,
+    2: np.uint16,
+    3: np.int16,
+    4: np.uint32,
+    5: np.int32,
+    6: np.uint64,
+    7: np.int64,
+    8: np.float32,
+    9: np.float64,
+}
+
+#: sensor_msgs/Image encodings: (numpy dtype, channels, channel order)
+IMAGE_ENCODINGS = {
+    "mono8": (np.uint8, 1, ""),
+    "8uc1": (np.uint8, 1, ""),
+    "mono16": (np.uint16, 1, ""),
+    "16uc1": (np.uint16, 1, ""),
+    "rgb8": (np.uint8, 3, "rgb"),
+    "bgr8": (np.uint8, 3, "bgr"),
+    "8uc3": (np.uint8, 3, "bgr"),
+    "bgra8": (np.uint8, 4, "bgra"),
+    "rgba8": (np.uint8, 4, "rgba"),
+}
+
+
+class BadFrame(InputError):
+    """One message's payload is corrupt (too short, undecodable): the frame is skipped with a
+    warning. Unsupported encodings / dtypes stay :class:`InputError` (the stream is unusable)."""
+
+
+#: what decoding a message of a damaged-but-parsable schema raises: the frame is skipped
+MALFORMED = (BadFrame, AttributeError, TypeError, KeyError, IndexError, ValueError, OverflowError)
+
+
+def normalize_schema(name: str) -> str:
+    """'sensor_msgs/Image' and 'sensor_msgs/msg/Image' → 'sensor_msgs/msg/Image';
+    the pre-rename package 'acoustic_msgs' counts as 'marine_acoustic_msgs'."""
+    parts = name.split("/")
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    if parts[0] == "acoustic_msgs":
+        parts[0] = "marine_acoustic_msgs"
+    return "/".join(parts)
+
+
+def stamp_ns(msg: Any, log_time: int) -> int:
+    """``header.stamp`` in ns, or the log time when the stamp is zero."""
+    st = msg.header.stamp
+    t = int(st.sec) * 1_000_000_000 + int(st.nanosec)
+    return t if t != 0 else int(log_time)
+
+
+def decode_image(msg: Any, where: str) -> np.ndarray:
+    """sensor_msgs/Image → grayscale array (uint8 or uint16)."""
+    enc = msg.encoding.lower()
+    if enc not in IMAGE_ENCODINGS:
+        raise InputError(f"{where}: unsupported image encoding {msg.encoding!r}")
+    dt, ch, order = IMAGE_ENCODINGS[enc]
+    dtype = np.dtype(dt).newbyteorder(">" if msg.is_bigendian else "<")
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    buf = np.frombuffer(msg.data, dtype=np.uint8)
+    if step < w * ch * dtype.itemsize or len(buf) < step * h:
+        raise BadFrame(f"{where}: image data too short for {w}×{h} {msg.encoding}")
+    rows = buf[: step * h].reshape(h, step)[:, : w * ch * dtype.itemsize]
+    img = np.ascontiguousarray(rows).view(dtype).reshape((h, w, ch) if ch > 1 else (h, w))
+    if dtype.byteorder == ">":
+        img = img.astype(dtype.newbyteorder("="))
+    return to_gray(img, order) if ch > 1 else img
+
+
+def decode_compressed(msg: Any, where: str) -> np.ndarray:
+    """sensor_msgs/CompressedImage (jpeg, png) → grayscale array."""
+    import cv2
+
+    fmt = msg.format.lower()
+    if fmt and not any(k in fmt for k in ("jpeg", "jpg", "png")):
+        raise InputError(f"{where}: unsupported compressed format {msg.format!r}")
+    img = cv2.imdecode(np.frombuffer(msg.data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise BadFrame(f"{where}: cannot decode {msg.format or 'compressed'} image")
+    order = "rgb" if fmt.startswith("rgb") else "bgr"
+    return to_gray(img, order)
+
+
+def beam_bearings(dirs: np.ndarray) -> np.ndarray:
+    """(n, 3) beam direction vectors → bearings (rad, positive to starboard), detecting the
+    X-forward/Z-down or the older Z-forward/X-up convention."""
+    if len(dirs) == 0:
+        return np.zeros(0)
+    ax, az = np.abs(dirs[:, 0]).mean(), np.abs(dirs[:, 2]).mean()
+    fwd = dirs[:, 2] if az > ax else dirs[:, 0]
+    return np.arctan2(dirs[:, 1], fwd)
+
+
+def decode_sonar(msg: Any, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ProjectedSonarImage → (image (n_ranges, n_beams), ranges_m, bearings_rad)."""
+    im = msg.image
+    if int(im.dtype) not in SONAR_DTYPES:
+        raise InputError(f"{where}: unknown SonarImageData dtype {im.dtype}")
+    dtype = np.dtype(SONAR_DTYPES[int(im.dtype)]).newbyteorder(">" if im.is_bigendian else "<")
+    ranges = np.asarray(msg.ranges, dtype=float)
+    dirs = np.array([(d.x, d.y, d.z) for d in msg.beam_directions], dtype=float).reshape(-1, 3)
+    n_b = int(im.beam_count) or len(dirs)
+    n_r = len(ranges)
+    if len(dirs) != n_b:
+        raise BadFrame(f"{where}: beam_count {n_b} but {len(dirs)} beam_directions")
+    if len(im.data) % dtype.itemsize:
+        raise BadFrame(f"{where}: {len(im.data)} data bytes is not a whole number of samples")
+    data = np.frombuffer(im.data, dtype=dtype)
+    if data.size != n_r * n_b:
+        raise BadFrame(
+            f"{where}: {data.size} samples, expected {n_r} ranges × {n_b} beams = {n_r * n_b}"
+        )
+    img = data.reshape(n_r, n_b)
+    if dtype.byteorder == ">":
+        img = img.astype(dtype.newbyteorder("="))
+    bearings = beam_bearings(dirs)
+    if n_b > 1 and bearings[-1] < bearings[0]:  # beams listed port-last: flip to increasing
+        img, bearings = img[:, ::-1], bearings[::-1]
+    return img, ranges, bearings

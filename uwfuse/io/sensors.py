@@ -1,0 +1,173 @@
+"""Sensor descriptions: camera.yaml / sonar.yaml keys (the same keys as the MCAP metadata
+records ``uwfuse.camera`` / ``uwfuse.sonar``) → :class:`CameraInfo` / :class:`SonarGeometry`,
+with the ``[input]`` config for what the input does not say.
+
+Keys (DESIGN.md, "Folder input"):
+
+- camera: ``fx, fy, cx, cy`` (px), ``distortion`` (OpenCV order), optional ``width, height``,
+  ``T_body_sensor``; for video, optional ``start_time`` (s) and ``fps``.
+- sonar: ``range_min_m, range_max_m, fov_deg`` (even bins/beams across the fan), or explicit
+  ``ranges_m`` / ``bearings_deg`` lists (uneven); ``layout: polar|cartesian``; for Cartesian
+  fans ``origin_col, origin_row, m_per_px``; ``T_body_sensor``.
+
+``T_body_sensor`` may be a 4×4 nested list, 16 numbers (row-major), 6 numbers
+``[x, y, z, roll_deg, pitch_deg, yaw_deg]`` or a table ``{xyz = [...], rpy_deg = [...]}``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Any
+
+import numpy as np
+
+from uwfuse.errors import InputError
+from uwfuse.geometry import make_T, rpy_to_matrix
+from uwfuse.io.config import InputConfig
+from uwfuse.io.frames import CameraInfo, SonarGeometry
+
+
+def extrinsic_matrix(value: Any, default6: tuple[float, ...], where: str = "") -> np.ndarray:
+    """``T_body_sensor`` (4×4) from any accepted spelling (module docstring); ``None`` →
+    ``default6`` = [x, y, z, roll_deg, pitch_deg, yaw_deg]."""
+    if value is None:
+        value = list(default6)
+    if isinstance(value, str):
+        import yaml
+
+        try:
+            value = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise InputError(f"{where}T_body_sensor: not valid YAML: {value[:60]!r}") from None
+    try:
+        if isinstance(value, dict):
+            xyz = np.asarray(value.get("xyz", [0, 0, 0]), dtype=float).reshape(3)
+            rpy = np.radians(np.asarray(value.get("rpy_deg", [0, 0, 0]), dtype=float).reshape(3))
+            return make_T(rpy_to_matrix(*rpy), xyz)
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"{where}T_body_sensor: not numbers: {e}") from None
+    if a.size == 6:
+        return make_T(rpy_to_matrix(*np.radians(a[3:6])), a[:3])
+    if a.size == 16:
+        T = a.reshape(4, 4)
+        R = T[:3, :3]
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
+            raise InputError(f"{where}T_body_sensor: rotation block is not a proper rotation")
+        return T.copy()
+    raise InputError(
+        f"{where}T_body_sensor: expected 4×4, 16 or 6 numbers, got {a.size} (shape {a.shape})"
+    )
+
+
+def _num(d: dict, key: str, where: str, default: float | None = None) -> float:
+    v = d.get(key, default)
+    if v is None:
+        raise InputError(f"{where}missing key '{key}'")
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        raise InputError(f"{where}key '{key}': not a number: {v!r}") from None
+
+
+def parse_metadata_values(d: dict[str, str]) -> dict[str, Any]:
+    """MCAP metadata values are strings: parse each as YAML (numbers, lists)."""
+    import yaml
+
+    out = {}
+    for k, v in d.items():
+        try:
+            out[k] = yaml.safe_load(v) if isinstance(v, str) else v
+        except yaml.YAMLError:
+            out[k] = v
+    return out
+
+
+def require_intrinsics(cfg: InputConfig, what: str) -> None:
+    """A camera without intrinsics is an :class:`InputError` unless the ``[input]`` config
+    sets ``camera_intrinsics``, which is then used."""
+    if cfg.camera_intrinsics is None:
+        raise InputError(
+            f"{what}; give them, or set camera_intrinsics = [fx, fy, cx, cy] in the [input] config"
+        )
+    logging.getLogger("uwfuse").info("%s; using [input] camera_intrinsics", what)
+
+
+def camera_info_from_mapping(
+    d: dict[str, Any] | None, width: int, height: int, cfg: InputConfig, where: str = ""
+) -> CameraInfo:
+    """CameraInfo from camera.yaml-style keys, falling back to the [input] config."""
+    d = d or {}
+    fx0, fy0, cx0, cy0 = cfg.camera_intrinsics or (None, None, -1.0, -1.0)
+    width = int(d.get("width", width))
+    height = int(d.get("height", height))
+    fx = _num(d, "fx", where, fx0)
+    fy = _num(d, "fy", where, fy0)
+    cx = _num(d, "cx", where, cx0 if cx0 >= 0 else (width - 1) / 2.0)
+    cy = _num(d, "cy", where, cy0 if cy0 >= 0 else (height - 1) / 2.0)
+    D = np.asarray(d.get("distortion", d.get("D", [])) or [], dtype=float).ravel()
+    K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    T = extrinsic_matrix(d.get("T_body_sensor"), cfg.camera_extrinsic, where)
+    return CameraInfo(width=width, height=height, K=K, D=D, T_body_sensor=T)
+
+
+def sonar_geometry_from_mapping(
+    d: dict[str, Any] | None,
+    shape: tuple[int, int],
+    cfg: InputConfig,
+    where: str = "",
+    layout: str | None = None,
+) -> SonarGeometry:
+    """SonarGeometry for frames of ``shape`` (rows, cols) from sonar.yaml-style keys.
+
+    Polar: rows = range bins, cols = beams. Cartesian fan (``layout: cartesian``): apex at
+    (``origin_col``, ``origin_row``) px (default bottom centre), ``m_per_px`` (default
+    ``range_max_m / rows``); missing keys fall back to the ``[input.fan]`` config.
+    """
+    d = d or {}
+    fan = cfg.fan
+    layout = str(d.get("layout", layout or "polar")).lower()
+    if layout not in ("polar", "cartesian"):
+        raise InputError(f"{where}layout must be 'polar' or 'cartesian', got {layout!r}")
+    T = extrinsic_matrix(d.get("T_body_sensor"), cfg.sonar_extrinsic, where)
+    rmin = _num(d, "range_min_m", where, fan.range_min_m)
+    rmax = _num(d, "range_max_m", where, fan.range_max_m)
+    fov = math.radians(_num(d, "fov_deg", where, fan.fov_deg))
+    if not (rmax > rmin >= 0 and 0 < fov < 2 * math.pi):
+        raise InputError(f"{where}need 0 ≤ range_min_m < range_max_m and 0 < fov_deg < 360")
+    rows, cols = shape
+    if layout == "cartesian":
+        oc = _num(d, "origin_col", where, fan.origin_col)
+        orow = _num(d, "origin_row", where, fan.origin_row)
+        s = _num(d, "m_per_px", where, fan.m_per_px)
+        if oc < 0:
+            oc = (cols - 1) / 2.0
+        if orow < 0:
+            orow = rows - 1.0
+        if s <= 0:
+            s = rmax / rows
+        n_r = max(2, int(round((rmax - rmin) / s)))
+        n_b = max(2, int(round(fov * rmax / s)))
+        ranges = np.linspace(rmin, rmax, n_r)
+        bearings = np.linspace(-fov / 2, fov / 2, n_b)
+        return SonarGeometry(
+            ranges, bearings, T, cartesian_origin_px=(oc, orow), cartesian_m_per_px=s
+        )
+    if "ranges_m" in d:
+        ranges = np.asarray(d["ranges_m"], dtype=float).ravel()
+    else:
+        ranges = np.linspace(rmin, rmax, rows)
+    if "bearings_deg" in d:
+        bearings = np.radians(np.asarray(d["bearings_deg"], dtype=float).ravel())
+    else:
+        bearings = np.linspace(-fov / 2, fov / 2, cols)
+    if len(ranges) != rows or len(bearings) != cols:
+        raise InputError(
+            f"{where}geometry has {len(ranges)} ranges × {len(bearings)} beams but frames are "
+            f"{rows} × {cols} (rows = range bins, cols = beams)"
+        )
+    if np.any(np.diff(ranges) <= 0) or np.any(np.diff(bearings) <= 0):
+        raise InputError(f"{where}ranges and bearings must increase")
+    ap = math.radians(_num(d, "vertical_aperture_deg", where, 20.0))
+    return SonarGeometry(ranges, bearings, T, vertical_aperture_rad=ap)
