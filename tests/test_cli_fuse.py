@@ -99,9 +99,9 @@ def test_bad_config_is_rejected_naming_the_key(tmp_path, fig8_dir, toml, message
         (lambda d: (d / "sonar_estimates.csv").unlink(), "sonar_estimates.csv: file not found"),
         (lambda d: (d / "camera_estimates.csv").write_text("t0,t1,ux\n"), "missing column"),
         (lambda d: (d / "sonar_estimates.csv").write_text(
-            "t0,t1,dx_m,dy_m,dyaw_deg,inliers\n0,1,nan,0,0,300\n"), "row 1: column dx_m"),
+            "t0,t1,dx_m,dy_m,dyaw_deg,inliers\n0,1,nan,0,0,300\n"), "line 2: column dx_m"),
         (lambda d: (d / "sonar_estimates.csv").write_text(
-            "t0,t1,dx_m,dy_m,dyaw_deg,inliers\n1,0.5,0.1,0,0,300\n"), "row 1: t1 ≤ t0"),
+            "t0,t1,dx_m,dy_m,dyaw_deg,inliers\n1,0.5,0.1,0,0,300\n"), "line 2: t1 ≤ t0"),
     ],
 )  # fmt: skip
 def test_bad_estimates_one_line_error_exit_1(fig8_dir, tmp_path, mutate, message):

@@ -62,16 +62,16 @@ def test_zero_inlier_rows_may_carry_motion(tmp_path):
 @pytest.mark.parametrize(
     "body, message",
     [
-        ("0,1,0.1,0,0,nan\n", "row 1: column inliers: nan is not finite"),
-        ("0,1,0.1,0,inf,200\n", "row 1: column dyaw_deg: inf is not finite"),
-        ("0,1,0.1,0,0,-3\n", "row 1: column inliers"),
-        ("0,1,0.1,0,0,2.5\n", "row 1: column inliers"),
-        ("1,1,0.1,0,0,200\n", "row 1: t1 ≤ t0"),
-        ("0,1,0.1,0,0,200\n2,1.5,0.1,0,0,200\n", "row 2: t1 ≤ t0"),
-        ("0,1,0.1,0,0,200\n0,1,0.1,0,0,200\n", "row 2: t0 not increasing"),
-        ("0,1,,0,0,200\n", "row 1: column dx_m is empty but inliers = 200"),
-        ("0,1,x,0,0,200\n", "row 1: column dx_m: not a number"),
-        ("0,1,0.1\n", "row 1: 3 fields"),
+        ("0,1,0.1,0,0,nan\n", "line 2: column inliers: nan is not finite"),
+        ("0,1,0.1,0,inf,200\n", "line 2: column dyaw_deg: inf is not finite"),
+        ("0,1,0.1,0,0,-3\n", "line 2: column inliers"),
+        ("0,1,0.1,0,0,2.5\n", "line 2: column inliers"),
+        ("1,1,0.1,0,0,200\n", "line 2: t1 ≤ t0"),
+        ("0,1,0.1,0,0,200\n2,1.5,0.1,0,0,200\n", "line 3: t1 ≤ t0"),
+        ("0,1,0.1,0,0,200\n0,1,0.1,0,0,200\n", "line 3: t0 not increasing"),
+        ("0,1,,0,0,200\n", "line 2: column dx_m is empty but inliers = 200"),
+        ("0,1,x,0,0,200\n", "line 2: column dx_m: not a number"),
+        ("0,1,0.1\n", "line 2: 3 fields"),
     ],
 )  # fmt: skip
 def test_sonar_reader_names_the_bad_row(tmp_path, body, message):
@@ -80,6 +80,64 @@ def test_sonar_reader_names_the_bad_row(tmp_path, body, message):
     with pytest.raises(InputError) as e:
         read_sonar_estimates(p)
     assert message in str(e.value) and str(p) in str(e.value)
+
+
+def _named_line(err: InputError) -> int:
+    import re
+
+    m = re.search(r": line (\d+): ", str(err))
+    assert m, str(err)
+    return int(m.group(1))
+
+
+@pytest.mark.parametrize(
+    "body, bad",
+    [
+        # a row check (t1 ≤ t0) and the check across rows (t0 not increasing), blank lines
+        # before the bad row: both name its line in the file
+        ("\n0,1,0.1,0,0,200\n\n\n2,1.5,0.1,0,0,200\n", "2,1.5,0.1,0,0,200"),
+        ("\n0,1,0.1,0,0,200\n\n\n0,2,0.1,0,0,200\n", "0,2,0.1,0,0,200"),
+        ("0,1,0.1,0,0,200\n  \n1,2,x,0,0,200\n", "1,2,x,0,0,200"),
+    ],
+)
+def test_csv_errors_name_the_file_line_across_blank_lines(tmp_path, body, bad):
+    p = tmp_path / "sonar_estimates.csv"
+    p.write_text(SONAR_HEADER + body)
+    with pytest.raises(InputError) as e:
+        read_sonar_estimates(p)
+    lines = p.read_text().split("\n")
+    assert lines[_named_line(e.value) - 1] == bad
+
+
+def test_camera_zero_direction_names_the_file_line(tmp_path):
+    p = tmp_path / "camera_estimates.csv"
+    p.write_text(CAMERA_HEADER + "0,1,1,0,0,0,0,0,50\n\n\n1,2,0,0,0,0,0,0,50\n")
+    with pytest.raises(InputError, match="zero length") as e:
+        read_camera_estimates(p)
+    assert _named_line(e.value) == 5
+
+
+def test_ground_truth_and_times_csv_name_the_file_line(tmp_path):
+    import cv2
+
+    from uwfuse.io.config import InputConfig
+    from uwfuse.io.sources import open_source
+    from uwfuse.io.trajectory import read_ground_truth
+
+    gt = tmp_path / "ground_truth.csv"
+    gt.write_text("t,x_m,y_m,z_m,roll_deg,pitch_deg,yaw_deg\n0,0,0,0,0,0,0\n\n\n1,0,nan,0,0,0,0\n")
+    with pytest.raises(InputError, match="column y_m") as e:
+        read_ground_truth(gt)
+    assert _named_line(e.value) == 5
+    cam = tmp_path / "mission" / "camera"
+    cam.mkdir(parents=True)
+    for name in ("a.png", "b.png", "c.png"):
+        cv2.imwrite(str(cam / name), np.zeros((4, 4), np.uint8))
+    (cam / "times.csv").write_text("file,t\na.png,1.0\n\nb.png,3.0\n\n\nc.png,2.0\n")
+    src = open_source(tmp_path / "mission", InputConfig())
+    np.testing.assert_array_equal(src.camera_times(), [10**9, 2 * 10**9, 3 * 10**9])
+    (msg,) = src.warnings.items["reordered_timestamps"].values()
+    assert ": line 7: time 2.000000000 s" in msg
 
 
 def test_missing_column_and_missing_file(tmp_path):

@@ -233,6 +233,7 @@ def test_image_encodings(tmp_path: Path, encoding: str) -> None:
         )
     f.close()
     src = open_source(p, InputConfig())
+    assert src.first_camera_shape == img.shape[:2]  # without intrinsics, camera_info() raises
     frames = list(src.iter_camera())
     assert [fr.t_ns for fr in frames] == [10**9, 10**9 + 33_000_000, 10**9 + 66_000_000]
     assert frames[0].image.dtype == expect.dtype

@@ -151,7 +151,8 @@ def _read_table(
 
     Motion columns may be empty only where ``inliers`` is 0; ``optional`` columns are read
     when the header has all of them (empty cells: NaN). Raises :class:`InputError` naming
-    file, row (1-based data row; line = row + 1) and column.
+    file, line (of the file, 1-based: the header is line 1; blank lines count) and column.
+    The returned ``"line"`` array holds each row's line number.
     """
     if not path.exists():
         raise InputError(f"{path}: file not found")
@@ -173,57 +174,55 @@ def _read_table(
                 columns = columns + optional
             may_be_empty = set(motion) | set(optional)
             idx = [header.index(c) for c in columns]
-            data = {c: [] for c in columns}
-            for rowno, row in enumerate(reader, start=1):
+            data: dict[str, list[float]] = {c: [] for c in columns}
+            lines: list[int] = []
+            for row in reader:
                 if not row or all(not x.strip() for x in row):
                     continue
+                at = f"{path}: line {reader.line_num}"
                 if len(row) < len(header):
-                    raise InputError(
-                        f"{path}: row {rowno}: {len(row)} fields, expected {len(header)}"
-                    )
+                    raise InputError(f"{at}: {len(row)} fields, expected {len(header)}")
                 vals: dict[str, float] = {}
                 for c, j in zip(columns, idx, strict=True):
                     s = row[j].strip()
                     if s == "":
                         if c not in may_be_empty:
-                            raise InputError(f"{path}: row {rowno}: column {c} is empty")
+                            raise InputError(f"{at}: column {c} is empty")
                         vals[c] = math.nan
                         continue
                     try:
                         v = float(s)
                     except ValueError:
-                        raise InputError(
-                            f"{path}: row {rowno}: column {c}: not a number: {s!r}"
-                        ) from None
+                        raise InputError(f"{at}: column {c}: not a number: {s!r}") from None
                     if not math.isfinite(v):
-                        raise InputError(f"{path}: row {rowno}: column {c}: {s} is not finite")
+                        raise InputError(f"{at}: column {c}: {s} is not finite")
                     vals[c] = v
                 n = vals["inliers"]
                 if n < 0 or n != int(n):
                     raise InputError(
-                        f"{path}: row {rowno}: column inliers: "
-                        f"{row[header.index('inliers')]!r} is not a count ≥ 0"
+                        f"{at}: column inliers: {row[header.index('inliers')]!r} is not a count ≥ 0"
                     )
                 if vals["t1"] <= vals["t0"]:
-                    raise InputError(f"{path}: row {rowno}: t1 ≤ t0 ({vals['t1']} ≤ {vals['t0']})")
+                    raise InputError(f"{at}: t1 ≤ t0 ({vals['t1']} ≤ {vals['t0']})")
                 if n > 0 and any(math.isnan(vals[c]) for c in motion):
                     empty = [c for c in motion if math.isnan(vals[c])]
-                    raise InputError(
-                        f"{path}: row {rowno}: column {empty[0]} is empty but inliers = {int(n)}"
-                    )
+                    raise InputError(f"{at}: column {empty[0]} is empty but inliers = {int(n)}")
                 for c in columns:
                     data[c].append(vals[c])
+                lines.append(reader.line_num)
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a text CSV file") from None
     except csv.Error as e:
         raise InputError(f"{path}: malformed CSV: {e}") from None
     out = {c: np.asarray(v, dtype=float) for c, v in data.items()}
+    out["line"] = np.asarray(lines, dtype=np.int64)
     t0 = out["t0"]
     if len(t0) > 1:
         bad = np.nonzero(np.diff(t0) <= 0)[0]
         if len(bad):
+            k = bad[0] + 1
             raise InputError(
-                f"{path}: row {bad[0] + 2}: t0 not increasing ({t0[bad[0] + 1]} after {t0[bad[0]]})"
+                f"{path}: line {lines[k]}: t0 not increasing ({t0[k]} after {t0[k - 1]})"
             )
     return out
 
@@ -264,7 +263,8 @@ def read_camera_estimates(path: str | Path) -> CameraEstimates:
     norm = np.linalg.norm(u, axis=1)
     bad = np.nonzero(np.isfinite(norm) & ~(norm > 1e-9))[0]
     if len(bad):
-        raise InputError(f"{path}: row {bad[0] + 1}: direction (ux, uy, uz) has zero length")
+        line = int(d["line"][bad[0]])
+        raise InputError(f"{path}: line {line}: direction (ux, uy, uz) has zero length")
     with np.errstate(invalid="ignore", divide="ignore"):
         u = u / norm[:, None]
     failed = ~(np.isfinite(u).all(axis=1) & np.isfinite(drpy).all(axis=1))

@@ -87,40 +87,43 @@ def _read_times(path: Path, key: str, warnings: Any = None) -> tuple[list[str], 
 
     Rows out of time order are sorted (stable; warning ``reordered_timestamps``), rows with a
     time equal to an earlier row's are dropped, the first kept (``duplicate_timestamps``).
-    Without ``warnings`` (video frame numbers) such times are an error."""
+    Without ``warnings`` (video frame numbers) such times are an error. Messages name file
+    lines (1-based, the header is line 1, blank lines count)."""
     try:
         with path.open(newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
+            reader = csv.reader(fh)
+            rows = [(reader.line_num, r) for r in reader]
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a text CSV file") from None
     if not rows:
         raise InputError(f"{path}: empty file")
-    header = [h.strip() for h in rows[0]]
+    header = [h.strip() for h in rows[0][1]]
     if key not in header or "t" not in header:
         raise InputError(f"{path}: need columns {key}, t (header: {', '.join(header)})")
     ik, it = header.index(key), header.index("t")
-    keys, ts = [], []
-    for i, r in enumerate(rows[1:], start=1):
+    keys, ts, lines = [], [], []
+    for line, r in rows[1:]:
         if not r or all(not x.strip() for x in r):
             continue
         try:
             ts.append(seconds_to_ns(r[it]))
         except (ValueError, IndexError):
-            raise InputError(f"{path}: row {i}: bad time {r!r}") from None
+            raise InputError(f"{path}: line {line}: bad time {r!r}") from None
         keys.append(r[ik].strip())
+        lines.append(line)
     t = np.asarray(ts, dtype=np.int64)
     if len(t) > 1 and np.any(np.diff(t) <= 0):
         if warnings is None:
-            j = int(np.nonzero(np.diff(t) <= 0)[0][0]) + 2
-            raise InputError(f"{path}: row {j}: times must increase")
+            j = int(np.nonzero(np.diff(t) <= 0)[0][0]) + 1
+            raise InputError(f"{path}: line {lines[j]}: times must increase")
         order = np.argsort(t, kind="stable")
         back = np.nonzero(np.diff(t) < 0)[0]
         for j in back:
             warnings.add(
                 "reordered_timestamps",
                 int(t[j + 1]),
-                f"{path}: row {j + 2}: time {t[j + 1] / 1e9:.9f} s is before the previous row's "
-                f"({t[j] / 1e9:.9f} s); frames sorted by time",
+                f"{path}: line {lines[j + 1]}: time {t[j + 1] / 1e9:.9f} s is before the "
+                f"previous row's ({t[j] / 1e9:.9f} s); frames sorted by time",
             )
         t, keys = t[order], [keys[i] for i in order]
         dup = np.nonzero(np.diff(t) == 0)[0] + 1

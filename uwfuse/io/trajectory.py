@@ -183,9 +183,22 @@ def _read_csv(path: Path, required: tuple[str, ...]) -> pd.DataFrame:
         col = pd.to_numeric(df[c], errors="coerce")
         bad = np.nonzero(~np.isfinite(col.to_numpy(float)))[0]
         if len(bad):
-            raise InputError(f"{path}: row {bad[0] + 1}: column {c}: not a finite number")
+            line = _file_line(path, int(bad[0]))
+            raise InputError(f"{path}: line {line}: column {c}: not a finite number")
         df[c] = col
     return df
+
+
+def _file_line(path: Path, row: int) -> int:
+    """File line (1-based, the header is line 1) of data row ``row`` (0-based) of a CSV that
+    pandas read, which skips blank lines."""
+    with path.open(encoding="utf-8", errors="replace") as fh:
+        filled = (n for n, text in enumerate(fh, start=1) if text.strip())
+        next(filled, None)  # the header
+        for i, n in enumerate(filled):
+            if i == row:
+                return n
+    return row + 2  # pragma: no cover (pandas read that row)
 
 
 def write_ground_truth(path: str | Path, traj: Trajectory) -> None:
