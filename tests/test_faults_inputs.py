@@ -102,7 +102,7 @@ def no_intrinsics(root: Path) -> Path:
 
 def intrinsics_from_config(root: Path) -> Path:
     (root / "camera.yaml").unlink()
-    (root / "cfg.toml").write_text("[estimate]\ncamera_intrinsics = [57.2, 57.2, 47.5, 35.5]\n")
+    (root / "cfg.toml").write_text("[input]\ncamera_intrinsics = [57.2, 57.2, 47.5, 35.5]\n")
     return folder(root)
 
 

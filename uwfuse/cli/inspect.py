@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -16,10 +16,10 @@ def _fmt_t(t_ns: int | None) -> str:
     return "-" if t_ns is None else f"{t_ns / 1e9:.3f}"
 
 
-def inspect_table(src: Source, path: str) -> tuple[str, list[dict]]:
+def inspect_table(src: Source, path: str) -> tuple[str, list[dict[str, Any]]]:
     """(text table, rows) of the streams of an opened source."""
     streams = src.streams()
-    rows = []
+    rows: list[dict[str, Any]] = []
     for s in streams:
         span = (
             (s.t_end_ns - s.t_start_ns) / 1e9
@@ -42,9 +42,9 @@ def inspect_table(src: Source, path: str) -> tuple[str, list[dict]]:
     head = ("stream", "kind", "type", "count", "rate_hz", "start_s", "end_s", "used")
     body = [
         (
-            r["stream"],
-            r["kind"],
-            r["type"],
+            str(r["stream"]),
+            str(r["kind"]),
+            str(r["type"]),
             str(r["count"]),
             "-" if r["rate_hz"] is None else f"{r['rate_hz']:.2f}",
             "-" if r["t_start_s"] is None else f"{r['t_start_s']:.3f}",

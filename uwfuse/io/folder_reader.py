@@ -114,8 +114,8 @@ def _read_times(path: Path, key: str, warnings: Any = None) -> tuple[list[str], 
     t = np.asarray(ts, dtype=np.int64)
     if len(t) > 1 and np.any(np.diff(t) <= 0):
         if warnings is None:
-            j = int(np.nonzero(np.diff(t) <= 0)[0][0]) + 1
-            raise InputError(f"{path}: line {lines[j]}: times must increase")
+            first = int(np.nonzero(np.diff(t) <= 0)[0][0]) + 1
+            raise InputError(f"{path}: line {lines[first]}: times must increase")
         order = np.argsort(t, kind="stable")
         back = np.nonzero(np.diff(t) < 0)[0]
         for j in back:
@@ -309,8 +309,8 @@ class FolderSource:
                     "ground_truth",
                     "csv",
                     n,
-                    int(g.t_ns[0]) if n else None,
-                    int(g.t_ns[-1]) if n else None,
+                    int(g.t_ns[0]) if g is not None and n else None,
+                    int(g.t_ns[-1]) if g is not None and n else None,
                 )
             )
         return out

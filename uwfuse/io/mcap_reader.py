@@ -116,8 +116,8 @@ class McapSource:
         self._channels, self._schemas = idx.channels, idx.schemas
         self._metadata, self._statistics = idx.metadata, idx.statistics
         if not self._channels:
-            why = [m for d in self.warnings.items.values() for m in d.values()]
-            detail = why[0].removeprefix(f"{self.path}: ") if why else "no channel records"
+            lost = [m for d in self.warnings.items.values() for m in d.values()]
+            detail = lost[0].removeprefix(f"{self.path}: ") if lost else "no channel records"
             raise InputError(f"{self.path}: not a readable MCAP file: {detail}")
         self._decoders: dict[int, Any] = {}
         self.camera_topic = self._choose("camera", camera_topic)
@@ -153,6 +153,13 @@ class McapSource:
             if ch.topic == topic:
                 return cid
         return None
+
+    def _cid(self, topic: str) -> int:
+        """The channel id of ``topic``, which must exist."""
+        cid = self._topic_cid(topic)
+        if cid is None:
+            raise no_stream_error(f"topic {topic}", self.path, self.streams(mark=False))
+        return cid
 
     def _choose(self, kind: str, topic: str | None) -> str | None:
         if topic is not None:
@@ -251,9 +258,7 @@ class McapSource:
         """(log_time, decoded message) of ``topic`` in log-time order, from ``start_log_ns``.
 
         A message the CDR decoder rejects is skipped (warning ``skipped_frames``)."""
-        cid = self._topic_cid(topic)
-        if cid is None:
-            raise no_stream_error(f"topic {topic}", self.path, self.streams(mark=False))
+        cid = self._cid(topic)
         ch = self._channels[cid]
         schema = self._schemas.get(ch.schema_id)
         if schema is None:
@@ -393,7 +398,7 @@ class McapSource:
         topic = self.camera_topic
         if topic is None:
             raise no_stream_error("camera", self.path, self.streams())
-        compressed = self._schema_name(self._topic_cid(topic)) == COMPRESSED
+        compressed = self._schema_name(self._cid(topic)) == COMPRESSED
         i = 0
         for t, msg in self._iter_window(topic, start_ns, end_ns):
             where = f"{self.path}: {topic} at {t} ns"
@@ -413,7 +418,7 @@ class McapSource:
         topic = self.sonar_topic
         if topic is None:
             raise no_stream_error("sonar", self.path, self.streams())
-        is_fan = self._schema_name(self._topic_cid(topic)) == IMAGE
+        is_fan = self._schema_name(self._cid(topic)) == IMAGE
         meta = self._metadata_values("uwfuse.sonar") or {}
         T = extrinsic_matrix(
             meta.get("T_body_sensor"), self.cfg.sonar_extrinsic, f"{self.path}: uwfuse.sonar: "

@@ -161,6 +161,7 @@ class McapMissionWriter:
         """One grayscale uint8 frame (H, W); ``encoded``: its png/jpeg bytes if already made."""
         import cv2
 
+        msg: dict[str, Any]
         if encoded is not None and self.encoding != "raw":
             msg = {"header": header_msg(t_ns, frame_id), "format": self.encoding, "data": encoded}
             self._write(TOPIC_IMAGE_COMPRESSED, "sensor_msgs/msg/CompressedImage", msg, t_ns)

@@ -92,8 +92,8 @@ def trajectory_frame(traj: Trajectory) -> pd.DataFrame:
         "qy": q[:, 2],
         "qz": q[:, 3],
     }
-    if traj.cov6 is not None and n:
-        P = traj.position_cov_world
+    P = traj.position_cov_world if n else None
+    if traj.cov6 is not None and P is not None:
         sd = np.degrees(
             np.sqrt(np.maximum(np.diagonal(traj.cov6[:, ROT, ROT], axis1=1, axis2=2), 0))
         )
