@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from uwfuse.errors import InputError
+from uwfuse.io.config import InputConfig
 from uwfuse.io.frames import (
     CameraFrame,
     CameraInfo,
@@ -32,20 +33,20 @@ from uwfuse.io.frames import (
     SonarFrame,
     SonarGeometry,
     StreamInfo,
-)
-from uwfuse.io.sources import (
-    IMAGE_SUFFIXES,
-    VIDEO_SUFFIXES,
-    Warnings,
-    camera_info_from_mapping,
     no_stream_error,
-    read_image_file,
+)
+from uwfuse.io.images import read_image_file, to_gray
+from uwfuse.io.sensors import (
+    camera_info_from_mapping,
     require_intrinsics,
     sonar_geometry_from_mapping,
-    to_gray,
 )
+from uwfuse.io.warnings import Warnings
 
 log = logging.getLogger("uwfuse")
+
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".npy")
 
 
 def _read_yaml(path: Path) -> dict[str, Any] | None:
@@ -86,40 +87,43 @@ def _read_times(path: Path, key: str, warnings: Any = None) -> tuple[list[str], 
 
     Rows out of time order are sorted (stable; warning ``reordered_timestamps``), rows with a
     time equal to an earlier row's are dropped, the first kept (``duplicate_timestamps``).
-    Without ``warnings`` (video frame numbers) such times are an error."""
+    Without ``warnings`` (video frame numbers) such times are an error. Messages name file
+    lines (1-based, the header is line 1, blank lines count)."""
     try:
         with path.open(newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
+            reader = csv.reader(fh)
+            rows = [(reader.line_num, r) for r in reader]
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a text CSV file") from None
     if not rows:
         raise InputError(f"{path}: empty file")
-    header = [h.strip() for h in rows[0]]
+    header = [h.strip() for h in rows[0][1]]
     if key not in header or "t" not in header:
         raise InputError(f"{path}: need columns {key}, t (header: {', '.join(header)})")
     ik, it = header.index(key), header.index("t")
-    keys, ts = [], []
-    for i, r in enumerate(rows[1:], start=1):
+    keys, ts, lines = [], [], []
+    for line, r in rows[1:]:
         if not r or all(not x.strip() for x in r):
             continue
         try:
             ts.append(seconds_to_ns(r[it]))
         except (ValueError, IndexError):
-            raise InputError(f"{path}: row {i}: bad time {r!r}") from None
+            raise InputError(f"{path}: line {line}: bad time {r!r}") from None
         keys.append(r[ik].strip())
+        lines.append(line)
     t = np.asarray(ts, dtype=np.int64)
     if len(t) > 1 and np.any(np.diff(t) <= 0):
         if warnings is None:
-            j = int(np.nonzero(np.diff(t) <= 0)[0][0]) + 2
-            raise InputError(f"{path}: row {j}: times must increase")
+            first = int(np.nonzero(np.diff(t) <= 0)[0][0]) + 1
+            raise InputError(f"{path}: line {lines[first]}: times must increase")
         order = np.argsort(t, kind="stable")
         back = np.nonzero(np.diff(t) < 0)[0]
         for j in back:
             warnings.add(
                 "reordered_timestamps",
                 int(t[j + 1]),
-                f"{path}: row {j + 2}: time {t[j + 1] / 1e9:.9f} s is before the previous row's "
-                f"({t[j] / 1e9:.9f} s); frames sorted by time",
+                f"{path}: line {lines[j + 1]}: time {t[j + 1] / 1e9:.9f} s is before the "
+                f"previous row's ({t[j] / 1e9:.9f} s); frames sorted by time",
             )
         t, keys = t[order], [keys[i] for i in order]
         dup = np.nonzero(np.diff(t) == 0)[0] + 1
@@ -164,7 +168,11 @@ def _window(t: np.ndarray, start_ns: int | None, end_ns: int | None) -> tuple[in
 class FolderSource:
     """A mission folder opened for reading (implements :class:`~uwfuse.io.frames.Source`)."""
 
-    def __init__(self, root: Path, config: Any):
+    #: a folder has no topics
+    camera_topic: str | None = None
+    sonar_topic: str | None = None
+
+    def __init__(self, root: Path, config: InputConfig):
         self.root = Path(root)
         self.cfg = config
         self._cam_dir = self.root / "camera"
@@ -301,8 +309,8 @@ class FolderSource:
                     "ground_truth",
                     "csv",
                     n,
-                    int(g.t_ns[0]) if n else None,
-                    int(g.t_ns[-1]) if n else None,
+                    int(g.t_ns[0]) if g is not None and n else None,
+                    int(g.t_ns[-1]) if g is not None and n else None,
                 )
             )
         return out
@@ -324,6 +332,16 @@ class FolderSource:
         return self._sonar[1]
 
     @cached_property
+    def first_camera_shape(self) -> tuple[int, int]:
+        """(height, width) of the first readable camera frame."""
+        first = next(self.iter_camera(), None)
+        if first is None:
+            ex = self.warnings.summary().get("skipped_frames", {}).get("examples", ["-"])
+            raise InputError(f"{self._cam_dir}: no readable camera frame (first: {ex[0]})")
+        h, w = first.image.shape[:2]
+        return h, w
+
+    @cached_property
     def _camera_info(self) -> CameraInfo:
         if self._camera is None:
             raise no_stream_error("camera", self.root, self.streams())
@@ -335,11 +353,7 @@ class FolderSource:
                 + ("missing" if y is None else "no fx, fy, cx, cy")
                 + " (camera intrinsics)",
             )
-        first = next(self.iter_camera(), None)
-        if first is None:
-            ex = self.warnings.summary().get("skipped_frames", {}).get("examples", ["-"])
-            raise InputError(f"{self._cam_dir}: no readable camera frame (first: {ex[0]})")
-        h, w = self.first_camera_shape = first.image.shape[:2]
+        h, w = self.first_camera_shape
         return camera_info_from_mapping(y, w, h, self.cfg, where=f"{self.root / 'camera.yaml'}: ")
 
     def camera_info(self) -> CameraInfo:
@@ -362,7 +376,7 @@ class FolderSource:
         if img is None:
             raise InputError(f"{self._son_dir}: no readable sonar frame (first: {err})")
         if self._son_yaml is None:
-            log.warning("%s: no sonar.yaml; using the [estimate.fan] geometry", self.root)
+            log.warning("%s: no sonar.yaml; using the [input.fan] geometry", self.root)
         return sonar_geometry_from_mapping(
             self._son_yaml, img.shape[:2], self.cfg, where=f"{self.root / 'sonar.yaml'}: "
         )
