@@ -20,9 +20,11 @@ import time
 import cv2
 import numpy as np
 
-from uwfuse.estimate.camera import CameraTracker, flat_field, presmooth_sigma
+from uwfuse.estimate.camera import CameraTracker
+from uwfuse.estimate.camera_image import flat_field, presmooth_sigma
 from uwfuse.estimate.config import EstimateConfig
-from uwfuse.estimate.sonar import SonarEstimator, flat_field_masked
+from uwfuse.estimate.sonar import SonarEstimator
+from uwfuse.estimate.sonar_image import SonarPreprocessor, flat_field_masked
 from uwfuse.io.frames import CameraFrame, CameraInfo, SonarFrame, SonarGeometry
 
 
@@ -191,9 +193,9 @@ def bench_sonar(
                 est.estimate_pair(prev[0], f, prev[1], v)
             prev = (f, v)
 
-    est = SonarEstimator(s)
-    maps = est._polar_maps(geom)[:3]
-    sigmas = est.despeckle_sigmas(geom)
+    pre = SonarPreprocessor(s)
+    maps = pre.polar_maps(geom)[:3]
+    sigmas = pre.despeckle_sigmas(geom)
     t_ours, t_bare = best_of(repeats, ours, lambda: bare_sonar(pings, s, sigmas, *maps))
     return (len(pings) - 1) / t_ours, (len(pings) - 1) / t_bare
 

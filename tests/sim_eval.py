@@ -10,7 +10,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from uwfuse.estimate.config import EstimateConfig
-from uwfuse.estimate.sonar import SonarEstimator, pixels_to_metres
+from uwfuse.estimate.sonar import SonarEstimator
+from uwfuse.estimate.sonar_image import pixels_to_metres
 from uwfuse.evaluate.associate import poses_at
 from uwfuse.geometry import matrix_to_rpy_batch, rpy_to_matrix_batch
 from uwfuse.io.estimates import read_camera_estimates, read_sonar_estimates
@@ -151,8 +152,9 @@ class SonarRig:
         f0 = SonarFrame(i, t0, sc.render_sonar(i, t0), geo)
         f1 = SonarFrame(i + 1, t1, sc.render_sonar(i + 1, t1), geo)
         v0, v1 = est.view(f0), est.view(f1)
-        z0 = est._surface_z(est._filter(f0.image), geo, -1)
-        z1 = est._surface_z(est._filter(f1.image), geo, -1)
+        pre = est.preprocess
+        z0 = pre.surface_z(pre.median_filter(f0.image), geo, -1)
+        z1 = pre.surface_z(pre.median_filter(f1.image), geo, -1)
         q0, q1 = est.match(v0, v1)
         P, Q = pixels_to_metres(q0, v0), pixels_to_metres(q1, v1)
         rb0 = range_bearing(P, z0, T)

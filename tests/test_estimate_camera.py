@@ -8,8 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
-from uwfuse.estimate.camera import CameraTracker, camera_to_body, refine_sampson, sampson
+from uwfuse.estimate.camera import CameraTracker
 from uwfuse.estimate.config import CameraConfig
+from uwfuse.estimate.essential import camera_to_body, follow_direction, refine_sampson, sampson
 from uwfuse.geometry import inv_T, make_T, matrix_to_rpy, rpy_to_matrix
 from uwfuse.io.frames import CameraFrame, CameraInfo
 
@@ -166,9 +167,11 @@ def test_planar_twin_resolved_by_the_previous_direction() -> None:
         R_twin = max(cands, key=lambda c: _rot_err_deg(c[0], R_pts))[0]
         twin_err.append(_rot_err_deg(R_twin, R_pts))
         assert twin_err[-1] > 0.3  # the twin is offered
-        tr.t_prior = t_cam / np.linalg.norm(t_cam)
+        prior = t_cam / np.linalg.norm(t_cam)
         fits = [refine_sampson(na, nb, Ri, ti, 8, thr) for Ri, ti in cands]
-        R_sel, _ = tr._follow_direction(na, nb, fits[0], [Ri for Ri, _ in cands], thr)
+        rotations = [Ri for Ri, _ in cands]
+        its, ratio = tr.cfg.refine_iterations, tr.cfg.direction_prior_cost_ratio
+        R_sel, _ = follow_direction(na, nb, fits[0], rotations, thr, prior, its, ratio)
         picked_err.append(_rot_err_deg(R_sel, R_pts))
         assert picked_err[-1] < _rot_err_deg(R_sel, R_twin)  # on the truth's side
         cost = [np.mean(np.minimum((sampson(na, nb, Rr, tt) / thr) ** 2, 1.0)) for Rr, tt in fits]

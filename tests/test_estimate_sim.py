@@ -220,17 +220,15 @@ def test_camera_tracks_match_true_projections() -> None:
 
     import cv2
 
-    from uwfuse.estimate.camera import CameraTracker
+    from uwfuse.estimate.camera_image import prepare_image
     from uwfuse.estimate.config import CameraConfig
-    from uwfuse.estimate.sonar import track_lk_status
-    from uwfuse.io.frames import CameraInfo
+    from uwfuse.estimate.tracking import track_lk_status
     from uwfuse.sim.config import SimConfig
     from uwfuse.sim.mission import Scene, camera_times_ns
 
     cfg = SimConfig(duration_s=60.0)
     sc = Scene(cfg)
     tns = camera_times_ns(cfg)
-    info = CameraInfo(640, 480, sc.camera.K, sc.camera.D, sc.camera.T_bs)
     frames = {}
     pairs = range(480, 620, 20)  # 16–20.7 s of the 60 s dive: its first turn, 89.6° in 7 s
     for i in pairs:
@@ -239,10 +237,9 @@ def test_camera_tracks_match_true_projections() -> None:
     stats = {}
     for name, blur in (("raw", -1.0), ("blurred", 0.0)):
         c = dataclasses.replace(CameraConfig(), presmooth_sigma_px=blur)
-        tr = CameraTracker(c, info)
         miss, along = [], []
         for i in pairs:
-            g0, g1 = tr._prepare(frames[i]), tr._prepare(frames[i + 1])
+            g0, g1 = prepare_image(frames[i], c), prepare_image(frames[i + 1], c)
             p0 = cv2.goodFeaturesToTrack(g0, 400, 0.01, 8, blockSize=5).reshape(-1, 2)
             good, p1 = track_lk_status(g0, g1, p0.astype(np.float64), c.flow)
             T0 = sc.path.T_world_body(sc.t_rel(int(tns[i])))

@@ -12,6 +12,7 @@ import pytest
 from uwfuse.estimate.config import SonarConfig
 from uwfuse.estimate.rigid2d import kabsch, ransac_rigid2d
 from uwfuse.estimate.sonar import SonarEstimator, sensor_to_body_2d
+from uwfuse.estimate.sonar_image import SonarPreprocessor
 from uwfuse.geometry import make_T, rpy_to_matrix
 from uwfuse.io.frames import SonarFrame, SonarGeometry
 
@@ -248,11 +249,11 @@ def test_despeckle_is_the_beam_width_across_beams_and_bins_along_range() -> None
         g = SonarGeometry(ranges, bearings, np.eye(4))
         img = np.zeros((201, 101), np.uint8)
         img[:, 50:] = 255
-        across = SonarEstimator(cfg)._despeckle(img, g)[100]
+        across = SonarPreprocessor(cfg).despeckle(img, g)[100]
         fwhm_deg = sd(across) * 2.0 * math.sqrt(2.0 * math.log(2.0)) * spacing_deg
         assert fwhm_deg == pytest.approx(1.0, rel=0.05)
         img = np.zeros((201, 101), np.uint8)
         img[100:] = 255
-        assert sd(SonarEstimator(cfg)._despeckle(img, g)[:, 50]) == pytest.approx(2.0, rel=0.05)
+        assert sd(SonarPreprocessor(cfg).despeckle(img, g)[:, 50]) == pytest.approx(2.0, rel=0.05)
     with pytest.raises(ConfigError, match="speckle_beam_fwhm_deg"):
         replace(SonarConfig(), speckle_beam_fwhm_deg=-1.0).validate()

@@ -1,0 +1,82 @@
+"""Feature tracking shared by the camera and sonar front ends: Shi–Tomasi corners and
+pyramidal Lucas–Kanade with a forward–backward check (paper Sec. IV, refs [12], [13]).
+
+Images are uint8, points (N, 2) pixel (u = column, v = row) positions.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from uwfuse.estimate.config import CornerConfig, FlowConfig
+
+
+def detect_corners(
+    img: np.ndarray, c: CornerConfig, mask: np.ndarray | None, max_corners: int | None = None
+) -> np.ndarray | None:
+    """Shi–Tomasi corners of ``img`` (``cv2.goodFeaturesToTrack``) where ``mask`` is non-zero:
+    (N, 1, 2) float32 pixels, or None when there are none. ``max_corners``: at most this many
+    (default ``c.max_corners``)."""
+    return cv2.goodFeaturesToTrack(
+        img,
+        maxCorners=c.max_corners if max_corners is None else max_corners,
+        qualityLevel=c.quality_level,
+        minDistance=c.min_distance_px,
+        mask=mask,
+        blockSize=c.block_size,
+    )
+
+
+def track_lk(
+    img0: np.ndarray,
+    img1: np.ndarray,
+    p0: np.ndarray,
+    flow: FlowConfig,
+    mask1: np.ndarray | None = None,
+    p1_init: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pyramidal LK ``img0 → img1`` and back; keep points whose round trip returns within
+    ``flow.fb_threshold_px`` and (if given) that land inside ``mask1``. ``p1_init``: where
+    to start looking in ``img1`` (default: where they were). Returns (p0, p1) of the kept
+    points, (M, 2) pixels each."""
+    good, p1 = track_lk_status(img0, img1, p0, flow, mask1, p1_init)
+    return p0[good], p1[good]
+
+
+def track_lk_status(
+    img0: np.ndarray,
+    img1: np.ndarray,
+    p0: np.ndarray,
+    flow: FlowConfig,
+    mask1: np.ndarray | None = None,
+    p1_init: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """As :func:`track_lk` but returns (good mask (N,), p1 (N, 2) float64 pixels) for all input
+    points; good points also land inside ``img1``."""
+    p0 = np.ascontiguousarray(p0, dtype=np.float32).reshape(-1, 1, 2)
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, flow.max_iterations, flow.epsilon)
+    win = (flow.window_px, flow.window_px)
+    if p1_init is None:
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(
+            img0, img1, p0, None, winSize=win, maxLevel=flow.max_level, criteria=crit
+        )
+    else:  # forward from the guess; the way back starts where the forward pass ended
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(
+            img0, img1, p0, np.ascontiguousarray(p1_init, dtype=np.float32).reshape(-1, 1, 2),
+            winSize=win, maxLevel=flow.max_level, criteria=crit,
+            flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+        )  # fmt: skip
+    p0b, st2, _ = cv2.calcOpticalFlowPyrLK(
+        img1, img0, p1, None, winSize=win, maxLevel=flow.max_level, criteria=crit
+    )
+    p0f, p1f = p0.reshape(-1, 2), p1.reshape(-1, 2)
+    fb = np.linalg.norm(p0b.reshape(-1, 2) - p0f, axis=1)
+    good = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb < flow.fb_threshold_px)
+    h, w = img1.shape[:2]
+    good &= (p1f[:, 0] >= 0) & (p1f[:, 0] <= w - 1) & (p1f[:, 1] >= 0) & (p1f[:, 1] <= h - 1)
+    if mask1 is not None:  # (the shape of img1)
+        ui = np.clip(np.rint(p1f[:, 0]).astype(int), 0, w - 1)
+        vi = np.clip(np.rint(p1f[:, 1]).astype(int), 0, h - 1)
+        good &= mask1[vi, ui] > 0
+    return good, p1f.astype(np.float64)
