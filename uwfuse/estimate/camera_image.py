@@ -26,13 +26,12 @@ def narrow_to_uint8(g: np.ndarray) -> np.ndarray:
 
 def flat_field(g: np.ndarray, sigma_px: float) -> np.ndarray:
     """Divide out the smooth illumination: ``g / GaussianBlur(g, σ)`` mapped to uint8 around
-    128 (σ ≤ 0: ``width / 64``; None-like negative → off).
+    128 (``sigma_px`` in px; 0: ``width / 64``; negative: off, ``g`` as is).
 
     Under a vehicle's own lamp the lighting (cone, inverse-square fall-off, vignetting) is
     fixed in the image while the texture moves through it; LK on the raw image is then biased
-    by ∇(illumination)·flow, about 6–9 % of the flow towards the bright centre in the
-    simulated dives, which the 5-point solver reads as rotation (0.4°/frame of pitch on
-    320×240). Dividing by the local mean removes the multiplicative field."""
+    by ∇(illumination)·flow towards the bright centre, which the 5-point solver reads as
+    rotation. Dividing by the local mean removes the multiplicative field."""
     if sigma_px < 0:
         return g
     s = sigma_px if sigma_px > 0 else g.shape[1] / 64.0
@@ -48,15 +47,14 @@ def flat_field(g: np.ndarray, sigma_px: float) -> np.ndarray:
 def presmooth_sigma(sigma_px: float, width: int) -> float | None:
     """σ (px) of the Gaussian blur of a tracking image ``width`` px wide, from
     ``presmooth_sigma_px`` (0 = width / 400, < 0 = off: None). Pixel noise makes LK read
-    short of the flow (~1 % on the simulated 640×480 frames, 0.42 px per track); the blur
-    takes that to ~0.1 %."""
+    short of the flow; the blur takes most of that shortfall away."""
     if sigma_px < 0:
         return None
     return sigma_px if sigma_px > 0 else width / 400.0
 
 
 def prepare_image(img: np.ndarray, cfg: CameraConfig) -> np.ndarray:
-    """A decoded camera frame (any channel order as BGR, any depth) → the uint8 tracking image:
+    """A decoded camera frame (grey, or colour as BGR; any depth) → the uint8 tracking image:
     grey, narrowed (:func:`narrow_to_uint8`), ``downscale`` × smaller (INTER_AREA), flat-fielded
     (:func:`flat_field`) and blurred (:func:`presmooth_sigma`)."""
     g = narrow_to_uint8(to_gray(np.asarray(img)))
