@@ -28,7 +28,7 @@ from uwfuse.estimate.sonar_image import (
     metres_to_pixels,
     pixels_to_metres,
 )
-from uwfuse.estimate.tracking import detect_corners, track_lk
+from uwfuse.estimate.tracking import detect_corners, track_lk_status
 from uwfuse.io.frames import SonarFrame
 
 
@@ -130,7 +130,8 @@ class SonarEstimator:
         if guess is not None:
             P = pixels_to_metres(p0.astype(np.float64), a)
             p1 = metres_to_pixels(P @ guess[:2, :2].T + guess[:2, 2], b)
-        return track_lk(a.image, b.image, p0, c.flow, b.mask, p1)
+        good, p1 = track_lk_status(a.image, b.image, p0, c.flow, b.mask, p1)
+        return p0[good], p1[good]
 
     def estimate_pair(
         self,

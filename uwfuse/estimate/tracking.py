@@ -28,32 +28,14 @@ def detect_corners(
     )
 
 
-def track_lk(
-    img0: np.ndarray,
-    img1: np.ndarray,
-    p0: np.ndarray,
-    flow: FlowConfig,
-    mask1: np.ndarray | None = None,
-    p1_init: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Pyramidal LK ``img0 → img1`` and back; keep points whose round trip returns within
-    ``flow.fb_threshold_px`` and (if given) that land inside ``mask1``. ``p1_init``: where
-    to start looking in ``img1`` (default: where they were). Returns (p0, p1) of the kept
-    points, (M, 2) pixels each."""
-    good, p1 = track_lk_status(img0, img1, p0, flow, mask1, p1_init)
-    return p0[good], p1[good]
-
-
 def track_lk_status(
-    img0: np.ndarray,
-    img1: np.ndarray,
-    p0: np.ndarray,
-    flow: FlowConfig,
-    mask1: np.ndarray | None = None,
-    p1_init: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """As :func:`track_lk` but returns (good mask (N,), p1 (N, 2) float64 pixels) for all input
-    points; good points also land inside ``img1``."""
+    img0: np.ndarray, img1: np.ndarray, p0: np.ndarray, flow: FlowConfig,
+    mask1: np.ndarray | None = None, p1_init: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Pyramidal LK ``img0 → img1`` and back from the points ``p0`` (N, 2): (good mask (N,),
+    p1 (N, 2) float64 pixels). Good points return within ``flow.fb_threshold_px`` of where
+    they started, land inside ``img1`` and (if given) inside ``mask1``. ``p1_init``: where to
+    start looking in ``img1`` (default: where they were)."""
     p0 = np.ascontiguousarray(p0, dtype=np.float32).reshape(-1, 1, 2)
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, flow.max_iterations, flow.epsilon)
     win = (flow.window_px, flow.window_px)
