@@ -1,5 +1,5 @@
 """Camera frame → the uint8 tracking image (paper Sec. IV, ref [12]): one grey channel
-(:func:`uwfuse.io.sources.to_gray`), narrowed to 8 bits, downscaled, flat-fielded (the
+(:func:`uwfuse.io.images.to_gray`), narrowed to 8 bits, downscaled, flat-fielded (the
 lamp's light field divided out) and blurred a little (against pixel noise, which makes LK read
 short).
 """
@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 from uwfuse.estimate.config import CameraConfig
-from uwfuse.io.sources import to_gray
+from uwfuse.io.images import to_gray
 
 
 def narrow_to_uint8(g: np.ndarray) -> np.ndarray:
