@@ -11,14 +11,20 @@ and distances are in those units unless named ``_px``.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import cv2
 import numpy as np
 
 from uwfuse.geometry import rotation_angles
 
+#: shorthand in the signatures below (matches (N, 2), masks (N,), rotations 3×3, vectors (3,))
+Arr = np.ndarray
 
-def camera_to_body(R: np.ndarray, t: np.ndarray, T_body_sensor: np.ndarray):
+
+def camera_to_body(
+    R: np.ndarray, t: np.ndarray, T_body_sensor: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """OpenCV ``recoverPose`` (R, t) ("points move", camera 0 → 1) → body-frame
     (unit direction u (3,), rotation R_b (3, 3)) of the pose of t1 seen from t0."""
     R_bc = T_body_sensor[:3, :3]
@@ -91,7 +97,7 @@ def sampson(na: np.ndarray, nb: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.
     return _sampson_h(_homogeneous(na), _homogeneous(nb), _skew(t) @ R)
 
 
-def sampson_px(na, nb, R, t, f: float) -> np.ndarray:
+def sampson_px(na: Arr, nb: Arr, R: Arr, t: Arr, f: float) -> np.ndarray:
     """Absolute Sampson distances in pixels (focal length ``f``)."""
     return np.abs(sampson(na, nb, R, t)) * f
 
@@ -116,7 +122,9 @@ def _unit(x: float, y: float, z: float) -> tuple[float, float, float]:
     return x / n, y / n, z / n
 
 
-def refine_sampson(na, nb, R, t, iterations: int, scale: float, fix_t: bool = False):
+def refine_sampson(
+    na: Arr, nb: Arr, R: Arr, t: Arr, iterations: int, scale: float, fix_t: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """Gauss–Newton (IRLS, Huber at ``scale``) on the Sampson distances over (R, t): 3 rotation
     + 2 direction parameters (``fix_t``: the rotation alone, t held), numeric Jacobian.
     Returns the refined (R, unit t)."""
@@ -157,13 +165,13 @@ def refine_sampson(na, nb, R, t, iterations: int, scale: float, fix_t: bool = Fa
     return R, t
 
 
-def robust_cost(na, nb, R, t, scale: float) -> float:
+def robust_cost(na: Arr, nb: Arr, R: Arr, t: Arr, scale: float) -> float:
     """Mean of the squared Sampson distances in units of ``scale``, each capped at 1."""
     s = sampson(na, nb, R, t) / scale
     return float(np.mean(np.minimum(s * s, 1.0)))
 
 
-def pick_continuing(fits: list, prior: np.ndarray, ratio: float):
+def pick_continuing(fits: list, prior: np.ndarray, ratio: float) -> Any:
     """``fits`` = [(cost, camera-motion direction, payload)]: among those costing at most
     ``ratio`` × the best, the payload of the one whose direction is nearest ``prior``
     (sign-free)."""
@@ -172,7 +180,7 @@ def pick_continuing(fits: list, prior: np.ndarray, ratio: float):
     return max(ok, key=lambda f: abs(float(f[1] @ prior)))[2]
 
 
-def cheirality_sign(na, nb, R, t) -> float:
+def cheirality_sign(na: Arr, nb: Arr, R: Arr, t: Arr) -> float:
     """+1 when most matches triangulate in front of camera 0 with (R, t), −1 for (R, −t)."""
     if len(na) == 0:
         return 1.0
@@ -190,7 +198,9 @@ def cheirality_sign(na, nb, R, t) -> float:
     return 1.0 if np.sum(np.sign(depth)) >= 0 else -1.0
 
 
-def planar_twin(na, nb, R, t, inl, thr: float, planar_ratio: float):
+def planar_twin(
+    na: Arr, nb: Arr, R: Arr, t: Arr, inl: Arr, thr: float, planar_ratio: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[np.ndarray]]:
     """Resolve the planar two-fold ambiguity of the pair's (R, t) with inlier mask ``inl``:
     returns (R, t, inliers, the homography's twin rotations).
 
@@ -223,15 +233,9 @@ def planar_twin(na, nb, R, t, inl, thr: float, planar_ratio: float):
 
 
 def follow_direction(
-    na,
-    nb,
-    refined: tuple,
-    rotations: list,
-    thr: float,
-    t_prior: np.ndarray,
-    iterations: int,
-    cost_ratio: float,
-):
+    na: Arr, nb: Arr, refined: tuple, rotations: list, thr: float, t_prior: Arr,
+    iterations: int, cost_ratio: float,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """Pick among the pair's candidate solutions by continuity of the motion direction:
     returns (R, t).
 

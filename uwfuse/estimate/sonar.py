@@ -71,7 +71,9 @@ def _horizontal_mount(T_body_sensor: np.ndarray) -> np.ndarray:
     return M
 
 
-def sensor_to_body_2d(R: np.ndarray, t: np.ndarray, T_body_sensor: np.ndarray):
+def sensor_to_body_2d(
+    R: np.ndarray, t: np.ndarray, T_body_sensor: np.ndarray
+) -> tuple[float, float, float]:
     """Point-motion fit ``p1 = R p0 + t`` (sonar frame) → body motion (dx, dy, dyaw) at t0.
 
     Sonar motion ``A = [R t]⁻¹`` (pose of t1 in t0); body motion ``B A B⁻¹`` with ``B`` the
