@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.sim_eval import SonarRig, sim_errors, summary
+from tests.helpers.sim_eval import SonarRig, sim_errors, summary
 from uwfuse.estimate.config import EstimateConfig
 from uwfuse.estimate.pipeline import run_estimate
 
@@ -63,13 +63,13 @@ def test_nominal_camera_and_sonar_yaw(nominal_errors: dict[str, np.ndarray]) -> 
     strict=True,
     reason="sonar translation: median 9.8 % of the 17 cm step on the 640×480 nominal mission "
     "(p90 33 %; 2026-12-15). The paper's x, y, yaw model cannot reach 3 % on this motion: "
-    "with the renderer's TRUE correspondences it is still 9.5 % (benchmarks/sonar_geometry.py; "
+    "with the renderer's TRUE correspondences it is still 9.5 % (research/sonar_geometry.py; "
     "2.1 % on the same dive without roll, pitch or depth change, where LK's tracks give 5.3 %). "
     "The roll rate reads as sway and the descent as a backward surge; a 3-D fit with the "
     "camera's roll/pitch gets 2.6 % on true tracks but 7.6 % on LK's. And with every "
     "geometric unknown from the truth, LK's tracks give 4.4 % (5.8 % with the median "
     "despeckle): their speckle errors correlate over the LK window "
-    "(benchmarks/sonar_speckle.py)",
+    "(research/sonar_speckle.py)",
 )
 def test_nominal_sonar_translation(nominal_errors: dict[str, np.ndarray]) -> None:
     assert np.median(nominal_errors["sonar_trans_err_frac"]) <= 0.03
@@ -164,7 +164,7 @@ def test_matched_despeckle_makes_sonar_tracks_more_precise() -> None:
     median |range error| 13.6 against 15.0 mm, |bearing arc error| 19.5 against 23.9 mm."""
     from dataclasses import replace
 
-    from tests.sim_eval import range_bearing
+    from tests.helpers.sim_eval import range_bearing
     from uwfuse.estimate.sonar import SonarEstimator
     from uwfuse.sim.config import SimConfig
 
@@ -311,7 +311,7 @@ def test_cold_start_direction_keeps_the_true_twin_at_a_reset(tmp_path: Path) -> 
     every pair's rotation stays within 0.3° of the truth."""
     import dataclasses
 
-    from tests.sim_eval import relative_truth
+    from tests.helpers.sim_eval import relative_truth
     from uwfuse.estimate.config import CameraConfig
     from uwfuse.geometry import matrix_to_rpy_batch
     from uwfuse.io.estimates import read_camera_estimates

@@ -177,7 +177,7 @@ def test_estimate_writes_the_aided_and_the_sonar_only_tables(short_dive, tmp_pat
     alone is byte-identical to a run without the aid; workers do not change a byte; the
     aided pairs carry no heave column (their climb is modelled) and are closer to the truth;
     a sonar-only fusion reads the sonar alone; a later run without the aid removes it."""
-    from tests.sim_eval import relative_truth
+    from tests.helpers.sim_eval import relative_truth
     from uwfuse.estimate.config import EstimateConfig, SonarConfig
     from uwfuse.estimate.pipeline import run_estimate
     from uwfuse.fuse.pipeline import read_estimates_dir

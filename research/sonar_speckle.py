@@ -39,7 +39,7 @@ LK's tracks on these pings give 5.8 % per pair with the median (4.4 % with the G
 the same errors without their spatial pattern 3.4 % (3.2 %): the speckle, not the motion
 model, sets the floor above 3 %. Without speckle the same LK gives 2.0 % (1.8 %).
 
-Usage: ``python benchmarks/sonar_speckle.py [N_PAIRS] [--no-speckle] [--median]`` (about 15 s).
+Usage: ``python research/sonar_speckle.py [N_PAIRS] [--no-speckle] [--median]`` (about 15 s).
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ from scipy.optimize import least_squares
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "benchmarks"))
+sys.path.insert(0, str(ROOT / "research"))
 
 from sonar_geometry import pairs, rb_residual, rigid2d, to_plane  # noqa: E402
 

@@ -67,7 +67,7 @@ J 2.00 / 1.65 | 0.87 / 0.96 | 2.42 / 2.08, with dive ratios 1.37 | 1.58 | 1.36 w
 tracked ice's median height over the leading edge's is 1.53 | 1.26 | — (the fitted heights
 lean on the near-range tracks, which LK reads 5–16 % short).
 
-Usage: ``python benchmarks/sonar_oracles.py [--motion nominal] [--camera-size 640x480]
+Usage: ``python research/sonar_oracles.py [--motion nominal] [--camera-size 640x480]
 [--true-tracks] [--ratio 1.5] [--isotropic]`` (about a minute per motion).
 """
 
@@ -84,11 +84,11 @@ from scipy.optimize import least_squares
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "benchmarks"))
+sys.path.insert(0, str(ROOT / "research"))
 
 from sonar_geometry import MOTIONS, rb_residual, rigid2d, to_plane  # noqa: E402
 
-from tests.sim_eval import SonarRig, range_bearing  # noqa: E402
+from tests.helpers.sim_eval import SonarRig, range_bearing  # noqa: E402
 from uwfuse.config import load_config, stage_config  # noqa: E402
 from uwfuse.estimate.config import EstimateConfig  # noqa: E402
 from uwfuse.estimate.pipeline import _to_sonar_estimates, run_estimate  # noqa: E402

@@ -33,7 +33,7 @@ Every pair of the nominal dive (``200 --stride 1``, 108 pairs), true | LK: plane
 a ping with the relief, the vehicle ~1 cm); one plane: legs 0.938 | 0.924, turns 0.931 | 0.931;
 3d without roll/pitch: legs 1.013 | 1.025, turns 0.991 | 0.996.
 
-Usage: ``python benchmarks/sonar_geometry.py [N_PAIRS] [--stride 2] [--motion nominal]``.
+Usage: ``python research/sonar_geometry.py [N_PAIRS] [--stride 2] [--motion nominal]``.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ from scipy.optimize import least_squares
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.sim_eval import SonarRig, range_bearing  # noqa: E402
+from tests.helpers.sim_eval import SonarRig, range_bearing  # noqa: E402
 from uwfuse.estimate.config import EstimateConfig  # noqa: E402
 from uwfuse.estimate.sonar import SonarEstimator  # noqa: E402
 from uwfuse.estimate.sonar_aid import plane_points  # noqa: E402

@@ -1,0 +1,1 @@
+"""Helpers shared by the test modules (and by research/): not tests themselves."""
