@@ -1,6 +1,6 @@
 """Rotations, poses and the GTSAM Pose3 tangent order: this module owns them.
 
-Conventions (DESIGN.md): world NED, body FRD; Euler angles roll, pitch, yaw composed Z-Y-X,
+Conventions (docs/design.md): world NED, body FRD; Euler angles roll, pitch, yaw composed Z-Y-X,
 ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (GTSAM ``Rot3.Ypr(yaw, pitch, roll)``). Code works in
 radians; files carry degrees and convert at the boundary (``np.degrees``/``np.radians``).
 
@@ -127,7 +127,7 @@ def inv_T(T: np.ndarray) -> np.ndarray:
 
 
 def relative_T(T_w_a: np.ndarray, T_w_b: np.ndarray) -> np.ndarray:
-    """``T_a_b = T_w_a⁻¹ T_w_b``: pose of b seen from a (DESIGN.md relative motion)."""
+    """``T_a_b = T_w_a⁻¹ T_w_b``: pose of b seen from a (docs/design.md relative motion)."""
     return inv_T(T_w_a) @ T_w_b
 
 

@@ -58,7 +58,7 @@ def sim_errors(mission: Path, est_dir: Path) -> dict[str, np.ndarray]:
     out["camera_rpy_signed_err_deg"] = np.degrees(
         cam.drpy_rad[ok] - matrix_to_rpy_batch(Tc[:, :3, :3])
     )
-    # the CSV's direction is the lens's (DESIGN.md): the body's step plus the lens's swing
+    # the CSV's direction is the lens's (docs/design.md): the body's step plus the lens's swing
     # (R − I)·p about the body origin (p: the mount's lever arm, from manifest.json); on the
     # simulated turns dive the two differ by up to ~10° (0.4 m arm, 25°/s of yaw)
     arm = _camera_lever_arm(est_dir)

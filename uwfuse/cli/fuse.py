@@ -56,7 +56,8 @@ def _parse_sensors(ctx: click.Context, param: click.Parameter, value: str | None
 def command(estimates_dir, output, sensors, tum, show_config, config_path, overwrite) -> None:
     """Fuse sonar and camera estimates in a GTSAM factor graph (paper Sec. V).
 
-    Reads ESTIMATES_DIR/sonar_estimates.csv and camera_estimates.csv (DESIGN.md formats),
+    Reads ESTIMATES_DIR/sonar_estimates.csv and camera_estimates.csv (formats:
+    docs/design.md in the uwfuse repository),
     optimizes with Levenberg–Marquardt and writes every node's pose with its marginal
     covariance (position covariance in the world frame, m²; rotation standard deviations, °).
     """

@@ -8,7 +8,7 @@ metres, RANSAC over the 3-point rigid model (SVD), least-squares refit on the in
 
 Signs: the fitted ``(R, t)`` maps a static point's coordinates at t0 to those at t1
 (``p1 = R p0 + t``); the sonar's own motion, the pose of the sonar at t1 seen from t0, is its
-inverse. The mount ``T_body_sensor`` then carries it to the body frame at t0 (DESIGN.md):
+inverse. The mount ``T_body_sensor`` then carries it to the body frame at t0 (docs/design.md):
 only the mount's heading, handedness and horizontal lever arm enter (the paper's x, y, yaw
 model treats the sonar plane as the vehicle's horizontal plane).
 """

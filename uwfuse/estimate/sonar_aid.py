@@ -19,7 +19,7 @@ This pass refits each sonar pair in the sonar's own measurement space (range, be
   elevation are confounded).
 
 Where a camera pair over the ping pair failed or has no translation direction, the first
-pass's motion stands. Frames: body FRD at t0 (DESIGN.md); ranges m, bearings rad (sonar frame,
+pass's motion stands. Frames: body FRD at t0 (docs/design.md); ranges m, bearings rad (sonar frame,
 positive to starboard), heights body z in m (negative = above the body origin).
 """
 

@@ -1,7 +1,7 @@
 """Configuration of ``uwfuse fuse`` (the [fuse] table): every constant of the paper.
 
 Defaults equal the paper (Sec. V, Eq. 8 and 11, Tables I–II). Variances are in GTSAM tangent
-units: rad² for rotation, m² for translation (DESIGN.md: the paper's numbers taken as those
+units: rad² for rotation, m² for translation (docs/design.md: the paper's numbers taken as those
 units).
 """
 

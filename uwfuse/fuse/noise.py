@@ -3,7 +3,7 @@
 All variances in GTSAM tangent units: m² for translation, rad² for rotation. Functions are
 vectorised over arrays of inlier counts.
 
-Departure from the literal Eq. 11 (DESIGN.md): ``0.01 · (1 − n/200)`` tends to 0 as n → 200,
+Departure from Eq. 11 as printed (docs/design.md): ``0.01 · (1 − n/200)`` tends to 0 as n → 200,
 below the value at n ≥ 200, which is overconfidence and a jump. We interpolate linearly from the
 maximum at 0 inliers to the minimum at the threshold and clamp, which keeps both endpoints, and
 so Tables II–III, unchanged.

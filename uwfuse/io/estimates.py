@@ -1,4 +1,5 @@
-"""The public estimates CSVs between ``estimate`` and ``fuse`` (DESIGN.md, "Public file formats").
+"""The public estimates CSVs between ``estimate`` and ``fuse`` (docs/design.md, "Public file
+formats").
 
 ``sonar_estimates.csv``: ``t0, t1, dx_m, dy_m, dyaw_deg, inliers`` and, optionally,
 ``heave_dx, heave_dy, heave_dyaw_deg``: what the pair's x, y, yaw read per metre of body heave

@@ -1,4 +1,4 @@
-"""Mission-folder reader (DESIGN.md, "Folder input"), streaming one frame at a time.
+"""Mission-folder reader (docs/design.md, "Folder input"), streaming one frame at a time.
 
 ```
 mission/

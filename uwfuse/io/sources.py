@@ -4,7 +4,7 @@ Also the small pieces both readers share: sensor descriptions (camera.yaml / son
 the same keys as the MCAP metadata records ``uwfuse.camera`` / ``uwfuse.sonar``), extrinsics,
 and the conversion of decoded pixels to the grayscale images the estimators track on.
 
-Sensor description keys (DESIGN.md, "Folder input"):
+Sensor description keys (docs/design.md, "Folder input"):
 
 - camera: ``fx, fy, cx, cy`` (px), ``distortion`` (OpenCV order), optional ``width, height``,
   ``T_body_sensor``; for video, optional ``start_time`` (s) and ``fps``.

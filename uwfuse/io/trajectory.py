@@ -1,5 +1,5 @@
 """Trajectory and ground-truth files: ``trajectory.csv``, ``trajectory_cov.npy``, TUM, and
-``ground_truth.csv`` (DESIGN.md, "Public file formats").
+``ground_truth.csv`` (docs/design.md, "Public file formats").
 
 In memory a :class:`Trajectory` holds float seconds, NED metres, roll/pitch/yaw in radians and
 the N×6×6 marginal covariances in GTSAM's tangent order and (body) frame. The files carry
@@ -111,7 +111,7 @@ def trajectory_frame(traj: Trajectory) -> pd.DataFrame:
 
 
 def _write_table(path: str | Path, df: pd.DataFrame, time_col: str = "t") -> None:
-    """Atomically write a numeric table: ``time_col`` at ``%.9f`` (DESIGN.md), the rest at
+    """Atomically write a numeric table: ``time_col`` at ``%.9f`` (docs/design.md), the rest at
     ``%.9g``, NaN as an empty field. One format string per row: ~3× faster than pandas."""
     cols = list(df.columns)
     a = df.to_numpy(dtype=float)

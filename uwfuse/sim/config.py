@@ -2,7 +2,7 @@
 
 Frozen dataclasses, nested one table per part: ``[sim.world]``, ``[sim.vehicle]``,
 ``[sim.camera]``, ``[sim.sonar]``. Units are in the key names (``_m``, ``_deg``, ``_s``,
-``_hz``); frames follow DESIGN.md (world NED, body FRD, camera optical x right / y down /
+``_hz``); frames follow docs/design.md (world NED, body FRD, camera optical x right / y down /
 z out of the lens, sonar x along the fan's centre beam / y starboard / z down).
 
 The CLI options ``--duration``, ``--scenario``, ``--seed``, ``--camera-size`` and

@@ -1,6 +1,6 @@
 """Vehicle motion: a smooth 6-DOF survey, evaluated at any time.
 
-Body FRD in world NED (DESIGN.md). Heading follows a schedule of straight legs and turns
+Body FRD in world NED (docs/design.md). Heading follows a schedule of straight legs and turns
 (raised-cosine yaw rate, lawnmower order right, right, left, left, …); surge speed varies
 slowly between the configured limits and slows in turns; a small sway; depth changes
 smoothly by a few metres; roll and pitch oscillate a little, roll banks into turns and pitch

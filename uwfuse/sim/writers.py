@@ -2,19 +2,19 @@
 
 Format summary. ``OUT/`` receives, per ``--format``: ``mission.mcap`` (see
 :mod:`uwfuse.io.mcap_writer` for topics, message types and metadata records) and/or the
-DESIGN.md folder layout directly in ``OUT/``: ``camera/NNNNNN.png`` (or ``.jpg``; grayscale
+docs/design.md folder layout directly in ``OUT/``: ``camera/NNNNNN.png`` (or ``.jpg``; grayscale
 8-bit) with ``camera/times.csv`` (columns ``file, t``; ``file`` relative to ``camera/``, ``t``
 float seconds ``%.9f`` since the UNIX epoch, exactly the MCAP ``header.stamp``);
 ``camera.yaml``; ``sonar/NNNNNN.png`` (or ``.npy``) polar frames with rows = range bins from
 ``range_min_m`` (row 0) to ``range_max_m`` (last row), evenly spaced, and columns = beams
 evenly spaced across ``fov_deg``, column 0 the most port bearing (−fov/2), bearing increasing
 to starboard; uint8 (or uint16) intensities; ``sonar/times.csv`` (``file, t``); ``sonar.yaml``;
-``ground_truth.csv`` (DESIGN.md columns, at the camera frame times; written with the MCAP
+``ground_truth.csv`` (docs/design.md columns, at the camera frame times; written with the MCAP
 alone too); and always ``scenario.json`` (scenario name, seed, duration, outage windows).
 Every file is written under a temporary name and renamed into place when the whole mission
 has rendered.
 
-``camera.yaml`` keys (DESIGN.md names first, then extras readers may ignore):
+``camera.yaml`` keys (docs/design.md names first, then extras readers may ignore):
 
 - ``fx``, ``fy``, ``cx``, ``cy``: pinhole intrinsics, pixels (``cx``, ``cy`` from the centre
   of the top-left pixel);
@@ -161,7 +161,7 @@ class Staging:
 
 
 class FolderMissionWriter:
-    """Stream a mission into the DESIGN.md folder layout under ``root`` (a staging folder)."""
+    """Stream a mission into the docs/design.md folder layout under ``root`` (a staging folder)."""
 
     def __init__(
         self, root: Path, camera_yaml: dict[str, Any], sonar_yaml: dict[str, Any],
