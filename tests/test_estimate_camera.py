@@ -241,8 +241,7 @@ def _sideslip_run(centred: bool, kept: list[int] | None = None) -> tuple[np.ndar
 def test_centred_chord_follows_a_changing_direction_of_travel() -> None:
     """The trailing chord (20 frames) averages the last 20 steps, so it lags a direction that
     turns in the body frame by about half its baseline; the chord centred on each pair does
-    not. Measured on the pairs with a full chord behind them: trailing 6.7° median, centred
-    0.4°; the largest rotation (the body does not turn) 0.071° / 0.009°."""
+    not (direction and rotation errors on the pairs with a full chord behind them)."""
     trail, out_t = _sideslip_run(False)
     cent, out_c = _sideslip_run(True)
     assert len(out_t) == len(out_c) == 30 and all(m.inliers > 200 for m in out_c)

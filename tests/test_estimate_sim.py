@@ -44,14 +44,13 @@ def test_nominal_camera_and_sonar_yaw(nominal_errors: dict[str, np.ndarray]) -> 
     e = nominal_errors
     assert np.median(e["camera_rot_err_deg"]) <= 0.1
     assert np.median(e["camera_dir_err_deg"]) <= 3.0
-    # no rotation bias: forward-translation flow must not leak into pitch (measured −0.009°)
+    # no rotation bias: forward-translation flow must not leak into pitch
     assert np.abs(e["camera_rpy_signed_err_deg"].mean(axis=0)).max() <= 0.03
-    # no planar-twin picks (≈0.5° of pitch each, 1.5 % of the pairs before the direction
-    # prior; they summed to −5.5° of pitch over the 20 s): none now, pitch bias −0.001°/pair
+    # no planar-twin picks (a twin costs ≈0.5° of pitch), and no pitch bias
     assert (e["camera_rot_err_deg"] > 0.3).mean() <= 0.002
     assert abs(e["camera_rpy_signed_err_deg"][:, 1].mean()) <= 0.004
-    # no roll bias: with each pair's own noisy direction the rotation traded roll for sway
-    # over the keels (+0.014°/pair, 8° over the 20 s); held at the chord's direction: +0.002
+    # no roll bias: with each pair's own noisy direction the rotation trades roll for sway
+    # over the keels; the rotation held at the chord's direction does not
     assert abs(e["camera_rpy_signed_err_deg"][:, 0].mean()) <= 0.005
     assert np.median(e["camera_rot_err_deg"]) <= 0.022  # 0.028° before, 0.016° now
     assert np.median(e["sonar_yaw_err_deg"]) <= 0.2
@@ -131,9 +130,8 @@ def _sonar_to_body_plane(r, b, z_plane, T, sign):
 def test_sonar_tracks_match_true_projections() -> None:
     """LK tracks on simulated pings against the renderer's true projections of the same surface
     points (seen at ping t0, projected with the true poses to ping t1, placed on the tracking
-    grid exactly as the estimator places the track): along the true step the tracks must not
-    fall short. Measured: −1.1 % of the step with the beam-width despeckle (−0.4 % with the
-    5 × 5 median before it), −2.5 % with the tracking image's Gaussian at σ = 1 px."""
+    grid exactly as the estimator places the track): along the true step the tracks must
+    follow the true flow within 1.5 % of the step (median over the pairs)."""
     from uwfuse.config import stage_config
 
     root = Path(__file__).resolve().parents[1]
@@ -160,8 +158,8 @@ def test_matched_despeckle_makes_sonar_tracks_more_precise() -> None:
     """The polar pings' speckle is independent from cell to cell, the echo smooth over the
     beam width: the Gaussian of the beam width across beams (``speckle_beam_fwhm_deg``, the
     default) against the 5 × 5 median it replaced, on the LK tracks' errors against the
-    renderer's true correspondences (10 pairs of the nominal dive). Measured 2026-12-15:
-    median |range error| 13.6 against 15.0 mm, |bearing arc error| 19.5 against 23.9 mm."""
+    renderer's true correspondences (10 pairs of the nominal dive): median |range error| and
+    |bearing arc error|."""
     from dataclasses import replace
 
     from tests.helpers.sim_eval import range_bearing
@@ -211,11 +209,10 @@ def _camera_true_flow(scene, T0: np.ndarray, T1: np.ndarray, px: np.ndarray) -> 
 
 def test_camera_tracks_match_true_projections() -> None:
     """LK on the camera's tracking image against the renderer's geometry, on 640×480 frames of
-    the 60 s nominal dive's first turn: with the sensor's pixel noise LK misses the true flow
-    by 0.42 px (median) and falls 1.3 % short of it, read as ~1 % less yaw in turns; the
-    tracking image's Gaussian blur (``presmooth_sigma_px``, default width / 400) takes the miss
-    to 0.15 px and the shortfall to 0.2 % (2026-12-15). Elsewhere the raw miss can be smaller
-    (0.19 px in the 20 s dive's closing turn; 0.12 px blurred)."""
+    the 60 s nominal dive's first turn: the sensor's pixel noise makes LK miss the true flow
+    and fall short of it (read as less yaw in turns); the tracking image's Gaussian blur
+    (``presmooth_sigma_px``, default width / 400) must keep the miss and the shortfall
+    small."""
     import dataclasses
 
     import cv2
@@ -291,11 +288,8 @@ def aided_drift(nominal: Path, tmp_path_factory) -> dict[str, float]:
 @pytest.mark.slow
 def test_camera_aided_profile_meets_the_drift_target(aided_drift: dict[str, float]) -> None:
     """Issue 4's drift criterion, with the camera-aided profile: fused < 2 % and below both
-    single-sensor runs. Measured 2026-12-15 (with the beam-width despeckle): fused 0.79 %,
-    camera-only 0.86 %, sonar-only (the sonar alone) 18.1 % (default: 2.59 / 2.59 / 18.1 %;
-    with the median despeckle 0.86 / 0.92 %, default 2.51 / 2.52 %; before the centred chord
-    1.40 / 1.44 %). Per pair 4.9 % of the step (the sonar alone 9.8 %; median despeckle 5.1 /
-    10.3 %): the ≤ 3 % per-pair target is still missed."""
+    single-sensor runs (current numbers: docs/accuracy.md, "The camera-aided profile"); the
+    sonar's per-pair error within 6 % of the step (the ≤ 3 % per-pair target is missed)."""
     d = aided_drift
     assert d["fused"] < 1.2
     assert d["fused"] < d["camera"] and d["fused"] < d["sonar"]
@@ -304,10 +298,9 @@ def test_camera_aided_profile_meets_the_drift_target(aided_drift: dict[str, floa
 
 @pytest.mark.slow
 def test_cold_start_direction_keeps_the_true_twin_at_a_reset(tmp_path: Path) -> None:
-    """The nominal dive's tracker reset at 30 s (a `reset_period_s` edge): with no previous
-    direction the homography normal picked the planar twin (direction straight up) and the
-    direction prior then kept it for 88 pairs, −0.43° of pitch each (−36° over 2.9 s, fused
-    drift of the 60 s dive 10.8 % → 5.8 % with the fix). With the assumed forward direction
+    """The nominal dive's tracker reset at 30 s (a `reset_period_s` edge), where with no
+    previous direction the homography normal alone can pick the planar twin (direction
+    straight up), which the direction prior then keeps: with the assumed forward direction
     every pair's rotation stays within 0.3° of the truth."""
     import dataclasses
 

@@ -117,8 +117,8 @@ def test_250k_nodes_need_and_get_the_large_stack(stack_mib, marginals, solver, o
     """GTSAM's recursive elimination needs more than 8 MiB of stack at 250k nodes; our thread
     gives it. The Bayes-tree route runs with the paper's isotropic camera variance: with the
     default anisotropic one (1e-7 m² across a direction, 1e6 on unobserved axes) GTSAM's
-    ``marginalCovariance`` reports an indeterminate system at node ~249k (2026-12-15), which
-    the default chain route does not."""
+    ``marginalCovariance`` reports an indeterminate system, which the default chain route
+    does not."""
     import subprocess
     import sys
     from pathlib import Path
@@ -142,7 +142,7 @@ def test_chain_marginals_equal_gtsam_bayes_tree_marginals(n, direction_sd_deg):
     (across the direction ~1e-7 m², against 1e6 on the axes nothing observes) conditions the
     unobserved axes worse: there the two differ by ~1e-6 of the largest entry (a z variance
     of ~1e6 m² where no sensor sees z); so entries are compared as correlations, on the axes
-    with a variance below 100 (m², rad²): within 1e-5 (measured 1.2e-6 at n = 2000)."""
+    with a variance below 100 (m², rad²): within 1e-5."""
     sonar, camera = survey_mission(n, seed=4)
     cfg = FuseConfig(noise=NoiseConfig(camera_direction_sd_deg=direction_sd_deg))
     chain = fuse_estimates(sonar, camera, cfg).trajectory.cov6

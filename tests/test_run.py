@@ -74,12 +74,10 @@ def test_every_output_exists_and_parses(run_dir):
 
 
 def test_fused_drifts_less_than_both_baselines_on_nominal_sample(run_dir):
-    """Issue 4's criterion: the fused run drifts less than either single-sensor run (3.55 %
-    against 3.77 % camera-only and 18.3 % sonar-only, 2026-12-15). Its ATE beats the camera's
-    (0.241 against 0.262 m; with the trailing chord and Eq. 13's isotropic camera variance it
-    was 0.337 against 0.320 m, and this bound 10 %): the camera-only run already has the
-    sonar's speed for its scale (Eq. 8), and the fusion adds the sonar's yaw and, across the
-    camera's direction, little. It must not fall more than 5 % behind."""
+    """Issue 4's criterion: the fused run drifts less than either single-sensor run. Its ATE
+    may not fall more than 5 % behind the camera-only run's: that run already has the sonar's
+    speed for its scale (Eq. 8), and the fusion adds the sonar's yaw and, across the camera's
+    direction, little."""
     m = json.loads((run_dir / "metrics.json").read_text())["trajectories"]
     ate = {k: v["evaluation"]["ate"]["unaligned"]["translation_m"]["rmse"] for k, v in m.items()}
     drift = {k: v["evaluation"]["drift"]["final_pct"] for k, v in m.items()}

@@ -31,8 +31,8 @@ def fine_correlation(a: np.ndarray, b: np.ndarray, sigma_px: float = 2.0) -> flo
 
 def test_real_pings_from_one_pose_share_their_speckle() -> None:
     """The three near-static Oculus pings (``../shared/data/oculus_pings``): their fine
-    texture correlates 0.81–0.86 from ping to ping (measured), against ≈ 0 for pings shifted
-    by 20 range bins. Speckle is the interference of fixed scatterers, not a fresh draw."""
+    texture correlates strongly from ping to ping, against ≈ 0 for pings shifted by 20 range
+    bins. Speckle is the interference of fixed scatterers, not a fresh draw."""
     f = OCULUS / "three_pings_polar_uint8.npy"
     if not f.is_file():
         pytest.skip(f"real data folder absent: {OCULUS}")
@@ -67,8 +67,8 @@ def _from_the_head_moved(sc: Scene, T_move: np.ndarray) -> tuple[np.ndarray, np.
 
 def test_scene_speckle_is_shared_by_pings_from_one_pose(scenes) -> None:
     """Two pings rendered from the same pose (their own per-ping draws): the fine texture
-    correlates 0.89 with the scene's speckle and 30 looks on top (the real pings above:
-    0.81–0.86), 0.09 with the default per-ping speckle of 6 looks (measured)."""
+    correlates as the real pings' above with the scene's speckle and 30 looks on top, and
+    hardly at all with the default per-ping speckle of 6 looks."""
     t = int(sonar_times_ns(scenes["ping"].cfg)[10])
     got = {}
     for name, sc in scenes.items():
@@ -81,8 +81,7 @@ def test_scene_speckle_is_shared_by_pings_from_one_pose(scenes) -> None:
 def test_scene_speckle_turns_with_the_scene(scenes) -> None:
     """A yaw of exactly three beams between two pings from one position: the second ping
     shifted back by three beams matches the first's fine texture (the scene's speckle came
-    along), and the shift the other way does not; the per-ping speckle matches neither.
-    Measured: 0.88 shifted back, 0.07 the wrong way; per-ping speckle 0.09 and 0.06."""
+    along), and the shift the other way does not; the per-ping speckle matches neither."""
     got = {}
     for name, sc in scenes.items():
         step = float(sc.sonar.bearings[1] - sc.sonar.bearings[0])
@@ -100,8 +99,7 @@ def test_scene_speckle_decorrelates_off_axis_as_the_sonar_moves(scenes) -> None:
     """The sonar moved 2 range bins (11 cm) along its centre beam: its pings shifted back by
     the two bins still share the centre beams' speckle (ranges there all change alike), but
     not the outer beams': across a 1° beam at bearing b the range difference changes by about
-    11 cm · sin b · 1°, 0.6 mm ≈ 0.4 wavelengths at 18°. Measured: 0.75 within ±3°, 0.04 at
-    15–22°; the per-ping speckle 0.04 on the centre beams."""
+    11 cm · sin b · 1°, 0.6 mm ≈ 0.4 wavelengths at 18°."""
     got = {}
     for name, sc in scenes.items():
         son = sc.sonar

@@ -91,8 +91,8 @@ def test_unmodelled_roll_pitch_and_climb_bias_the_fit():
 
 
 def test_plane_height_is_what_scales_the_surge():
-    """On a plane half as far above the sonar the same echoes read a shorter surge (measured
-    4.7 % short): the height the aid fits matters."""
+    """On a plane half as far above the sonar the same echoes read a shorter surge (3–7 %
+    short): the height the aid fits matters."""
     motion = (0.20, 0.0, 0.0, 0.0, 0.0, 0.0)
     tr = _pair(motion)
     aid = CameraAid(0.0, 0.0, 0.0)

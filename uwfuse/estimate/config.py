@@ -52,9 +52,8 @@ class SonarConfig:
     #: median-blur kernel (odd, 0/1 = off): Cartesian fans, polar pings without the Gaussian
     #: above, and the leading edge (the surface projection's plane height) of every ping
     median_kernel: int = 5
-    #: Gaussian sigma on the tracking image (px, 0 = off); off by default: against the
-    #: renderer's true projections of the tracked surface points, σ = 1 px made LK fall short
-    #: of the true shift by ≈2.5 % of the step (σ = 2: ≈5 %), σ = 0 by ≈0.5 %
+    #: Gaussian sigma on the Cartesian tracking image (px, 0 = off); a blur here makes LK
+    #: under-read the shift (it weights the sensor-fixed level against the moving texture)
     gaussian_sigma_px: float = 0.0
     #: log-compress intensities before normalising (for linear-amplitude uint16/32/float data)
     log_scale: bool = False
@@ -79,8 +78,8 @@ class SonarConfig:
     #: distance of the surface plane from the body origin, m (0 = from each ping's leading edge)
     surface_distance_m: float = 0.0
     leading_edge_fraction: float = 0.5
-    #: dense corners: a 256-bin ping gives only ~120 at the camera's 8 px spacing, below the
-    #: fusion's 200-inlier threshold even when every match fits one rigid motion
+    #: dense corners (4 px apart): at the camera's 8 px spacing a 256-bin ping has too few
+    #: corners to reach the fusion's 200-inlier threshold even when every match fits
     corners: CornerConfig = field(
         default_factory=lambda: CornerConfig(
             max_corners=800, quality_level=0.005, min_distance_px=4.0
@@ -96,8 +95,8 @@ class SonarConfig:
     #: second pass (surface projection only): refit each pair in range/bearing with the
     #: camera's roll, pitch and climb over it, on a fitted plane height (uwfuse.estimate.
     #: sonar_aid); sonar_estimates.csv then carries it, sonar_only_estimates.csv the sonar
-    #: alone. Off by default: it halves the fused drift on steady dives but doubles it on the
-    #: simulated `turns` dive (docs/accuracy.md, "Camera-aided sonar")
+    #: alone. Off by default: it helps on survey legs and hurts in tight turns
+    #: (docs/accuracy.md, "The camera-aided profile")
     camera_aid: bool = False
     #: the fitted plane height's offset from the leading-edge plane: its inverse-variance
     #: weighted median over ± this many pairs
@@ -126,9 +125,8 @@ class CameraConfig:
     #: (0 = image width / 64, < 0 = off); removes the lamp's fixed-in-image light field
     flatfield_sigma_px: float = 0.0
     #: Gaussian smoothing of the (flat-fielded) tracking image, σ px (0 = image width / 400,
-    #: 1.6 px at 640; < 0 = off), against the sensor's pixel noise. On the simulated 640×480
-    #: frames, LK on the raw pixels missed the true flow by 0.42 px (median) and fell ~1 %
-    #: short of it, which read as ~1 % less rotation in turns; σ = 1 px: 0.16 px, 0.1 %
+    #: 1.6 px at 640; < 0 = off), against the sensor's pixel noise, which makes LK read the
+    #: flow short (and so the rotation in turns)
     presmooth_sigma_px: float = 0.0
     #: re-detect corners when fewer tracks than this survive
     redetect_below: int = 200
@@ -153,8 +151,7 @@ class CameraConfig:
     #: body-frame direction of travel assumed where the tracker has no previous direction
     #: (the stream's start, each reset period, after a failed pair): the planar twins are
     #: then told apart by it as by the previous direction. A survey vehicle moves forward;
-    #: (0, 0, 0) = none (the homography normal alone decides, which on the 60 s nominal dive
-    #: picked the twin at the 30 s reset and kept it for 88 pairs: −36° of pitch)
+    #: (0, 0, 0) = none (the homography normal alone decides, and can pick the twin)
     cold_start_direction: tuple[float, float, float] = (1.0, 0.0, 0.0)
     #: Gauss–Newton iterations refining (R, t) on the Sampson error of the inliers (0 = off)
     refine_iterations: int = 8
@@ -163,8 +160,8 @@ class CameraConfig:
     #: write for each pair the direction of the chord centred on it (the trailing chord of the
     #: pair up to half a baseline later), its rotation held at that direction, instead of its
     #: own trailing chord: a manoeuvre turns the direction of travel in the body frame, which
-    #: a trailing chord follows half a baseline late (simulated turns dive: 3.7 → 1.7° median
-    #: in a turn). A pair's motion is then written up to half a baseline of frames later
+    #: a trailing chord follows half a baseline late. A pair's motion is then written up to
+    #: half a baseline of frames later
     direction_centred: bool = True
     #: cheirality test: points beyond this many baselines count as at infinity
     max_depth_baselines: float = 10000.0

@@ -43,13 +43,11 @@ class NoiseConfig:
     unobserved_var: float = 1e6
     #: > 0: a robust camera pair's translation (its direction times the sonar's scale) gets
     #: Eq. 13's variance along the direction (the scale's) and the direction's own error
-    #: across it, max((|t| · tan(this))², ``camera_across_var_min``) m² (1° is about the
-    #: estimator's median direction error at 320×240, 0.88° on the simulated sample dive; at
-    #: 640×480 its 90th percentile is 0.52°; the floor, 1 mm a frame, binds below 57 mm
-    #: steps). 0 = Eq. 13 on all three axes, the paper (Tables II–III), which ties the
-    #: direction's error to the sonar's translation (~10 % of a step a pair): with the camera's
-    #: centred chord the fused run then fell behind the camera-only one (docs/accuracy.md,
-    #: "Camera: the centred chord")
+    #: across it, max((|t| · tan(this))², ``camera_across_var_min``) m²: the camera
+    #: direction's own error, deg (set it to your estimator's typical direction error; the
+    #: floor binds for steps below 1 mm / tan(this)). 0 = Eq. 13 on all three axes, the paper
+    #: (Tables II–III), which ties the direction's error to the sonar's translation
+    #: (docs/design.md, "Departures from the paper")
     camera_direction_sd_deg: float = 1.0
     camera_across_var_min: float = 1e-6
 
@@ -111,8 +109,8 @@ class OptimizerConfig:
     ] = "SEQUENTIAL_CHOLESKY"
     #: Marginals from the QR factors: "chain" (backward recursion over the sequential Bayes
     #: net, the fast default) or "bayes_tree" (GTSAM's ``GaussianBayesTree.marginalCovariance``
-    #: per node; same numbers, but on a 250k-node chain with the anisotropic camera variance it
-    #: reports an indeterminate system, which "chain" does not).
+    #: per node; the same numbers, but it can report an indeterminate system on very long
+    #: chains with the anisotropic camera variance, where "chain" does not).
     marginals: Literal["chain", "bayes_tree"] = "chain"
     #: Stack for the thread that runs GTSAM's recursive elimination, MiB (GTSAM recurses
     #: once per Bayes-tree level; the default 8 MiB overflows near 100k chained nodes).
@@ -146,10 +144,9 @@ class FuseConfig:
     #: With the camera in the graph, a sonar pair with motion but fewer inliers than this,
     #: over which the camera is robust on average (its intervals' inliers, 0 where it has no
     #: motion, average ≥ noise.inlier_threshold), is treated as a failed pair (held at the
-    #: latest robust sonar velocity, at the largest variance). Table I's largest variance
-    #: (0.01 m² at 0 inliers) is far below the error of such pairs (a tight turn, a pitched
-    #: fan losing the ice: 30–250 % of the step on the simulated turns dive), and with Eq. 13
-    #: tying the camera's variance to the sonar's, ~10 % of that error leaks into the track.
+    #: latest robust sonar velocity, at the largest variance): in a tight turn or with a
+    #: pitched fan losing the ice, such pairs err by more than Table I's largest variance
+    #: (0.01 m² at 0 inliers) allows, and Eq. 13 ties the camera's variance to the sonar's.
     #: 0: every pair as measured (the paper). Not in a sonar-only run.
     sonar_min_inliers: int = 50
     noise: NoiseConfig = field(default_factory=NoiseConfig)

@@ -206,8 +206,8 @@ class SonarConfig:
     #: two-way phase of its own range at ``frequency_hz``), so pings from one pose share their
     #: speckle, a turn carries it along, and a move decorrelates it as the aspect of each
     #: resolution cell changes (on the centre beam slowly, off axis within centimetres), as a
-    #: real sonar's; the per-ping gamma then stands for what else differs between pings (30
-    #: looks make two pings from one pose correlate as three real near-static Oculus pings do).
+    #: real sonar's; the per-ping gamma then stands for what else differs between pings (its
+    #: looks set how well two pings from one pose correlate).
     #: The lattice must be at least two samples (2 / ``samples_per_m``); 8 cm is coarser than a
     #: 30 m fan's beams are apart at 256 beams, so far-range cells hold few scatterers.
     speckle_model: Literal["ping", "scene"] = "ping"
