@@ -91,8 +91,8 @@ def test_unmodelled_roll_pitch_and_climb_bias_the_fit():
 
 
 def test_plane_height_is_what_scales_the_surge():
-    """On a plane half as far above the sonar the same echoes read a shorter surge (measured
-    4.7 % short): the height the aid fits matters."""
+    """On a plane half as far above the sonar the same echoes read a shorter surge (3–7 %
+    short): the height the aid fits matters."""
     motion = (0.20, 0.0, 0.0, 0.0, 0.0, 0.0)
     tr = _pair(motion)
     aid = CameraAid(0.0, 0.0, 0.0)
@@ -177,7 +177,7 @@ def test_estimate_writes_the_aided_and_the_sonar_only_tables(short_dive, tmp_pat
     alone is byte-identical to a run without the aid; workers do not change a byte; the
     aided pairs carry no heave column (their climb is modelled) and are closer to the truth;
     a sonar-only fusion reads the sonar alone; a later run without the aid removes it."""
-    from tests.sim_eval import relative_truth
+    from tests.helpers.sim_eval import relative_truth
     from uwfuse.estimate.config import EstimateConfig, SonarConfig
     from uwfuse.estimate.pipeline import run_estimate
     from uwfuse.fuse.pipeline import read_estimates_dir

@@ -39,7 +39,7 @@ class FanConfig:
 
 @dataclass(frozen=True)
 class InputConfig:
-    """Sensor description for inputs that lack it (DESIGN.md, "Folder input")."""
+    """Sensor description for inputs that lack it (docs/design.md, "Folder input")."""
 
     fan: FanConfig = field(default_factory=FanConfig)
     #: camera mount [x, y, z, roll_deg, pitch_deg, yaw_deg]; the default looks forward

@@ -2,7 +2,7 @@
 records ``uwfuse.camera`` / ``uwfuse.sonar``) → :class:`CameraInfo` / :class:`SonarGeometry`,
 with the ``[input]`` config for what the input does not say.
 
-Keys (DESIGN.md, "Folder input"):
+Keys (docs/design.md, "Folder input"):
 
 - camera: ``fx, fy, cx, cy`` (px), ``distortion`` (OpenCV order), optional ``width, height``,
   ``T_body_sensor``; for video, optional ``start_time`` (s) and ``fps``.
