@@ -351,3 +351,24 @@ def test_report_of_a_real_fused_run(tmp_path):
     assert sd["fused"] < sd["sonar"] and sd["fused"] < sd["camera"]  # information only adds
     ate = m["trajectories"]["fused"]["evaluation"]["ate"]["unaligned"]["translation_m"]["rmse"]
     assert ate < 5.0  # 140 m survey, start pose known
+
+
+def test_camera_disagreement_takes_the_lever_arm_out():
+    """A lens 0.4 m ahead of the body origin on a turning survey: its direction is that of
+    the lens's motion, t + R·p − p. Against the body's truth the disagreement is 0 (rounding)
+    with the lever arm and large in the tight turns without it."""
+    from uwfuse.evaluate.sensors import camera_disagreement
+
+    gt = survey(601, 0.1)
+    T = poses_se3(gt)
+    rel = _rel(T[:-1], T[1:])
+    p = np.array([0.4, 0.0, -0.15])
+    lens = rel[:, :3, 3] + rel[:, :3, :3] @ p - p
+    u = lens / np.linalg.norm(lens, axis=1)[:, None]
+    cam = CameraEstimates(gt.t[:-1], gt.t[1:], u, matrix_to_rpy_batch(rel[:, :3, :3]),
+                          np.full(600, 300))  # fmt: skip
+    good = camera_disagreement(gt, cam, tuple(p))
+    assert np.nanmax(good["direction_deg"]) < 1e-4  # arccos near 1: ~1e-6 deg
+    bad = camera_disagreement(gt, cam)
+    assert np.nanmax(bad["direction_deg"]) > 1.0
+    assert np.nanmax(np.abs(bad["direction_deg"] - good["direction_deg"])) > 1.0

@@ -98,3 +98,25 @@ def test_report_regenerates_from_the_run_folder(run_dir, tmp_path):
 def test_existing_run_folder_needs_overwrite(run_dir):
     r = CliRunner().invoke(cli, ["run", str(SAMPLE), "-o", str(run_dir)])
     assert r.exit_code == 1 and "--overwrite" in r.stderr
+
+
+def test_camera_direction_agrees_with_the_fused_lens_motion(run_dir):
+    """The camera reads its lens's direction; the fused body origin's motion differs from the
+    lens's by the 0.4 m lever arm's swing in turns. Compared as ``fuse`` applies the mount,
+    the median disagreement over the dive is 0.11° (2026-12-18); ignoring the mount, the
+    slow turn after 15 s reads 14° (median), as if the camera failed there."""
+    from uwfuse.evaluate.sensors import camera_disagreement
+    from uwfuse.report.rundir import load_run
+
+    data = load_run(run_dir)
+    arm = data.camera_lever_arm_m
+    assert arm == pytest.approx((0.4, 0.0, -0.15))
+    with_arm = camera_disagreement(data.fused, data.camera, arm)
+    without = camera_disagreement(data.fused, data.camera)
+    late = with_arm["t"] - data.fused.t[0] > 15.0
+    med = np.nanmedian(with_arm["direction_deg"])
+    med_late = np.nanmedian(with_arm["direction_deg"][late])
+    print(f"camera direction disagreement median {med:.3f} deg, after 15 s {med_late:.3f} deg")
+    assert med <= 2.0 and med_late <= 2.0
+    assert np.nanmedian(without["direction_deg"][late]) > 5.0
+    np.testing.assert_allclose(with_arm["rotation_deg"], without["rotation_deg"])

@@ -65,13 +65,26 @@ def sonar_disagreement(fused: Trajectory, sonar) -> dict[str, np.ndarray]:
     }
 
 
-def camera_disagreement(fused: Trajectory, camera) -> dict[str, np.ndarray]:
-    """Camera estimate vs the fused motion per pair. The camera gives only a translation
-    direction, so ``direction_deg`` is the angle between ``u`` and the fused translation
-    direction (NaN where the fused translation is below 1 mm); ``rotation_deg`` is the angle of
-    ``R_camᵀ R_fused`` and ``yaw_deg`` the wrapped yaw difference (camera − fused)."""
+def lens_translation(T: np.ndarray, lever_arm_m=None) -> np.ndarray:
+    """(M, 3) m: how far the lens at ``lever_arm_m`` (body frame, m) moves over each relative
+    body motion ``T`` (M, 4, 4), in the body frame at t0: ``t + R·p − p``. This is the body
+    translation less the lens's swing ``(I − R)·p``, the same lever arm ``fuse`` applies
+    (``uwfuse.fuse.measurements.lever_arm_swing``); with no lever arm, ``t``."""
+    t = T[:, :3, 3]
+    if lever_arm_m is None or not np.any(lever_arm_m):
+        return t.copy()
+    p = np.asarray(lever_arm_m, dtype=float)
+    return t + T[:, :3, :3] @ p - p
+
+
+def camera_disagreement(fused: Trajectory, camera, lever_arm_m=None) -> dict[str, np.ndarray]:
+    """Camera estimate vs the fused motion per pair. The camera gives only the lens's
+    translation direction, so ``direction_deg`` is the angle between ``u`` and the direction
+    of the lens's fused translation (:func:`lens_translation`, the lens at ``lever_arm_m`` m in
+    the body frame; NaN where that translation is below 1 mm); ``rotation_deg`` is the angle
+    of ``R_camᵀ R_fused`` and ``yaw_deg`` the wrapped yaw difference (camera − fused)."""
     T = fused_relative_motion(fused, camera.t0, camera.t1)
-    tf = T[:, :3, 3]
+    tf = lens_translation(T, lever_arm_m)
     nf = np.linalg.norm(tf, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         f = tf / nf[:, None]

@@ -210,7 +210,7 @@ def fig_disagreement(data: RunData):
         rows.append(("sonar", d, w, "translation_m", "sonar |Δ(x, y)| [m]", "yaw_deg",
                      "sonar Δyaw [deg]"))  # fmt: skip
     if data.camera is not None:
-        d = camera_disagreement(data.fused, data.camera)
+        d = camera_disagreement(data.fused, data.camera, data.camera_lever_arm_m)
         w = outage_windows(data.camera.t0, data.camera.t1, data.camera.inliers, thr)
         rows.append(("camera", d, w, "direction_deg", "camera direction angle [deg]",
                      "rotation_deg", "camera rotation angle [deg]"))  # fmt: skip

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -54,6 +55,29 @@ class RunData:
             return int(cfg["fuse"]["noise"]["inlier_threshold"])
         except (KeyError, TypeError, ValueError):
             return DEFAULT_THRESHOLD
+
+    @property
+    def camera_lever_arm_m(self) -> tuple[float, float, float] | None:
+        """The camera lens position in the body frame (m) the fusion used: the run config's
+        ``fuse.camera_lever_arm_m``, else the camera mount of ``estimates/manifest.json``
+        (``T_body_sensor.camera``, as ``fuse`` takes it), else None (no lever arm)."""
+        arm = _get_path(config_of(self.manifest), "fuse", "camera_lever_arm_m")
+        T = _get_path(self.estimates_manifest, "T_body_sensor", "camera")
+        try:
+            if arm is None:
+                arm = None if T is None else [row[3] for row in T[:3]]
+            out = tuple(float(v) for v in arm)
+        except (TypeError, ValueError, IndexError, KeyError):
+            return None
+        return out if len(out) == 3 and all(math.isfinite(v) for v in out) else None
+
+
+def _get_path(d, *keys):
+    for k in keys:
+        if not isinstance(d, dict):
+            return None
+        d = d.get(k)
+    return d
 
 
 def config_of(manifest: dict | None) -> dict:
