@@ -372,3 +372,45 @@ def test_camera_disagreement_takes_the_lever_arm_out():
     bad = camera_disagreement(gt, cam)
     assert np.nanmax(bad["direction_deg"]) > 1.0
     assert np.nanmax(np.abs(bad["direction_deg"] - good["direction_deg"])) > 1.0
+
+
+def test_report_marks_unobserved_axes_and_says_what_cards_measure(tmp_path):
+    """A sonar-only baseline whose depth, roll and pitch carry the unobserved variance (10⁶
+    per step, as fuse gives them): its σ, NEES and share inside 3σ read "unobserved"; the
+    observed runs keep their numbers; the cards name what they measure; the configuration
+    leaves out the simulator's table and shows the mounts the estimates used."""
+    from uwfuse.evaluate.observability import unobserved, unobserved_axes
+    from uwfuse.io.trajectory import read_trajectory
+
+    run = make_run_dir(tmp_path)
+    p = run / "baselines" / "sonar" / "trajectory.csv"
+    tr = read_trajectory(p, p.with_name("trajectory_cov.npy"))
+    k = np.arange(1, len(tr) + 1, dtype=float)[:, None]
+    cov = tr.cov6.copy()
+    for i in (0, 1, 5):  # roll, pitch, z in GTSAM's tangent order
+        cov[:, i, i] += 1e6 * k[:, 0]
+    sonar = Trajectory(tr.t, tr.positions_xyz, tr.orientations_rpy, cov)
+    write_trajectory(p, sonar, p.with_name("trajectory_cov.npy"))
+    gone = unobserved_axes(sonar)  # and world axes the unknown attitude leaks into
+    assert {"z", "roll", "pitch"} <= set(gone) and "yaw" not in gone
+    assert not unobserved(load_run(run).fused)[1:].any()
+    man = json.loads((run / "manifest.json").read_text())
+    man["config"]["sim"] = {"seed": 7}
+    man["config"]["estimate"] = {"camera_intrinsics": [500.0, 500.0, -1.0, -1.0]}
+    (run / "manifest.json").write_text(json.dumps(man))
+    T = [[0, 1, 0, 0.4], [1, 0, 0, 0], [0, 0, -1, -0.15], [0, 0, 0, 1]]
+    (run / "estimates" / "manifest.json").write_text(json.dumps({"T_body_sensor": {"camera": T}}))
+    (run / "metrics.json").unlink()
+    text = write_report(run).read_text(encoding="utf-8")
+    rows = {r.split("</td>")[0]: r for r in text.split('<tr><td class="k">')[1:]}
+    row = rows["position ANEES (ideal 3)"]
+    cells = row.split("<td")[1:]
+    assert "unobserved" not in cells[0] and "unobserved" in cells[1]  # fused | sonar only
+    assert "unobserved" in rows["inside 3σ ellipsoid, position [%] (ideal 99.73)"]
+    assert "unobserved" not in rows["ATE RMSE, unaligned [m]"]
+    assert "√trace of the last node" in text and "final position error ÷ true path" in text
+    assert "true path length (ground truth)" in text
+    cfg_text = text.split("Effective config</h3><pre>")[1].split("</pre>")[0]
+    assert "[sim]" not in cfg_text and "camera_intrinsics" not in cfg_text
+    assert "[fuse" in cfg_text
+    assert "Sensor mounts used" in text and "0.4, 0, -0.15 m" in text

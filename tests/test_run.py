@@ -26,7 +26,19 @@ def run_dir(tmp_path_factory):
     r = CliRunner().invoke(cli, ["run", str(SAMPLE), "-o", str(out), "--workers", "2"],
                            catch_exceptions=False)  # fmt: skip
     assert r.exit_code == 0, r.output
+    (out.parent / "run_stderr.txt").write_text(r.stderr)
     return out
+
+
+def test_run_prints_the_headline_result(run_dir):
+    """The last lines on stderr: each run's unaligned ATE and final drift, as in metrics.json."""
+    err = (run_dir.parent / "run_stderr.txt").read_text()
+    m = json.loads((run_dir / "metrics.json").read_text())["trajectories"]["fused"]["evaluation"]
+    rmse = m["ate"]["unaligned"]["translation_m"]["rmse"]
+    tail = err.split("result:")[-1]
+    assert f"fused: ATE RMSE {rmse:.3f} m (unaligned)" in tail
+    assert f"final drift {m['drift']['final_pct']:.2f} %" in tail
+    assert "sonar-only: ATE RMSE" in tail and "camera-only: ATE RMSE" in tail
 
 
 def test_every_output_exists_and_parses(run_dir):

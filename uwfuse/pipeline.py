@@ -185,7 +185,8 @@ def run_mission(
         "version": __version__,
         "inputs": [describe_input(input_path)]
         + ([describe_input(Path(ground_truth))] if ground_truth else []),
-        "config": {k: to_mapping(v) for k, v in cfgs.items()} | {"fuse": to_mapping(fuse_cfg)},
+        # the sections the run used ([sim] is the simulator's)
+        "config": {"fuse": to_mapping(fuse_cfg), "estimate": to_mapping(cfgs["estimate"])},
         "stage_timings": timings,
         "counts": {
             "estimate": est_summary.get("counts", {}),

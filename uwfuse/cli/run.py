@@ -74,3 +74,34 @@ def command(
         sum(t.values()),
         ", ".join(f"{k} {v:.1f} s" for k, v in t.items()),
     )
+    log.info("%s", headline(run_dir / "metrics.json"))
+
+
+def headline(metrics_path: Path) -> str:
+    """One line per run of ``metrics.json``: unaligned ATE RMSE and final drift (of the true
+    path) where there is ground truth, else path length and final σ."""
+    import json
+
+    m = json.loads(metrics_path.read_text(encoding="utf-8"))
+    lines = []
+    for name, tr in (m.get("trajectories") or {}).items():
+        ev = tr.get("evaluation") or {}
+        rmse = (((ev.get("ate") or {}).get("unaligned") or {}).get("translation_m") or {}).get(
+            "rmse"
+        )
+        drift = ev.get("drift") or {}
+        label = name.replace("_", "-")
+        if rmse is not None and drift.get("final_pct") is not None:
+            lines.append(
+                f"  {label}: ATE RMSE {rmse:.3f} m (unaligned), final drift "
+                f"{drift['final_pct']:.2f} % ({drift['final_error_m']:.3f} m over the "
+                f"{drift['path_length_m']:.1f} m true path)"
+            )
+        else:
+            sd = tr.get("final_position_sd_m")
+            sd_s = "–" if sd is None else f"{sd:.3f} m"
+            lines.append(
+                f"  {label}: path {tr.get('path_length_m', 0.0):.1f} m, final σ {sd_s} "
+                "(no ground truth)"
+            )
+    return "result:\n" + "\n".join(lines)

@@ -7,7 +7,10 @@ Layout (``schema`` ``uwfuse.metrics/1``)::
      "trajectories": {"fused": T, "sonar": T, "camera": T}}
 
 with, per trajectory T: ``n_nodes``, ``duration_s``, ``path_length_m`` (of the estimate),
-``final_position_sd_m`` (√trace of the last world position covariance, m, or null) and, when
+``final_position_sd_m`` (√trace of the last world position covariance, m, or null),
+``unobserved_axes`` (axes of x, y, z, roll, pitch, yaw the run's measurements do not observe at
+the last node, :mod:`uwfuse.evaluate.observability`: their σ, NEES and "inside 3σ" say
+nothing) and, when
 ground truth is given, ``evaluation``: ``n_associated``, ``association`` (``nearest`` or
 ``interpolated``), ``ate`` (``aligned`` SE(3) Umeyama and
 ``unaligned``), ``rpe`` (``distance`` and ``time`` lists, pairs from the ground truth),
@@ -26,6 +29,7 @@ from uwfuse.errors import InputError
 from uwfuse.evaluate.associate import associate, resample, subset
 from uwfuse.evaluate.consistency import consistency, position_nees
 from uwfuse.evaluate.metrics import ate, ate_errors, drift, path_lengths, rpe
+from uwfuse.evaluate.observability import unobserved_axes
 from uwfuse.io.trajectory import Trajectory
 
 SCHEMA = "uwfuse.metrics/1"
@@ -66,6 +70,7 @@ def describe(traj: Trajectory) -> dict:
         "duration_s": float(traj.t[-1] - traj.t[0]) if n else 0.0,
         "path_length_m": float(path_lengths(traj.positions_xyz)[-1]) if n else 0.0,
         "final_position_sd_m": None,
+        "unobserved_axes": unobserved_axes(traj),
     }
     P = traj.position_cov_world
     if P is not None and n:
@@ -170,4 +175,9 @@ def evaluate_run(
                 d["evaluation"] = None
                 notes.append(f"{name}: not evaluated: {err}")
         out["trajectories"][name] = d
+        if d["unobserved_axes"]:
+            notes.append(
+                f"{name}: {', '.join(d['unobserved_axes'])} unobserved (its sensors do not "
+                "measure them): their σ, NEES and share inside 3σ say nothing"
+            )
     return json_safe(out)

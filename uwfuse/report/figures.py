@@ -25,6 +25,9 @@ STYLE = {
     "ground_truth": {"color": "black", "lw": 1.1, "ls": ":", "label": "ground truth"},
 }
 DPI = 110
+#: the NEES panel's axis: a position NEES of 3 is ideal, 14.16 the 3σ bound; the prior's node
+#: (NEES ≈ 0) and far-off values lie outside
+NEES_BAND = (1e-2, 1e3)
 
 
 def _figure(w: float, h: float):
@@ -34,6 +37,11 @@ def _figure(w: float, h: float):
     fig = Figure(figsize=(w, h), dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
     return fig
+
+
+def _legend_outside(ax) -> None:
+    """The legend to the right of the axes, where it cannot cover data."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8)
 
 
 def _all_trajs(data: RunData) -> dict[str, Trajectory]:
@@ -114,52 +122,75 @@ def fig_top_view(data: RunData):
     ax.set_ylabel("north x [m]")
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    _legend_outside(ax)
     return fig
 
 
 def fig_depth(data: RunData):
     """Depth (z, NED down) over time."""
+    from uwfuse.evaluate.observability import unobserved
+
     fig = _figure(8, 3.2)
     ax = fig.add_subplot()
+    gone = []
     for name, tr in _all_trajs(data).items():
+        m = unobserved(tr) if tr.cov6 is not None else None
+        if m is not None and np.mean(m[1:, 2]) > 0.5:  # its depth is the prior's, not measured
+            gone.append(STYLE[name]["label"])
+            continue
         ax.plot(tr.t - data.fused.t[0], tr.positions_xyz[:, 2], **STYLE[name])
+    if gone:
+        ax.text(0.99, 0.04, ", ".join(gone) + ": depth unobserved (not plotted)",
+                transform=ax.transAxes, ha="right", fontsize=8, color="#9a3412")  # fmt: skip
     ax.invert_yaxis()
     ax.set_xlabel("time since start [s]")
     ax.set_ylabel("depth z [m]")
     ax.set_title("Depth over time")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    _legend_outside(ax)
     return fig
 
 
 def fig_std_dev(data: RunData):
-    """Per-axis standard deviation over time, log scale (the paper's Fig. 7/8 view)."""
+    """Per-axis standard deviation over time, log scale (the paper's Fig. 7/8 view). Where an
+    axis is unobserved (:mod:`uwfuse.evaluate.observability`) it is not plotted; the panel
+    says which run leaves it unobserved instead."""
+    from uwfuse.evaluate.observability import AXES, standard_deviations, unobserved
+
     trajs = {
         k: v for k, v in ({"fused": data.fused} | data.baselines).items() if v.cov6 is not None
     }
     if not trajs:
         return None
-    from uwfuse.geometry import ROT
-
-    fig = _figure(8, 6.4)
-    axes = fig.subplots(4, 1, sharex=True)
-    labels = ("north x [m]", "east y [m]", "depth z [m]", "yaw [deg]")
+    fig = _figure(8, 8.6)
+    axes = fig.subplots(len(AXES), 1, sharex=True)
+    units = ("north x [m]", "east y [m]", "depth z [m]", "roll [deg]", "pitch [deg]", "yaw [deg]")
     t_ref = data.fused.t[0]
+    gone: list[list[str]] = [[] for _ in AXES]
     for name, tr in trajs.items():
-        P = tr.position_cov_world
-        sd = np.sqrt(np.maximum(np.diagonal(P, axis1=1, axis2=2), 0.0))
-        sd_yaw = np.degrees(np.sqrt(np.maximum(tr.cov6[:, ROT, ROT][:, 2, 2], 0.0)))
+        sd, mask = standard_deviations(tr), unobserved(tr)
         for k, ax in enumerate(axes):
-            y = sd[:, k] if k < 3 else sd_yaw
-            y = np.where(y > 0, y, np.nan)
-            ax.plot(tr.t - t_ref, y, **STYLE[name])
-    for ax, lab in zip(axes, labels, strict=True):
+            y = np.where((sd[:, k] > 0) & ~mask[:, k], sd[:, k], np.nan)
+            if np.isfinite(y).any():
+                ax.plot(tr.t - t_ref, y, **STYLE[name])
+            if mask[1:, k].any():
+                share = float(np.mean(mask[1:, k]))
+                what = (
+                    "unobserved" if share > 0.99 else f"unobserved at {100 * share:.0f} % of nodes"
+                )
+                gone[k].append(f"{STYLE[name]['label']}: {what}")
+    for ax, lab, g in zip(axes, units, gone, strict=True):
         ax.set_yscale("log")
         ax.set_ylabel(f"σ {lab}", fontsize=8)
         ax.grid(True, which="both", alpha=0.25)
-    axes[0].set_title("Standard deviation per axis (world frame), log scale")
-    axes[0].legend(loc="best", fontsize=8)
+        if g:
+            ax.text(0.99, 0.07, "; ".join(g) + " (not plotted)", transform=ax.transAxes,
+                    ha="right", va="bottom", fontsize=8, color="#9a3412",
+                    bbox={"fc": "#fff7ed", "ec": "#fdba74", "lw": 0.6})  # fmt: skip
+    axes[0].set_title("Standard deviation per axis (world position, body rotation), log scale")
+    handles = {h.get_label(): h for ax in axes for h in ax.get_lines()}
+    fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncols=3,
+               fontsize=8)  # fmt: skip
     axes[-1].set_xlabel("time since start [s]")
     return fig
 
@@ -229,6 +260,14 @@ def fig_disagreement(data: RunData):
     return fig
 
 
+def _position_unobserved(tr: Trajectory) -> bool:
+    """Any world position axis unobserved at most nodes (its NEES says nothing)."""
+    from uwfuse.evaluate.observability import unobserved
+
+    m = unobserved(tr)
+    return m is not None and bool(np.mean(m[:, :3].any(axis=1)) > 0.5)
+
+
 def fig_errors(data: RunData, max_dt_s: float = 0.01):
     """Position error (unaligned) over time for every run, and the fused position NEES."""
     from uwfuse.errors import InputError
@@ -246,6 +285,7 @@ def fig_errors(data: RunData, max_dt_s: float = 0.01):
     if not errs:
         return None
     has_nees = any(np.isfinite(e["position_nees"]).any() for e in errs.values())
+    unobs = {n for n in errs if _position_unobserved(({"fused": data.fused} | data.baselines)[n])}
     fig = _figure(8, 5.6 if has_nees else 3.2)
     axes = np.atleast_1d(fig.subplots(2 if has_nees else 1, 1, sharex=True))
     t_ref = data.fused.t[0]
@@ -254,19 +294,28 @@ def fig_errors(data: RunData, max_dt_s: float = 0.01):
     axes[0].set_ylabel("position error [m]")
     axes[0].set_title("Position error vs ground truth (no alignment; start pose known)")
     axes[0].grid(True, alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8)
+    _legend_outside(axes[0])
     if has_nees:
         ax = axes[1]
+        left_out = []
         for name, e in errs.items():
             v = e["position_nees"]
-            if np.isfinite(v).any():
-                ax.plot(e["t"] - t_ref, np.where(v > 0, v, np.nan), **STYLE[name])
+            if not np.isfinite(v).any():
+                continue
+            if name in unobs:
+                left_out.append(STYLE[name]["label"])
+                continue
+            ax.plot(e["t"] - t_ref, np.where(v > 0, v, np.nan), **STYLE[name])
         ax.axhline(3.0, color="gray", lw=0.8, label="expected 3")
         ax.axhline(chi2_threshold(3), color="red", ls="--", lw=1.0, label="3σ: χ²₃(0.9973) = 14.16")
         ax.set_yscale("log")
+        ax.set_ylim(*NEES_BAND)
         ax.set_ylabel("position NEES")
         ax.grid(True, which="both", alpha=0.25)
-        ax.legend(loc="best", fontsize=8)
+        _legend_outside(ax)
+        if left_out:
+            ax.text(0.99, 0.04, ", ".join(left_out) + ": position unobserved, no NEES",
+                    transform=ax.transAxes, ha="right", fontsize=8, color="#9a3412")  # fmt: skip
     axes[-1].set_xlabel("time since start [s]")
     return fig
 

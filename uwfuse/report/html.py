@@ -36,17 +36,25 @@ CAPTIONS = {
     "3σ horizontal position ellipses (3 standard deviations along the principal axes of the "
     "world-frame position covariance), single-sensor baselines and ground truth where present.",
     "depth": "Depth (z, NED, positive down) over time.",
-    "std_dev": "Standard deviation per world axis and of yaw from the marginal covariances, "
-    "log scale: fused vs sonar-only vs camera-only (the paper's Fig. 7/8 view). Fusion should "
-    "stay below both single-sensor runs and not jump when one sensor drops out.",
+    "std_dev": "Standard deviation per world position axis and per body rotation axis from the "
+    "marginal covariances, log scale: fused vs sonar-only vs camera-only (the paper's Fig. 7/8 "
+    "view). An axis a run's sensors do not observe (a position σ larger than both 10 m and the "
+    "distance travelled, a rotation σ above 90°: the graph's unobserved variance, not a "
+    "measurement; the sonar alone measures neither depth, roll nor pitch, and its world "
+    "position follows that unknown attitude) is not plotted; the panel names the run instead. "
+    "Fusion should stay below both single-sensor runs and not jump when one sensor drops out.",
     "inliers": "Inliers per frame pair for each sensor. Dashed: the robustness threshold; "
     "shaded: outage windows (runs of pairs below the threshold).",
     "disagreement": "Per-pair disagreement between each sensor's own estimate and the fused "
     "motion of the same interval (fused poses interpolated at the pair times). The camera "
-    "gives only a translation direction, so its translation is compared as an angle.",
-    "errors": "Position error against ground truth without alignment (the start pose is known), "
-    "and the fused position NEES per node: 3 on average if the covariances are honest; nodes "
-    "above the dashed line lie outside their 3σ ellipsoid.",
+    "gives only its lens's translation direction, so it is compared, as an angle, with the "
+    "direction of the lens's fused motion (the body's motion with the camera lever arm's swing "
+    "in turns, as fuse applies it).",
+    "errors": "Top: position error against ground truth without alignment (the start pose is "
+    "known) of the fused, sonar-only and camera-only runs. Bottom: the position NEES per node "
+    "of each run whose position is observed: 3 on average if its covariances are honest; "
+    "nodes above the dashed line lie outside their 3σ ellipsoid. The axis shows 0.01–1000; "
+    "values outside it (NEES ≈ 0 at the prior's node) are off the axis.",
 }
 
 CSS = """
@@ -67,7 +75,8 @@ td.best{font-weight:700;background:#e6f4ea}
 .notes{background:#fff8c5;border:1px solid #d4a72c;border-radius:6px;padding:.5em 1.2em}
 .cards{display:flex;flex-wrap:wrap;gap:.8em}
 .card{background:#fff;border:1px solid #d0d7de;border-radius:6px;padding:.5em 1em;min-width:9em}
-.card .v{font-size:1.35em;font-weight:600}.card .l{color:#57606a;font-size:.82em}
+.card .v{font-size:1.35em;font-weight:600}.card .l{color:#57606a;font-size:.82em;max-width:14em}
+.unobs{color:#9a3412;font-style:italic}
 pre{background:#f6f8fa;border:1px solid #d0d7de;border-radius:6px;padding:.8em;overflow:auto;
 font-size:.85em}
 """
@@ -81,6 +90,15 @@ def _img(path: Path, name: str) -> str:
         f'<figure id="fig-{name}"><img alt="{E(name)}" src="data:image/png;base64,{b64}">'
         f"<figcaption>{E(CAPTIONS.get(name, name))}</figcaption></figure>"
     )
+
+
+def _unobserved(data: RunData) -> dict[str, list[str]]:
+    """Unobserved axes per run, keyed as metrics.json keys runs (for an older metrics.json)."""
+    from uwfuse.evaluate.observability import unobserved_axes
+
+    runs = {"fused": data.fused} | data.baselines
+    out = {k: unobserved_axes(v) for k, v in runs.items()}
+    return out | {f"{k}_only": v for k, v in out.items() if k != "fused"}
 
 
 def render_html(data: RunData, metrics: dict, figures: dict[str, Path], notes: list[str]) -> str:
@@ -118,13 +136,17 @@ def render_html(data: RunData, metrics: dict, figures: dict[str, Path], notes: l
             "NEES) and error figures are omitted. The table gives what needs no ground truth."
             "</p>"
         )
-    acc.append(metrics_table(metrics))
+    acc.append(metrics_table(metrics, _unobserved(data)))
     acc.append(
         '<p class="meta">ATE: absolute trajectory error, with SE(3) Umeyama alignment and without '
         "(start pose known). RPE: relative pose error over consecutive path segments of the "
-        "given length (pairs from the ground truth). Drift: translation error per distance "
-        "travelled. NEES: normalised estimation error squared; inside 3σ means position NEES ≤ "
-        "χ²₃(0.9973) = 14.16. Bold: best of the runs. Same definitions as evo.</p>"
+        "given length, pairs chosen on the ground truth's path (as evo_rpe with "
+        "--pairs_from_reference; evo's default chooses them on the estimate's). Drift: "
+        "translation error per distance travelled; final drift divides the last node's error by "
+        "the true path length. NEES: normalised estimation error squared; inside 3σ means "
+        "position NEES ≤ χ²₃(0.9973) = 14.16. <em>unobserved</em>: the run's sensors do not "
+        "observe an axis the value needs (see the uncertainty figure), so its σ, NEES and share "
+        "inside 3σ say nothing. Bold: best of the runs. ATE as evo_ape.</p>"
     )
     for n in metrics.get("notes") or []:
         acc.append(f'<p class="meta">{E(str(n))}</p>')

@@ -23,6 +23,8 @@ RUN_LABELS = {
 def _fmt(v, digits: int = 4) -> str:
     if v is None:
         return "–"
+    if isinstance(v, Unobserved):
+        return '<span class="unobs">unobserved</span>'
     if isinstance(v, bool):
         return "yes" if v else "no"
     if isinstance(v, int):
@@ -65,14 +67,26 @@ def _kv_table(d: dict) -> str:
     return "<table>" + "".join(rows) + "</table>"
 
 
-def _metric_rows(m: dict) -> tuple[list[str], list[tuple[str, list, bool]]]:
-    """The run names and the table rows (label, value per run, lower-is-better)."""
+def _metric_rows(
+    m: dict, unobserved: dict[str, list[str]] | None = None
+) -> tuple[list[str], list[tuple[str, list, bool]]]:
+    """The run names and the table rows (label, value per run, lower-is-better). A metric of
+    a run whose axes it needs are unobserved (``unobserved_axes`` in metrics.json, else
+    ``unobserved``: {run name: axes}) becomes :class:`Unobserved`."""
     names = list(_get(m, "trajectories") or {})
+    unobserved = {
+        n: _get(m, "trajectories", n, "unobserved_axes") or (unobserved or {}).get(n) or []
+        for n in names
+    }
     s = _get(m, "settings") or {}
     spec: list[tuple[str, tuple, bool]] = [
         ("nodes", ("n_nodes",), False),
-        ("path length [m]", ("path_length_m",), False),
-        ("final position σ [m]", ("final_position_sd_m",), True),
+        ("path length of the estimate [m]", ("path_length_m",), False),
+        (
+            "final position σ = √trace of the position covariance [m]",
+            ("final_position_sd_m",),
+            True,
+        ),
     ]
     if m.get("ground_truth"):
         ev = ("evaluation",)
@@ -102,7 +116,8 @@ def _metric_rows(m: dict) -> tuple[list[str], list[tuple[str, list, bool]]]:
             )  # fmt: skip
         spec += [
             ("final position error [m]", ev + ("drift", "final_error_m"), True),
-            ("final drift [% of distance]", ev + ("drift", "final_pct"), True),
+            ("true path length (ground truth) [m]", ev + ("drift", "path_length_m"), False),
+            ("final drift = final error / true path [%]", ev + ("drift", "final_pct"), True),
             ("position ANEES (ideal 3)", ev + ("consistency", "position", "anees"), False),
             ("pose ANEES (ideal 6)", ev + ("consistency", "pose", "anees"), False),
             ("inside 3σ ellipsoid, position [%] (ideal 99.73)",
@@ -113,13 +128,35 @@ def _metric_rows(m: dict) -> tuple[list[str], list[tuple[str, list, bool]]]:
         vals = [_get(m, "trajectories", n, *path) for n in names]
         if "inside" in label:
             vals = [None if v is None else 100.0 * v for v in vals]
+        needs = _NEEDS.get(path[-1] if path[-1] != "anees" else path[-2], ())
+        for i, n in enumerate(names):
+            gone = set(unobserved.get(n) or ()) & set(needs)
+            if gone and vals[i] is not None:
+                vals[i] = Unobserved()
         rows.append((label, vals, lower))
     return names, rows
 
 
-def metrics_table(m: dict) -> str:
-    """The side-by-side metrics table (fused | sonar only | camera only)."""
-    names, rows = _metric_rows(m)
+class Unobserved:
+    """A table cell whose value the run's measurements do not determine."""
+
+    def __str__(self) -> str:
+        return "unobserved"
+
+
+#: the axes a metric needs observed (by its key in metrics.json)
+_NEEDS = {
+    "final_position_sd_m": ("x", "y", "z"),
+    "position": ("x", "y", "z"),
+    "inside_3sigma_share": ("x", "y", "z"),
+    "pose": ("x", "y", "z", "roll", "pitch", "yaw"),
+}
+
+
+def metrics_table(m: dict, unobserved: dict[str, list[str]] | None = None) -> str:
+    """The side-by-side metrics table (fused | sonar only | camera only); ``unobserved`` as in
+    :func:`_metric_rows`."""
+    names, rows = _metric_rows(m, unobserved)
     head = "".join(f"<th>{E(RUN_LABELS.get(n, n))}</th>" for n in names)
     out = [f'<table class="metrics"><tr><th class="k">metric</th>{head}</tr>']
     for label, vals, lower in rows:
@@ -138,6 +175,8 @@ def metrics_table(m: dict) -> str:
 
 
 def sensor_table(data: RunData) -> str:
+    """Per-sensor stream summary, with ``fuse``'s own counts (per graph interval) beside the
+    per-pair ones and what tells them apart."""
     from uwfuse.evaluate.sensors import stream_summary
 
     thr = data.inlier_threshold
@@ -147,6 +186,10 @@ def sensor_table(data: RunData) -> str:
             cols[name] = stream_summary(e.t0, e.t1, e.inliers, thr)
     if not cols:
         return "<p>No estimates in the run folder: no per-sensor summary.</p>"
+    counts = _get(data.manifest, "counts", "fuse_fused") or {}
+    for name in cols:
+        cols[name]["graph_below"] = counts.get(f"{name}_below_threshold")
+    cols.get("sonar", {})["graph_uncovered"] = counts.get("sonar_uncovered")
     spec = (
         ("frames", "frames (pings / images)"),
         ("pairs", "frame pairs"),
@@ -155,12 +198,16 @@ def sensor_table(data: RunData) -> str:
         ("max_interval_s", "longest interval [s]"),
         ("gaps", "gaps (interval > 1.5× median)"),
         ("failed_pairs", "failed pairs (0 inliers)"),
-        ("weak_pairs", f"pairs below {thr} inliers"),
+        ("weak_pairs", f"frame pairs below {thr} inliers"),
+        ("graph_below", f"graph intervals below {thr} inliers (fuse)"),
+        ("graph_uncovered", "graph intervals not wholly inside a sonar pair (fuse)"),
         ("median_inliers", "median inliers"),
         ("outage_windows", "outage windows"),
         ("outage_total_s", "time in outages [s]"),
         ("longest_outage_s", "longest outage [s]"),
     )
+    if not counts:
+        spec = tuple(r for r in spec if not r[0].startswith("graph_"))
     head = "".join(f"<th>{E(n)}</th>" for n in cols)
     rows = "".join(
         f'<tr><td class="k">{E(lab)}</td>'
@@ -168,25 +215,43 @@ def sensor_table(data: RunData) -> str:
         + "</tr>"
         for k, lab in spec
     )
-    return f'<table><tr><th class="k">sensor</th>{head}</tr>{rows}</table>'
+    note = (
+        '<p class="meta">Frame pairs are each sensor\'s own (sonar ping to ping, camera frame to '
+        "frame). The graph intervals are fuse's: one per pair of consecutive camera frames "
+        "(the graph's nodes). A sonar pair spans several of them, and each interval takes the "
+        "time-weighted inliers of the sonar pairs covering it (each capped at the threshold, 0 "
+        "for any part no sonar pair covers, as at the ends of the dive), so one weak sonar "
+        "pair makes several weak intervals. Outage windows: runs of consecutive frame pairs "
+        "below the threshold.</p>"
+        if counts
+        else ""
+    )
+    return f'<table><tr><th class="k">sensor</th>{head}</tr>{rows}</table>{note}'
 
 
 def summary_cards(data: RunData, m: dict) -> str:
+    """The headline cards, each saying what it measures."""
     f = data.fused
+    fused = ("trajectories", "fused")
     items = [
-        (_fmt(len(f)), "fused nodes"),
+        (_fmt(len(f)), "fused nodes (camera frames)"),
         (_fmt(float(f.t[-1] - f.t[0]) if len(f) else 0.0) + " s", "duration"),
-        (_fmt(_get(m, "trajectories", "fused", "path_length_m")) + " m", "path length"),
-        (_fmt(_get(m, "trajectories", "fused", "final_position_sd_m")) + " m", "final σ (fused)"),
+        (_fmt(_get(m, *fused, "path_length_m")) + " m", "path length of the fused estimate"),
     ]
-    ate = _get(
-        m, "trajectories", "fused", "evaluation", "ate", "unaligned", "translation_m", "rmse"
-    )
+    true_len = _get(m, *fused, "evaluation", "drift", "path_length_m")
+    if true_len is not None:
+        items.append((_fmt(true_len) + " m", "true path length (ground truth)"))
+    sd = _get(m, *fused, "final_position_sd_m")
+    if sd is not None:
+        items.append(
+            (_fmt(sd) + " m", "final σ (fused): √trace of the last node's position covariance")
+        )
+    ate = _get(m, *fused, "evaluation", "ate", "unaligned", "translation_m", "rmse")
     if ate is not None:
-        items.append((_fmt(ate) + " m", "ATE RMSE (fused, unaligned)"))
-    d = _get(m, "trajectories", "fused", "evaluation", "drift", "final_pct")
+        items.append((_fmt(ate) + " m", "ATE RMSE (fused, unaligned: start pose known)"))
+    d = _get(m, *fused, "evaluation", "drift", "final_pct")
     if d is not None:
-        items.append((_fmt(d, 3) + " %", "final drift (fused)"))
+        items.append((_fmt(d, 3) + " %", "final drift (fused): final position error ÷ true path"))
     return '<div class="cards">' + "".join(
         f'<div class="card"><div class="v">{v}</div><div class="l">{E(lab)}</div></div>'
         for v, lab in items
@@ -231,14 +296,92 @@ def run_details(data: RunData) -> str:
     return "".join(parts)
 
 
+#: [estimate] keys that stand in for what an input lacks: shown only where the run used them
+_FALLBACKS = ("camera_intrinsics", "camera_extrinsic", "sonar_extrinsic")
+
+
+def used_config(data: RunData) -> tuple[dict, list[str]]:
+    """The effective config without what the run did not use: the ``[sim]`` table (the
+    simulator's, not the run's), the default camera intrinsics (an input without its own is
+    refused unless the config sets them, so the default is never used) and the default mounts
+    where ``estimates/manifest.json`` records the mounts the input gave. Returns the config
+    and a note per key left out."""
+    from uwfuse.estimate.config import EstimateConfig
+
+    cfg = {k: v for k, v in config_of(data.manifest).items() if k != "sim"}
+    left: list[str] = []
+    est = dict(cfg.get("estimate") or {})
+    mounts = _get(data.estimates_manifest, "T_body_sensor") or {}
+    default = EstimateConfig()
+    if "camera_intrinsics" in est and list(est["camera_intrinsics"]) == list(
+        default.camera_intrinsics
+    ):
+        del est["camera_intrinsics"]
+        left.append("estimate.camera_intrinsics: the input's own camera intrinsics were used")
+    for sensor in ("camera", "sonar"):
+        key = f"{sensor}_extrinsic"
+        if key in est and sensor in mounts:
+            del est[key]
+            left.append(f"estimate.{key}: the {sensor} mount used is in the table above")
+    if est:
+        cfg["estimate"] = est
+    else:
+        cfg.pop("estimate", None)
+    return cfg, left
+
+
+def mounts_table(data: RunData) -> str:
+    """The sensor mounts ``estimate`` used (``estimates/manifest.json``), and the camera lever
+    arm ``fuse`` applied, as translation (m) and Z-Y-X roll, pitch, yaw (deg) in the body."""
+    import numpy as np
+
+    from uwfuse.geometry import matrix_to_rpy
+
+    mounts = _get(data.estimates_manifest, "T_body_sensor") or {}
+    rows = []
+    for sensor, T in mounts.items():
+        try:
+            T = np.asarray(T, dtype=float).reshape(4, 4)
+        except (TypeError, ValueError):
+            continue
+        rpy = np.degrees(matrix_to_rpy(T[:3, :3]))
+        cells = "".join(f"<td>{_fmt(float(v))}</td>" for v in (*T[:3, 3], *rpy))
+        rows.append(f'<tr><td class="k">{E(str(sensor))}</td>{cells}</tr>')
+    if not rows:
+        return "<p>No sensor mounts recorded (estimates/manifest.json).</p>"
+    head = "".join(f"<th>{h}</th>" for h in ("x [m]", "y [m]", "z [m]", "roll [°]",
+                                              "pitch [°]", "yaw [°]"))  # fmt: skip
+    arm = data.camera_lever_arm_m
+    arm_p = (
+        f'<p class="meta">Camera lever arm fuse applied (lens in the body frame): '
+        f"{', '.join(_fmt(v) for v in arm)} m.</p>"
+        if arm is not None
+        else '<p class="meta">Camera lever arm fuse applied: none.</p>'
+    )
+    return (
+        "<h3>Sensor mounts used (T_body_sensor, body FRD)</h3>"
+        f'<table><tr><th class="k">sensor</th>{head}</tr>{"".join(rows)}</table>{arm_p}'
+    )
+
+
 def config_section(data: RunData) -> str:
-    cfg = config_of(data.manifest)
+    """The sensor mounts used and the effective config of what the run used."""
+    cfg, left = used_config(data)
+    parts = [mounts_table(data)]
     if not cfg:
-        return "<p>No effective config recorded in manifest.json.</p>"
+        parts.append("<p>No effective config recorded in manifest.json.</p>")
+        return "".join(parts)
     try:
         import tomli_w
 
         text = tomli_w.dumps(cfg)
     except (ImportError, TypeError, ValueError):
         text = json.dumps(cfg, indent=2, default=str)
-    return f"<pre>{E(text)}</pre>"
+    parts.append(f"<h3>Effective config</h3><pre>{E(text)}</pre>")
+    if left:
+        parts.append(
+            '<p class="meta">Left out (not used by this run): '
+            + "; ".join(E(x) for x in left)
+            + ".</p>"
+        )
+    return "".join(parts)
