@@ -132,3 +132,42 @@ def test_camera_direction_agrees_with_the_fused_lens_motion(run_dir):
     assert med <= 2.0 and med_late <= 2.0
     assert np.nanmedian(without["direction_deg"][late]) > 5.0
     np.testing.assert_allclose(with_arm["rotation_deg"], without["rotation_deg"])
+
+
+def test_fuse_with_ground_truth_starts_where_run_does(run_dir, tmp_path):
+    """``uwfuse fuse --ground-truth`` sets the prior as ``run`` does: on the sample dive, which
+    starts 6 m deep (not at the origin), its unaligned ATE equals the run's; ``--start-pose``
+    at that pose gives the same trajectory; without either the start is the origin and the
+    ATE is the depth off. The run folder carries the ground truth as TUM too."""
+    from uwfuse.evaluate.metrics import ate
+    from uwfuse.evaluate.summary import associate_for_evaluation
+    from uwfuse.io.trajectory import read_ground_truth, read_trajectory, read_tum
+
+    gt_csv = run_dir / "ground_truth.csv"
+    gt = read_ground_truth(gt_csv)
+    tum = read_tum(run_dir / "ground_truth.tum")
+    np.testing.assert_allclose(tum.positions_xyz, gt.positions_xyz, atol=1e-6)
+    m = json.loads((run_dir / "metrics.json").read_text())["trajectories"]["fused"]
+    run_ate = m["evaluation"]["ate"]["unaligned"]["translation_m"]["rmse"]
+
+    def fused_ate(*args: str) -> tuple[float, np.ndarray]:
+        out = tmp_path / f"t{len(list(tmp_path.iterdir()))}.csv"
+        r = CliRunner().invoke(cli, ["fuse", str(run_dir / "estimates"), "-o", str(out), *args])
+        assert r.exit_code == 0, r.output
+        e, g, _ = associate_for_evaluation(read_trajectory(out), gt)
+        return ate(e, g, align_se3=False)["translation_m"]["rmse"], e.positions_xyz
+
+    start = gt.positions_xyz[0]
+    assert np.linalg.norm(start) > 5.0  # not the origin
+    with_gt, p_gt = fused_ate("--ground-truth", str(gt_csv))
+    print(f"unaligned ATE: run {run_ate:.6f} m, fuse --ground-truth {with_gt:.6f} m")
+    assert with_gt == pytest.approx(run_ate, rel=1e-6)
+    t0 = pd.read_csv(run_dir / "estimates" / "camera_estimates.csv").iloc[0, 0]
+    i = int(np.argmin(np.abs(gt.t - t0)))
+    pose = [*gt.positions_xyz[i], *np.degrees(gt.orientations_rpy[i])]
+    _, p_pose = fused_ate("--start-pose", ",".join(f"{v:.12g}" for v in pose))
+    np.testing.assert_allclose(p_pose, p_gt, atol=1e-6)
+    at_origin, _ = fused_ate()
+    assert at_origin > 3.0 * run_ate
+    r = CliRunner().invoke(cli, ["fuse", str(run_dir / "estimates"), "--start-pose", "1,2"])
+    assert r.exit_code == 2 and "--start-pose" in r.output

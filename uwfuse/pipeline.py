@@ -8,7 +8,7 @@ Run folder layout::
       trajectory.csv        fused (+ trajectory_cov.npy, trajectory.tum, trajectory.mcap)
       baselines/sonar/      trajectory.csv (+ _cov.npy, .tum): sonar factors only
       baselines/camera/     trajectory.csv (+ _cov.npy, .tum): camera factors only
-      ground_truth.csv      where ground truth was found
+      ground_truth.csv      where ground truth was found (+ ground_truth.tum, for evo)
       metrics.json          evaluation (uwfuse.evaluate)
       report.html, figures/*.png
       manifest.json         version, inputs (sizes, sha256), effective config, timings
@@ -59,6 +59,32 @@ def describe_input(path: Path) -> dict[str, Any]:
     return {"path": str(path.resolve()), "size_bytes": int(size), "sha256": sha256_of(path, files)}
 
 
+def read_ground_truth_file(path: str | Path):
+    """A ground-truth file as a Trajectory: TUM (``.tum``, ``.txt``) or ground_truth.csv."""
+    from uwfuse.io.trajectory import read_ground_truth, read_tum
+
+    p = Path(path)
+    return read_tum(p) if p.suffix.lower() in (".tum", ".txt") else read_ground_truth(p)
+
+
+def first_frame_time(sonar, camera) -> float | None:
+    """The time (s) the graph's first node stands at: the first camera frame, else the first
+    sonar frame (a sonar-only run without camera estimates), else None."""
+    if len(camera):
+        return float(camera.t0[0])
+    return float(sonar.t0[0]) if len(sonar) else None
+
+
+def with_start_pose(fuse_cfg, pose: tuple[float, ...]):
+    """The fusion config with its prior at ``pose`` = (x, y, z m, roll, pitch, yaw deg),
+    world NED."""
+    x, y, z, r, p, yw = (float(v) for v in pose)
+    prior = dataclasses.replace(
+        fuse_cfg.prior, x_m=x, y_m=y, z_m=z, roll_deg=r, pitch_deg=p, yaw_deg=yw
+    )
+    return dataclasses.replace(fuse_cfg, prior=prior)
+
+
 def load_ground_truth(
     ground_truth: str | Path | None,
     input_path: Path,
@@ -68,13 +94,10 @@ def load_ground_truth(
 ) -> Any:
     """Ground truth as a :class:`~uwfuse.io.trajectory.Trajectory`, or None (see module doc).
     The topics are the ones ``estimate`` was given (so the input opens the same way)."""
-    from uwfuse.io.trajectory import Trajectory, read_ground_truth, read_tum
+    from uwfuse.io.trajectory import Trajectory
 
     if ground_truth is not None:
-        p = Path(ground_truth)
-        if p.suffix.lower() in (".tum", ".txt"):
-            return read_tum(p)
-        return read_ground_truth(p)
+        return read_ground_truth_file(ground_truth)
     from uwfuse.io.sources import open_source
 
     gt = open_source(input_path, est_cfg, camera_topic, sonar_topic).ground_truth()
@@ -92,13 +115,7 @@ def prior_from_ground_truth(fuse_cfg, gt, t0: float):
             abs(gt.t[i] - t0),
         )
         return fuse_cfg
-    x, y, z = gt.positions_xyz[i]
-    r, p, yw = np.degrees(gt.orientations_rpy[i])
-    prior = dataclasses.replace(
-        fuse_cfg.prior, x_m=float(x), y_m=float(y), z_m=float(z),
-        roll_deg=float(r), pitch_deg=float(p), yaw_deg=float(yw),
-    )  # fmt: skip
-    return dataclasses.replace(fuse_cfg, prior=prior)
+    return with_start_pose(fuse_cfg, (*gt.positions_xyz[i], *np.degrees(gt.orientations_rpy[i])))
 
 
 def run_mission(
@@ -149,6 +166,7 @@ def run_mission(
     if gt is not None and len(camera):
         fuse_cfg = prior_from_ground_truth(fuse_cfg, gt, float(camera.t0[0]))
         write_ground_truth(run_dir / "ground_truth.csv", gt)
+        write_tum(run_dir / "ground_truth.tum", gt)  # for evo
 
     runs: dict[str, Any] = {}
     for name, sensors in {"fused": fuse_cfg.sensors, **BASELINES}.items():

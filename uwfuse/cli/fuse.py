@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 from pathlib import Path
 
 import click
@@ -24,6 +25,21 @@ def _parse_sensors(ctx: click.Context, param: click.Parameter, value: str | None
     from uwfuse.fuse.config import sensor_order
 
     return sensor_order(items)
+
+
+def _parse_pose(ctx: click.Context, param: click.Parameter, value: str | None):
+    if value is None:
+        return None
+    try:
+        pose = tuple(float(v) for v in value.split(","))
+    except ValueError:
+        pose = ()
+    if len(pose) != 6 or not all(math.isfinite(v) for v in pose):
+        raise click.BadParameter(
+            f"expected x,y,z,roll,pitch,yaw (m and degrees, 6 numbers), got {value!r}",
+            param_hint="--start-pose",
+        )
+    return pose
 
 
 @click.command(name="fuse")
@@ -49,11 +65,29 @@ def _parse_sensors(ctx: click.Context, param: click.Parameter, value: str | None
     default=None,
     help="Also write the trajectory in TUM format (t tx ty tz qx qy qz qw) for evo.",
 )
+@click.option(
+    "--ground-truth",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="ground_truth.csv or TUM file: the prior (start pose) is its pose at the first "
+    "camera frame, as `uwfuse run` sets it.",
+)
+@click.option(
+    "--start-pose",
+    callback=_parse_pose,
+    default=None,
+    metavar="X,Y,Z,ROLL,PITCH,YAW",
+    help="Start pose for the prior: world NED metres and Z-Y-X degrees. Default: the "
+    "config's [fuse.prior] (the origin, level, heading north).",
+)
 @click.option("--show-config", is_flag=True, help="Print the effective config as TOML and exit.")
 @config_option
 @overwrite_option
 @verbosity_options
-def command(estimates_dir, output, sensors, tum, show_config, config_path, overwrite) -> None:
+def command(
+    estimates_dir, output, sensors, tum, ground_truth, start_pose, show_config, config_path,
+    overwrite,
+) -> None:  # fmt: skip
     """Fuse sonar and camera estimates in a GTSAM factor graph (paper Sec. V).
 
     Reads ESTIMATES_DIR/sonar_estimates.csv and camera_estimates.csv (DESIGN.md formats),
@@ -67,6 +101,12 @@ def command(estimates_dir, output, sensors, tum, show_config, config_path, overw
         import dataclasses
 
         cfg = dataclasses.replace(cfg, sensors=sensors)
+    if ground_truth is not None and start_pose is not None:
+        raise click.UsageError("give --ground-truth or --start-pose, not both")
+    if start_pose is not None:
+        from uwfuse.pipeline import with_start_pose
+
+        cfg = with_start_pose(cfg, start_pose)
     if show_config:
         click.echo(to_toml(cfg, "fuse"), nl=False)
         return
@@ -74,6 +114,9 @@ def command(estimates_dir, output, sensors, tum, show_config, config_path, overw
         raise click.UsageError("missing argument ESTIMATES_DIR")
 
     from uwfuse.fuse.pipeline import run_fuse
+
+    if ground_truth is not None:
+        cfg = _prior_from_ground_truth(cfg, estimates_dir, ground_truth)
 
     result = run_fuse(estimates_dir, output, cfg, tum_path=tum, overwrite=overwrite)
     log.info(
@@ -87,3 +130,24 @@ def command(estimates_dir, output, sensors, tum, show_config, config_path, overw
         result.seconds.get("total", 0.0),
     )
     log.debug("fuse: stage seconds %s; counts %s", result.seconds, result.counts)
+
+
+def _prior_from_ground_truth(cfg, estimates_dir: Path, ground_truth: Path):
+    """``cfg`` with its prior at the ground truth's pose at the graph's first node (the first
+    camera frame), as ``uwfuse run`` does."""
+    from uwfuse.errors import InputError
+    from uwfuse.fuse.pipeline import read_estimates_dir
+    from uwfuse.pipeline import first_frame_time, prior_from_ground_truth, read_ground_truth_file
+
+    gt = read_ground_truth_file(ground_truth)
+    sonar, camera = read_estimates_dir(estimates_dir, cfg.sensors)
+    t0 = first_frame_time(sonar, camera)
+    if t0 is None or len(gt) == 0:
+        raise InputError(f"{ground_truth}: no ground truth or no estimates to start from")
+    out = prior_from_ground_truth(cfg, gt, t0)
+    p = out.prior
+    log.info(
+        "fuse: start pose from %s at t=%.3f s: %.3f, %.3f, %.3f m, %.2f, %.2f, %.2f deg",
+        ground_truth, t0, p.x_m, p.y_m, p.z_m, p.roll_deg, p.pitch_deg, p.yaw_deg,
+    )  # fmt: skip
+    return out
