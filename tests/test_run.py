@@ -82,7 +82,11 @@ def test_every_output_exists_and_parses(run_dir):
     with open(run_dir / "trajectory.mcap", "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         topics = {ch.topic for _, ch, _, _ in reader.iter_decoded_messages()}
-    assert topics == {"/uwfuse/pose", "/uwfuse/path"}
+    assert topics == {"/tf", "/tf_static", "/uwfuse/pose", "/uwfuse/path"} | {
+        f"/uwfuse/{k}/{m}"
+        for k in ("baselines/sonar", "baselines/camera", "ground_truth")
+        for m in ("pose", "path")
+    }
 
 
 def test_fused_drifts_less_than_both_baselines_on_nominal_sample(run_dir):
@@ -171,3 +175,45 @@ def test_fuse_with_ground_truth_starts_where_run_does(run_dir, tmp_path):
     assert at_origin > 3.0 * run_ate
     r = CliRunner().invoke(cli, ["fuse", str(run_dir / "estimates"), "--start-pose", "1,2"])
     assert r.exit_code == 2 and "--start-pose" in r.output
+
+
+def test_trajectory_mcap_stamps_are_the_camera_frames(run_dir):
+    """Every fused pose and /tf stamp in trajectory.mcap is an input camera frame's header
+    stamp (the MCAP's own), and the body frame hangs off world_ned. Times pass through float
+    seconds today (0.24 µs resolution at 1.7e9 s), so they agree to 250 ns; to the ns once
+    stamps are integer ns end to end (the strict xfail below)."""
+    stamps, cam = _mcap_and_camera_stamps(run_dir)
+    assert len(stamps["/uwfuse/pose"]) == len(cam) == 600
+    for topic in ("/uwfuse/pose", "/tf", "/uwfuse/path"):
+        assert np.max(np.abs(np.array(stamps[topic]) - cam)) <= 250, topic
+
+
+@pytest.mark.xfail(strict=True, reason="stamps pass through float seconds (integer-ns work)")
+def test_trajectory_mcap_stamps_equal_camera_frames_to_the_ns(run_dir):
+    stamps, cam = _mcap_and_camera_stamps(run_dir)
+    assert stamps["/uwfuse/pose"] == cam.tolist()
+
+
+def _mcap_and_camera_stamps(run_dir):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    def ns(st):
+        return st.sec * 10**9 + st.nanosec
+
+    stamps: dict[str, list[int]] = {}
+    with open(run_dir / "trajectory.mcap", "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, ch, _, ros in reader.iter_decoded_messages():
+            if ch.topic == "/tf":
+                (tf,) = ros.transforms
+                assert (tf.header.frame_id, tf.child_frame_id) == ("world_ned", "base_link")
+                stamps.setdefault("/tf", []).append(ns(tf.header.stamp))
+            elif ch.topic in ("/uwfuse/pose", "/uwfuse/path"):
+                assert ros.header.frame_id == "world_ned"
+                stamps.setdefault(ch.topic, []).append(ns(ros.header.stamp))
+    with open(SAMPLE, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        cam = np.array([ns(ros.header.stamp) for _, _, _, ros in reader.iter_decoded_messages(
+            topics=["/camera/image_raw/compressed"])])  # fmt: skip
+    return stamps, cam

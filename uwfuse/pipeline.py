@@ -5,7 +5,8 @@ Run folder layout::
 
     RUN_DIR/
       estimates/            sonar_estimates.csv, camera_estimates.csv, manifest.json
-      trajectory.csv        fused (+ trajectory_cov.npy, trajectory.tum, trajectory.mcap)
+      trajectory.csv        fused (+ trajectory_cov.npy, trajectory.tum)
+      trajectory.mcap       fused, baselines and ground truth for Foxglove (io.trajectory_mcap)
       baselines/sonar/      trajectory.csv (+ _cov.npy, .tum): sonar factors only
       baselines/camera/     trajectory.csv (+ _cov.npy, .tum): camera factors only
       ground_truth.csv      where ground truth was found (+ ground_truth.tum, for evo)
@@ -195,7 +196,10 @@ def run_mission(
     timings["evaluate"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    write_trajectory_mcap(run_dir / "trajectory.mcap", runs["fused"].trajectory)
+    write_trajectory_mcap(
+        run_dir / "trajectory.mcap", runs["fused"].trajectory,
+        baselines={k: runs[k].trajectory for k in BASELINES}, ground_truth=gt,
+    )  # fmt: skip
     timings["export"] = time.perf_counter() - t
 
     manifest = {

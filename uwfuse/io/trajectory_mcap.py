@@ -1,11 +1,19 @@
 """The fused trajectory as a ROS 2 MCAP that Foxglove (or ``ros2 bag``) opens beside the log.
 
-Topics (``ros2msg`` schemas, CDR):
+Topics (``ros2msg`` schemas, CDR; log time = header stamp, ns):
 
-- ``/uwfuse/pose`` — ``geometry_msgs/msg/PoseWithCovarianceStamped``, one message per node,
-  ``header.stamp`` = node time, log time = node time (ns).
-- ``/uwfuse/path`` — ``nav_msgs/msg/Path``, one message with every node as a
-  ``geometry_msgs/msg/PoseStamped``, stamped with the last node time.
+- ``/tf_static`` — ``tf2_msgs/msg/TFMessage``, once: ``world_enu`` (x east, y north, z up,
+  the frame Foxglove draws z-up) → ``world_ned`` (the data's frame). Pick ``world_enu`` as
+  the 3D panel's display frame and the dive shows right side up.
+- ``/tf`` — ``tf2_msgs/msg/TFMessage`` per node: ``world_ned`` → ``base_link`` (the body,
+  FRD), so the vehicle moves in the 3D panel.
+- ``/uwfuse/pose`` — ``geometry_msgs/msg/PoseWithCovarianceStamped`` per node, ``header.stamp``
+  = node time.
+- ``/uwfuse/path`` — ``nav_msgs/msg/Path`` per node: the track so far (it grows as the log
+  plays; past ``MAX_PATH_POSES`` nodes every k-th node is kept, and always the newest).
+- ``/uwfuse/baselines/<name>/pose`` and ``/path`` — the same for each single-sensor baseline;
+  ``/uwfuse/ground_truth/pose`` (``geometry_msgs/msg/PoseStamped``) and ``/path`` for the
+  ground truth, at its own stamps.
 
 Frames: ``header.frame_id`` is the world frame, ``"world_ned"`` by default (x north, y east,
 z down); the pose is the vehicle body (FRD) in that frame, orientation as a unit quaternion.
@@ -35,7 +43,16 @@ from uwfuse.io.trajectory import Trajectory
 
 POSE_TOPIC = "/uwfuse/pose"
 PATH_TOPIC = "/uwfuse/path"
+TF_TOPIC = "/tf"
+TF_STATIC_TOPIC = "/tf_static"
 FRAME_ID = "world_ned"
+ENU_FRAME_ID = "world_enu"
+BODY_FRAME_ID = "base_link"
+#: most poses one Path message carries (longer tracks keep every k-th node and the newest)
+MAX_PATH_POSES = 1000
+#: NED in ENU: x_ned = y_enu (north), y_ned = x_enu (east), z_ned = −z_enu; a half turn about
+#: (1, 1, 0)/√2, as a quaternion (w, x, y, z)
+Q_ENU_NED = (0.0, 0.5**0.5, 0.5**0.5, 0.0)
 
 # ROS 2 message definitions (ros2/common_interfaces, rcl_interfaces), concatenated as MCAP's
 # ros2msg encoding wants: the top-level definition, then each dependency after a line of
@@ -67,6 +84,20 @@ POSE_WITH_COV_STAMPED_SCHEMA = "std_msgs/Header header\nPoseWithCovariance pose\
 PATH_SCHEMA = "std_msgs/Header header\ngeometry_msgs/PoseStamped[] poses\n" + _deps(
     ("geometry_msgs/PoseStamped", _POSE_STAMPED), *_COMMON
 )
+POSE_STAMPED_SCHEMA = _POSE_STAMPED.replace("Pose pose", "geometry_msgs/Pose pose") + _deps(
+    *_COMMON
+)
+TF_SCHEMA = "geometry_msgs/TransformStamped[] transforms\n" + _deps(
+    (
+        "geometry_msgs/TransformStamped",
+        "std_msgs/Header header\nstring child_frame_id\nTransform transform\n",
+    ),
+    ("std_msgs/Header", _HEADER),
+    ("builtin_interfaces/Time", _TIME),
+    ("geometry_msgs/Transform", "Vector3 translation\nQuaternion rotation\n"),
+    ("geometry_msgs/Vector3", _POINT),
+    ("geometry_msgs/Quaternion", _QUATERNION),
+)
 
 
 def gtsam_to_ros_covariance(R_w_b: np.ndarray, cov6: np.ndarray) -> np.ndarray:
@@ -92,53 +123,118 @@ def ros_to_gtsam_covariance(R_w_b: np.ndarray, cov_ros: np.ndarray) -> np.ndarra
     return S[:, order][:, :, order]
 
 
+def stamps_ns(traj: Trajectory) -> np.ndarray:
+    """(N,) int64 ns of the node times (s)."""
+    return np.round(np.asarray(traj.t, dtype=np.float64) * 1e9).astype(np.int64)
+
+
+def _ros_covariance(traj: Trajectory) -> np.ndarray:
+    n = len(traj)
+    if traj.cov6 is not None and n:
+        return gtsam_to_ros_covariance(traj.rotations, traj.cov6).reshape(n, 36)
+    cov = np.zeros((n, 36))
+    cov[:, 0] = -1.0
+    return cov
+
+
+def _path_indices(i: int) -> np.ndarray:
+    """Nodes the Path at node ``i`` carries: all up to ``MAX_PATH_POSES``, else every k-th
+    (k fixed as the track grows) and ``i``."""
+    k = 1
+    while (i + 1) / k > MAX_PATH_POSES:
+        k *= 2
+    idx = np.arange(0, i + 1, k)
+    return idx if idx[-1] == i else np.append(idx, i)
+
+
+class _Out:
+    """One MCAP being written: schemas registered once, a message per call."""
+
+    def __init__(self, fh, frame_id: str):
+        from mcap_ros2.writer import Writer
+
+        self.w = Writer(fh)
+        self.frame_id = frame_id
+        self.schemas: dict[str, object] = {}
+        self.seq: dict[str, int] = {}
+
+    def write(self, topic: str, type_: str, schema: str, msg: dict, t_ns: int) -> None:
+        if type_ not in self.schemas:
+            self.schemas[type_] = self.w.register_msgdef(type_, schema)
+        seq = self.seq.get(topic, 0)
+        self.seq[topic] = seq + 1
+        self.w.write_message(topic, self.schemas[type_], msg, log_time=t_ns,
+                             publish_time=t_ns, sequence=seq)  # fmt: skip
+
+    def track(self, prefix: str, traj: Trajectory, t_ns: np.ndarray, tf: bool) -> None:
+        """Pose (with covariance where the trajectory has it), growing path and, for the
+        fused track, the body's /tf; ``prefix`` + ``/pose``, ``/path``."""
+        n = len(traj)
+        q = traj.orientations_quat_wxyz if n else np.zeros((0, 4))
+        has_cov = traj.cov6 is not None
+        cov = _ros_covariance(traj)
+        stamped = []
+        for i in range(n):
+            ti = int(t_ns[i])
+            pose = pose_msg(traj.positions_xyz[i], q[i])
+            header = header_msg(ti, self.frame_id)
+            if has_cov or tf:
+                msg = {"header": header, "pose": {"pose": pose, "covariance": cov[i].tolist()}}
+                self.write(f"{prefix}/pose", "geometry_msgs/msg/PoseWithCovarianceStamped",
+                           POSE_WITH_COV_STAMPED_SCHEMA, msg, ti)  # fmt: skip
+            else:
+                self.write(f"{prefix}/pose", "geometry_msgs/msg/PoseStamped",
+                           POSE_STAMPED_SCHEMA, {"header": header, "pose": pose}, ti)  # fmt: skip
+            stamped.append({"header": header, "pose": pose})
+            if tf:
+                x, y, z = (float(v) for v in traj.positions_xyz[i])
+                w_, qx, qy, qz = (float(v) for v in q[i])
+                tr = {"header": header, "child_frame_id": BODY_FRAME_ID,
+                      "transform": {"translation": {"x": x, "y": y, "z": z},
+                                    "rotation": {"x": qx, "y": qy, "z": qz, "w": w_}}}  # fmt: skip
+                self.write(TF_TOPIC, "tf2_msgs/msg/TFMessage", TF_SCHEMA, {"transforms": [tr]}, ti)
+            poses = [stamped[j] for j in _path_indices(i)]
+            self.write(f"{prefix}/path", "nav_msgs/msg/Path", PATH_SCHEMA,
+                       {"header": header, "poses": poses}, ti)  # fmt: skip
+
+    def static_enu(self, t_ns: int) -> None:
+        w_, qx, qy, qz = Q_ENU_NED
+        tr = {"header": header_msg(t_ns, ENU_FRAME_ID), "child_frame_id": self.frame_id,
+              "transform": {"translation": {"x": 0.0, "y": 0.0, "z": 0.0},
+                            "rotation": {"x": qx, "y": qy, "z": qz, "w": w_}}}  # fmt: skip
+        self.write(TF_STATIC_TOPIC, "tf2_msgs/msg/TFMessage", TF_SCHEMA, {"transforms": [tr]},
+                   t_ns)  # fmt: skip
+
+
 def write_trajectory_mcap(
     path: str | Path,
     traj: Trajectory,
     frame_id: str = FRAME_ID,
     pose_topic: str = POSE_TOPIC,
     path_topic: str = PATH_TOPIC,
+    baselines: dict[str, Trajectory] | None = None,
+    ground_truth: Trajectory | None = None,
+    t_ns: np.ndarray | None = None,
 ) -> None:
-    """Atomically write ``traj`` as an MCAP (see the module doc for topics, frames, order)."""
-    from mcap_ros2.writer import Writer
-
-    n = len(traj)
-    t_ns = np.round(np.asarray(traj.t, dtype=np.float64) * 1e9).astype(np.int64)
-    q = traj.orientations_quat_wxyz if n else np.zeros((0, 4))
-    if traj.cov6 is not None and n:
-        cov = gtsam_to_ros_covariance(traj.rotations, traj.cov6).reshape(n, 36)
-    else:
-        cov = np.zeros((n, 36))
-        cov[:, 0] = -1.0
+    """Atomically write ``traj`` (and the ``baselines``, ``ground_truth`` where given) as an
+    MCAP; see the module doc for topics and frames. ``t_ns``: the nodes' stamps (int ns),
+    default the node times rounded to ns."""
+    if pose_topic.rsplit("/", 1)[0] != path_topic.rsplit("/", 1)[0]:
+        raise ValueError("pose_topic and path_topic must share their prefix")
+    prefix = pose_topic.rsplit("/", 1)[0]
+    stamps = stamps_ns(traj) if t_ns is None else np.asarray(t_ns, dtype=np.int64)
+    others = {f"{prefix}/baselines/{k}": v for k, v in (baselines or {}).items()}
+    if ground_truth is not None:
+        others[f"{prefix}/ground_truth"] = ground_truth
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
-            w = Writer(fh)
-            s_pose = w.register_msgdef(
-                "geometry_msgs/msg/PoseWithCovarianceStamped", POSE_WITH_COV_STAMPED_SCHEMA
-            )
-            s_path = w.register_msgdef("nav_msgs/msg/Path", PATH_SCHEMA)
-            stamped = []
-            for i in range(n):
-                pose = pose_msg(traj.positions_xyz[i], q[i])
-                header = header_msg(int(t_ns[i]), frame_id)
-                w.write_message(
-                    pose_topic,
-                    s_pose,
-                    {"header": header, "pose": {"pose": pose, "covariance": cov[i].tolist()}},
-                    log_time=int(t_ns[i]),
-                    publish_time=int(t_ns[i]),
-                    sequence=i,
-                )
-                stamped.append({"header": header, "pose": pose})
-            if n:
-                w.write_message(
-                    path_topic,
-                    s_path,
-                    {"header": header_msg(int(t_ns[-1]), frame_id), "poses": stamped},
-                    log_time=int(t_ns[-1]),
-                    publish_time=int(t_ns[-1]),
-                )
-            w.finish()
+            out = _Out(fh, frame_id)
+            if len(traj):
+                out.static_enu(int(stamps[0]))
+            out.track(prefix, traj, stamps, tf=True)
+            for pre, tr in others.items():
+                out.track(pre, tr, stamps_ns(tr), tf=False)
+            out.w.finish()
 
 
 def read_trajectory_mcap(path: str | Path, pose_topic: str = POSE_TOPIC) -> Trajectory:
