@@ -31,6 +31,7 @@ matrix reordered to translation-first and ``B = diag(R, R)``. The position block
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +39,6 @@ import numpy as np
 from uwfuse.errors import InputError
 from uwfuse.geometry import ROT, TRANS, matrix_to_rpy_batch, quat_wxyz_to_matrix_batch
 from uwfuse.io.atomic import atomic_path
-from uwfuse.io.mcap_writer import header_msg, pose_msg
 from uwfuse.io.trajectory import Trajectory
 
 POSE_TOPIC = "/uwfuse/pose"
@@ -147,63 +147,114 @@ def _path_indices(i: int) -> np.ndarray:
     return idx if idx[-1] == i else np.append(idx, i)
 
 
+class _Cdr:
+    """Little-endian plain CDR (what ROS 2 and mcap-ros2-support read), built directly: the
+    growing paths hold ~N²/2 poses, too many for a per-field encoder. ``start`` is the body
+    offset (mod 8) the bytes will sit at, for alignment."""
+
+    def __init__(self, start: int = 0):
+        self.buf = bytearray(start)
+        self.start = start
+
+    def align(self, n: int) -> None:
+        self.buf += bytes(-len(self.buf) % n)
+
+    def u32(self, v: int) -> None:
+        self.align(4)
+        self.buf += struct.pack("<I", v)
+
+    def header(self, t_ns: int, frame_id: str) -> None:
+        sec, nsec = divmod(int(t_ns), 10**9)
+        self.align(4)
+        self.buf += struct.pack("<iI", sec, nsec)
+        self.string(frame_id)
+
+    def string(self, s: str) -> None:
+        b = s.encode() + b"\0"
+        self.u32(len(b))
+        self.buf += b
+
+    def f64(self, values) -> None:
+        self.align(8)
+        self.buf += np.asarray(values, dtype="<f8").tobytes()
+
+    def body(self) -> bytes:
+        return bytes(self.buf[self.start :])
+
+
+_ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little endian
+
+
 class _Out:
-    """One MCAP being written: schemas registered once, a message per call."""
+    """One MCAP being written: a schema and a channel per message type and topic."""
 
     def __init__(self, fh, frame_id: str):
-        from mcap_ros2.writer import Writer
+        from mcap.writer import CompressionType, Writer
 
-        self.w = Writer(fh)
+        self.w = Writer(fh, compression=CompressionType.ZSTD)
+        self.w.start(profile="ros2", library="uwfuse")
         self.frame_id = frame_id
-        self.schemas: dict[str, object] = {}
+        self.schemas: dict[str, int] = {}
+        self.channels: dict[str, int] = {}
         self.seq: dict[str, int] = {}
 
-    def write(self, topic: str, type_: str, schema: str, msg: dict, t_ns: int) -> None:
+    def write(self, topic: str, type_: str, schema: str, body: bytes, t_ns: int) -> None:
         if type_ not in self.schemas:
-            self.schemas[type_] = self.w.register_msgdef(type_, schema)
+            self.schemas[type_] = self.w.register_schema(type_, "ros2msg", schema.encode())
+        if topic not in self.channels:
+            self.channels[topic] = self.w.register_channel(topic, "cdr", self.schemas[type_])
         seq = self.seq.get(topic, 0)
         self.seq[topic] = seq + 1
-        self.w.write_message(topic, self.schemas[type_], msg, log_time=t_ns,
-                             publish_time=t_ns, sequence=seq)  # fmt: skip
+        self.w.add_message(self.channels[topic], log_time=t_ns, data=_ENCAPSULATION + body,
+                           publish_time=t_ns, sequence=seq)  # fmt: skip
 
     def track(self, prefix: str, traj: Trajectory, t_ns: np.ndarray, tf: bool) -> None:
-        """Pose (with covariance where the trajectory has it), growing path and, for the
-        fused track, the body's /tf; ``prefix`` + ``/pose``, ``/path``."""
+        """Pose (with covariance where the trajectory has it, or on the fused track), growing
+        path and, with ``tf``, the body on /tf; topics ``prefix`` + ``/pose``, ``/path``."""
         n = len(traj)
         q = traj.orientations_quat_wxyz if n else np.zeros((0, 4))
-        has_cov = traj.cov6 is not None
+        pose7 = np.concatenate([traj.positions_xyz, q[:, [1, 2, 3, 0]]], axis=1)  # x y z, xyzw
+        with_cov = traj.cov6 is not None or tf
         cov = _ros_covariance(traj)
-        stamped = []
+        elems: dict[int, list[bytes]] = {0: [], 4: []}  # PoseStamped at body offset 0 / 4 mod 8
         for i in range(n):
             ti = int(t_ns[i])
-            pose = pose_msg(traj.positions_xyz[i], q[i])
-            header = header_msg(ti, self.frame_id)
-            if has_cov or tf:
-                msg = {"header": header, "pose": {"pose": pose, "covariance": cov[i].tolist()}}
+            for m in (0, 4):
+                c = _Cdr(m)
+                c.header(ti, self.frame_id)
+                c.f64(pose7[i])
+                elems[m].append(c.body())
+            c = _Cdr()
+            c.header(ti, self.frame_id)
+            c.f64(pose7[i])
+            if with_cov:
+                c.f64(cov[i])
                 self.write(f"{prefix}/pose", "geometry_msgs/msg/PoseWithCovarianceStamped",
-                           POSE_WITH_COV_STAMPED_SCHEMA, msg, ti)  # fmt: skip
+                           POSE_WITH_COV_STAMPED_SCHEMA, c.body(), ti)  # fmt: skip
             else:
                 self.write(f"{prefix}/pose", "geometry_msgs/msg/PoseStamped",
-                           POSE_STAMPED_SCHEMA, {"header": header, "pose": pose}, ti)  # fmt: skip
-            stamped.append({"header": header, "pose": pose})
+                           POSE_STAMPED_SCHEMA, c.body(), ti)  # fmt: skip
             if tf:
-                x, y, z = (float(v) for v in traj.positions_xyz[i])
-                w_, qx, qy, qz = (float(v) for v in q[i])
-                tr = {"header": header, "child_frame_id": BODY_FRAME_ID,
-                      "transform": {"translation": {"x": x, "y": y, "z": z},
-                                    "rotation": {"x": qx, "y": qy, "z": qz, "w": w_}}}  # fmt: skip
-                self.write(TF_TOPIC, "tf2_msgs/msg/TFMessage", TF_SCHEMA, {"transforms": [tr]}, ti)
-            poses = [stamped[j] for j in _path_indices(i)]
-            self.write(f"{prefix}/path", "nav_msgs/msg/Path", PATH_SCHEMA,
-                       {"header": header, "poses": poses}, ti)  # fmt: skip
+                self._tf(TF_TOPIC, ti, self.frame_id, BODY_FRAME_ID, pose7[i])
+            idx = _path_indices(i)
+            c = _Cdr()
+            c.header(ti, self.frame_id)
+            c.u32(len(idx))
+            first = elems[len(c.buf) % 8][idx[0]]
+            body = c.body() + first + b"".join(elems[0][j] for j in idx[1:])
+            self.write(f"{prefix}/path", "nav_msgs/msg/Path", PATH_SCHEMA, body, ti)
+
+    def _tf(self, topic: str, t_ns: int, parent: str, child: str, pose7) -> None:
+        c = _Cdr()
+        c.u32(1)
+        c.header(t_ns, parent)
+        c.string(child)
+        c.f64(pose7)
+        self.write(topic, "tf2_msgs/msg/TFMessage", TF_SCHEMA, c.body(), t_ns)
 
     def static_enu(self, t_ns: int) -> None:
         w_, qx, qy, qz = Q_ENU_NED
-        tr = {"header": header_msg(t_ns, ENU_FRAME_ID), "child_frame_id": self.frame_id,
-              "transform": {"translation": {"x": 0.0, "y": 0.0, "z": 0.0},
-                            "rotation": {"x": qx, "y": qy, "z": qz, "w": w_}}}  # fmt: skip
-        self.write(TF_STATIC_TOPIC, "tf2_msgs/msg/TFMessage", TF_SCHEMA, {"transforms": [tr]},
-                   t_ns)  # fmt: skip
+        self._tf(TF_STATIC_TOPIC, t_ns, ENU_FRAME_ID, self.frame_id, (0, 0, 0, qx, qy, qz, w_))
 
 
 def write_trajectory_mcap(
