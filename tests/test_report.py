@@ -414,3 +414,30 @@ def test_report_marks_unobserved_axes_and_says_what_cards_measure(tmp_path):
     assert "[sim]" not in cfg_text and "camera_intrinsics" not in cfg_text
     assert "[fuse" in cfg_text
     assert "Sensor mounts used" in text and "0.4, 0, -0.15 m" in text
+
+
+def _chromium() -> str | None:
+    return next((p for p in (shutil.which(n) for n in ("chromium", "chromium-browser",
+                                                       "google-chrome")) if p), None)  # fmt: skip
+
+
+@pytest.mark.skipif(_chromium() is None, reason="no headless Chromium to screenshot with")
+def test_report_renders_in_headless_chromium(tmp_path):
+    """The page as a browser draws it: Chromium's screenshot is the page width, and the
+    embedded figures are painted (a tall run of rows with plot colours, not a blank page)."""
+    import matplotlib.image as mpimg
+
+    run = make_run_dir(tmp_path)
+    html_path = write_report(run)
+    png = tmp_path / "shot.png"
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars"]
+    cmd = [_chromium(), *flags, "--window-size=1200,4000", f"--screenshot={png}",
+           html_path.resolve().as_uri()]  # fmt: skip
+    subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+    im = mpimg.imread(png)[..., :3]
+    assert im.shape[:2] == (4000, 1200)
+    # the fused track's blue (#1f77b4) is painted in the top view
+    blue = np.all(np.abs(im - np.array([0x1F, 0x77, 0xB4]) / 255.0) < 0.08, axis=2)
+    assert blue.sum() > 500
+    ink = (np.abs(im - im[-1, -1]).sum(axis=2) > 0.05).mean(axis=1)
+    assert (ink > 0.05).sum() > 1000  # many rows carry content: text, tables, figures

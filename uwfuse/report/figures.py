@@ -139,9 +139,8 @@ def fig_depth(data: RunData):
             gone.append(STYLE[name]["label"])
             continue
         ax.plot(tr.t - data.fused.t[0], tr.positions_xyz[:, 2], **STYLE[name])
-    if gone:
-        ax.text(0.99, 0.04, ", ".join(gone) + ": depth unobserved (not plotted)",
-                transform=ax.transAxes, ha="right", fontsize=8, color="#9a3412")  # fmt: skip
+    for label in gone:  # in the legend, where it covers no track
+        ax.plot([], [], " ", label=f"{label}: depth\nunobserved, not plotted")
     ax.invert_yaxis()
     ax.set_xlabel("time since start [s]")
     ax.set_ylabel("depth z [m]")

@@ -35,7 +35,8 @@ CAPTIONS = {
     "top_view": "Top view, north up (east y horizontal, north x vertical). Fused trajectory with "
     "3σ horizontal position ellipses (3 standard deviations along the principal axes of the "
     "world-frame position covariance), single-sensor baselines and ground truth where present.",
-    "depth": "Depth (z, NED, positive down) over time.",
+    "depth": "Depth (z, NED, positive down) over time. A run whose sensors do not measure "
+    "depth (the sonar alone: its depth is only the start pose's) is left out.",
     "std_dev": "Standard deviation per world position axis and per body rotation axis from the "
     "marginal covariances, log scale: fused vs sonar-only vs camera-only (the paper's Fig. 7/8 "
     "view). An axis a run's sensors do not observe (a position σ larger than both 10 m and the "
