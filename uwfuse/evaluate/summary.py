@@ -177,7 +177,8 @@ def evaluate_run(
         out["trajectories"][name] = d
         if d["unobserved_axes"]:
             notes.append(
-                f"{name}: {', '.join(d['unobserved_axes'])} unobserved (its sensors do not "
-                "measure them): their σ, NEES and share inside 3σ say nothing"
+                f"{name}: {', '.join(d['unobserved_axes'])} unobserved (their σ is the "
+                "graph's unobserved variance, not its sensors'): their σ, NEES and share "
+                "inside 3σ say nothing"
             )
     return json_safe(out)
