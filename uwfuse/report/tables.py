@@ -283,7 +283,9 @@ def run_details(data: RunData) -> str:
             parts.append(f"<p>{E(str(inputs))}</p>")
     timings = man.get("stage_timings", man.get("timings"))
     if isinstance(timings, dict) and timings:
-        parts.append("<h3>Stage timings</h3>" + _kv_table(timings))
+        parts.append(
+            '<h3>Stage timings</h3><p class="meta">Seconds, wall clock.</p>' + _kv_table(timings)
+        )
     counts = man.get("counts")
     if isinstance(counts, dict) and counts:
         parts.append("<h3>Counts</h3>" + _kv_table(counts))
