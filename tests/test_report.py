@@ -351,3 +351,93 @@ def test_report_of_a_real_fused_run(tmp_path):
     assert sd["fused"] < sd["sonar"] and sd["fused"] < sd["camera"]  # information only adds
     ate = m["trajectories"]["fused"]["evaluation"]["ate"]["unaligned"]["translation_m"]["rmse"]
     assert ate < 5.0  # 140 m survey, start pose known
+
+
+def test_camera_disagreement_takes_the_lever_arm_out():
+    """A lens 0.4 m ahead of the body origin on a turning survey: its direction is that of
+    the lens's motion, t + R·p − p. Against the body's truth the disagreement is 0 (rounding)
+    with the lever arm and large in the tight turns without it."""
+    from uwfuse.evaluate.sensors import camera_disagreement
+
+    gt = survey(601, 0.1)
+    T = poses_se3(gt)
+    rel = _rel(T[:-1], T[1:])
+    p = np.array([0.4, 0.0, -0.15])
+    lens = rel[:, :3, 3] + rel[:, :3, :3] @ p - p
+    u = lens / np.linalg.norm(lens, axis=1)[:, None]
+    cam = CameraEstimates(gt.t[:-1], gt.t[1:], u, matrix_to_rpy_batch(rel[:, :3, :3]),
+                          np.full(600, 300))  # fmt: skip
+    good = camera_disagreement(gt, cam, tuple(p))
+    assert np.nanmax(good["direction_deg"]) < 1e-4  # arccos near 1: ~1e-6 deg
+    bad = camera_disagreement(gt, cam)
+    assert np.nanmax(bad["direction_deg"]) > 1.0
+    assert np.nanmax(np.abs(bad["direction_deg"] - good["direction_deg"])) > 1.0
+
+
+def test_report_marks_unobserved_axes_and_says_what_cards_measure(tmp_path):
+    """A sonar-only baseline whose depth, roll and pitch carry the unobserved variance (10⁶
+    per step, as fuse gives them): its σ, NEES and share inside 3σ read "unobserved"; the
+    observed runs keep their numbers; the cards name what they measure; the configuration
+    leaves out the simulator's table and shows the mounts the estimates used."""
+    from uwfuse.evaluate.observability import unobserved, unobserved_axes
+    from uwfuse.io.trajectory import read_trajectory
+
+    run = make_run_dir(tmp_path)
+    p = run / "baselines" / "sonar" / "trajectory.csv"
+    tr = read_trajectory(p, p.with_name("trajectory_cov.npy"))
+    k = np.arange(1, len(tr) + 1, dtype=float)[:, None]
+    cov = tr.cov6.copy()
+    for i in (0, 1, 5):  # roll, pitch, z in GTSAM's tangent order
+        cov[:, i, i] += 1e6 * k[:, 0]
+    sonar = Trajectory(tr.t, tr.positions_xyz, tr.orientations_rpy, cov)
+    write_trajectory(p, sonar, p.with_name("trajectory_cov.npy"))
+    gone = unobserved_axes(sonar)  # and world axes the unknown attitude leaks into
+    assert {"z", "roll", "pitch"} <= set(gone) and "yaw" not in gone
+    assert not unobserved(load_run(run).fused)[1:].any()
+    man = json.loads((run / "manifest.json").read_text())
+    man["config"]["sim"] = {"seed": 7}
+    man["config"]["estimate"] = {"camera_intrinsics": [500.0, 500.0, -1.0, -1.0]}
+    (run / "manifest.json").write_text(json.dumps(man))
+    T = [[0, 1, 0, 0.4], [1, 0, 0, 0], [0, 0, -1, -0.15], [0, 0, 0, 1]]
+    (run / "estimates" / "manifest.json").write_text(json.dumps({"T_body_sensor": {"camera": T}}))
+    (run / "metrics.json").unlink()
+    text = write_report(run).read_text(encoding="utf-8")
+    rows = {r.split("</td>")[0]: r for r in text.split('<tr><td class="k">')[1:]}
+    row = rows["position ANEES (ideal 3)"]
+    cells = row.split("<td")[1:]
+    assert "unobserved" not in cells[0] and "unobserved" in cells[1]  # fused | sonar only
+    assert "unobserved" in rows["inside 3σ ellipsoid, position [%] (ideal 99.73)"]
+    assert "unobserved" not in rows["ATE RMSE, unaligned [m]"]
+    assert "√trace of the last node" in text and "final position error ÷ true path" in text
+    assert "true path length (ground truth)" in text
+    cfg_text = text.split("Effective config</h3><pre>")[1].split("</pre>")[0]
+    assert "[sim]" not in cfg_text and "camera_intrinsics" not in cfg_text
+    assert "[fuse" in cfg_text
+    assert "Sensor mounts used" in text and "0.4, 0, -0.15 m" in text
+
+
+def _chromium() -> str | None:
+    return next((p for p in (shutil.which(n) for n in ("chromium", "chromium-browser",
+                                                       "google-chrome")) if p), None)  # fmt: skip
+
+
+@pytest.mark.skipif(_chromium() is None, reason="no headless Chromium to screenshot with")
+def test_report_renders_in_headless_chromium(tmp_path):
+    """The page as a browser draws it: Chromium's screenshot is the page width, and the
+    embedded figures are painted (a tall run of rows with plot colours, not a blank page)."""
+    import matplotlib.image as mpimg
+
+    run = make_run_dir(tmp_path)
+    html_path = write_report(run)
+    png = tmp_path / "shot.png"
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars"]
+    cmd = [_chromium(), *flags, "--window-size=1200,4000", f"--screenshot={png}",
+           html_path.resolve().as_uri()]  # fmt: skip
+    subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+    im = mpimg.imread(png)[..., :3]
+    assert im.shape[:2] == (4000, 1200)
+    # the fused track's blue (#1f77b4) is painted in the top view
+    blue = np.all(np.abs(im - np.array([0x1F, 0x77, 0xB4]) / 255.0) < 0.08, axis=2)
+    assert blue.sum() > 500
+    ink = (np.abs(im - im[-1, -1]).sum(axis=2) > 0.05).mean(axis=1)
+    assert (ink > 0.05).sum() > 1000  # many rows carry content: text, tables, figures

@@ -26,7 +26,19 @@ def run_dir(tmp_path_factory):
     r = CliRunner().invoke(cli, ["run", str(SAMPLE), "-o", str(out), "--workers", "2"],
                            catch_exceptions=False)  # fmt: skip
     assert r.exit_code == 0, r.output
+    (out.parent / "run_stderr.txt").write_text(r.stderr)
     return out
+
+
+def test_run_prints_the_headline_result(run_dir):
+    """The last lines on stderr: each run's unaligned ATE and final drift, as in metrics.json."""
+    err = (run_dir.parent / "run_stderr.txt").read_text()
+    m = json.loads((run_dir / "metrics.json").read_text())["trajectories"]["fused"]["evaluation"]
+    rmse = m["ate"]["unaligned"]["translation_m"]["rmse"]
+    tail = err.split("result:")[-1]
+    assert f"fused: ATE RMSE {rmse:.3f} m (unaligned)" in tail
+    assert f"final drift {m['drift']['final_pct']:.2f} %" in tail
+    assert "sonar-only: ATE RMSE" in tail and "camera-only: ATE RMSE" in tail
 
 
 def test_every_output_exists_and_parses(run_dir):
@@ -70,7 +82,11 @@ def test_every_output_exists_and_parses(run_dir):
     with open(run_dir / "trajectory.mcap", "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         topics = {ch.topic for _, ch, _, _ in reader.iter_decoded_messages()}
-    assert topics == {"/uwfuse/pose", "/uwfuse/path"}
+    assert topics == {"/tf", "/tf_static", "/uwfuse/pose", "/uwfuse/path"} | {
+        f"/uwfuse/{k}/{m}"
+        for k in ("baselines/sonar", "baselines/camera", "ground_truth")
+        for m in ("pose", "path")
+    }
 
 
 def test_fused_drifts_less_than_both_baselines_on_nominal_sample(run_dir):
@@ -96,3 +112,106 @@ def test_report_regenerates_from_the_run_folder(run_dir, tmp_path):
 def test_existing_run_folder_needs_overwrite(run_dir):
     r = CliRunner().invoke(cli, ["run", str(SAMPLE), "-o", str(run_dir)])
     assert r.exit_code == 1 and "--overwrite" in r.stderr
+
+
+def test_camera_direction_agrees_with_the_fused_lens_motion(run_dir):
+    """The camera reads its lens's direction; the fused body origin's motion differs from the
+    lens's by the 0.4 m lever arm's swing in turns. Compared as ``fuse`` applies the mount,
+    the median disagreement over the dive is 0.11° (2026-12-18); ignoring the mount, the
+    slow turn after 15 s reads 14° (median), as if the camera failed there."""
+    from uwfuse.evaluate.sensors import camera_disagreement
+    from uwfuse.report.rundir import load_run
+
+    data = load_run(run_dir)
+    arm = data.camera_lever_arm_m
+    assert arm == pytest.approx((0.4, 0.0, -0.15))
+    with_arm = camera_disagreement(data.fused, data.camera, arm)
+    without = camera_disagreement(data.fused, data.camera)
+    late = with_arm["t"] - data.fused.t[0] > 15.0
+    med = np.nanmedian(with_arm["direction_deg"])
+    med_late = np.nanmedian(with_arm["direction_deg"][late])
+    print(f"camera direction disagreement median {med:.3f} deg, after 15 s {med_late:.3f} deg")
+    assert med <= 2.0 and med_late <= 2.0
+    assert np.nanmedian(without["direction_deg"][late]) > 5.0
+    np.testing.assert_allclose(with_arm["rotation_deg"], without["rotation_deg"])
+
+
+def test_fuse_with_ground_truth_starts_where_run_does(run_dir, tmp_path):
+    """``uwfuse fuse --ground-truth`` sets the prior as ``run`` does: on the sample dive, which
+    starts 6 m deep (not at the origin), its unaligned ATE equals the run's; ``--start-pose``
+    at that pose gives the same trajectory; without either the start is the origin and the
+    ATE is the depth off. The run folder carries the ground truth as TUM too."""
+    from uwfuse.evaluate.metrics import ate
+    from uwfuse.evaluate.summary import associate_for_evaluation
+    from uwfuse.io.trajectory import read_ground_truth, read_trajectory, read_tum
+
+    gt_csv = run_dir / "ground_truth.csv"
+    gt = read_ground_truth(gt_csv)
+    tum = read_tum(run_dir / "ground_truth.tum")
+    np.testing.assert_allclose(tum.positions_xyz, gt.positions_xyz, atol=1e-6)
+    m = json.loads((run_dir / "metrics.json").read_text())["trajectories"]["fused"]
+    run_ate = m["evaluation"]["ate"]["unaligned"]["translation_m"]["rmse"]
+
+    def fused_ate(*args: str) -> tuple[float, np.ndarray]:
+        out = tmp_path / f"t{len(list(tmp_path.iterdir()))}.csv"
+        r = CliRunner().invoke(cli, ["fuse", str(run_dir / "estimates"), "-o", str(out), *args])
+        assert r.exit_code == 0, r.output
+        e, g, _ = associate_for_evaluation(read_trajectory(out), gt)
+        return ate(e, g, align_se3=False)["translation_m"]["rmse"], e.positions_xyz
+
+    start = gt.positions_xyz[0]
+    assert np.linalg.norm(start) > 5.0  # not the origin
+    with_gt, p_gt = fused_ate("--ground-truth", str(gt_csv))
+    print(f"unaligned ATE: run {run_ate:.6f} m, fuse --ground-truth {with_gt:.6f} m")
+    assert with_gt == pytest.approx(run_ate, rel=1e-6)
+    t0 = pd.read_csv(run_dir / "estimates" / "camera_estimates.csv").iloc[0, 0]
+    i = int(np.argmin(np.abs(gt.t - t0)))
+    pose = [*gt.positions_xyz[i], *np.degrees(gt.orientations_rpy[i])]
+    _, p_pose = fused_ate("--start-pose", ",".join(f"{v:.12g}" for v in pose))
+    np.testing.assert_allclose(p_pose, p_gt, atol=1e-6)
+    at_origin, _ = fused_ate()
+    assert at_origin > 3.0 * run_ate
+    r = CliRunner().invoke(cli, ["fuse", str(run_dir / "estimates"), "--start-pose", "1,2"])
+    assert r.exit_code == 2 and "--start-pose" in r.output
+
+
+def test_trajectory_mcap_stamps_are_the_camera_frames(run_dir):
+    """Every fused pose and /tf stamp in trajectory.mcap is an input camera frame's header
+    stamp (the MCAP's own), and the body frame hangs off world_ned. Times pass through float
+    seconds today (0.24 µs resolution at 1.7e9 s), so they agree to 250 ns; to the ns once
+    stamps are integer ns end to end (the strict xfail below)."""
+    stamps, cam = _mcap_and_camera_stamps(run_dir)
+    assert len(stamps["/uwfuse/pose"]) == len(cam) == 600
+    for topic in ("/uwfuse/pose", "/tf", "/uwfuse/path"):
+        assert np.max(np.abs(np.array(stamps[topic]) - cam)) <= 250, topic
+
+
+@pytest.mark.xfail(strict=True, reason="stamps pass through float seconds (integer-ns work)")
+def test_trajectory_mcap_stamps_equal_camera_frames_to_the_ns(run_dir):
+    stamps, cam = _mcap_and_camera_stamps(run_dir)
+    assert stamps["/uwfuse/pose"] == cam.tolist()
+
+
+def _mcap_and_camera_stamps(run_dir):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    def ns(st):
+        return st.sec * 10**9 + st.nanosec
+
+    stamps: dict[str, list[int]] = {}
+    with open(run_dir / "trajectory.mcap", "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, ch, _, ros in reader.iter_decoded_messages():
+            if ch.topic == "/tf":
+                (tf,) = ros.transforms
+                assert (tf.header.frame_id, tf.child_frame_id) == ("world_ned", "base_link")
+                stamps.setdefault("/tf", []).append(ns(tf.header.stamp))
+            elif ch.topic in ("/uwfuse/pose", "/uwfuse/path"):
+                assert ros.header.frame_id == "world_ned"
+                stamps.setdefault(ch.topic, []).append(ns(ros.header.stamp))
+    with open(SAMPLE, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        cam = np.array([ns(ros.header.stamp) for _, _, _, ros in reader.iter_decoded_messages(
+            topics=["/camera/image_raw/compressed"])])  # fmt: skip
+    return stamps, cam

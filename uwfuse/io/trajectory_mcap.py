@@ -1,11 +1,19 @@
 """The fused trajectory as a ROS 2 MCAP that Foxglove (or ``ros2 bag``) opens beside the log.
 
-Topics (``ros2msg`` schemas, CDR):
+Topics (``ros2msg`` schemas, CDR; log time = header stamp, ns):
 
-- ``/uwfuse/pose`` — ``geometry_msgs/msg/PoseWithCovarianceStamped``, one message per node,
-  ``header.stamp`` = node time, log time = node time (ns).
-- ``/uwfuse/path`` — ``nav_msgs/msg/Path``, one message with every node as a
-  ``geometry_msgs/msg/PoseStamped``, stamped with the last node time.
+- ``/tf_static`` — ``tf2_msgs/msg/TFMessage``, once: ``world_enu`` (x east, y north, z up,
+  the frame Foxglove draws z-up) → ``world_ned`` (the data's frame). Pick ``world_enu`` as
+  the 3D panel's display frame and the dive shows right side up.
+- ``/tf`` — ``tf2_msgs/msg/TFMessage`` per node: ``world_ned`` → ``base_link`` (the body,
+  FRD), so the vehicle moves in the 3D panel.
+- ``/uwfuse/pose`` — ``geometry_msgs/msg/PoseWithCovarianceStamped`` per node, ``header.stamp``
+  = node time.
+- ``/uwfuse/path`` — ``nav_msgs/msg/Path`` per node: the track so far (it grows as the log
+  plays; past ``MAX_PATH_POSES`` nodes every k-th node is kept, and always the newest).
+- ``/uwfuse/baselines/<name>/pose`` and ``/path`` — the same for each single-sensor baseline;
+  ``/uwfuse/ground_truth/pose`` (``geometry_msgs/msg/PoseStamped``) and ``/path`` for the
+  ground truth, at its own stamps.
 
 Frames: ``header.frame_id`` is the world frame, ``"world_ned"`` by default (x north, y east,
 z down); the pose is the vehicle body (FRD) in that frame, orientation as a unit quaternion.
@@ -23,6 +31,7 @@ matrix reordered to translation-first and ``B = diag(R, R)``. The position block
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -30,12 +39,20 @@ import numpy as np
 from uwfuse.errors import InputError
 from uwfuse.geometry import ROT, TRANS, matrix_to_rpy_batch, quat_wxyz_to_matrix_batch
 from uwfuse.io.atomic import atomic_path
-from uwfuse.io.mcap_writer import header_msg, pose_msg
 from uwfuse.io.trajectory import Trajectory
 
 POSE_TOPIC = "/uwfuse/pose"
 PATH_TOPIC = "/uwfuse/path"
+TF_TOPIC = "/tf"
+TF_STATIC_TOPIC = "/tf_static"
 FRAME_ID = "world_ned"
+ENU_FRAME_ID = "world_enu"
+BODY_FRAME_ID = "base_link"
+#: most poses one Path message carries (longer tracks keep every k-th node and the newest)
+MAX_PATH_POSES = 1000
+#: NED in ENU: x_ned = y_enu (north), y_ned = x_enu (east), z_ned = −z_enu; a half turn about
+#: (1, 1, 0)/√2, as a quaternion (w, x, y, z)
+Q_ENU_NED = (0.0, 0.5**0.5, 0.5**0.5, 0.0)
 
 # ROS 2 message definitions (ros2/common_interfaces, rcl_interfaces), concatenated as MCAP's
 # ros2msg encoding wants: the top-level definition, then each dependency after a line of
@@ -67,6 +84,20 @@ POSE_WITH_COV_STAMPED_SCHEMA = "std_msgs/Header header\nPoseWithCovariance pose\
 PATH_SCHEMA = "std_msgs/Header header\ngeometry_msgs/PoseStamped[] poses\n" + _deps(
     ("geometry_msgs/PoseStamped", _POSE_STAMPED), *_COMMON
 )
+POSE_STAMPED_SCHEMA = _POSE_STAMPED.replace("Pose pose", "geometry_msgs/Pose pose") + _deps(
+    *_COMMON
+)
+TF_SCHEMA = "geometry_msgs/TransformStamped[] transforms\n" + _deps(
+    (
+        "geometry_msgs/TransformStamped",
+        "std_msgs/Header header\nstring child_frame_id\nTransform transform\n",
+    ),
+    ("std_msgs/Header", _HEADER),
+    ("builtin_interfaces/Time", _TIME),
+    ("geometry_msgs/Transform", "Vector3 translation\nQuaternion rotation\n"),
+    ("geometry_msgs/Vector3", _POINT),
+    ("geometry_msgs/Quaternion", _QUATERNION),
+)
 
 
 def gtsam_to_ros_covariance(R_w_b: np.ndarray, cov6: np.ndarray) -> np.ndarray:
@@ -92,53 +123,169 @@ def ros_to_gtsam_covariance(R_w_b: np.ndarray, cov_ros: np.ndarray) -> np.ndarra
     return S[:, order][:, :, order]
 
 
+def stamps_ns(traj: Trajectory) -> np.ndarray:
+    """(N,) int64 ns of the node times (s)."""
+    return np.round(np.asarray(traj.t, dtype=np.float64) * 1e9).astype(np.int64)
+
+
+def _ros_covariance(traj: Trajectory) -> np.ndarray:
+    n = len(traj)
+    if traj.cov6 is not None and n:
+        return gtsam_to_ros_covariance(traj.rotations, traj.cov6).reshape(n, 36)
+    cov = np.zeros((n, 36))
+    cov[:, 0] = -1.0
+    return cov
+
+
+def _path_indices(i: int) -> np.ndarray:
+    """Nodes the Path at node ``i`` carries: all up to ``MAX_PATH_POSES``, else every k-th
+    (k fixed as the track grows) and ``i``."""
+    k = 1
+    while (i + 1) / k > MAX_PATH_POSES:
+        k *= 2
+    idx = np.arange(0, i + 1, k)
+    return idx if idx[-1] == i else np.append(idx, i)
+
+
+class _Cdr:
+    """Little-endian plain CDR (what ROS 2 and mcap-ros2-support read), built directly: the
+    growing paths hold ~N²/2 poses, too many for a per-field encoder. ``start`` is the body
+    offset (mod 8) the bytes will sit at, for alignment."""
+
+    def __init__(self, start: int = 0):
+        self.buf = bytearray(start)
+        self.start = start
+
+    def align(self, n: int) -> None:
+        self.buf += bytes(-len(self.buf) % n)
+
+    def u32(self, v: int) -> None:
+        self.align(4)
+        self.buf += struct.pack("<I", v)
+
+    def header(self, t_ns: int, frame_id: str) -> None:
+        sec, nsec = divmod(int(t_ns), 10**9)
+        self.align(4)
+        self.buf += struct.pack("<iI", sec, nsec)
+        self.string(frame_id)
+
+    def string(self, s: str) -> None:
+        b = s.encode() + b"\0"
+        self.u32(len(b))
+        self.buf += b
+
+    def f64(self, values) -> None:
+        self.align(8)
+        self.buf += np.asarray(values, dtype="<f8").tobytes()
+
+    def body(self) -> bytes:
+        return bytes(self.buf[self.start :])
+
+
+_ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little endian
+
+
+class _Out:
+    """One MCAP being written: a schema and a channel per message type and topic."""
+
+    def __init__(self, fh, frame_id: str):
+        from mcap.writer import CompressionType, Writer
+
+        self.w = Writer(fh, compression=CompressionType.ZSTD)
+        self.w.start(profile="ros2", library="uwfuse")
+        self.frame_id = frame_id
+        self.schemas: dict[str, int] = {}
+        self.channels: dict[str, int] = {}
+        self.seq: dict[str, int] = {}
+
+    def write(self, topic: str, type_: str, schema: str, body: bytes, t_ns: int) -> None:
+        if type_ not in self.schemas:
+            self.schemas[type_] = self.w.register_schema(type_, "ros2msg", schema.encode())
+        if topic not in self.channels:
+            self.channels[topic] = self.w.register_channel(topic, "cdr", self.schemas[type_])
+        seq = self.seq.get(topic, 0)
+        self.seq[topic] = seq + 1
+        self.w.add_message(self.channels[topic], log_time=t_ns, data=_ENCAPSULATION + body,
+                           publish_time=t_ns, sequence=seq)  # fmt: skip
+
+    def track(self, prefix: str, traj: Trajectory, t_ns: np.ndarray, tf: bool) -> None:
+        """Pose (with covariance where the trajectory has it, or on the fused track), growing
+        path and, with ``tf``, the body on /tf; topics ``prefix`` + ``/pose``, ``/path``."""
+        n = len(traj)
+        q = traj.orientations_quat_wxyz if n else np.zeros((0, 4))
+        pose7 = np.concatenate([traj.positions_xyz, q[:, [1, 2, 3, 0]]], axis=1)  # x y z, xyzw
+        with_cov = traj.cov6 is not None or tf
+        cov = _ros_covariance(traj)
+        elems: dict[int, list[bytes]] = {0: [], 4: []}  # PoseStamped at body offset 0 / 4 mod 8
+        for i in range(n):
+            ti = int(t_ns[i])
+            for m in (0, 4):
+                c = _Cdr(m)
+                c.header(ti, self.frame_id)
+                c.f64(pose7[i])
+                elems[m].append(c.body())
+            c = _Cdr()
+            c.header(ti, self.frame_id)
+            c.f64(pose7[i])
+            if with_cov:
+                c.f64(cov[i])
+                self.write(f"{prefix}/pose", "geometry_msgs/msg/PoseWithCovarianceStamped",
+                           POSE_WITH_COV_STAMPED_SCHEMA, c.body(), ti)  # fmt: skip
+            else:
+                self.write(f"{prefix}/pose", "geometry_msgs/msg/PoseStamped",
+                           POSE_STAMPED_SCHEMA, c.body(), ti)  # fmt: skip
+            if tf:
+                self._tf(TF_TOPIC, ti, self.frame_id, BODY_FRAME_ID, pose7[i])
+            idx = _path_indices(i)
+            c = _Cdr()
+            c.header(ti, self.frame_id)
+            c.u32(len(idx))
+            first = elems[len(c.buf) % 8][idx[0]]
+            body = c.body() + first + b"".join(elems[0][j] for j in idx[1:])
+            self.write(f"{prefix}/path", "nav_msgs/msg/Path", PATH_SCHEMA, body, ti)
+
+    def _tf(self, topic: str, t_ns: int, parent: str, child: str, pose7) -> None:
+        c = _Cdr()
+        c.u32(1)
+        c.header(t_ns, parent)
+        c.string(child)
+        c.f64(pose7)
+        self.write(topic, "tf2_msgs/msg/TFMessage", TF_SCHEMA, c.body(), t_ns)
+
+    def static_enu(self, t_ns: int) -> None:
+        w_, qx, qy, qz = Q_ENU_NED
+        self._tf(TF_STATIC_TOPIC, t_ns, ENU_FRAME_ID, self.frame_id, (0, 0, 0, qx, qy, qz, w_))
+
+
 def write_trajectory_mcap(
     path: str | Path,
     traj: Trajectory,
     frame_id: str = FRAME_ID,
     pose_topic: str = POSE_TOPIC,
     path_topic: str = PATH_TOPIC,
+    baselines: dict[str, Trajectory] | None = None,
+    ground_truth: Trajectory | None = None,
+    t_ns: np.ndarray | None = None,
 ) -> None:
-    """Atomically write ``traj`` as an MCAP (see the module doc for topics, frames, order)."""
-    from mcap_ros2.writer import Writer
-
-    n = len(traj)
-    t_ns = np.round(np.asarray(traj.t, dtype=np.float64) * 1e9).astype(np.int64)
-    q = traj.orientations_quat_wxyz if n else np.zeros((0, 4))
-    if traj.cov6 is not None and n:
-        cov = gtsam_to_ros_covariance(traj.rotations, traj.cov6).reshape(n, 36)
-    else:
-        cov = np.zeros((n, 36))
-        cov[:, 0] = -1.0
+    """Atomically write ``traj`` (and the ``baselines``, ``ground_truth`` where given) as an
+    MCAP; see the module doc for topics and frames. ``t_ns``: the nodes' stamps (int ns),
+    default the node times rounded to ns."""
+    if pose_topic.rsplit("/", 1)[0] != path_topic.rsplit("/", 1)[0]:
+        raise ValueError("pose_topic and path_topic must share their prefix")
+    prefix = pose_topic.rsplit("/", 1)[0]
+    stamps = stamps_ns(traj) if t_ns is None else np.asarray(t_ns, dtype=np.int64)
+    others = {f"{prefix}/baselines/{k}": v for k, v in (baselines or {}).items()}
+    if ground_truth is not None:
+        others[f"{prefix}/ground_truth"] = ground_truth
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
-            w = Writer(fh)
-            s_pose = w.register_msgdef(
-                "geometry_msgs/msg/PoseWithCovarianceStamped", POSE_WITH_COV_STAMPED_SCHEMA
-            )
-            s_path = w.register_msgdef("nav_msgs/msg/Path", PATH_SCHEMA)
-            stamped = []
-            for i in range(n):
-                pose = pose_msg(traj.positions_xyz[i], q[i])
-                header = header_msg(int(t_ns[i]), frame_id)
-                w.write_message(
-                    pose_topic,
-                    s_pose,
-                    {"header": header, "pose": {"pose": pose, "covariance": cov[i].tolist()}},
-                    log_time=int(t_ns[i]),
-                    publish_time=int(t_ns[i]),
-                    sequence=i,
-                )
-                stamped.append({"header": header, "pose": pose})
-            if n:
-                w.write_message(
-                    path_topic,
-                    s_path,
-                    {"header": header_msg(int(t_ns[-1]), frame_id), "poses": stamped},
-                    log_time=int(t_ns[-1]),
-                    publish_time=int(t_ns[-1]),
-                )
-            w.finish()
+            out = _Out(fh, frame_id)
+            if len(traj):
+                out.static_enu(int(stamps[0]))
+            out.track(prefix, traj, stamps, tf=True)
+            for pre, tr in others.items():
+                out.track(pre, tr, stamps_ns(tr), tf=False)
+            out.w.finish()
 
 
 def read_trajectory_mcap(path: str | Path, pose_topic: str = POSE_TOPIC) -> Trajectory:
