@@ -212,3 +212,24 @@ def test_resume_with_the_camera_aid_is_byte_identical(dive, tmp_path: Path) -> N
     for f in files:
         assert (out / f).read_bytes() == ref[f], f
     assert json.loads((out / "manifest.json").read_text())["resumed_tasks"] >= 1
+
+
+def test_camera_aided_counts_do_not_depend_on_workers(dive, tmp_path: Path) -> None:
+    """The manifest's counts, the camera-aided sonar pairs among them, are the same for
+    --workers 1 and 2: only pairs the aid refitted count, not every pair that went through a
+    worker process."""
+    root, _, _ = dive
+    cfg = tmp_path / "aid.toml"
+    cfg.write_text("[estimate.camera]\nreset_period_s = 0.5\n[estimate.sonar]\ncamera_aid = true\n")
+    counts = {}
+    for w in (1, 2):
+        out = tmp_path / f"w{w}"
+        args = [str(root / "mission.mcap"), "--config", str(cfg), "-q", "-o", str(out)]
+        r = CliRunner().invoke(cli, ["estimate", *args, "--workers", str(w)])
+        assert r.exit_code == 0, r.output
+        counts[w] = json.loads((out / "manifest.json").read_text())["counts"]
+    print(counts[1]["sonar"])
+    assert counts[1] == counts[2]
+    sonar = counts[1]["sonar"]
+    # failed pairs are never refitted, so fewer pairs are aided than there are
+    assert 0 < sonar["camera_aided_pairs"] <= sonar["pairs"] - sonar["failed_pairs"]

@@ -1,0 +1,147 @@
+"""The outputs of ``uwfuse estimate``: the motion records as estimate tables, the CSVs and
+``manifest.json``, written under temporary names and renamed together, the manifest last (a
+folder with CSVs but no manifest.json is an unfinished run), and the summary line."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uwfuse.estimate.checkpoints import PARTIAL_DIR
+from uwfuse.io.atomic import atomic_path, check_overwrite, write_text
+from uwfuse.io.estimates import (
+    CAMERA_FILE,
+    MANIFEST_FILE,
+    SONAR_FILE,
+    SONAR_ONLY_FILE,
+    CameraEstimates,
+    SonarEstimates,
+    write_camera_estimates,
+    write_sonar_estimates,
+)
+
+log = logging.getLogger("uwfuse")
+
+
+def to_sonar_estimates(ms: list) -> SonarEstimates:
+    """Sonar motion records (:class:`~uwfuse.estimate.sonar.SonarMotion`) as one table (s, m,
+    rad); the heave columns only where some pair has them (zeros for the others)."""
+    n = len(ms)
+    heave = None
+    if any(m.heave for m in ms):  # pairs without one (failed) get zeros
+        heave = np.array([m.heave or (0.0, 0.0, 0.0) for m in ms], dtype=float).reshape(n, 3)
+    return SonarEstimates(
+        np.array([m.t0_ns for m in ms], dtype=np.int64) / 1e9,
+        np.array([m.t1_ns for m in ms], dtype=np.int64) / 1e9,
+        np.array([(m.dx, m.dy) for m in ms], dtype=float).reshape(n, 2),
+        np.array([m.dyaw for m in ms], dtype=float),
+        np.array([m.inliers for m in ms], dtype=np.int64),
+        heave,
+    )
+
+
+def to_camera_estimates(ms: list) -> CameraEstimates:
+    """Camera motion records (:class:`~uwfuse.estimate.camera.CameraMotion`) as one table."""
+    n = len(ms)
+    return CameraEstimates(
+        np.array([m.t0_ns for m in ms], dtype=np.int64) / 1e9,
+        np.array([m.t1_ns for m in ms], dtype=np.int64) / 1e9,
+        np.array([m.u for m in ms], dtype=float).reshape(n, 3),
+        np.array([m.drpy for m in ms], dtype=float).reshape(n, 3),
+        np.array([m.inliers for m in ms], dtype=np.int64),
+    )
+
+
+def pair_stats(ms: list) -> dict[str, Any]:
+    """Pairs, failed pairs (0 inliers) and the median inlier count of motion records."""
+    inl = np.array([m.inliers for m in ms], dtype=np.int64)
+    return {
+        "pairs": int(len(inl)),
+        "failed_pairs": int((inl == 0).sum()),
+        "median_inliers": float(np.median(inl)) if len(inl) else 0.0,
+    }
+
+
+def output_files(out: Path, camera_aid: bool, resume: bool, overwrite: bool) -> list[Path]:
+    """The files this run writes into ``out``, checked against overwriting: refused when one
+    exists unless ``overwrite``, or unless ``resume`` finds an interrupted run's outputs (CSVs
+    without a manifest: it was stopped while renaming them into place)."""
+    # the sonar alone beside the aided table (and an earlier aided run's removed when this run
+    # has no aid, so a sonar-only fusion of the folder never reads a stale one)
+    files = [out / SONAR_FILE, out / SONAR_ONLY_FILE, out / CAMERA_FILE, out / MANIFEST_FILE]
+    leftover = resume and (out / PARTIAL_DIR).exists() and not (out / MANIFEST_FILE).exists()
+    check_overwrite(files, overwrite or leftover)
+    if not camera_aid:
+        files.remove(out / SONAR_ONLY_FILE)
+    return files
+
+
+def write_outputs(
+    out: Path,
+    files: list[Path],
+    cam_ms: list,
+    son_ms: list,
+    aided_ms: list | None,
+    head: dict[str, Any],
+    counts: dict[str, Any],
+    n_aided: int,
+    warnings: dict[str, Any],
+    t_wall: float,
+) -> dict[str, Any]:
+    """Write the CSVs and the manifest (``head``, then ``counts`` with each stream's
+    :func:`pair_stats` and the ``n_aided`` camera-aided sonar pairs, ``warnings``, duration
+    and timings); return the manifest.
+    ``aided_ms``: the camera-aided sonar records (None = no aid: ``son_ms`` are the table)."""
+    out.mkdir(parents=True, exist_ok=True)
+    if aided_ms is None:
+        (out / SONAR_ONLY_FILE).unlink(missing_ok=True)
+    with contextlib.ExitStack() as stack:
+        tmp = {f.name: stack.enter_context(atomic_path(f)) for f in reversed(files)}
+        write_sonar_estimates(tmp[SONAR_FILE], to_sonar_estimates(aided_ms or son_ms))
+        if aided_ms is not None:
+            write_sonar_estimates(tmp[SONAR_ONLY_FILE], to_sonar_estimates(son_ms))
+        write_camera_estimates(tmp[CAMERA_FILE], to_camera_estimates(cam_ms))
+        wall = time.perf_counter() - t_wall
+        span = [m.t1_ns for m in cam_ms + son_ms] + [m.t0_ns for m in cam_ms + son_ms]
+        duration = (max(span) - min(span)) / 1e9 if span else 0.0
+        summary = {
+            **head,
+            "counts": {
+                **counts,
+                "camera": pair_stats(cam_ms),
+                "sonar": {**pair_stats(son_ms), "camera_aided_pairs": n_aided},
+            },
+            "warnings": warnings,
+            "mission_duration_s": duration,
+            "wall_time_s": wall,
+            "realtime_factor": duration / wall if wall > 0 else None,
+        }
+        write_text(tmp[MANIFEST_FILE], json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def log_summary(summary: dict[str, Any], warning_counts: dict[str, int], out: Path) -> None:
+    """The one-line summary of a finished run (log level INFO)."""
+    c = summary["counts"]
+    log.info(
+        "estimate: %d camera pairs (%d failed, median %g inliers), %d sonar pairs (%d failed, "
+        "median %g inliers) in %.1f s (%.2f× real time), %s → %s",
+        c["camera"]["pairs"],
+        c["camera"]["failed_pairs"],
+        c["camera"]["median_inliers"],
+        c["sonar"]["pairs"],
+        c["sonar"]["failed_pairs"],
+        c["sonar"]["median_inliers"],
+        summary["wall_time_s"],
+        summary["realtime_factor"] or 0.0,
+        ("warnings: " + ", ".join(f"{n} {k}" for k, n in warning_counts.items()))
+        if warning_counts
+        else "no warnings",
+        out,
+    )
