@@ -249,3 +249,37 @@ def test_real_mcap_no_stream_and_inspect(tmp_path: Path) -> None:
     odom = next(s for s in doc["streams"] if s["stream"] == "/odom")
     assert odom["count"] == 2639 and odom["rate_hz"] == pytest.approx(27.1, abs=0.1)
     assert doc["camera"] is None and doc["sonar"] is None
+
+
+def _job_env(delay_s: float) -> tuple[float, int, int]:
+    """A pool job: its argument, the process it ran in and OpenCV's thread count there."""
+    import os
+    import time
+
+    time.sleep(delay_s)
+    return delay_s, os.getpid(), cv2.getNumThreads()
+
+
+def test_jobs_run_alike_in_this_process_and_a_pool() -> None:
+    """Every job runs with OpenCV's threads at 1 and reports its end, whether on one worker
+    (this process, its thread count restored after) or a pool, a single job included; the
+    results come in job order whatever order the jobs finish in."""
+    import os
+
+    from uwfuse.estimate.pool import executor, run_jobs
+
+    n0 = cv2.getNumThreads()
+    for workers, jobs in ((1, [0.0, 0.01]), (2, [0.0]), (2, [0.5, 0.0])):
+        done: list = []
+        with executor(workers) as ex:
+            out = run_jobs(ex, _job_env, jobs, done.append)
+        assert [o[0] for o in out] == jobs and sorted(done) == sorted(out)
+        assert all(o[2] == 1 for o in out)
+        assert all((o[1] == os.getpid()) == (workers == 1) for o in out), (workers, jobs)
+        if jobs == [0.5, 0.0]:
+            assert [d[0] for d in done] == [0.0, 0.5]  # the short job finished first
+    assert cv2.getNumThreads() == n0
+    done = []
+    with executor(1) as ex, pytest.raises(ZeroDivisionError):
+        run_jobs(ex, lambda x: 1 / x, [1, 0, 2], done.append)
+    assert done == [1.0]  # the jobs after a failed one do not run

@@ -216,20 +216,33 @@ def test_resume_with_the_camera_aid_is_byte_identical(dive, tmp_path: Path) -> N
 
 def test_camera_aided_counts_do_not_depend_on_workers(dive, tmp_path: Path) -> None:
     """The manifest's counts, the camera-aided sonar pairs among them, are the same for
-    --workers 1 and 2: only pairs the aid refitted count, not every pair that went through a
-    worker process."""
+    --workers 1 and 2: only the pairs the aid refitted count. A 0.8 s hole in the camera
+    (longer than --max-gap: a failed camera pair) leaves the sonar pairs over it unaided."""
     root, _, _ = dive
+    dive_dir = tmp_path / "holed"
+    shutil.copytree(root, dive_dir, ignore=shutil.ignore_patterns("*.mcap"))
+    times = dive_dir / "camera" / "times.csv"
+    rows = times.read_text().splitlines()
+    t0 = float(rows[1].split(",")[1])
+    keep = [r for r in rows[1:] if not 1.5 < float(r.split(",")[1]) - t0 < 2.3]
+    assert len(rows) - 1 - len(keep) >= 20
+    times.write_text("\n".join([rows[0], *keep]) + "\n")
     cfg = tmp_path / "aid.toml"
     cfg.write_text("[estimate.camera]\nreset_period_s = 0.5\n[estimate.sonar]\ncamera_aid = true\n")
     counts = {}
     for w in (1, 2):
         out = tmp_path / f"w{w}"
-        args = [str(root / "mission.mcap"), "--config", str(cfg), "-q", "-o", str(out)]
+        args = [str(dive_dir), "--config", str(cfg), "-q", "-o", str(out), "--max-gap", "0.5"]
         r = CliRunner().invoke(cli, ["estimate", *args, "--workers", str(w)])
         assert r.exit_code == 0, r.output
         counts[w] = json.loads((out / "manifest.json").read_text())["counts"]
-    print(counts[1]["sonar"])
+    print(counts[1]["sonar"], counts[2]["sonar"])
     assert counts[1] == counts[2]
+    # the count is that of the rows the aid changed (aided table against the sonar's own),
+    # and the sonar pairs over the hole (pings every ~0.19 s) are among those left alone
+    aided = (tmp_path / "w2" / "sonar_estimates.csv").read_text().splitlines()
+    own = (tmp_path / "w2" / "sonar_only_estimates.csv").read_text().splitlines()
+    changed = sum(a != b for a, b in zip(aided[1:], own[1:], strict=True))
     sonar = counts[1]["sonar"]
-    # failed pairs are never refitted, so fewer pairs are aided than there are
-    assert 0 < sonar["camera_aided_pairs"] <= sonar["pairs"] - sonar["failed_pairs"]
+    assert sonar["failed_pairs"] == 0 and sonar["pairs"] == len(own) - 1
+    assert sonar["camera_aided_pairs"] == changed <= sonar["pairs"] - 4
