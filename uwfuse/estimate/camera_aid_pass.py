@@ -7,12 +7,14 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from uwfuse.estimate.checkpoints import load_tracks
+from uwfuse.estimate.config import SonarConfig
 from uwfuse.estimate.results import to_camera_estimates
 from uwfuse.estimate.tasks import TaskResult
 from uwfuse.io.estimates import CameraEstimates
@@ -127,3 +129,25 @@ def camera_aided(
             out.append(m if a is None else a)
             n_aided += a is not None
     return out, n_aided
+
+
+def aid_pass(
+    cfg: SonarConfig,
+    sonar: list[TaskResult],
+    camera_ms: list,
+    T_body_sensor: list | None,
+    run: Callable[[Callable, list], list],
+) -> tuple[list | None, int]:
+    """The sonar motions with the camera's aid where ``cfg.camera_aid`` is on (the first
+    pass's own where there is no camera or no tracks), None where it is off; and how many
+    pairs the aid refitted. ``T_body_sensor``: the sonar's mount (4×4)."""
+    son_ms = [m for r in sonar for m in r.motions]
+    if not cfg.camera_aid:
+        return None, 0
+    if not camera_ms or all(r.tracks is None for r in sonar):
+        return son_ms, 0
+    t_aid = time.perf_counter()
+    T = np.asarray(T_body_sensor, dtype=float)
+    out = camera_aided(sonar, camera_ms, T, cfg.aid_window_pairs, run)
+    log.debug("camera's aid to the sonar: %.2f s", time.perf_counter() - t_aid)
+    return out

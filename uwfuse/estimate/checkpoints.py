@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 import shutil
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,7 @@ from uwfuse.estimate.tasks import Task, TaskResult, run_task
 from uwfuse.io.atomic import atomic_open
 from uwfuse.io.sources import input_files
 
+log = logging.getLogger("uwfuse")
 PARTIAL_DIR = ".partial"
 
 
@@ -62,13 +64,18 @@ def checkpoint_dir(out: Path, key: str, resume: bool) -> Path:
     return ck_dir
 
 
-def load_done(tasks: list[Task], ck_dir: Path) -> dict[int, TaskResult]:
-    """The saved results of ``tasks`` (by index) that can be reused."""
+def load_done(tasks: list[Task], ck_dir: Path, resume: bool) -> dict[int, TaskResult]:
+    """The saved results of ``tasks`` (by index) that can be reused (none unless ``resume``)."""
+    if not resume:
+        return {}
     results = {}
     for i, t in enumerate(tasks):
         r = load_checkpoint(ck_dir / task_file(t), t)
         if r is not None:
             results[i] = r
+    log.info(
+        "estimate --resume: %d of %d tasks already done (%s)", len(results), len(tasks), ck_dir
+    )
     return results
 
 

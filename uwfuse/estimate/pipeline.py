@@ -13,26 +13,26 @@ handled as Ctrl-C (KeyboardInterrupt, exit 130), which keeps the checkpoints.
 
 from __future__ import annotations
 
-import logging
 import shutil
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from uwfuse import __version__
-from uwfuse.config import to_mapping
 from uwfuse.errors import InputError, UwfuseError
 from uwfuse.estimate import checkpoints as ck
-from uwfuse.estimate.camera_aid_pass import camera_aided
+from uwfuse.estimate.camera_aid_pass import aid_pass
 from uwfuse.estimate.config import EstimateConfig
 from uwfuse.estimate.pool import executor, progress_bar, run_jobs, sigterm_as_interrupt
-from uwfuse.estimate.results import log_summary, output_files, write_outputs
+from uwfuse.estimate.results import (
+    by_stream,
+    log_summary,
+    manifest_head,
+    output_files,
+    write_outputs,
+)
 from uwfuse.estimate.tasks import clear_source_cache, open_plan
 from uwfuse.io.sources import Warnings, reset_warning_log
-
-log = logging.getLogger("uwfuse")
 
 
 @sigterm_as_interrupt()
@@ -67,29 +67,26 @@ def run_estimate(
         raise InputError("--workers must be ≥ 1")
     if max_gap_s is not None and not max_gap_s > 0:
         raise InputError("--max-gap must be > 0 s")
+    max_gap_ns = None if max_gap_s is None else int(round(max_gap_s * 1e9))
     out = Path(out_dir)
     files = output_files(out, cfg.sonar.camera_aid, resume, overwrite)
     warnings = Warnings()
     plan = open_plan(input_path, cfg, (camera_topic, sonar_topic), start_s, end_s, warnings)
     tasks = plan.tasks
-    max_gap_ns = None if max_gap_s is None else int(round(max_gap_s * 1e9))
 
-    # checkpoints (--resume)
+    # checkpoints: what an interrupted run of the same input, config and options finished
     fingerprint = ck.input_fingerprint(input_path)
-    extra = {"topics": plan.topics, "start_ns": plan.start_ns, "end_ns": plan.end_ns}
-    key = ck.run_key(input_path, fingerprint, cfg, {**extra, "max_gap_ns": max_gap_ns})
+    same = {"topics": plan.topics, "start_ns": plan.start_ns, "end_ns": plan.end_ns}
+    key = ck.run_key(input_path, fingerprint, cfg, {**same, "max_gap_ns": max_gap_ns})
     ck_dir = ck.checkpoint_dir(out, key, resume)
-    results = ck.load_done(tasks, ck_dir) if resume else {}
-    if resume:
-        log.info("estimate --resume: %d of %d tasks already done (%s)", len(results), len(tasks),
-                 ck_dir)  # fmt: skip
-    # camera tasks (the slower ones) first keeps the cores busy
+    results = ck.load_done(tasks, ck_dir, resume)
+    # the rest, camera tasks (the slower ones) first to keep the cores busy
     todo = sorted(set(range(len(tasks))) - set(results), key=lambda i: tasks[i].kind != "camera")
     jobs = [(str(input_path), cfg, plan.topics, tasks[i], max_gap_ns,
              str(ck_dir / ck.task_file(tasks[i]))) for i in todo]  # fmt: skip
+
     # no more processes than jobs; the camera's aid has jobs of its own, even on a resume
-    n_jobs = max(len(todo), 2 if cfg.sonar.camera_aid else 1)
-    with executor(min(workers, n_jobs)) as ex:
+    with executor(min(workers, max(len(todo), 2 if cfg.sonar.camera_aid else 1))) as ex:
         try:
             with progress_bar(plan.total_frames, progress) as advance:
                 advance(sum(r.frames for r in results.values()))
@@ -98,39 +95,18 @@ def run_estimate(
             shutil.rmtree(out / ck.PARTIAL_DIR, ignore_errors=True)  # bad input: nothing to resume
             raise
         results.update(zip(todo, done, strict=True))
-        ordered = [results[i] for i in range(len(tasks))]
-        cam_ms = [m for i, t in enumerate(tasks) if t.kind == "camera" for m in ordered[i].motions]
-        son_tasks = [ordered[i] for i, t in enumerate(tasks) if t.kind == "sonar"]
-        son_ms = [m for r in son_tasks for m in r.motions]  # the sonar's own (first pass)
-        aided_ms, n_aided = (son_ms if cfg.sonar.camera_aid else None), 0
-        if cfg.sonar.camera_aid and cam_ms and any(r.tracks is not None for r in son_tasks):
-            t_aid = time.perf_counter()
-            T_sonar = np.asarray(plan.mounts["sonar"], dtype=float)
-            aided_ms, n_aided = camera_aided(son_tasks, cam_ms, T_sonar,
-                cfg.sonar.aid_window_pairs, lambda fn, js: run_jobs(ex, fn, js))  # fmt: skip
-            log.debug("camera's aid to the sonar: %.2f s", time.perf_counter() - t_aid)
-    for r in ordered:
-        warnings.merge(r.warnings)
+        cam_ms, son_tasks, son_ms = by_stream(tasks, results)
+        T_sonar = plan.mounts.get("sonar")
+        aided_ms, n_aided = aid_pass(cfg.sonar, son_tasks, cam_ms, T_sonar, partial(run_jobs, ex))
+
+    for i in range(len(tasks)):
+        warnings.merge(results[i].warnings)
     warnings.merge(getattr(plan.src, "warnings", None))
-    head = {
-        "tool": "uwfuse estimate",
-        "version": __version__,
-        "input": {
-            "path": str(Path(input_path).resolve()),
-            "size_bytes": sum(size for _, size, _ in fingerprint),
-        },
-        "topics": {"camera": plan.topics[0], "sonar": plan.topics[1]},
-        "T_body_sensor": plan.mounts,
-        "start_s": start_s,
-        "end_s": end_s,
-        "max_gap_s": max_gap_s,
-        "workers": workers,
-        "resumed_tasks": len(tasks) - len(todo),
-        "config": to_mapping(cfg),
-    }
-    counts = {"frames": sum(r.frames for r in ordered), "tasks": len(tasks)}
+    options = {"start_s": start_s, "end_s": end_s, "max_gap_s": max_gap_s, "workers": workers}
+    head = manifest_head(input_path, fingerprint, plan, cfg, options, len(tasks) - len(todo))
+    counts = {"frames": sum(r.frames for r in results.values()), "tasks": len(tasks)}
     summary = write_outputs(out, files, cam_ms, son_ms, aided_ms, head, counts, n_aided,
                             warnings.summary(), t_wall)  # fmt: skip
-    shutil.rmtree(out / ck.PARTIAL_DIR, ignore_errors=True)
+    shutil.rmtree(out / ck.PARTIAL_DIR, ignore_errors=True)  # done: nothing to resume
     log_summary(summary, warnings.counts(), out)
     return summary

@@ -13,7 +13,11 @@ from typing import Any
 
 import numpy as np
 
+from uwfuse import __version__
+from uwfuse.config import to_mapping
 from uwfuse.estimate.checkpoints import PARTIAL_DIR
+from uwfuse.estimate.config import EstimateConfig
+from uwfuse.estimate.tasks import Plan, Task, TaskResult
 from uwfuse.io.atomic import atomic_path, check_overwrite, write_text
 from uwfuse.io.estimates import (
     CAMERA_FILE,
@@ -65,6 +69,42 @@ def pair_stats(ms: list) -> dict[str, Any]:
         "pairs": int(len(inl)),
         "failed_pairs": int((inl == 0).sum()),
         "median_inliers": float(np.median(inl)) if len(inl) else 0.0,
+    }
+
+
+def by_stream(tasks: list[Task], results: dict[int, TaskResult]) -> tuple[list, list, list]:
+    """The camera's motion records, the sonar tasks' results and the sonar's motion records,
+    each in time order (``results`` by task index)."""
+    ordered = [results[i] for i in range(len(tasks))]
+    cam_ms = [
+        m for t, r in zip(tasks, ordered, strict=True) if t.kind == "camera" for m in r.motions
+    ]
+    son_tasks = [r for t, r in zip(tasks, ordered, strict=True) if t.kind == "sonar"]
+    return cam_ms, son_tasks, [m for r in son_tasks for m in r.motions]
+
+
+def manifest_head(
+    input_path: str | Path,
+    fingerprint: list,
+    plan: Plan,
+    cfg: EstimateConfig,
+    options: dict[str, Any],
+    resumed_tasks: int,
+) -> dict[str, Any]:
+    """The manifest's first part: tool, input (path, bytes), topics, mounts, the run's
+    ``options`` (start_s, end_s, max_gap_s, workers), resumed tasks and the config."""
+    return {
+        "tool": "uwfuse estimate",
+        "version": __version__,
+        "input": {
+            "path": str(Path(input_path).resolve()),
+            "size_bytes": sum(size for _, size, _ in fingerprint),
+        },
+        "topics": {"camera": plan.topics[0], "sonar": plan.topics[1]},
+        "T_body_sensor": plan.mounts,
+        **options,
+        "resumed_tasks": resumed_tasks,
+        "config": to_mapping(cfg),
     }
 
 
