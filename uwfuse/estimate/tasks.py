@@ -191,16 +191,16 @@ def run_task(
     src = _source(path, cfg, topics)
     warnings = Warnings()
     if task.kind == "sonar":
-        frames = _frames(src.iter_sonar(task.w0_ns, None), task, warnings)
+        frames = _Frames(src.iter_sonar(task.w0_ns, None), task, warnings)
         out, tracks = _sonar_pairs(frames, cfg, max_gap_ns, warnings)
     else:
-        frames = _frames(src.iter_camera(task.w0_ns, None), task, warnings)
+        frames = _Frames(src.iter_camera(task.w0_ns, None), task, warnings)
         out, tracks = _camera_pairs(frames, src, cfg, max_gap_ns, warnings, path), []
     warnings.merge(getattr(src, "warnings", None))
     return TaskResult(out, warnings.items, frames.counted, tracks if tracks else None)
 
 
-class _frames:
+class _Frames:
     """Frames from ``w0`` on, up to and including the first at or past ``w1`` (which closes
     the last pair), never one at or past ``end``. A frame whose time is equal to or before the
     previous frame's is dropped (``duplicate_timestamps`` / ``backwards_timestamps``).
@@ -252,7 +252,7 @@ def _same_geometry(a: Any, b: Any) -> bool:
 
 
 def _sonar_pairs(
-    frames: _frames, cfg: EstimateConfig, max_gap_ns: int | None, warnings: Warnings
+    frames: _Frames, cfg: EstimateConfig, max_gap_ns: int | None, warnings: Warnings
 ) -> tuple[list, list]:
     """The sonar loop: a motion per consecutive ping pair, and the pairs' inlier tracks."""
     from uwfuse.estimate.sonar import SonarEstimator, SonarMotion
@@ -302,7 +302,7 @@ def _sonar_pairs(
 
 
 def _camera_pairs(
-    frames: _frames,
+    frames: _Frames,
     src: Any,
     cfg: EstimateConfig,
     max_gap_ns: int | None,
