@@ -91,7 +91,8 @@ from sonar_geometry import MOTIONS, rb_residual, rigid2d, to_plane  # noqa: E402
 from tests.helpers.sim_eval import SonarRig, range_bearing  # noqa: E402
 from uwfuse.config import load_config, stage_config  # noqa: E402
 from uwfuse.estimate.config import EstimateConfig  # noqa: E402
-from uwfuse.estimate.pipeline import _to_sonar_estimates, run_estimate  # noqa: E402
+from uwfuse.estimate.pipeline import run_estimate  # noqa: E402
+from uwfuse.estimate.results import to_sonar_estimates as _to_sonar_estimates  # noqa: E402
 from uwfuse.estimate.rigid2d import ransac_rigid2d  # noqa: E402
 from uwfuse.estimate.sonar import SonarMotion, heave_sensitivity  # noqa: E402
 from uwfuse.estimate.sonar_aid import camera_aid as library_camera_aid  # noqa: E402
