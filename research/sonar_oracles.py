@@ -92,7 +92,7 @@ from tests.helpers.sim_eval import SonarRig, range_bearing  # noqa: E402
 from uwfuse.config import load_config, stage_config  # noqa: E402
 from uwfuse.estimate.config import EstimateConfig  # noqa: E402
 from uwfuse.estimate.pipeline import run_estimate  # noqa: E402
-from uwfuse.estimate.results import to_sonar_estimates as _to_sonar_estimates  # noqa: E402
+from uwfuse.estimate.results import to_sonar_estimates  # noqa: E402
 from uwfuse.estimate.rigid2d import ransac_rigid2d  # noqa: E402
 from uwfuse.estimate.sonar import SonarMotion, heave_sensitivity  # noqa: E402
 from uwfuse.estimate.sonar_aid import camera_aid as library_camera_aid  # noqa: E402
@@ -395,7 +395,7 @@ def main() -> None:
                 med = np.median(np.hypot(v[:, 2] - v[:, 0], v[:, 3] - v[:, 1]) / step)
                 fx = v[:, 0].sum()
                 raw, net = v[:, 2].sum() / fx, (v[:, 2] - v[:, 5] * v[:, 4]).sum() / fx
-                sonar = _to_sonar_estimates(ms)
+                sonar = to_sonar_estimates(ms)
                 d = drifts(sonar, cam, fc, gt)
                 print(
                     f"{name:26s} {'true' if use_true else 'LK':4s} per pair {100 * med:5.2f} %  "
