@@ -396,7 +396,7 @@ def test_report_marks_unobserved_axes_and_says_what_cards_measure(tmp_path):
     assert not unobserved(load_run(run).fused)[1:].any()
     man = json.loads((run / "manifest.json").read_text())
     man["config"]["sim"] = {"seed": 7}
-    man["config"]["estimate"] = {"camera_intrinsics": [500.0, 500.0, -1.0, -1.0]}
+    man["config"]["estimate"] = {"input": {"camera_extrinsic": [0.4, 0, 0.15, 0, 90, 0]}}
     (run / "manifest.json").write_text(json.dumps(man))
     T = [[0, 1, 0, 0.4], [1, 0, 0, 0], [0, 0, -1, -0.15], [0, 0, 0, 1]]
     (run / "estimates" / "manifest.json").write_text(json.dumps({"T_body_sensor": {"camera": T}}))
@@ -411,7 +411,7 @@ def test_report_marks_unobserved_axes_and_says_what_cards_measure(tmp_path):
     assert "√trace of the last node" in text and "final position error ÷ true path" in text
     assert "true path length (ground truth)" in text
     cfg_text = text.split("Effective config</h3><pre>")[1].split("</pre>")[0]
-    assert "[sim]" not in cfg_text and "camera_intrinsics" not in cfg_text
+    assert "[sim]" not in cfg_text and "camera_extrinsic" not in cfg_text
     assert "[fuse" in cfg_text
     assert "Sensor mounts used" in text and "0.4, 0, -0.15 m" in text
 

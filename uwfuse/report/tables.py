@@ -298,33 +298,23 @@ def run_details(data: RunData) -> str:
     return "".join(parts)
 
 
-#: [estimate] keys that stand in for what an input lacks: shown only where the run used them
-_FALLBACKS = ("camera_intrinsics", "camera_extrinsic", "sonar_extrinsic")
-
-
 def used_config(data: RunData) -> tuple[dict, list[str]]:
     """The effective config without what the run did not use: the ``[sim]`` table (the
-    simulator's, not the run's), the default camera intrinsics (an input without its own is
-    refused unless the config sets them, so the default is never used) and the default mounts
-    where ``estimates/manifest.json`` records the mounts the input gave. Returns the config
-    and a note per key left out."""
-    from uwfuse.estimate.config import EstimateConfig
-
+    simulator's, not the run's) and the ``[input]`` default mounts where
+    ``estimates/manifest.json`` records the mounts the input gave (unset intrinsics are not in
+    the manifest at all). Returns the config and a note per key left out."""
     cfg = {k: v for k, v in config_of(data.manifest).items() if k != "sim"}
     left: list[str] = []
     est = dict(cfg.get("estimate") or {})
+    inp = dict(est.get("input") or {})
     mounts = _get(data.estimates_manifest, "T_body_sensor") or {}
-    default = EstimateConfig()
-    if "camera_intrinsics" in est and list(est["camera_intrinsics"]) == list(
-        default.camera_intrinsics
-    ):
-        del est["camera_intrinsics"]
-        left.append("estimate.camera_intrinsics: the input's own camera intrinsics were used")
     for sensor in ("camera", "sonar"):
         key = f"{sensor}_extrinsic"
-        if key in est and sensor in mounts:
-            del est[key]
-            left.append(f"estimate.{key}: the {sensor} mount used is in the table above")
+        if key in inp and sensor in mounts:
+            del inp[key]
+            left.append(f"input.{key}: the {sensor} mount used is in the table above")
+    if "input" in est:
+        est["input"] = inp
     if est:
         cfg["estimate"] = est
     else:
