@@ -8,6 +8,7 @@ import pytest
 from uwfuse.fuse import fuse_estimates, noise
 from uwfuse.fuse.config import FuseConfig, NoiseConfig
 from uwfuse.fuse.measurements import camera_scale, compute_measurements
+from uwfuse.fuse.synthetic import constant_motion
 from uwfuse.fuse.timing import node_times, sonar_per_interval, sonar_velocity
 from uwfuse.io.estimates import CameraEstimates, SonarEstimates
 
@@ -294,3 +295,22 @@ def test_weak_sonar_rule_is_counted_in_fused_runs_only():
     off = fuse_estimates(son, cam, FuseConfig(sonar_min_inliers=0), sensors=("camera",))
     assert cam_only.counts["sonar_pairs_set_aside"] == 0
     np.testing.assert_array_equal(cam_only.trajectory.cov6, off.trajectory.cov6)
+
+
+def test_weak_sonar_before_any_robust_velocity_is_used_as_measured():
+    """Three camera intervals at 0.5 m/s (0.1 s, 0.05 m each) under a robust camera, every
+    sonar pair at 30 inliers: there is no robust sonar velocity to hold, so the weak pairs are
+    used as measured (the paper's rule) and the vehicle moves, by default as with the gate
+    off; once a robust pair exists, a later weak one is held at it."""
+    son, cam = constant_motion(np.full(3, 30), np.full(3, 300), dt=0.1, step_m=(0.05, 0, 0))
+    for cfg in (FuseConfig(), FuseConfig(sonar_min_inliers=0)):
+        res = fuse_estimates(son, cam, cfg)
+        x = res.trajectory.positions_xyz[:, 0]
+        print("x", np.round(x, 6), "set aside", res.counts["sonar_pairs_set_aside"])
+        np.testing.assert_allclose(x, [0.0, 0.05, 0.10, 0.15], atol=1e-6)
+        assert res.counts["sonar_pairs_set_aside"] == 0
+    son, cam = constant_motion([300, 30, 30], np.full(3, 300), dt=0.1, step_m=(0.05, 0, 0))
+    son.dxy_m[1:, 0] = 0.2  # the weak pairs read wrong; the held robust 0.05 m stands
+    res = fuse_estimates(son, cam, FuseConfig())
+    assert res.counts["sonar_pairs_set_aside"] == 2
+    np.testing.assert_allclose(res.trajectory.positions_xyz[:, 0], [0, 0.05, 0.1, 0.15], atol=1e-6)

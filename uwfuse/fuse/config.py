@@ -146,11 +146,13 @@ class FuseConfig:
     #: With the camera in the graph, a sonar pair with motion but fewer inliers than this,
     #: over which the camera is robust on average (its intervals' inliers, 0 where it has no
     #: motion, average ≥ noise.inlier_threshold), is treated as a failed pair (held at the
-    #: latest robust sonar velocity, at the largest variance). Table I's largest variance
-    #: (0.01 m² at 0 inliers) is far below the error of such pairs (a tight turn, a pitched
-    #: fan losing the ice: 30–250 % of the step on the simulated turns dive), and with Eq. 13
-    #: tying the camera's variance to the sonar's, ~10 % of that error leaks into the track.
-    #: 0: every pair as measured (the paper). Not in a sonar-only run.
+    #: latest robust sonar velocity, at the largest variance); before the first robust sonar
+    #: pair there is none to hold, and a weak pair is used as measured (the paper's rule).
+    #: Table I's largest variance (0.01 m² at 0 inliers) is far below the error of such pairs
+    #: (a tight turn, a pitched fan losing the ice: 30–250 % of the step on the simulated
+    #: turns dive), and with Eq. 13 tying the camera's variance to the sonar's, ~10 % of that
+    #: error leaks into the track. 0: every pair as measured (the paper). Not in a sonar-only
+    #: run.
     sonar_min_inliers: int = 50
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     prior: PriorConfig = field(default_factory=PriorConfig)

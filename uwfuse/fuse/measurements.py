@@ -131,10 +131,14 @@ def weak_sonar_pairs(
 ) -> np.ndarray:  # fmt: skip
     """(M,) bool: sonar pairs with a motion but fewer than ``min_inliers`` inliers whose whole
     interval [t0, t1] lies in camera intervals (node times ``t`` s) whose camera inliers
-    (K,) (0 where the camera has no motion) average at least ``threshold`` (robust)."""
+    (K,) (0 where the camera has no motion) average at least ``threshold`` (robust), and
+    after a robust sonar pair (≥ ``threshold`` inliers): a weak pair is only set aside for a
+    robust velocity that exists to hold; before the first one it is used as measured (the
+    paper's rule), since the camera has no scale then either."""
     k = len(camera_inliers)
     finite = np.isfinite(sonar.dxy_m).all(axis=1) & np.isfinite(sonar.dyaw_rad)
-    weak = finite & (sonar.inliers < min_inliers)
+    robust_before = forward_fill(finite & (sonar.inliers >= threshold)) >= 0
+    weak = finite & (sonar.inliers < min_inliers) & robust_before
     if k == 0 or not weak.any():
         return np.zeros(len(sonar), dtype=bool)
     lo = np.searchsorted(t, sonar.t0, side="right") - 1  # interval holding t0
