@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -54,13 +56,25 @@ def test_quiet_prints_nothing_and_verbose_more(fig8_dir, tmp_path):
 
 
 def test_single_sensor_baselines(fig8_dir, tmp_path):
-    covs = {}
-    for sensors in ("sonar", "camera", "sonar,camera"):
-        out = tmp_path / f"{sensors}.csv"
-        assert run("fuse", fig8_dir, "-o", out, "--sensors", sensors).exit_code == 0
-        covs[sensors] = pd.read_csv(out)["cov_xx"].to_numpy()
-    assert np.all(covs["sonar,camera"][1:] < covs["sonar"][1:])
-    assert np.all(covs["sonar,camera"][1:] < covs["camera"][1:])
+    """Fig. 8 with the paper's factor (the camera's scale as an independent measurement): the
+    fused along-track variance below both baselines; with the default (the scale counted
+    once) it is the sonar's, at most the camera-only one."""
+    paper = Path(__file__).parents[1] / "sample_data" / "paper.toml"
+    for config in (paper, None):
+        covs = {}
+        for sensors in ("sonar", "camera", "sonar,camera"):
+            out = tmp_path / f"{sensors}.csv"
+            opts = ["--config", paper] if config else []
+            r = run("fuse", fig8_dir, "-o", out, "--sensors", sensors, "--overwrite", *opts)
+            assert r.exit_code == 0
+            covs[sensors] = pd.read_csv(out)["cov_xx"].to_numpy()
+        fused = covs["sonar,camera"][1:]
+        if config:
+            assert np.all(fused < covs["sonar"][1:]) and np.all(fused < covs["camera"][1:])
+        else:  # the camera-only run's variance is the sonar's while both are robust
+            np.testing.assert_allclose(fused, covs["sonar"][1:], rtol=1e-3)
+            assert np.all(fused <= covs["camera"][1:] * (1 + 1e-6))
+            assert fused[-1] < 0.95 * covs["camera"][-1]
 
 
 def test_show_config_round_trips_as_config(tmp_path):

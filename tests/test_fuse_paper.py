@@ -1,15 +1,19 @@
 """The paper's own numbers (Sec. VI): Table III, Fig. 7 and Fig. 8, through the whole fusion
-(GTSAM graph, Levenberg–Marquardt, QR marginals), with the paper's isotropic camera
-translation variance (``camera_direction_sd_deg = 0``; the default is 1°); the anisotropic option
-is tested against the same cases at the end."""
+(GTSAM graph, Levenberg–Marquardt, QR marginals), with the paper's noise model and camera
+factor (``sample_data/paper.toml``: Eq. 13's camera translation variance on all axes, the
+scale counted as an independent measurement); the anisotropic option and the default camera
+factor (the scale counted once) are tested against the same cases at the end."""
 
 from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from uwfuse.config import stage_config
 from uwfuse.fuse import fuse_estimates
-from uwfuse.fuse.config import FuseConfig, NoiseConfig
 from uwfuse.fuse.synthetic import constant_motion, fig8_inliers
 from uwfuse.io.estimates import CameraEstimates, SonarEstimates
 
@@ -23,10 +27,10 @@ TABLE_III = {
     ("MIN", "MAX"): (0.000099, (0.99, 0.0099)),
 }
 INLIERS = {"MAX": MAX, "MIN": MIN}
-#: the paper's noise model (the default): Eq. 13's camera translation variance on all axes
-PAPER = FuseConfig(noise=NoiseConfig(camera_direction_sd_deg=0.0))
+#: the paper's noise model and camera factor: Eq. 13's camera translation variance on all axes
+PAPER = stage_config(Path(__file__).parents[1] / "sample_data" / "paper.toml", "fuse")
 #: the anisotropic option: across the camera's direction, (|t| · tan 1°)² (floor 1 mm²)
-ANISO = FuseConfig(noise=NoiseConfig(camera_direction_sd_deg=1.0))
+ANISO = replace(PAPER, noise=replace(PAPER.noise, camera_direction_sd_deg=1.0))
 
 
 def three_node_mission(son: str, cam: str, equal: bool):
@@ -133,3 +137,55 @@ def test_anisotropic_camera_translation_variance():
     p = fuse_estimates(sonar, camera, PAPER).trajectory.positions_xyz
     d = p[2] - p[1]
     assert d[1] / d[0] < 0.5 * np.tan(np.radians(30.0))
+
+
+def _tangent(rot, trans):
+    return np.diag(np.concatenate([rot, trans]).astype(float))
+
+
+def _compound(step_cov: np.ndarray, step_m: float, n: int) -> np.ndarray:
+    """Position covariance (world = body: heading 0) of n straight steps of ``step_m`` along x,
+    each with the tangent covariance ``step_cov`` (right perturbation, [rot, trans]):
+    Σ_k+1 = Ad(T⁻¹) Σ_k Ad(T⁻¹)ᵀ + Σ_step, Ad(T) = [[R, 0], [t^ R, R]] (R = I here)."""
+    t = np.array([-step_m, 0.0, 0.0])  # T⁻¹'s translation
+    hat = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+    ad = np.eye(6)
+    ad[3:, :3] = hat
+    cov = np.zeros((6, 6))
+    out = [cov[3:, 3:]]
+    for _ in range(n):
+        cov = ad @ cov @ ad.T + step_cov
+        out.append(cov[3:, 3:])
+    return np.array(out)
+
+
+@pytest.mark.parametrize("sd_deg", [0.0, 1.0], ids=["paper-noise", "aniso-1deg"])
+def test_fig7_camera_scale_counted_once(sd_deg):
+    """Fig. 7's straight run, both sensors robust, with the default camera factor (the scale
+    counted once): along the track the fused variance is the sonar's 1e-4 m² a step (not
+    half of it); across it (y) both sensors fuse (Eq. 15 per axis: the sonar's 1e-4 with the
+    camera's Eq. 13 1e-4, or its direction's (0.1 m · tan 1°)²); z, roll and pitch are the
+    camera's. Closed form: the two factors' information summed per step, compounded."""
+    n, d = 30, 0.1
+    cfg = replace(PAPER, camera_factor="direction")
+    cfg = replace(cfg, noise=replace(cfg.noise, camera_direction_sd_deg=sd_deg))
+    sonar, camera = constant_motion(np.full(n, MIN), np.full(n, MIN))
+    P = fuse_estimates(sonar, camera, cfg).trajectory.position_cov_world
+    across = 1e-4 if sd_deg == 0 else (d * np.tan(np.radians(sd_deg))) ** 2
+    unobs = cfg.noise.unobserved_var
+    son = _tangent([unobs, unobs, 1e-5], [1e-4, 1e-4, unobs])
+    cam = _tangent([1e-5] * 3, [unobs, across, across])
+    step = np.linalg.inv(np.linalg.inv(son) + np.linalg.inv(cam))
+    expected = _compound(step, d, n)
+    print(f"sd {sd_deg}: final var x {P[-1, 0, 0]:.6g} y {P[-1, 1, 1]:.6g} z {P[-1, 2, 2]:.6g}")
+    np.testing.assert_allclose(P[1:, 0, 0], 1e-4 * np.arange(1, n + 1), rtol=0.02)
+    for axis in range(3):
+        np.testing.assert_allclose(P[1:, axis, axis], expected[1:, axis, axis], rtol=0.02)
+    # the paper's factor halves the along-track variance on the same run (Fig. 7)
+    P_paper = fuse_estimates(sonar, camera, PAPER).trajectory.position_cov_world
+    np.testing.assert_allclose(P_paper[1:, 0, 0], 0.5e-4 * np.arange(1, n + 1), rtol=0.02)
+    # the camera-only baseline keeps the paper's factor whatever the setting
+    cam_only = fuse_estimates(sonar, camera, cfg, sensors=("camera",))
+    np.testing.assert_allclose(
+        cam_only.trajectory.position_cov_world[1:, 0, 0], 1e-4 * np.arange(1, n + 1), rtol=0.02
+    )

@@ -17,11 +17,14 @@ from uwfuse.fuse.synthetic import survey_mission
 
 
 def scaled_config(scale: float) -> FuseConfig:
-    """Every variance of the paper (noise endpoints, prior) multiplied by ``scale``."""
+    """Every variance of the paper (noise endpoints, prior) multiplied by ``scale``; the
+    camera's across-track variance is Eq. 13's (``camera_direction_sd_deg = 0``), since the
+    direction's error ``(|t| · tan σ)²`` is no variance a scale reaches."""
     cfg = FuseConfig()
     n = cfg.noise
     noise = dataclasses.replace(
         n,
+        camera_direction_sd_deg=0.0,
         sonar_trans_var_max=n.sonar_trans_var_max * scale,
         sonar_trans_var_min=n.sonar_trans_var_min * scale,
         sonar_rot_var_max=n.sonar_rot_var_max * scale,
@@ -76,7 +79,7 @@ def test_long_chain_50k_marginals_finite_where_cholesky_fails():
 @pytest.mark.parametrize("scale", [1e-3, 1e-2, 1e-1, 1e1, 1e2, 1e3])
 def test_marginals_under_variances_scaled_1e3_either_way(scale):
     sonar, camera = survey_mission(10_000, seed=2)
-    base = fuse_estimates(sonar, camera).trajectory.cov6
+    base = fuse_estimates(sonar, camera, scaled_config(1.0)).trajectory.cov6
     res = fuse_estimates(sonar, camera, scaled_config(scale))
     _check_cov(res.trajectory.cov6)
     # same optimum, covariance scales with the variances

@@ -154,6 +154,14 @@ class FuseConfig:
     #: error leaks into the track. 0: every pair as measured (the paper). Not in a sonar-only
     #: run.
     sonar_min_inliers: int = 50
+    #: The camera factor in a graph that also holds the sonar, whose robust velocity gave the
+    #: camera its scale (Eq. 8). "direction": the camera constrains rotation and the
+    #: translation across its direction only; along it the variance is ``unobserved_var``, so
+    #: the sonar's scale is counted once (fused along-track variance: the sonar's). "paper":
+    #: Eq. 13's translation variance along the direction too, as if the scale were an
+    #: independent measurement (Table III, Fig. 7: the along-track variance halves). A
+    #: camera-only run always has the paper's factor (no sonar factor to count the scale).
+    camera_factor: Literal["direction", "paper"] = "direction"
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     prior: PriorConfig = field(default_factory=PriorConfig)
     optimizer: OptimizerConfig = field(default_factory=OptimizerConfig)

@@ -7,6 +7,17 @@ except, with ``[fuse.noise] camera_direction_sd_deg`` > 0 (the default, 1°), a 
 pair's translation, whose variance along its direction (the sonar's scale, Eq. 13) and
 across it (the direction's error) then differ. The sonar factor observes x, y and yaw only:
 z, roll and pitch get ``unobserved_var``.
+
+The camera's scale counted once (``[fuse] camera_factor = "direction"``, the default): the
+camera translation is the unit direction times the robust sonar velocity (Eq. 8–10), so in a
+graph that also holds the sonar factor (Eq. 7) its length is no second measurement. The camera
+factor is then still a ``BetweenFactorPose3`` on the measured pose (rotation and scaled
+translation), with a full 6×6 covariance (:func:`camera_tangent_covariance`): rotation as
+Table I; translation ``unobserved_var`` along the unit direction, turned from the body frame
+at t0 into the factor's error frame (node k+1's, by ``R_measᵀ``), and across it the variance
+Eq. 13 (or the direction's error) gives. The along-track scale is left to the sonar factor;
+the across-track fuses both (Eq. 15 per axis). ``camera_factor = "paper"`` and every
+camera-only run keep Eq. 13 on all three axes (the paper's "camera with the sonar's scale").
 """
 
 from __future__ import annotations
@@ -51,6 +62,32 @@ def camera_tangent_covariance(
     d = R_meas.T @ (t_meas / n) if n > 0 else np.zeros(3)
     cov[TRANS, TRANS] = var_across * np.eye(3) + (var_along - var_across) * np.outer(d, d)
     return cov
+
+
+def camera_noise_model(
+    var_along: float, var_across: float, var_r: float, R_meas: np.ndarray, t_meas: np.ndarray
+):
+    """GTSAM noise model of :func:`camera_tangent_covariance`, built from its square-root
+    information ``diag(σ⁻¹) Qᵀ`` (Q the covariance's eigenvectors, known in closed form),
+    upper-triangularised by QR: no ill-conditioned inverse of the covariance, whose along and
+    across variances may differ by 10¹³ (``unobserved_var`` along, the direction's error
+    across)."""
+    import gtsam
+
+    n = float(np.linalg.norm(t_meas))
+    d = R_meas.T @ (t_meas / n) if n > 0 else np.array([1.0, 0.0, 0.0])
+    # an orthonormal basis (d, e1, e2) of the translation
+    e1 = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(d, e1)
+    W = np.zeros((6, 6))
+    W[ROT, ROT] = np.eye(3) / np.sqrt(var_r)
+    W[3, TRANS] = d / np.sqrt(var_along)
+    W[4, TRANS] = e1 / np.sqrt(var_across)
+    W[5, TRANS] = e2 / np.sqrt(var_across)
+    R = np.linalg.qr(W, mode="r")
+    R *= np.sign(np.diag(R))[:, None]  # positive diagonal
+    return gtsam.noiseModel.Gaussian.SqrtInformation(R)
 
 
 def _sonar_step(meas: Measurements) -> tuple[np.ndarray, np.ndarray]:
@@ -165,6 +202,8 @@ def build_graph(
     if use_cam:
         R_cam = rpy_to_matrix_batch(meas.camera_rpy)
         across = meas.camera_var_across
+        # the scale came from the sonar, whose factor is in the graph: count it once
+        scale_once = use_son and cfg.camera_factor == "direction"
     Pose3, Rot3, Between = gtsam.Pose3, gtsam.Rot3, gtsam.BetweenFactorPose3
     for k in range(n - 1):
         a, b = key(k), key(k + 1)
@@ -173,12 +212,18 @@ def build_graph(
             g.add(Between(a, b, Pose3(Rot3(R_son[k]), t_son[k]), nm))
         if use_cam:
             v_t, v_r = meas.camera_var_t[k], meas.camera_var_r[k]
-            if across is not None and across[k] < v_t:
-                cov = camera_tangent_covariance(v_t, across[k], v_r, R_cam[k], meas.camera_t[k])
-                nm = gtsam.noiseModel.Gaussian.Covariance(cov)
+            v_across = v_t if across is None else across[k]
+            t_k = meas.camera_t[k]
+            if scale_once and meas.camera_scale_known[k]:
+                if np.linalg.norm(t_k) > 0:  # along: the sonar's; across: the camera's
+                    nm = camera_noise_model(unobs, v_across, v_r, R_cam[k], t_k)
+                else:  # a zero scale has no direction: all of it is the sonar's
+                    nm = noise(camera_tangent_variances(unobs, v_r))
+            elif v_across < v_t:
+                nm = camera_noise_model(v_t, v_across, v_r, R_cam[k], t_k)
             else:
                 nm = noise(camera_tangent_variances(v_t, v_r))
-            g.add(Between(a, b, Pose3(Rot3(R_cam[k]), meas.camera_t[k]), nm))
+            g.add(Between(a, b, Pose3(Rot3(R_cam[k]), t_k), nm))
     R_rel, t_rel = relative_motions(meas, sensors)
     R, p = accumulate(T0, R_rel, t_rel)
     for k in range(n):
