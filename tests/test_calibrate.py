@@ -1,0 +1,117 @@
+"""``uwfuse calibrate``: the maximum-likelihood fit of Eq. 11's curve against known noise, and
+the per-factor 95 % coverage on simulated dives not used for the fit."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from uwfuse.calibrate.fit import coverage, fit_curve, fit_direction
+from uwfuse.fuse.noise import interpolate_variance
+
+THR = 200
+
+
+def _draw(rng, n_pairs, v_max, v_min, k, outliers=0.0):
+    n = np.where(rng.random(n_pairs) < 0.2, rng.integers(0, THR, n_pairs), 400)
+    v = interpolate_variance(n, v_max, v_min, THR)
+    e = rng.normal(size=(n_pairs, k)) * np.sqrt(v)[:, None]
+    bad = rng.random(n_pairs) < outliers
+    e[bad] *= 30.0  # gross errors: a wrong match
+    return e, n
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_fit_recovers_eq11_curve_despite_outliers(k):
+    """Gaussian errors on Eq. 11's curve (1e-2 → 1e-4) with 2 % gross outliers (30σ): the
+    fitted model holds 93–97 % of fresh draws (its 95 % ellipsoid), its 200-inlier variance
+    within 25 % of the core's that holds 95 % of all pairs; a plain variance of the same
+    pairs is set by the outliers (≥ 5×)."""
+    rng = np.random.default_rng(k)
+    e, n = _draw(rng, 4000, 1e-2, 1e-4, k, outliers=0.02)
+    fit = fit_curve(e, n, THR, base_ratio=100.0)
+    print(f"k={k}: {fit}")
+    e2, n2 = _draw(rng, 4000, 1e-2, 1e-4, k, outliers=0.02)
+    cov = coverage(e2, fit.variance(n2, THR))
+    print(f"  coverage on fresh draws {cov:.3f}")
+    assert 0.93 <= cov <= 0.97
+    # 95 % of all pairs inside: 0.95 / 0.98 of the core's (the outliers lie outside)
+    core = stats.chi2.ppf(0.95 / 0.98, k) / stats.chi2.ppf(0.95, k) * 1e-4
+    assert fit.var_min == pytest.approx(core, rel=0.25)
+    assert fit.var_max / fit.var_min == pytest.approx(100.0, rel=0.5)
+    assert fit.fitted_max
+    strong = n >= THR
+    assert np.mean(e[strong] ** 2) > 5 * fit.var_min
+
+
+def test_fit_keeps_base_ratio_without_weak_pairs_and_fits_direction():
+    rng = np.random.default_rng(7)
+    e = rng.normal(size=(2000, 3)) * 1e-3
+    fit = fit_curve(e, np.full(2000, 300), THR, base_ratio=100.0)
+    assert not fit.fitted_max and fit.var_max == pytest.approx(100 * fit.var_min)
+    assert 0.93 <= coverage(e, np.full(2000, fit.var_min)) <= 0.97
+    # the direction: across-track error (|t|·tan 0.5°)² with a 1 mm floor
+    step = rng.uniform(0.01, 0.5, 3000)
+    sd = np.sqrt(np.maximum((step * np.tan(np.radians(0.5))) ** 2, 1e-6))
+    err = rng.normal(size=(3000, 2)) * sd[:, None]
+    d = fit_direction(err, step)
+    print(d)
+    assert d.sd_deg == pytest.approx(0.5 * 1.02, rel=0.2)
+    assert 0.93 <= coverage(err, d.variance(step)) <= 0.97
+
+
+CALIBRATION = [("nominal", 0), ("turns", 0), ("nominal", 1), ("turns", 1)]
+HELD_OUT = [("nominal", 100), ("turns", 101), ("nominal", 102), ("turns", 103)]
+
+
+def _simulated_run(root, scenario: str, seed: int):
+    """A 10 s 320×240 dive through ``uwfuse simulate`` and ``uwfuse run``: its run folder."""
+    from click.testing import CliRunner
+
+    from uwfuse.cli.main import cli
+
+    dive, run = root / f"{scenario}_{seed}", root / f"{scenario}_{seed}_run"
+    runner = CliRunner()
+    sim = ["-q", "simulate", str(dive), "--duration", "10", "--camera-size", "320x240"]
+    sim += ["--seed", str(seed), "--scenario", scenario, "--format", "mcap", "--workers", "1"]
+    assert runner.invoke(cli, sim).exit_code == 0
+    r = runner.invoke(cli, ["-q", "run", str(dive / "mission.mcap"), "-o", str(run)])
+    assert r.exit_code == 0, r.output
+    return run
+
+
+@pytest.mark.slow
+def test_calibrated_coverage_on_held_out_dives(tmp_path_factory, capsys):
+    """Fitted on four simulated dives (nominal and turns, seeds 0–1), checked on four others
+    (seeds 100–103): each factor type's share of pairs inside its 95 % ellipsoid, before (the
+    paper's Table I) and after calibration, printed; after, between 90 and 98 %."""
+    from uwfuse.calibrate import calibrate_runs
+    from uwfuse.config import stage_config
+
+    root = tmp_path_factory.mktemp("calibrate")
+    cal_runs = [_simulated_run(root, s, k) for s, k in CALIBRATION]
+    held = [_simulated_run(root, s, k) for s, k in HELD_OUT]
+    paper = stage_config(Path(__file__).parents[1] / "sample_data" / "paper.toml", "fuse").noise
+    cal = calibrate_runs(cal_runs, paper, held)
+    with capsys.disabled():
+        for f in cal.before:
+            print(
+                f"{f}: {cal.pairs[f]} pairs, inside 95 %: {cal.before[f]:.3f} → {cal.after[f]:.3f}"
+            )
+    for f, share in cal.after.items():
+        assert 0.90 <= share <= 0.98, f
+    # the command writes a table fuse / run --config take, and the figure
+    from click.testing import CliRunner
+
+    from uwfuse.cli.main import cli
+
+    out, png = root / "noise.toml", root / "calibration.png"
+    args = ["calibrate", *map(str, cal_runs), "-o", str(out), "--plot", str(png)]
+    r = CliRunner().invoke(cli, args)
+    assert r.exit_code == 0, r.output
+    assert stage_config(out, "fuse").noise == dataclasses.replace(cal.noise)
+    assert png.stat().st_size > 10_000

@@ -1,0 +1,154 @@
+"""``uwfuse calibrate``: the noise model (Eq. 11's curves, ``[fuse.noise]``) fitted to runs
+with ground truth.
+
+:mod:`~uwfuse.calibrate.errors` gives each pair's error against the truth,
+:mod:`~uwfuse.calibrate.fit` the maximum-likelihood fit; :func:`calibrate_runs` pools runs,
+fits every factor type and checks each model's 95 % coverage before and after.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from uwfuse.calibrate.errors import PairErrors, camera_errors, sonar_errors
+from uwfuse.calibrate.fit import CurveFit, DirectionFit, coverage, fit_curve, fit_direction
+from uwfuse.errors import InputError
+from uwfuse.fuse import noise
+from uwfuse.fuse.config import NoiseConfig
+
+#: factor type → (NoiseConfig prefix of its variances, unit of its errors)
+FACTORS = {
+    "sonar_trans": ("sonar_trans_var", "m"),
+    "sonar_rot": ("sonar_rot_var", "rad"),
+    "camera_rot": ("camera_rot_var", "rad"),
+    "camera_dir": ("camera_direction_sd_deg", "m"),
+}
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The fitted ``[fuse.noise]`` table, each factor's fit, and each factor's share of pairs
+    inside the model's 95 % ellipsoid under the base table (``before``) and the fitted one
+    (``after``)."""
+
+    noise: NoiseConfig
+    fits: dict[str, CurveFit | DirectionFit]
+    before: dict[str, float]
+    after: dict[str, float]
+    pairs: dict[str, int]
+    errors: dict[str, PairErrors]
+
+
+def read_run(run_dir: str | Path) -> dict[str, PairErrors]:
+    """Per-pair errors of one ``uwfuse run`` folder (``estimates/*.csv``, ``ground_truth.csv``)."""
+    from uwfuse.io.estimates import read_camera_estimates, read_sonar_estimates
+    from uwfuse.io.trajectory import read_ground_truth
+
+    d = Path(run_dir)
+    est, gt_path = d / "estimates", d / "ground_truth.csv"
+    for p in (est / "sonar_estimates.csv", est / "camera_estimates.csv", gt_path):
+        if not p.exists():
+            raise InputError(f"{p}: not found (calibrate needs a run folder with ground truth)")
+    gt = read_ground_truth(gt_path)
+    arm = None
+    try:
+        T = json.loads((est / "manifest.json").read_text(encoding="utf-8"))["T_body_sensor"]
+        arm = np.asarray(T["camera"], dtype=float)[:3, 3]
+    except (OSError, ValueError, KeyError, TypeError, IndexError):
+        pass
+    out = sonar_errors(read_sonar_estimates(est / "sonar_estimates.csv"), gt)
+    out.update(camera_errors(read_camera_estimates(est / "camera_estimates.csv"), gt, arm))
+    return out
+
+
+def pool(runs: list[dict[str, PairErrors]]) -> dict[str, PairErrors]:
+    """Several runs' per-pair errors, pooled per factor type."""
+    return {f: PairErrors.concat([r[f] for r in runs]) for f in FACTORS}
+
+
+def model_variance(factor: str, e: PairErrors, cfg: NoiseConfig) -> np.ndarray:
+    """Per-pair variance (M,) of ``factor``'s error components under the table ``cfg`` (the
+    fusion's: Table I curves; the camera's direction across its step by
+    :func:`~uwfuse.fuse.noise.camera_across_var` on robust pairs, Eq. 13 elsewhere, with the
+    robust sonar's variance)."""
+    n = e.inliers
+    if factor == "sonar_trans":
+        return noise.sonar_trans_var(n, cfg)
+    if factor == "sonar_rot":
+        return noise.sonar_rot_var(n, cfg)
+    if factor == "camera_rot":
+        return noise.camera_rot_var(n, cfg)
+    along = noise.camera_trans_var(n, cfg.sonar_trans_var_min, cfg)
+    step = np.column_stack([e.step_m, np.zeros((len(n), 2))])
+    across = noise.camera_across_var(step, along, cfg)
+    return np.where(n >= cfg.inlier_threshold, across, along)
+
+
+def _metric_errors(factor: str, e: PairErrors) -> np.ndarray:
+    """Errors in the units the model's variance is in (the direction's angle times the step)."""
+    return e.errors * e.step_m[:, None] if factor == "camera_dir" else e.errors
+
+
+def evaluate(errors: dict[str, PairErrors], cfg: NoiseConfig) -> dict[str, float]:
+    """Each factor type's share of pairs inside its 95 % ellipsoid under ``cfg``."""
+    return {f: coverage(_metric_errors(f, e), model_variance(f, e, cfg)) for f, e in errors.items()}
+
+
+def fit_noise(errors: dict[str, PairErrors], base: NoiseConfig) -> tuple[NoiseConfig, dict]:
+    """The ``[fuse.noise]`` table fitted to pooled errors; other keys stay ``base``'s."""
+    thr = base.inlier_threshold
+    fits: dict[str, CurveFit | DirectionFit] = {}
+    new: dict[str, float] = {}
+    for f in ("sonar_trans", "sonar_rot", "camera_rot"):
+        prefix = FACTORS[f][0]
+        ratio = getattr(base, f"{prefix}_max") / getattr(base, f"{prefix}_min")
+        e = errors[f]
+        fit = fit_curve(e.errors, e.inliers, thr, ratio)
+        fits[f] = fit
+        new[f"{prefix}_max"], new[f"{prefix}_min"] = fit.var_max, fit.var_min
+    e = errors["camera_dir"]
+    robust = e.inliers >= thr
+    d = fit_direction(_metric_errors("camera_dir", e)[robust], e.step_m[robust])
+    fits["camera_dir"] = d
+    new["camera_direction_sd_deg"] = d.sd_deg
+    new["camera_across_var_min"] = d.floor_m2
+    cfg = dataclasses.replace(base, **new)
+    cfg.validate()
+    return cfg, fits
+
+
+def calibrate_runs(
+    run_dirs: list[str | Path],
+    base: NoiseConfig | None = None,
+    holdout: list[str | Path] | None = None,
+) -> Calibration:
+    """Fit the noise table on the pooled ``run_dirs``; coverage is checked on ``holdout``
+    runs where given (else on the calibration runs themselves)."""
+    if not run_dirs:
+        raise InputError("no run folders given")
+    base = base or NoiseConfig()
+    errors = pool([read_run(d) for d in run_dirs])
+    cfg, fits = fit_noise(errors, base)
+    check = pool([read_run(d) for d in holdout]) if holdout else errors
+    return Calibration(
+        noise=cfg,
+        fits=fits,
+        before=evaluate(check, base),
+        after=evaluate(check, cfg),
+        pairs={f: len(e.inliers) for f, e in check.items()},
+        errors=errors,
+    )
+
+
+def noise_toml(cfg: NoiseConfig) -> str:
+    """The ``[fuse.noise]`` table as TOML text (``--config`` of fuse / run)."""
+    import tomli_w
+
+    from uwfuse.config import to_mapping
+
+    return tomli_w.dumps({"fuse": {"noise": to_mapping(cfg)}})

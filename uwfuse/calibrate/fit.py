@@ -1,0 +1,145 @@
+"""Maximum-likelihood fit of Eq. 11's inlier-to-variance curve to per-pair errors.
+
+Model: each pair's error e (k components, one factor type) is a multivariate Student-t with
+ν degrees of freedom and scale ``v(n)·I``, ``v(n) = v_max + (v_min − v_max)·clip(n/200, 0, 1)``
+(Eq. 11 as :func:`uwfuse.fuse.noise.interpolate_variance` reads it), so a few bad pairs widen
+the tails (small ν) instead of setting the variance. The Gaussian the graph takes keeps the
+fitted curve's shape and is scaled by ``c`` so that its 95 % ellipsoid holds 95 % of the
+pairs: ``c = quantile₀.₉₅(eᵀe / v(n)) / χ²₀.₉₅(k)`` (a quantile, which a few bad pairs do not
+move; under the t itself it is ``k·F₀.₉₅(k, ν) / χ²₀.₉₅(k)``, :func:`gaussian_factor`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import optimize, special, stats
+
+from uwfuse.fuse.noise import interpolate_variance
+
+#: Fewer pairs than this below the threshold: the 0-inlier variance is not fitted (the base
+#: table's ratio v_max / v_min is kept).
+MIN_WEAK_PAIRS = 20
+COVERAGE = 0.95
+
+
+@dataclass(frozen=True)
+class CurveFit:
+    """One factor type's fit: Gaussian-equivalent variances at 0 and ≥ threshold inliers
+    (the factor's units squared), the t's ν, the pairs used and whether v_max was fitted."""
+
+    var_max: float
+    var_min: float
+    nu: float
+    pairs: int
+    weak_pairs: int
+    fitted_max: bool
+
+    def variance(self, inliers: np.ndarray, threshold: int) -> np.ndarray:
+        return interpolate_variance(inliers, self.var_max, self.var_min, threshold)
+
+
+def _t_nll(q: np.ndarray, v: np.ndarray, nu: float, k: int) -> float:
+    """−log-likelihood of errors with squared norms ``q`` under a k-variate t(ν, v·I)."""
+    c = special.gammaln((nu + k) / 2) - special.gammaln(nu / 2) - 0.5 * k * np.log(nu * np.pi)
+    return float(-np.sum(c - 0.5 * k * np.log(v) - 0.5 * (nu + k) * np.log1p(q / (nu * v))))
+
+
+def gaussian_factor(nu: float, k: int) -> float:
+    """``c`` such that N(0, c·v·I) and t(ν, v·I) share their 95 % ellipsoid (k dims)."""
+    return float(k * stats.f.ppf(COVERAGE, k, nu) / stats.chi2.ppf(COVERAGE, k))
+
+
+def fit_curve(
+    errors: np.ndarray,
+    inliers: np.ndarray,
+    threshold: int,
+    base_ratio: float,
+    constant: bool = False,
+) -> CurveFit:
+    """Fit v_max, v_min (and ν) to ``errors`` (M, k) at ``inliers`` (M,) by maximum
+    likelihood; ``constant``: one variance for all inlier counts. ``base_ratio``: v_max / v_min
+    kept where too few pairs lie below ``threshold`` to fit v_max."""
+    e = np.asarray(errors, dtype=float)
+    if e.ndim == 1:
+        e = e[:, None]
+    k = e.shape[1]
+    q = np.einsum("ij,ij->i", e, e)
+    f = np.clip(np.asarray(inliers, dtype=float) / threshold, 0.0, 1.0)
+    weak = int((f < 1.0).sum())
+    fit_max = not constant and weak >= MIN_WEAK_PAIRS
+    ratio = 1.0 if constant else base_ratio
+    v0 = max(float(np.median(q[f >= 1.0] if (f >= 1.0).any() else q)) / k, 1e-30)
+
+    def curve(x: np.ndarray) -> np.ndarray:
+        v_min = np.exp(x[0])
+        v_max = v_min * (1.0 + np.exp(x[2])) if fit_max else v_min * ratio
+        return v_max + (v_min - v_max) * f
+
+    def nll(x: np.ndarray) -> float:
+        return _t_nll(q, curve(x), float(np.exp(x[1])), k)
+
+    x0 = np.array([np.log(v0), np.log(5.0), np.log(max(base_ratio - 1.0, 1e-3))])
+    bounds = [(np.log(v0) - 30, np.log(v0) + 30), (np.log(0.5), np.log(200.0)), (-20.0, 20.0)]
+    res = optimize.minimize(nll, x0, method="L-BFGS-B", bounds=bounds)
+    nu = float(np.exp(res.x[1]))
+    v_min = float(np.exp(res.x[0]))
+    v_max = v_min * (1.0 + float(np.exp(res.x[2]))) if fit_max else v_min * ratio
+    c = coverage_scale(q, curve(res.x), k)
+    return CurveFit(c * v_max, c * v_min, nu, len(q), weak, fit_max)
+
+
+def coverage_scale(q: np.ndarray, v: np.ndarray, k: int) -> float:
+    """``c`` such that N(0, c·v·I) holds 95 % of the errors with squared norms ``q``."""
+    return float(np.quantile(q / v, COVERAGE) / stats.chi2.ppf(COVERAGE, k))
+
+
+def coverage(errors: np.ndarray, variance: np.ndarray) -> float:
+    """Share of pairs whose error (M, k) lies inside the 95 % ellipsoid of N(0, variance·I)
+    (``variance`` (M,) per pair, or (M, k) per component)."""
+    e = np.asarray(errors, dtype=float)
+    if e.ndim == 1:
+        e = e[:, None]
+    v = np.asarray(variance, dtype=float)
+    v = v[:, None] if v.ndim == 1 else v
+    m = np.sum(e**2 / v, axis=1)
+    return float(np.mean(m <= stats.chi2.ppf(COVERAGE, e.shape[1]))) if len(m) else float("nan")
+
+
+@dataclass(frozen=True)
+class DirectionFit:
+    """The camera direction's across-track fit: variance ``max((|t|·tan σ)², floor)`` m² of a
+    step of |t| m (:func:`uwfuse.fuse.noise.camera_across_var`), Gaussian-equivalent."""
+
+    sd_deg: float
+    floor_m2: float
+    nu: float
+    pairs: int
+
+    def variance(self, step_m: np.ndarray) -> np.ndarray:
+        s = np.asarray(step_m, dtype=float) * np.tan(np.radians(self.sd_deg))
+        return np.maximum(s**2, self.floor_m2)
+
+
+def fit_direction(errors_m: np.ndarray, step_m: np.ndarray) -> DirectionFit:
+    """Fit σ and the floor of the across-track variance to the direction's errors across
+    the true step, in metres (M, 2), by maximum likelihood under a t (as :func:`fit_curve`);
+    a smooth ``(|t|·tan σ)² + floor`` stands in for the max while fitting."""
+    e = np.asarray(errors_m, dtype=float)
+    q = np.einsum("ij,ij->i", e, e)
+    s2 = np.asarray(step_m, dtype=float) ** 2
+    a0 = max(float(np.median(q / np.maximum(s2, 1e-12))) / 2, 1e-12)
+    b0 = max(float(np.median(q)) / 2, 1e-16)
+
+    def nll(x: np.ndarray) -> float:
+        return _t_nll(q, np.exp(x[0]) * s2 + np.exp(x[1]), float(np.exp(x[2])), 2)
+
+    x0 = np.array([np.log(a0), np.log(b0) - 2.0, np.log(5.0)])
+    bounds = [(np.log(a0) - 30, np.log(a0) + 10), (np.log(b0) - 30, np.log(b0) + 10),
+              (np.log(0.5), np.log(200.0))]  # fmt: skip
+    res = optimize.minimize(nll, x0, method="L-BFGS-B", bounds=bounds)
+    nu = float(np.exp(res.x[2]))
+    a, b = float(np.exp(res.x[0])), float(np.exp(res.x[1]))
+    c = coverage_scale(q, np.maximum(a * s2, b), 2)  # the fusion's max form
+    return DirectionFit(float(np.degrees(np.arctan(np.sqrt(c * a)))), c * b, nu, len(q))
