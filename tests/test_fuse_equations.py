@@ -314,3 +314,15 @@ def test_weak_sonar_before_any_robust_velocity_is_used_as_measured():
     res = fuse_estimates(son, cam, FuseConfig())
     assert res.counts["sonar_pairs_set_aside"] == 2
     np.testing.assert_allclose(res.trajectory.positions_xyz[:, 0], [0, 0.05, 0.1, 0.15], atol=1e-6)
+
+
+def test_camera_factor_is_validated(tmp_path):
+    from uwfuse.config import stage_config
+    from uwfuse.errors import ConfigError
+
+    p = tmp_path / "c.toml"
+    p.write_text('[fuse]\ncamera_factor = "both"\n')
+    with pytest.raises(ConfigError, match="fuse.camera_factor"):
+        stage_config(p, "fuse")
+    p.write_text('[fuse]\ncamera_factor = "paper"\n')
+    assert stage_config(p, "fuse").camera_factor == "paper"
