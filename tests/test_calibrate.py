@@ -68,15 +68,15 @@ CALIBRATION = [("nominal", 0), ("turns", 0), ("nominal", 1), ("turns", 1)]
 HELD_OUT = [("nominal", 100), ("turns", 101), ("nominal", 102), ("turns", 103)]
 
 
-def _simulated_run(root, scenario: str, seed: int):
-    """A 10 s 320×240 dive through ``uwfuse simulate`` and ``uwfuse run``: its run folder."""
+def _simulated_run(root, scenario: str, seed: int, duration_s: float):
+    """A 320×240 dive through ``uwfuse simulate`` and ``uwfuse run``: its run folder."""
     from click.testing import CliRunner
 
     from uwfuse.cli.main import cli
 
     dive, run = root / f"{scenario}_{seed}", root / f"{scenario}_{seed}_run"
     runner = CliRunner()
-    sim = ["-q", "simulate", str(dive), "--duration", "10", "--camera-size", "320x240"]
+    sim = ["-q", "simulate", str(dive), "--duration", str(duration_s), "--camera-size", "320x240"]
     sim += ["--seed", str(seed), "--scenario", scenario, "--format", "mcap", "--workers", "1"]
     assert runner.invoke(cli, sim).exit_code == 0
     r = runner.invoke(cli, ["-q", "run", str(dive / "mission.mcap"), "-o", str(run)])
@@ -86,14 +86,14 @@ def _simulated_run(root, scenario: str, seed: int):
 
 @pytest.fixture(scope="module")
 def held_out_calibration(tmp_path_factory):
-    """Fitted on four simulated dives (nominal and turns, seeds 0–1) with the paper's table
-    as the base, checked on four others (seeds 100–103)."""
+    """Fitted on four simulated 20 s dives (nominal and turns, seeds 0–1) with the paper's
+    table as the base, checked on four 10 s others (seeds 100–103)."""
     from uwfuse.calibrate import calibrate_runs
     from uwfuse.config import stage_config
 
     root = tmp_path_factory.mktemp("calibrate")
-    cal_runs = [_simulated_run(root, s, k) for s, k in CALIBRATION]
-    held = [_simulated_run(root, s, k) for s, k in HELD_OUT]
+    cal_runs = [_simulated_run(root, s, k, 20.0) for s, k in CALIBRATION]
+    held = [_simulated_run(root, s, k, 10.0) for s, k in HELD_OUT]
     paper = stage_config(Path(__file__).parents[1] / "sample_data" / "paper.toml", "fuse").noise
     cal = calibrate_runs(cal_runs, paper, held)
     for f in cal.before:
@@ -104,13 +104,12 @@ def held_out_calibration(tmp_path_factory):
 @pytest.mark.slow
 def test_calibrated_coverage_on_held_out_dives(held_out_calibration):
     """Each factor type's share of held-out pairs inside its 95 % ellipsoid, before (the
-    paper's Table I) and after calibration, printed; after, between 90 and 98 % (measured:
-    sonar x, y 0.707 → 0.926, camera rotation 1.000 → 0.909, direction 1.000 → 0.907)."""
+    paper's Table I) and after calibration, printed; after, between 90 and 98 %."""
     from uwfuse.config import stage_config
 
     root, cal_runs, cal = held_out_calibration
-    for f in ("sonar_trans", "camera_rot", "camera_dir"):
-        assert 0.90 <= cal.after[f] <= 0.98, f
+    for f, share in cal.after.items():
+        assert 0.90 <= share <= 0.98, f
     # the command writes a table fuse / run --config take, and the figure
     from click.testing import CliRunner
 
@@ -122,15 +121,3 @@ def test_calibrated_coverage_on_held_out_dives(held_out_calibration):
     assert r.exit_code == 0, r.output
     assert stage_config(out, "fuse").noise == dataclasses.replace(cal.noise)
     assert png.stat().st_size > 10_000
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="the sonar's yaw error varies from dive to dive more than with its inliers: "
-    "fitted on four 10 s dives, 0.963 → 0.809 inside on the held-out ones (their robust "
-    "pairs' errors ~1.5x the calibration dives')",
-)
-def test_calibrated_sonar_yaw_coverage_on_held_out_dives(held_out_calibration):
-    _, _, cal = held_out_calibration
-    assert 0.90 <= cal.after["sonar_rot"] <= 0.98
