@@ -144,11 +144,18 @@ class FuseConfig:
     #: With the camera in the graph, a sonar pair with motion but fewer inliers than this,
     #: over which the camera is robust on average (its intervals' inliers, 0 where it has no
     #: motion, average ≥ noise.inlier_threshold), is treated as a failed pair (held at the
-    #: latest robust sonar velocity, at the largest variance): in a tight turn or with a
-    #: pitched fan losing the ice, such pairs err by more than Table I's largest variance
-    #: (0.01 m² at 0 inliers) allows, and Eq. 13 ties the camera's variance to the sonar's.
+    #: latest robust sonar velocity, at the largest variance); before the first robust sonar
+    #: pair there is none to hold, and a weak pair is used as measured (the paper's rule).
     #: 0: every pair as measured (the paper). Not in a sonar-only run.
     sonar_min_inliers: int = 50
+    #: The camera factor in a graph that also holds the sonar, whose robust velocity gave the
+    #: camera its scale (Eq. 8). "direction": the camera constrains rotation and the
+    #: translation across its direction only; along it the variance is ``unobserved_var``, so
+    #: the sonar's scale is counted once (fused along-track variance: the sonar's). "paper":
+    #: Eq. 13's translation variance along the direction too, as if the scale were an
+    #: independent measurement (Table III, Fig. 7: the along-track variance halves). A
+    #: camera-only run always has the paper's factor (no sonar factor to count the scale).
+    camera_factor: Literal["direction", "paper"] = "direction"
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     prior: PriorConfig = field(default_factory=PriorConfig)
     optimizer: OptimizerConfig = field(default_factory=OptimizerConfig)
