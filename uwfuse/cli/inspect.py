@@ -67,6 +67,8 @@ def inspect_table(src: Source, path: str) -> tuple[str, list[dict[str, Any]]]:
             f"time span: {_fmt_t(min(starts))} … {_fmt_t(max(ends))} s "
             f"({(max(ends) - min(starts)) / 1e9:.3f} s)"
         )
+    for line in getattr(src, "sonar_details", list)():
+        lines.append(f"sonar/: {line}")
     used = [s for s in streams if s.used]
     cam = [s.name for s in used if s.kind == "camera"]
     son = [s.name for s in used if s.kind == "sonar"]
@@ -112,6 +114,7 @@ def command(
             "streams": rows,
             "camera": next((r["stream"] for r in used if r["kind"] == "camera"), None),
             "sonar": next((r["stream"] for r in used if r["kind"] == "sonar"), None),
+            "sonar_details": getattr(src, "sonar_details", list)(),
             "warnings": src.warnings.summary(),
         }
         click.echo(json.dumps(doc, indent=2))

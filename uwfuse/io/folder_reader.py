@@ -6,7 +6,8 @@ mission/
                (mp4/avi/mkv/mov) with times.csv (frame, t) or start_time + fps in camera.yaml
   camera.yaml  fx, fy, cx, cy, distortion, T_body_sensor
   sonar/       polar frames (rows = range bins, cols = beams) or Cartesian fans
-               (layout: cartesian in sonar.yaml), png/jpg/tiff/npy, + times.csv (file, t)
+               (layout: cartesian in sonar.yaml), png/jpg/tiff/npy, + times.csv (file, t);
+               or Blueprint Oculus .raw files (uwfuse.io.oculus)
   sonar.yaml   range_min_m, range_max_m, fov_deg, T_body_sensor
   ground_truth.csv   optional (t, x_m, y_m, z_m, roll_deg, pitch_deg, yaw_deg)
 ```
@@ -18,7 +19,7 @@ from __future__ import annotations
 import csv
 import logging
 from collections.abc import Iterator
-from functools import cached_property
+from functools import cached_property, partial
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +37,7 @@ from uwfuse.io.frames import (
     no_stream_error,
 )
 from uwfuse.io.images import read_image_file, to_gray
+from uwfuse.io.oculus import OculusStream
 from uwfuse.io.sensors import (
     camera_info_from_mapping,
     require_intrinsics,
@@ -246,10 +248,21 @@ class FolderSource:
         return max(n, 0)
 
     @cached_property
+    def _oculus(self) -> OculusStream | None:
+        """The Oculus pings of ``sonar/*.raw``, or None where there are none."""
+        raws = sorted(self._son_dir.glob("*.raw")) if self._son_dir.is_dir() else []
+        if not raws:
+            return None
+        read = partial(_read_times, warnings=self.warnings)
+        return OculusStream(raws, self._son_yaml, self.cfg, read, self.root / "sonar.yaml")
+
+    @cached_property
     def _sonar(self) -> tuple[list[Path], np.ndarray] | None:
         d = self._son_dir
         if not d.is_dir():
             return None
+        if self._oculus is not None:
+            return self._oculus.ping_files, self._oculus.t_ns
         times = d / "times.csv"
         if not times.exists():
             if any(p.suffix.lower() in IMAGE_SUFFIXES for p in d.iterdir()):
@@ -284,11 +297,13 @@ class FolderSource:
         if son is not None:
             files, t = son
             layout = str((self._son_yaml or {}).get("layout", "polar"))
+            ext = files[0].suffix[1:] if files else "-"
+            desc = self._oculus.describe() if self._oculus else f"{layout} frames ({ext})"
             out.append(
                 StreamInfo(
                     "sonar/",
                     "sonar",
-                    f"{layout} frames ({files[0].suffix[1:] if files else '-'})",
+                    desc,
                     len(t),
                     int(t[0]) if len(t) else None,
                     int(t[-1]) if len(t) else None,
@@ -314,6 +329,10 @@ class FolderSource:
                 )
             )
         return out
+
+    def sonar_details(self) -> list[str]:
+        """What ``inspect`` adds about a vendor sonar stream (beams, ranges, bit depth, ...)."""
+        return self._oculus.details() if self._oculus is not None else []
 
     def has_camera(self) -> bool:
         return self._camera is not None
@@ -363,6 +382,8 @@ class FolderSource:
     def _sonar_geometry(self) -> SonarGeometry:
         if self._sonar is None:
             raise no_stream_error("sonar", self.root, self.streams())
+        if self._oculus is not None:
+            return self._oculus.geometry
         files, _ = self._sonar
         if not files:
             raise InputError(f"{self._son_dir}: no sonar frames listed")
@@ -431,6 +452,9 @@ class FolderSource:
         files, t = son
         geom = self.sonar_geometry()
         a, b = _window(t, start_ns, end_ns)
+        if self._oculus is not None:
+            yield from self._oculus.iter_frames(a, b)
+            return
         for i in range(a, b):
             img = self._read_frame(files[i], int(t[i]))
             if img is None:

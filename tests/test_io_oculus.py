@@ -1,0 +1,363 @@
+"""Blueprint Oculus ``.raw`` files (liboculus's recording) as a folder's sonar input.
+
+The fixture is liboculus's own test data (tests/data/oculus_pings, BSD-3): three consecutive
+V1 pings of a near-static M1200d-class sonar at 2.1 MHz. The test reads the message layout
+itself (offsets from Blueprint's ``Oculus.h``, packed little-endian) where it needs the truth,
+so a decoder that misread a field disagrees with it.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from uwfuse.cli.main import cli
+from uwfuse.errors import InputError
+from uwfuse.estimate.config import EstimateConfig, SonarConfig
+from uwfuse.estimate.pipeline import run_estimate
+from uwfuse.estimate.rigid2d import kabsch, ransac_rigid2d
+from uwfuse.estimate.sonar import SonarEstimator, sensor_to_body_2d
+from uwfuse.estimate.sonar_image import pixels_to_metres
+from uwfuse.io.config import InputConfig
+from uwfuse.io.estimates import read_sonar_estimates
+from uwfuse.io.folder_reader import FolderSource
+from uwfuse.io.oculus import scan_raw
+
+DATA = Path(__file__).parent / "data" / "oculus_pings"
+THREE = DATA / "three_pings_8bit.raw"
+PING_BYTES = 182016  # one V1 message: 16-byte header + 182000-byte payload
+
+# OculusSimplePingResult (V1) field offsets from the message start (Oculus.h, packed)
+OFF_FLAGS = 20  # header 16 + masterMode, pingRate, networkSpeed, gamma
+OFF_PING_START = 93  # uint32
+OFF_DATA_SIZE = 97  # uint8 DataSizeType
+OFF_RANGE_RES = 98  # double, m
+OFF_N_RANGES = 106  # uint16
+OFF_N_BEAMS = 108  # uint16
+OFF_IMAGE_OFFSET = 110  # uint32
+OFF_IMAGE_SIZE = 114  # uint32
+OFF_MESSAGE_SIZE = 118  # uint32
+V1_SIZE = 122  # bearings (int16, 1/100°) follow
+
+
+def _field(msg: bytes, fmt: str, off: int):
+    return struct.unpack_from("<" + fmt, msg, off)[0]
+
+
+def _messages() -> list[bytes]:
+    data = THREE.read_bytes()
+    return [data[i : i + PING_BYTES] for i in range(0, len(data), PING_BYTES)]
+
+
+def _image(msg: bytes) -> np.ndarray:
+    nr, nb = _field(msg, "H", OFF_N_RANGES), _field(msg, "H", OFF_N_BEAMS)
+    io = _field(msg, "I", OFF_IMAGE_OFFSET)
+    return np.frombuffer(msg, np.uint8, nr * nb, io).reshape(nr, nb)
+
+
+def _with_image(msg: bytes, img: np.ndarray) -> bytes:
+    """``msg`` with its 8-bit image bytes rewritten."""
+    io = _field(msg, "I", OFF_IMAGE_OFFSET)
+    out = bytearray(msg)
+    out[io : io + img.size] = np.ascontiguousarray(img, np.uint8).tobytes()
+    return bytes(out)
+
+
+def _shifted(img: np.ndarray, beams: int, bins: int) -> np.ndarray:
+    """Content moved ``beams`` columns to starboard and ``bins`` rows out in range (zeros in)."""
+    out = np.zeros_like(img)
+    h, w = img.shape
+    out[bins:, beams:] = img[: h - bins, : w - beams]
+    return out
+
+
+def _mission(
+    root: Path, raw: bytes | list[bytes], sonar_yaml: str | None = "ping_rate_hz: 10\n"
+) -> Path:
+    (root / "sonar").mkdir(parents=True)
+    raws = [raw] if isinstance(raw, bytes) else raw
+    for i, r in enumerate(raws):
+        (root / "sonar" / f"ping_{i:03d}.raw").write_bytes(r)
+    if sonar_yaml is not None:
+        (root / "sonar.yaml").write_text(sonar_yaml)
+    return root
+
+
+def _estimates(mission: Path):
+    run_estimate(mission, mission / "est", EstimateConfig(), workers=1)
+    return read_sonar_estimates(mission / "est" / "sonar_estimates.csv")
+
+
+# ------------------------------------------------------------------------ decoding
+def test_fixture_decodes_to_the_reference_polar_image():
+    """3 × 703 ranges × 256 beams, byte-identical to the data's own decode; bearings −30…+30°
+    and 2.842 mm range bins as its README states."""
+    ref = np.load(DATA / "three_pings_polar_uint8.npy")
+    assert ref.shape == (3, 703, 256) and ref.dtype == np.uint8
+    pings = scan_raw(THREE)
+    assert [p.offset for p in pings] == [0, PING_BYTES, 2 * PING_BYTES]
+    data = THREE.read_bytes()
+    for k, p in enumerate(pings):
+        img, gains = p.decode(data[p.offset : p.offset + p.packet_size])
+        assert img.dtype == np.uint8 and gains is None
+        np.testing.assert_array_equal(img, ref[k])
+        assert p.version == 1 and p.data_size == 1 and not p.has_gain
+        assert p.ping_id == 415323 + k
+        assert p.range_resolution_m == pytest.approx(0.002842, abs=5e-7)
+        assert p.bearings_cdeg[0] == -3000 and p.bearings_cdeg[-1] == 3000
+        assert p.frequency_hz == pytest.approx(2.1e6, rel=1e-3)
+        assert p.speed_of_sound_mps == pytest.approx(1490.66, abs=0.01)
+    one = scan_raw(DATA / "one_ping_8bit.raw")
+    assert len(one) == 1 and one[0].ping_id == pings[0].ping_id
+
+
+def test_folder_geometry_is_the_pings_own(tmp_path):
+    """Bearings from the ping's int16 table (1/100°, positive to starboard), range bin i at
+    (i + 0.5)·rangeResolution as liboculus's driver places it, mount from sonar.yaml."""
+    msg = _messages()[0]
+    m = _mission(
+        tmp_path / "m",
+        THREE.read_bytes(),
+        "ping_rate_hz: 10\nT_body_sensor: [0.5, 0, 0.2, 0, 0, 0]\n",
+    )
+    src = FolderSource(m, InputConfig())
+    g = src.sonar_geometry()
+    nb = _field(msg, "H", OFF_N_BEAMS)
+    table = np.array(struct.unpack_from(f"<{nb}h", msg, V1_SIZE)) / 100.0
+    np.testing.assert_allclose(np.degrees(g.bearings_rad), table, atol=1e-12)
+    assert np.degrees(g.bearings_rad[[0, -1]]).tolist() == pytest.approx([-30.0, 30.0])
+    res = _field(msg, "d", OFF_RANGE_RES)
+    np.testing.assert_allclose(g.ranges_m, (np.arange(703) + 0.5) * res)
+    np.testing.assert_allclose(g.T_body_sensor[:3, 3], [0.5, 0.0, 0.2])
+    frames = list(src.iter_sonar())
+    assert [f.t_ns for f in frames] == [0, 100_000_000, 200_000_000]
+    assert all(f.geometry is g and f.image.shape == (703, 256) for f in frames)
+
+
+def test_sixteen_bit_with_gains_follows_liboculus(tmp_path):
+    """Flags bit 2 (send gain): each range row starts with its float32 gain, then the beams
+    (liboculus ImageData stride = nBeams·size + 4); 16-bit samples little-endian. The image
+    comes out as sent, the gains beside it (not applied), as the liboculus driver does."""
+    msg = _messages()[0]
+    nr, nb = 703, 256
+    rng = np.random.default_rng(3)
+    img16 = rng.integers(0, 65535, (nr, nb), dtype=np.uint16)
+    gains = np.linspace(1.0, 40.0, nr, dtype=np.float32)
+    rows = b"".join(
+        gains[i : i + 1].astype("<f4").tobytes() + img16[i].astype("<u2").tobytes()
+        for i in range(nr)
+    )
+    head = bytearray(msg[: _field(msg, "I", OFF_IMAGE_OFFSET)])
+    head[OFF_FLAGS] |= 0x04 | 0x02
+    head[OFF_DATA_SIZE] = 1  # dataSize16Bit
+    struct.pack_into("<I", head, OFF_IMAGE_SIZE, len(rows))
+    struct.pack_into("<I", head, OFF_MESSAGE_SIZE, len(head) + len(rows))
+    struct.pack_into("<I", head, 10, len(head) + len(rows) - 16)  # payloadSize
+    raw = bytes(head) + rows
+    p = scan_raw(_mission(tmp_path / "m", raw) / "sonar" / "ping_000.raw")[0]
+    assert p.data_size == 2 and p.has_gain
+    img, g = p.decode(raw)
+    assert img.dtype == np.uint16
+    np.testing.assert_array_equal(img, img16)
+    np.testing.assert_array_equal(g, gains)
+    frame = next(FolderSource(tmp_path / "m", InputConfig()).iter_sonar())
+    np.testing.assert_array_equal(frame.image, img16)
+
+
+def _as_v2(msg: bytes, t_s: float) -> bytes:
+    """The V1 ping rebuilt as an OculusSimplePingResult2 (msgVersion 2) at pingStartTime t_s."""
+    hdr = list(struct.unpack_from("<HHHHHIH", msg))
+    fire = struct.unpack_from("<BBBBBdddd", msg, 16)
+    pid, status, freq, temp, press, sos, _t, dsz, res, nr, nb, io, isz, _ms = struct.unpack_from(
+        "<IIddddIBdHHIII", msg, 53
+    )
+    bearings = msg[V1_SIZE : V1_SIZE + 2 * nb]
+    image = msg[io : io + isz]
+    new_io = 202 + 2 * nb
+    body = struct.pack("<BBBBBdddd", *fire) + struct.pack("<I8I", 0, *[0] * 8)
+    body += struct.pack(
+        "<IIddddddddBdHH4IIII", pid, status, freq, temp, press, 0.0, 0.0, 0.0, sos, t_s, dsz,
+        res, nr, nb, 0, 0, 0, 0, new_io, isz, new_io + isz,
+    )  # fmt: skip
+    hdr[4], hdr[5] = 2, len(body) + len(bearings) + len(image)
+    return struct.pack("<HHHHHIH", *hdr) + body + bearings + image
+
+
+def test_v2_pings_are_timed_by_their_own_clock(tmp_path):
+    """V2's pingStartTime (s from power-up) → integer ns, plus sonar.yaml's start_time."""
+    msgs = _messages()
+    raw = b"".join(_as_v2(m, 12.5 + 0.0625 * k) for k, m in enumerate(msgs))
+    src = FolderSource(_mission(tmp_path / "m", raw, "start_time: 100.0\n"), InputConfig())
+    assert src.sonar_times().tolist() == [112_500_000_000, 112_562_500_000, 112_625_000_000]
+    ref = np.load(DATA / "three_pings_polar_uint8.npy")
+    for k, f in enumerate(src.iter_sonar()):
+        np.testing.assert_array_equal(f.image, ref[k])
+    assert src.streams()[0].message_type == "Oculus SimplePingResult V2, 8-bit"
+
+
+def test_v1_times_from_times_csv_or_an_error(tmp_path):
+    """V1's uint32 pingStartTime has no documented unit: the folder times the pings."""
+    m = _mission(tmp_path / "a", THREE.read_bytes(), None)
+    with pytest.raises(InputError, match=r"ping_000\.raw: V1 .*times\.csv \(ping, t\)"):
+        FolderSource(m, InputConfig()).sonar_times()
+    (m / "sonar" / "times.csv").write_text(
+        "ping,t\n0,1700000000.000000001\n1,1700000000.06\n2,1700000000.125\n"
+    )
+    src = FolderSource(m, InputConfig())
+    assert src.sonar_times().tolist() == [
+        1_700_000_000_000_000_001,
+        1_700_000_000_060_000_000,
+        1_700_000_000_125_000_000,
+    ]
+
+
+# ------------------------------------------------------------------------ faults
+def test_truncated_foreign_and_trailing_garbage_files_name_file_and_byte(tmp_path):
+    data = THREE.read_bytes()
+    cases = {
+        "cut": (
+            data[: 2 * PING_BYTES + 5000],
+            r"cut\.raw: truncated at byte 364032: message of 182016 B, 5000 B left",
+        ),
+        "head": (data[: PING_BYTES + 10], r"head\.raw: truncated at byte 182016: 10 B of a 16-B"),
+        "png": (
+            b"\x89PNG\r\n\x1a\n" + bytes(100),
+            r"png\.raw: byte 0: not an Oculus \.raw file \(id 0x5089",
+        ),
+        "tail": (data + b"garbage-garbage!", r"tail\.raw: byte 546048: not an Oculus message"),
+    }
+    for name, (raw, pattern) in cases.items():
+        d = tmp_path / name
+        (d / "sonar").mkdir(parents=True)
+        (d / "sonar" / f"{name}.raw").write_bytes(raw)
+        r = CliRunner().invoke(cli, ["inspect", str(d)])
+        assert r.exit_code == 1, (name, r.output)
+        lines = [ln for ln in r.output.strip().splitlines() if ln]
+        assert len(lines) == 1, (name, r.output)
+        assert re.search(pattern, lines[0]), (name, lines[0])
+
+
+def test_inconsistent_image_size_is_refused(tmp_path):
+    bad = bytearray(_messages()[0])
+    struct.pack_into("<I", bad, OFF_IMAGE_SIZE, 1000)
+    with pytest.raises(
+        InputError,
+        match=r"byte 0: SimplePingResult V1: image size 1000 B does not match 703 ranges × 256",
+    ):
+        scan_raw(_mission(tmp_path / "m", bytes(bad)) / "sonar" / "ping_000.raw")
+
+
+# ------------------------------------------------------------------------ inspect
+def test_inspect_describes_the_stream(tmp_path):
+    m = _mission(tmp_path / "m", THREE.read_bytes(), "ping_rate_hz: 16\n")
+    r = CliRunner().invoke(cli, ["inspect", str(m)])
+    assert r.exit_code == 0, r.output
+    row = next(ln for ln in r.output.splitlines() if ln.startswith("sonar/ "))
+    assert "Oculus SimplePingResult V1, 8-bit" in row and " 3 " in row and "16.00" in row
+    assert (
+        "sonar/: 3 pings: 256 beams -30.00…+30.00°, 703 ranges × 2.842 mm (to 1.998 m), 8-bit, "
+        "no gains, 2.10 MHz, sound speed 1490.66 m/s; times from sonar.yaml ping_rate_hz"
+    ) in r.output
+    assert "estimate would use: camera none, sonar sonar/" in r.output
+
+
+# ------------------------------------------------------------------------ estimate
+def test_estimate_on_the_static_pings_is_near_zero(tmp_path):
+    """Sonar-only folder (no camera/): the near-static sonar's three pings."""
+    est = _estimates(_mission(tmp_path / "m", THREE.read_bytes()))
+    assert len(est.t0) == 2
+    print(
+        "static pairs: dx, dy mm",
+        est.dxy_m * 1000,
+        "dyaw deg",
+        np.degrees(est.dyaw_rad),
+        est.inliers,
+    )
+    assert np.all(np.abs(est.dxy_m) <= 1e-3)
+    assert np.all(np.abs(np.degrees(est.dyaw_rad)) <= 0.05)
+    assert np.all(est.inliers >= 200)
+
+
+BEAMS, BINS = 5, 10
+
+
+@pytest.fixture(scope="module")
+def shifted_mission(tmp_path_factory) -> tuple[Path, object]:
+    """Ping 0, then ping 0 moved 5 beams to starboard, then also 10 range bins out: pair 1 is
+    the beam shift, pair 2 the range shift."""
+    m0 = _messages()[0]
+    img = _image(m0)
+    raw = (
+        m0 + _with_image(m0, _shifted(img, BEAMS, 0)) + _with_image(m0, _shifted(img, BEAMS, BINS))
+    )
+    m = _mission(tmp_path_factory.mktemp("shift") / "m", raw)
+    return m, _estimates(m)
+
+
+def test_shift_by_range_bins_is_recovered(shifted_mission):
+    """Content 10 bins farther: the sonar moved back by 10 × 2.842 mm (within 1 %)."""
+    _, est = shifted_mission
+    msg = _messages()[0]
+    shift = BINS * _field(msg, "d", OFF_RANGE_RES)
+    dx, dy = est.dxy_m[1]
+    print(f"range shift: dx {dx * 1000:.3f} mm (truth {-shift * 1000:.3f}), dy {dy * 1000:.3f} mm")
+    assert dx == pytest.approx(-shift, rel=0.01)
+    # a range shift is radial, not rigid: what is left across the fan is a few per cent
+    assert abs(dy) < 0.1 * shift
+    assert est.inliers[1] >= 200
+
+
+def _truth_at_inliers(mission: Path, pair: int, beams: int, bins: int) -> tuple[float, ...]:
+    """Rigid fit (x, y, yaw) of the exact shift at the points the tracker keeps: each inlier
+    of the pair moved by ``beams`` entries of the message's own bearing table and ``bins``
+    range bins (the table and bin size read from the bytes here, not by the decoder)."""
+    msg = _messages()[0]
+    nb = _field(msg, "H", OFF_N_BEAMS)
+    table = np.radians(np.array(struct.unpack_from(f"<{nb}h", msg, V1_SIZE)) / 100.0)
+    res = _field(msg, "d", OFF_RANGE_RES)
+    frames = list(FolderSource(mission, InputConfig()).iter_sonar())
+    est = SonarEstimator(SonarConfig())
+    v0, v1 = est.view(frames[pair]), est.view(frames[pair + 1])
+    q0, q1 = est.match(v0, v1)
+    P, Q = pixels_to_metres(q0, v0), pixels_to_metres(q1, v1)
+    c = est.cfg
+    fit = ransac_rigid2d(P, Q, c.ransac_threshold_px * v0.m_per_px, c.ransac_iterations, seed=0)
+    P = P[fit.inliers]
+    r, b = np.hypot(P[:, 0], P[:, 1]), np.arctan2(P[:, 1], P[:, 0])
+    col = np.interp(b, table, np.arange(nb)) + beams
+    ok = col <= nb - 1
+    b1 = np.interp(col[ok], np.arange(nb), table)
+    r1 = r[ok] + bins * res
+    Q_true = np.column_stack([r1 * np.cos(b1), r1 * np.sin(b1)])
+    return sensor_to_body_2d(*kabsch(P[ok], Q_true), np.eye(4))
+
+
+def test_shift_by_beams_is_recovered(shifted_mission):
+    """Content 5 beams to starboard: the sonar yawed to port by what the bearing table says
+    at the tracked points (within 1 %)."""
+    m, est = shifted_mission
+    _, _, yaw_true = _truth_at_inliers(m, 0, BEAMS, 0)
+    dyaw = float(est.dyaw_rad[0])
+    print(f"beam shift: dyaw {math.degrees(dyaw):.4f}°, at inliers {math.degrees(yaw_true):.4f}°")
+    assert yaw_true < 0
+    assert dyaw == pytest.approx(yaw_true, rel=0.01)
+    assert np.all(np.abs(est.dxy_m[0]) < 1e-3)
+    assert est.inliers[0] >= 200
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="a 5-beam shift is no rigid rotation: the Oculus bearing table is uniform in "
+    "sin(bearing) (0.22° apart at the centre, 0.26° at ±30°), so the yaw read at the tracked "
+    "points, measured −1.148°, is 2.4 % under 5 × the mean spacing (60°/255: −1.176°)",
+)
+def test_shift_by_beams_matches_the_mean_beam_spacing(shifted_mission):
+    _, est = shifted_mission
+    nominal = -BEAMS * math.radians(60.0 / 255)
+    assert float(est.dyaw_rad[0]) == pytest.approx(nominal, rel=0.01)
