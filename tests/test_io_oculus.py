@@ -201,9 +201,17 @@ def test_v2_pings_are_timed_by_their_own_clock(tmp_path):
     assert src.streams()[0].message_type == "Oculus SimplePingResult V2, 8-bit"
 
 
+def _log_message(text: bytes) -> bytes:
+    """An Oculus ``messageLogs`` (0x80) message: not a ping, skipped."""
+    return struct.pack("<HHHHHIH", 0x4F53, 7892, 0, 0x80, 0, len(text), 0) + text
+
+
 def test_v1_times_from_times_csv_or_an_error(tmp_path):
-    """V1's uint32 pingStartTime has no documented unit: the folder times the pings."""
-    m = _mission(tmp_path / "a", THREE.read_bytes(), None)
+    """V1's uint32 pingStartTime has no documented unit: the folder times the pings. Pings
+    are numbered across the files in name order; other messages are skipped."""
+    msgs = _messages()
+    raws = [_log_message(b"sonar booted") + msgs[0] + msgs[1], msgs[2] + _log_message(b"bye")]
+    m = _mission(tmp_path / "a", raws, None)
     with pytest.raises(InputError, match=r"ping_000\.raw: V1 .*times\.csv \(ping, t\)"):
         FolderSource(m, InputConfig()).sonar_times()
     (m / "sonar" / "times.csv").write_text(
@@ -215,6 +223,14 @@ def test_v1_times_from_times_csv_or_an_error(tmp_path):
         1_700_000_000_060_000_000,
         1_700_000_000_125_000_000,
     ]
+    ref = np.load(DATA / "three_pings_polar_uint8.npy")
+    frames = list(src.iter_sonar())
+    assert [f.index for f in frames] == [0, 1, 2]
+    for k, f in enumerate(frames):
+        np.testing.assert_array_equal(f.image, ref[k])
+    only_log = _mission(tmp_path / "b", _log_message(b"no pings here"))
+    with pytest.raises(InputError, match=r"sonar: no SimplePingResult message in ping_000\.raw"):
+        FolderSource(only_log, InputConfig()).has_sonar()
 
 
 # ------------------------------------------------------------------------ faults

@@ -208,7 +208,8 @@ class OculusStream:
         self._where = f"{yaml_path}: "
         pings = [p for f in files for p in scan_raw(f)]
         if not pings:
-            raise InputError(f"{files[0].parent}: no SimplePingResult in {files[0].name}")
+            names = ", ".join(f.name for f in files[:3]) + (", ..." if len(files) > 3 else "")
+            raise InputError(f"{files[0].parent}: no SimplePingResult message in {names}")
         T = extrinsic_matrix(self._yaml.get("T_body_sensor"), cfg.sonar_extrinsic, self._where)
         ap = math.radians(float(self._yaml.get("vertical_aperture_deg", 20.0)))
         self._geoms: dict[tuple, SonarGeometry] = {}
