@@ -29,37 +29,47 @@ def _check_value(name: str, value: Any, tp: Any) -> Any:
             raise ConfigError(f"config key '{name}' must be a table, got {type(value).__name__}")
         return from_mapping(tp, value, prefix=name)
     if origin in (types.UnionType, typing.Union):
-        args = typing.get_args(tp)
-        if value is None and type(None) in args:
-            return None
-        errors = []
-        for a in args:
-            if a is type(None):
-                continue
-            try:
-                return _check_value(name, value, a)
-            except ConfigError as e:  # try the next member of the union
-                errors.append(str(e))
-        raise ConfigError(errors[0] if errors else f"config key '{name}': bad value {value!r}")
+        return _check_union(name, value, typing.get_args(tp))
     if origin is tuple:
-        args = typing.get_args(tp)
-        if not isinstance(value, list | tuple):
-            raise ConfigError(f"config key '{name}' must be an array, got {type(value).__name__}")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_check_value(f"{name}[{i}]", v, args[0]) for i, v in enumerate(value))
-        if len(args) != len(value):
-            raise ConfigError(
-                f"config key '{name}' must have {len(args)} elements, got {len(value)}"
-            )
-        return tuple(
-            _check_value(f"{name}[{i}]", v, a)
-            for i, (v, a) in enumerate(zip(value, args, strict=True))
-        )
+        return _check_tuple(name, value, typing.get_args(tp))
     if origin is typing.Literal:
         allowed = typing.get_args(tp)
         if value not in allowed:
             raise ConfigError(f"config key '{name}' must be one of {list(allowed)}, got {value!r}")
         return value
+    return _check_scalar(name, value, tp)
+
+
+def _check_union(name: str, value: Any, args: tuple[Any, ...]) -> Any:
+    """``value`` as the first member of the union ``args`` it fits (None for an optional)."""
+    if value is None and type(None) in args:
+        return None
+    errors = []
+    for a in args:
+        if a is type(None):
+            continue
+        try:
+            return _check_value(name, value, a)
+        except ConfigError as e:  # try the next member of the union
+            errors.append(str(e))
+    raise ConfigError(errors[0] if errors else f"config key '{name}': bad value {value!r}")
+
+
+def _check_tuple(name: str, value: Any, args: tuple[Any, ...]) -> tuple:
+    """``value`` (a TOML array) as a tuple of element types ``args`` (``(T, ...)``: any length)."""
+    if not isinstance(value, list | tuple):
+        raise ConfigError(f"config key '{name}' must be an array, got {type(value).__name__}")
+    if len(args) == 2 and args[1] is Ellipsis:
+        return tuple(_check_value(f"{name}[{i}]", v, args[0]) for i, v in enumerate(value))
+    if len(args) != len(value):
+        raise ConfigError(f"config key '{name}' must have {len(args)} elements, got {len(value)}")
+    return tuple(
+        _check_value(f"{name}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args, strict=True))
+    )
+
+
+def _check_scalar(name: str, value: Any, tp: Any) -> Any:
+    """``value`` as a float, int, bool or str (an int is a float too; a bool is neither)."""
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"config key '{name}' must be a number, got {type(value).__name__}")

@@ -230,8 +230,8 @@ def rpe(
     out: dict = {"delta": float(delta), "unit": unit, "pairs_from": pairs_from}
     if len(pairs) == 0:
         out |= {
-            "translation_m": statistics([]),
-            "rotation_deg": statistics([]),
+            "translation_m": statistics(np.empty(0)),
+            "rotation_deg": statistics(np.empty(0)),
             "drift_pct": float("nan"),
             "n_pairs": 0,
         }

@@ -32,9 +32,9 @@ def standard_deviations(traj: Trajectory) -> np.ndarray | None:
     ``cov6``; None without covariances."""
     from uwfuse.geometry import ROT
 
-    if traj.cov6 is None:
-        return None
     P = traj.position_cov_world
+    if traj.cov6 is None or P is None:
+        return None
     sd_p = np.sqrt(np.maximum(np.diagonal(P, axis1=1, axis2=2), 0.0))
     sd_r = np.degrees(
         np.sqrt(np.maximum(np.diagonal(traj.cov6[:, ROT, ROT], axis1=1, axis2=2), 0.0))

@@ -13,12 +13,16 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from uwfuse.fuse.config import FuseConfig, sensor_order
 from uwfuse.fuse.measurements import Measurements
 from uwfuse.geometry import ROT, TRANS, pose_tangent, rpy_to_matrix_batch
+
+if TYPE_CHECKING:
+    import gtsam
 
 
 def key(k: int) -> int:
@@ -112,9 +116,9 @@ def prior_pose(cfg: FuseConfig) -> np.ndarray:
 class Graph:
     """A built graph: GTSAM factor graph, initial values and the elimination ordering."""
 
-    graph: object
-    initial: object
-    ordering: object
+    graph: gtsam.NonlinearFactorGraph
+    initial: gtsam.Values
+    ordering: gtsam.Ordering
     n_factors: int
 
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from uwfuse.fuse import noise
+import uwfuse.fuse.noise as noise
 from uwfuse.fuse.config import FuseConfig
 from uwfuse.fuse.timing import camera_index, forward_fill, node_times, sonar_per_interval
 from uwfuse.io.estimates import CameraEstimates, SonarEstimates

@@ -37,7 +37,8 @@ def with_camera_lever_arm(cfg: FuseConfig, estimates_dir: str | Path) -> FuseCon
     path = Path(estimates_dir) / MANIFEST_FILE
     try:
         T = json.loads(path.read_text(encoding="utf-8"))["T_body_sensor"]["camera"]
-        arm = tuple(float(v) for v in np.asarray(T, dtype=float)[:3, 3])
+        x, y, z = (float(v) for v in np.asarray(T, dtype=float)[:3, 3])
+        arm = (x, y, z)
     except FileNotFoundError:
         return cfg
     except (OSError, ValueError, KeyError, TypeError, IndexError):

@@ -145,7 +145,7 @@ def write_camera_estimates(path: str | Path, est: CameraEstimates) -> None:
     _write_rows(path, CAMERA_COLUMNS, camera_rows(est))
 
 
-def _read_table(
+def _read_table(  # noqa: C901
     path: Path, columns: tuple[str, ...], optional: tuple[str, ...] = ()
 ) -> dict[str, np.ndarray]:
     """Read a CSV with the given columns (extra columns ignored), validating every row.

@@ -74,7 +74,7 @@ def chunk_messages(fh: Any, ref: ChunkRef, size: int) -> list:
     return [r for r in breakup_chunk(chunk, validate_crc=True) if isinstance(r, Message)]
 
 
-def scan(fh: Any, path: Path, size: int, why: str) -> Scan:
+def scan(fh: Any, path: Path, size: int, why: str) -> Scan:  # noqa: C901
     """Stream the whole file once: every readable chunk up to the first unreadable record.
 
     ``why`` (the reason the summary is not used) goes into the warnings."""

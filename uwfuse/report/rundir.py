@@ -106,14 +106,8 @@ def _read_json(path: Path, notes: list[str]) -> dict | None:
 
 def load_run(run_dir: str | Path) -> RunData:
     """Load a run folder. Raises :class:`InputError` if it is not one (no ``trajectory.csv``)."""
-    from uwfuse.io.estimates import (
-        CAMERA_FILE,
-        MANIFEST_FILE,
-        SONAR_FILE,
-        read_camera_estimates,
-        read_sonar_estimates,
-    )
-    from uwfuse.io.trajectory import cov_path_for, read_ground_truth, read_trajectory
+    from uwfuse.io.estimates import MANIFEST_FILE
+    from uwfuse.io.trajectory import cov_path_for, read_trajectory
 
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
@@ -127,42 +121,67 @@ def load_run(run_dir: str | Path) -> RunData:
     if fused.cov6 is None:
         notes.append("trajectory_cov.npy missing: no uncertainty figures or NEES for the fused run")
 
+    _load_baselines(data)
+    _load_ground_truth(data)
+    _load_estimates(data)
+    data.metrics = _read_json(run_dir / "metrics.json", notes)
+    data.manifest = _read_json(run_dir / "manifest.json", notes)
+    data.estimates_manifest = _read_json(run_dir / "estimates" / MANIFEST_FILE, notes)
+    if data.manifest is None:
+        notes.append("manifest.json missing: no run summary or config")
+    return data
+
+
+def _load_baselines(data: RunData) -> None:
+    """The single-sensor baselines' trajectories into ``data``; a note for each one missing."""
+    from uwfuse.io.trajectory import cov_path_for, read_trajectory
+
     for name in BASELINES:
-        p = run_dir / "baselines" / name / "trajectory.csv"
+        p = data.run_dir / "baselines" / name / "trajectory.csv"
         if not p.exists():
-            notes.append(f"no {name}-only baseline (baselines/{name}/trajectory.csv missing)")
+            data.notes.append(f"no {name}-only baseline (baselines/{name}/trajectory.csv missing)")
             continue
         try:
             data.baselines[name] = read_trajectory(p, cov_path_for(p))
         except UwfuseError as e:
-            notes.append(f"{name}-only baseline unreadable, skipped: {e}")
+            data.notes.append(f"{name}-only baseline unreadable, skipped: {e}")
 
-    gt = run_dir / "ground_truth.csv"
+
+def _load_ground_truth(data: RunData) -> None:
+    """``ground_truth.csv`` into ``data``, or a note saying why there is none."""
+    from uwfuse.io.trajectory import read_ground_truth
+
+    gt = data.run_dir / "ground_truth.csv"
     if gt.exists():
         try:
             data.ground_truth = read_ground_truth(gt)
         except UwfuseError as e:
-            notes.append(f"ground truth unreadable, no error metrics: {e}")
+            data.notes.append(f"ground truth unreadable, no error metrics: {e}")
     else:
-        notes.append("no ground truth (ground_truth.csv): error metrics and error figures omitted")
+        data.notes.append(
+            "no ground truth (ground_truth.csv): error metrics and error figures omitted"
+        )
 
-    est_dir = run_dir / "estimates"
+
+def _load_estimates(data: RunData) -> None:
+    """The estimate CSVs of ``estimates/`` into ``data``; a note for each one missing."""
+    from uwfuse.io.estimates import (
+        CAMERA_FILE,
+        SONAR_FILE,
+        read_camera_estimates,
+        read_sonar_estimates,
+    )
+
+    est_dir = data.run_dir / "estimates"
     for attr, fname, reader in (
         ("sonar", SONAR_FILE, read_sonar_estimates),
         ("camera", CAMERA_FILE, read_camera_estimates),
     ):
         p = est_dir / fname
         if not p.exists():
-            notes.append(f"estimates/{fname} missing: no {attr} inlier/disagreement figures")
+            data.notes.append(f"estimates/{fname} missing: no {attr} inlier/disagreement figures")
             continue
         try:
             setattr(data, attr, reader(p))
         except UwfuseError as e:
-            notes.append(f"estimates/{fname} unreadable, skipped: {e}")
-
-    data.metrics = _read_json(run_dir / "metrics.json", notes)
-    data.manifest = _read_json(run_dir / "manifest.json", notes)
-    data.estimates_manifest = _read_json(est_dir / MANIFEST_FILE, notes)
-    if data.manifest is None:
-        notes.append("manifest.json missing: no run summary or config")
-    return data
+            data.notes.append(f"estimates/{fname} unreadable, skipped: {e}")

@@ -219,6 +219,71 @@ def render_stream(
             yield ev, payload, dt
 
 
+@dataclass
+class _Sink:
+    """The open writers of one run: each rendered frame or ping goes to every one of them, and
+    its timings (s) and count into ``result``."""
+
+    cfg: SimConfig
+    scene: Scene
+    gt: Trajectory
+    quats: np.ndarray  # the ground truth's orientations, (N, 4) w, x, y, z
+    folder: FolderMissionWriter | None
+    mcap: Any
+    result: SimResult
+    log_gain: Any = None  # camera auto-exposure state, carried from frame to frame
+
+    def camera(self, t_ns: int, i: int, payload: Any, render_s: float) -> None:
+        """Finish camera frame ``i`` (exposure, noise), encode it and write it with its
+        CameraInfo and the ground-truth pose."""
+        cfg, result = self.cfg, self.result
+        enc = cfg.camera.encoding
+        file_enc = "jpeg" if enc == "jpeg" else "png"
+        a = time.perf_counter()
+        img, self.log_gain = self.scene.camera_finish(i, payload, self.log_gain)
+        b = time.perf_counter()
+        data = encode_image(img, file_enc, cfg.camera.jpeg_quality) if enc != "raw" else None
+        if self.folder is not None:
+            self.folder.write_camera(t_ns, data if data is not None else encode_image(img, "png"))
+        if self.mcap is not None:
+            cam = self.scene.camera
+            self.mcap.write_camera(t_ns, img, encoded=data)
+            self.mcap.write_camera_info(t_ns, cfg.camera.width, cfg.camera.height, cam.K, cam.D)
+            self.mcap.write_pose(t_ns, self.gt.positions_xyz[i], self.quats[i])
+        result.camera_render_s += render_s + b - a
+        result.write_s += time.perf_counter() - b
+        result.n_camera += 1
+
+    def sonar(self, t_ns: int, ping: np.ndarray, render_s: float) -> None:
+        """Write one rendered sonar ping."""
+        cfg, son = self.cfg, self.scene.sonar
+        b = time.perf_counter()
+        if self.folder is not None:
+            self.folder.write_sonar(t_ns, ping)
+        if self.mcap is not None:
+            self.mcap.write_sonar(
+                t_ns, ping, son.ranges, son.bearings, np.radians(cfg.sonar.vertical_aperture_deg),
+                cfg.sonar.frequency_hz, cfg.sonar.sound_speed_mps,
+            )  # fmt: skip
+        self.result.sonar_render_s += render_s
+        self.result.write_s += time.perf_counter() - b
+        self.result.n_sonar += 1
+
+
+def _remove_stale(out: Path, staged: Path) -> None:
+    """Remove what a previous run left in ``out`` that this run (staged in ``staged``) does not
+    write, so the committed folder holds only this run's outputs."""
+    import shutil
+
+    for name in (*FOLDER_ENTRIES, MCAP_NAME):
+        p = out / name
+        if p.exists() and not (staged / name).exists():
+            if p.is_dir():
+                shutil.rmtree(p)
+            else:
+                p.unlink()
+
+
 def simulate(
     cfg: SimConfig,
     out: str | Path,
@@ -255,7 +320,6 @@ def simulate(
     staging = Staging(out)
     folder = mcap = mcap_fh = None
     enc = cfg.camera.encoding
-    file_enc = "jpeg" if enc == "jpeg" else "png"
     try:
         if "folder" in formats:
             folder = FolderMissionWriter(
@@ -268,49 +332,19 @@ def simulate(
             mcap.add_metadata("uwfuse.camera", cam_yaml)
             mcap.add_metadata("uwfuse.sonar", son_yaml)
             mcap.add_metadata("uwfuse.scenario", record)
-        K = scene.camera.K
-        D = scene.camera.D
         # events in time order: (t_ns, kind, index); camera before sonar on a tie
         events = sorted(
             [(int(t), 0, i) for i, t in enumerate(cam_t)]
             + [(int(t), 1, i) for i, t in enumerate(son_t)]
         )
         total = len(events)
-        log_gain = None  # camera auto-exposure state, carried from frame to frame
+        sink = _Sink(cfg, scene, gt, quats, folder, mcap, result)
         stream = render_stream(scene, events, son_t[0] if len(son_t) else None, workers)
         for k, ((t_ns, kind, i), payload, render_s) in enumerate(stream):
             if kind == 0:
-                a = time.perf_counter()
-                img, log_gain = scene.camera_finish(i, payload, log_gain)
-                b = time.perf_counter()
-                data = (
-                    encode_image(img, file_enc, cfg.camera.jpeg_quality) if enc != "raw" else None
-                )
-                if folder is not None:
-                    folder.write_camera(
-                        t_ns, data if data is not None else encode_image(img, "png")
-                    )
-                if mcap is not None:
-                    mcap.write_camera(t_ns, img, encoded=data)
-                    mcap.write_camera_info(t_ns, cfg.camera.width, cfg.camera.height, K, D)
-                    mcap.write_pose(t_ns, gt.positions_xyz[i], quats[i])
-                result.camera_render_s += render_s + b - a
-                result.write_s += time.perf_counter() - b
-                result.n_camera += 1
+                sink.camera(t_ns, i, payload, render_s)
             else:
-                ping = payload
-                b = time.perf_counter()
-                if folder is not None:
-                    folder.write_sonar(t_ns, ping)
-                if mcap is not None:
-                    mcap.write_sonar(
-                        t_ns, ping, scene.sonar.ranges, scene.sonar.bearings,
-                        np.radians(cfg.sonar.vertical_aperture_deg), cfg.sonar.frequency_hz,
-                        cfg.sonar.sound_speed_mps,
-                    )  # fmt: skip
-                result.sonar_render_s += render_s
-                result.write_s += time.perf_counter() - b
-                result.n_sonar += 1
+                sink.sonar(t_ns, payload, render_s)
             if progress is not None:
                 progress(k + 1, total)
         if folder is not None:
@@ -322,15 +356,7 @@ def simulate(
             mcap.close()
             mcap_fh.close()
         if overwrite:  # replace everything a previous run may have left, not only our outputs
-            for name in (*FOLDER_ENTRIES, MCAP_NAME):
-                p = out / name
-                if p.exists() and not (staging.path / name).exists():
-                    if p.is_dir():
-                        import shutil
-
-                        shutil.rmtree(p)
-                    else:
-                        p.unlink()
+            _remove_stale(out, staging.path)
         result.files = sorted(p.name for p in staging.path.iterdir())
         staging.commit()
     except BaseException:
