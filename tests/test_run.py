@@ -55,7 +55,11 @@ def test_every_output_exists_and_parses(run_dir):
         assert len(pd.read_csv(run_dir / name)) > 100
     metrics = json.loads((run_dir / "metrics.json").read_text())
     assert set(metrics["trajectories"]) == {"fused", "sonar_only", "camera_only"}
+    assert metrics["schema"] == "uwfuse.metrics/1"
     manifest = json.loads((run_dir / "manifest.json").read_text())
+    assert manifest["schema"] == "uwfuse.run-manifest/1"
+    estimates_manifest = json.loads((run_dir / "estimates" / "manifest.json").read_text())
+    assert estimates_manifest["schema"] == "uwfuse.estimate-manifest/1"
     assert manifest["version"] and len(manifest["inputs"][0]["sha256"]) == 64
     assert manifest["inputs"][0]["size_bytes"] == SAMPLE.stat().st_size
     assert {"estimate", "fuse_fused", "evaluate", "report"} <= set(manifest["stage_timings"])

@@ -12,7 +12,8 @@ Run folder layout::
       ground_truth.csv      where ground truth was found (+ ground_truth.tum, for evo)
       metrics.json          evaluation (uwfuse.evaluate)
       report.html, figures/*.png
-      manifest.json         version, inputs (sizes, sha256), effective config, timings
+      manifest.json         format (schema), version, inputs (sizes, sha256), effective
+                            config, timings
 
 Ground truth comes from ``--ground-truth`` (ground_truth.csv or TUM), else the mission folder's
 ``ground_truth.csv``, else a ``geometry_msgs/msg/PoseStamped`` topic in the MCAP. Where ground
@@ -40,6 +41,9 @@ from uwfuse.io.sources import input_files
 log = logging.getLogger("uwfuse.run")
 
 BASELINES = {"sonar": ("sonar",), "camera": ("camera",)}
+#: format of the run folder's ``manifest.json`` (its ``schema`` key); the number goes up when a
+#: key changes meaning or goes away, not when one is added
+MANIFEST_SCHEMA = "uwfuse.run-manifest/1"
 
 
 def sha256_of(path: Path, files: list[Path] | None = None) -> str:
@@ -204,6 +208,7 @@ def run_mission(
     timings["export"] = time.perf_counter() - t
 
     manifest = {
+        "schema": MANIFEST_SCHEMA,
         "tool": "uwfuse run",
         "version": __version__,
         "inputs": [describe_input(input_path)]

@@ -32,6 +32,10 @@ from uwfuse.io.estimates import (
 
 log = logging.getLogger("uwfuse")
 
+#: format of the estimate folder's ``manifest.json`` (its ``schema`` key); the number goes up
+#: when a key changes meaning or goes away, not when one is added
+MANIFEST_SCHEMA = "uwfuse.estimate-manifest/1"
+
 
 def to_sonar_estimates(ms: list) -> SonarEstimates:
     """Sonar motion records (:class:`~uwfuse.estimate.sonar.SonarMotion`) as one table (s, m,
@@ -91,9 +95,11 @@ def manifest_head(
     options: dict[str, Any],
     resumed_tasks: int,
 ) -> dict[str, Any]:
-    """The manifest's first part: tool, input (path, bytes), topics, mounts, the run's
-    ``options`` (start_s, end_s, max_gap_s, workers), resumed tasks and the config."""
+    """The manifest's first part: its format (``schema``), tool, input (path, bytes), topics,
+    mounts, the run's ``options`` (start_s, end_s, max_gap_s, workers), resumed tasks and the
+    config."""
     return {
+        "schema": MANIFEST_SCHEMA,
         "tool": "uwfuse estimate",
         "version": __version__,
         "input": {

@@ -32,6 +32,8 @@ from uwfuse.evaluate.metrics import ate, ate_errors, drift, path_lengths, rpe
 from uwfuse.evaluate.observability import unobserved_axes
 from uwfuse.io.trajectory import Trajectory
 
+#: format of ``metrics.json`` (its ``schema`` key); the number goes up when a key changes
+#: meaning or goes away, not when one is added
 SCHEMA = "uwfuse.metrics/1"
 
 
