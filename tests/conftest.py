@@ -1,18 +1,17 @@
-"""Shared test helpers: where the real third-party data lives, and small fixtures."""
+"""Fixtures shared by every test module (helpers themselves are in :mod:`tests.helpers`)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-SHARED_DATA = ROOT / ".." / "shared" / "data"
+from tests.helpers.data import shared_data_path
 
 
-def shared_data(*parts: str) -> Path:
-    """Path under ../shared/data, or skip the test with the reason if it is absent."""
-    p = SHARED_DATA.joinpath(*parts)
-    if not p.exists():
-        pytest.skip(f"real test data not available: {p} (../shared/data is absent)")
-    return p
+@pytest.fixture(scope="session")
+def shared_data() -> Callable[..., Path]:
+    """``shared_data("mcap", "nav2_turtlebot.mcap")``: that path under ``../shared/data``, or
+    the test skips, naming the absent file."""
+    return shared_data_path

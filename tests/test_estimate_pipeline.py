@@ -13,16 +13,15 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from tests.test_estimate_camera import R_BC, D, H, K, W, render, scene
-from tests.test_estimate_sonar import _aris, _polar_from_scene, sonar_moved
-from tests.test_io_mcap import McapFixture, camera_info_msg, image_msg, sonar_msg
+from tests.helpers.camera_scene import R_BC, D, H, K, W, render, scene
+from tests.helpers.mcap_messages import McapFixture, camera_info_msg, image_msg, sonar_msg
+from tests.helpers.sonar_scene import aris_fan, polar_from_scene, sonar_moved
 from uwfuse.cli.main import cli
 from uwfuse.geometry import make_T, rpy_to_matrix
 from uwfuse.io.config import InputConfig
 from uwfuse.io.estimates import read_camera_estimates, read_sonar_estimates
 from uwfuse.io.sources import open_source
 
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 N_CAM, FPS = 31, 30.0
 N_SON, SON_DT = 7, 0.15
 CAM_STEP = (0.04, 0.0, 0.0, 0.0, 0.0, 0.4)  # body step per camera frame: x, y, z, r, p, y (deg)
@@ -41,21 +40,21 @@ def _cam_frames():
         pose = pose @ step
 
 
-def _son_frames():
-    scene_img = cv2.GaussianBlur(_aris(5), (0, 0), 0.7)
+def _son_frames(shared_data):
+    scene_img = cv2.GaussianBlur(aris_fan(shared_data, 5), (0, 0), 0.7)
     T = np.eye(3)
     dx, dy, yaw = SON_STEP
     c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
     step = np.array([[c, -s, dx], [s, c, dy], [0, 0, 1]])
     for i in range(N_SON):
         x, y, th = T[0, 2], T[1, 2], math.atan2(T[1, 0], T[0, 0])
-        img = _polar_from_scene(sonar_moved(scene_img, x, y, th), RANGES, BEARINGS)
+        img = polar_from_scene(sonar_moved(scene_img, x, y, th), RANGES, BEARINGS)
         yield i, int(round(1.02e9 + i * SON_DT * 1e9)), img
         T = T @ step
 
 
 @pytest.fixture(scope="module")
-def mission(tmp_path_factory) -> Path:
+def mission(tmp_path_factory, shared_data) -> Path:
     root = tmp_path_factory.mktemp("mission")
     (root / "camera").mkdir()
     (root / "sonar").mkdir()
@@ -66,7 +65,7 @@ def mission(tmp_path_factory) -> Path:
             fh.write(f"{i:05d}.png,{t / 1e9:.9f}\n")
     with open(root / "sonar" / "times.csv", "w") as fh:
         fh.write("file,t\n")
-        for i, t, img in _son_frames():
+        for i, t, img in _son_frames(shared_data):
             np.save(root / "sonar" / f"{i:05d}.npy", img)
             fh.write(f"{i:05d}.npy,{t / 1e9:.9f}\n")
     (root / "camera.yaml").write_text(
@@ -81,7 +80,7 @@ def mission(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def mission_mcap(tmp_path_factory) -> Path:
+def mission_mcap(tmp_path_factory, shared_data) -> Path:
     p = tmp_path_factory.mktemp("mcap") / "mission.mcap"
     f = McapFixture(p)
     f.write(
@@ -92,7 +91,7 @@ def mission_mcap(tmp_path_factory) -> Path:
     )
     for _, t, img in _cam_frames():
         f.write("/camera/image_raw", "sensor_msgs/msg/Image", image_msg(t, img, "mono8"), t + 1000)
-    for _, t, img in _son_frames():
+    for _, t, img in _son_frames(shared_data):
         f.write(
             "/sonar/image",
             "marine_acoustic_msgs/msg/ProjectedSonarImage",
@@ -225,10 +224,8 @@ def test_failed_pairs_are_written_not_dropped(mission: Path, tmp_path: Path) -> 
     ]
 
 
-def test_real_mcap_no_stream_and_inspect(tmp_path: Path) -> None:
-    p = DATA / "mcap" / "nav2_turtlebot.mcap"
-    if not p.exists():
-        pytest.skip(f"shared test data not found: {p}")
+def test_real_mcap_no_stream_and_inspect(tmp_path: Path, shared_data) -> None:
+    p = shared_data("mcap", "nav2_turtlebot.mcap")
     r = CliRunner().invoke(cli, ["estimate", str(p), "-o", str(tmp_path / "o")])
     assert r.exit_code == 1
     assert "no camera/sonar stream found in" in r.output

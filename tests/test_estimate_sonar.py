@@ -3,39 +3,26 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
+from tests.helpers.sonar_scene import (
+    U0,
+    V0,
+    S,
+    aris_fan,
+    polar_from_scene,
+    rot2d,
+    sonar_moved,
+)
 from uwfuse.estimate.config import SonarConfig
 from uwfuse.estimate.rigid2d import kabsch, ransac_rigid2d
 from uwfuse.estimate.sonar import SonarEstimator, sensor_to_body_2d
 from uwfuse.estimate.sonar_image import SonarPreprocessor
 from uwfuse.geometry import make_T, rpy_to_matrix
 from uwfuse.io.frames import SonarFrame, SonarGeometry
-
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
-S, U0, V0 = 0.01, 159.5, 560.0  # assumed ARIS fan scale (m/px) and apex (below the image)
-_A = np.array([[0.0, -S], [S, 0.0]])  # pixel (u, v) → metres (x fwd, y stbd): p = A q + a
-_a = np.array([V0 * S, -U0 * S])
-
-
-def _rot(a: float) -> np.ndarray:
-    return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
-
-
-def sonar_moved(img: np.ndarray, dx: float, dy: float, yaw: float) -> np.ndarray:
-    """The fan image seen after the sonar moved by (dx, dy, yaw) (pose of t1 in t0): a static
-    point p0 (t0 coordinates) is at p1 = Rᵀ(p0 − t) at t1, so I1(q1) = I0(q0(p0 = R p1 + t))."""
-    Ai = np.linalg.inv(_A)
-    L = Ai @ _rot(yaw) @ _A
-    o = Ai @ (_rot(yaw) @ _a + np.array([dx, dy]) - _a)
-    M = np.hstack([L, o[:, None]])
-    return cv2.warpAffine(
-        img, M, (img.shape[1], img.shape[0]), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-    )
 
 
 def _fan_geometry(T=None) -> SonarGeometry:
@@ -48,19 +35,12 @@ def _fan_geometry(T=None) -> SonarGeometry:
     )
 
 
-def _aris(k: int) -> np.ndarray:
-    p = DATA / "aris_fan" / f"marine-debris-aris3k-{k}.png"
-    if not p.exists():
-        pytest.skip(f"shared test data not found: {p}")
-    return cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
-
-
 MOTIONS = [(0.2, 0.05, 2.0), (-0.1, 0.15, -3.0), (0.3, -0.1, 1.0)]
 
 
 @pytest.mark.parametrize("k", range(12))
-def test_aris_fan_known_rigid_motions(k: int) -> None:
-    img = _aris(k)
+def test_aris_fan_known_rigid_motions(k: int, shared_data) -> None:
+    img = aris_fan(shared_data, k)
     est = SonarEstimator(SonarConfig())
     g = _fan_geometry()
     for dx, dy, yaw_deg in MOTIONS:
@@ -76,8 +56,8 @@ def test_aris_fan_known_rigid_motions(k: int) -> None:
         assert m.inliers >= 200
 
 
-def test_noise_pings_have_few_inliers() -> None:
-    img = _aris(0)
+def test_noise_pings_have_few_inliers(shared_data) -> None:
+    img = aris_fan(shared_data, 0)
     est = SonarEstimator(SonarConfig())
     g = _fan_geometry()
     rng = np.random.default_rng(1)
@@ -98,10 +78,8 @@ def test_noise_pings_have_few_inliers() -> None:
     assert max(counts) < half < good.inliers
 
 
-def test_oculus_static_pings_near_zero() -> None:
-    p = DATA / "oculus_pings" / "three_pings_polar_uint8.npy"
-    if not p.exists():
-        pytest.skip(f"shared test data not found: {p}")
+def test_oculus_static_pings_near_zero(shared_data) -> None:
+    p = shared_data("oculus_pings", "three_pings_polar_uint8.npy")
     a = np.load(p)
     g = SonarGeometry(
         0.002842 * np.arange(1, a.shape[1] + 1),
@@ -117,32 +95,23 @@ def test_oculus_static_pings_near_zero() -> None:
         assert abs(math.degrees(m.dyaw)) < 0.05
 
 
-def _polar_from_scene(scene: np.ndarray, ranges: np.ndarray, bearings: np.ndarray) -> np.ndarray:
-    """Sample a Cartesian scene (pixel → metres as the ARIS fan) on a polar (range, beam) grid."""
-    rr, bb = np.meshgrid(ranges, bearings, indexing="ij")
-    x, y = rr * np.cos(bb), rr * np.sin(bb)
-    u = y / S + U0
-    v = V0 - x / S
-    return cv2.remap(scene, u.astype(np.float32), v.astype(np.float32), cv2.INTER_LINEAR)
-
-
-def test_polar_uneven_bins_and_extrinsic() -> None:
+def test_polar_uneven_bins_and_extrinsic(shared_data) -> None:
     """Polar path: uneven range bins, 256 beams; a mount yawed 90° and shifted."""
-    scene = cv2.GaussianBlur(_aris(3), (0, 0), 0.7)
+    scene = cv2.GaussianBlur(aris_fan(shared_data, 3), (0, 0), 0.7)
     ranges = 0.6 + 4.8 * np.linspace(0, 1, 600) ** 1.15  # uneven bins
     bearings = np.radians(np.linspace(-14, 14, 256))
     T = make_T(rpy_to_matrix(0.0, 0.0, math.radians(90.0)), np.array([1.0, 0.2, 0.0]))
     g = SonarGeometry(ranges, bearings, T)
     est = SonarEstimator(SonarConfig())
     dx, dy, yaw = 0.15, -0.05, math.radians(1.5)  # sonar motion in its own frame
-    p0 = _polar_from_scene(scene, ranges, bearings)
-    p1 = _polar_from_scene(sonar_moved(scene, dx, dy, yaw), ranges, bearings)
+    p0 = polar_from_scene(scene, ranges, bearings)
+    p1 = polar_from_scene(sonar_moved(scene, dx, dy, yaw), ranges, bearings)
     m = est.estimate_pair(SonarFrame(0, 0, p0, g), SonarFrame(1, 1, p1, g))
     # expected body motion: B A B⁻¹ with the 90° mount
     A = np.eye(3)
-    A[:2, :2], A[:2, 2] = _rot(yaw), (dx, dy)
+    A[:2, :2], A[:2, 2] = rot2d(yaw), (dx, dy)
     B = np.eye(3)
-    B[:2, :2], B[:2, 2] = _rot(math.pi / 2), (1.0, 0.2)
+    B[:2, :2], B[:2, 2] = rot2d(math.pi / 2), (1.0, 0.2)
     C = B @ A @ np.linalg.inv(B)
     print("polar", m, "expected", C[0, 2], C[1, 2])
     assert math.hypot(m.dx - C[0, 2], m.dy - C[1, 2]) < 0.01 * math.hypot(C[0, 2], C[1, 2])
@@ -154,11 +123,11 @@ def test_sensor_to_body_signs() -> None:
     dx, dy, dyaw = sensor_to_body_2d(np.eye(2), np.array([-0.5, 0.0]), np.eye(4))
     assert (dx, dy, dyaw) == pytest.approx((0.5, 0.0, 0.0))
     # points rotate by −5° about the sonar: the sonar yawed +5° (to starboard)
-    dx, dy, dyaw = sensor_to_body_2d(_rot(math.radians(-5)), np.zeros(2), np.eye(4))
+    dx, dy, dyaw = sensor_to_body_2d(rot2d(math.radians(-5)), np.zeros(2), np.eye(4))
     assert math.degrees(dyaw) == pytest.approx(5.0)
     # upside-down mount (roll 180°): sonar y is body −y, sonar yaw is body −yaw
     T = make_T(rpy_to_matrix(math.pi, 0.0, 0.0), np.zeros(3))
-    dx, dy, dyaw = sensor_to_body_2d(_rot(math.radians(-5)), np.array([0.0, -0.2]), T)
+    dx, dy, dyaw = sensor_to_body_2d(rot2d(math.radians(-5)), np.array([0.0, -0.2]), T)
     assert math.degrees(dyaw) == pytest.approx(-5.0)
     assert dy == pytest.approx(-0.2 * math.cos(math.radians(5)), abs=0.02)
 
@@ -166,7 +135,7 @@ def test_sensor_to_body_signs() -> None:
 def test_kabsch_and_ransac_recover_rigid_motion() -> None:
     rng = np.random.default_rng(3)
     P = rng.uniform(-5, 5, (300, 2))
-    R, t = _rot(0.3), np.array([0.7, -0.2])
+    R, t = rot2d(0.3), np.array([0.7, -0.2])
     Q = P @ R.T + t + rng.normal(0, 0.002, P.shape)
     Rk, tk = kabsch(P, Q)
     np.testing.assert_allclose(Rk, R, atol=1e-3)
@@ -183,13 +152,13 @@ def test_kabsch_and_ransac_recover_rigid_motion() -> None:
 
 
 @pytest.mark.parametrize("k", [0, 5])
-def test_motion_prior_helps_lk_through_a_fast_turn(k: int) -> None:
+def test_motion_prior_helps_lk_through_a_fast_turn(k: int, shared_data) -> None:
     """A turn of 6–10° a ping (a slow ping rate on a turning vehicle) moves the far range by
     tens of pixels; LK started where the previous pair's motion puts the corners keeps more
     of them than LK started at no motion, and the yaw stays within 0.05°."""
     from uwfuse.estimate.sonar import SonarMotion
 
-    img = _aris(k)
+    img = aris_fan(shared_data, k)
     est = SonarEstimator(SonarConfig())
     g = _fan_geometry()
     for dx, yaw_deg in [(0.2, 6.0), (0.3, 10.0)]:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import zipfile
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,8 +14,6 @@ from uwfuse.evaluate.metrics import rpe_errors, statistics
 from uwfuse.io.kitti import kitti_to_frd, read_kitti_poses, read_kitti_times
 from uwfuse.io.trajectory import read_tum
 
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "trajectories"
-
 evo_metrics = pytest.importorskip("evo.core.metrics", reason="evo not installed")
 from evo.core import sync  # noqa: E402
 from evo.tools import file_interface  # noqa: E402
@@ -25,22 +22,21 @@ STAT_KEYS = ("rmse", "mean", "median", "std", "min", "max", "sse")
 
 
 @pytest.fixture(scope="module")
-def kitti():
-    if not (DATA / "KITTI_00_gt.txt").exists():
-        pytest.skip(f"shared test data not found at {DATA}")
-    t = read_kitti_times(DATA / "KITTI_00_gt_times.txt")
-    gt = read_kitti_poses(DATA / "KITTI_00_gt.txt")
-    est = read_kitti_poses(DATA / "KITTI_00_ORB.txt")
+def kitti(shared_data):
+    data = shared_data("trajectories", "KITTI_00_gt.txt").parent
+    t = read_kitti_times(data / "KITTI_00_gt_times.txt")
+    gt = read_kitti_poses(data / "KITTI_00_gt.txt")
+    est = read_kitti_poses(data / "KITTI_00_ORB.txt")
     return (
         from_poses(t, kitti_to_frd(est)),
         from_poses(t, kitti_to_frd(gt)),
-        file_interface.read_kitti_poses_file(str(DATA / "KITTI_00_ORB.txt")),
-        file_interface.read_kitti_poses_file(str(DATA / "KITTI_00_gt.txt")),
+        file_interface.read_kitti_poses_file(str(data / "KITTI_00_ORB.txt")),
+        file_interface.read_kitti_poses_file(str(data / "KITTI_00_gt.txt")),
     )
 
 
-def _zip_stats(name: str) -> dict:
-    with zipfile.ZipFile(DATA / "res_files" / name) as z:
+def _zip_stats(shared_data, name: str) -> dict:
+    with zipfile.ZipFile(shared_data("trajectories", "res_files", name)) as z:
         return json.loads(z.read("stats.json"))
 
 
@@ -49,10 +45,10 @@ def _close(ours: dict, theirs: dict, keys=STAT_KEYS, rtol=1e-5, atol=1e-7):
         assert ours[k] == pytest.approx(float(theirs[k]), rel=rtol, abs=atol), k
 
 
-def test_ape_se3_matches_stored_evo_result(kitti):
+def test_ape_se3_matches_stored_evo_result(kitti, shared_data):
     est, gt, _, _ = kitti
     ours = ate(est, gt, align_se3=True)["translation_m"]
-    stored = _zip_stats("orb_ape.zip")
+    stored = _zip_stats(shared_data, "orb_ape.zip")
     _close(ours, stored)
     # the numbers quoted in the data README
     assert ours["rmse"] == pytest.approx(1.30345, abs=5e-6)
@@ -94,11 +90,11 @@ def test_rpe_distance_matches_evo_api(kitti, delta, pairs_from):
         _close(ours[key], m.get_all_statistics(), rtol=rtol, atol=2e-6)
 
 
-def test_rpe_matches_stored_2018_evo_result(kitti):
+def test_rpe_matches_stored_2018_evo_result(kitti, shared_data):
     """evo's stored orb_rpe.zip (2018) was made before evo started its path pairs at pose 0:
     then the first pair began at the first pose 10 m along. Rebuild those pairs and compare."""
     est, gt, _, _ = kitti
-    stored = _zip_stats("orb_rpe.zip")
+    stored = _zip_stats(shared_data, "orb_rpe.zip")
     steps = np.linalg.norm(np.diff(est.positions_xyz, axis=0), axis=1)
     ids, acc = [], 0.0
     for k, s in enumerate(steps, start=1):
@@ -116,14 +112,13 @@ def test_rpe_matches_stored_2018_evo_result(kitti):
     assert rpe(est, gt, 10.0, "m", pairs_from="estimate")["n_pairs"] == len(pairs) + 1
 
 
-def test_tum_association_ape_rpe_match_evo():
-    if not (DATA / "freiburg1_xyz-groundtruth.txt").exists():
-        pytest.skip(f"shared test data not found at {DATA}")
-    gt = read_tum(DATA / "freiburg1_xyz-groundtruth.txt")
-    est = read_tum(DATA / "freiburg1_xyz-rgbdslam.txt")
+def test_tum_association_ape_rpe_match_evo(shared_data):
+    data = shared_data("trajectories", "freiburg1_xyz-groundtruth.txt").parent
+    gt = read_tum(data / "freiburg1_xyz-groundtruth.txt")
+    est = read_tum(data / "freiburg1_xyz-rgbdslam.txt")
     e, g = associate(est, gt, max_dt=0.01)
-    ref_e = file_interface.read_tum_trajectory_file(str(DATA / "freiburg1_xyz-groundtruth.txt"))
-    est_e = file_interface.read_tum_trajectory_file(str(DATA / "freiburg1_xyz-rgbdslam.txt"))
+    ref_e = file_interface.read_tum_trajectory_file(str(data / "freiburg1_xyz-groundtruth.txt"))
+    est_e = file_interface.read_tum_trajectory_file(str(data / "freiburg1_xyz-rgbdslam.txt"))
     ref_e, est_e = sync.associate_trajectories(ref_e, est_e, max_diff=0.01)
     assert len(e) == est_e.num_poses
     np.testing.assert_allclose(e.t, est_e.timestamps, atol=1e-9)

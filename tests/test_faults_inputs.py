@@ -21,7 +21,7 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
-from tests.test_faults_mcap import OUTPUTS, tiny_mission
+from tests.helpers.missions import OUTPUTS, tiny_mission
 from uwfuse.cli.main import cli
 from uwfuse.io.estimates import read_camera_estimates, read_sonar_estimates
 

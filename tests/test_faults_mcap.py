@@ -18,23 +18,10 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from tests.helpers.missions import OUTPUTS, tiny_mission
 from uwfuse.cli.main import cli
 from uwfuse.errors import InputError
 from uwfuse.io.estimates import read_camera_estimates, read_sonar_estimates
-
-OUTPUTS = ("sonar_estimates.csv", "camera_estimates.csv", "manifest.json")
-
-
-def tiny_mission(out: Path, duration_s: float = 1.0, seed: int = 3) -> Path:
-    """A tiny simulated dive (96×72 camera, 64×128 sonar) in MCAP and folder form."""
-    from uwfuse.sim.config import SimConfig
-    from uwfuse.sim.mission import simulate
-
-    cfg = SimConfig(duration_s=duration_s, seed=seed).replace(
-        camera={"width": 96, "height": 72}, sonar={"n_beams": 64, "n_ranges": 128}
-    )
-    simulate(cfg, out, formats=("mcap", "folder"))
-    return out
 
 
 def rechunk(src: Path, dst: Path, chunk_size: int = 16 * 1024, summary: bool = True) -> Path:

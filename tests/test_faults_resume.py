@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from tests.test_faults_mcap import tiny_mission
+from tests.helpers.missions import tiny_mission
 from uwfuse.cli.main import cli
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from click.testing import CliRunner
 
-from tests.test_report import make_run_dir, parse_report
+from tests.helpers.run_folder import make_run_dir, parse_report
 from uwfuse.cli.main import cli
 
 

@@ -16,8 +16,6 @@ from uwfuse.geometry import make_T, rot_z
 from uwfuse.sim.config import SimConfig
 from uwfuse.sim.mission import Scene, sonar_times_ns
 
-OCULUS = Path(__file__).resolve().parents[2] / "shared" / "data" / "oculus_pings"
-
 
 def fine_correlation(a: np.ndarray, b: np.ndarray, sigma_px: float = 2.0) -> float:
     """Correlation of the two pings' fine texture (each minus its Gaussian blur of
@@ -29,13 +27,11 @@ def fine_correlation(a: np.ndarray, b: np.ndarray, sigma_px: float = 2.0) -> flo
     return float(np.corrcoef(ha[m], hb[m])[0, 1])
 
 
-def test_real_pings_from_one_pose_share_their_speckle() -> None:
+def test_real_pings_from_one_pose_share_their_speckle(shared_data) -> None:
     """The three near-static Oculus pings (``../shared/data/oculus_pings``): their fine
     texture correlates strongly from ping to ping, against ≈ 0 for pings shifted by 20 range
     bins. Speckle is the interference of fixed scatterers, not a fresh draw."""
-    f = OCULUS / "three_pings_polar_uint8.npy"
-    if not f.is_file():
-        pytest.skip(f"real data folder absent: {OCULUS}")
+    f = shared_data("oculus_pings", "three_pings_polar_uint8.npy")
     p = np.load(f)
     pairs = [fine_correlation(p[i], p[j]) for i, j in ((0, 1), (1, 2), (0, 2))]
     print("Oculus ping-to-ping fine-texture correlation", np.round(pairs, 3))

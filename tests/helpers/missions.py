@@ -1,0 +1,19 @@
+"""A tiny simulated dive for fault tests, and the files estimate writes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+OUTPUTS = ("sonar_estimates.csv", "camera_estimates.csv", "manifest.json")
+
+
+def tiny_mission(out: Path, duration_s: float = 1.0, seed: int = 3) -> Path:
+    """A tiny simulated dive (96×72 camera, 64×128 sonar) in MCAP and folder form."""
+    from uwfuse.sim.config import SimConfig
+    from uwfuse.sim.mission import simulate
+
+    cfg = SimConfig(duration_s=duration_s, seed=seed).replace(
+        camera={"width": 96, "height": 72}, sonar={"n_beams": 64, "n_ranges": 128}
+    )
+    simulate(cfg, out, formats=("mcap", "folder"))
+    return out
