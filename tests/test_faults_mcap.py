@@ -161,18 +161,32 @@ damage = st.tuples(
 )
 
 
-@settings(
-    max_examples=500,
-    deadline=5000,
-    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
-)
+def _on_damage(max_examples: int, deadline_ms: int):
+    """Hypothesis settings of a property over damaged files (``dive`` and ``tmp_path`` are
+    shared by its examples)."""
+    return settings(
+        max_examples=max_examples,
+        deadline=deadline_ms,
+        suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+    )
+
+
+def _damaged_copy(dive: Path, d: tuple, p: Path) -> tuple[int | None, int]:
+    """Write the dive's small-chunk MCAP to ``p``, damaged by ``d`` (cut, flips); return where
+    it was cut (None: not cut) and the intact file's size, bytes."""
+    cut, flips = d
+    full = (dive / "small_chunks.mcap").read_bytes()
+    at = None if cut is None else cut % (len(full) + 1)
+    p.write_bytes(_damage(full, at, flips))
+    return at, len(full)
+
+
+@_on_damage(max_examples=500, deadline_ms=5000)
 @given(d=damage)
 def test_reader_never_crashes_on_damage(dive: Path, tmp_path: Path, d) -> None:
     """Random truncation and byte flips: the reader returns frames or raises InputError."""
-    cut, flips = d
-    full = (dive / "small_chunks.mcap").read_bytes()
     p = tmp_path / "damaged.mcap"
-    p.write_bytes(_damage(full, None if cut is None else cut % (len(full) + 1), flips))
+    _damaged_copy(dive, d, p)
     try:
         n_cam, n_son, _ = _read_all(p)
     except InputError:
@@ -180,20 +194,14 @@ def test_reader_never_crashes_on_damage(dive: Path, tmp_path: Path, d) -> None:
     assert 0 <= n_cam <= 30 and 0 <= n_son <= 6
 
 
-@settings(
-    max_examples=15,
-    deadline=20000,
-    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
-)
+@_on_damage(max_examples=15, deadline_ms=20000)
 @given(d=damage)
 def test_estimate_on_damage_exits_cleanly_and_atomically(dive: Path, tmp_path: Path, d) -> None:
     """`estimate` on a damaged file: exit 0 with complete outputs and the losses counted in
     manifest.json, or exit 1 with one error line and no output at all."""
-    cut, flips = d
-    full = (dive / "small_chunks.mcap").read_bytes()
     work = Path(tempfile.mkdtemp(dir=tmp_path))  # tmp_path is shared by the examples
     p = work / "damaged.mcap"
-    p.write_bytes(_damage(full, None if cut is None else cut % (len(full) + 1), flips))
+    cut, size = _damaged_copy(dive, d, p)
     out = work / "est"
     r = CliRunner().invoke(cli, ["estimate", str(p), "-o", str(out), "--overwrite", "-q"])
     assert r.exit_code in (0, 1), r.output
@@ -208,7 +216,7 @@ def test_estimate_on_damage_exits_cleanly_and_atomically(dive: Path, tmp_path: P
     man = json.loads((out / "manifest.json").read_text())
     assert man["counts"]["sonar"]["pairs"] == len(son.t0)
     assert man["counts"]["camera"]["pairs"] == len(cam.t0)
-    if cut is not None and cut % (len(full) + 1) < len(full) - 100:
+    if cut is not None and cut < size - 100:
         assert "mcap_truncated" in man["warnings"]
     assert not (out / ".partial").exists()
     assert np.all(np.asarray(son.t1) > np.asarray(son.t0))

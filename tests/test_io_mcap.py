@@ -15,6 +15,7 @@ from tests.helpers.mcap_messages import (
     McapFixture,
     camera_info_msg,
     header,
+    image_mcap,
     image_msg,
     sonar_msg,
 )
@@ -58,16 +59,8 @@ def test_image_encodings(tmp_path: Path, encoding: str) -> None:
     else:
         bgra = np.dstack([bgr, np.full(bgr.shape[:2], 200, np.uint8)])
         img, expect, enc, be = bgra, cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), "bgra8", False
-    p = tmp_path / "cam.mcap"
-    f = McapFixture(p)
-    for i in range(3):
-        f.write(
-            "/camera/image_raw",
-            "sensor_msgs/msg/Image",
-            image_msg(10**9 + i * 33_000_000, img, enc, be),
-            10**9 + i * 33_000_000 + 5,
-        )
-    f.close()
+    stamps = [10**9 + i * 33_000_000 for i in range(3)]
+    p = image_mcap(tmp_path / "cam.mcap", "/camera/image_raw", img, enc, stamps, be, 5)
     src = open_source(p, InputConfig())
     assert src.first_camera_shape == img.shape[:2]  # without intrinsics, camera_info() raises
     frames = list(src.iter_camera())
@@ -195,16 +188,9 @@ def test_sonar_beam_conventions_and_zero_stamp(tmp_path: Path) -> None:
 
 def test_cartesian_fan_sonar_image(tmp_path: Path) -> None:
     fan = (np.arange(200 * 150) % 4000).astype(np.uint16).reshape(200, 150)
-    p = tmp_path / "b.mcap"
-    f = McapFixture(p)
-    for i in range(2):
-        f.write(
-            "/blueview/sonar/image_mono",
-            "sensor_msgs/msg/Image",
-            image_msg(10**9 * (i + 1), fan, "mono16"),
-            10**9 * (i + 1),
-        )
-    f.close()
+    p = image_mcap(
+        tmp_path / "b.mcap", "/blueview/sonar/image_mono", fan, "mono16", [10**9, 2 * 10**9]
+    )
     cfg = InputConfig()
     src = open_source(p, cfg)
     assert src.sonar_topic == "/blueview/sonar/image_mono" and src.camera_topic is None

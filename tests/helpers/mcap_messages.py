@@ -101,6 +101,26 @@ class McapFixture:
         self.fh.close()
 
 
+def image_mcap(
+    path: Path,
+    topic: str,
+    img: np.ndarray,
+    encoding: str,
+    stamps_ns: list[int],
+    bigendian: bool = False,
+    log_delay_ns: int = 0,
+) -> Path:
+    """An MCAP of one ``sensor_msgs/msg/Image`` topic: ``img`` stamped at each of
+    ``stamps_ns``, logged ``log_delay_ns`` after its stamp."""
+    f = McapFixture(path)
+    for t in stamps_ns:
+        f.write(
+            topic, "sensor_msgs/msg/Image", image_msg(t, img, encoding, bigendian), t + log_delay_ns
+        )
+    f.close()
+    return path
+
+
 def image_msg(t_ns: int, img: np.ndarray, encoding: str, bigendian: bool = False) -> dict:
     h, w = img.shape[:2]
     a = img.astype(img.dtype.newbyteorder(">" if bigendian else "<"))
