@@ -301,7 +301,8 @@ class OculusStream:
 
     def iter_frames(self, a: int, b: int) -> Iterator[SonarFrame]:
         """Pings ``a ≤ i < b`` as polar :class:`SonarFrame` (rows = range bins)."""
-        fh, cur = None, None
+        fh: BinaryIO | None = None
+        cur = None
         try:
             for i in range(a, b):
                 p = self.pings[i]
@@ -309,6 +310,7 @@ class OculusStream:
                     if fh is not None:
                         fh.close()
                     fh, cur = p.path.open("rb"), p.path
+                assert fh is not None
                 fh.seek(p.offset)
                 img, _gains = p.decode(fh.read(p.packet_size))
                 yield SonarFrame(i, int(self.t_ns[i]), img, self._geoms[_geometry_key(p)])
