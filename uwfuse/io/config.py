@@ -7,6 +7,7 @@ metadata ``uwfuse.camera`` / ``uwfuse.sonar`` / ``sensor_msgs/msg/CameraInfo``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -61,3 +62,34 @@ class InputConfig:
     stamp_slack_s: float = 10.0
     #: how the sonar image is laid out when it comes as a plain sensor_msgs/Image
     sonar_image_layout: Literal["cartesian", "polar"] = "cartesian"
+    #: largest uncompressed size an MCAP chunk may declare (MiB); a larger chunk is skipped
+    #: unread (warning ``mcap_oversized_chunks``)
+    max_chunk_mib: float = 256.0
+    #: largest pixel count (width × height, millions) an image may declare; a larger frame is
+    #: skipped before decoding (warning ``oversized_frames``)
+    max_image_mpx: float = 50.0
+    #: a frame time more than ``outlier_factor`` × the interquartile range of its stream's
+    #: times (and at least ``outlier_min_s`` seconds) outside that range is dropped
+    #: (warning ``outlier_timestamp``)
+    outlier_factor: float = 4.0
+    outlier_min_s: float = 600.0
+
+    def validate(self) -> None:
+        """Range and finiteness of the numbers above (:class:`~uwfuse.errors.ConfigError`)."""
+        from uwfuse.errors import ConfigError
+
+        for key in ("max_chunk_mib", "max_image_mpx", "outlier_factor", "outlier_min_s"):
+            v = getattr(self, key)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"config key 'input.{key}' must be a finite number > 0, got {v}")
+        if not (math.isfinite(self.stamp_slack_s) and self.stamp_slack_s >= 0):
+            v = self.stamp_slack_s
+            raise ConfigError(f"config key 'input.stamp_slack_s' must be finite and >= 0, got {v}")
+
+    @property
+    def max_chunk_bytes(self) -> int:
+        return int(self.max_chunk_mib * 2**20)
+
+    @property
+    def max_image_pixels(self) -> int:
+        return int(self.max_image_mpx * 1e6)

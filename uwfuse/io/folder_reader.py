@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import csv
 import logging
+import math
 from collections.abc import Iterator
 from functools import cached_property
 from pathlib import Path
@@ -35,13 +36,16 @@ from uwfuse.io.frames import (
     StreamInfo,
     no_stream_error,
 )
-from uwfuse.io.images import read_image_file, to_gray
+from uwfuse.io.images import OversizedImage, read_image_file, to_gray
 from uwfuse.io.sensors import (
     camera_info_from_mapping,
     require_intrinsics,
     sonar_geometry_from_mapping,
 )
+from uwfuse.io.stamps import drop_outliers, seconds_to_ns
 from uwfuse.io.warnings import Warnings
+
+__all__ = ["FolderSource", "seconds_to_ns"]
 
 log = logging.getLogger("uwfuse")
 
@@ -56,8 +60,11 @@ def _read_yaml(path: Path) -> dict[str, Any] | None:
         return None
     try:
         d = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a UTF-8 text file") from None
     except yaml.YAMLError as e:
-        raise InputError(f"{path}: not valid YAML: {e}") from None
+        why = " ".join(str(e).split())
+        raise InputError(f"{path}: not valid YAML: {why}") from None
     if d is None:
         return {}
     if not isinstance(d, dict):
@@ -65,28 +72,17 @@ def _read_yaml(path: Path) -> dict[str, Any] | None:
     return d
 
 
-def seconds_to_ns(text: str) -> int:
-    """Decimal seconds text → integer ns, exactly (``1700000000.033333333`` keeps every digit;
-    a float would round epoch times to ~0.2 µs). Exponent notation falls back to float."""
-    t = text.strip()
-    if "e" in t.lower():
-        return round(float(t) * 1e9)
-    neg = t.startswith("-")
-    t = t.lstrip("+-")
-    whole, _, frac = t.partition(".")
-    if not (whole or frac) or not (whole or "0").isdigit() or (frac and not frac.isdigit()):
-        raise ValueError(text)
-    ns = int(whole or "0") * 1_000_000_000 + int((frac + "000000000")[:9])
-    if len(frac) > 9 and int(frac[9]) >= 5:
-        ns += 1
-    return -ns if neg else ns
-
-
-def _read_times(path: Path, key: str, warnings: Any = None) -> tuple[list[str], np.ndarray]:
+def _read_times(
+    path: Path, key: str, warnings: Any = None, cfg: InputConfig | None = None
+) -> tuple[list[str], np.ndarray]:
     """times.csv → (keys, t_ns). ``key`` is the first column name ('file' or 'frame').
 
-    Rows out of time order are sorted (stable; warning ``reordered_timestamps``), rows with a
-    time equal to an earlier row's are dropped, the first kept (``duplicate_timestamps``).
+    Times are exact decimal seconds (:func:`~uwfuse.io.stamps.seconds_to_ns`); one that is
+    not a finite number in range is an :class:`InputError` naming its line. With
+    ``warnings``, times far outside the stream's are dropped (``outlier_timestamp``, the rule
+    of :mod:`uwfuse.io.stamps`). Rows out of time order are sorted (stable; warning
+    ``reordered_timestamps``), rows with a time equal to an earlier row's are dropped, the
+    first kept (``duplicate_timestamps``).
     Without ``warnings`` (video frame numbers) such times are an error. Messages name file
     lines (1-based, the header is line 1, blank lines count)."""
     try:
@@ -97,7 +93,7 @@ def _read_times(path: Path, key: str, warnings: Any = None) -> tuple[list[str], 
         raise InputError(f"{path}: not a text CSV file") from None
     if not rows:
         raise InputError(f"{path}: empty file")
-    header = [h.strip() for h in rows[0][1]]
+    header = [h.strip().lstrip("\ufeff").strip() for h in rows[0][1]]
     if key not in header or "t" not in header:
         raise InputError(f"{path}: need columns {key}, t (header: {', '.join(header)})")
     ik, it = header.index(key), header.index("t")
@@ -107,11 +103,19 @@ def _read_times(path: Path, key: str, warnings: Any = None) -> tuple[list[str], 
             continue
         try:
             ts.append(seconds_to_ns(r[it]))
-        except (ValueError, IndexError):
-            raise InputError(f"{path}: line {line}: bad time {r!r}") from None
+        except IndexError:
+            raise InputError(f"{path}: line {line}: no column t in {r!r}") from None
+        except ValueError as e:
+            raise InputError(f"{path}: line {line}: bad time: {e}") from None
         keys.append(r[ik].strip())
         lines.append(line)
     t = np.asarray(ts, dtype=np.int64)
+    if warnings is not None:
+        names = [f"line {n}" for n in lines]
+        keep = drop_outliers(t, cfg or InputConfig(), warnings, str(path), names)
+        if not keep.all():
+            t, lines = t[keep], [n for n, ok in zip(lines, keep, strict=True) if ok]
+            keys = [k for k, ok in zip(keys, keep, strict=True) if ok]
     if len(t) > 1 and np.any(np.diff(t) <= 0):
         if warnings is None:
             first = int(np.nonzero(np.diff(t) <= 0)[0][0]) + 1
@@ -126,11 +130,12 @@ def _read_times(path: Path, key: str, warnings: Any = None) -> tuple[list[str], 
                 f"previous row's ({t[j] / 1e9:.9f} s); frames sorted by time",
             )
         t, keys = t[order], [keys[i] for i in order]
+        lines = [lines[i] for i in order]
         dup = np.nonzero(np.diff(t) == 0)[0] + 1
         for j in dup:
             warnings.add(
                 "duplicate_timestamps",
-                int(t[j]),
+                f"{path.parent.name}:{lines[j]}",
                 f"{path}: {keys[j]}: time {t[j] / 1e9:.9f} s repeats {keys[j - 1]}'s; dropped",
             )
         keep = np.ones(len(t), bool)
@@ -139,9 +144,11 @@ def _read_times(path: Path, key: str, warnings: Any = None) -> tuple[list[str], 
     return keys, t
 
 
-def _listed_files(d: Path, times: Path, warnings: Any) -> tuple[list[Path], np.ndarray]:
+def _listed_files(
+    d: Path, times: Path, warnings: Any, cfg: InputConfig
+) -> tuple[list[Path], np.ndarray]:
     """The frame files of ``d`` that ``times`` (file, t) lists, and their times."""
-    keys, t = _read_times(times, "file", warnings)
+    keys, t = _read_times(times, "file", warnings, cfg)
     files = [d / k for k in keys]
     missing = [f for f in files if not f.exists()]
     if missing:
@@ -149,14 +156,30 @@ def _listed_files(d: Path, times: Path, warnings: Any) -> tuple[list[Path], np.n
     return files, t
 
 
-def _fps_times(y: dict[str, Any], n: int, no_fps: str) -> np.ndarray:
+def _fps_times(y: dict[str, Any], n: int, no_fps: str, where: Path) -> np.ndarray:
     """Times (ns) of ``n`` frames at camera.yaml's ``start_time + i / fps``; ``no_fps`` is
     the error when camera.yaml has no fps."""
     if "fps" not in y:
         raise InputError(no_fps)
-    fps = float(y["fps"])
-    t0 = float(y.get("start_time", 0.0))
+    fps = _yaml_number(y, "fps", where)
+    t0 = _yaml_number(y, "start_time", where, 0.0)
+    if not 0 < fps <= 1e6 or abs(t0) > 9e9:
+        raise InputError(
+            f"{where}: need 0 < fps ≤ 1e6 and |start_time| ≤ 9e9 s, got fps {fps}, start_time {t0}"
+        )
     return np.round((t0 + np.arange(n) / fps) * 1e9).astype(np.int64)
+
+
+def _yaml_number(y: dict[str, Any], key: str, where: Path, default: float | None = None) -> float:
+    """YAML value ``key`` as a finite float (:class:`InputError` naming the file and key)."""
+    v = y.get(key, default)
+    try:
+        x = float(v)
+    except (TypeError, ValueError, OverflowError):
+        raise InputError(f"{where}: key '{key}': not a number: {v!r}") from None
+    if not math.isfinite(x):
+        raise InputError(f"{where}: key '{key}': not finite: {v!r}")
+    return x
 
 
 def _window(t: np.ndarray, start_ns: int | None, end_ns: int | None) -> tuple[int, int]:
@@ -219,10 +242,11 @@ class FolderSource:
                     n,
                     f"{d}: video {video.name} needs times.csv (frame, t) or start_time + fps "
                     "in camera.yaml",
+                    self.root / "camera.yaml",
                 )
             return "video", [video], t
         if times.exists():
-            files, t = _listed_files(d, times, self.warnings)
+            files, t = _listed_files(d, times, self.warnings, self.cfg)
             return "images", files, t
         files = sorted(p for p in d.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
         if not files:
@@ -231,6 +255,7 @@ class FolderSource:
             self._cam_yaml or {},
             len(files),
             f"{d}: images need times.csv (file, t) or start_time + fps in camera.yaml",
+            self.root / "camera.yaml",
         )
         return "images", files, t
 
@@ -255,7 +280,7 @@ class FolderSource:
             if any(p.suffix.lower() in IMAGE_SUFFIXES for p in d.iterdir()):
                 raise InputError(f"{d}: sonar frames need times.csv (file, t)")
             return None
-        return _listed_files(d, times, self.warnings)
+        return _listed_files(d, times, self.warnings, self.cfg)
 
     # -------------------------------------------------------------- Source API
     def streams(self) -> list[StreamInfo]:
@@ -369,7 +394,7 @@ class FolderSource:
         img, err = None, None
         for f in files:
             try:
-                img = to_gray(read_image_file(f))
+                img = to_gray(read_image_file(f, self.cfg.max_image_pixels))
                 break
             except InputError as e:
                 err = err or e
@@ -443,10 +468,12 @@ class FolderSource:
         """A frame file as grayscale, or None (warning ``skipped_frames``) if it cannot be
         decoded: the pair around it then bridges the gap (previous → next frame)."""
         try:
-            return to_gray(read_image_file(path))
+            return to_gray(read_image_file(path, self.cfg.max_image_pixels))
+        except OversizedImage as e:
+            self.warnings.add("oversized_frames", t_ns, f"{e}; frame skipped")
         except InputError as e:
             self.warnings.add("skipped_frames", t_ns, f"{e}; frame skipped")
-            return None
+        return None
 
     def ground_truth(self) -> GroundTruth | None:
         p = self.root / "ground_truth.csv"

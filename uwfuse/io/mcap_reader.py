@@ -13,8 +13,10 @@ Topics are found by schema name (payloads decoded in :mod:`uwfuse.io.ros_message
 Frame times: ``header.stamp``, or the log time where the stamp is zero. Extrinsics from the
 metadata records ``uwfuse.camera`` / ``uwfuse.sonar`` (keys as camera.yaml / sonar.yaml).
 
-Intact files are read through ``mcap``'s ``SeekingReader.iter_messages`` (log-time order);
-damaged ones through :mod:`uwfuse.io.mcap_salvage`.
+Chunks are read one at a time through :mod:`uwfuse.io.mcap_salvage` (log-time order, each
+CRC checked, its declared size capped by ``[input] max_chunk_mib``), every channel of a topic
+merged; frames are yielded in header-stamp order with outliers, duplicates and late stamps
+dropped and counted (:mod:`uwfuse.io.stamps`).
 """
 
 from __future__ import annotations
@@ -23,7 +25,6 @@ import logging
 import math
 from collections.abc import Iterator
 from functools import cached_property
-from itertools import islice
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +42,7 @@ from uwfuse.io.frames import (
     StreamInfo,
     no_stream_error,
 )
+from uwfuse.io.images import OversizedImage
 from uwfuse.io.mcap_index import MAGIC, NeedScan, read_index
 from uwfuse.io.mcap_salvage import cached_scan, salvage_messages
 from uwfuse.io.ros_messages import (
@@ -64,6 +66,7 @@ from uwfuse.io.sensors import (
     require_intrinsics,
     sonar_geometry_from_mapping,
 )
+from uwfuse.io.stamps import in_stamp_order, outlier_fence
 from uwfuse.io.warnings import Warnings
 
 log = logging.getLogger("uwfuse")
@@ -105,7 +108,9 @@ class McapSource:
                 try:
                     idx = read_index(fh, self.path, self._size, self.warnings)
                 except NeedScan as why:
-                    scan = cached_scan(fh, self.path, st.st_size, st.st_mtime_ns, str(why))
+                    scan = cached_scan(
+                        fh, self.path, st.st_size, st.st_mtime_ns, str(why), config.max_chunk_bytes
+                    )
                     idx, self._intact = scan.index, False
                     for kind, d in scan.lost.items():
                         for k, msg in d.items():
@@ -120,6 +125,7 @@ class McapSource:
             detail = lost[0].removeprefix(f"{self.path}: ") if lost else "no channel records"
             raise InputError(f"{self.path}: not a readable MCAP file: {detail}")
         self._decoders: dict[int, Any] = {}
+        self._fences: dict[str, tuple[float, float]] = {}
         self.camera_topic = self._choose("camera", camera_topic)
         self.sonar_topic = self._choose("sonar", sonar_topic)
 
@@ -130,10 +136,26 @@ class McapSource:
         return normalize_schema(s.name) if s is not None else "(no schema)"
 
     def _count(self, cid: int) -> int:
-        if self._index and cid in self._index:
-            return len(self._index[cid])
+        """Messages of the topic of channel ``cid`` (every channel of that topic)."""
+        n = 0
         st = self._statistics
-        return int(st.channel_message_counts.get(cid, 0)) if st is not None else 0
+        for c in self._cids(self._channels[cid].topic):
+            if self._index and c in self._index:
+                n += len(self._index[c])
+            elif st is not None:
+                n += int(st.channel_message_counts.get(c, 0))
+        return n
+
+    def _cids(self, topic: str) -> frozenset[int]:
+        """Every channel id publishing ``topic``."""
+        return frozenset(c for c, ch in self._channels.items() if ch.topic == topic)
+
+    def _first_cids(self) -> list[int]:
+        """One channel id per topic (the lowest)."""
+        first: dict[str, int] = {}
+        for cid in sorted(self._channels):
+            first.setdefault(self._channels[cid].topic, cid)
+        return list(first.values())
 
     def _kind(self, cid: int) -> str:
         name = self._schema_name(cid)
@@ -149,10 +171,8 @@ class McapSource:
         return "other"
 
     def _topic_cid(self, topic: str) -> int | None:
-        for cid, ch in self._channels.items():
-            if ch.topic == topic:
-                return cid
-        return None
+        cids = self._cids(topic)
+        return min(cids) if cids else None
 
     def _cid(self, topic: str) -> int:
         """The channel id of ``topic``, which must exist."""
@@ -173,7 +193,7 @@ class McapSource:
                     f"{self.path}: topic {topic} is {name}, not a {kind} type ({', '.join(ok)})"
                 )
             return topic
-        cands = [cid for cid in self._channels if self._kind(cid) == kind and self._count(cid) > 0]
+        cands = [c for c in self._first_cids() if self._kind(c) == kind and self._count(c) > 0]
         if not cands:
             return None
         # prefer ProjectedSonarImage over fan images, then the most messages
@@ -196,9 +216,9 @@ class McapSource:
         out = []
         used = {self.camera_topic, self.sonar_topic} if mark else set()
         info_topic = self._camera_info_topic() if mark and self.camera_topic else None
-        for cid in sorted(self._channels, key=lambda c: self._channels[c].topic):
+        for cid in sorted(self._first_cids(), key=lambda c: self._channels[c].topic):
             ch = self._channels[cid]
-            t = self._index.get(cid) if self._index else None
+            t = self._topic_times(ch.topic)
             n = self._count(cid)
             kind = self._kind(cid)
             if mark and kind == "camera" and ch.topic == self.sonar_topic:
@@ -222,13 +242,27 @@ class McapSource:
     def has_sonar(self) -> bool:
         return self.sonar_topic is not None
 
+    def _topic_times(self, topic: str) -> np.ndarray | None:
+        """Sorted log times (ns) of every channel of ``topic`` from the index, or None."""
+        parts = [self._index[c] for c in self._cids(topic) if self._index and c in self._index]
+        return np.sort(np.concatenate(parts)) if parts else None
+
+    def _fence(self, topic: str) -> tuple[float, float]:
+        """(lo, hi) log times (ns) outside which a message of ``topic`` is an outlier."""
+        fences = self._fences
+        if topic not in fences:
+            t = self._topic_times(topic)
+            fences[topic] = outlier_fence(t if t is not None else np.zeros(0), self.cfg)
+        return fences[topic]
+
     def _times(self, topic: str | None, what: str) -> np.ndarray:
         if topic is None:
             raise no_stream_error(what, self.path, self.streams())
-        cid = self._topic_cid(topic)
-        if self._index and cid in self._index:
-            return self._index[cid]
-        return np.asarray([t for t, _ in self._iter_raw(topic)], dtype=np.int64)
+        t = self._topic_times(topic)
+        if t is None:
+            t = np.asarray([lt for lt, _ in self._iter_raw(topic)], dtype=np.int64)
+        lo, hi = self._fence(topic)
+        return t[(t >= lo) & (t <= hi)]
 
     def camera_times(self) -> np.ndarray:
         """Log times (ns) of the camera messages (header stamps may differ slightly)."""
@@ -255,19 +289,22 @@ class McapSource:
         return dec
 
     def _iter_raw(self, topic: str, start_log_ns: int | None = None) -> Iterator[tuple[int, Any]]:
-        """(log_time, decoded message) of ``topic`` in log-time order, from ``start_log_ns``.
+        """(log_time, decoded message) of ``topic`` (every channel of it) in log-time order,
+        from ``start_log_ns``.
 
         A message the CDR decoder rejects is skipped (warning ``skipped_frames``)."""
-        cid = self._cid(topic)
-        ch = self._channels[cid]
-        schema = self._schemas.get(ch.schema_id)
-        if schema is None:
-            raise InputError(f"{self.path}: topic {topic} has no schema")
-        decoder = self._decoder(schema)
+        self._cid(topic)
+        cids = self._cids(topic)
+        decoders = {}
+        for cid in cids:
+            schema = self._schemas.get(self._channels[cid].schema_id)
+            if schema is None:
+                raise InputError(f"{self.path}: topic {topic} has no schema")
+            decoders[cid] = self._decoder(schema)
         t0 = -1 if start_log_ns is None else int(start_log_ns)
-        for log_t, data in self._payloads(topic, cid, t0):
+        for log_t, cid, data in self._payloads(cids, t0):
             try:
-                msg = decoder(data)
+                msg = decoders[cid](data)
             except Exception as e:  # the CDR decoder raises plain exceptions
                 self.warnings.add(
                     "skipped_frames",
@@ -278,42 +315,48 @@ class McapSource:
                 continue
             yield log_t, msg
 
-    def _payloads(self, topic: str, cid: int, t0: int) -> Iterator[tuple[int, bytes]]:
-        """(log_time, payload) of channel ``cid`` from log time ``t0``: through ``mcap``'s
-        ``SeekingReader`` while the file is intact; from the first chunk that fails (CRC,
-        decompression) on, chunk by chunk, skipping the bad ones, in the same order."""
-        refs = [c for c in self._chunks if cid in c.channels and c.end_ns >= t0]
-        done = 0
-        if self._intact:
-            from mcap.reader import SeekingReader
+    def _payloads(self, cids: frozenset[int], t0: int) -> Iterator[tuple[int, int, bytes]]:
+        """(log_time, channel id, payload) of the channels ``cids`` from log time ``t0``,
+        chunk by chunk (:func:`~uwfuse.io.mcap_salvage.salvage_messages`), in the order of
+        ``mcap``'s ``iter_messages(log_time_order=True)``."""
+        refs = [c for c in self._chunks if cids & c.channels and c.end_ns >= t0]
+        yield from salvage_messages(
+            self.path, refs, cids, t0, self._size, self.warnings, self.cfg.max_chunk_bytes
+        )
 
-            with self.path.open("rb") as fh:
-                reader = SeekingReader(fh, validate_crcs=True, record_size_limit=self._size)
-                try:
-                    for _, _, m in reader.iter_messages(
-                        topics=[topic], starting_at=max(t0, 0), log_time_order=True
-                    ):
-                        if m.channel_id == cid:
-                            yield m.log_time, m.data
-                            done += 1
-                    return
-                except Exception:  # McapError (CRC), struct.error, zstd, ...: salvage the rest
-                    pass
-        rest = salvage_messages(self.path, refs, cid, t0, self._size, self.warnings)
-        yield from islice(rest, done, None)
-
-    def _iter_window(self, topic: str, start_ns: int | None, end_ns: int | None):
+    def _iter_window(self, topic: str, kind: str, start_ns: int | None, end_ns: int | None):
+        """(stamp, message) of ``topic`` with ``start_ns ≤ stamp < end_ns`` in stamp order:
+        read from ``start_ns - stamp_slack_s`` in log time, outliers, repeated and late
+        stamps dropped and counted (:mod:`uwfuse.io.stamps`)."""
         slack = int(self.cfg.stamp_slack_s * 1e9)
+        lo, hi = self._fence(topic)
         start_log = None if start_ns is None else max(0, start_ns - slack)
-        for log_t, msg in self._iter_raw(topic, start_log):
-            t = stamp_ns(msg, log_t)
-            if start_ns is not None and t < start_ns:
-                continue
-            if end_ns is not None and t >= end_ns:
-                if log_t >= end_ns + slack:
+        where = f"{self.path}: {topic}"
+
+        def items():
+            prev, same = None, 0
+            for log_t, msg in self._iter_raw(topic, start_log):
+                same = same + 1 if log_t == prev else 0
+                prev = log_t
+                key = f"{kind}:{log_t}" + (f"#{same}" if same else "")
+                t = stamp_ns(msg, log_t)
+                if not lo <= log_t <= hi or abs(t - log_t) > slack:
+                    self.warnings.add(
+                        "outlier_timestamp",
+                        key,
+                        f"{where}: {kind} frame stamped {t / 1e9:.9f} s at log time "
+                        f"{log_t / 1e9:.9f} s is far outside the stream's times (log "
+                        f"{lo / 1e9:.3f} … {hi / 1e9:.3f} s, stamp within "
+                        f"{self.cfg.stamp_slack_s:g} s of log time); dropped",
+                    )
+                    continue
+                yield log_t, t, key, msg
+                if end_ns is not None and log_t >= end_ns + slack:
                     return
-                continue
-            yield t, msg
+
+        for t, _key, msg in in_stamp_order(items(), self.warnings, where, kind):
+            if (start_ns is None or t >= start_ns) and (end_ns is None or t < end_ns):
+                yield t, msg
 
     def _metadata_values(self, name: str) -> dict[str, Any] | None:
         d = self._metadata.get(name)
@@ -400,10 +443,17 @@ class McapSource:
             raise no_stream_error("camera", self.path, self.streams())
         compressed = self._schema_name(self._cid(topic)) == COMPRESSED
         i = 0
-        for t, msg in self._iter_window(topic, start_ns, end_ns):
+        cap = self.cfg.max_image_pixels
+        for t, msg in self._iter_window(topic, "camera", start_ns, end_ns):
             where = f"{self.path}: {topic} at {t} ns"
             try:
-                img = decode_compressed(msg, where) if compressed else decode_image(msg, where)
+                if compressed:
+                    img = decode_compressed(msg, where, cap)
+                else:
+                    img = decode_image(msg, where, cap)
+            except OversizedImage as e:
+                self.warnings.add("oversized_frames", t, f"{e}; frame skipped")
+                continue
             except MALFORMED as e:
                 e = e if isinstance(e, BadFrame) else BadFrame(f"{where}: malformed message: {e}")
                 self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
@@ -425,12 +475,15 @@ class McapSource:
         )
         geom: SonarGeometry | None = None
         i = -1
-        for t, msg in self._iter_window(topic, start_ns, end_ns):
+        for t, msg in self._iter_window(topic, "sonar", start_ns, end_ns):
             where = f"{self.path}: {topic} at {t} ns"
             i += 1
             if is_fan:
                 try:
-                    img = decode_image(msg, where)
+                    img = decode_image(msg, where, self.cfg.max_image_pixels)
+                except OversizedImage as e:
+                    self.warnings.add("oversized_frames", t, f"{e}; frame skipped")
+                    continue
                 except MALFORMED as e:
                     e = e if isinstance(e, BadFrame) else BadFrame(f"{where}: malformed: {e}")
                     self.warnings.add("skipped_frames", t, f"{e}; frame skipped")

@@ -34,13 +34,56 @@ class Scan:
 _SCAN_CACHE: dict[tuple[str, int, int], Scan] = {}
 
 
-def cached_scan(fh: Any, path: Path, size: int, mtime_ns: int, why: str) -> Scan:
-    """:func:`scan`, once per file version and process."""
-    key = (str(path.resolve()), size, mtime_ns)
+def cached_scan(
+    fh: Any, path: Path, size: int, mtime_ns: int, why: str, max_chunk: int = 256 << 20
+) -> Scan:
+    """:func:`scan`, once per file version, chunk cap and process."""
+    key = (str(path.resolve()), size, mtime_ns, max_chunk)
     if key not in _SCAN_CACHE:
         _SCAN_CACHE.clear()
-        _SCAN_CACHE[key] = scan(fh, path, size, why)
+        _SCAN_CACHE[key] = scan(fh, path, size, why, max_chunk)
     return _SCAN_CACHE[key]
+
+
+class OversizedChunk(ValueError):
+    """A chunk declares more uncompressed bytes than the ``max_chunk_mib`` cap."""
+
+
+def chunk_records(chunk: Any, max_bytes: int) -> list:
+    """The records of a Chunk, decompressed to at most its declared size (itself at most
+    ``max_bytes``: else :class:`OversizedChunk`, nothing allocated), CRC checked."""
+    import dataclasses
+
+    from mcap.stream_reader import breakup_chunk
+
+    n = int(chunk.uncompressed_size)
+    if n > max_bytes:
+        raise OversizedChunk(
+            f"declares {n} uncompressed bytes ({n / 2**20:.0f} MiB), over the max_chunk_mib "
+            f"cap of {max_bytes / 2**20:g} MiB; not decompressed"
+        )
+    if chunk.compression == "zstd":
+        import zstandard
+
+        reader = zstandard.ZstdDecompressor().stream_reader(chunk.data, read_across_frames=True)
+        parts, got = [], 0
+        while got <= n:
+            b = reader.read(n + 1 - got)
+            if not b:
+                break
+            parts.append(b)
+            got += len(b)
+        data = b"".join(parts)
+    elif chunk.compression == "lz4":
+        import lz4.frame
+
+        data = lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=n + 1)
+    else:
+        data = chunk.data
+    if len(data) != n:
+        raise ValueError(f"decompresses to {len(data)} bytes, not the declared {n}")
+    plain = dataclasses.replace(chunk, compression="", data=data)
+    return breakup_chunk(plain, validate_crc=True)
 
 
 def read_record_at(fh: Any, off: int, size: int) -> tuple[int, int, Any]:
@@ -57,11 +100,11 @@ def read_record_at(fh: Any, off: int, size: int) -> tuple[int, int, Any]:
     return opcode, length, stream
 
 
-def chunk_messages(fh: Any, ref: ChunkRef, size: int) -> list:
-    """Message records of one chunk, its CRC checked (raises on any corruption)."""
+def chunk_messages(fh: Any, ref: ChunkRef, size: int, max_chunk: int = 256 << 20) -> list:
+    """Message records of one chunk, its CRC checked (raises on any corruption;
+    :class:`OversizedChunk` over the cap)."""
     from mcap.opcode import Opcode
     from mcap.records import Chunk, Message
-    from mcap.stream_reader import breakup_chunk
 
     opcode, length, stream = read_record_at(fh, ref.offset, size)
     if ref.is_message:
@@ -71,17 +114,17 @@ def chunk_messages(fh: Any, ref: ChunkRef, size: int) -> list:
     if opcode != Opcode.CHUNK:
         raise ValueError(f"no chunk record at byte {ref.offset}")
     chunk = Chunk.read(stream)
-    return [r for r in breakup_chunk(chunk, validate_crc=True) if isinstance(r, Message)]
+    return [r for r in chunk_records(chunk, max_chunk) if isinstance(r, Message)]
 
 
-def scan(fh: Any, path: Path, size: int, why: str) -> Scan:
-    """Stream the whole file once: every readable chunk up to the first unreadable record.
+def scan(fh: Any, path: Path, size: int, why: str, max_chunk: int = 256 << 20) -> Scan:
+    """Stream the whole file once: every readable chunk up to the first unreadable record
+    (chunks declaring more than ``max_chunk`` bytes are skipped unread).
 
     ``why`` (the reason the summary is not used) goes into the warnings."""
     from mcap.data_stream import ReadDataStream
     from mcap.opcode import Opcode
     from mcap.records import Channel, Chunk, Message, Metadata, Schema
-    from mcap.stream_reader import breakup_chunk
 
     lost = Warnings()
     chunks: list[ChunkRef] = []
@@ -133,7 +176,7 @@ def scan(fh: Any, path: Path, size: int, why: str) -> Scan:
         sub = ReadDataStream(BytesIO(body))
         try:
             if opcode == Opcode.CHUNK:
-                recs = breakup_chunk(Chunk.read(sub), validate_crc=True)
+                recs = chunk_records(Chunk.read(sub), max_chunk)
                 msgs = [r for r in recs if isinstance(r, Message)]
                 for r in recs:
                     note(r)
@@ -160,7 +203,7 @@ def scan(fh: Any, path: Path, size: int, why: str) -> Scan:
         except Exception as e:  # CRC mismatch, bad compression, garbage fields
             n_bad += 1
             lost.add(
-                "mcap_corrupt_chunks",
+                "mcap_oversized_chunks" if isinstance(e, OversizedChunk) else "mcap_corrupt_chunks",
                 rec_off,
                 f"{path}: record at byte {rec_off} ({length} bytes) is corrupt "
                 f"({type(e).__name__}: {e}); its messages are skipped"
@@ -179,32 +222,41 @@ def scan(fh: Any, path: Path, size: int, why: str) -> Scan:
 
 
 def salvage_messages(
-    path: Path, refs: list[ChunkRef], cid: int, t0: int, size: int, warnings: Warnings
-) -> Iterator[tuple[int, bytes]]:
-    """(log_time, payload) of channel ``cid`` from ``t0`` on, read from the chunks ``refs``
-    (sorted by start time, then offset) one at a time, each CRC checked; a corrupt chunk is
-    skipped (warning ``mcap_corrupt_chunks``).
+    path: Path,
+    refs: list[ChunkRef],
+    cids: frozenset[int],
+    t0: int,
+    size: int,
+    warnings: Warnings,
+    max_chunk: int = 256 << 20,
+) -> Iterator[tuple[int, int, bytes]]:
+    """(log_time, channel id, payload) of the channels ``cids`` from ``t0`` on, read from the
+    chunks ``refs`` (sorted by start time, then offset) one at a time, each CRC checked; a
+    corrupt chunk is skipped (warning ``mcap_corrupt_chunks``), one declaring more than
+    ``max_chunk`` uncompressed bytes too, unread (``mcap_oversized_chunks``).
 
     Order: log time, then the chunk's byte offset, then the position in the chunk, as
     ``mcap``'s ``SeekingReader.iter_messages(log_time_order=True)``."""
-    heap: list[tuple[int, int, int, bytes]] = []
+    heap: list[tuple[int, int, int, int, bytes]] = []
     with path.open("rb") as fh:
         for i, ref in enumerate(refs):
             try:
-                msgs = chunk_messages(fh, ref, size)
+                msgs = chunk_messages(fh, ref, size, max_chunk)
             except Exception as e:  # McapError (CRC), struct.error, ValueError, zstd, ...
+                big = isinstance(e, OversizedChunk)
                 warnings.add(
-                    "mcap_corrupt_chunks",
+                    "mcap_oversized_chunks" if big else "mcap_corrupt_chunks",
                     ref.offset,
                     f"{path}: chunk at byte {ref.offset} (log times "
-                    f"{ref.start_ns / 1e9:.3f}–{ref.end_ns / 1e9:.3f} s) is corrupt "
-                    f"({type(e).__name__}: {e}); its messages are skipped",
+                    f"{ref.start_ns / 1e9:.3f}–{ref.end_ns / 1e9:.3f} s) "
+                    + (f"{e}" if big else f"is corrupt ({type(e).__name__}: {e})")
+                    + "; its messages are skipped",
                 )
                 msgs = []
             for k, m in enumerate(msgs):
-                if m.channel_id == cid and m.log_time >= t0:
-                    heapq.heappush(heap, (m.log_time, ref.offset, k, m.data))
+                if m.channel_id in cids and m.log_time >= t0:
+                    heapq.heappush(heap, (m.log_time, ref.offset, k, m.channel_id, m.data))
             nxt = (refs[i + 1].start_ns, refs[i + 1].offset) if i + 1 < len(refs) else None
             while heap and (nxt is None or heap[0][:2] < nxt):
-                log_t, _, _, data = heapq.heappop(heap)
-                yield log_t, data
+                log_t, _, _, cid, data = heapq.heappop(heap)
+                yield log_t, cid, data

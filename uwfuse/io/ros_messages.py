@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from uwfuse.errors import InputError
-from uwfuse.io.images import to_gray
+from uwfuse.io.images import check_pixels, decode_bytes, to_gray
 
 IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED = "sensor_msgs/msg/CompressedImage"
@@ -80,14 +80,16 @@ def stamp_ns(msg: Any, log_time: int) -> int:
     return t if t != 0 else int(log_time)
 
 
-def decode_image(msg: Any, where: str) -> np.ndarray:
-    """sensor_msgs/Image → grayscale array (uint8 or uint16)."""
+def decode_image(msg: Any, where: str, max_pixels: int = 50_000_000) -> np.ndarray:
+    """sensor_msgs/Image → grayscale array (uint8 or uint16); a declared ``width × height``
+    over ``max_pixels`` is :class:`~uwfuse.io.images.OversizedImage`."""
     enc = msg.encoding.lower()
     if enc not in IMAGE_ENCODINGS:
         raise InputError(f"{where}: unsupported image encoding {msg.encoding!r}")
     dt, ch, order = IMAGE_ENCODINGS[enc]
     dtype = np.dtype(dt).newbyteorder(">" if msg.is_bigendian else "<")
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    check_pixels(w, h, max_pixels, where)
     buf = np.frombuffer(msg.data, dtype=np.uint8)
     if step < w * ch * dtype.itemsize or len(buf) < step * h:
         raise BadFrame(f"{where}: image data too short for {w}×{h} {msg.encoding}")
@@ -98,14 +100,15 @@ def decode_image(msg: Any, where: str) -> np.ndarray:
     return to_gray(img, order) if ch > 1 else img
 
 
-def decode_compressed(msg: Any, where: str) -> np.ndarray:
-    """sensor_msgs/CompressedImage (jpeg, png) → grayscale array."""
-    import cv2
-
+def decode_compressed(msg: Any, where: str, max_pixels: int = 50_000_000) -> np.ndarray:
+    """sensor_msgs/CompressedImage (jpeg, png) → grayscale array; the size its header
+    declares is checked against ``max_pixels`` before decoding
+    (:class:`~uwfuse.io.images.OversizedImage`); an empty or undecodable one is a
+    :class:`BadFrame`."""
     fmt = msg.format.lower()
     if fmt and not any(k in fmt for k in ("jpeg", "jpg", "png")):
         raise InputError(f"{where}: unsupported compressed format {msg.format!r}")
-    img = cv2.imdecode(np.frombuffer(msg.data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    img = decode_bytes(bytes(msg.data), where, max_pixels)
     if img is None:
         raise BadFrame(f"{where}: cannot decode {msg.format or 'compressed'} image")
     order = "rgb" if fmt.startswith("rgb") else "bgr"

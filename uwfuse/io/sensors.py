@@ -66,9 +66,19 @@ def _num(d: dict, key: str, where: str, default: float | None = None) -> float:
     if v is None:
         raise InputError(f"{where}missing key '{key}'")
     try:
-        return float(v)
-    except (TypeError, ValueError):
+        x = float(v)
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"{where}key '{key}': not a number: {v!r}") from None
+    if not math.isfinite(x):
+        raise InputError(f"{where}key '{key}': not a finite number: {v!r}")
+    return x
+
+
+def _size(d: dict, key: str, where: str, default: int) -> int:
+    v = _num(d, key, where, default)
+    if v != int(v) or not 0 < v <= 1_000_000:
+        raise InputError(f"{where}key '{key}': need a whole number of pixels in 1…1e6, got {v!r}")
+    return int(v)
 
 
 def parse_metadata_values(d: dict[str, str]) -> dict[str, Any]:
@@ -100,13 +110,20 @@ def camera_info_from_mapping(
     """CameraInfo from camera.yaml-style keys, falling back to the [input] config."""
     d = d or {}
     fx0, fy0, cx0, cy0 = cfg.camera_intrinsics or (None, None, -1.0, -1.0)
-    width = int(d.get("width", width))
-    height = int(d.get("height", height))
+    width = _size(d, "width", where, width)
+    height = _size(d, "height", where, height)
     fx = _num(d, "fx", where, fx0)
     fy = _num(d, "fy", where, fy0)
     cx = _num(d, "cx", where, cx0 if cx0 >= 0 else (width - 1) / 2.0)
     cy = _num(d, "cy", where, cy0 if cy0 >= 0 else (height - 1) / 2.0)
-    D = np.asarray(d.get("distortion", d.get("D", [])) or [], dtype=float).ravel()
+    if not (fx > 0 and fy > 0):
+        raise InputError(f"{where}focal lengths must be > 0 px, got fx = {fx}, fy = {fy}")
+    try:
+        D = np.asarray(d.get("distortion", d.get("D", [])) or [], dtype=float).ravel()
+    except (TypeError, ValueError) as e:
+        raise InputError(f"{where}key 'distortion': not a list of numbers ({e})") from None
+    if not np.all(np.isfinite(D)):
+        raise InputError(f"{where}key 'distortion': not finite: {D.tolist()}")
     K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
     T = extrinsic_matrix(d.get("T_body_sensor"), cfg.camera_extrinsic, where)
     return CameraInfo(width=width, height=height, K=K, D=D, T_body_sensor=T)
