@@ -145,6 +145,10 @@ def write_camera_estimates(path: str | Path, est: CameraEstimates) -> None:
     _write_rows(path, CAMERA_COLUMNS, camera_rows(est))
 
 
+#: largest inlier count a row may carry (int32: a count of matched features)
+MAX_INLIERS = 2**31 - 1
+
+
 def _read_table(
     path: Path, columns: tuple[str, ...], optional: tuple[str, ...] = ()
 ) -> dict[str, np.ndarray]:
@@ -158,7 +162,7 @@ def _read_table(
     if not path.exists():
         raise InputError(f"{path}: file not found")
     try:
-        with path.open(newline="", encoding="utf-8") as fh:
+        with path.open(newline="", encoding="utf-8-sig") as fh:  # a leading BOM is dropped
             reader = csv.reader(fh)
             try:
                 header = [h.strip() for h in next(reader)]
@@ -199,9 +203,10 @@ def _read_table(
                         raise InputError(f"{at}: column {c}: {s} is not finite")
                     vals[c] = v
                 n = vals["inliers"]
-                if n < 0 or n != int(n):
+                if not 0 <= n <= MAX_INLIERS or n != int(n):
+                    raw = row[header.index("inliers")]
                     raise InputError(
-                        f"{at}: column inliers: {row[header.index('inliers')]!r} is not a count ≥ 0"
+                        f"{at}: column inliers: {raw!r} is not a count in 0…{MAX_INLIERS}"
                     )
                 if vals["t1"] <= vals["t0"]:
                     raise InputError(f"{at}: t1 ≤ t0 ({vals['t1']} ≤ {vals['t0']})")
@@ -261,11 +266,17 @@ def read_camera_estimates(path: str | Path) -> CameraEstimates:
         if n
         else np.zeros((0, 3))
     )
-    norm = np.linalg.norm(u, axis=1)
-    bad = np.nonzero(np.isfinite(norm) & ~(norm > 1e-9))[0]
+    with np.errstate(over="ignore"):
+        norm = np.linalg.norm(u, axis=1)
+    finite = np.isfinite(u).all(axis=1)
+    bad = np.nonzero(finite & ~(norm > 1e-9))[0]
     if len(bad):
         line = int(d["line"][bad[0]])
         raise InputError(f"{path}: line {line}: direction (ux, uy, uz) has zero length")
+    big = np.nonzero(finite & ~np.isfinite(norm))[0]
+    if len(big):
+        line = int(d["line"][big[0]])
+        raise InputError(f"{path}: line {line}: direction (ux, uy, uz) is too long (overflows)")
     with np.errstate(invalid="ignore", divide="ignore"):
         u = u / norm[:, None]
     failed = ~(np.isfinite(u).all(axis=1) & np.isfinite(drpy).all(axis=1))

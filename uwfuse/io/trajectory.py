@@ -24,6 +24,7 @@ from uwfuse.geometry import (
     world_position_covariance,
 )
 from uwfuse.io.atomic import atomic_open, atomic_path
+from uwfuse.io.stamps import MAX_ABS_S
 
 TRAJECTORY_COLUMNS = (
     "t", "x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg", "qw", "qx", "qy", "qz",
@@ -172,19 +173,25 @@ def _read_csv(path: Path, required: tuple[str, ...]) -> pd.DataFrame:
     if not path.exists():
         raise InputError(f"{path}: file not found")
     try:
-        df = pd.read_csv(path)
+        df = pd.read_csv(path, encoding="utf-8-sig")
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
-        raise InputError(f"{path}: not a readable CSV: {e}") from None
-    df.columns = [c.strip() for c in df.columns]
+        why = " ".join(str(e).split())
+        raise InputError(f"{path}: not a readable CSV: {why}") from None
+    df.columns = [str(c).strip() for c in df.columns]
     missing = [c for c in required if c not in df.columns]
     if missing:
         raise InputError(f"{path}: missing column(s) {', '.join(missing)}")
     for c in required:
         col = pd.to_numeric(df[c], errors="coerce")
-        bad = np.nonzero(~np.isfinite(col.to_numpy(float)))[0]
+        v = col.to_numpy(float)
+        bad = np.nonzero(~np.isfinite(v))[0]
         if len(bad):
             line = _file_line(path, int(bad[0]))
             raise InputError(f"{path}: line {line}: column {c}: not a finite number")
+        far = np.nonzero(np.abs(v) > (MAX_ABS_S if c == "t" else 1e12))[0]
+        if len(far):
+            line = _file_line(path, int(far[0]))
+            raise InputError(f"{path}: line {line}: column {c}: {v[far[0]]:g} is out of range")
         df[c] = col
     return df
 
@@ -230,17 +237,39 @@ def load_columns(path: str | Path, n_cols: int, what: str) -> np.ndarray:
     if not path.exists():
         raise InputError(f"{path}: file not found")
     try:
-        a = np.loadtxt(path, comments="#", ndmin=2)
-    except ValueError as e:
-        raise InputError(f"{path}: not a {what} file: {e}") from None
+        a = np.loadtxt(path, comments="#", ndmin=2, encoding="utf-8-sig")
+    except (ValueError, UnicodeDecodeError) as e:
+        why = " ".join(str(e).split())
+        raise InputError(f"{path}: not a {what} file: {why}") from None
     if a.shape[1] != n_cols:
         raise InputError(f"{path}: {a.shape[1]} columns, {what} has {n_cols}")
+    bad = np.nonzero(~np.isfinite(a).all(axis=1) | (np.abs(a) > 1e12).any(axis=1))[0]
+    if len(bad):
+        raise InputError(
+            f"{path}: line {_text_line(path, int(bad[0]))}: not finite numbers in range"
+        )
     return a
+
+
+def _text_line(path: Path, row: int) -> int:
+    """File line (1-based) of data row ``row`` of a whitespace table (comments, blank lines
+    skipped as ``np.loadtxt`` does)."""
+    with path.open(encoding="utf-8-sig", errors="replace") as fh:
+        data = (n for n, text in enumerate(fh, 1) if text.split("#", 1)[0].strip())
+        for i, n in enumerate(data):
+            if i == row:
+                return n
+    return row + 1  # pragma: no cover
 
 
 def read_tum(path: str | Path) -> Trajectory:
     """Read a TUM trajectory file (``t tx ty tz qx qy qz qw``; '#' comments allowed)."""
     a = load_columns(path, 8, "TUM trajectory")
+    qn = np.linalg.norm(a[:, 4:8], axis=1)
+    bad = np.nonzero(~(qn > 1e-9))[0]
+    if len(bad):
+        line = _text_line(Path(path), int(bad[0]))
+        raise InputError(f"{path}: line {line}: quaternion (qx, qy, qz, qw) has zero length")
     R = quat_wxyz_to_matrix_batch(a[:, [7, 4, 5, 6]])
     traj = Trajectory(a[:, 0], a[:, 1:4], matrix_to_rpy_batch(R))
     traj.check()
