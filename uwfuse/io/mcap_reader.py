@@ -31,7 +31,6 @@ from typing import Any
 import numpy as np
 
 from uwfuse.errors import InputError
-from uwfuse.geometry import matrix_to_rpy_batch, quat_wxyz_to_matrix_batch
 from uwfuse.io.config import InputConfig
 from uwfuse.io.frames import (
     CameraFrame,
@@ -39,10 +38,10 @@ from uwfuse.io.frames import (
     GroundTruth,
     SonarFrame,
     SonarGeometry,
-    StreamInfo,
     no_stream_error,
 )
 from uwfuse.io.images import OversizedImage
+from uwfuse.io.mcap_channels import McapChannels
 from uwfuse.io.mcap_index import MAGIC, NeedScan, read_index
 from uwfuse.io.mcap_salvage import cached_scan, salvage_messages
 from uwfuse.io.ros_messages import (
@@ -50,13 +49,12 @@ from uwfuse.io.ros_messages import (
     COMPRESSED,
     IMAGE,
     MALFORMED,
-    POSE,
-    SONAR,
     BadFrame,
+    camera_info_values,
     decode_compressed,
     decode_image,
     decode_sonar,
-    normalize_schema,
+    ground_truth_from_poses,
     stamp_ns,
 )
 from uwfuse.io.sensors import (
@@ -72,15 +70,18 @@ from uwfuse.io.warnings import Warnings
 log = logging.getLogger("uwfuse")
 
 
-class McapSource:
+class McapSource(McapChannels):
     """An MCAP file opened for reading (implements :class:`~uwfuse.io.frames.Source`).
 
-    Damaged files: with an intact summary the chunk and message indexes are used (no
-    decompression); without one (truncated file, cut mid-chunk, corrupt footer/summary) the
-    file is streamed once, keeping every chunk that reads and passes its CRC up to the first
-    unreadable record. Lost data goes to :attr:`warnings` (``mcap_truncated``,
-    ``mcap_corrupt_chunks``, ``mcap_corrupt_summary``) with byte offsets and log times; a
-    chunk whose CRC fails while streaming frames is skipped the same way. A file with no
+    Damaged files: with an intact summary (its CRC, and message-index times inside their
+    chunk's span) the chunk and message indexes are used (no decompression); without one
+    (truncated file, cut mid-chunk, corrupt footer/summary/index) the file is streamed once,
+    keeping every chunk that reads and passes its CRC up to the first unreadable record.
+    Lost data goes to :attr:`warnings` (``mcap_truncated``, ``mcap_corrupt_chunks``,
+    ``mcap_corrupt_summary``, ``mcap_oversized_chunks``) with byte offsets and log times; a
+    chunk whose CRC fails while streaming frames is skipped the same way. Dropped frames are
+    counted once each (``outlier_timestamp``, ``duplicate_timestamps``,
+    ``backwards_timestamps``, ``oversized_frames``, ``skipped_frames``). A file with no
     readable channel at all is an :class:`~uwfuse.errors.InputError`.
     """
 
@@ -129,123 +130,12 @@ class McapSource:
         self.camera_topic = self._choose("camera", camera_topic)
         self.sonar_topic = self._choose("sonar", sonar_topic)
 
-    # -------------------------------------------------------------- channels
-    def _schema_name(self, cid: int) -> str:
-        ch = self._channels[cid]
-        s = self._schemas.get(ch.schema_id)
-        return normalize_schema(s.name) if s is not None else "(no schema)"
-
-    def _count(self, cid: int) -> int:
-        """Messages of the topic of channel ``cid`` (every channel of that topic)."""
-        n = 0
-        st = self._statistics
-        for c in self._cids(self._channels[cid].topic):
-            if self._index and c in self._index:
-                n += len(self._index[c])
-            elif st is not None:
-                n += int(st.channel_message_counts.get(c, 0))
-        return n
-
-    def _cids(self, topic: str) -> frozenset[int]:
-        """Every channel id publishing ``topic``."""
-        return frozenset(c for c, ch in self._channels.items() if ch.topic == topic)
-
-    def _first_cids(self) -> list[int]:
-        """One channel id per topic (the lowest)."""
-        first: dict[str, int] = {}
-        for cid in sorted(self._channels):
-            first.setdefault(self._channels[cid].topic, cid)
-        return list(first.values())
-
-    def _kind(self, cid: int) -> str:
-        name = self._schema_name(cid)
-        topic = self._channels[cid].topic
-        if name == SONAR:
-            return "sonar"
-        if name in (IMAGE, COMPRESSED):
-            return "sonar" if (name == IMAGE and "sonar" in topic.lower()) else "camera"
-        if name == CAMERA_INFO:
-            return "camera_info"
-        if name == POSE:
-            return "ground_truth"
-        return "other"
-
-    def _topic_cid(self, topic: str) -> int | None:
-        cids = self._cids(topic)
-        return min(cids) if cids else None
-
-    def _cid(self, topic: str) -> int:
-        """The channel id of ``topic``, which must exist."""
-        cid = self._topic_cid(topic)
-        if cid is None:
-            raise no_stream_error(f"topic {topic}", self.path, self.streams(mark=False))
-        return cid
-
-    def _choose(self, kind: str, topic: str | None) -> str | None:
-        if topic is not None:
-            cid = self._topic_cid(topic)
-            if cid is None:
-                raise no_stream_error(f"topic {topic}", self.path, self.streams(mark=False))
-            name = self._schema_name(cid)
-            ok = (SONAR, IMAGE) if kind == "sonar" else (IMAGE, COMPRESSED)
-            if name not in ok:
-                raise InputError(
-                    f"{self.path}: topic {topic} is {name}, not a {kind} type ({', '.join(ok)})"
-                )
-            return topic
-        cands = [c for c in self._first_cids() if self._kind(c) == kind and self._count(c) > 0]
-        if not cands:
-            return None
-        # prefer ProjectedSonarImage over fan images, then the most messages
-        cands.sort(
-            key=lambda c: (self._schema_name(c) != SONAR, -self._count(c), self._channels[c].topic)
-        )
-        if len(cands) > 1:
-            log.warning(
-                "%s: several %s topics (%s); using %s (choose with --%s-topic)",
-                self.path,
-                kind,
-                ", ".join(self._channels[c].topic for c in cands),
-                self._channels[cands[0]].topic,
-                kind,
-            )
-        return self._channels[cands[0]].topic
-
     # -------------------------------------------------------------- Source API
-    def streams(self, mark: bool = True) -> list[StreamInfo]:
-        out = []
-        used = {self.camera_topic, self.sonar_topic} if mark else set()
-        info_topic = self._camera_info_topic() if mark and self.camera_topic else None
-        for cid in sorted(self._first_cids(), key=lambda c: self._channels[c].topic):
-            ch = self._channels[cid]
-            t = self._topic_times(ch.topic)
-            n = self._count(cid)
-            kind = self._kind(cid)
-            if mark and kind == "camera" and ch.topic == self.sonar_topic:
-                kind = "sonar"
-            out.append(
-                StreamInfo(
-                    ch.topic,
-                    kind,
-                    self._schema_name(cid),
-                    n,
-                    int(t[0]) if t is not None and len(t) else None,
-                    int(t[-1]) if t is not None and len(t) else None,
-                    used=ch.topic in used or ch.topic == info_topic,
-                )
-            )
-        return out
-
     def has_camera(self) -> bool:
         return self.camera_topic is not None
 
     def has_sonar(self) -> bool:
         return self.sonar_topic is not None
-
-    def _topic_times(self, topic: str) -> np.ndarray | None:
-        """Sorted log times (ns) of every channel of ``topic`` from the index, or None."""
-        parts = [self._index[c] for c in self._cids(topic) if self._index and c in self._index]
-        return np.sort(np.concatenate(parts)) if parts else None
 
     def _fence(self, topic: str) -> tuple[float, float]:
         """(lo, hi) log times (ns) outside which a message of ``topic`` is an outlier."""
@@ -362,23 +252,6 @@ class McapSource:
         d = self._metadata.get(name)
         return parse_metadata_values(d) if d is not None else None
 
-    def _camera_info_topic(self) -> str | None:
-        cands = [
-            cid
-            for cid in self._channels
-            if self._kind(cid) == "camera_info" and self._count(cid) > 0
-        ]
-        if not cands:
-            return None
-        ns = self.camera_topic.rsplit("/", 1)[0] if self.camera_topic else ""
-        cands.sort(
-            key=lambda c: (
-                not self._channels[c].topic.startswith(ns + "/"),
-                self._channels[c].topic,
-            )
-        )
-        return self._channels[cands[0]].topic
-
     @cached_property
     def first_camera_shape(self) -> tuple[int, int]:
         """(height, width) of the first readable camera frame."""
@@ -400,19 +273,7 @@ class McapSource:
         if info_topic is not None and m is None:
             log.warning("%s: %s: no readable CameraInfo message", self.path, info_topic)
         if m is not None:
-            try:
-                K = np.asarray(m.k, dtype=float).reshape(3, 3)
-                model = str(m.distortion_model or "plumb_bob").lower()
-            except MALFORMED as e:
-                raise InputError(f"{self.path}: {info_topic}: malformed CameraInfo: {e}") from None
-            if model not in ("plumb_bob", "rational_polynomial", ""):
-                raise InputError(
-                    f"{self.path}: {info_topic}: distortion model "
-                    f"{m.distortion_model!r} not supported"
-                )
-            d.update(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], distortion=list(m.d))
-            if m.width and m.height:
-                d.update(width=int(m.width), height=int(m.height))
+            d.update(camera_info_values(m, f"{self.path}: {info_topic}"))
         elif "fx" not in meta:
             require_intrinsics(
                 self.cfg,
@@ -528,20 +389,4 @@ class McapSource:
             key=lambda c: ("ground_truth" not in self._channels[c].topic, self._channels[c].topic)
         )
         topic = self._channels[cands[0]].topic
-        t, p, q = [], [], []
-        for log_t, m in self._iter_raw(topic):
-            try:
-                pos, o = m.pose.position, m.pose.orientation
-                row = (stamp_ns(m, log_t), (pos.x, pos.y, pos.z), (o.w, o.x, o.y, o.z))
-            except MALFORMED:
-                continue
-            t.append(row[0])
-            p.append(row[1])
-            q.append(row[2])
-        if not t:
-            return None
-        rpy = matrix_to_rpy_batch(quat_wxyz_to_matrix_batch(np.asarray(q, dtype=float)))
-        order = np.argsort(np.asarray(t), kind="stable")
-        return GroundTruth(
-            np.asarray(t, dtype=np.int64)[order], np.asarray(p, dtype=float)[order], rpy[order]
-        )
+        return ground_truth_from_poses(self._iter_raw(topic))

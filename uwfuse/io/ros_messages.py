@@ -12,11 +12,13 @@ convention has Z forward, X up (bearing = atan2(y, z)); detected per message fro
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
 
 from uwfuse.errors import InputError
+from uwfuse.io.frames import GroundTruth
 from uwfuse.io.images import check_pixels, decode_bytes, to_gray
 
 IMAGE = "sensor_msgs/msg/Image"
@@ -151,3 +153,48 @@ def decode_sonar(msg: Any, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarr
     if n_b > 1 and bearings[-1] < bearings[0]:  # beams listed port-last: flip to increasing
         img, bearings = img[:, ::-1], bearings[::-1]
     return img, ranges, bearings
+
+
+def camera_info_values(m: Any, where: str) -> dict[str, Any]:
+    """sensor_msgs/CameraInfo → camera.yaml-style keys (fx, fy, cx, cy, distortion[, width,
+    height]); checked where they are used (:func:`~uwfuse.io.sensors.camera_info_from_mapping`)."""
+    try:
+        K = np.asarray(m.k, dtype=float).reshape(3, 3)
+        model = str(m.distortion_model or "plumb_bob").lower()
+        d: dict[str, Any] = dict(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2])
+        d["distortion"] = [float(x) for x in m.d]
+        if m.width and m.height:
+            d.update(width=int(m.width), height=int(m.height))
+    except MALFORMED as e:
+        raise InputError(f"{where}: malformed CameraInfo: {e}") from None
+    if model not in ("plumb_bob", "rational_polynomial", ""):
+        raise InputError(f"{where}: distortion model {m.distortion_model!r} not supported")
+    return d
+
+
+def ground_truth_from_poses(items: Iterable[tuple[int, Any]]) -> GroundTruth | None:
+    """(log_time, geometry_msgs/PoseStamped) → :class:`GroundTruth` sorted by stamp; poses
+    that are malformed, not finite or with a zero quaternion are left out. None if none is
+    left."""
+    from uwfuse.geometry import matrix_to_rpy_batch, quat_wxyz_to_matrix_batch
+
+    t, p, q = [], [], []
+    for log_t, m in items:
+        try:
+            pos, o = m.pose.position, m.pose.orientation
+            row = (stamp_ns(m, log_t), (pos.x, pos.y, pos.z), (o.w, o.x, o.y, o.z))
+            vals = np.asarray(row[1] + row[2], dtype=float)
+        except MALFORMED:
+            continue
+        if not np.isfinite(vals).all() or not np.linalg.norm(vals[3:]) > 1e-9:
+            continue
+        t.append(row[0])
+        p.append(row[1])
+        q.append(row[2])
+    if not t:
+        return None
+    rpy = matrix_to_rpy_batch(quat_wxyz_to_matrix_batch(np.asarray(q, dtype=float)))
+    order = np.argsort(np.asarray(t), kind="stable")
+    return GroundTruth(
+        np.asarray(t, dtype=np.int64)[order], np.asarray(p, dtype=float)[order], rpy[order]
+    )

@@ -25,8 +25,9 @@ class Warnings:
     ``key`` identifies the fault (e.g. the frame time or the byte offset), so a fault seen by
     two overlapping tasks counts once and merging is order-independent. Kinds used:
     ``skipped_frames``, ``duplicate_timestamps``, ``backwards_timestamps``,
-    ``reordered_timestamps``, ``gaps``, ``sonar_geometry_changes``, ``mcap_truncated``,
-    ``mcap_corrupt_chunks``, ``mcap_corrupt_summary``.
+    ``reordered_timestamps``, ``outlier_timestamp``, ``oversized_frames``, ``gaps``,
+    ``sonar_geometry_changes``, ``mcap_truncated``, ``mcap_corrupt_chunks``,
+    ``mcap_corrupt_summary``, ``mcap_oversized_chunks``.
     """
 
     def __init__(self) -> None:
