@@ -269,3 +269,259 @@ def test_bad_chunk_in_intact_file_salvages_the_rest_in_order(dive: Path, tmp_pat
     assert both.warnings.counts() == {"mcap_corrupt_chunks": 1}
     lost_cam = 30 - sum(1 for _ in both.iter_camera())
     assert 1 <= lost_cam <= 10
+
+
+# ----------------------------------------------------------------------------- bounded work
+
+
+def run_measured(args: list[str], timeout_s: float = 60.0) -> tuple[int, str, float, float]:
+    """Run ``python -m uwfuse.cli.main ARGS`` in a child process: (exit code, output, wall
+    seconds, peak RSS in MiB of the child and its workers, from ``getrusage``)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import resource, subprocess, sys, time\n"
+        "t = time.monotonic()\n"
+        "r = subprocess.run([sys.executable, '-m', 'uwfuse.cli.main', *sys.argv[1:]],"
+        " capture_output=True, text=True)\n"
+        "rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024\n"
+        "sys.stdout.write(r.stdout + r.stderr)\n"
+        "print(f'@@ {r.returncode} {time.monotonic() - t:.3f} {rss:.1f}')\n"
+    )
+    p = subprocess.run(
+        [sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=timeout_s
+    )
+    out, _, last = p.stdout.rstrip().rpartition("\n")
+    _, rc, wall, rss = last.split()
+    return int(rc), out + p.stderr, float(wall), float(rss)
+
+
+def zstd_bomb(n_bytes: int) -> bytes:
+    """A zstd frame that declares and inflates to ``n_bytes`` zero bytes in ~n/32768 bytes
+    (RLE blocks of 128 KiB), written by hand so the test allocates nothing."""
+    import struct
+
+    # frame header: 8-byte content size, a 128 KiB window (not single-segment)
+    out = [struct.pack("<IBB", 0xFD2FB528, 0xC0, 0x38), struct.pack("<Q", n_bytes)]
+    left = n_bytes
+    while left:
+        k = min(left, 128 * 1024)
+        left -= k
+        out.append(int(bool(left == 0) | (1 << 1) | (k << 3)).to_bytes(3, "little") + b"\0")
+    return b"".join(out)
+
+
+def top_records(data: bytes) -> list[tuple[int, int, int]]:
+    """(offset, opcode, body length) of every top-level record of an MCAP file."""
+    recs, off = [], 8
+    while off + 9 <= len(data) - 8:
+        op, n = data[off], int.from_bytes(data[off + 1 : off + 9], "little")
+        recs.append((off, op, n))
+        off += 9 + n
+    return recs
+
+
+def fix_summary_crc(data: bytearray) -> None:
+    """Recompute the Footer's summary_crc after editing the summary section."""
+    import zlib
+
+    footer = len(data) - 8 - 29
+    start = int.from_bytes(data[footer + 9 : footer + 17], "little")
+    data[footer + 25 : footer + 29] = zlib.crc32(data[start : footer + 25]).to_bytes(4, "little")
+
+
+def with_bomb_chunk(src: Path, dst: Path, n_bytes: int = 1 << 30) -> int:
+    """Copy of ``src`` whose largest chunk is replaced in place by a zstd bomb declaring
+    ``n_bytes`` uncompressed (Chunk record and its ChunkIndex both say so, summary CRC
+    valid); returns the chunk's byte offset."""
+    data = bytearray(src.read_bytes())
+    recs = top_records(bytes(data))
+    off, _, n = max((r for r in recs if r[1] == 0x06), key=lambda r: r[2])
+    comp_len = int.from_bytes(data[off + 9 + 28 : off + 9 + 32], "little")
+    p = off + 9 + 32 + comp_len  # compression string, then the data length and the data
+    assert data[off + 9 + 32 : p] == b"zstd"
+    size = int.from_bytes(data[p : p + 8], "little")
+    bomb = zstd_bomb(n_bytes)
+    pad = size - len(bomb) - 8
+    assert pad >= 0, f"chunk of {size} compressed bytes too small for the bomb"
+    skippable = (0x184D2A50).to_bytes(4, "little") + pad.to_bytes(4, "little") + bytes(pad)
+    data[p + 8 : p + 8 + size] = bomb + skippable
+    data[off + 9 + 16 : off + 9 + 24] = n_bytes.to_bytes(8, "little")  # uncompressed_size
+    data[off + 9 + 24 : off + 9 + 28] = bytes(4)  # uncompressed CRC: not written
+    for r_off, op, r_n in recs:  # its ChunkIndex: uncompressed_size is the last field
+        body = data[r_off + 9 : r_off + 9 + r_n]
+        if op == 0x08 and int.from_bytes(body[16:24], "little") == off:
+            data[r_off + 9 + r_n - 8 : r_off + 9 + r_n] = n_bytes.to_bytes(8, "little")
+    fix_summary_crc(data)
+    dst.write_bytes(bytes(data))
+    return off
+
+
+def test_chunk_declaring_1gib_is_skipped_in_bounded_memory(dive: Path, tmp_path: Path) -> None:
+    """A small file whose chunk inflates to 1 GiB: that chunk is skipped unread (counted),
+    the rest estimated, well under 1 GiB of memory."""
+    src = rechunk(dive / "mission.mcap", tmp_path / "big_chunks.mcap", chunk_size=96 * 1024)
+    p = tmp_path / "bomb.mcap"
+    off = with_bomb_chunk(src, p)
+    assert p.stat().st_size < 1_000_000
+    out = tmp_path / "est"
+    rc, text, wall, rss = run_measured(["estimate", str(p), "-o", str(out), "-q"])
+    assert rc == 0, text
+    assert wall < 60 and rss < 1024, (wall, rss)
+    man = json.loads((out / "manifest.json").read_text())
+    w = man["warnings"]["mcap_oversized_chunks"]
+    assert w["count"] == 1 and f"byte {off}" in w["examples"][0]
+    assert "1024 MiB" in w["examples"][0]
+    assert 0 < man["counts"]["camera"]["pairs"] < 29
+    print(f"bomb chunk: {wall:.1f} s, {rss:.0f} MiB")  # the README fault table's numbers
+
+
+# ----------------------------------------------------------------------------- what it can prove
+
+CAM = "/camera/image_raw/compressed"
+
+
+def restamp(src: Path, dst: Path, edit) -> Path:
+    """Copy ``src`` message by message, ``edit(topic, k, log_ns, stamp_ns)`` (k: index in the
+    topic) returning ``[(channel_slot, log_ns, stamp_ns), ...]`` to write instead (slot 1:
+    a second channel id of the same topic); messages are written in the new log-time order.
+    The header stamp is patched in the CDR bytes (every message here starts with a Header)."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+
+    with open(src, "rb") as fh:
+        r = make_reader(fh)
+        summ = r.get_summary()
+        meta = list(r.iter_metadata())
+        msgs = [(c.topic, m) for _s, c, m in r.iter_messages(log_time_order=True)]
+    out_msgs, seen = [], {}
+    for topic, m in msgs:
+        k = seen[topic] = seen.get(topic, -1) + 1
+        sec, nsec = int.from_bytes(m.data[4:8], "little", signed=True), m.data[8:12]
+        stamp = sec * 10**9 + int.from_bytes(nsec, "little")
+        for slot, log_t, st_ns in edit(topic, k, m.log_time, stamp):
+            s, ns = divmod(int(st_ns), 10**9)
+            data = m.data[:4] + s.to_bytes(4, "little", signed=True)
+            data += ns.to_bytes(4, "little") + m.data[12:]
+            out_msgs.append((int(log_t), topic, slot, m.sequence, data))
+    out_msgs.sort(key=lambda x: x[0])
+    with open(dst, "wb") as out:
+        w = Writer(out, chunk_size=16 * 1024, compression=CompressionType.ZSTD)
+        w.start("ros2", "uwfuse-test")
+        sid = {s.id: w.register_schema(s.name, s.encoding, s.data) for s in summ.schemas.values()}
+        chans = {}
+        for c in summ.channels.values():
+            chans[(c.topic, 0)] = w.register_channel(c.topic, c.message_encoding, sid[c.schema_id])
+        for m in meta:
+            w.add_metadata(m.name, dict(m.metadata))
+        by_topic = {c.topic: c for c in summ.channels.values()}
+        for log_t, topic, slot, seq, data in out_msgs:
+            if (topic, slot) not in chans:
+                c = by_topic[topic]
+                chans[(topic, slot)] = w.register_channel(
+                    topic, c.message_encoding, sid[c.schema_id]
+                )
+            w.add_message(chans[(topic, slot)], log_t, data, log_t, seq)
+        w.finish()
+    return dst
+
+
+def _camera(p: Path):
+    from uwfuse.io.config import InputConfig
+    from uwfuse.io.sources import open_source
+
+    src = open_source(p, InputConfig())
+    return [f.t_ns for f in src.iter_camera()], src
+
+
+def _only(kind_topic: str, fn):
+    return lambda topic, k, log_t, st: fn(k, log_t, st) if topic == kind_topic else [(0, log_t, st)]
+
+
+def test_topic_on_two_channel_ids_is_read_whole(dive: Path, tmp_path: Path) -> None:
+    p = restamp(dive / "mission.mcap", tmp_path / "two.mcap", _only(CAM, lambda k, lt, st: [
+        (k % 2, lt, st)]))  # fmt: skip
+    t, src = _camera(p)
+    assert len(t) == 30 and t == sorted(t) and src.warnings.counts() == {}
+    (info,) = [s for s in src.streams() if s.name == CAM]
+    assert info.count == 30 and len(src.camera_times()) == 30
+
+
+def test_jittered_log_times_drop_nothing(dive: Path, tmp_path: Path) -> None:
+    jitter = np.random.default_rng(5).uniform(-0.1e9, 0.1e9, 30).astype(np.int64)
+    p = restamp(dive / "mission.mcap", tmp_path / "jit.mcap", _only(CAM, lambda k, lt, st: [
+        (0, lt + int(jitter[k]) + 200_000_000, st)]))  # fmt: skip
+    t, src = _camera(p)
+    intact, _ = _camera(dive / "mission.mcap")
+    assert t == intact and src.warnings.counts() == {}
+    # a task starting mid-stream sees the same frames from there
+    from uwfuse.io.config import InputConfig
+    from uwfuse.io.sources import open_source
+
+    mid = open_source(p, InputConfig())
+    assert [f.t_ns for f in mid.iter_camera(intact[10], intact[20])] == intact[10:20]
+
+
+def test_identical_stamps_count_every_dropped_frame(dive: Path, tmp_path: Path) -> None:
+    p = restamp(dive / "mission.mcap", tmp_path / "same.mcap", _only(CAM, lambda k, lt, st: [
+        (0, lt, 1_700_000_000 * 10**9 + 500_000_000)]))  # fmt: skip
+    t, src = _camera(p)
+    assert len(t) == 1
+    assert src.warnings.counts() == {"duplicate_timestamps": 29}
+
+
+@pytest.mark.parametrize(
+    "where,shift_ns",
+    [
+        ("stamp", (2**31 - 1 - 1_700_000_001) * 10**9),  # the largest int32 second
+        ("stamp", -1_700_000_001 * 10**9),
+        ("log", 68 * 365 * 86400 * 10**9),
+    ],
+    ids=["stamp at int32 max", "negative stamp", "log time 68 years ahead"],
+)
+def test_one_outlier_stamp_drops_one_frame(dive: Path, tmp_path: Path, where, shift_ns) -> None:
+    def edit(k, lt, st):
+        if k != 7:
+            return [(0, lt, st)]
+        # a zero stamp means "use the log time"
+        return [(0, lt + shift_ns, 0)] if where == "log" else [(0, lt, st + shift_ns)]
+
+    p = restamp(dive / "mission.mcap", tmp_path / "outlier.mcap", _only(CAM, edit))
+    t, src = _camera(p)
+    intact, _ = _camera(dive / "mission.mcap")
+    assert t == intact[:7] + intact[8:]
+    assert src.warnings.counts() == {"outlier_timestamp": 1}
+    span = src.camera_times()[-1] - src.camera_times()[0]
+    assert span < 1.1e9  # the planning span stays the dive's
+
+
+def test_flipped_message_index_time_falls_back_to_scanning(dive: Path, tmp_path: Path) -> None:
+    """MessageIndex records have no CRC: a wild time there is caught by the chunk's span."""
+    data = bytearray((dive / "small_chunks.mcap").read_bytes())
+    off, _, _ = [r for r in top_records(bytes(data)) if r[1] == 0x07][3]
+    data[off + 9 + 2 + 4 + 7] ^= 0x40  # top byte of the first entry's log time
+    p = tmp_path / "mi.mcap"
+    p.write_bytes(bytes(data))
+    t, src = _camera(p)
+    assert len(t) == 30
+    assert src.warnings.counts() == {"mcap_corrupt_summary": 1}
+    assert (
+        "outside its chunk's span" in src.warnings.summary()["mcap_corrupt_summary"]["examples"][0]
+    )
+    ct = src.camera_times()
+    assert len(ct) == 30 and ct[-1] - ct[0] < 1.1e9
+
+
+def test_summary_crc_mismatch_falls_back_to_scanning(dive: Path, tmp_path: Path) -> None:
+    data = bytearray((dive / "small_chunks.mcap").read_bytes())
+    chunk_indexes = [r for r in top_records(bytes(data)) if r[1] == 0x08]
+    off = chunk_indexes[2][0]
+    data[off + 9 + 3] ^= 0x01  # message_start_time of a ChunkIndex: plausible, but wrong
+    p = tmp_path / "summ.mcap"
+    p.write_bytes(bytes(data))
+    t, src = _camera(p)
+    assert len(t) == 30
+    w = src.warnings.summary()
+    assert w["mcap_corrupt_summary"]["count"] == 1
+    assert "fails its CRC" in w["mcap_corrupt_summary"]["examples"][0]
