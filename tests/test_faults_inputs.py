@@ -8,6 +8,7 @@ manifest.json "warnings".
 
 from __future__ import annotations
 
+import functools
 import json
 import re
 import shutil
@@ -394,3 +395,260 @@ def test_many_warnings_are_counted_but_not_all_logged(base: Path, tmp_path: Path
     assert "further duplicate_timestamps warnings at -v only" in r.output
     assert "12 duplicate_timestamps" in r.output
     assert len(read_camera_estimates(out / "camera_estimates.csv").t0) == 30 - 12 - 1
+
+
+# ----------------------------------------------------------------------------- issue 24: readers
+
+
+def _set_time(row: int, text: str) -> Callable[[Path], Path]:
+    def damage(root: Path) -> Path:
+        df = _times(root, "camera")
+        df.loc[row, "t"] = text
+        _write_times(root, "camera", df)
+        return folder(root)
+
+    return damage
+
+
+def all_one_time(root: Path) -> Path:
+    df = _times(root, "camera")
+    df["t"] = df.loc[0, "t"]
+    _write_times(root, "camera", df)
+    return folder(root)
+
+
+def bom_times(root: Path) -> Path:
+    p = root / "camera" / "times.csv"
+    p.write_bytes(b"\xef\xbb\xbf" + p.read_bytes())
+    return folder(root)
+
+
+def _yaml_value(key: str, text: str) -> Callable[[Path], Path]:
+    def damage(root: Path) -> Path:
+        p = root / "camera.yaml"
+        lines = [ln for ln in p.read_text().splitlines() if not ln.startswith(f"{key}:")]
+        p.write_text("\n".join([*lines, f"{key}: {text}"]) + "\n")
+        return folder(root)
+
+    return damage
+
+
+def _crafted(
+    root: Path, K: np.ndarray | None = None, empty_frame: int | None = None, n: int = 6
+) -> Path:
+    """An n-frame PNG-CompressedImage MCAP with CameraInfo ``K``; frame ``empty_frame``
+    has no bytes at all."""
+    from uwfuse.io.mcap_writer import McapMissionWriter
+
+    p = root / "crafted.mcap"
+    t0 = 1_700_000_000 * 10**9
+    img = (np.random.default_rng(1).random((72, 96)) * 255).astype(np.uint8)
+    K = np.array([[57.2, 0, 47.5], [0, 57.2, 35.5], [0, 0, 1.0]]) if K is None else K
+    with open(p, "wb") as fh, McapMissionWriter(fh, encoding="png") as w:
+        for i in range(n):
+            t = t0 + i * 33_333_333
+            shifted = np.roll(img, 2 * i, axis=1)
+            w.write_camera(t, shifted, encoded=b"" if i == empty_frame else None)
+            w.write_camera_info(t, 96, 72, K, np.zeros(5))
+    return p
+
+
+def check_outlier(out: Path, man: dict) -> None:
+    assert _warn(man, "outlier_timestamp") == 1
+    assert len(read_camera_estimates(out / "camera_estimates.csv").t0) == 28
+
+
+def check_all_one_time(out: Path, man: dict) -> None:
+    assert _warn(man, "duplicate_timestamps") == 29  # every dropped frame, not 1
+    assert len(read_camera_estimates(out / "camera_estimates.csv").t0) == 0
+
+
+def check_29_pairs(out: Path, man: dict) -> None:
+    assert len(read_camera_estimates(out / "camera_estimates.csv").t0) == 29
+
+
+def check_empty_compressed(out: Path, man: dict) -> None:
+    assert _warn(man, "skipped_frames") == 1
+    assert len(read_camera_estimates(out / "camera_estimates.csv").t0) == 4
+
+
+BOUNDS_CASES = [
+    Case("negative time", _set_time(5, "-1.0"), 0, r"far outside", check_outlier),
+    Case("time 68 years ahead", _set_time(5, "3844432000.0"), 0, r"far outside", check_outlier),
+    Case("time 1e30", _set_time(5, "1e30"), 1, r"times\.csv: line 7: bad time: .*out of range"),
+    Case("time nan", _set_time(5, "nan"), 1, r"times\.csv: line 7: bad time: not a finite"),
+    Case("time text", _set_time(5, "soon"), 1, r"times\.csv: line 7: bad time: not a number"),
+    Case("one time for every frame", all_one_time, 0, r"repeats", check_all_one_time),
+    Case("BOM in times.csv", bom_times, 0, r"", check_29_pairs),
+    Case("yaml fx text", _yaml_value("fx", "abc"), 1, r"camera\.yaml: key 'fx': not a number"),
+    Case("yaml fx nan", _yaml_value("fx", ".nan"), 1, r"camera\.yaml: key 'fx': not a finite"),
+    Case("yaml fx 0", _yaml_value("fx", "0"), 1, r"camera\.yaml: focal lengths must be > 0"),
+    Case("yaml fy < 0", _yaml_value("fy", "-57"), 1, r"camera\.yaml: focal lengths must be > 0"),
+    Case("yaml width text", _yaml_value("width", "wide"), 1, r"key 'width': not a number"),
+    Case(
+        "yaml distortion text",
+        _yaml_value("distortion", "[a, b]"),
+        1,
+        r"camera\.yaml: key 'distortion': not a list of numbers",
+    ),
+    Case(
+        "mcap CameraInfo fx = fy = 0",
+        lambda r: _crafted(r, K=np.zeros((3, 3))),
+        1,
+        r"crafted\.mcap: camera: focal lengths must be > 0",
+    ),
+    Case(
+        "mcap CameraInfo NaN",
+        lambda r: _crafted(r, K=np.full((3, 3), np.nan)),
+        1,
+        r"crafted\.mcap: camera: key 'fx': not a finite number",
+    ),
+    Case(
+        "mcap empty CompressedImage",
+        lambda r: _crafted(r, empty_frame=3),
+        0,
+        r"cannot decode png image",
+        check_empty_compressed,
+    ),
+]
+
+
+@pytest.mark.parametrize("case", BOUNDS_CASES, ids=[c.name for c in BOUNDS_CASES])
+def test_bad_input_readers(case: Case, base: Path, tmp_path: Path) -> None:
+    test_bad_input(case, base, tmp_path)
+
+
+@functools.cache
+def png_bomb(width: int, height: int) -> bytes:
+    """A valid grey PNG of ``width × height`` zeros, compressed row block by row block (the
+    test never holds the pixels)."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        crc = zlib.crc32(kind + body)
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", crc)
+
+    # one deflate segment of 500 rows (filter byte 0 + zeros), repeated: after a full flush
+    # the compressor starts afresh, so identical input gives identical bytes
+    block = bytes(width + 1) * 500
+    z = zlib.compressobj(9, zlib.DEFLATED, -15)
+    z.compress(block)
+    z.flush(zlib.Z_FULL_FLUSH)
+    seg = z.compress(block) + z.flush(zlib.Z_FULL_FLUSH)
+    adler = 1
+    for _ in range(height // 500):
+        adler = zlib.adler32(block, adler)
+    idat = b"\x78\xda" + seg * (height // 500) + z.flush() + struct.pack(">I", adler)
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
+
+
+def test_png_of_20000x20000_as_first_frame_is_skipped(base: Path, tmp_path: Path) -> None:
+    from tests.test_faults_mcap import run_measured
+
+    root = tmp_path / "dive"
+    shutil.copytree(base, root)
+    first = root / "camera" / _times(root, "camera")["file"][0]
+    first.write_bytes(png_bomb(20000, 20000))
+    assert first.stat().st_size < 1_000_000
+    out = tmp_path / "est"
+    rc, text, wall, rss = run_measured(["estimate", str(folder(root)), "-o", str(out), "-q"])
+    assert rc == 0, text
+    assert wall < 60 and rss < 1024, (wall, rss)
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["warnings"]["oversized_frames"]["count"] == 1
+    assert "20000×20000" in man["warnings"]["oversized_frames"]["examples"][0]
+    assert len(read_camera_estimates(out / "camera_estimates.csv").t0) == 28
+    print(f"png bomb: {wall:.1f} s, {rss:.0f} MiB")
+
+
+def test_compressed_image_header_is_checked_before_decoding() -> None:
+    from types import SimpleNamespace
+
+    from uwfuse.io.images import OversizedImage, declared_size
+    from uwfuse.io.ros_messages import decode_compressed
+
+    png = png_bomb(20000, 20000)
+    assert declared_size(png) == (20000, 20000)
+    ok, jpg = cv2.imencode(".jpg", np.zeros((48, 64), np.uint8))
+    assert declared_size(jpg.tobytes()) == (64, 48)
+    ok, tif = cv2.imencode(".tiff", np.zeros((48, 64), np.uint8))
+    assert declared_size(tif.tobytes()) == (64, 48)
+    with pytest.raises(OversizedImage, match="20000×20000"):
+        decode_compressed(SimpleNamespace(format="png", data=png), "x", 50_000_000)
+    assert decode_compressed(SimpleNamespace(format="jpeg", data=jpg.tobytes()), "x").shape == (
+        48,
+        64,
+    )
+
+
+CAM_HEADER = "t0,t1,ux,uy,uz,droll_deg,dpitch_deg,dyaw_deg,inliers\n"
+
+
+@pytest.mark.parametrize(
+    "row,pattern",
+    [
+        ("1,2,1,0,0,0,0,0,1e20", r"line 2: column inliers: '1e20' is not a count"),
+        ("1,2,1e200,1e200,0,0,0,0,5", r"line 2: direction \(ux, uy, uz\) is too long"),
+        ("1,2,0,0,0,0,0,0,5", r"line 2: direction \(ux, uy, uz\) has zero length"),
+    ],
+    ids=["inliers 1e20", "direction 1e200", "zero direction"],
+)
+def test_estimates_csv_numbers_past_validation(tmp_path: Path, row: str, pattern: str) -> None:
+    from uwfuse.errors import InputError
+
+    p = tmp_path / "camera_estimates.csv"
+    p.write_text(CAM_HEADER + row + "\n")
+    with pytest.raises(InputError, match=pattern):
+        read_camera_estimates(p)
+
+
+def test_estimates_csv_with_a_bom_is_read(tmp_path: Path) -> None:
+    p = tmp_path / "camera_estimates.csv"
+    p.write_bytes(("\ufeff" + CAM_HEADER + "1,2,3,0,4,0,0,1,7\n").encode("utf-8"))
+    cam = read_camera_estimates(p)
+    assert np.allclose(cam.u, [[0.6, 0, 0.8]]) and list(cam.inliers) == [7]
+    assert cam.inliers.dtype == np.int64
+
+
+def test_tum_with_a_nan_quaternion_names_the_line(tmp_path: Path) -> None:
+    from uwfuse.errors import InputError
+    from uwfuse.io.trajectory import read_tum
+
+    p = tmp_path / "gt.tum"
+    p.write_text("# t x y z qx qy qz qw\n0 0 0 0 0 0 0 1\n\n1 0 0 0 nan 0 0 1\n")
+    with pytest.raises(InputError, match=r"gt\.tum: line 4: not finite"):
+        read_tum(p)
+    p.write_text("0 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 0\n")
+    with pytest.raises(InputError, match=r"gt\.tum: line 2: quaternion .* zero length"):
+        read_tum(p)
+
+
+def test_binary_config_is_a_config_error(tmp_path: Path) -> None:
+    from uwfuse.config import load_config
+    from uwfuse.errors import ConfigError
+
+    p = tmp_path / "cfg.toml"
+    p.write_bytes(b"\xff\xfe\x00garbage\x80\x81")
+    with pytest.raises(ConfigError, match="cfg.toml: not valid TOML"):
+        load_config(p)
+
+
+@pytest.mark.parametrize(
+    "text,pattern",
+    [
+        ("[input]\nmax_chunk_mib = 0\n", r"input\.max_chunk_mib' must be a finite number > 0"),
+        ("[input]\nmax_image_mpx = inf\n", r"input\.max_image_mpx' must be a finite number"),
+        ("[input]\noutlier_factor = nan\n", r"input\.outlier_factor' must be a finite number"),
+        ("[input]\nstamp_slack_s = -1.0\n", r"input\.stamp_slack_s' must be finite and >= 0"),
+    ],
+)
+def test_reader_caps_are_validated(tmp_path: Path, text: str, pattern: str) -> None:
+    from uwfuse.config import load_config
+    from uwfuse.errors import ConfigError
+
+    p = tmp_path / "cfg.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError, match=pattern):
+        load_config(p)
