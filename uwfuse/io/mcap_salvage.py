@@ -78,8 +78,10 @@ def chunk_records(chunk: Any, max_bytes: int) -> list:
         import lz4.frame
 
         data = lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=n + 1)
-    else:
+    elif chunk.compression == "":
         data = chunk.data
+    else:
+        raise ValueError(f"unknown chunk compression {chunk.compression[:20]!r}")
     if len(data) != n:
         raise ValueError(f"decompresses to {len(data)} bytes, not the declared {n}")
     plain = dataclasses.replace(chunk, compression="", data=data)
