@@ -60,6 +60,7 @@ from uwfuse.io.ros_messages import (
 from uwfuse.io.sensors import (
     camera_info_from_mapping,
     extrinsic_matrix,
+    number,
     parse_metadata_values,
     require_intrinsics,
     sonar_geometry_from_mapping,
@@ -372,7 +373,7 @@ class McapSource(McapChannels):
                 ap = (
                     float(tx[0])
                     if tx and tx[0] > 0
-                    else math.radians(float(meta.get("vertical_aperture_deg", 20.0)))
+                    else math.radians(number(meta, "vertical_aperture_deg", where + ": ", 20.0))
                 )
                 geom = SonarGeometry(ranges, bearings, T, vertical_aperture_rad=ap)
             yield SonarFrame(i, t, img, geom)

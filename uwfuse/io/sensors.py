@@ -61,7 +61,8 @@ def extrinsic_matrix(value: Any, default6: tuple[float, ...], where: str = "") -
     )
 
 
-def _num(d: dict, key: str, where: str, default: float | None = None) -> float:
+def number(d: dict, key: str, where: str, default: float | None = None) -> float:
+    """``d[key]`` (or ``default``) as a finite float; :class:`InputError` naming the key."""
     v = d.get(key, default)
     if v is None:
         raise InputError(f"{where}missing key '{key}'")
@@ -75,10 +76,21 @@ def _num(d: dict, key: str, where: str, default: float | None = None) -> float:
 
 
 def _size(d: dict, key: str, where: str, default: int) -> int:
-    v = _num(d, key, where, default)
+    v = number(d, key, where, default)
     if v != int(v) or not 0 < v <= 1_000_000:
         raise InputError(f"{where}key '{key}': need a whole number of pixels in 1…1e6, got {v!r}")
     return int(v)
+
+
+def _numbers(d: dict, key: str, where: str) -> np.ndarray:
+    """A list of finite numbers (:class:`InputError` naming the key otherwise)."""
+    try:
+        a = np.asarray(d[key], dtype=float).ravel()
+    except (TypeError, ValueError, OverflowError):
+        raise InputError(f"{where}key '{key}': not a list of numbers") from None
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"{where}key '{key}': not finite")
+    return a
 
 
 def parse_metadata_values(d: dict[str, str]) -> dict[str, Any]:
@@ -112,10 +124,10 @@ def camera_info_from_mapping(
     fx0, fy0, cx0, cy0 = cfg.camera_intrinsics or (None, None, -1.0, -1.0)
     width = _size(d, "width", where, width)
     height = _size(d, "height", where, height)
-    fx = _num(d, "fx", where, fx0)
-    fy = _num(d, "fy", where, fy0)
-    cx = _num(d, "cx", where, cx0 if cx0 >= 0 else (width - 1) / 2.0)
-    cy = _num(d, "cy", where, cy0 if cy0 >= 0 else (height - 1) / 2.0)
+    fx = number(d, "fx", where, fx0)
+    fy = number(d, "fy", where, fy0)
+    cx = number(d, "cx", where, cx0 if cx0 >= 0 else (width - 1) / 2.0)
+    cy = number(d, "cy", where, cy0 if cy0 >= 0 else (height - 1) / 2.0)
     if not (fx > 0 and fy > 0):
         raise InputError(f"{where}focal lengths must be > 0 px, got fx = {fx}, fy = {fy}")
     try:
@@ -148,16 +160,16 @@ def sonar_geometry_from_mapping(
     if layout not in ("polar", "cartesian"):
         raise InputError(f"{where}layout must be 'polar' or 'cartesian', got {layout!r}")
     T = extrinsic_matrix(d.get("T_body_sensor"), cfg.sonar_extrinsic, where)
-    rmin = _num(d, "range_min_m", where, fan.range_min_m)
-    rmax = _num(d, "range_max_m", where, fan.range_max_m)
-    fov = math.radians(_num(d, "fov_deg", where, fan.fov_deg))
+    rmin = number(d, "range_min_m", where, fan.range_min_m)
+    rmax = number(d, "range_max_m", where, fan.range_max_m)
+    fov = math.radians(number(d, "fov_deg", where, fan.fov_deg))
     if not (rmax > rmin >= 0 and 0 < fov < 2 * math.pi):
         raise InputError(f"{where}need 0 ≤ range_min_m < range_max_m and 0 < fov_deg < 360")
     rows, cols = shape
     if layout == "cartesian":
-        oc = _num(d, "origin_col", where, fan.origin_col)
-        orow = _num(d, "origin_row", where, fan.origin_row)
-        s = _num(d, "m_per_px", where, fan.m_per_px)
+        oc = number(d, "origin_col", where, fan.origin_col)
+        orow = number(d, "origin_row", where, fan.origin_row)
+        s = number(d, "m_per_px", where, fan.m_per_px)
         if oc < 0:
             oc = (cols - 1) / 2.0
         if orow < 0:
@@ -171,14 +183,11 @@ def sonar_geometry_from_mapping(
         return SonarGeometry(
             ranges, bearings, T, cartesian_origin_px=(oc, orow), cartesian_m_per_px=s
         )
-    if "ranges_m" in d:
-        ranges = np.asarray(d["ranges_m"], dtype=float).ravel()
-    else:
+    ranges = _numbers(d, "ranges_m", where) if "ranges_m" in d else None
+    if ranges is None:
         ranges = np.linspace(rmin, rmax, rows)
-    if "bearings_deg" in d:
-        bearings = np.radians(np.asarray(d["bearings_deg"], dtype=float).ravel())
-    else:
-        bearings = np.linspace(-fov / 2, fov / 2, cols)
+    bearings = _numbers(d, "bearings_deg", where) if "bearings_deg" in d else None
+    bearings = np.linspace(-fov / 2, fov / 2, cols) if bearings is None else np.radians(bearings)
     if len(ranges) != rows or len(bearings) != cols:
         raise InputError(
             f"{where}geometry has {len(ranges)} ranges × {len(bearings)} beams but frames are "
@@ -186,5 +195,5 @@ def sonar_geometry_from_mapping(
         )
     if np.any(np.diff(ranges) <= 0) or np.any(np.diff(bearings) <= 0):
         raise InputError(f"{where}ranges and bearings must increase")
-    ap = math.radians(_num(d, "vertical_aperture_deg", where, 20.0))
+    ap = math.radians(number(d, "vertical_aperture_deg", where, 20.0))
     return SonarGeometry(ranges, bearings, T, vertical_aperture_rad=ap)

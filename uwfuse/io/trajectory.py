@@ -8,6 +8,7 @@ degrees and the world-frame position covariance (m²); conversion happens here o
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -237,10 +238,14 @@ def load_columns(path: str | Path, n_cols: int, what: str) -> np.ndarray:
     if not path.exists():
         raise InputError(f"{path}: file not found")
     try:
-        a = np.loadtxt(path, comments="#", ndmin=2, encoding="utf-8-sig")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "input contained no data"
+            a = np.loadtxt(path, comments="#", ndmin=2, encoding="utf-8-sig")
     except (ValueError, UnicodeDecodeError) as e:
         why = " ".join(str(e).split())
         raise InputError(f"{path}: not a {what} file: {why}") from None
+    if a.size == 0:
+        raise InputError(f"{path}: no data rows ({what})")
     if a.shape[1] != n_cols:
         raise InputError(f"{path}: {a.shape[1]} columns, {what} has {n_cols}")
     bad = np.nonzero(~np.isfinite(a).all(axis=1) | (np.abs(a) > 1e12).any(axis=1))[0]
