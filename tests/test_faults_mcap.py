@@ -525,3 +525,21 @@ def test_summary_crc_mismatch_falls_back_to_scanning(dive: Path, tmp_path: Path)
     w = src.warnings.summary()
     assert w["mcap_corrupt_summary"]["count"] == 1
     assert "fails its CRC" in w["mcap_corrupt_summary"]["examples"][0]
+
+
+@pytest.mark.parametrize("how", ["two channel ids", "jittered log times"])
+def test_estimate_keeps_every_camera_pair(dive: Path, tmp_path: Path, how: str) -> None:
+    """End to end: 30 frames give 29 camera pairs and no warning either way."""
+    jitter = np.random.default_rng(6).uniform(-0.1e9, 0.1e9, 30).astype(np.int64)
+
+    def edit(k, lt, st):
+        return [(k % 2, lt, st)] if how == "two channel ids" else [(0, lt + int(jitter[k]), st)]
+
+    p = restamp(dive / "mission.mcap", tmp_path / "in.mcap", _only(CAM, edit))
+    out = tmp_path / "est"
+    r = CliRunner().invoke(cli, ["estimate", str(p), "-o", str(out), "-q"])
+    assert r.exit_code == 0, r.output
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["counts"]["camera"]["pairs"] == 29
+    assert len(read_camera_estimates(out / "camera_estimates.csv").t0) == 29
+    assert man["warnings"] == {}
