@@ -652,3 +652,21 @@ def test_reader_caps_are_validated(tmp_path: Path, text: str, pattern: str) -> N
     p.write_text(text)
     with pytest.raises(ConfigError, match=pattern):
         load_config(p)
+
+
+def test_video_frame_size_is_checked_against_the_cap(tmp_path: Path) -> None:
+    from uwfuse.errors import InputError
+    from uwfuse.io.config import InputConfig
+    from uwfuse.io.sources import open_source
+
+    (tmp_path / "camera").mkdir()
+    w = cv2.VideoWriter(str(tmp_path / "camera" / "v.avi"), cv2.VideoWriter_fourcc(*"MJPG"),
+                        10.0, (96, 72), isColor=False)  # fmt: skip
+    for i in range(3):
+        w.write(np.full((72, 96), 40 * i, np.uint8))
+    w.release()
+    (tmp_path / "camera.yaml").write_text("fps: 10\nfx: 50\nfy: 50\ncx: 47.5\ncy: 35.5\n")
+    assert len(open_source(tmp_path, InputConfig()).camera_times()) == 3
+    src = open_source(tmp_path, InputConfig(max_image_mpx=0.005))
+    with pytest.raises(InputError, match=r"v\.avi: image declares 96×72 px .* cap of 0\.005 Mpx"):
+        src.camera_times()

@@ -36,7 +36,7 @@ from uwfuse.io.frames import (
     StreamInfo,
     no_stream_error,
 )
-from uwfuse.io.images import OversizedImage, read_image_file, to_gray
+from uwfuse.io.images import OversizedImage, check_pixels, read_image_file, to_gray
 from uwfuse.io.sensors import (
     camera_info_from_mapping,
     require_intrinsics,
@@ -259,15 +259,17 @@ class FolderSource:
         )
         return "images", files, t
 
-    @staticmethod
-    def _video_count(video: Path) -> int:
+    def _video_count(self, video: Path) -> int:
+        """Frames in ``video``; its declared frame size is checked against the pixel cap."""
         import cv2
 
         cap = cv2.VideoCapture(str(video))
         if not cap.isOpened():
             raise InputError(f"{video}: cannot open video")
         n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
         cap.release()
+        check_pixels(w, h, self.cfg.max_image_pixels, str(video))
         return max(n, 0)
 
     @cached_property
