@@ -543,3 +543,22 @@ def test_estimate_keeps_every_camera_pair(dive: Path, tmp_path: Path, how: str) 
     assert man["counts"]["camera"]["pairs"] == 29
     assert len(read_camera_estimates(out / "camera_estimates.csv").t0) == 29
     assert man["warnings"] == {}
+
+
+def test_bomb_chunk_without_a_summary_is_skipped_while_scanning(dive: Path, tmp_path: Path) -> None:
+    """The streaming scan (no summary section) checks the declared size as well."""
+    import resource
+
+    src = rechunk(dive / "mission.mcap", tmp_path / "big_chunks.mcap", chunk_size=96 * 1024)
+    p = tmp_path / "bomb.mcap"
+    off = with_bomb_chunk(src, p)
+    data = p.read_bytes()
+    footer = len(data) - 8 - 29
+    p.write_bytes(data[: int.from_bytes(data[footer + 9 : footer + 17], "little")])
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    n_cam, _, src_ = _read_all(p)
+    grew_mib = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
+    w = src_.warnings.summary()
+    assert w["mcap_oversized_chunks"]["count"] == 1
+    assert f"byte {off}" in w["mcap_oversized_chunks"]["examples"][0]
+    assert 0 < n_cam < 30 and grew_mib < 512
