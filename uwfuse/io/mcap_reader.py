@@ -13,8 +13,10 @@ Topics are found by schema name (payloads decoded in :mod:`uwfuse.io.ros_message
 Frame times: ``header.stamp``, or the log time where the stamp is zero. Extrinsics from the
 metadata records ``uwfuse.camera`` / ``uwfuse.sonar`` (keys as camera.yaml / sonar.yaml).
 
-Intact files are read through ``mcap``'s ``SeekingReader.iter_messages`` (log-time order);
-damaged ones through :mod:`uwfuse.io.mcap_salvage`.
+Chunks are read one at a time through :mod:`uwfuse.io.mcap_salvage` (log-time order, each
+CRC checked, its declared size capped by ``[input] max_chunk_mib``), every channel of a topic
+merged; frames are yielded in header-stamp order with outliers, duplicates and late stamps
+dropped and counted (:mod:`uwfuse.io.stamps`).
 """
 
 from __future__ import annotations
@@ -23,14 +25,12 @@ import logging
 import math
 from collections.abc import Iterator
 from functools import cached_property
-from itertools import islice
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from uwfuse.errors import InputError
-from uwfuse.geometry import matrix_to_rpy_batch, quat_wxyz_to_matrix_batch
 from uwfuse.io.config import InputConfig
 from uwfuse.io.frames import (
     CameraFrame,
@@ -38,9 +38,10 @@ from uwfuse.io.frames import (
     GroundTruth,
     SonarFrame,
     SonarGeometry,
-    StreamInfo,
     no_stream_error,
 )
+from uwfuse.io.images import OversizedImage
+from uwfuse.io.mcap_channels import McapChannels
 from uwfuse.io.mcap_index import MAGIC, NeedScan, read_index
 from uwfuse.io.mcap_salvage import cached_scan, salvage_messages
 from uwfuse.io.ros_messages import (
@@ -48,36 +49,40 @@ from uwfuse.io.ros_messages import (
     COMPRESSED,
     IMAGE,
     MALFORMED,
-    POSE,
-    SONAR,
     BadFrame,
+    camera_info_values,
     decode_compressed,
     decode_image,
     decode_sonar,
-    normalize_schema,
+    ground_truth_from_poses,
     stamp_ns,
 )
 from uwfuse.io.sensors import (
     camera_info_from_mapping,
     extrinsic_matrix,
+    number,
     parse_metadata_values,
     require_intrinsics,
     sonar_geometry_from_mapping,
 )
+from uwfuse.io.stamps import in_stamp_order, outlier_fence
 from uwfuse.io.warnings import Warnings
 
 log = logging.getLogger("uwfuse")
 
 
-class McapSource:
+class McapSource(McapChannels):
     """An MCAP file opened for reading (implements :class:`~uwfuse.io.frames.Source`).
 
-    Damaged files: with an intact summary the chunk and message indexes are used (no
-    decompression); without one (truncated file, cut mid-chunk, corrupt footer/summary) the
-    file is streamed once, keeping every chunk that reads and passes its CRC up to the first
-    unreadable record. Lost data goes to :attr:`warnings` (``mcap_truncated``,
-    ``mcap_corrupt_chunks``, ``mcap_corrupt_summary``) with byte offsets and log times; a
-    chunk whose CRC fails while streaming frames is skipped the same way. A file with no
+    Damaged files: with an intact summary (its CRC, and message-index times inside their
+    chunk's span) the chunk and message indexes are used (no decompression); without one
+    (truncated file, cut mid-chunk, corrupt footer/summary/index) the file is streamed once,
+    keeping every chunk that reads and passes its CRC up to the first unreadable record.
+    Lost data goes to :attr:`warnings` (``mcap_truncated``, ``mcap_corrupt_chunks``,
+    ``mcap_corrupt_summary``, ``mcap_oversized_chunks``) with byte offsets and log times; a
+    chunk whose CRC fails while streaming frames is skipped the same way. Dropped frames are
+    counted once each (``outlier_timestamp``, ``duplicate_timestamps``,
+    ``backwards_timestamps``, ``oversized_frames``, ``skipped_frames``). A file with no
     readable channel at all is an :class:`~uwfuse.errors.InputError`.
     """
 
@@ -105,7 +110,9 @@ class McapSource:
                 try:
                     idx = read_index(fh, self.path, self._size, self.warnings)
                 except NeedScan as why:
-                    scan = cached_scan(fh, self.path, st.st_size, st.st_mtime_ns, str(why))
+                    scan = cached_scan(
+                        fh, self.path, st.st_size, st.st_mtime_ns, str(why), config.max_chunk_bytes
+                    )
                     idx, self._intact = scan.index, False
                     for kind, d in scan.lost.items():
                         for k, msg in d.items():
@@ -120,115 +127,33 @@ class McapSource:
             detail = lost[0].removeprefix(f"{self.path}: ") if lost else "no channel records"
             raise InputError(f"{self.path}: not a readable MCAP file: {detail}")
         self._decoders: dict[int, Any] = {}
+        self._fences: dict[str, tuple[float, float]] = {}
         self.camera_topic = self._choose("camera", camera_topic)
         self.sonar_topic = self._choose("sonar", sonar_topic)
 
-    # -------------------------------------------------------------- channels
-    def _schema_name(self, cid: int) -> str:
-        ch = self._channels[cid]
-        s = self._schemas.get(ch.schema_id)
-        return normalize_schema(s.name) if s is not None else "(no schema)"
-
-    def _count(self, cid: int) -> int:
-        if self._index and cid in self._index:
-            return len(self._index[cid])
-        st = self._statistics
-        return int(st.channel_message_counts.get(cid, 0)) if st is not None else 0
-
-    def _kind(self, cid: int) -> str:
-        name = self._schema_name(cid)
-        topic = self._channels[cid].topic
-        if name == SONAR:
-            return "sonar"
-        if name in (IMAGE, COMPRESSED):
-            return "sonar" if (name == IMAGE and "sonar" in topic.lower()) else "camera"
-        if name == CAMERA_INFO:
-            return "camera_info"
-        if name == POSE:
-            return "ground_truth"
-        return "other"
-
-    def _topic_cid(self, topic: str) -> int | None:
-        for cid, ch in self._channels.items():
-            if ch.topic == topic:
-                return cid
-        return None
-
-    def _cid(self, topic: str) -> int:
-        """The channel id of ``topic``, which must exist."""
-        cid = self._topic_cid(topic)
-        if cid is None:
-            raise no_stream_error(f"topic {topic}", self.path, self.streams(mark=False))
-        return cid
-
-    def _choose(self, kind: str, topic: str | None) -> str | None:
-        if topic is not None:
-            cid = self._topic_cid(topic)
-            if cid is None:
-                raise no_stream_error(f"topic {topic}", self.path, self.streams(mark=False))
-            name = self._schema_name(cid)
-            ok = (SONAR, IMAGE) if kind == "sonar" else (IMAGE, COMPRESSED)
-            if name not in ok:
-                raise InputError(
-                    f"{self.path}: topic {topic} is {name}, not a {kind} type ({', '.join(ok)})"
-                )
-            return topic
-        cands = [cid for cid in self._channels if self._kind(cid) == kind and self._count(cid) > 0]
-        if not cands:
-            return None
-        # prefer ProjectedSonarImage over fan images, then the most messages
-        cands.sort(
-            key=lambda c: (self._schema_name(c) != SONAR, -self._count(c), self._channels[c].topic)
-        )
-        if len(cands) > 1:
-            log.warning(
-                "%s: several %s topics (%s); using %s (choose with --%s-topic)",
-                self.path,
-                kind,
-                ", ".join(self._channels[c].topic for c in cands),
-                self._channels[cands[0]].topic,
-                kind,
-            )
-        return self._channels[cands[0]].topic
-
     # -------------------------------------------------------------- Source API
-    def streams(self, mark: bool = True) -> list[StreamInfo]:
-        out = []
-        used = {self.camera_topic, self.sonar_topic} if mark else set()
-        info_topic = self._camera_info_topic() if mark and self.camera_topic else None
-        for cid in sorted(self._channels, key=lambda c: self._channels[c].topic):
-            ch = self._channels[cid]
-            t = self._index.get(cid) if self._index else None
-            n = self._count(cid)
-            kind = self._kind(cid)
-            if mark and kind == "camera" and ch.topic == self.sonar_topic:
-                kind = "sonar"
-            out.append(
-                StreamInfo(
-                    ch.topic,
-                    kind,
-                    self._schema_name(cid),
-                    n,
-                    int(t[0]) if t is not None and len(t) else None,
-                    int(t[-1]) if t is not None and len(t) else None,
-                    used=ch.topic in used or ch.topic == info_topic,
-                )
-            )
-        return out
-
     def has_camera(self) -> bool:
         return self.camera_topic is not None
 
     def has_sonar(self) -> bool:
         return self.sonar_topic is not None
 
+    def _fence(self, topic: str) -> tuple[float, float]:
+        """(lo, hi) log times (ns) outside which a message of ``topic`` is an outlier."""
+        fences = self._fences
+        if topic not in fences:
+            t = self._topic_times(topic)
+            fences[topic] = outlier_fence(t if t is not None else np.zeros(0), self.cfg)
+        return fences[topic]
+
     def _times(self, topic: str | None, what: str) -> np.ndarray:
         if topic is None:
             raise no_stream_error(what, self.path, self.streams())
-        cid = self._topic_cid(topic)
-        if self._index and cid in self._index:
-            return self._index[cid]
-        return np.asarray([t for t, _ in self._iter_raw(topic)], dtype=np.int64)
+        t = self._topic_times(topic)
+        if t is None:
+            t = np.asarray([lt for lt, _ in self._iter_raw(topic)], dtype=np.int64)
+        lo, hi = self._fence(topic)
+        return t[(t >= lo) & (t <= hi)]
 
     def camera_times(self) -> np.ndarray:
         """Log times (ns) of the camera messages (header stamps may differ slightly)."""
@@ -255,19 +180,22 @@ class McapSource:
         return dec
 
     def _iter_raw(self, topic: str, start_log_ns: int | None = None) -> Iterator[tuple[int, Any]]:
-        """(log_time, decoded message) of ``topic`` in log-time order, from ``start_log_ns``.
+        """(log_time, decoded message) of ``topic`` (every channel of it) in log-time order,
+        from ``start_log_ns``.
 
         A message the CDR decoder rejects is skipped (warning ``skipped_frames``)."""
-        cid = self._cid(topic)
-        ch = self._channels[cid]
-        schema = self._schemas.get(ch.schema_id)
-        if schema is None:
-            raise InputError(f"{self.path}: topic {topic} has no schema")
-        decoder = self._decoder(schema)
+        self._cid(topic)
+        cids = self._cids(topic)
+        decoders = {}
+        for cid in cids:
+            schema = self._schemas.get(self._channels[cid].schema_id)
+            if schema is None:
+                raise InputError(f"{self.path}: topic {topic} has no schema")
+            decoders[cid] = self._decoder(schema)
         t0 = -1 if start_log_ns is None else int(start_log_ns)
-        for log_t, data in self._payloads(topic, cid, t0):
+        for log_t, cid, data in self._payloads(cids, t0):
             try:
-                msg = decoder(data)
+                msg = decoders[cid](data)
             except Exception as e:  # the CDR decoder raises plain exceptions
                 self.warnings.add(
                     "skipped_frames",
@@ -278,63 +206,52 @@ class McapSource:
                 continue
             yield log_t, msg
 
-    def _payloads(self, topic: str, cid: int, t0: int) -> Iterator[tuple[int, bytes]]:
-        """(log_time, payload) of channel ``cid`` from log time ``t0``: through ``mcap``'s
-        ``SeekingReader`` while the file is intact; from the first chunk that fails (CRC,
-        decompression) on, chunk by chunk, skipping the bad ones, in the same order."""
-        refs = [c for c in self._chunks if cid in c.channels and c.end_ns >= t0]
-        done = 0
-        if self._intact:
-            from mcap.reader import SeekingReader
+    def _payloads(self, cids: frozenset[int], t0: int) -> Iterator[tuple[int, int, bytes]]:
+        """(log_time, channel id, payload) of the channels ``cids`` from log time ``t0``,
+        chunk by chunk (:func:`~uwfuse.io.mcap_salvage.salvage_messages`), in the order of
+        ``mcap``'s ``iter_messages(log_time_order=True)``."""
+        refs = [c for c in self._chunks if cids & c.channels and c.end_ns >= t0]
+        yield from salvage_messages(
+            self.path, refs, cids, t0, self._size, self.warnings, self.cfg.max_chunk_bytes
+        )
 
-            with self.path.open("rb") as fh:
-                reader = SeekingReader(fh, validate_crcs=True, record_size_limit=self._size)
-                try:
-                    for _, _, m in reader.iter_messages(
-                        topics=[topic], starting_at=max(t0, 0), log_time_order=True
-                    ):
-                        if m.channel_id == cid:
-                            yield m.log_time, m.data
-                            done += 1
-                    return
-                except Exception:  # McapError (CRC), struct.error, zstd, ...: salvage the rest
-                    pass
-        rest = salvage_messages(self.path, refs, cid, t0, self._size, self.warnings)
-        yield from islice(rest, done, None)
-
-    def _iter_window(self, topic: str, start_ns: int | None, end_ns: int | None):
+    def _iter_window(self, topic: str, kind: str, start_ns: int | None, end_ns: int | None):
+        """(stamp, message) of ``topic`` with ``start_ns ≤ stamp < end_ns`` in stamp order:
+        read from ``start_ns - stamp_slack_s`` in log time, outliers, repeated and late
+        stamps dropped and counted (:mod:`uwfuse.io.stamps`)."""
         slack = int(self.cfg.stamp_slack_s * 1e9)
+        lo, hi = self._fence(topic)
         start_log = None if start_ns is None else max(0, start_ns - slack)
-        for log_t, msg in self._iter_raw(topic, start_log):
-            t = stamp_ns(msg, log_t)
-            if start_ns is not None and t < start_ns:
-                continue
-            if end_ns is not None and t >= end_ns:
-                if log_t >= end_ns + slack:
+        where = f"{self.path}: {topic}"
+
+        def items():
+            prev, same = None, 0
+            for log_t, msg in self._iter_raw(topic, start_log):
+                same = same + 1 if log_t == prev else 0
+                prev = log_t
+                key = f"{kind}:{log_t}" + (f"#{same}" if same else "")
+                t = stamp_ns(msg, log_t)
+                if not lo <= log_t <= hi or abs(t - log_t) > slack:
+                    self.warnings.add(
+                        "outlier_timestamp",
+                        key,
+                        f"{where}: {kind} frame stamped {t / 1e9:.9f} s at log time "
+                        f"{log_t / 1e9:.9f} s is far outside the stream's times (log "
+                        f"{lo / 1e9:.3f} … {hi / 1e9:.3f} s, stamp within "
+                        f"{self.cfg.stamp_slack_s:g} s of log time); dropped",
+                    )
+                    continue
+                yield log_t, t, key, msg
+                if end_ns is not None and log_t >= end_ns + slack:
                     return
-                continue
-            yield t, msg
+
+        for t, _key, msg in in_stamp_order(items(), self.warnings, where, kind):
+            if (start_ns is None or t >= start_ns) and (end_ns is None or t < end_ns):
+                yield t, msg
 
     def _metadata_values(self, name: str) -> dict[str, Any] | None:
         d = self._metadata.get(name)
         return parse_metadata_values(d) if d is not None else None
-
-    def _camera_info_topic(self) -> str | None:
-        cands = [
-            cid
-            for cid in self._channels
-            if self._kind(cid) == "camera_info" and self._count(cid) > 0
-        ]
-        if not cands:
-            return None
-        ns = self.camera_topic.rsplit("/", 1)[0] if self.camera_topic else ""
-        cands.sort(
-            key=lambda c: (
-                not self._channels[c].topic.startswith(ns + "/"),
-                self._channels[c].topic,
-            )
-        )
-        return self._channels[cands[0]].topic
 
     @cached_property
     def first_camera_shape(self) -> tuple[int, int]:
@@ -357,19 +274,7 @@ class McapSource:
         if info_topic is not None and m is None:
             log.warning("%s: %s: no readable CameraInfo message", self.path, info_topic)
         if m is not None:
-            try:
-                K = np.asarray(m.k, dtype=float).reshape(3, 3)
-                model = str(m.distortion_model or "plumb_bob").lower()
-            except MALFORMED as e:
-                raise InputError(f"{self.path}: {info_topic}: malformed CameraInfo: {e}") from None
-            if model not in ("plumb_bob", "rational_polynomial", ""):
-                raise InputError(
-                    f"{self.path}: {info_topic}: distortion model "
-                    f"{m.distortion_model!r} not supported"
-                )
-            d.update(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], distortion=list(m.d))
-            if m.width and m.height:
-                d.update(width=int(m.width), height=int(m.height))
+            d.update(camera_info_values(m, f"{self.path}: {info_topic}"))
         elif "fx" not in meta:
             require_intrinsics(
                 self.cfg,
@@ -400,10 +305,17 @@ class McapSource:
             raise no_stream_error("camera", self.path, self.streams())
         compressed = self._schema_name(self._cid(topic)) == COMPRESSED
         i = 0
-        for t, msg in self._iter_window(topic, start_ns, end_ns):
+        cap = self.cfg.max_image_pixels
+        for t, msg in self._iter_window(topic, "camera", start_ns, end_ns):
             where = f"{self.path}: {topic} at {t} ns"
             try:
-                img = decode_compressed(msg, where) if compressed else decode_image(msg, where)
+                if compressed:
+                    img = decode_compressed(msg, where, cap)
+                else:
+                    img = decode_image(msg, where, cap)
+            except OversizedImage as e:
+                self.warnings.add("oversized_frames", t, f"{e}; frame skipped")
+                continue
             except MALFORMED as e:
                 e = e if isinstance(e, BadFrame) else BadFrame(f"{where}: malformed message: {e}")
                 self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
@@ -425,12 +337,15 @@ class McapSource:
         )
         geom: SonarGeometry | None = None
         i = -1
-        for t, msg in self._iter_window(topic, start_ns, end_ns):
+        for t, msg in self._iter_window(topic, "sonar", start_ns, end_ns):
             where = f"{self.path}: {topic} at {t} ns"
             i += 1
             if is_fan:
                 try:
-                    img = decode_image(msg, where)
+                    img = decode_image(msg, where, self.cfg.max_image_pixels)
+                except OversizedImage as e:
+                    self.warnings.add("oversized_frames", t, f"{e}; frame skipped")
+                    continue
                 except MALFORMED as e:
                     e = e if isinstance(e, BadFrame) else BadFrame(f"{where}: malformed: {e}")
                     self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
@@ -458,7 +373,7 @@ class McapSource:
                 ap = (
                     float(tx[0])
                     if tx and tx[0] > 0
-                    else math.radians(float(meta.get("vertical_aperture_deg", 20.0)))
+                    else math.radians(number(meta, "vertical_aperture_deg", where + ": ", 20.0))
                 )
                 geom = SonarGeometry(ranges, bearings, T, vertical_aperture_rad=ap)
             yield SonarFrame(i, t, img, geom)
@@ -475,20 +390,4 @@ class McapSource:
             key=lambda c: ("ground_truth" not in self._channels[c].topic, self._channels[c].topic)
         )
         topic = self._channels[cands[0]].topic
-        t, p, q = [], [], []
-        for log_t, m in self._iter_raw(topic):
-            try:
-                pos, o = m.pose.position, m.pose.orientation
-                row = (stamp_ns(m, log_t), (pos.x, pos.y, pos.z), (o.w, o.x, o.y, o.z))
-            except MALFORMED:
-                continue
-            t.append(row[0])
-            p.append(row[1])
-            q.append(row[2])
-        if not t:
-            return None
-        rpy = matrix_to_rpy_batch(quat_wxyz_to_matrix_batch(np.asarray(q, dtype=float)))
-        order = np.argsort(np.asarray(t), kind="stable")
-        return GroundTruth(
-            np.asarray(t, dtype=np.int64)[order], np.asarray(p, dtype=float)[order], rpy[order]
-        )
+        return ground_truth_from_poses(self._iter_raw(topic))

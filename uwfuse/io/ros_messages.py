@@ -12,12 +12,14 @@ convention has Z forward, X up (bearing = atan2(y, z)); detected per message fro
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
 
 from uwfuse.errors import InputError
-from uwfuse.io.images import to_gray
+from uwfuse.io.frames import GroundTruth
+from uwfuse.io.images import check_pixels, decode_bytes, to_gray
 
 IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED = "sensor_msgs/msg/CompressedImage"
@@ -80,14 +82,16 @@ def stamp_ns(msg: Any, log_time: int) -> int:
     return t if t != 0 else int(log_time)
 
 
-def decode_image(msg: Any, where: str) -> np.ndarray:
-    """sensor_msgs/Image → grayscale array (uint8 or uint16)."""
+def decode_image(msg: Any, where: str, max_pixels: int = 50_000_000) -> np.ndarray:
+    """sensor_msgs/Image → grayscale array (uint8 or uint16); a declared ``width × height``
+    over ``max_pixels`` is :class:`~uwfuse.io.images.OversizedImage`."""
     enc = msg.encoding.lower()
     if enc not in IMAGE_ENCODINGS:
         raise InputError(f"{where}: unsupported image encoding {msg.encoding!r}")
     dt, ch, order = IMAGE_ENCODINGS[enc]
     dtype = np.dtype(dt).newbyteorder(">" if msg.is_bigendian else "<")
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    check_pixels(w, h, max_pixels, where)
     buf = np.frombuffer(msg.data, dtype=np.uint8)
     if step < w * ch * dtype.itemsize or len(buf) < step * h:
         raise BadFrame(f"{where}: image data too short for {w}×{h} {msg.encoding}")
@@ -98,14 +102,15 @@ def decode_image(msg: Any, where: str) -> np.ndarray:
     return to_gray(img, order) if ch > 1 else img
 
 
-def decode_compressed(msg: Any, where: str) -> np.ndarray:
-    """sensor_msgs/CompressedImage (jpeg, png) → grayscale array."""
-    import cv2
-
+def decode_compressed(msg: Any, where: str, max_pixels: int = 50_000_000) -> np.ndarray:
+    """sensor_msgs/CompressedImage (jpeg, png) → grayscale array; the size its header
+    declares is checked against ``max_pixels`` before decoding
+    (:class:`~uwfuse.io.images.OversizedImage`); an empty or undecodable one is a
+    :class:`BadFrame`."""
     fmt = msg.format.lower()
     if fmt and not any(k in fmt for k in ("jpeg", "jpg", "png")):
         raise InputError(f"{where}: unsupported compressed format {msg.format!r}")
-    img = cv2.imdecode(np.frombuffer(msg.data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    img = decode_bytes(bytes(msg.data), where, max_pixels)
     if img is None:
         raise BadFrame(f"{where}: cannot decode {msg.format or 'compressed'} image")
     order = "rgb" if fmt.startswith("rgb") else "bgr"
@@ -148,3 +153,48 @@ def decode_sonar(msg: Any, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarr
     if n_b > 1 and bearings[-1] < bearings[0]:  # beams listed port-last: flip to increasing
         img, bearings = img[:, ::-1], bearings[::-1]
     return img, ranges, bearings
+
+
+def camera_info_values(m: Any, where: str) -> dict[str, Any]:
+    """sensor_msgs/CameraInfo → camera.yaml-style keys (fx, fy, cx, cy, distortion[, width,
+    height]); checked where they are used (:func:`~uwfuse.io.sensors.camera_info_from_mapping`)."""
+    try:
+        K = np.asarray(m.k, dtype=float).reshape(3, 3)
+        model = str(m.distortion_model or "plumb_bob").lower()
+        d: dict[str, Any] = dict(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2])
+        d["distortion"] = [float(x) for x in m.d]
+        if m.width and m.height:
+            d.update(width=int(m.width), height=int(m.height))
+    except MALFORMED as e:
+        raise InputError(f"{where}: malformed CameraInfo: {e}") from None
+    if model not in ("plumb_bob", "rational_polynomial", ""):
+        raise InputError(f"{where}: distortion model {m.distortion_model!r} not supported")
+    return d
+
+
+def ground_truth_from_poses(items: Iterable[tuple[int, Any]]) -> GroundTruth | None:
+    """(log_time, geometry_msgs/PoseStamped) → :class:`GroundTruth` sorted by stamp; poses
+    that are malformed, not finite or with a zero quaternion are left out. None if none is
+    left."""
+    from uwfuse.geometry import matrix_to_rpy_batch, quat_wxyz_to_matrix_batch
+
+    t, p, q = [], [], []
+    for log_t, m in items:
+        try:
+            pos, o = m.pose.position, m.pose.orientation
+            row = (stamp_ns(m, log_t), (pos.x, pos.y, pos.z), (o.w, o.x, o.y, o.z))
+            vals = np.asarray(row[1] + row[2], dtype=float)
+        except MALFORMED:
+            continue
+        if not np.isfinite(vals).all() or not np.linalg.norm(vals[3:]) > 1e-9:
+            continue
+        t.append(row[0])
+        p.append(row[1])
+        q.append(row[2])
+    if not t:
+        return None
+    rpy = matrix_to_rpy_batch(quat_wxyz_to_matrix_batch(np.asarray(q, dtype=float)))
+    order = np.argsort(np.asarray(t), kind="stable")
+    return GroundTruth(
+        np.asarray(t, dtype=np.int64)[order], np.asarray(p, dtype=float)[order], rpy[order]
+    )
