@@ -20,11 +20,15 @@ import time
 import cv2
 import numpy as np
 
+from uwfuse.estimate.camera import CORNERS as CAM_CORNERS
+from uwfuse.estimate.camera import FLOW as CAM_FLOW
 from uwfuse.estimate.camera import CameraTracker
 from uwfuse.estimate.camera_image import flat_field, presmooth_sigma
 from uwfuse.estimate.config import EstimateConfig
+from uwfuse.estimate.sonar import CORNERS as SON_CORNERS
+from uwfuse.estimate.sonar import FLOW as SON_FLOW
 from uwfuse.estimate.sonar import SonarEstimator
-from uwfuse.estimate.sonar_image import SonarPreprocessor, flat_field_masked
+from uwfuse.estimate.sonar_image import FLATFIELD_SIGMA_PX, SonarPreprocessor, flat_field_masked
 from uwfuse.io.frames import CameraFrame, CameraInfo, SonarFrame, SonarGeometry
 
 
@@ -99,7 +103,7 @@ class _RecordingTracker(CameraTracker):
         self._wanted = 0
 
     def _detect(self, img: np.ndarray) -> None:
-        self._wanted = self.cfg.corners.max_corners - len(self.hist)
+        self._wanted = CAM_CORNERS.max_corners - len(self.hist)
         super()._detect(img)
 
     def _pair(self, img0, img1, t0, t1):
@@ -135,8 +139,12 @@ def bare_camera(frames: list[bytes], replay: list, c, K: np.ndarray) -> None:
     # refinement (Sampson Gauss-Newton, 20-frame chord). It tracks uwfuse's points: which
     # tracks survive a pair is uwfuse's choice (Sampson inliers of the refined motion, ~14 %
     # more than the 5-point mask keeps here), and LK's cost grows with their number
-    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, c.flow.max_iterations, c.flow.epsilon)
-    win = (c.flow.window_px, c.flow.window_px)
+    crit = (
+        cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT,
+        CAM_FLOW.max_iterations,
+        CAM_FLOW.epsilon,
+    )
+    win = (CAM_FLOW.window_px, CAM_FLOW.window_px)
     sigma = presmooth_sigma(c.presmooth_sigma_px, 640)
 
     def prepare(b: bytes) -> np.ndarray:
@@ -150,15 +158,15 @@ def bare_camera(frames: list[bytes], replay: list, c, K: np.ndarray) -> None:
             cv2.goodFeaturesToTrack(
                 prev,
                 want,
-                c.corners.quality_level,
-                c.corners.min_distance_px,
-                blockSize=c.corners.block_size,
+                CAM_CORNERS.quality_level,
+                CAM_CORNERS.min_distance_px,
+                blockSize=CAM_CORNERS.block_size,
             )
         p1, st, _ = cv2.calcOpticalFlowPyrLK(
-            prev, img, pts, None, winSize=win, maxLevel=c.flow.max_level, criteria=crit
+            prev, img, pts, None, winSize=win, maxLevel=CAM_FLOW.max_level, criteria=crit
         )
         p0b, st2, _ = cv2.calcOpticalFlowPyrLK(
-            img, prev, p1, None, winSize=win, maxLevel=c.flow.max_level, criteria=crit
+            img, prev, p1, None, winSize=win, maxLevel=CAM_FLOW.max_level, criteria=crit
         )
         ok = (
             (st.ravel() == 1)
@@ -201,8 +209,12 @@ def bench_sonar(
 
 
 def bare_sonar(pings: list[bytes], s, sigmas: tuple[float, float] | None, m1, m2, mask) -> None:
-    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, s.flow.max_iterations, s.flow.epsilon)
-    win = (s.flow.window_px, s.flow.window_px)
+    crit = (
+        cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT,
+        SON_FLOW.max_iterations,
+        SON_FLOW.epsilon,
+    )
+    win = (SON_FLOW.window_px, SON_FLOW.window_px)
     prev = None
     for b in pings:
         if sigmas is None:
@@ -210,24 +222,21 @@ def bare_sonar(pings: list[bytes], s, sigmas: tuple[float, float] | None, m1, m2
         else:
             img = cv2.GaussianBlur(decode(b), (0, 0), sigmaX=sigmas[0], sigmaY=sigmas[1])
         cart = cv2.remap(img, m1, m2, cv2.INTER_LINEAR)
-        if s.gaussian_sigma_px > 0:
-            cart = cv2.GaussianBlur(cart, (0, 0), s.gaussian_sigma_px)
-        if s.flatfield_sigma_px > 0:
-            cart = flat_field_masked(cart, s.flatfield_sigma_px)
+        cart = flat_field_masked(cart, FLATFIELD_SIGMA_PX)
         if prev is not None:
             p0 = cv2.goodFeaturesToTrack(
                 prev,
-                s.corners.max_corners,
-                s.corners.quality_level,
-                s.corners.min_distance_px,
+                SON_CORNERS.max_corners,
+                SON_CORNERS.quality_level,
+                SON_CORNERS.min_distance_px,
                 mask=mask,
-                blockSize=s.corners.block_size,
+                blockSize=SON_CORNERS.block_size,
             )
             p1, st, _ = cv2.calcOpticalFlowPyrLK(
-                prev, cart, p0, None, winSize=win, maxLevel=s.flow.max_level, criteria=crit
+                prev, cart, p0, None, winSize=win, maxLevel=SON_FLOW.max_level, criteria=crit
             )
             cv2.calcOpticalFlowPyrLK(
-                cart, prev, p1, None, winSize=win, maxLevel=s.flow.max_level, criteria=crit
+                cart, prev, p1, None, winSize=win, maxLevel=SON_FLOW.max_level, criteria=crit
             )
             cv2.estimateAffinePartial2D(p0, p1, method=cv2.RANSAC, ransacReprojThreshold=1.5)
         prev = cart

@@ -79,7 +79,7 @@ def test_show_config_round_trips_as_config(tmp_path):
         ("[fuse.noise]\ninlier_threshold = 'many'\n",
          "'fuse.noise.inlier_threshold' must be an integer"),
         ("[fuse.noise]\nsonar_trans_var_min = -1.0\n",
-         "'fuse.noise.sonar_trans_var_min' must be > 0"),
+         "'fuse.noise.sonar_trans_var_min' = -1.0 is out of range"),
         ("[fusion]\n", "unknown config table 'fusion'"),
         ("[fuse\n", "not valid TOML"),
     ],

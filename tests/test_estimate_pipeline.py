@@ -135,7 +135,7 @@ def _check_estimates(out: Path) -> None:
 
 def test_folder_estimate_cli_and_workers_identical(mission: Path, tmp_path: Path) -> None:
     cfg = tmp_path / "c.toml"
-    cfg.write_text("[estimate.camera]\nreset_period_s = 0.3\n")
+    cfg.write_text("[estimate.camera]\nreset_period_s = 0.5\n")
     r1 = CliRunner().invoke(
         cli, ["estimate", str(mission), "-o", str(tmp_path / "w1"), "--config", str(cfg)]
     )
@@ -162,7 +162,7 @@ def test_folder_estimate_cli_and_workers_identical(mission: Path, tmp_path: Path
         man["counts"]["camera"]["pairs"] == N_CAM - 1
         and man["counts"]["sonar"]["pairs"] == N_SON - 1
     )
-    assert man["config"]["camera"]["reset_period_s"] == 0.3 and man["workers"] == 2
+    assert man["config"]["camera"]["reset_period_s"] == 0.5 and man["workers"] == 2
     assert man["input"]["size_bytes"] > 0 and man["wall_time_s"] > 0
     for kind in ("camera", "sonar"):  # the mounts used (fuse takes the camera's lever arm)
         T = np.asarray(man["T_body_sensor"][kind])

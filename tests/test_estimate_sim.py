@@ -218,6 +218,7 @@ def test_camera_tracks_match_true_projections() -> None:
 
     import cv2
 
+    from uwfuse.estimate.camera import FLOW
     from uwfuse.estimate.camera_image import prepare_image
     from uwfuse.estimate.config import CameraConfig
     from uwfuse.estimate.tracking import track_lk_status
@@ -239,7 +240,7 @@ def test_camera_tracks_match_true_projections() -> None:
         for i in pairs:
             g0, g1 = prepare_image(frames[i], c), prepare_image(frames[i + 1], c)
             p0 = cv2.goodFeaturesToTrack(g0, 400, 0.01, 8, blockSize=5).reshape(-1, 2)
-            good, p1 = track_lk_status(g0, g1, p0.astype(np.float64), c.flow)
+            good, p1 = track_lk_status(g0, g1, p0.astype(np.float64), FLOW)
             T0 = sc.path.T_world_body(sc.t_rel(int(tns[i])))
             T1 = sc.path.T_world_body(sc.t_rel(int(tns[i + 1])))
             q1 = _camera_true_flow(sc, T0, T1, p0.astype(np.float64))

@@ -234,6 +234,7 @@ def test_despeckle_is_the_beam_width_across_beams_and_bins_along_range() -> None
     and of σ = ``speckle_range_sigma_bins`` along range; negative values are refused."""
     from dataclasses import replace
 
+    from uwfuse.config import from_mapping
     from uwfuse.errors import ConfigError
 
     def sd(edge: np.ndarray) -> float:  # σ of a blurred step edge, from its derivative
@@ -256,4 +257,4 @@ def test_despeckle_is_the_beam_width_across_beams_and_bins_along_range() -> None
         img[100:] = 255
         assert sd(SonarPreprocessor(cfg).despeckle(img, g)[:, 50]) == pytest.approx(2.0, rel=0.05)
     with pytest.raises(ConfigError, match="speckle_beam_fwhm_deg"):
-        replace(SonarConfig(), speckle_beam_fwhm_deg=-1.0).validate()
+        from_mapping(SonarConfig, {"speckle_beam_fwhm_deg": -1.0}, "estimate.sonar")

@@ -2,8 +2,11 @@
 
 One file configures every stage, one table per stage (``[input]``, ``[fuse]``, ``[estimate]``,
 ``[sim]``).
-Unknown keys and wrong types are rejected with a :class:`~uwfuse.errors.ConfigError` that
-names the key. Defaults equal the paper's values.
+Unknown keys, wrong types and numbers out of range are rejected with a
+:class:`~uwfuse.errors.ConfigError` that names the key. Every number must be finite; each
+config class declares the valid interval of its numbers in a ``RANGES`` class attribute
+(``{"key": "[0, 1)"}``; for an array, one interval for every element or one per element),
+checked where the TOML is parsed. Defaults equal the paper's values.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import typing
 from pathlib import Path
 from typing import Any, TypeVar
 
+from uwfuse.config_schema import check_numbers, ranges
 from uwfuse.errors import ConfigError
 
 T = TypeVar("T")
@@ -86,12 +90,14 @@ def from_mapping(cls: type[T], data: dict[str, Any], prefix: str = "") -> T:
     """
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    valid = ranges(cls)
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
         full = f"{prefix}.{key}" if prefix else key
         if key not in fields:
             raise ConfigError(f"unknown config key '{full}' (known: {', '.join(sorted(fields))})")
         kwargs[key] = _check_value(full, value, hints[key])
+        check_numbers(full, kwargs[key], valid.get(key))
     try:
         obj = cls(**kwargs)
     except (TypeError, ValueError) as e:
@@ -118,13 +124,6 @@ def to_mapping(obj: Any) -> dict[str, Any]:
     return out
 
 
-def to_toml(obj: Any, table: str) -> str:
-    """The effective configuration as TOML text: ``obj`` as the table ``[table]``."""
-    import tomli_w
-
-    return tomli_w.dumps({table: to_mapping(obj)})
-
-
 def read_toml(path: str | Path) -> dict[str, Any]:
     """Read a TOML file into a dict; a missing or malformed file is a ConfigError."""
     p = Path(path)
@@ -135,6 +134,10 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{p}: config file not found") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{p}: not valid TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{p}: not valid TOML: not UTF-8 text (byte {e.start})") from None
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot read the config file: {e.strerror}") from None
 
 
 def _stage_configs() -> dict[str, type]:

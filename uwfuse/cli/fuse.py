@@ -95,7 +95,7 @@ def command(
     optimizes with Levenberg–Marquardt and writes every node's pose with its marginal
     covariance (position covariance in the world frame, m²; rotation standard deviations, °).
     """
-    from uwfuse.config import load_config, to_toml
+    from uwfuse.config import load_config
 
     cfg = load_config(config_path)["fuse"]
     if sensors is not None:
@@ -109,7 +109,9 @@ def command(
 
         cfg = with_start_pose(cfg, start_pose)
     if show_config:
-        click.echo(to_toml(cfg, "fuse"), nl=False)
+        from uwfuse.config_doc import commented_toml
+
+        click.echo(commented_toml({"fuse": cfg}), nl=False)
         return
     if estimates_dir is None:
         raise click.UsageError("missing argument ESTIMATES_DIR")

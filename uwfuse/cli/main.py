@@ -48,9 +48,9 @@ def cli(ctx: click.Context) -> None:
 
 
 def _register() -> None:
-    from uwfuse.cli import estimate, fuse, inspect, report, run, simulate
+    from uwfuse.cli import config, estimate, fuse, inspect, report, run, simulate
 
-    for mod in (simulate, estimate, fuse, report, run, inspect):
+    for mod in (simulate, estimate, fuse, report, run, inspect, config):
         cli.add_command(mod.command)
 
 

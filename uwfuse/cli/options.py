@@ -69,7 +69,8 @@ config_option = click.option(
     "config_path",
     type=click.Path(dir_okay=False, path_type=str),
     default=None,
-    help="TOML file overriding the defaults ([fuse], [estimate], [sim] tables).",
+    help="TOML file overriding the defaults ([input], [estimate], [fuse], [sim] tables; "
+    "`uwfuse config` prints them with their meaning).",
 )
 
 camera_topic_option = click.option(

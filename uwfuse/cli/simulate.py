@@ -93,7 +93,8 @@ def command(
     import os
     import sys
 
-    from uwfuse.config import stage_config, to_toml
+    from uwfuse.config import stage_config
+    from uwfuse.config_doc import commented_toml
     from uwfuse.sim.mission import simulate
 
     cfg = stage_config(config_path, "sim")
@@ -115,7 +116,7 @@ def command(
     cfg.validate()
     cfg.camera.validate()
     if show_config:
-        click.echo(to_toml(cfg, "sim"), nl=False)
+        click.echo(commented_toml({"sim": cfg}), nl=False)
         return
     formats = ("mcap", "folder") if fmt == "both" else (fmt,)
     bar = None

@@ -4,14 +4,14 @@ refs [12], [13].
 Each frame becomes a tracking image (:mod:`uwfuse.estimate.camera_image`). Corners
 (Shi–Tomasi) are tracked from frame to frame with pyramidal LK and a forward–backward check
 (:mod:`uwfuse.estimate.tracking`); tracks are kept and corners re-detected only
-when fewer than ``redetect_below`` survive (and at every ``reset_period_s`` boundary of stream
+when fewer than ``REDETECT_BELOW`` survive (and at every ``reset_period_s`` boundary of stream
 time, which makes the result independent of how ``--workers`` split the stream). Per pair, the
 tracked points are undistorted to normalised coordinates, Nistér's 5-point algorithm runs in
-RANSAC (``cv2.findEssentialMat``; by default OpenCV's USAC "accurate" variant: 5-point minimal
+RANSAC (``cv2.findEssentialMat``; OpenCV's USAC "accurate" variant: 5-point minimal
 samples plus local optimisation, which on rendered pairs halves the rotation error of plain
 RANSAC) and ``cv2.recoverPose`` picks the (R, t) with points in front of both cameras. (R, t)
 is refined on the Sampson error (:mod:`uwfuse.estimate.essential`); the direction written is a
-chord's over up to ``direction_baseline_frames`` frames, and the pair's rotation is refined once
+chord's over up to ``DIRECTION_BASELINE_FRAMES`` frames, and the pair's rotation is refined once
 more with its direction held at the chord's: the pair's own direction is noisy at video rates
 and its rotation absorbs that noise (roll for sway). The chord is the one centred on the pair (the
 trailing chord of a pair up to half a baseline later, ``direction_centred``), so a pair's
@@ -47,11 +47,26 @@ from uwfuse.estimate.essential import (
     robust_cost,
     sampson_px,
 )
-from uwfuse.estimate.tracking import detect_corners, track_lk_status
+from uwfuse.estimate.tracking import Corners, Flow, detect_corners, track_lk_status
 from uwfuse.geometry import matrix_to_rpy
 from uwfuse.io.frames import CameraFrame, CameraInfo
 
-METHODS = {"usac_accurate": "USAC_ACCURATE", "ransac": "RANSAC", "magsac": "USAC_MAGSAC"}
+#: Shi–Tomasi corners and pyramidal LK of the camera tracker
+CORNERS = Corners()
+FLOW = Flow()
+#: re-detect corners when fewer tracks than this survive
+REDETECT_BELOW = 200
+#: the 5-point RANSAC's confidence (``cv2.findEssentialMat(method=cv2.USAC_ACCURATE)``)
+RANSAC_CONFIDENCE = 0.999
+#: a scene counts as planar (its planar twin resolved through the homography's
+#: decomposition) when the homography keeps this fraction of the 5-point inliers
+PLANAR_RATIO = 0.8
+#: translation direction over a trailing baseline of up to this many frames
+DIRECTION_BASELINE_FRAMES = 20
+#: cheirality test: points beyond this many baselines count as at infinity
+MAX_DEPTH_BASELINES = 10000.0
+#: median flow below this (px) means "no parallax": rotation only, translation unknown
+MIN_PARALLAX_PX = 0.3
 
 #: the tracker drops the chords of pairs handed out once this many have gathered
 TRIM_BLOCK = 256
@@ -129,7 +144,7 @@ class CameraTracker:
     def reset(self) -> None:
         self.prev: np.ndarray | None = None
         self.prev_t: int | None = None
-        L = max(1, self.cfg.direction_baseline_frames)
+        L = DIRECTION_BASELINE_FRAMES
         #: track positions (N, L + 1, 2) at the last L + 1 frames (NaN: not tracked then);
         #: column −1 is the latest frame
         self.hist = np.full((0, L + 1, 2), np.nan)
@@ -142,7 +157,7 @@ class CameraTracker:
         return self.hist[:, -1].astype(np.float32)
 
     def _detect(self, img: np.ndarray) -> None:
-        c = self.cfg.corners
+        c = CORNERS
         want = c.max_corners - len(self.hist)
         if want <= 0:
             return
@@ -178,7 +193,7 @@ class CameraTracker:
             self.hist, self.nhist = self.hist[:0], self.nhist[:0]
             self._break_chain()
         self._bucket_prev = self.prev_t // self.period_ns
-        if len(self.hist) < self.cfg.redetect_below:
+        if len(self.hist) < REDETECT_BELOW:
             self._detect(self.prev)
         result = self._pair(self.prev, img, t0, t1)
         if result is not None:  # a failed pair (the chain before it is already handed out)
@@ -245,7 +260,7 @@ class CameraTracker:
         v = self._chords[best - b][1]
         R = rec.R_held
         c = self.cfg
-        if best != i and c.rotation_given_direction and c.refine_iterations > 0:
+        if best != i and c.refine_iterations > 0:
             thr = c.ransac_threshold_px / self.f
             R = refine_sampson(rec.na, rec.nb, rec.R, -rec.R @ v, c.refine_iterations, thr, True)[0]
         u, R_b = camera_to_body(R, -R @ v, self.info.T_body_sensor)
@@ -276,20 +291,20 @@ class CameraTracker:
             self.hist, self.nhist = self.hist[:0], self.nhist[:0]
             self._break_chain()
             return CameraMotion.failed(t0, t1)
-        good, p1 = track_lk_status(img0, img1, self.pts, c.flow)
+        good, p1 = track_lk_status(img0, img1, self.pts, FLOW)
         a = self.hist[good, -1]
         b = p1[good]
         nb = self._undistort(b)  # kept in the history: the next pair's na, the chord's ends
         n = len(a)
         d2 = ((b - a) ** 2).sum(axis=1)  # median parallax < min: fewer than half move that far
-        if n < c.min_inliers or 2 * np.count_nonzero(d2 >= c.min_parallax_px**2) < n:
+        if n < c.min_inliers or 2 * np.count_nonzero(d2 >= MIN_PARALLAX_PX**2) < n:
             self._advance(good, b, nb, None)
             self._break_chain()
             return CameraMotion.failed(t0, t1, n)
         na = self.nhist[good, -1]
         thr = c.ransac_threshold_px / self.f
         E, mask = cv2.findEssentialMat(
-            na, nb, np.eye(3), method=getattr(cv2, METHODS[c.method]), prob=c.ransac_confidence,
+            na, nb, np.eye(3), method=cv2.USAC_ACCURATE, prob=RANSAC_CONFIDENCE,
             threshold=thr,
         )  # fmt: skip
         if E is None or E.shape != (3, 3) or mask is None:
@@ -298,13 +313,11 @@ class CameraTracker:
             return CameraMotion.failed(t0, t1, n)
         # distanceThresh in baselines: the default 50 rejects every point of a 1.7 cm step
         _, R, t, _, _ = cv2.recoverPose(
-            E, na, nb, np.eye(3), distanceThresh=c.max_depth_baselines, mask=mask.copy()
+            E, na, nb, np.eye(3), distanceThresh=MAX_DEPTH_BASELINES, mask=mask.copy()
         )
         inl = mask.ravel() > 0
         t = t.ravel()
-        twins: list = []
-        if c.planar_check:
-            R, t, inl, twins = planar_twin(na, nb, R, t, inl, thr, c.planar_ratio)
+        R, t, inl, twins = planar_twin(na, nb, R, t, inl, thr, PLANAR_RATIO)
         if c.refine_iterations > 0 and inl.sum() >= 5:
             R0 = R
             R, t = refine_sampson(na[inl], nb[inl], R, t, c.refine_iterations, thr)
@@ -328,7 +341,7 @@ class CameraTracker:
         self.rots = (self.rots + [R])[-(self.hist.shape[1] - 1) :]
         t_cam, k = self._chord_direction(R, t, thr)
         R_pair = R
-        if c.rotation_given_direction and c.refine_iterations > 0:
+        if c.refine_iterations > 0:
             # the pair's rotation again, its direction held at the chord's: a 2 cm step's own
             # direction is noisy, and the rotation absorbs that noise through the rotation–
             # translation ambiguity (a roll trades for a sway), with a bias on relief
@@ -344,7 +357,7 @@ class CameraTracker:
 
         The pair's own direction is poorly conditioned at video rates (a 2 cm step at 8 m is
         ~1 px of parallax, easily traded for a little rotation), so it is re-estimated over a
-        trailing baseline of up to ``direction_baseline_frames`` frames from the tracks kept
+        trailing baseline of up to ``DIRECTION_BASELINE_FRAMES`` frames from the tracks kept
         that long: (R, t) of frames a → now refined on the Sampson error from the chained
         pair rotations; assuming a constant velocity in the moving frame over the baseline,
         the chord is the sum of the steps rotated by the chained rotations, which is solved
@@ -353,7 +366,7 @@ class CameraTracker:
         """
         t_pair = -R.T @ t  # camera motion of the pair, frame t0
         k = len(self.rots)
-        if k < 2 or self.cfg.direction_baseline_frames < 2:
+        if k < 2:
             return t_pair, 1
         col = self.hist.shape[1] - 1 - k  # column of frame a (k pairs back)
         ok = np.isfinite(self.hist[:, col, 0])

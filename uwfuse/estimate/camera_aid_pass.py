@@ -21,6 +21,10 @@ from uwfuse.io.estimates import CameraEstimates
 
 log = logging.getLogger("uwfuse")
 
+#: the fitted plane height's offset from the leading-edge plane is its inverse-variance
+#: weighted median over ± this many pairs
+AID_WINDOW_PAIRS = 10
+
 
 def camera_window(cam: CameraEstimates, t0_s: float, t1_s: float) -> CameraEstimates:
     """The camera pairs overlapping [t0, t1] s (what a sonar task's aid needs)."""
@@ -148,6 +152,6 @@ def aid_pass(
         return son_ms, 0
     t_aid = time.perf_counter()
     T = np.asarray(T_body_sensor, dtype=float)
-    out = camera_aided(sonar, camera_ms, T, cfg.aid_window_pairs, run)
+    out = camera_aided(sonar, camera_ms, T, AID_WINDOW_PAIRS, run)
     log.debug("camera's aid to the sonar: %.2f s", time.perf_counter() - t_aid)
     return out

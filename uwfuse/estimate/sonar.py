@@ -28,8 +28,18 @@ from uwfuse.estimate.sonar_image import (
     metres_to_pixels,
     pixels_to_metres,
 )
-from uwfuse.estimate.tracking import detect_corners, track_lk_status
+from uwfuse.estimate.tracking import Corners, Flow, detect_corners, track_lk_status
 from uwfuse.io.frames import SonarFrame
+
+#: dense corners (4 px apart): at the camera's 8 px spacing a 256-bin ping has too few
+#: corners to reach the fusion's 200-inlier threshold even when every match fits
+CORNERS = Corners(max_corners=800, quality_level=0.005, min_distance_px=4.0)
+#: pyramidal LK of the sonar tracker (more and finer iterations than the camera's)
+FLOW = Flow(max_iterations=50, epsilon=0.001)
+#: 3-point rigid RANSAC hypotheses per pair, and the seed its draws start from (each pair's
+#: seed adds its start time, so results do not depend on how pairs are split over workers)
+RANSAC_ITERATIONS = 400
+RANSAC_SEED = 0
 
 
 @dataclass(frozen=True)
@@ -123,8 +133,7 @@ class SonarEstimator:
         """Corners of ``a`` tracked into ``b``: (N, 2) pixel positions in each (FB-checked).
         ``guess``: 3×3 point motion in ``a``'s metres where the corners are expected to have
         gone (LK starts there instead of at no motion)."""
-        c = self.cfg
-        p0 = detect_corners(a.image, c.corners, a.mask)
+        p0 = detect_corners(a.image, CORNERS, a.mask)
         if p0 is None or len(p0) < 3:
             return np.zeros((0, 2)), np.zeros((0, 2))
         p0 = p0.reshape(-1, 2)
@@ -132,7 +141,7 @@ class SonarEstimator:
         if guess is not None:
             P = pixels_to_metres(p0.astype(np.float64), a)
             p1 = metres_to_pixels(P @ guess[:2, :2].T + guess[:2, 2], b)
-        good, p1 = track_lk_status(a.image, b.image, p0, c.flow, b.mask, p1)
+        good, p1 = track_lk_status(a.image, b.image, p0, FLOW, b.mask, p1)
         return p0[good], p1[good]
 
     def estimate_pair(
@@ -176,7 +185,7 @@ class SonarEstimator:
         P = pixels_to_metres(q0, v0)
         Q = pixels_to_metres(q1, v1)
         thr = c.ransac_threshold_px * max(v0.m_per_px, v1.m_per_px)
-        fit = ransac_rigid2d(P, Q, thr, c.ransac_iterations, seed=c.seed + (f0.t_ns % 1_000_003))
+        fit = ransac_rigid2d(P, Q, thr, RANSAC_ITERATIONS, seed=RANSAC_SEED + (f0.t_ns % 1_000_003))
         if fit is None or fit.n_inliers < c.min_inliers:
             return SonarMotion.failed(f0.t_ns, f1.t_ns, n), None
         dx, dy, dyaw = sensor_to_body_2d(fit.R, fit.t, T_mount)

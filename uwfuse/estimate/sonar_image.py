@@ -21,6 +21,19 @@ from uwfuse.io.frames import SonarFrame, SonarGeometry
 
 #: full width at half maximum of a Gaussian, in standard deviations (2 √(2 ln 2))
 FWHM_PER_SIGMA = 2.0 * math.sqrt(2.0 * math.log(2.0))
+#: the tracking image is divided by its local mean, a Gaussian of this σ (px of the tracking
+#: image): removes the sensor-fixed range/grazing level that biases LK towards zero motion
+FLATFIELD_SIGMA_PX = 10.0
+#: longest side of the Cartesian tracking image, px (coarser cells than the range bins beyond)
+MAX_IMAGE_PX = 1000
+#: pixels eroded from the fan mask so the (sensor-fixed) fan border gives no corners
+BORDER_MARGIN_PX = 12
+#: projection "auto" places pixels on the imaged surface when the fan centre is tilted more
+#: than this from the sonar's own plane, deg
+AUTO_TILT_DEG = 3.0
+#: the leading edge of a ping: where its beam-averaged level has risen this fraction of the
+#: way from the near-range floor to the peak
+LEADING_EDGE_FRACTION = 0.5
 
 
 @dataclass(frozen=True)
@@ -62,17 +75,8 @@ class SonarPreprocessor:
     def __init__(self, cfg: SonarConfig):
         self.cfg = cfg
         self._maps: dict = {}  # key → (geometry, maps)
-        self._clahe = (
-            cv2.createCLAHE(clipLimit=cfg.clahe_clip, tileGridSize=(8, 8))
-            if cfg.clahe_clip > 0
-            else None
-        )
-        k = 2 * cfg.border_margin_px + 1
-        self._erode = (
-            cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
-            if cfg.border_margin_px > 0
-            else None
-        )
+        k = 2 * BORDER_MARGIN_PX + 1
+        self._erode = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
 
     def polar_maps(self, g: SonarGeometry) -> tuple:
         """Remap tables of ``g``'s polar pings onto the sonar-plane grid (:meth:`_cache_maps`):
@@ -93,13 +97,12 @@ class SonarPreprocessor:
 
     def _grid(self, r: np.ndarray, x0: float, x1: float, y0: float, y1: float) -> tuple:
         """The tracking grid over x ∈ [x0, x1] (up the image), y ∈ [y0, y1] (right) at the range
-        bins' spacing ``r`` (or the configured resolution), coarsened to at most
-        ``max_image_px`` cells along the longer side: (x, y) metres per cell, the origin
-        (u0, v0) in pixels, and m/px."""
-        res = self.cfg.resolution_m or (float(np.median(np.diff(r))) if len(r) > 1 else 0.05)
+        bins' spacing ``r``, coarsened to at most ``MAX_IMAGE_PX`` cells along the longer side:
+        (x, y) metres per cell, the origin (u0, v0) in pixels, and m/px."""
+        res = float(np.median(np.diff(r))) if len(r) > 1 else 0.05
         span = max(x1 - x0, y1 - y0)
-        if span / res > self.cfg.max_image_px:
-            res = span / self.cfg.max_image_px
+        if span / res > MAX_IMAGE_PX:
+            res = span / MAX_IMAGE_PX
         W = int(math.ceil((y1 - y0) / res)) + 1
         H = int(math.ceil((x1 - x0) / res)) + 1
         u0, v0 = -y0 / res, x1 / res
@@ -155,14 +158,7 @@ class SonarPreprocessor:
         return cv2.GaussianBlur(img8, (0, 0), sigmaX=sig[0], sigmaY=sig[1])
 
     def _post(self, img8: np.ndarray) -> np.ndarray:
-        c = self.cfg
-        if self._clahe is not None:
-            img8 = self._clahe.apply(img8)
-        if c.gaussian_sigma_px > 0:
-            img8 = cv2.GaussianBlur(img8, (0, 0), c.gaussian_sigma_px)
-        if c.flatfield_sigma_px > 0:
-            img8 = flat_field_masked(img8, c.flatfield_sigma_px)
-        return img8
+        return flat_field_masked(img8, FLATFIELD_SIGMA_PX)
 
     def view(self, frame: SonarFrame) -> TrackingView:
         """Preprocess one ping onto the Cartesian tracking grid."""
@@ -208,14 +204,14 @@ class SonarPreprocessor:
         if mode == "surface_below":
             return 1
         dz = float(g.T_body_sensor[2, 0])  # body z of the centre beam (sonar x axis)
-        if abs(dz) < math.sin(math.radians(self.cfg.auto_tilt_deg)):
+        if abs(dz) < math.sin(math.radians(AUTO_TILT_DEG)):
             return 0
         return -1 if dz < 0 else 1
 
     def surface_z(self, img8: np.ndarray, g: SonarGeometry, side: int) -> float:
         """Body-frame z of the imaged surface plane (m): from the config, or from the ping's
         leading edge (the first range where the beam-averaged level rises past
-        ``leading_edge_fraction`` of the way from the near-range floor to its peak), taken as
+        ``LEADING_EDGE_FRACTION`` of the way from the near-range floor to its peak), taken as
         the range at which the outer edge of the vertical aperture meets the surface."""
         c = self.cfg
         T = g.T_body_sensor
@@ -233,7 +229,7 @@ class SonarPreprocessor:
         if peak - floor < 5.0 or abs(d_b[2]) < 1e-3:
             k = n // 2
         else:
-            k = int(np.argmax(prof >= floor + c.leading_edge_fraction * (peak - floor)))
+            k = int(np.argmax(prof >= floor + LEADING_EDGE_FRACTION * (peak - floor)))
         z = float(T[2, 3] + r[k] * d_b[2])
         return round(z / 0.05) * 0.05  # quantised: cached maps
 

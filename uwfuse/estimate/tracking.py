@@ -6,14 +6,40 @@ Images are uint8, points (N, 2) pixel (u = column, v = row) positions.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
-from uwfuse.estimate.config import CornerConfig, FlowConfig
+
+@dataclass(frozen=True)
+class Corners:
+    """Shi–Tomasi corner parameters (``cv2.goodFeaturesToTrack``): at most ``max_corners``,
+    ``quality_level`` of the strongest corner's response, ``min_distance_px`` apart, over a
+    ``block_size`` px neighbourhood."""
+
+    max_corners: int = 400
+    quality_level: float = 0.01
+    min_distance_px: float = 8.0
+    block_size: int = 5
+
+
+@dataclass(frozen=True)
+class Flow:
+    """Pyramidal Lucas–Kanade parameters (``cv2.calcOpticalFlowPyrLK``): a ``window_px``
+    square window, ``max_level`` pyramid levels, stopping after ``max_iterations`` or a step
+    below ``epsilon`` px; a track is good when it returns within ``fb_threshold_px`` of its
+    start when tracked back."""
+
+    window_px: int = 21
+    max_level: int = 3
+    max_iterations: int = 30
+    epsilon: float = 0.01
+    fb_threshold_px: float = 1.0
 
 
 def detect_corners(
-    img: np.ndarray, c: CornerConfig, mask: np.ndarray | None, max_corners: int | None = None
+    img: np.ndarray, c: Corners, mask: np.ndarray | None, max_corners: int | None = None
 ) -> np.ndarray | None:
     """Shi–Tomasi corners of ``img`` (``cv2.goodFeaturesToTrack``) where ``mask`` is non-zero:
     (N, 1, 2) float32 pixels, or None when there are none. ``max_corners``: at most this many
@@ -29,7 +55,7 @@ def detect_corners(
 
 
 def track_lk_status(
-    img0: np.ndarray, img1: np.ndarray, p0: np.ndarray, flow: FlowConfig,
+    img0: np.ndarray, img1: np.ndarray, p0: np.ndarray, flow: Flow,
     mask1: np.ndarray | None = None, p1_init: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """Pyramidal LK ``img0 → img1`` and back from the points ``p0`` (N, 2): (good mask (N,),

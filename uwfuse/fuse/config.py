@@ -2,16 +2,19 @@
 
 Defaults equal the paper (Sec. V, Eq. 8 and 11, Tables I–II). Variances are in GTSAM tangent
 units: rad² for rotation, m² for translation (docs/design.md: the paper's numbers taken as those
-units).
+units). Each class's ``RANGES`` gives the valid interval of its numbers (``uwfuse.config``).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import ClassVar, Literal
 
 from uwfuse.errors import ConfigError
+
+#: a variance (or a multiplier of one): positive, at most 1e6
+_VAR = "[1e-20, 1e6]"
 
 
 def sensor_order(sensors: tuple[str, ...]) -> tuple[str, ...]:
@@ -22,6 +25,21 @@ def sensor_order(sensors: tuple[str, ...]) -> tuple[str, ...]:
 @dataclass(frozen=True)
 class NoiseConfig:
     """Noise model endpoints (Table II) and the inlier threshold (Eq. 11)."""
+
+    RANGES: ClassVar = {
+        "inlier_threshold": "[1, 1000000]",
+        "sonar_trans_var_max": _VAR,
+        "sonar_trans_var_min": _VAR,
+        "sonar_rot_var_max": _VAR,
+        "sonar_rot_var_min": _VAR,
+        "camera_trans_mult_max": _VAR,
+        "camera_trans_mult_min": _VAR,
+        "camera_rot_var_max": _VAR,
+        "camera_rot_var_min": _VAR,
+        "unobserved_var": "[1e-20, 1e12]",
+        "camera_direction_sd_deg": "[0, 90)",
+        "camera_across_var_min": _VAR,
+    }
 
     #: Inliers at or above which an estimate is "robust" (Sec. V: 200).
     inlier_threshold: int = 200
@@ -79,12 +97,26 @@ class NoiseConfig:
 class PriorConfig:
     """Prior factor on the first node: pose and variances (rotation rad², translation m²)."""
 
+    RANGES: ClassVar = {
+        "x_m": "[-1e7, 1e7]",
+        "y_m": "[-1e7, 1e7]",
+        "z_m": "[-1e7, 1e7]",
+        "roll_deg": "[-360, 360]",
+        "pitch_deg": "[-360, 360]",
+        "yaw_deg": "[-360, 360]",
+        "rot_var": _VAR,
+        "trans_var": _VAR,
+    }
+
+    #: Start position in the world frame (NED), m.
     x_m: float = 0.0
     y_m: float = 0.0
     z_m: float = 0.0
+    #: Start attitude (Z-Y-X Euler angles of the body in the world frame), deg.
     roll_deg: float = 0.0
     pitch_deg: float = 0.0
     yaw_deg: float = 0.0
+    #: Variances of the prior: rotation, rad²; translation, m².
     rot_var: float = 1e-10
     trans_var: float = 1e-10
 
@@ -97,6 +129,14 @@ class PriorConfig:
 class OptimizerConfig:
     """Levenberg–Marquardt settings (GTSAM ``LevenbergMarquardtParams``)."""
 
+    RANGES: ClassVar = {
+        "max_iterations": "[1, 100000]",
+        "relative_error_tol": "[0, 1]",
+        "absolute_error_tol": "[0, 1e30]",
+        "stack_mib": "[8, 65536]",
+    }
+
+    #: Levenberg–Marquardt iterations at most.
     max_iterations: int = 100
     #: Stop when an iteration lowers the error by less than this share (GTSAM's default).
     relative_error_tol: float = 1e-5
@@ -126,6 +166,12 @@ class OptimizerConfig:
 @dataclass(frozen=True)
 class FuseConfig:
     """Everything ``uwfuse fuse`` uses; the TOML table ``[fuse]``."""
+
+    RANGES: ClassVar = {
+        "scale_guard": "(0, 1)",
+        "camera_lever_arm_m": "[-100, 100]",
+        "sonar_min_inliers": "[0, 1000000]",
+    }
 
     #: Eq. 8 guard: a unit-direction component below this is not divided by (paper: 0.1).
     scale_guard: float = 0.1

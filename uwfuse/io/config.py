@@ -3,12 +3,18 @@
 Every value here is used only where the input carries none (camera.yaml / sonar.yaml / MCAP
 metadata ``uwfuse.camera`` / ``uwfuse.sonar`` / ``sensor_msgs/msg/CameraInfo``). Mounts are
 ``[x, y, z, roll_deg, pitch_deg, yaw_deg]`` of the sensor frame in the body (FRD) frame.
+Each class's ``RANGES`` gives the valid interval of its numbers (``uwfuse.config``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import ClassVar, Literal
+
+from uwfuse.errors import ConfigError
+
+#: a mount: x, y, z within ±100 m of the body origin, angles within ±360°
+_MOUNT = ("[-100, 100]",) * 3 + ("[-360, 360]",) * 3
 
 #: keys of the ``[input]`` table that older configs set in ``[estimate]`` (same names there)
 MOVED_FROM_ESTIMATE = (
@@ -29,17 +35,44 @@ class FanConfig:
     Negative origins mean "bottom centre"; ``m_per_px`` 0 means ``range_max_m / height``.
     """
 
+    RANGES: ClassVar = {
+        "range_min_m": "[0, 10000)",
+        "range_max_m": "(0, 10000]",
+        "fov_deg": "(0, 360]",
+        "origin_col": "[-1e6, 1e6]",
+        "origin_row": "[-1e6, 1e6]",
+        "m_per_px": "[0, 1000]",
+    }
+
+    #: nearest and farthest range the fan image shows, m
     range_min_m: float = 0.0
     range_max_m: float = 30.0
+    #: horizontal field of view of the fan, deg
     fov_deg: float = 45.0
+    #: fan apex, pixel column and row (negative: bottom centre of the image)
     origin_col: float = -1.0
     origin_row: float = -1.0
+    #: metres per pixel of the fan image (0: range_max_m / image height)
     m_per_px: float = 0.0
+
+    def validate(self) -> None:
+        if not self.range_min_m < self.range_max_m:
+            raise ConfigError(
+                "config keys 'input.fan.range_*_m': need range_min_m < range_max_m, got "
+                f"{self.range_min_m!r} and {self.range_max_m!r}"
+            )
 
 
 @dataclass(frozen=True)
 class InputConfig:
     """Sensor description for inputs that lack it (docs/design.md, "Folder input")."""
+
+    RANGES: ClassVar = {
+        "camera_extrinsic": _MOUNT,
+        "sonar_extrinsic": _MOUNT,
+        "camera_intrinsics": ("(0, 1e6]", "(0, 1e6]", "[-1e6, 1e6]", "[-1e6, 1e6]"),
+        "stamp_slack_s": "[0, 86400]",
+    }
 
     fan: FanConfig = field(default_factory=FanConfig)
     #: camera mount [x, y, z, roll_deg, pitch_deg, yaw_deg]; the default looks forward

@@ -1,6 +1,6 @@
 """Camera renderer: pinhole with OpenCV distortion, ray cast against the world's height field.
 
-Per frame: rays through a coarse pixel grid (every ``raycast_step`` px, undistorted with
+Per frame: rays through a coarse pixel grid (every ``RAYCAST_STEP`` px, undistorted with
 ``cv2.undistortPoints``) are marched from the nearest possible surface level to the farthest
 and the first crossing is refined by the secant method (so keels occlude what is behind
 them); the ray length is interpolated bilinearly to every pixel and the hit point recomputed
@@ -19,6 +19,9 @@ import numpy as np
 from uwfuse.geometry import make_T
 from uwfuse.sim.config import CAMERA_DOWN_R, CAMERA_UP_R, SimConfig
 from uwfuse.sim.world import World
+
+#: ray casting runs on a grid this many px apart, bilinear in between
+RAYCAST_STEP = 6
 
 
 def camera_T_body_sensor(cfg: SimConfig) -> np.ndarray:
@@ -57,7 +60,7 @@ class CameraRenderer:
         self.D = np.asarray(c.distortion, float)
         self.T_bs = camera_T_body_sensor(cfg)
         self.fx = float(self.K[0, 0])
-        step = c.raycast_step
+        step = RAYCAST_STEP
         wc = int(np.ceil((self.W - 1) / step)) + 1
         hc = int(np.ceil((self.H - 1) / step)) + 1
         uc = np.linspace(0, self.W - 1, wc)

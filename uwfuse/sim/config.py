@@ -6,17 +6,19 @@ Frozen dataclasses, nested one table per part: ``[sim.world]``, ``[sim.vehicle]`
 z out of the lens, sonar x along the fan's centre beam / y starboard / z down).
 
 The CLI options ``--duration``, ``--scenario``, ``--seed``, ``--camera-size`` and
-``--surface`` override the matching keys of a ``--config`` file.
+``--surface`` override the matching keys of a ``--config`` file. Each class's ``RANGES``
+gives the valid interval of its numbers (``uwfuse.config``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 
+from uwfuse.config_schema import check_tree
 from uwfuse.errors import ConfigError
 
 Matrix4 = tuple[tuple[float, ...], ...]
@@ -42,6 +44,20 @@ class WorldConfig:
     by up to ``keel_depth_m``.
     """
 
+    RANGES: ClassVar = {
+        "ice_base_depth_m": "[0, 1000]",
+        "seafloor_depth_m": "(0, 11000]",
+        "keel_depth_m": "[0, 100]",
+        "n_keels": "[0, 10000]",
+        "keel_width_m": "(0, 1000]",
+        "roughness_m": "[0, 10]",
+        "lead_fraction": "[0, 1)",
+        "texture_contrast": "[0, 10]",
+        "feature_density_per_100m2": "[0, 1000]",
+        "feature_contrast": "[0, 1]",
+    }
+
+    #: Depth of the ice's flat base level and of the seafloor (NED), m.
     ice_base_depth_m: float = 1.5
     seafloor_depth_m: float = 22.0
     #: Largest keel draft below the base level (or mound height above the seafloor), m.
@@ -59,24 +75,30 @@ class WorldConfig:
     #: Strong features (dark brine drainage spots / sediment patches) per 100 m².
     feature_density_per_100m2: float = 4.0
     feature_contrast: float = 0.6
-    #: Height-grid resolution, m (relief is bilinear between grid nodes).
-    grid_res_m: float = 0.1
-    #: Margin around the vehicle path covered by the world, m (sonar range + some).
-    margin_m: float = 40.0
-
-    def validate(self) -> None:
-        if self.grid_res_m <= 0 or self.margin_m <= 0:
-            raise ConfigError("config keys 'sim.world.grid_res_m' and 'margin_m' must be > 0")
-        if self.keel_depth_m < 0 or self.roughness_m < 0:
-            raise ConfigError("config keys 'sim.world.keel_depth_m', 'roughness_m' must be ≥ 0")
-        if not 0 <= self.lead_fraction < 1:
-            raise ConfigError("config key 'sim.world.lead_fraction' must be in [0, 1)")
 
 
 @dataclass(frozen=True)
 class VehicleConfig:
     """Smooth 6-DOF survey motion: legs joined by turns, depth changes, small roll/pitch."""
 
+    RANGES: ClassVar = {
+        "speed_min_mps": "(0, 20]",
+        "speed_max_mps": "(0, 20]",
+        "leg_duration_s": "(0, 1e6]",
+        "turn_angle_deg": "[-360, 360]",
+        "turn_duration_s": "(0, 1e6]",
+        "clearance_m": "[0, 1000]",
+        "depth_change_m": "[0, 1000]",
+        "depth_period_s": "(0, 1e6]",
+        "roll_amplitude_deg": "[0, 90)",
+        "roll_period_s": "(0, 1e6]",
+        "pitch_amplitude_deg": "[0, 90)",
+        "pitch_period_s": "(0, 1e6]",
+        "sway_amplitude_mps": "[0, 20]",
+        "initial_yaw_deg": "[-360, 360]",
+    }
+
+    #: Forward speed varies smoothly between these, m/s.
     speed_min_mps: float = 0.3
     speed_max_mps: float = 1.5
     #: Straight survey leg duration, s (legs alternate with turns).
@@ -100,15 +122,37 @@ class VehicleConfig:
     def validate(self) -> None:
         if not 0 < self.speed_min_mps <= self.speed_max_mps:
             raise ConfigError("config keys 'sim.vehicle.speed_*_mps': need 0 < min ≤ max")
-        for k in ("leg_duration_s", "turn_duration_s", "depth_period_s"):
-            if getattr(self, k) <= 0:
-                raise ConfigError(f"config key 'sim.vehicle.{k}' must be > 0")
 
 
 @dataclass(frozen=True)
 class CameraConfig:
     """Pinhole camera with OpenCV distortion, ray-cast against the surface."""
 
+    RANGES: ClassVar = {
+        "width": "[16, 8192]",
+        "height": "[16, 8192]",
+        "fps": "(0, 1000]",
+        "hfov_deg": "(0, 179]",
+        "fx": "(0, 1e6]",
+        "fy": "(0, 1e6]",
+        "cx": "[-1e6, 1e6]",
+        "cy": "[-1e6, 1e6]",
+        "distortion": "[-100, 100]",
+        "R_body_sensor": "[-1, 1]",
+        "t_body_sensor_m": "[-100, 100]",
+        "jpeg_quality": "[1, 100]",
+        "attenuation_per_m": "[0, 10]",
+        "backscatter": "[0, 10]",
+        "vignetting": "[0, 10]",
+        "light_offset_m": "[-100, 100]",
+        "read_noise": "[0, 1000]",
+        "shot_noise": "[0, 100]",
+        "target_mean": "(0, 255]",
+        "motion_blur_samples": "[1, 1000]",
+        "exposure_s": "[0, 10]",
+    }
+
+    #: Image size, px, and frame rate, Hz (frames per second).
     width: int = 640
     height: int = 480
     fps: float = 30.0
@@ -143,22 +187,14 @@ class CameraConfig:
     #: Motion blur: sub-frame samples averaged over ``exposure_s`` (1 = none).
     motion_blur_samples: int = 1
     exposure_s: float = 0.01
-    #: Ray casting runs on a grid ``raycast_step`` px apart, bilinear in between.
-    raycast_step: int = 6
 
     def validate(self) -> None:
-        if self.width < 16 or self.height < 16:
-            raise ConfigError("config keys 'sim.camera.width/height' must be ≥ 16")
-        if self.fps <= 0:
-            raise ConfigError("config key 'sim.camera.fps' must be > 0")
         if len(self.distortion) not in (4, 5, 8):
             raise ConfigError("config key 'sim.camera.distortion' must have 4, 5 or 8 values")
         if self.R_body_sensor is not None:
             R = np.asarray(self.R_body_sensor, float)
             if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
                 raise ConfigError("config key 'sim.camera.R_body_sensor' must be a 3×3 rotation")
-        if self.motion_blur_samples < 1 or self.raycast_step < 1:
-            raise ConfigError("config keys 'sim.camera.motion_blur_samples/raycast_step' ≥ 1")
 
     def intrinsics(self) -> tuple[float, float, float, float]:
         """(fx, fy, cx, cy) in pixels, filling the defaults from ``hfov_deg`` and the size."""
@@ -177,10 +213,37 @@ class CameraConfig:
 class SonarConfig:
     """Forward-looking imaging sonar, BlueView P900-45 class."""
 
+    RANGES: ClassVar = {
+        "n_beams": "[2, 4096]",
+        "n_ranges": "[2, 8192]",
+        "range_min_m": "(0, 1000)",
+        "range_max_m": "(0, 1000]",
+        "fov_deg": "(0, 180)",
+        "vertical_aperture_deg": "(0, 90)",
+        "azimuth_beamwidth_deg": "(0, 90]",
+        "tilt_deg": "[-90, 90]",
+        "t_body_sensor_m": "[-100, 100]",
+        "frequency_hz": "(0, 1e8]",
+        "sound_speed_mps": "[1000, 2000]",
+        "ping_overhead_s": "[0, 10]",
+        "ping_s_per_m": "[0, 1]",
+        "ping_jitter": "[0, 1)",
+        "ping_offset_s": "[0, 3600]",
+        "speckle_looks": "(0, 1e9]",
+        "scene_speckle_cell_m": "[0.08, 100]",
+        "noise_floor_db": "[-200, 100]",
+        "noise_floor_db_per_m": "[-10, 10]",
+        "display_min_db": "[-200, 200]",
+        "display_max_db": "[-200, 200]",
+    }
+
+    #: Beams (columns) and range bins (rows) of each ping.
     n_beams: int = 256
     n_ranges: int = 512
+    #: Nearest and farthest range, m.
     range_min_m: float = 1.0
     range_max_m: float = 30.0
+    #: Horizontal field of view and vertical aperture (full width at half maximum), deg.
     fov_deg: float = 45.0
     vertical_aperture_deg: float = 20.0
     #: Horizontal -3 dB beam width (blurs the image across beams), deg.
@@ -208,8 +271,9 @@ class SonarConfig:
     #: resolution cell changes (on the centre beam slowly, off axis within centimetres), as a
     #: real sonar's; the per-ping gamma then stands for what else differs between pings (its
     #: looks set how well two pings from one pose correlate).
-    #: The lattice must be at least two samples (2 / ``samples_per_m``); 8 cm is coarser than a
-    #: 30 m fan's beams are apart at 256 beams, so far-range cells hold few scatterers.
+    #: The lattice must be at least two surface samples (2 / ``sim.sonar.SAMPLES_PER_M``:
+    #: 0.08 m); 8 cm is coarser than a 30 m fan's beams are apart at 256 beams, so far-range
+    #: cells hold few scatterers.
     speckle_model: Literal["ping", "scene"] = "ping"
     scene_speckle_cell_m: float = 0.08
     #: Noise floor after gain, dB re the mean surface return at 10 m, and its rise per m.
@@ -221,24 +285,13 @@ class SonarConfig:
     dtype: Literal["uint8", "uint16"] = "uint8"
     #: Folder layout file type for pings.
     file_format: Literal["png", "npy"] = "png"
-    #: Surface samples per metre along each beam, and extra beams rendered per output beam.
-    samples_per_m: float = 25.0
-    beam_supersample: int = 1
 
     def validate(self) -> None:
-        if self.n_beams < 2 or self.n_ranges < 2:
-            raise ConfigError("config keys 'sim.sonar.n_beams/n_ranges' must be ≥ 2")
-        if not 0 < self.range_min_m < self.range_max_m:
-            raise ConfigError("config keys 'sim.sonar.range_*_m': need 0 < min < max")
-        if not 0 < self.fov_deg < 180 or not 0 < self.vertical_aperture_deg < 90:
-            raise ConfigError("config keys 'sim.sonar.fov_deg/vertical_aperture_deg' out of range")
-        if self.speckle_looks <= 0:
-            raise ConfigError("config key 'sim.sonar.speckle_looks' must be > 0")
-        if self.speckle_model == "scene" and self.scene_speckle_cell_m < 2.0 / self.samples_per_m:
+        if not self.range_min_m < self.range_max_m:
+            raise ConfigError("config keys 'sim.sonar.range_*_m': need range_min_m < range_max_m")
+        if not self.display_min_db < self.display_max_db:
             raise ConfigError(
-                "config key 'sim.sonar.scene_speckle_cell_m' must be at least two surface "
-                f"samples (2 / samples_per_m = {2.0 / self.samples_per_m:g} m): a finer "
-                "scatterer lattice would be aliased by the samples and decorrelate at random"
+                "config keys 'sim.sonar.display_*_db': need display_min_db < display_max_db"
             )
 
     def ping_period_s(self) -> float:
@@ -261,9 +314,22 @@ class SonarConfig:
 class SimConfig:
     """Simulator parameters: one synthetic dive."""
 
+    RANGES: ClassVar = {
+        "duration_s": "(0, 86400]",
+        "seed": "[0, 4294967295]",
+        "start_time_s": "[0, 4e9]",
+        "dropout_windows": "[3, 1000]",
+    }
+
+    #: Length of the dive, s.
     duration_s: float = 60.0
+    #: "nominal": survey under ridged ice; "dropouts": camera and sonar out in turn
+    #: (``dropout_windows``); "featureless": a flat refrozen lead, both sensors weak;
+    #: "turns": tight turns between short legs, with depth changes (uwfuse.sim.scenarios).
     scenario: Literal["nominal", "dropouts", "featureless", "turns"] = "nominal"
+    #: What the sensors look at: the ice above or the seafloor below.
     surface: Literal["ice", "seafloor"] = "ice"
+    #: Seed of every random draw (world, motion, noise): the same seed, the same dive.
     seed: int = 0
     #: Time of the first camera frame, s since the UNIX epoch.
     start_time_s: float = 1_700_000_000.0
@@ -276,10 +342,8 @@ class SimConfig:
     sonar: SonarConfig = field(default_factory=SonarConfig)
 
     def validate(self) -> None:
-        if self.duration_s <= 0:
-            raise ConfigError("config key 'sim.duration_s' must be > 0")
-        if self.dropout_windows < 3:
-            raise ConfigError("config key 'sim.dropout_windows' must be ≥ 3")
+        """Every number of the tree in range (also after command-line overrides)."""
+        check_tree(self, "sim")
 
     def replace(self, **kw) -> SimConfig:
         """A copy with top-level keys or ``camera=``/``sonar=`` dicts of nested keys replaced."""

@@ -4,7 +4,7 @@ Geometry (sonar frame: x along the fan's centre beam, y starboard, z down; the f
 pitched toward the surface by ``tilt_deg``): the returns of the beam at bearing b come from
 the half-plane of constant bearing, spanned by the horizontal fan direction
 a = (cos b, sin b, 0) and the "toward the surface" axis n = (0, 0, ∓1). For each beam the
-surface is sampled along a at ``samples_per_m``; at each horizontal distance u the height w
+surface is sampled along a at ``SAMPLES_PER_M``; at each horizontal distance u the height w
 of the surface in that half-plane is solved by fixed-point iteration (the world is a height
 field), giving slant range r = √(u² + w²) and elevation e = atan2(w, u). A sample is
 visible if no nearer sample has a smaller elevation (running minimum: keels cast shadows).
@@ -34,6 +34,12 @@ from uwfuse.geometry import make_T, rot_y
 from uwfuse.sim.config import SimConfig
 from uwfuse.sim.world import World
 
+#: surface samples per metre along each beam (``sim.sonar.scene_speckle_cell_m`` must be at
+#: least two of them: 0.08 m)
+SAMPLES_PER_M = 25.0
+#: beams rendered per output beam
+BEAM_SUPERSAMPLE = 1
+
 
 def sonar_T_body_sensor(cfg: SimConfig) -> np.ndarray:
     """4×4 pose of the sonar frame (tilted toward the surface) in the body frame."""
@@ -53,12 +59,12 @@ class SonarRenderer:
         self.ranges = s.ranges()
         self.bearings = s.bearings()
         self.n_beams, self.n_ranges = s.n_beams, s.n_ranges
-        ss = max(1, int(s.beam_supersample))
+        ss = BEAM_SUPERSAMPLE
         db = (self.bearings[1] - self.bearings[0]) / ss
         self.render_bearings = self.bearings[0] + db * (np.arange(self.n_beams * ss) - (ss - 1) / 2)
         self.ss = ss
-        self.u = np.arange(0.3, s.range_max_m + 0.5 / s.samples_per_m, 1.0 / s.samples_per_m)
-        self.du = 1.0 / s.samples_per_m
+        self.u = np.arange(0.3, s.range_max_m + 0.5 / SAMPLES_PER_M, 1.0 / SAMPLES_PER_M)
+        self.du = 1.0 / SAMPLES_PER_M
         self.dbear = abs(db)
         self.sigma_e = np.radians(s.vertical_aperture_deg) / 2.3548
         self.dr = (s.range_max_m - s.range_min_m) / (s.n_ranges - 1)

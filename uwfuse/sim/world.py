@@ -19,6 +19,10 @@ import numpy as np
 from uwfuse.sim.config import SimConfig
 
 _TILE = 256
+#: height-grid resolution, m (relief is bilinear between grid nodes)
+GRID_RES_M = 0.1
+#: margin around the vehicle path covered by the world, m (sonar range + some)
+MARGIN_M = 40.0
 
 
 @dataclass
@@ -45,9 +49,9 @@ class World:
         wc = cfg.world
         rng = np.random.default_rng([cfg.seed, 7])
         self.sign = 1.0 if cfg.surface == "ice" else -1.0
-        self.res = float(wc.grid_res_m)
-        lo = np.asarray(xy_min, float) - wc.margin_m
-        hi = np.asarray(xy_max, float) + wc.margin_m
+        self.res = GRID_RES_M
+        lo = np.asarray(xy_min, float) - MARGIN_M
+        hi = np.asarray(xy_max, float) + MARGIN_M
         self.x0, self.y0 = float(lo[0]), float(lo[1])
         nx = int(np.ceil((hi[0] - lo[0]) / self.res)) + 1
         ny = int(np.ceil((hi[1] - lo[1]) / self.res)) + 1
