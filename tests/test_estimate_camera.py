@@ -108,7 +108,7 @@ def test_sequence_keeps_tracks_and_resets_on_period() -> None:
     assert np.median(dir_err) < 3.0 and max(dir_err) < 6.0
     for m in results:
         assert math.degrees(m.drpy[2]) == pytest.approx(0.3, abs=0.05)
-    # tracks are carried between pairs (≈390 > redetect_below); corners are detected only on
+    # tracks are carried between pairs (≈390 > camera.REDETECT_BELOW); corners are detected only on
     # the first pair and at the first pair whose t0 is past the 0.1 s period (t0 = 0.133 s)
     assert detections == [0, 0]
     assert [m.tracks > 300 for m in results] == [True] * 7

@@ -28,7 +28,7 @@ T = TypeVar("T")
 def _check_value(name: str, value: Any, tp: Any) -> Any:
     """Coerce/validate one TOML value against a dataclass field type."""
     origin = typing.get_origin(tp)
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ConfigError(f"config key '{name}' must be a table, got {type(value).__name__}")
         return from_mapping(tp, value, prefix=name)

@@ -11,7 +11,6 @@ command-line overrides).
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import re
 from typing import Any
@@ -45,7 +44,6 @@ class Interval:
         return lo_ok and hi_ok
 
 
-@functools.cache
 def ranges(cls: type) -> dict[str, tuple[Interval, ...]]:
     """The ``RANGES`` of config class ``cls``, parsed: key → one interval (for every element)
     or one per element."""
