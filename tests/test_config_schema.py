@@ -175,3 +175,31 @@ def test_config_command_prints_every_key_commented_and_reads_back(tmp_path: Path
     mine.write_text("[estimate.camera]\nreset_period_s = 2.5\n")
     r2 = CliRunner().invoke(cli, ["config", "estimate", "--config", str(mine)])
     assert "reset_period_s = 2.5" in r2.stdout and "[fuse]" not in r2.stdout
+
+
+@pytest.mark.parametrize(
+    ("text", "key", "where"),
+    [
+        ("[estimate.camera]\nmethod = 'ransac'", "estimate.camera.method", "USAC_ACCURATE"),
+        ("[estimate.camera.flow]\nwindow_px = 31", "estimate.camera.flow", "camera.FLOW"),
+        ("[sim.camera]\nraycast_step = 2", "sim.camera.raycast_step", "RAYCAST_STEP"),
+    ],
+)
+def test_a_key_that_is_no_longer_a_setting_says_what_holds_it(
+    tmp_path: Path, text: str, key: str, where: str
+) -> None:
+    f = tmp_path / "c.toml"
+    f.write_text(text + "\n")
+    r = CliRunner().invoke(cli, ["config", "--config", str(f)])
+    assert r.exit_code == 1 and f"'{key}' is no longer a setting" in r.stderr and where in r.stderr
+
+
+def test_removed_keys_are_not_keys() -> None:
+    from uwfuse.config import REMOVED
+    from uwfuse.config_doc import keys
+
+    real = {
+        f"{k.table}.{k.name}" for name, cfg in load_config(None).items() for k in keys(cfg, name)
+    }
+    tables = {k.rsplit(".", 1)[0] for k in real}
+    assert not set(REMOVED) & (real | tables)

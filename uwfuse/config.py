@@ -24,6 +24,39 @@ from uwfuse.errors import ConfigError
 
 T = TypeVar("T")
 
+#: keys (and tables) that are no longer settings → what holds the value now
+REMOVED = {
+    "estimate.sonar.corners": "uwfuse.estimate.sonar.CORNERS",
+    "estimate.sonar.flow": "uwfuse.estimate.sonar.FLOW",
+    "estimate.sonar.ransac_iterations": "uwfuse.estimate.sonar.RANSAC_ITERATIONS",
+    "estimate.sonar.seed": "uwfuse.estimate.sonar.RANSAC_SEED",
+    "estimate.sonar.flatfield_sigma_px": "uwfuse.estimate.sonar_image.FLATFIELD_SIGMA_PX",
+    "estimate.sonar.max_image_px": "uwfuse.estimate.sonar_image.MAX_IMAGE_PX",
+    "estimate.sonar.border_margin_px": "uwfuse.estimate.sonar_image.BORDER_MARGIN_PX",
+    "estimate.sonar.auto_tilt_deg": "uwfuse.estimate.sonar_image.AUTO_TILT_DEG",
+    "estimate.sonar.leading_edge_fraction": "uwfuse.estimate.sonar_image.LEADING_EDGE_FRACTION",
+    "estimate.sonar.resolution_m": "the median range-bin spacing",
+    "estimate.sonar.aid_window_pairs": "uwfuse.estimate.camera_aid_pass.AID_WINDOW_PAIRS",
+    "estimate.sonar.clahe_clip": "off (its fixed tiles pull the tracking toward zero motion)",
+    "estimate.sonar.gaussian_sigma_px": "off (a blur makes LK under-read the shift)",
+    "estimate.camera.corners": "uwfuse.estimate.camera.CORNERS",
+    "estimate.camera.flow": "uwfuse.estimate.camera.FLOW",
+    "estimate.camera.redetect_below": "uwfuse.estimate.camera.REDETECT_BELOW",
+    "estimate.camera.ransac_confidence": "uwfuse.estimate.camera.RANSAC_CONFIDENCE",
+    "estimate.camera.method": "OpenCV's USAC_ACCURATE",
+    "estimate.camera.planar_check": "always on",
+    "estimate.camera.planar_ratio": "uwfuse.estimate.camera.PLANAR_RATIO",
+    "estimate.camera.rotation_given_direction": "always on",
+    "estimate.camera.direction_baseline_frames": "uwfuse.estimate.camera.DIRECTION_BASELINE_FRAMES",
+    "estimate.camera.max_depth_baselines": "uwfuse.estimate.camera.MAX_DEPTH_BASELINES",
+    "estimate.camera.min_parallax_px": "uwfuse.estimate.camera.MIN_PARALLAX_PX",
+    "sim.world.grid_res_m": "uwfuse.sim.world.GRID_RES_M",
+    "sim.world.margin_m": "uwfuse.sim.world.MARGIN_M",
+    "sim.camera.raycast_step": "uwfuse.sim.camera.RAYCAST_STEP",
+    "sim.sonar.samples_per_m": "uwfuse.sim.sonar.SAMPLES_PER_M",
+    "sim.sonar.beam_supersample": "uwfuse.sim.sonar.BEAM_SUPERSAMPLE",
+}
+
 
 def _check_value(name: str, value: Any, tp: Any) -> Any:
     """Coerce/validate one TOML value against a dataclass field type."""
@@ -95,6 +128,8 @@ def from_mapping(cls: type[T], data: dict[str, Any], prefix: str = "") -> T:
     for key, value in data.items():
         full = f"{prefix}.{key}" if prefix else key
         if key not in fields:
+            if full in REMOVED:
+                raise ConfigError(f"config key '{full}' is no longer a setting: {REMOVED[full]}")
             raise ConfigError(f"unknown config key '{full}' (known: {', '.join(sorted(fields))})")
         kwargs[key] = _check_value(full, value, hints[key])
         check_numbers(full, kwargs[key], valid.get(key))
