@@ -2,8 +2,11 @@
 
 One file configures every stage, one table per stage (``[input]``, ``[fuse]``, ``[estimate]``,
 ``[sim]``).
-Unknown keys and wrong types are rejected with a :class:`~uwfuse.errors.ConfigError` that
-names the key. Defaults equal the paper's values.
+Unknown keys, wrong types and numbers out of range are rejected with a
+:class:`~uwfuse.errors.ConfigError` that names the key. Every number must be finite; each
+config class declares the valid interval of its numbers in a ``RANGES`` class attribute
+(``{"key": "[0, 1)"}``; for an array, one interval for every element or one per element),
+checked where the TOML is parsed. Defaults equal the paper's values.
 """
 
 from __future__ import annotations
@@ -16,15 +19,49 @@ import typing
 from pathlib import Path
 from typing import Any, TypeVar
 
+from uwfuse.config_schema import check_numbers, ranges
 from uwfuse.errors import ConfigError
 
 T = TypeVar("T")
+
+#: keys (and tables) that are no longer settings → what holds the value now
+REMOVED = {
+    "estimate.sonar.corners": "uwfuse.estimate.sonar.CORNERS",
+    "estimate.sonar.flow": "uwfuse.estimate.sonar.FLOW",
+    "estimate.sonar.ransac_iterations": "uwfuse.estimate.sonar.RANSAC_ITERATIONS",
+    "estimate.sonar.seed": "uwfuse.estimate.sonar.RANSAC_SEED",
+    "estimate.sonar.flatfield_sigma_px": "uwfuse.estimate.sonar_image.FLATFIELD_SIGMA_PX",
+    "estimate.sonar.max_image_px": "uwfuse.estimate.sonar_image.MAX_IMAGE_PX",
+    "estimate.sonar.border_margin_px": "uwfuse.estimate.sonar_image.BORDER_MARGIN_PX",
+    "estimate.sonar.auto_tilt_deg": "uwfuse.estimate.sonar_image.AUTO_TILT_DEG",
+    "estimate.sonar.leading_edge_fraction": "uwfuse.estimate.sonar_image.LEADING_EDGE_FRACTION",
+    "estimate.sonar.resolution_m": "the median range-bin spacing",
+    "estimate.sonar.aid_window_pairs": "uwfuse.estimate.camera_aid_pass.AID_WINDOW_PAIRS",
+    "estimate.sonar.clahe_clip": "off (its fixed tiles pull the tracking toward zero motion)",
+    "estimate.sonar.gaussian_sigma_px": "off (a blur makes LK under-read the shift)",
+    "estimate.camera.corners": "uwfuse.estimate.camera.CORNERS",
+    "estimate.camera.flow": "uwfuse.estimate.camera.FLOW",
+    "estimate.camera.redetect_below": "uwfuse.estimate.camera.REDETECT_BELOW",
+    "estimate.camera.ransac_confidence": "uwfuse.estimate.camera.RANSAC_CONFIDENCE",
+    "estimate.camera.method": "OpenCV's USAC_ACCURATE",
+    "estimate.camera.planar_check": "always on",
+    "estimate.camera.planar_ratio": "uwfuse.estimate.camera.PLANAR_RATIO",
+    "estimate.camera.rotation_given_direction": "always on",
+    "estimate.camera.direction_baseline_frames": "uwfuse.estimate.camera.DIRECTION_BASELINE_FRAMES",
+    "estimate.camera.max_depth_baselines": "uwfuse.estimate.camera.MAX_DEPTH_BASELINES",
+    "estimate.camera.min_parallax_px": "uwfuse.estimate.camera.MIN_PARALLAX_PX",
+    "sim.world.grid_res_m": "uwfuse.sim.world.GRID_RES_M",
+    "sim.world.margin_m": "uwfuse.sim.world.MARGIN_M",
+    "sim.camera.raycast_step": "uwfuse.sim.camera.RAYCAST_STEP",
+    "sim.sonar.samples_per_m": "uwfuse.sim.sonar.SAMPLES_PER_M",
+    "sim.sonar.beam_supersample": "uwfuse.sim.sonar.BEAM_SUPERSAMPLE",
+}
 
 
 def _check_value(name: str, value: Any, tp: Any) -> Any:
     """Coerce/validate one TOML value against a dataclass field type."""
     origin = typing.get_origin(tp)
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ConfigError(f"config key '{name}' must be a table, got {type(value).__name__}")
         return from_mapping(tp, value, prefix=name)
@@ -96,12 +133,16 @@ def from_mapping(cls: type[T], data: dict[str, Any], prefix: str = "") -> T:
     """
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    valid = ranges(cls)
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
         full = f"{prefix}.{key}" if prefix else key
         if key not in fields:
+            if full in REMOVED:
+                raise ConfigError(f"config key '{full}' is no longer a setting: {REMOVED[full]}")
             raise ConfigError(f"unknown config key '{full}' (known: {', '.join(sorted(fields))})")
         kwargs[key] = _check_value(full, value, hints[key])
+        check_numbers(full, kwargs[key], valid.get(key))
     try:
         obj = cls(**kwargs)
     except (TypeError, ValueError) as e:
@@ -128,13 +169,6 @@ def to_mapping(obj: Any) -> dict[str, Any]:
     return out
 
 
-def to_toml(obj: Any, table: str) -> str:
-    """The effective configuration as TOML text: ``obj`` as the table ``[table]``."""
-    import tomli_w
-
-    return tomli_w.dumps({table: to_mapping(obj)})
-
-
 def read_toml(path: str | Path) -> dict[str, Any]:
     """Read a TOML file into a dict; a missing or malformed file is a ConfigError."""
     p = Path(path)
@@ -145,6 +179,10 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{p}: config file not found") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise ConfigError(f"{p}: not valid TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{p}: not valid TOML: not UTF-8 text (byte {e.start})") from None
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot read the config file: {e.strerror}") from None
 
 
 def _stage_configs() -> dict[str, type]:

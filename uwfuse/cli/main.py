@@ -48,9 +48,9 @@ def cli(ctx: click.Context) -> None:
 
 
 def _register() -> None:
-    from uwfuse.cli import calibrate, estimate, fuse, inspect, report, run, simulate
+    from uwfuse.cli import calibrate, config, estimate, fuse, inspect, report, run, simulate
 
-    for mod in (simulate, estimate, fuse, report, run, inspect, calibrate):
+    for mod in (simulate, estimate, fuse, report, run, inspect, calibrate, config):
         cli.add_command(mod.command)
 
 
