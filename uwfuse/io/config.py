@@ -8,7 +8,6 @@ Each class's ``RANGES`` gives the valid interval of its numbers (``uwfuse.config
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import ClassVar, Literal
 
@@ -73,6 +72,10 @@ class InputConfig:
         "sonar_extrinsic": _MOUNT,
         "camera_intrinsics": ("(0, 1e6]", "(0, 1e6]", "[-1e6, 1e6]", "[-1e6, 1e6]"),
         "stamp_slack_s": "[0, 86400]",
+        "max_chunk_mib": "(0, 1e6]",
+        "max_image_mpx": "(0, 1e5]",
+        "outlier_factor": "(0, 1e6]",
+        "outlier_min_s": "(0, 1e9]",
     }
 
     fan: FanConfig = field(default_factory=FanConfig)
@@ -106,18 +109,6 @@ class InputConfig:
     #: (warning ``outlier_timestamp``)
     outlier_factor: float = 4.0
     outlier_min_s: float = 600.0
-
-    def validate(self) -> None:
-        """Range and finiteness of the numbers above (:class:`~uwfuse.errors.ConfigError`)."""
-        from uwfuse.errors import ConfigError
-
-        for key in ("max_chunk_mib", "max_image_mpx", "outlier_factor", "outlier_min_s"):
-            v = getattr(self, key)
-            if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"config key 'input.{key}' must be a finite number > 0, got {v}")
-        if not (math.isfinite(self.stamp_slack_s) and self.stamp_slack_s >= 0):
-            v = self.stamp_slack_s
-            raise ConfigError(f"config key 'input.stamp_slack_s' must be finite and >= 0, got {v}")
 
     @property
     def max_chunk_bytes(self) -> int:
