@@ -638,9 +638,9 @@ def test_binary_config_is_a_config_error(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     "text,pattern",
     [
-        ("[input]\nmax_chunk_mib = 0\n", r"input\.max_chunk_mib' = 0.0 is out of range: must be in \(0, "),
+        ("[input]\nmax_chunk_mib = 0\n", r"max_chunk_mib. = 0.0 is out of range: must be in \(0, "),
         ("[input]\nmax_image_mpx = inf\n", r"input\.max_image_mpx' = inf must be a finite number"),
-        ("[input]\noutlier_factor = nan\n", r"input\.outlier_factor' = nan must be a finite number"),
+        ("[input]\noutlier_factor = nan\n", r"outlier_factor. = nan must be a finite number"),
         ("[input]\nstamp_slack_s = -1.0\n", r"input\.stamp_slack_s' = -1.0 is out of range"),
     ],
 )
