@@ -16,9 +16,7 @@ Times in the CSVs are float seconds; records carry integer nanoseconds.
 
 from __future__ import annotations
 
-import csv
 import logging
-import math
 from collections.abc import Iterator
 from functools import cached_property, partial
 from pathlib import Path
@@ -28,6 +26,7 @@ import numpy as np
 
 from uwfuse.errors import InputError
 from uwfuse.io.config import InputConfig
+from uwfuse.io.folder_times import fps_times, listed_files, read_times, video_frame_times
 from uwfuse.io.frames import (
     CameraFrame,
     CameraInfo,
@@ -44,12 +43,15 @@ from uwfuse.io.sensors import (
     require_intrinsics,
     sonar_geometry_from_mapping,
 )
-from uwfuse.io.stamps import drop_outliers, seconds_to_ns
+from uwfuse.io.stamps import seconds_to_ns
 from uwfuse.io.warnings import Warnings
 
 __all__ = ["FolderSource", "seconds_to_ns"]
 
 log = logging.getLogger("uwfuse")
+
+#: the name tests/test_fuzz_readers.py reads times.csv by
+_read_times = read_times
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".npy")
@@ -72,116 +74,6 @@ def _read_yaml(path: Path) -> dict[str, Any] | None:
     if not isinstance(d, dict):
         raise InputError(f"{path}: expected a mapping of keys")
     return d
-
-
-def _read_times(
-    path: Path, key: str, warnings: Any = None, cfg: InputConfig | None = None
-) -> tuple[list[str], np.ndarray]:
-    """times.csv → (keys, t_ns). ``key`` is the first column name ('file' or 'frame').
-
-    Times are exact decimal seconds (:func:`~uwfuse.io.stamps.seconds_to_ns`); one that is
-    not a finite number in range is an :class:`InputError` naming its line. With
-    ``warnings``, times far outside the stream's are dropped (``outlier_timestamp``, the rule
-    of :mod:`uwfuse.io.stamps`). Rows out of time order are sorted (stable; warning
-    ``reordered_timestamps``), rows with a time equal to an earlier row's are dropped, the
-    first kept (``duplicate_timestamps``).
-    Without ``warnings`` (video frame numbers) such times are an error. Messages name file
-    lines (1-based, the header is line 1, blank lines count)."""
-    try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            reader = csv.reader(fh)
-            rows = [(reader.line_num, r) for r in reader]
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a text CSV file") from None
-    if not rows:
-        raise InputError(f"{path}: empty file")
-    header = [h.strip().lstrip("\ufeff").strip() for h in rows[0][1]]
-    if key not in header or "t" not in header:
-        raise InputError(f"{path}: need columns {key}, t (header: {', '.join(header)})")
-    ik, it = header.index(key), header.index("t")
-    keys, ts, lines = [], [], []
-    for line, r in rows[1:]:
-        if not r or all(not x.strip() for x in r):
-            continue
-        try:
-            ts.append(seconds_to_ns(r[it]))
-        except IndexError:
-            raise InputError(f"{path}: line {line}: no column t in {r!r}") from None
-        except ValueError as e:
-            raise InputError(f"{path}: line {line}: bad time: {e}") from None
-        keys.append(r[ik].strip())
-        lines.append(line)
-    t = np.asarray(ts, dtype=np.int64)
-    if warnings is not None:
-        names = [f"line {n}" for n in lines]
-        keep = drop_outliers(t, cfg or InputConfig(), warnings, str(path), names)
-        if not keep.all():
-            t, lines = t[keep], [n for n, ok in zip(lines, keep, strict=True) if ok]
-            keys = [k for k, ok in zip(keys, keep, strict=True) if ok]
-    if len(t) > 1 and np.any(np.diff(t) <= 0):
-        if warnings is None:
-            first = int(np.nonzero(np.diff(t) <= 0)[0][0]) + 1
-            raise InputError(f"{path}: line {lines[first]}: times must increase")
-        order = np.argsort(t, kind="stable")
-        back = np.nonzero(np.diff(t) < 0)[0]
-        for j in back:
-            warnings.add(
-                "reordered_timestamps",
-                int(t[j + 1]),
-                f"{path}: line {lines[j + 1]}: time {t[j + 1] / 1e9:.9f} s is before the "
-                f"previous row's ({t[j] / 1e9:.9f} s); frames sorted by time",
-            )
-        t, keys = t[order], [keys[i] for i in order]
-        lines = [lines[i] for i in order]
-        dup = np.nonzero(np.diff(t) == 0)[0] + 1
-        for j in dup:
-            warnings.add(
-                "duplicate_timestamps",
-                f"{path.parent.name}:{lines[j]}",
-                f"{path}: {keys[j]}: time {t[j] / 1e9:.9f} s repeats {keys[j - 1]}'s; dropped",
-            )
-        keep = np.ones(len(t), bool)
-        keep[dup] = False
-        t, keys = t[keep], [k for k, ok in zip(keys, keep, strict=True) if ok]
-    return keys, t
-
-
-def _listed_files(
-    d: Path, times: Path, warnings: Any, cfg: InputConfig
-) -> tuple[list[Path], np.ndarray]:
-    """The frame files of ``d`` that ``times`` (file, t) lists, and their times."""
-    keys, t = _read_times(times, "file", warnings, cfg)
-    files = [d / k for k in keys]
-    missing = [f for f in files if not f.exists()]
-    if missing:
-        raise InputError(f"{times}: listed file not found: {missing[0]}")
-    return files, t
-
-
-def _fps_times(y: dict[str, Any], n: int, no_fps: str, where: Path) -> np.ndarray:
-    """Times (ns) of ``n`` frames at camera.yaml's ``start_time + i / fps``; ``no_fps`` is
-    the error when camera.yaml has no fps."""
-    if "fps" not in y:
-        raise InputError(no_fps)
-    fps = _yaml_number(y, "fps", where)
-    t0 = _yaml_number(y, "start_time", where, 0.0)
-    if not 0 < fps <= 1e6 or abs(t0) > 9e9:
-        raise InputError(
-            f"{where}: need 0 < fps ≤ 1e6 and |start_time| ≤ 9e9 s, got fps {fps}, start_time {t0}"
-        )
-    return np.round((t0 + np.arange(n) / fps) * 1e9).astype(np.int64)
-
-
-def _yaml_number(y: dict[str, Any], key: str, where: Path, default: float | None = None) -> float:
-    """YAML value ``key`` as a finite float (:class:`InputError` naming the file and key)."""
-    v = y.get(key, default)
-    try:
-        x = float(v)
-    except (TypeError, ValueError, OverflowError):
-        raise InputError(f"{where}: key '{key}': not a number: {v!r}") from None
-    if not math.isfinite(x):
-        raise InputError(f"{where}: key '{key}': not finite: {v!r}")
-    return x
 
 
 def _window(t: np.ndarray, start_ns: int | None, end_ns: int | None) -> tuple[int, int]:
@@ -226,20 +118,9 @@ class FolderSource:
             video = videos[0]
             n = self._video_count(video)
             if times.exists():
-                keys, t = _read_times(times, "frame")
-                try:
-                    idx = [int(k) for k in keys]
-                except ValueError:
-                    raise InputError(f"{times}: column frame must hold frame numbers") from None
-                if idx != list(range(len(idx))):
-                    raise InputError(f"{times}: frames must be 0, 1, 2, ... in order")
-                if n and len(t) > n:
-                    log.warning(
-                        "%s: %d times for %d video frames; extra times ignored", times, len(t), n
-                    )
-                    t = t[:n]
+                t = video_frame_times(times, n)
             else:
-                t = _fps_times(
+                t = fps_times(
                     self._cam_yaml or {},
                     n,
                     f"{d}: video {video.name} needs times.csv (frame, t) or start_time + fps "
@@ -248,12 +129,12 @@ class FolderSource:
                 )
             return "video", [video], t
         if times.exists():
-            files, t = _listed_files(d, times, self.warnings, self.cfg)
+            files, t = listed_files(d, times, self.warnings, self.cfg)
             return "images", files, t
         files = sorted(p for p in d.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
         if not files:
             return None
-        t = _fps_times(
+        t = fps_times(
             self._cam_yaml or {},
             len(files),
             f"{d}: images need times.csv (file, t) or start_time + fps in camera.yaml",
@@ -280,7 +161,7 @@ class FolderSource:
         raws = sorted(self._son_dir.glob("*.raw")) if self._son_dir.is_dir() else []
         if not raws:
             return None
-        read = partial(_read_times, warnings=self.warnings, cfg=self.cfg)
+        read = partial(read_times, warnings=self.warnings, cfg=self.cfg)
         return OculusStream(raws, self._son_yaml, self.cfg, read, self.root / "sonar.yaml")
 
     @cached_property
@@ -295,7 +176,7 @@ class FolderSource:
             if any(p.suffix.lower() in IMAGE_SUFFIXES for p in d.iterdir()):
                 raise InputError(f"{d}: sonar frames need times.csv (file, t)")
             return None
-        return _listed_files(d, times, self.warnings, self.cfg)
+        return listed_files(d, times, self.warnings, self.cfg)
 
     # -------------------------------------------------------------- Source API
     def streams(self) -> list[StreamInfo]:
