@@ -149,7 +149,85 @@ def write_camera_estimates(path: str | Path, est: CameraEstimates) -> None:
 MAX_INLIERS = 2**31 - 1
 
 
-def _read_table(  # noqa: C901
+@dataclass(frozen=True)
+class _Layout:
+    """Where an estimates CSV keeps its columns: the ``header`` as read, the ``columns`` to
+    read and their indices ``idx``, the ``motion`` columns (empty only where inliers = 0)
+    and the columns that may be empty."""
+
+    header: list[str]
+    columns: tuple[str, ...]
+    idx: list[int]
+    motion: list[str]
+    may_be_empty: set[str]
+
+
+def _layout(
+    path: Path, header: list[str], columns: tuple[str, ...], optional: tuple[str, ...]
+) -> _Layout:
+    """The :class:`_Layout` of a file with ``header``; :class:`InputError` when a required
+    column is missing."""
+    missing = [c for c in columns if c not in header]
+    if missing:
+        shown = _printable(", ".join(header))
+        raise InputError(f"{path}: missing column(s) {', '.join(missing)} (header: {shown})")
+    motion = [c for c in columns if c not in ("t0", "t1", "inliers")]
+    if optional and all(c in header for c in optional):
+        columns = columns + optional
+    may_be_empty = set(motion) | set(optional)
+    idx = [header.index(c) for c in columns]
+    return _Layout(header, columns, idx, motion, may_be_empty)
+
+
+def _cell(at: str, c: str, s: str, may_be_empty: set[str]) -> float:
+    """The value of cell ``s`` (stripped) of column ``c``: a finite float, NaN where empty
+    and allowed to be; ``at`` names file and line in the :class:`InputError`."""
+    if s == "":
+        if c not in may_be_empty:
+            raise InputError(f"{at}: column {c} is empty")
+        return math.nan
+    try:
+        v = float(s)
+    except ValueError:
+        raise InputError(f"{at}: column {c}: not a number: {s!r}") from None
+    if not math.isfinite(v):
+        raise InputError(f"{at}: column {c}: {s} is not finite")
+    return v
+
+
+def _row_values(at: str, row: list[str], lay: _Layout) -> dict[str, float]:
+    """Column → value of one non-blank data row, validated: field count, numbers, an
+    inlier count, t1 > t0, motion present where inliers > 0."""
+    if len(row) < len(lay.header):
+        raise InputError(f"{at}: {len(row)} fields, expected {len(lay.header)}")
+    vals = {
+        c: _cell(at, c, row[j].strip(), lay.may_be_empty)
+        for c, j in zip(lay.columns, lay.idx, strict=True)
+    }
+    n = vals["inliers"]
+    if not 0 <= n <= MAX_INLIERS or n != int(n):
+        raw = row[lay.header.index("inliers")]
+        raise InputError(f"{at}: column inliers: {raw!r} is not a count in 0…{MAX_INLIERS}")
+    if vals["t1"] <= vals["t0"]:
+        raise InputError(f"{at}: t1 ≤ t0 ({vals['t1']} ≤ {vals['t0']})")
+    if n > 0 and any(math.isnan(vals[c]) for c in lay.motion):
+        empty = [c for c in lay.motion if math.isnan(vals[c])]
+        raise InputError(f"{at}: column {empty[0]} is empty but inliers = {int(n)}")
+    return vals
+
+
+def _check_t0_increasing(path: Path, t0: np.ndarray, lines: list[int]) -> None:
+    """:class:`InputError` naming the first row whose t0 is not after the previous row's."""
+    if len(t0) > 1:
+        bad = np.nonzero(np.diff(t0) <= 0)[0]
+        if len(bad):
+            k = bad[0] + 1
+            raise InputError(
+                f"{path}: line {lines[k]}: t0 not increasing ({t0[k]} after {t0[k - 1]})"
+            )
+
+
+def _read_table(
     path: Path, columns: tuple[str, ...], optional: tuple[str, ...] = ()
 ) -> dict[str, np.ndarray]:
     """Read a CSV with the given columns (extra columns ignored), validating every row.
@@ -168,52 +246,14 @@ def _read_table(  # noqa: C901
                 header = [h.strip() for h in next(reader)]
             except StopIteration:
                 raise InputError(f"{path}: empty file (no header)") from None
-            missing = [c for c in columns if c not in header]
-            if missing:
-                shown = _printable(", ".join(header))
-                raise InputError(
-                    f"{path}: missing column(s) {', '.join(missing)} (header: {shown})"
-                )
-            motion = [c for c in columns if c not in ("t0", "t1", "inliers")]
-            if optional and all(c in header for c in optional):
-                columns = columns + optional
-            may_be_empty = set(motion) | set(optional)
-            idx = [header.index(c) for c in columns]
-            data: dict[str, list[float]] = {c: [] for c in columns}
+            lay = _layout(path, header, columns, optional)
+            data: dict[str, list[float]] = {c: [] for c in lay.columns}
             lines: list[int] = []
             for row in reader:
                 if not row or all(not x.strip() for x in row):
                     continue
-                at = f"{path}: line {reader.line_num}"
-                if len(row) < len(header):
-                    raise InputError(f"{at}: {len(row)} fields, expected {len(header)}")
-                vals: dict[str, float] = {}
-                for c, j in zip(columns, idx, strict=True):
-                    s = row[j].strip()
-                    if s == "":
-                        if c not in may_be_empty:
-                            raise InputError(f"{at}: column {c} is empty")
-                        vals[c] = math.nan
-                        continue
-                    try:
-                        v = float(s)
-                    except ValueError:
-                        raise InputError(f"{at}: column {c}: not a number: {s!r}") from None
-                    if not math.isfinite(v):
-                        raise InputError(f"{at}: column {c}: {s} is not finite")
-                    vals[c] = v
-                n = vals["inliers"]
-                if not 0 <= n <= MAX_INLIERS or n != int(n):
-                    raw = row[header.index("inliers")]
-                    raise InputError(
-                        f"{at}: column inliers: {raw!r} is not a count in 0…{MAX_INLIERS}"
-                    )
-                if vals["t1"] <= vals["t0"]:
-                    raise InputError(f"{at}: t1 ≤ t0 ({vals['t1']} ≤ {vals['t0']})")
-                if n > 0 and any(math.isnan(vals[c]) for c in motion):
-                    empty = [c for c in motion if math.isnan(vals[c])]
-                    raise InputError(f"{at}: column {empty[0]} is empty but inliers = {int(n)}")
-                for c in columns:
+                vals = _row_values(f"{path}: line {reader.line_num}", row, lay)
+                for c in lay.columns:
                     data[c].append(vals[c])
                 lines.append(reader.line_num)
     except UnicodeDecodeError:
@@ -222,14 +262,7 @@ def _read_table(  # noqa: C901
         raise InputError(f"{path}: malformed CSV: {e}") from None
     out = {c: np.asarray(v, dtype=float) for c, v in data.items()}
     out["line"] = np.asarray(lines, dtype=np.int64)
-    t0 = out["t0"]
-    if len(t0) > 1:
-        bad = np.nonzero(np.diff(t0) <= 0)[0]
-        if len(bad):
-            k = bad[0] + 1
-            raise InputError(
-                f"{path}: line {lines[k]}: t0 not increasing ({t0[k]} after {t0[k - 1]})"
-            )
+    _check_t0_increasing(path, out["t0"], lines)
     return out
 
 

@@ -30,8 +30,9 @@ class Scan:
     lost: dict[str, dict[str, str]]
 
 
-#: (path, size, mtime_ns) → result of a linear scan, so tasks in one process scan once
-_SCAN_CACHE: dict[tuple[str, int, int], Scan] = {}
+#: (path, size, mtime_ns, max_chunk) → result of a linear scan, so tasks in one process
+#: scan once
+_SCAN_CACHE: dict[tuple[str, int, int, int], Scan] = {}
 
 
 def cached_scan(
@@ -119,47 +120,102 @@ def chunk_messages(fh: Any, ref: ChunkRef, size: int, max_chunk: int = 256 << 20
     return [r for r in chunk_records(chunk, max_chunk) if isinstance(r, Message)]
 
 
-def scan(fh: Any, path: Path, size: int, why: str, max_chunk: int = 256 << 20) -> Scan:  # noqa: C901
+def _read_record(fh: Any, off: int, size: int, wanted: tuple[int, ...]) -> tuple[int, int, bytes]:
+    """(opcode, length, body) of the record at byte ``off``; the body of a record not
+    ``wanted`` (indexes, statistics, attachments) is skipped unread (empty). Raises
+    :class:`EOFError` on a record cut by the end of the file."""
+    fh.seek(off)
+    head = fh.read(9)
+    if len(head) < 9:
+        raise EOFError("record header cut")
+    opcode, length = head[0], int.from_bytes(head[1:], "little")
+    if off + 9 + length > size:
+        raise EOFError(f"record of {length} bytes runs past the end")
+    body = fh.read(length) if opcode in wanted else b""
+    if len(body) < (length if opcode in wanted else 0):
+        raise EOFError("record cut")
+    return opcode, length, body
+
+
+class _Found:
+    """What a linear scan has read so far: chunk references, message times per channel,
+    channels, schemas, metadata, the latest log time (ns), and the losses."""
+
+    def __init__(self) -> None:
+        self.lost = Warnings()
+        self.chunks: list[ChunkRef] = []
+        self.times: dict[int, list[int]] = {}
+        self.channels: dict[int, Any] = {}
+        self.schemas: dict[int, Any] = {}
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.last_t: int | None = None
+
+    def note(self, rec: Any) -> None:
+        """Keep a Schema or Channel record."""
+        from mcap.records import Channel, Schema
+
+        if isinstance(rec, Schema):
+            self.schemas[rec.id] = rec
+        elif isinstance(rec, Channel):
+            self.channels[rec.id] = rec
+
+    def messages(self, rec_off: int, msgs: list, is_message: bool) -> None:
+        """Index the messages ``msgs`` of the record at byte ``rec_off`` (if any)."""
+        if not msgs:
+            return
+        ts = [m.log_time for m in msgs]
+        self.chunks.append(
+            ChunkRef(rec_off, min(ts), max(ts), frozenset(m.channel_id for m in msgs), is_message)
+        )
+        for m in msgs:
+            self.times.setdefault(m.channel_id, []).append(m.log_time)
+        self.last_t = max(ts) if self.last_t is None else max(self.last_t, max(ts))
+
+    def record(self, opcode: int, body: bytes, length: int, rec_off: int, max_chunk: int) -> None:
+        """Read one wanted record (chunk, message, metadata, schema or channel); raises
+        on a corrupt one."""
+        from mcap.data_stream import ReadDataStream
+        from mcap.opcode import Opcode
+        from mcap.records import Channel, Chunk, Message, Metadata, Schema
+
+        sub = ReadDataStream(BytesIO(body))
+        if opcode == Opcode.CHUNK:
+            recs = chunk_records(Chunk.read(sub), max_chunk)
+            for r in recs:
+                self.note(r)
+            self.messages(rec_off, [r for r in recs if isinstance(r, Message)], False)
+        elif opcode == Opcode.MESSAGE:
+            self.messages(rec_off, [Message.read(sub, length)], True)
+        elif opcode == Opcode.METADATA:
+            md = Metadata.read(sub)
+            self.metadata[md.name] = dict(md.metadata)
+        else:
+            self.note((Schema if opcode == Opcode.SCHEMA else Channel).read(sub))
+
+    def index(self) -> McapIndex:
+        """The index of everything read, chunks sorted by start time, then offset."""
+        self.chunks.sort(key=lambda c: (c.start_ns, c.offset))
+        index = {cid: np.sort(np.asarray(v, dtype=np.int64)) for cid, v in self.times.items()}
+        return McapIndex(self.chunks, index, self.channels, self.schemas, self.metadata)
+
+
+def scan(fh: Any, path: Path, size: int, why: str, max_chunk: int = 256 << 20) -> Scan:
     """Stream the whole file once: every readable chunk up to the first unreadable record
     (chunks declaring more than ``max_chunk`` bytes are skipped unread).
 
     ``why`` (the reason the summary is not used) goes into the warnings."""
-    from mcap.data_stream import ReadDataStream
     from mcap.opcode import Opcode
-    from mcap.records import Channel, Chunk, Message, Metadata, Schema
 
-    lost = Warnings()
-    chunks: list[ChunkRef] = []
-    times: dict[int, list[int]] = {}
-    channels: dict[int, Any] = {}
-    schemas: dict[int, Any] = {}
-    metadata: dict[str, dict[str, str]] = {}
-    last_t: int | None = None
+    found = _Found()
+    lost = found.lost
     off = 8
-    n_bad = 0
     clean_end = False
-
-    def note(rec: Any) -> None:
-        if isinstance(rec, Schema):
-            schemas[rec.id] = rec
-        elif isinstance(rec, Channel):
-            channels[rec.id] = rec
-
     wanted = (Opcode.CHUNK, Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE, Opcode.METADATA)
     while off < size:
         try:
-            fh.seek(off)
-            head = fh.read(9)
-            if len(head) < 9:
-                raise EOFError("record header cut")
-            opcode, length = head[0], int.from_bytes(head[1:], "little")
-            if off + 9 + length > size:
-                raise EOFError(f"record of {length} bytes runs past the end")
-            # records not needed (indexes, statistics, attachments) are skipped unread
-            body = fh.read(length) if opcode in wanted else b""
-            if len(body) < (length if opcode in wanted else 0):
-                raise EOFError("record cut")
+            opcode, length, body = _read_record(fh, off, size, wanted)
         except Exception as e:
+            last_t = found.last_t
             lost.add(
                 "mcap_truncated",
                 off,
@@ -175,35 +231,10 @@ def scan(fh: Any, path: Path, size: int, why: str, max_chunk: int = 256 << 20) -
             break
         if opcode not in wanted:
             continue  # indexes, statistics, attachments: not needed
-        sub = ReadDataStream(BytesIO(body))
         try:
-            if opcode == Opcode.CHUNK:
-                recs = chunk_records(Chunk.read(sub), max_chunk)
-                msgs = [r for r in recs if isinstance(r, Message)]
-                for r in recs:
-                    note(r)
-                if msgs:
-                    ts = [m.log_time for m in msgs]
-                    chunks.append(
-                        ChunkRef(rec_off, min(ts), max(ts), frozenset(m.channel_id for m in msgs))
-                    )
-                    for m in msgs:
-                        times.setdefault(m.channel_id, []).append(m.log_time)
-                    last_t = max(ts) if last_t is None else max(last_t, max(ts))
-            elif opcode == Opcode.MESSAGE:
-                m = Message.read(sub, length)
-                chunks.append(
-                    ChunkRef(rec_off, m.log_time, m.log_time, frozenset([m.channel_id]), True)
-                )
-                times.setdefault(m.channel_id, []).append(m.log_time)
-                last_t = m.log_time if last_t is None else max(last_t, m.log_time)
-            elif opcode == Opcode.METADATA:
-                md = Metadata.read(sub)
-                metadata[md.name] = dict(md.metadata)
-            else:
-                note((Schema if opcode == Opcode.SCHEMA else Channel).read(sub))
+            found.record(opcode, body, length, rec_off, max_chunk)
         except Exception as e:  # CRC mismatch, bad compression, garbage fields
-            n_bad += 1
+            last_t = found.last_t
             lost.add(
                 "mcap_oversized_chunks" if isinstance(e, OversizedChunk) else "mcap_corrupt_chunks",
                 rec_off,
@@ -218,9 +249,7 @@ def scan(fh: Any, path: Path, size: int, why: str, max_chunk: int = 256 << 20) -
             f"{path}: ends at byte {size} without a footer; read every complete record "
             f"(summary not used: {why})",
         )
-    chunks.sort(key=lambda c: (c.start_ns, c.offset))
-    index = {cid: np.sort(np.asarray(v, dtype=np.int64)) for cid, v in times.items()}
-    return Scan(McapIndex(chunks, index, channels, schemas, metadata), lost.items)
+    return Scan(found.index(), lost.items)
 
 
 def salvage_messages(

@@ -183,11 +183,14 @@ def sonar_geometry_from_mapping(
         return SonarGeometry(
             ranges, bearings, T, cartesian_origin_px=(oc, orow), cartesian_m_per_px=s
         )
-    ranges = _numbers(d, "ranges_m", where) if "ranges_m" in d else None
-    if ranges is None:
+    if "ranges_m" in d:
+        ranges = _numbers(d, "ranges_m", where)
+    else:
         ranges = np.linspace(rmin, rmax, rows)
-    bearings = _numbers(d, "bearings_deg", where) if "bearings_deg" in d else None
-    bearings = np.linspace(-fov / 2, fov / 2, cols) if bearings is None else np.radians(bearings)
+    if "bearings_deg" in d:
+        bearings = np.radians(_numbers(d, "bearings_deg", where))
+    else:
+        bearings = np.linspace(-fov / 2, fov / 2, cols)
     if len(ranges) != rows or len(bearings) != cols:
         raise InputError(
             f"{where}geometry has {len(ranges)} ranges × {len(bearings)} beams but frames are "
