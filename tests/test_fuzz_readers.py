@@ -76,10 +76,10 @@ def _son(p: Path) -> None:
 
 
 def _times(p: Path) -> None:
-    from uwfuse.io.folder_reader import _read_times
+    from uwfuse.io.folder_times import read_times
     from uwfuse.io.warnings import Warnings
 
-    _keys, t = _read_times(p, "file", Warnings())
+    _keys, t = read_times(p, "file", Warnings())
     assert t.dtype == np.int64 and np.all(np.diff(t) > 0)
 
 

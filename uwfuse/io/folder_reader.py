@@ -50,9 +50,6 @@ __all__ = ["FolderSource", "seconds_to_ns"]
 
 log = logging.getLogger("uwfuse")
 
-#: the name tests/test_fuzz_readers.py reads times.csv by
-_read_times = read_times
-
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".npy")
 
