@@ -31,3 +31,8 @@ class OutputExistsError(UwfuseError):
 
 class RunError(UwfuseError):
     """A stage failed for a reason other than bad input (e.g. the optimizer)."""
+
+
+class WorkerDiedError(RunError):
+    """A pool worker process died (killed by a signal, e.g. the OOM killer): the run stops and
+    keeps its checkpoints for ``--resume``."""

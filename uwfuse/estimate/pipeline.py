@@ -19,7 +19,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from uwfuse.errors import InputError, UwfuseError
+from uwfuse.errors import InputError, UwfuseError, WorkerDiedError
 from uwfuse.estimate import checkpoints as ck
 from uwfuse.estimate.camera_aid_pass import aid_pass
 from uwfuse.estimate.config import EstimateConfig
@@ -91,6 +91,8 @@ def run_estimate(
             with progress_bar(plan.total_frames, progress) as advance:
                 advance(sum(r.frames for r in results.values()))
                 done = run_jobs(ex, ck.run_and_save_job, jobs, lambda r: advance(r.frames))
+        except WorkerDiedError:
+            raise  # the finished tasks stay for --resume
         except UwfuseError:
             shutil.rmtree(out / ck.PARTIAL_DIR, ignore_errors=True)  # bad input: nothing to resume
             raise

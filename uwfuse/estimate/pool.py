@@ -12,9 +12,12 @@ import sys
 import threading
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 import click
+
+from uwfuse.errors import WorkerDiedError
 
 
 def limit_threads() -> None:
@@ -87,12 +90,52 @@ def run_jobs(
 ) -> list:
     """``[fn(j) for j in jobs]`` on ``ex``, in job order; ``on_done(result)`` as each finishes
     (in the order they finish). A failed job stops the ones not yet started, and the first
-    failed job's exception (in job order) is raised."""
+    failed job's exception (in job order) is raised; a pool whose worker process died (as the
+    OOM killer does) raises :class:`~uwfuse.errors.WorkerDiedError` naming how it ended."""
     futures: list[Future] = []
-    for j in jobs:
-        futures.append(ex.submit(fn, j))
-        if futures[-1].done() and futures[-1].exception() is not None:
-            break  # an executor that runs jobs as they are submitted: stop at the first error
+    try:
+        for j in jobs:
+            futures.append(ex.submit(fn, j))
+            if futures[-1].done() and futures[-1].exception() is not None:
+                break  # an executor that runs jobs as they are submitted: stop at the first error
+    except BrokenProcessPool as e:
+        raise WorkerDiedError(_death(ex)) from e
+    procs = list((getattr(ex, "_processes", None) or {}).values())  # to name a death
+    try:
+        return _collect(futures, on_done)
+    except BrokenProcessPool as e:
+        raise WorkerDiedError(_death(ex, procs)) from e
+
+
+def _death(ex: Executor, procs: list | None = None) -> str:
+    """What ended a dead pool worker: its signal (or exit code) where the platform says."""
+    procs = procs or list((getattr(ex, "_processes", None) or {}).values())
+    codes = []
+    for p in procs:
+        with contextlib.suppress(Exception):
+            p.join(timeout=1.0)
+        if p.exitcode is not None and p.exitcode != 0:
+            codes.append(p.exitcode)
+    # the pool terminates the survivors (SIGTERM) once one has died: name another first
+    codes.sort(key=lambda c: c == -signal.SIGTERM)
+    if not codes:
+        how = "ended abruptly"
+    elif codes[0] < 0:
+        try:
+            name = signal.Signals(-codes[0]).name
+        except ValueError:
+            name = f"signal {-codes[0]}"
+        how = f"was killed by {name}" + (" (out of memory?)" if name == "SIGKILL" else "")
+    else:
+        how = f"exited with code {codes[0]}"
+    return (
+        f"a worker process {how}; the run stopped and its finished tasks are kept: "
+        "run again with --resume"
+    )
+
+
+def _collect(futures: list[Future], on_done: Callable[[Any], None] | None) -> list:
+    """The futures' results in order, ``on_done`` as each finishes (see :func:`run_jobs`)."""
     failed = False
     for f in as_completed(futures):
         if f.cancelled():
@@ -105,7 +148,8 @@ def run_jobs(
         elif on_done is not None:
             on_done(f.result())
     if failed:
-        raise next(f.exception() for f in futures if not f.cancelled() and f.exception())
+        errs = [f.exception() for f in futures if not f.cancelled() and f.exception()]
+        raise next((e for e in errs if isinstance(e, BrokenProcessPool)), errs[0])
     return [f.result() for f in futures]
 
 

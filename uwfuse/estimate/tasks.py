@@ -150,7 +150,12 @@ def plan_tasks(
 ) -> list[Task]:
     """Tasks over windows of ``camera.reset_period_s`` of stream time (multiples of it, where
     the camera tracker restarts anyway), for both streams: the unit of parallel work and of
-    ``--resume`` checkpoints. The windows do not depend on ``workers``."""
+    ``--resume`` checkpoints. The windows do not depend on ``workers``.
+
+    Only windows holding frames become tasks (an empty window's pairs are its predecessor's
+    anyway), so the count is bounded by the frames, not the time span: one outlier stamp
+    decades away adds one task, not millions. With more windows than
+    :data:`MAX_TASKS_PER_FRAME` × frames, consecutive windows are merged to that many."""
     tasks: list[Task] = []
     period = int(round(cfg.camera.reset_period_s * 1e9))
     for kind in KINDS:
@@ -161,12 +166,28 @@ def plan_tasks(
         )
         if len(t) < 2:
             continue
-        k0, k1 = int(t[0]) // period + 1, int(t[-1]) // period
-        edges = [k * period for k in range(k0, k1 + 1) if t[0] < k * period <= t[-1]]
+        edges = window_edges(np.asarray(t, dtype=np.int64), period)
         bounds = [start_ns, *edges, None]
         for i in range(len(bounds) - 1):
             tasks.append(Task(kind, i, bounds[i], bounds[i + 1], end_ns))
     return tasks
+
+
+#: at most this many tasks per frame of a stream (so a task has two frames on average)
+MAX_TASKS_PER_FRAME = 0.5
+
+
+def window_edges(t_ns: np.ndarray, period_ns: int) -> list[int]:
+    """The inner edges (ns, ascending) of the windows of ``period_ns`` that hold frames of
+    ``t_ns`` (any order): the first window starts before them, the last one is open. At most
+    ``max(1, MAX_TASKS_PER_FRAME · len(t_ns))`` windows (evenly chosen edges are kept)."""
+    ks = np.unique(t_ns // period_ns)  # the windows with frames, ascending
+    edges = [int(k) * period_ns for k in ks[1:]]
+    cap = max(1, int(MAX_TASKS_PER_FRAME * len(t_ns)))
+    if len(edges) + 1 > cap:
+        keep = np.linspace(0, len(edges), cap, endpoint=False)[1:]
+        edges = [edges[int(i)] for i in np.unique(keep.astype(np.int64))]
+    return edges
 
 
 def _source(path: str, cfg: EstimateConfig, topics: tuple[str | None, str | None]) -> Any:

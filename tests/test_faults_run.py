@@ -1,0 +1,154 @@
+"""Faults of a whole run (issue 24): bounded work on outlier stamps, a dead pool worker, the
+output folder as one transaction (lock, swap, symlinks) and one line for every error."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from tests.test_faults_mcap import tiny_mission
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def dive(tmp_path_factory) -> Path:
+    """A 4 s tiny dive in MCAP and folder form."""
+    return tiny_mission(tmp_path_factory.mktemp("faults_run") / "dive", duration_s=4.0, seed=7)
+
+
+def uwfuse(*args: str, timeout: float = 60, **kw) -> subprocess.CompletedProcess:
+    """``python -m uwfuse ARGS`` in a subprocess, its output captured; fails past ``timeout``."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), **kw.pop("env", {}))
+    return subprocess.run(
+        [sys.executable, "-m", "uwfuse", *args], cwd=ROOT, env=env, capture_output=True,
+        text=True, timeout=timeout, **kw,
+    )  # fmt: skip
+
+
+def start(*args: str) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen(
+        [sys.executable, "-m", "uwfuse", *args], cwd=ROOT, env=env, text=True,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )  # fmt: skip
+
+
+def one_line_error(stderr: str) -> str:
+    """The one ``uwfuse: …`` line of a failed command (no traceback)."""
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith("uwfuse: "), stderr
+    return lines[0]
+
+
+def tree_hashes(folder: Path) -> dict[str, str]:
+    """SHA-256 of every file under ``folder`` (relative path → hash; symlinks as their target)."""
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        rel = str(p.relative_to(folder))
+        if p.is_symlink():
+            out[rel] = "-> " + os.readlink(p)
+        elif p.is_file():
+            out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return out
+
+
+def folder_copy(dive: Path, dst: Path) -> Path:
+    """The folder form of ``dive`` (no MCAP) at ``dst``."""
+    import shutil
+
+    dst.mkdir()
+    for name in ("camera", "sonar"):
+        shutil.copytree(dive / name, dst / name)
+    for name in ("camera.yaml", "sonar.yaml", "ground_truth.csv"):
+        shutil.copy(dive / name, dst / name)
+    return dst
+
+
+# -- bounded work ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("stamp", ["3844400000.000000000", "-5.000000000"], ids=["68y", "neg"])
+def test_one_outlier_stamp_plans_few_tasks(dive, tmp_path, stamp):
+    """One camera time 68 years ahead (or negative) in times.csv: the planner cuts windows only
+    where frames are, so the run has a handful of tasks (not one per 10 s of 68 years) and
+    ends in seconds with the odd frame's pair counted."""
+    src = folder_copy(dive, tmp_path / "in")
+    times = src / "camera" / "times.csv"
+    lines = times.read_text().splitlines()
+    name, _ = lines[60].split(",")
+    lines[60] = f"{name},{stamp}"
+    times.write_text("\n".join(lines) + "\n")
+    t = time.monotonic()
+    r = uwfuse("estimate", str(src), "-o", str(tmp_path / "est"), "-q")
+    assert time.monotonic() - t < 60
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / "est" / "manifest.json").read_text())
+    n_frames = m["counts"]["frames"]
+    assert 2 <= m["counts"]["tasks"] <= 4, m["counts"]  # 1 camera + 1 sonar (+ the outlier's)
+    assert n_frames >= 140  # 120 camera frames (some may be counted lost) + 21 sonar pings
+    assert m["warnings"], "the outlier's loss is counted"
+
+
+def test_window_edges_are_bounded_by_the_frames():
+    from uwfuse.estimate.tasks import window_edges
+
+    p = 10**10  # 10 s windows
+    t = __import__("numpy").arange(0, 100 * 10**9, 10**8)  # 100 s at 10 Hz
+    assert window_edges(t, p) == [k * p for k in range(1, 10)]  # the period multiples
+    outlier = __import__("numpy").append(t[:89], 68 * 365 * 86400 * 10**9)
+    assert window_edges(outlier, p) == [68 * 365 * 86400 * 10**9 // p * p]
+    sparse = __import__("numpy").arange(1000) * 3 * p  # a frame per 30 s: a window each
+    assert len(window_edges(sparse, p)) + 1 == 500  # capped at half the frames
+
+
+# -- a dead worker ----------------------------------------------------------------------------
+
+
+def _kill_a_worker(proc: subprocess.Popen) -> bool:
+    """SIGKILL the first pool worker (a spawn child) of ``proc`` as soon as one exists."""
+    parent = psutil.Process(proc.pid)
+    deadline = time.monotonic() + 50
+    while proc.poll() is None and time.monotonic() < deadline:
+        for c in parent.children(recursive=True):
+            try:
+                if any("spawn_main" in a for a in c.cmdline()):
+                    c.send_signal(signal.SIGKILL)
+                    return True
+            except psutil.Error:
+                continue
+        time.sleep(0.01)
+    return False
+
+
+def test_killed_worker_is_an_error_and_resume_completes(dive, tmp_path):
+    cfg = tmp_path / "cfg.toml"
+    cfg.write_text("[estimate.camera]\nreset_period_s = 0.5\n")
+    ref = tmp_path / "ref"
+    r = uwfuse("estimate", str(dive / "mission.mcap"), "-o", str(ref), "--config", str(cfg), "-q")
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "est"
+    args = ["estimate", str(dive / "mission.mcap"), "-o", str(out), "--config", str(cfg), "-q"]
+    t = time.monotonic()
+    proc = start(*args, "--workers", "2")
+    assert _kill_a_worker(proc)
+    _, err = proc.communicate(timeout=60)
+    assert time.monotonic() - t < 60
+    assert proc.returncode == 1, err
+    line = one_line_error(err)
+    assert "SIGKILL" in line and "--resume" in line, line
+    assert not (out / "manifest.json").exists()
+    r = uwfuse(*args, "--workers", "2", "--resume")
+    assert r.returncode == 0, r.stderr
+    for f in ("sonar_estimates.csv", "camera_estimates.csv"):
+        assert (out / f).read_bytes() == (ref / f).read_bytes(), f
