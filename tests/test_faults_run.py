@@ -152,3 +152,92 @@ def test_killed_worker_is_an_error_and_resume_completes(dive, tmp_path):
     assert r.returncode == 0, r.stderr
     for f in ("sonar_estimates.csv", "camera_estimates.csv"):
         assert (out / f).read_bytes() == (ref / f).read_bytes(), f
+
+
+# -- one line for every error ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("args", "hint"),
+    [
+        (["estimate", "IN", "-o", "OUT", "--max-gap", "inf"], "--max-gap"),
+        (["estimate", "IN", "-o", "OUT", "--start", "nan"], "--start"),
+        (["estimate", "IN", "-o", "OUT", "--end", "inf"], "--end"),
+        (["estimate", "IN", "-o", "OUT", "--workers", "100000000"], "--workers"),
+        (["simulate", "OUT", "--camera-size", "200000x200000"], "--camera-size"),
+        (["simulate", "OUT", "--duration", "nan"], "--duration"),
+        (["run", "IN", "-o", "OUT", "--workers", str(2**63)], "--workers"),
+    ],
+    ids=["max-gap-inf", "start-nan", "end-inf", "workers-huge", "camera-size", "duration-nan",
+         "run-workers-huge"],
+)  # fmt: skip
+def test_cli_numbers_are_validated_where_parsed(dive, tmp_path, args, hint):
+    from click.testing import CliRunner
+
+    from uwfuse.cli.main import cli
+
+    args = [str(dive / "mission.mcap") if a == "IN" else a for a in args]
+    args = [str(tmp_path / "out") if a == "OUT" else a for a in args]
+    r = CliRunner().invoke(cli, args)
+    assert r.exit_code == 2, r.output
+    assert hint in r.output
+    assert not (tmp_path / "out").exists()
+
+
+def test_negative_lm_tolerance_is_refused_before_gtsam(tmp_path):
+    import dataclasses
+
+    from uwfuse.errors import ConfigError
+    from uwfuse.fuse.config import FuseConfig
+    from uwfuse.fuse.graph import check_optimizer
+
+    opt = FuseConfig().optimizer
+    check_optimizer(opt)  # the defaults pass
+    for bad in ({"relative_error_tol": -1e-5}, {"absolute_error_tol": float("nan")},
+                {"max_iterations": 2**63 - 1}, {"max_iterations": 0}):  # fmt: skip
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            check_optimizer(dataclasses.replace(opt, **bad))
+
+
+def test_output_under_a_regular_file_is_one_line(dive, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    r = uwfuse("estimate", str(dive / "mission.mcap"), "-o", str(blocker / "out"), "-q")
+    assert r.returncode == 1
+    line = one_line_error(r.stderr)
+    assert str(blocker) in line and "Not a directory" in line, line
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_read_only_output_folder_is_one_line(dive, tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        r = uwfuse("run", str(dive / "mission.mcap"), "-o", str(ro / "run"), "-q")
+    finally:
+        ro.chmod(0o755)
+    assert r.returncode == 1
+    assert "Permission denied" in one_line_error(r.stderr)
+
+
+def test_a_newline_in_a_path_does_not_split_the_error(tmp_path):
+    bad = tmp_path / "no\nsuch\x1bdive.mcap"
+    r = uwfuse("estimate", str(bad), "-o", str(tmp_path / "out"), "-q")
+    assert r.returncode == 1
+    line = one_line_error(r.stderr)
+    assert "no\\nsuch\\x1bdive.mcap" in line, line
+
+
+def test_escape_and_os_error_description():
+    from uwfuse.errors import describe_os_error, escape
+
+    assert escape("a\nb\tc\x00é") == "a\\nb\\tc\\x00é"
+    e = OSError(28, "No space left on device", "/out/x\ny")
+    assert describe_os_error(e) == "/out/x\\ny: No space left on device"
+
+
+def test_too_long_output_name_is_one_line(dive, tmp_path):
+    r = uwfuse("estimate", str(dive / "mission.mcap"), "-o", str(tmp_path / ("x" * 300)), "-q")
+    assert r.returncode == 1
+    assert "File name too long" in one_line_error(r.stderr)

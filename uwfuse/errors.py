@@ -6,6 +6,8 @@ Messages are one line and say what and where (file, topic, frame, row).
 
 from __future__ import annotations
 
+import os
+
 
 class UwfuseError(Exception):
     """Base of every error uwfuse raises on purpose. Exit code 1."""
@@ -36,3 +38,16 @@ class RunError(UwfuseError):
 class WorkerDiedError(RunError):
     """A pool worker process died (killed by a signal, e.g. the OOM killer): the run stops and
     keeps its checkpoints for ``--resume``."""
+
+
+def escape(text: object) -> str:
+    """``text`` with every non-printable character (newline, tab, ESC, …) written as its Python
+    escape (``\\n``, ``\\x1b``), so a message naming an odd path stays one line."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
+
+
+def describe_os_error(e: OSError) -> str:
+    """``PATH: reason`` of an :class:`OSError` (``PATH -> PATH2`` for a rename), escaped."""
+    reason = e.strerror or str(e) or type(e).__name__
+    paths = [os.fsdecode(p) for p in (e.filename, e.filename2) if p is not None]
+    return escape(f"{' -> '.join(paths)}: {reason}" if paths else reason)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from uwfuse.cli.options import (
+    FiniteFloat,
     camera_topic_option,
     config_option,
     overwrite_option,
@@ -32,21 +33,21 @@ from uwfuse.cli.options import (
 @click.option(
     "--start",
     "start_s",
-    type=float,
+    type=FiniteFloat(min=0),
     default=None,
     help="Skip frames before this time, s from the first camera/sonar frame.",
 )
 @click.option(
     "--end",
     "end_s",
-    type=float,
+    type=FiniteFloat(min=0, min_open=True),
     default=None,
     help="Stop at this time, s from the first camera/sonar frame.",
 )
 @click.option(
     "--max-gap",
     "max_gap_s",
-    type=click.FloatRange(min=0, min_open=True),
+    type=FiniteFloat(min=0, min_open=True),
     default=2.0,
     show_default=True,
     help="Frame pairs further apart than this (s) are written with 0 inliers (warning: gap).",

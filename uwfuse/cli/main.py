@@ -1,7 +1,9 @@
 """The ``uwfuse`` command group. Errors become exit codes here, and only here.
 
-Exit codes: 0 ok; 1 bad input or failed run (one line on stderr); 2 usage (click);
-130 interrupted. ``--debug`` shows the traceback.
+Exit codes: 0 ok; 1 bad input or failed run (one line on stderr: an :class:`UwfuseError`, an
+``OSError`` as ``PATH: reason``, or any other exception named with its type); 2 usage
+(click); 130 interrupted. Messages have control characters escaped. ``--debug`` shows the
+traceback.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import click
 
 from uwfuse import __version__
 from uwfuse.cli.options import _configure_logging, verbosity_options
-from uwfuse.errors import UwfuseError
+from uwfuse.errors import UwfuseError, describe_os_error, escape
 
 
 class UwfuseGroup(click.Group):
@@ -21,16 +23,30 @@ class UwfuseGroup(click.Group):
     def invoke(self, ctx: click.Context):
         try:
             return super().invoke(ctx)
+        except (click.ClickException, click.exceptions.Exit, click.Abort):
+            raise
         except UwfuseError as e:
-            if ctx.ensure_object(dict).get("debug"):
-                raise
-            click.echo(f"uwfuse: error: {e}", err=True)
-            ctx.exit(e.exit_code)
+            self._fail(ctx, f"error: {escape(e)}", e.exit_code)
+        except OSError as e:
+            self._fail(ctx, describe_os_error(e), 1)
+        except MemoryError:
+            self._fail(ctx, "out of memory", 1)
+        except Exception as e:  # noqa: BLE001 - a bug or an unforeseen input: still one line
+            self._fail(ctx, f"internal error: {type(e).__name__}: {escape(e)} (--debug shows "
+                       "where)", 1)  # fmt: skip
         except KeyboardInterrupt:
             if ctx.ensure_object(dict).get("debug"):
                 raise
             click.echo("uwfuse: interrupted", err=True)
             ctx.exit(130)
+
+    @staticmethod
+    def _fail(ctx: click.Context, message: str, code: int) -> None:
+        """``uwfuse: MESSAGE`` on stderr and exit ``code`` (re-raise under ``--debug``)."""
+        if ctx.ensure_object(dict).get("debug"):
+            raise
+        click.echo(f"uwfuse: {message}", err=True)
+        ctx.exit(code)
 
 
 @click.group(cls=UwfuseGroup, context_settings={"help_option_names": ["-h", "--help"]})

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import logging
+import math
+import os
 import sys
 
 import click
@@ -78,9 +80,26 @@ camera_topic_option = click.option(
 sonar_topic_option = click.option(
     "--sonar-topic", default=None, help="MCAP sonar topic (when there are several)."
 )
+
+
+class FiniteFloat(click.FloatRange):
+    """A float option that must be finite (no ``inf``, ``nan``), within optional bounds."""
+
+    name = "finite float"
+
+    def convert(self, value, param, ctx):
+        v = super().convert(value, param, ctx)
+        if not math.isfinite(v):
+            self.fail(f"{value!r} is not a finite number", param, ctx)
+        return v
+
+
+#: the most worker processes asked for (more than the jobs are never started anyway)
+MAX_WORKERS = max(64, 4 * (os.cpu_count() or 1))
+
 workers_option = click.option(
     "--workers",
-    type=click.IntRange(min=1),
+    type=click.IntRange(min=1, max=MAX_WORKERS),
     default=1,
     show_default=True,
     help="Processes for estimate (one per core); results are identical for any value.",

@@ -4,7 +4,17 @@ from __future__ import annotations
 
 import click
 
-from uwfuse.cli.options import config_option, overwrite_option, show_progress, verbosity_options
+from uwfuse.cli.options import (
+    MAX_WORKERS,
+    FiniteFloat,
+    config_option,
+    overwrite_option,
+    show_progress,
+    verbosity_options,
+)
+
+#: the largest camera image simulate renders, pixels (16 Mpx; 4K is 8.3 Mpx)
+MAX_CAMERA_PIXELS = 16_000_000
 
 
 def _parse_size(ctx, param, value: str | None):
@@ -18,12 +28,22 @@ def _parse_size(ctx, param, value: str | None):
         ) from None
     if w < 16 or h < 16:
         raise click.BadParameter("width and height must be ≥ 16 px", param_hint="--camera-size")
+    if w * h > MAX_CAMERA_PIXELS:
+        raise click.BadParameter(
+            f"{w}x{h} is {w * h / 1e6:.0f} Mpx; at most {MAX_CAMERA_PIXELS / 1e6:.0f} Mpx",
+            param_hint="--camera-size",
+        )
     return w, h
 
 
 @click.command(name="simulate")
 @click.argument("out", type=click.Path(file_okay=False, path_type=str))
-@click.option("--duration", type=float, default=None, help="Mission length, s.  [default: 60]")
+@click.option(
+    "--duration",
+    type=FiniteFloat(min=0, min_open=True, max=86400),
+    default=None,
+    help="Mission length, s (at most a day).  [default: 60]",
+)
 @click.option(
     "--scenario",
     type=click.Choice(["nominal", "dropouts", "featureless", "turns"]),
@@ -55,7 +75,7 @@ def _parse_size(ctx, param, value: str | None):
 )
 @click.option(
     "--workers",
-    type=click.IntRange(min=1),
+    type=click.IntRange(min=1, max=MAX_WORKERS),
     default=None,
     help="Render in N processes (1: in this one); the output is the same for any N.  "
     "[default: all cores]",

@@ -197,6 +197,28 @@ class SolveInfo:
     seconds: float
 
 
+#: the most LM iterations GTSAM is asked for (it holds the interpreter while it runs)
+MAX_LM_ITERATIONS = 100_000
+
+
+def check_optimizer(opt) -> None:
+    """The last guard before GTSAM, which cannot be interrupted: tolerances finite and ≥ 0
+    (a negative one never converges), 1 ≤ max_iterations ≤ :data:`MAX_LM_ITERATIONS`."""
+    import math
+
+    from uwfuse.errors import ConfigError
+
+    for name in ("relative_error_tol", "absolute_error_tol"):
+        v = getattr(opt, name)
+        if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+            raise ConfigError(f"[fuse.optimizer] {name} = {v!r}: must be a finite number ≥ 0")
+    n = opt.max_iterations
+    if not (isinstance(n, int) and 1 <= n <= MAX_LM_ITERATIONS):
+        raise ConfigError(
+            f"[fuse.optimizer] max_iterations = {n!r}: must be an integer in 1…{MAX_LM_ITERATIONS}"
+        )
+
+
 def optimize(built: Graph, cfg: FuseConfig):
     """Levenberg–Marquardt (Sec. V) over the whole trajectory. Returns (values, SolveInfo).
 
@@ -207,6 +229,7 @@ def optimize(built: Graph, cfg: FuseConfig):
     """
     import gtsam
 
+    check_optimizer(cfg.optimizer)
     t0 = time.perf_counter()
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(cfg.optimizer.max_iterations)
