@@ -241,3 +241,103 @@ def test_too_long_output_name_is_one_line(dive, tmp_path):
     r = uwfuse("estimate", str(dive / "mission.mcap"), "-o", str(tmp_path / ("x" * 300)), "-q")
     assert r.returncode == 1
     assert "File name too long" in one_line_error(r.stderr)
+
+
+# -- the output folder as one transaction ---------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def previous_run(dive, tmp_path_factory) -> tuple[Path, dict[str, str]]:
+    """A finished run of the MCAP form (its folder and file hashes), to be overwritten."""
+    run = tmp_path_factory.mktemp("prev") / "run"
+    r = uwfuse("run", str(dive / "mission.mcap"), "-o", str(run), "-q")
+    assert r.returncode == 0, r.stderr
+    return run, tree_hashes(run)
+
+
+def _fresh_copy(previous_run, tmp_path) -> tuple[Path, dict[str, str]]:
+    import shutil
+
+    run, hashes = previous_run
+    dst = tmp_path / "run"
+    shutil.copytree(run, dst)
+    assert tree_hashes(dst) == hashes
+    return dst, hashes
+
+
+def _siblings(run: Path) -> set[str]:
+    """The staging or set-aside folders of ``run`` beside it (not its lock file)."""
+    names = {p.name for p in run.parent.iterdir() if p.name.startswith(f".{run.name}.")}
+    return names - {f".{run.name}.lock"}
+
+
+def test_failed_overwrite_leaves_the_previous_run(dive, previous_run, tmp_path):
+    run, before = _fresh_copy(previous_run, tmp_path)
+    cfg = tmp_path / "bad.toml"  # fails at the fusion, after the estimate
+    cfg.write_text("[fuse.optimizer]\nrelative_error_tol = -1.0\n")
+    src = folder_copy(dive, tmp_path / "in")
+    r = uwfuse("run", str(src), "-o", str(run), "--overwrite", "--config", str(cfg), "-q")
+    assert r.returncode == 1
+    assert "relative_error_tol" in one_line_error(r.stderr)
+    assert tree_hashes(run) == before
+    # the fixed config resumes from the kept checkpoints and swaps the new run in whole
+    cfg.write_text("")
+    r = uwfuse("run", str(src), "-o", str(run), "--overwrite", "--resume", "--config", str(cfg))
+    assert r.returncode == 0, r.stderr
+    m = json.loads((run / "manifest.json").read_text())
+    assert m["inputs"][0]["path"] == str(src.resolve())
+    est = json.loads((run / "estimates" / "manifest.json").read_text())
+    assert est["input"]["path"] == str(src.resolve())
+    assert not _siblings(run), _siblings(run)  # the staging folder is gone
+    assert not list(run.rglob("*.part")) and not (run / "estimates" / ".partial").exists()
+
+
+def test_sigterm_during_overwrite_leaves_the_previous_run(dive, previous_run, tmp_path):
+    run, before = _fresh_copy(previous_run, tmp_path)
+    src = folder_copy(dive, tmp_path / "in")
+    proc = start("run", str(src), "-o", str(run), "--overwrite", "-q")
+    staging = run.parent / f".{run.name}.partial"
+    deadline = time.monotonic() + 50
+    while proc.poll() is None and time.monotonic() < deadline:
+        if (staging / "trajectory.csv").exists() or (staging / "estimates" / ".partial").exists():
+            proc.send_signal(signal.SIGTERM)
+            break
+        time.sleep(0.005)
+    proc.communicate(timeout=60)
+    assert proc.returncode != 0, "the run ended before the signal"
+    assert tree_hashes(run) == before
+    assert not list(run.rglob(".*.part"))
+
+
+def test_two_concurrent_overwrites_one_is_locked(dive, previous_run, tmp_path):
+    run, _ = _fresh_copy(previous_run, tmp_path)
+    src = folder_copy(dive, tmp_path / "in")
+    a = start("run", str(src), "-o", str(run), "--overwrite", "-q")
+    time.sleep(0.5)
+    b = start("run", str(dive / "mission.mcap"), "-o", str(run), "--overwrite", "-q")
+    _, err_b = b.communicate(timeout=60)
+    _, err_a = a.communicate(timeout=60)
+    assert a.returncode == 0, err_a
+    assert b.returncode == 1
+    assert f"locked by pid {a.pid}" in one_line_error(err_b)
+    m = json.loads((run / "manifest.json").read_text())  # the whole of run a
+    est = json.loads((run / "estimates" / "manifest.json").read_text())
+    assert m["inputs"][0]["path"] == est["input"]["path"] == str(src.resolve())
+
+
+def test_symlinked_partial_is_never_followed(dive, tmp_path):
+    outside = tmp_path / "precious"
+    (outside / "sub").mkdir(parents=True)
+    (outside / "sub" / "data.txt").write_text("keep me")
+    before = tree_hashes(outside)
+    est = tmp_path / "est"
+    est.mkdir()
+    (est / ".partial").symlink_to(outside, target_is_directory=True)
+    r = uwfuse("estimate", str(dive / "mission.mcap"), "-o", str(est), "--resume", "-q")
+    assert r.returncode == 0, r.stderr
+    run = tmp_path / "run"
+    (tmp_path / ".run.partial").symlink_to(outside, target_is_directory=True)
+    r = uwfuse("run", str(dive / "mission.mcap"), "-o", str(run), "--resume", "-q")
+    assert r.returncode == 0, r.stderr
+    assert tree_hashes(outside) == before
+    assert (run / "manifest.json").is_file() and not (tmp_path / ".run.partial").exists()

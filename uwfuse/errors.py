@@ -31,6 +31,10 @@ class OutputExistsError(UwfuseError):
     """An output exists and ``--overwrite`` was not given."""
 
 
+class OutputLockedError(UwfuseError):
+    """Another uwfuse command holds the lock on the same output."""
+
+
 class RunError(UwfuseError):
     """A stage failed for a reason other than bad input (e.g. the optimizer)."""
 

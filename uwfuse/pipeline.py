@@ -14,6 +14,11 @@ Run folder layout::
       report.html, figures/*.png
       manifest.json         version, inputs (sizes, sha256), effective config, timings
 
+The run folder is one transaction: the run is built in ``.RUN_DIR.partial`` beside it and
+renamed into place at the end (a previous RUN_DIR is kept until then, and removed after the
+swap), all under :func:`~uwfuse.io.atomic.output_lock`. A failed or interrupted run leaves
+RUN_DIR as it was, and its ``.partial`` sibling (the estimate's checkpoints) for ``--resume``.
+
 Ground truth comes from ``--ground-truth`` (ground_truth.csv or TUM), else the mission folder's
 ``ground_truth.csv``, else a ``geometry_msgs/msg/PoseStamped`` topic in the MCAP. Where ground
 truth exists, the start pose is known: the prior of every fusion is the ground-truth pose at
@@ -120,6 +125,30 @@ def prior_from_ground_truth(fuse_cfg, gt, t0: float):
     return with_start_pose(fuse_cfg, (*gt.positions_xyz[i], *np.degrees(gt.orientations_rpy[i])))
 
 
+def staging_dir(run_dir: Path) -> Path:
+    """The sibling folder a run of ``run_dir`` is built in."""
+    return run_dir.parent / f".{run_dir.name}.partial"
+
+
+def swap_in(staging: Path, run_dir: Path) -> None:
+    """Rename ``staging`` onto ``run_dir``; a previous ``run_dir`` is moved aside first and
+    removed after (never following a symlink)."""
+    import os
+
+    from uwfuse.io.atomic import remove_tree
+
+    old = run_dir.parent / f".{run_dir.name}.old-{os.getpid()}"
+    if run_dir.is_symlink() or run_dir.exists():
+        os.replace(run_dir, old)
+    try:
+        os.replace(staging, run_dir)
+    except BaseException:
+        if old.exists() or old.is_symlink():
+            os.replace(old, run_dir)  # put the previous run back
+        raise
+    remove_tree(old)
+
+
 def run_mission(
     input_path: str | Path,
     run_dir: str | Path,
@@ -130,8 +159,46 @@ def run_mission(
     progress: bool = False,
     camera_topic: str | None = None,
     sonar_topic: str | None = None,
+    resume: bool = False,
 ) -> dict[str, Any]:
-    """Run every stage on one dive log into ``run_dir``; returns the run manifest."""
+    """Run every stage on one dive log into ``run_dir`` (one transaction, see the module
+    doc); returns the run manifest. ``resume``: reuse the estimate checkpoints of a failed
+    or interrupted run of the same input, config and options."""
+    from uwfuse.io.atomic import output_lock, remove_tree
+
+    input_path = Path(input_path)
+    run_dir = Path(run_dir)
+    if not input_path.exists():
+        raise InputError(f"{input_path}: no such file or folder")
+    with output_lock(run_dir):
+        if run_dir.is_dir() and any(run_dir.iterdir()) and not overwrite:
+            raise OutputExistsError(f"output exists: {run_dir} (use --overwrite to replace it)")
+        if run_dir.exists() and not run_dir.is_dir():
+            raise OutputExistsError(f"{run_dir}: exists and is not a folder")
+        staging = staging_dir(run_dir)
+        if staging.is_symlink() or not (resume and staging.is_dir()):
+            remove_tree(staging)  # a link is unlinked, never followed
+        staging.mkdir(exist_ok=True)
+        manifest = _run_into(
+            input_path, staging, config_path, ground_truth, workers, progress,
+            camera_topic, sonar_topic, resume,
+        )  # fmt: skip
+        swap_in(staging, run_dir)
+    return manifest
+
+
+def _run_into(
+    input_path: Path,
+    run_dir: Path,
+    config_path: str | Path | None,
+    ground_truth: str | Path | None,
+    workers: int,
+    progress: bool,
+    camera_topic: str | None,
+    sonar_topic: str | None,
+    resume: bool,
+) -> dict[str, Any]:
+    """Every stage into the (staging) folder ``run_dir``; returns the run manifest."""
     from uwfuse.config import load_config, to_mapping
     from uwfuse.estimate.pipeline import run_estimate
     from uwfuse.evaluate.summary import evaluate_run, json_safe
@@ -143,12 +210,6 @@ def run_mission(
     from uwfuse.io.trajectory_mcap import write_trajectory_mcap
     from uwfuse.report import write_report
 
-    input_path = Path(input_path)
-    run_dir = Path(run_dir)
-    if not input_path.exists():
-        raise InputError(f"{input_path}: no such file or folder")
-    if run_dir.exists() and any(run_dir.iterdir()) and not overwrite:
-        raise OutputExistsError(f"output exists: {run_dir} (use --overwrite to replace it)")
     cfgs = load_config(config_path)
     timings: dict[str, float] = {}
 
@@ -156,6 +217,7 @@ def run_mission(
     est_summary = run_estimate(
         input_path, run_dir / "estimates", cfgs["estimate"], workers=workers,
         progress=progress, overwrite=True, camera_topic=camera_topic, sonar_topic=sonar_topic,
+        resume=resume, lock=False,
     )  # fmt: skip
     timings["estimate"] = time.perf_counter() - t
 

@@ -37,6 +37,13 @@ log = logging.getLogger("uwfuse")
     help="ground_truth.csv (t, x_m…, degrees) or TUM file. Default: the mission "
     "folder's ground_truth.csv or a PoseStamped topic of the MCAP, if any.",
 )
+@click.option(
+    "--resume",
+    is_flag=True,
+    default=False,
+    help="Continue a failed or interrupted run from its checkpoints (in .RUN_DIR.partial/ "
+    "beside RUN_DIR; same input, config and options).",
+)
 @workers_option
 @camera_topic_option
 @sonar_topic_option
@@ -49,6 +56,7 @@ def command(
     input_path,
     run_dir,
     ground_truth,
+    resume,
     workers,
     camera_topic,
     sonar_topic,
@@ -58,14 +66,16 @@ def command(
     """Estimate, fuse (fused and both single-sensor baselines), evaluate and report.
 
     INPUT is an .mcap file or a mission folder. Everything goes into RUN_DIR, including
-    manifest.json (inputs with hashes, effective config, stage timings).
+    manifest.json (inputs with hashes, effective config, stage timings). The run is built
+    beside RUN_DIR and swapped in when complete: a failed or interrupted run leaves RUN_DIR
+    as it was (continue it with --resume); one command at a time writes a RUN_DIR.
     """
     from uwfuse.pipeline import run_mission
 
     m = run_mission(
         input_path, run_dir, config_path=config_path, ground_truth=ground_truth,
         workers=workers, overwrite=overwrite, progress=show_progress(ctx),
-        camera_topic=camera_topic, sonar_topic=sonar_topic,
+        camera_topic=camera_topic, sonar_topic=sonar_topic, resume=resume,
     )  # fmt: skip
     t = m["stage_timings"]
     log.info(

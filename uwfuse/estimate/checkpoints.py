@@ -9,7 +9,6 @@ import dataclasses
 import hashlib
 import json
 import logging
-import shutil
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +18,7 @@ from uwfuse import __version__
 from uwfuse.config import to_mapping
 from uwfuse.estimate.config import EstimateConfig
 from uwfuse.estimate.tasks import Task, TaskResult, run_task
-from uwfuse.io.atomic import atomic_open
+from uwfuse.io.atomic import atomic_open, remove_tree
 from uwfuse.io.sources import input_files
 
 log = logging.getLogger("uwfuse")
@@ -53,13 +52,15 @@ def checkpoint_dir(out: Path, key: str, resume: bool) -> Path:
     """``out/.partial/<key>``, created; other runs' checkpoints removed (all of them unless
     ``resume``)."""
     partial_root = out / PARTIAL_DIR
-    if not resume and partial_root.exists():
-        shutil.rmtree(partial_root, ignore_errors=True)
-    elif resume and partial_root.exists():
+    if partial_root.is_symlink() or not resume:  # a link is never followed: only unlinked
+        remove_tree(partial_root)
+    elif partial_root.is_dir():
         for d in partial_root.iterdir():
             if d.name != key:  # another input/config: useless now
-                shutil.rmtree(d, ignore_errors=True)
+                remove_tree(d)
     ck_dir = partial_root / key
+    if ck_dir.is_symlink():
+        remove_tree(ck_dir)
     ck_dir.mkdir(parents=True, exist_ok=True)
     return ck_dir
 

@@ -13,7 +13,7 @@ handled as Ctrl-C (KeyboardInterrupt, exit 130), which keeps the checkpoints.
 
 from __future__ import annotations
 
-import shutil
+import contextlib
 import time
 from functools import partial
 from pathlib import Path
@@ -32,11 +32,20 @@ from uwfuse.estimate.results import (
     write_outputs,
 )
 from uwfuse.estimate.tasks import clear_source_cache, open_plan
+from uwfuse.io.atomic import output_lock, remove_tree
 from uwfuse.io.warnings import Warnings, reset_warning_log
 
 
+def run_estimate(*args: Any, lock: bool = True, **kwargs: Any) -> dict[str, Any]:
+    """:func:`estimate` (same arguments) holding :func:`~uwfuse.io.atomic.output_lock` on its
+    output folder for the whole run (``lock=False``: the caller holds one around it)."""
+    out = kwargs["out_dir"] if "out_dir" in kwargs else args[1]
+    with output_lock(out) if lock else contextlib.nullcontext():
+        return estimate(*args, **kwargs)
+
+
 @sigterm_as_interrupt()
-def run_estimate(
+def estimate(
     input_path: str | Path,
     out_dir: str | Path,
     config: EstimateConfig | None = None,
@@ -94,7 +103,7 @@ def run_estimate(
         except WorkerDiedError:
             raise  # the finished tasks stay for --resume
         except UwfuseError:
-            shutil.rmtree(out / ck.PARTIAL_DIR, ignore_errors=True)  # bad input: nothing to resume
+            remove_tree(out / ck.PARTIAL_DIR)  # bad input: nothing to resume
             raise
         results.update(zip(todo, done, strict=True))
         cam_ms, son_tasks, son_ms = by_stream(tasks, results)
@@ -109,6 +118,6 @@ def run_estimate(
     counts = {"frames": sum(r.frames for r in results.values()), "tasks": len(tasks)}
     summary = write_outputs(out, files, cam_ms, son_ms, aided_ms, head, counts, n_aided,
                             warnings.summary(), t_wall)  # fmt: skip
-    shutil.rmtree(out / ck.PARTIAL_DIR, ignore_errors=True)  # done: nothing to resume
+    remove_tree(out / ck.PARTIAL_DIR)  # done: nothing to resume
     log_summary(summary, warnings.counts(), out)
     return summary

@@ -66,3 +66,49 @@ def write_text(path: str | Path, text: str) -> None:
     """Atomically write a text file."""
     with atomic_open(path, "w", encoding="utf-8") as fh:
         fh.write(text)
+
+
+def remove_tree(path: str | Path) -> None:
+    """Remove ``path`` without ever following a symlink out of it: a link (or file) is
+    unlinked, a real folder removed with :func:`shutil.rmtree` (which leaves links inside
+    alone). Nothing there is not an error."""
+    import shutil
+
+    p = Path(path)
+    if p.is_symlink() or (p.exists() and not p.is_dir()):
+        p.unlink()
+    elif p.is_dir():
+        shutil.rmtree(p)
+
+
+def lock_path_for(path: str | Path) -> Path:
+    """The lock file of an output folder or file: ``.NAME.lock`` beside it."""
+    p = Path(path)
+    return p.parent / f".{p.name}.lock"
+
+
+@contextlib.contextmanager
+def output_lock(path: str | Path) -> Iterator[None]:
+    """Hold an exclusive lock on the output ``path`` (``fcntl.flock`` on :func:`lock_path_for`,
+    which holds the owner's pid) for the whole command; a second writer gets
+    :class:`~uwfuse.errors.OutputLockedError`. The kernel drops the lock if the process dies."""
+    import fcntl
+
+    from uwfuse.errors import OutputLockedError
+
+    lock = lock_path_for(path)
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            owner = os.read(fd, 32).decode(errors="replace").strip() or "?"
+            raise OutputLockedError(
+                f"{path}: locked by pid {owner} (another uwfuse command is writing it)"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        yield
+    finally:
+        os.close(fd)
