@@ -341,3 +341,38 @@ def test_symlinked_partial_is_never_followed(dive, tmp_path):
     assert r.returncode == 0, r.stderr
     assert tree_hashes(outside) == before
     assert (run / "manifest.json").is_file() and not (tmp_path / ".run.partial").exists()
+
+
+# -- an output folder inside the input folder -------------------------------------------------
+
+
+def test_resume_with_the_output_inside_the_input_folder(dive, tmp_path):
+    src = folder_copy(dive, tmp_path / "in")
+    cfg = tmp_path / "cfg.toml"
+    cfg.write_text("[estimate.camera]\nreset_period_s = 0.5\n")
+    out = src / "est"
+    args = ["estimate", str(src), "-o", str(out), "--config", str(cfg), "-q"]
+    proc = start(*args)
+    deadline = time.monotonic() + 50
+    while proc.poll() is None and time.monotonic() < deadline:
+        if len(list((out / ".partial").glob("*/*.json"))) >= 3:
+            proc.send_signal(signal.SIGINT)
+            break
+        time.sleep(0.002)
+    proc.communicate(timeout=60)
+    assert proc.returncode == 130, "the run ended before the signal"
+    r = uwfuse(*args, "--resume")
+    assert r.returncode == 0, r.stderr
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["resumed_tasks"] >= 3  # the checkpoints inside the input are not input
+
+
+def test_run_inside_the_input_folder_hashes_the_input_alone(dive, tmp_path):
+    src = folder_copy(dive, tmp_path / "in")
+    run = src / "run"
+    hashes = []
+    for extra in ([], ["--overwrite"]):
+        r = uwfuse("run", str(src), "-o", str(run), "-q", *extra)
+        assert r.returncode == 0, r.stderr
+        hashes.append(json.loads((run / "manifest.json").read_text())["inputs"][0]["sha256"])
+    assert hashes[0] == hashes[1]  # the first run's files are not part of the second's input

@@ -59,9 +59,12 @@ def sha256_of(path: Path, files: list[Path] | None = None) -> str:
     return h.hexdigest()
 
 
-def describe_input(path: Path) -> dict[str, Any]:
-    """Path, size (bytes) and SHA-256 of one input file or folder, for manifest.json."""
-    files = input_files(path)
+def describe_input(path: Path, output: Path | None = None) -> dict[str, Any]:
+    """Path, size (bytes) and SHA-256 of one input file or folder (without the files of
+    ``output``, a run folder inside it), for manifest.json."""
+    from uwfuse.io.atomic import input_files_outside
+
+    files = input_files_outside(input_files(path), output)
     size = sum(f.stat().st_size for f in files)
     return {"path": str(path.resolve()), "size_bytes": int(size), "sha256": sha256_of(path, files)}
 
@@ -181,7 +184,7 @@ def run_mission(
         staging.mkdir(exist_ok=True)
         manifest = _run_into(
             input_path, staging, config_path, ground_truth, workers, progress,
-            camera_topic, sonar_topic, resume,
+            camera_topic, sonar_topic, resume, run_dir,
         )  # fmt: skip
         swap_in(staging, run_dir)
     return manifest
@@ -197,8 +200,10 @@ def _run_into(
     camera_topic: str | None,
     sonar_topic: str | None,
     resume: bool,
+    output_root: Path,
 ) -> dict[str, Any]:
-    """Every stage into the (staging) folder ``run_dir``; returns the run manifest."""
+    """Every stage into the (staging) folder ``run_dir`` of the run folder ``output_root``;
+    returns the run manifest."""
     from uwfuse.config import load_config, to_mapping
     from uwfuse.estimate.pipeline import run_estimate
     from uwfuse.evaluate.summary import evaluate_run, json_safe
@@ -217,7 +222,7 @@ def _run_into(
     est_summary = run_estimate(
         input_path, run_dir / "estimates", cfgs["estimate"], workers=workers,
         progress=progress, overwrite=True, camera_topic=camera_topic, sonar_topic=sonar_topic,
-        resume=resume, lock=False,
+        resume=resume, lock=False, output_root=output_root,
     )  # fmt: skip
     timings["estimate"] = time.perf_counter() - t
 
@@ -268,7 +273,7 @@ def _run_into(
     manifest = {
         "tool": "uwfuse run",
         "version": __version__,
-        "inputs": [describe_input(input_path)]
+        "inputs": [describe_input(input_path, output_root)]
         + ([describe_input(Path(ground_truth))] if ground_truth else []),
         # the sections the run used ([input] is inside the estimate's; [sim] is the simulator's)
         "config": {"fuse": to_mapping(fuse_cfg), "estimate": to_mapping(cfgs["estimate"])},

@@ -18,18 +18,20 @@ from uwfuse import __version__
 from uwfuse.config import to_mapping
 from uwfuse.estimate.config import EstimateConfig
 from uwfuse.estimate.tasks import Task, TaskResult, run_task
-from uwfuse.io.atomic import atomic_open, remove_tree
+from uwfuse.io.atomic import atomic_open, input_files_outside, remove_tree
 from uwfuse.io.sources import input_files
 
 log = logging.getLogger("uwfuse")
 PARTIAL_DIR = ".partial"
 
 
-def input_fingerprint(path: str | Path) -> list:
-    """(name, size, mtime_ns) of the input file or of every file of an input folder."""
+def input_fingerprint(path: str | Path, output: str | Path | None = None) -> list:
+    """(name, size, mtime_ns) of the input file or of every file of an input folder, but
+    the files of ``output`` (an output folder inside the input: see
+    :func:`~uwfuse.io.atomic.is_output_file`)."""
     p = Path(path)
     out = []
-    for f in input_files(p):
+    for f in input_files_outside(input_files(p), output):
         st = f.stat()
         out.append([str(f.relative_to(p)) if f != p else "", st.st_size, st.st_mtime_ns])
     return out

@@ -58,6 +58,7 @@ def estimate(
     sonar_topic: str | None = None,
     max_gap_s: float | None = 2.0,
     resume: bool = False,
+    output_root: str | Path | None = None,
 ) -> dict[str, Any]:
     """Estimate every consecutive sonar and camera pair of ``input_path`` into ``out_dir``.
 
@@ -66,7 +67,9 @@ def estimate(
     written with 0 inliers (warning ``gaps``; None = no limit). Each completed task is saved
     under ``out_dir/.partial/``; ``resume`` reuses those of an interrupted run with the same
     input, config and options (the CSVs come out byte-identical), and they are deleted once
-    the outputs are written. Returns the summary also written into ``manifest.json``.
+    the outputs are written. ``output_root``: the output this run is part of (default
+    ``out_dir``); its files are never taken for input (an output inside the input folder).
+    Returns the summary also written into ``manifest.json``.
     """
     t_wall = time.perf_counter()
     reset_warning_log()
@@ -84,7 +87,7 @@ def estimate(
     tasks = plan.tasks
 
     # checkpoints: what an interrupted run of the same input, config and options finished
-    fingerprint = ck.input_fingerprint(input_path)
+    fingerprint = ck.input_fingerprint(input_path, output_root or out)
     same = {"topics": plan.topics, "start_ns": plan.start_ns, "end_ns": plan.end_ns}
     key = ck.run_key(input_path, fingerprint, cfg, {**same, "max_gap_ns": max_gap_ns})
     ck_dir = ck.checkpoint_dir(out, key, resume)

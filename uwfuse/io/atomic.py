@@ -112,3 +112,22 @@ def output_lock(path: str | Path) -> Iterator[None]:
         yield
     finally:
         os.close(fd)
+
+
+def is_output_file(f: str | Path, out: str | Path) -> bool:
+    """Whether ``f`` belongs to the output ``out``: ``out`` itself, a file below it, or below
+    one of its siblings ``.OUT.*`` (lock, staging folder, previous run set aside). An output
+    inside an input folder is never read as input."""
+    f, out = Path(f).resolve(), Path(out).resolve()
+    if f == out or out in f.parents:
+        return True
+    try:
+        first = f.relative_to(out.parent).parts[0]
+    except (ValueError, IndexError):
+        return False
+    return first.startswith(f".{out.name}.")
+
+
+def input_files_outside(files: list[Path], out: str | Path | None) -> list[Path]:
+    """``files`` without those of the output ``out`` (:func:`is_output_file`)."""
+    return files if out is None else [f for f in files if not is_output_file(f, out)]
