@@ -98,6 +98,11 @@ def test_one_outlier_stamp_plans_few_tasks(dive, tmp_path, stamp):
     assert 2 <= m["counts"]["tasks"] <= 4, m["counts"]  # 1 camera + 1 sonar (+ the outlier's)
     assert n_frames >= 140  # 120 camera frames (some may be counted lost) + 21 sonar pings
     assert m["warnings"], "the outlier's loss is counted"
+    # the whole run: exit 0 (the reader drops the stamp) or one line (no ROS stamp holds it)
+    t = time.monotonic()
+    r = uwfuse("run", str(src), "-o", str(tmp_path / "run"), "-qq")
+    assert time.monotonic() - t < 60
+    assert r.returncode == 0 or "ROS stamp" in one_line_error(r.stderr), r.stderr
 
 
 def test_window_edges_are_bounded_by_the_frames():
@@ -376,3 +381,30 @@ def test_run_inside_the_input_folder_hashes_the_input_alone(dive, tmp_path):
         assert r.returncode == 0, r.stderr
         hashes.append(json.loads((run / "manifest.json").read_text())["inputs"][0]["sha256"])
     assert hashes[0] == hashes[1]  # the first run's files are not part of the second's input
+
+
+def test_sigterm_during_report_leaves_no_part_files(previous_run, tmp_path):
+    run, before = _fresh_copy(previous_run, tmp_path)
+    proc = start("report", str(run), "-q")
+    deadline, sent = time.monotonic() + 50, False
+    while proc.poll() is None and time.monotonic() < deadline:
+        if list((run / "figures").glob(".*.part")):
+            proc.send_signal(signal.SIGTERM)
+            sent = True
+            break
+        time.sleep(0.001)
+    _, err = proc.communicate(timeout=60)
+    assert not list(run.rglob(".*.part"))
+    if sent:
+        assert proc.returncode == 130, err
+        assert one_line_error(err) == "uwfuse: interrupted"
+
+
+def test_report_of_a_folder_a_run_holds_is_locked(previous_run, tmp_path):
+    from uwfuse.io.atomic import output_lock
+
+    run, _ = _fresh_copy(previous_run, tmp_path)
+    with output_lock(run):  # as a `uwfuse run --overwrite` of the folder holds it
+        r = uwfuse("report", str(run), "-q")
+    assert r.returncode == 1
+    assert f"locked by pid {os.getpid()}" in one_line_error(r.stderr)

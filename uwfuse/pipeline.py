@@ -31,6 +31,7 @@ import dataclasses
 import hashlib
 import json
 import logging
+import struct
 import time
 from pathlib import Path
 from typing import Any
@@ -264,10 +265,17 @@ def _run_into(
     timings["evaluate"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    write_trajectory_mcap(
-        run_dir / "trajectory.mcap", runs["fused"].trajectory,
-        baselines={k: runs[k].trajectory for k in BASELINES}, ground_truth=gt,
-    )  # fmt: skip
+    try:
+        write_trajectory_mcap(
+            run_dir / "trajectory.mcap", runs["fused"].trajectory,
+            baselines={k: runs[k].trajectory for k in BASELINES}, ground_truth=gt,
+        )  # fmt: skip
+    except (struct.error, OverflowError) as e:  # a time a ROS stamp cannot hold
+        t = runs["fused"].trajectory.t
+        raise InputError(
+            f"{input_path}: frame times {t.min():.9g}…{t.max():.9g} s do not fit a ROS stamp "
+            f"(0 ≤ s < 2³¹) for trajectory.mcap ({e}); check the input's times"
+        ) from e
     timings["export"] = time.perf_counter() - t
 
     manifest = {

@@ -119,7 +119,10 @@ def command(
     if ground_truth is not None:
         cfg = _prior_from_ground_truth(cfg, estimates_dir, ground_truth)
 
-    result = run_fuse(estimates_dir, output, cfg, tum_path=tum, overwrite=overwrite)
+    from uwfuse.io.atomic import output_lock
+
+    with output_lock(output):
+        result = run_fuse(estimates_dir, output, cfg, tum_path=tum, overwrite=overwrite)
     log.info(
         "fuse: %d nodes, %d factors (%s), %d LM iterations, error %.6g → %.6g, %.2f s",
         result.nodes,

@@ -21,8 +21,11 @@ class UwfuseGroup(click.Group):
     """A click group that turns :class:`UwfuseError` into exit code 1 with a one-line message."""
 
     def invoke(self, ctx: click.Context):
+        from uwfuse.estimate.pool import sigterm_as_interrupt
+
         try:
-            return super().invoke(ctx)
+            with sigterm_as_interrupt():  # so temporary files are removed on SIGTERM too
+                return super().invoke(ctx)
         except (click.ClickException, click.exceptions.Exit, click.Abort):
             raise
         except UwfuseError as e:

@@ -30,7 +30,9 @@ def command(run_dir: str, output: str | None) -> None:
     self-contained HTML file (figures embedded, opens offline). Missing pieces are skipped and
     listed in the report; a folder without trajectory.csv is an error.
     """
+    from uwfuse.io.atomic import output_lock
     from uwfuse.report import write_report
 
-    path = write_report(run_dir, output)
+    with output_lock(run_dir):  # the lock `uwfuse run` holds on the folder
+        path = write_report(run_dir, output)
     log.info("wrote %s", path)
