@@ -408,3 +408,33 @@ def test_report_of_a_folder_a_run_holds_is_locked(previous_run, tmp_path):
         r = uwfuse("report", str(run), "-q")
     assert r.returncode == 1
     assert f"locked by pid {os.getpid()}" in one_line_error(r.stderr)
+
+
+def test_full_disk_is_one_line_and_keeps_nothing_half_written(dive, tmp_path, monkeypatch):
+    import errno
+
+    from click.testing import CliRunner
+
+    import uwfuse.io.atomic as atomic
+    from uwfuse.cli.main import cli
+
+    def full(src, dst):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(dst))
+
+    monkeypatch.setattr(atomic.os, "replace", full)
+    out = tmp_path / "est"
+    r = CliRunner().invoke(cli, ["estimate", str(dive / "mission.mcap"), "-o", str(out), "-q"])
+    assert r.exit_code == 1
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"uwfuse: {out}/"), r.output
+    assert lines[0].endswith(": No space left on device"), r.output
+    assert not list(out.glob("*.csv")) and not list(out.glob(".*.part"))
+
+
+def test_run_refuses_an_input_inside_its_folder(dive, tmp_path):
+    src = folder_copy(dive, tmp_path / "in")
+    before = tree_hashes(src)
+    r = uwfuse("run", str(src), "-o", str(tmp_path), "--overwrite", "-q")
+    assert r.returncode == 1
+    assert "inside the run folder" in one_line_error(r.stderr)
+    assert tree_hashes(src) == before

@@ -168,12 +168,17 @@ def run_mission(
     """Run every stage on one dive log into ``run_dir`` (one transaction, see the module
     doc); returns the run manifest. ``resume``: reuse the estimate checkpoints of a failed
     or interrupted run of the same input, config and options."""
-    from uwfuse.io.atomic import output_lock, remove_tree
+    from uwfuse.io.atomic import is_output_file, output_lock, remove_tree
 
     input_path = Path(input_path)
     run_dir = Path(run_dir)
     if not input_path.exists():
         raise InputError(f"{input_path}: no such file or folder")
+    for what, p in (("input", input_path), ("--ground-truth", ground_truth),
+                    ("--config", config_path)):  # fmt: skip
+        if p is not None and is_output_file(p, run_dir):
+            raise InputError(f"{p}: the {what} is inside the run folder {run_dir}, which the "
+                             "run replaces: choose another --output")  # fmt: skip
     with output_lock(run_dir):
         if run_dir.is_dir() and any(run_dir.iterdir()) and not overwrite:
             raise OutputExistsError(f"output exists: {run_dir} (use --overwrite to replace it)")
