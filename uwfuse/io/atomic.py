@@ -7,6 +7,7 @@ that looks complete.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import tempfile
 from collections.abc import Iterator
@@ -97,6 +98,9 @@ def output_lock(path: str | Path) -> Iterator[None]:
     from uwfuse.errors import OutputLockedError
 
     lock = lock_path_for(path)
+    above = next((p for p in lock.parents if p.exists()), None)
+    if above is not None and not above.is_dir():
+        raise NotADirectoryError(errno.ENOTDIR, os.strerror(errno.ENOTDIR), str(above))
     lock.parent.mkdir(parents=True, exist_ok=True)
     fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
     try:
