@@ -47,7 +47,7 @@ def one_line_error(stderr: str) -> str:
     """The one ``uwfuse: …`` line of a failed command (no traceback)."""
     lines = [ln for ln in stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, stderr
-    assert lines[0].startswith("uwfuse: "), stderr
+    assert lines[0].startswith("uwfuse: error: ") or lines[0] == "uwfuse: interrupted", stderr
     return lines[0]
 
 
@@ -271,9 +271,8 @@ def _fresh_copy(previous_run, tmp_path) -> tuple[Path, dict[str, str]]:
 
 
 def _siblings(run: Path) -> set[str]:
-    """The staging or set-aside folders of ``run`` beside it (not its lock file)."""
-    names = {p.name for p in run.parent.iterdir() if p.name.startswith(f".{run.name}.")}
-    return names - {f".{run.name}.lock"}
+    """What ``run`` leaves beside itself: staging, set-aside folders, its lock file."""
+    return {p.name for p in run.parent.iterdir() if p.name.startswith(f".{run.name}.")}
 
 
 def test_failed_overwrite_leaves_the_previous_run(dive, previous_run, tmp_path):
@@ -426,7 +425,7 @@ def test_full_disk_is_one_line_and_keeps_nothing_half_written(dive, tmp_path, mo
     r = CliRunner().invoke(cli, ["estimate", str(dive / "mission.mcap"), "-o", str(out), "-q"])
     assert r.exit_code == 1
     lines = [ln for ln in r.output.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith(f"uwfuse: {out}/"), r.output
+    assert len(lines) == 1 and lines[0].startswith(f"uwfuse: error: {out}/"), r.output
     assert lines[0].endswith(": No space left on device"), r.output
     assert not list(out.glob("*.csv")) and not list(out.glob(".*.part"))
 

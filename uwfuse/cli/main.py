@@ -1,7 +1,8 @@
 """The ``uwfuse`` command group. Errors become exit codes here, and only here.
 
-Exit codes: 0 ok; 1 bad input or failed run (one line on stderr: an :class:`UwfuseError`, an
-``OSError`` as ``PATH: reason``, or any other exception named with its type); 2 usage
+Exit codes: 0 ok; 1 bad input or failed run (one line on stderr, ``uwfuse: error: …``: an
+:class:`UwfuseError`'s message, an ``OSError`` as ``PATH: reason``, or any other exception
+named with its type); 2 usage
 (click); 130 interrupted. Messages have control characters escaped. ``--debug`` shows the
 traceback.
 """
@@ -31,12 +32,12 @@ class UwfuseGroup(click.Group):
         except UwfuseError as e:
             self._fail(ctx, f"error: {escape(e)}", e.exit_code)
         except OSError as e:
-            self._fail(ctx, describe_os_error(e), 1)
+            self._fail(ctx, f"error: {describe_os_error(e)}", 1)
         except MemoryError:
-            self._fail(ctx, "out of memory", 1)
+            self._fail(ctx, "error: out of memory", 1)
         except Exception as e:  # noqa: BLE001 - a bug or an unforeseen input: still one line
-            self._fail(ctx, f"internal error: {type(e).__name__}: {escape(e)} (--debug shows "
-                       "where)", 1)  # fmt: skip
+            what = f"{type(e).__name__}: {escape(e)}"
+            self._fail(ctx, f"error: internal error: {what} (--debug shows where)", 1)
         except KeyboardInterrupt:
             if ctx.ensure_object(dict).get("debug"):
                 raise

@@ -91,8 +91,9 @@ def lock_path_for(path: str | Path) -> Path:
 @contextlib.contextmanager
 def output_lock(path: str | Path) -> Iterator[None]:
     """Hold an exclusive lock on the output ``path`` (``fcntl.flock`` on :func:`lock_path_for`,
-    which holds the owner's pid) for the whole command; a second writer gets
-    :class:`~uwfuse.errors.OutputLockedError`. The kernel drops the lock if the process dies."""
+    which holds the owner's pid, removed on release) for the whole command; a second writer
+    gets :class:`~uwfuse.errors.OutputLockedError`. The kernel drops the lock if the process
+    dies (the file then stays, unlocked, and is reused)."""
     import fcntl
 
     from uwfuse.errors import OutputLockedError
@@ -102,19 +103,31 @@ def output_lock(path: str | Path) -> Iterator[None]:
     if above is not None and not above.is_dir():
         raise NotADirectoryError(errno.ENOTDIR, os.strerror(errno.ENOTDIR), str(above))
     lock.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
-    try:
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             owner = os.read(fd, 32).decode(errors="replace").strip() or "?"
+            os.close(fd)
             raise OutputLockedError(
                 f"{path}: locked by pid {owner} (another uwfuse command is writing it)"
             ) from None
+        st = os.fstat(fd)
+        try:
+            cur = os.stat(lock, follow_symlinks=False)
+        except FileNotFoundError:
+            cur = None
+        if cur is not None and (cur.st_ino, cur.st_dev) == (st.st_ino, st.st_dev):
+            break
+        os.close(fd)  # its holder removed it as we opened it: lock the new one
+    try:
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode())
         yield
     finally:
+        with contextlib.suppress(OSError):
+            lock.unlink()  # while still held, so no one locks the removed file
         os.close(fd)
 
 
