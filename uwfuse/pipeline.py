@@ -15,6 +15,11 @@ Run folder layout::
       manifest.json         format (schema), version, inputs (sizes, sha256), effective
                             config, timings
 
+The run folder is one transaction: the run is built in ``.RUN_DIR.partial`` beside it and
+renamed into place at the end (a previous RUN_DIR is kept until then, and removed after the
+swap), all under :func:`~uwfuse.io.atomic.output_lock`. A failed or interrupted run leaves
+RUN_DIR as it was, and its ``.partial`` sibling (the estimate's checkpoints) for ``--resume``.
+
 Ground truth comes from ``--ground-truth`` (ground_truth.csv or TUM), else the mission folder's
 ``ground_truth.csv``, else a ``geometry_msgs/msg/PoseStamped`` topic in the MCAP. Where ground
 truth exists, the start pose is known: the prior of every fusion is the ground-truth pose at
@@ -27,6 +32,7 @@ import dataclasses
 import hashlib
 import json
 import logging
+import struct
 import time
 from pathlib import Path
 from typing import Any
@@ -58,9 +64,12 @@ def sha256_of(path: Path, files: list[Path] | None = None) -> str:
     return h.hexdigest()
 
 
-def describe_input(path: Path) -> dict[str, Any]:
-    """Path, size (bytes) and SHA-256 of one input file or folder, for manifest.json."""
-    files = input_files(path)
+def describe_input(path: Path, output: Path | None = None) -> dict[str, Any]:
+    """Path, size (bytes) and SHA-256 of one input file or folder (without the files of
+    ``output``, a run folder inside it), for manifest.json."""
+    from uwfuse.io.atomic import input_files_outside
+
+    files = input_files_outside(input_files(path), output)
     size = sum(f.stat().st_size for f in files)
     return {"path": str(path.resolve()), "size_bytes": int(size), "sha256": sha256_of(path, files)}
 
@@ -124,6 +133,30 @@ def prior_from_ground_truth(fuse_cfg, gt, t0: float):
     return with_start_pose(fuse_cfg, (*gt.positions_xyz[i], *np.degrees(gt.orientations_rpy[i])))
 
 
+def staging_dir(run_dir: Path) -> Path:
+    """The sibling folder a run of ``run_dir`` is built in."""
+    return run_dir.parent / f".{run_dir.name}.partial"
+
+
+def swap_in(staging: Path, run_dir: Path) -> None:
+    """Rename ``staging`` onto ``run_dir``; a previous ``run_dir`` is moved aside first and
+    removed after (never following a symlink)."""
+    import os
+
+    from uwfuse.io.atomic import remove_tree
+
+    old = run_dir.parent / f".{run_dir.name}.old-{os.getpid()}"
+    if run_dir.is_symlink() or run_dir.exists():
+        os.replace(run_dir, old)
+    try:
+        os.replace(staging, run_dir)
+    except BaseException:
+        if old.exists() or old.is_symlink():
+            os.replace(old, run_dir)  # put the previous run back
+        raise
+    remove_tree(old)
+
+
 def run_mission(
     input_path: str | Path,
     run_dir: str | Path,
@@ -134,8 +167,53 @@ def run_mission(
     progress: bool = False,
     camera_topic: str | None = None,
     sonar_topic: str | None = None,
+    resume: bool = False,
 ) -> dict[str, Any]:
-    """Run every stage on one dive log into ``run_dir``; returns the run manifest."""
+    """Run every stage on one dive log into ``run_dir`` (one transaction, see the module
+    doc); returns the run manifest. ``resume``: reuse the estimate checkpoints of a failed
+    or interrupted run of the same input, config and options."""
+    from uwfuse.io.atomic import is_output_file, output_lock, remove_tree
+
+    input_path = Path(input_path)
+    run_dir = Path(run_dir)
+    if not input_path.exists():
+        raise InputError(f"{input_path}: no such file or folder")
+    for what, p in (("input", input_path), ("--ground-truth", ground_truth),
+                    ("--config", config_path)):  # fmt: skip
+        if p is not None and is_output_file(p, run_dir):
+            raise InputError(f"{p}: the {what} is inside the run folder {run_dir}, which the "
+                             "run replaces: choose another --output")  # fmt: skip
+    with output_lock(run_dir):
+        if run_dir.is_dir() and any(run_dir.iterdir()) and not overwrite:
+            raise OutputExistsError(f"output exists: {run_dir} (use --overwrite to replace it)")
+        if run_dir.exists() and not run_dir.is_dir():
+            raise OutputExistsError(f"{run_dir}: exists and is not a folder")
+        staging = staging_dir(run_dir)
+        if staging.is_symlink() or not (resume and staging.is_dir()):
+            remove_tree(staging)  # a link is unlinked, never followed
+        staging.mkdir(exist_ok=True)
+        manifest = _run_into(
+            input_path, staging, config_path, ground_truth, workers, progress,
+            camera_topic, sonar_topic, resume, run_dir,
+        )  # fmt: skip
+        swap_in(staging, run_dir)
+    return manifest
+
+
+def _run_into(
+    input_path: Path,
+    run_dir: Path,
+    config_path: str | Path | None,
+    ground_truth: str | Path | None,
+    workers: int,
+    progress: bool,
+    camera_topic: str | None,
+    sonar_topic: str | None,
+    resume: bool,
+    output_root: Path,
+) -> dict[str, Any]:
+    """Every stage into the (staging) folder ``run_dir`` of the run folder ``output_root``;
+    returns the run manifest."""
     from uwfuse.config import load_config, to_mapping
     from uwfuse.estimate.pipeline import run_estimate
     from uwfuse.evaluate.summary import evaluate_run, json_safe
@@ -147,12 +225,6 @@ def run_mission(
     from uwfuse.io.trajectory_mcap import write_trajectory_mcap
     from uwfuse.report import write_report
 
-    input_path = Path(input_path)
-    run_dir = Path(run_dir)
-    if not input_path.exists():
-        raise InputError(f"{input_path}: no such file or folder")
-    if run_dir.exists() and any(run_dir.iterdir()) and not overwrite:
-        raise OutputExistsError(f"output exists: {run_dir} (use --overwrite to replace it)")
     cfgs = load_config(config_path)
     timings: dict[str, float] = {}
 
@@ -160,6 +232,7 @@ def run_mission(
     est_summary = run_estimate(
         input_path, run_dir / "estimates", cfgs["estimate"], workers=workers,
         progress=progress, overwrite=True, camera_topic=camera_topic, sonar_topic=sonar_topic,
+        resume=resume, lock=False, output_root=output_root,
     )  # fmt: skip
     timings["estimate"] = time.perf_counter() - t
 
@@ -201,17 +274,24 @@ def run_mission(
     timings["evaluate"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    write_trajectory_mcap(
-        run_dir / "trajectory.mcap", runs["fused"].trajectory,
-        baselines={k: runs[k].trajectory for k in BASELINES}, ground_truth=gt,
-    )  # fmt: skip
+    try:
+        write_trajectory_mcap(
+            run_dir / "trajectory.mcap", runs["fused"].trajectory,
+            baselines={k: runs[k].trajectory for k in BASELINES}, ground_truth=gt,
+        )  # fmt: skip
+    except (struct.error, OverflowError) as e:  # a time a ROS stamp cannot hold
+        t = runs["fused"].trajectory.t
+        raise InputError(
+            f"{input_path}: frame times {t.min():.9g}…{t.max():.9g} s do not fit a ROS stamp "
+            f"(0 ≤ s < 2³¹) for trajectory.mcap ({e}); check the input's times"
+        ) from e
     timings["export"] = time.perf_counter() - t
 
     manifest = {
         "schema": MANIFEST_SCHEMA,
         "tool": "uwfuse run",
         "version": __version__,
-        "inputs": [describe_input(input_path)]
+        "inputs": [describe_input(input_path, output_root)]
         + ([describe_input(Path(ground_truth))] if ground_truth else []),
         # the sections the run used ([input] is inside the estimate's; [sim] is the simulator's)
         "config": {"fuse": to_mapping(fuse_cfg), "estimate": to_mapping(cfgs["estimate"])},

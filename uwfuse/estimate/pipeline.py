@@ -13,13 +13,13 @@ handled as Ctrl-C (KeyboardInterrupt, exit 130), which keeps the checkpoints.
 
 from __future__ import annotations
 
-import shutil
+import contextlib
 import time
 from functools import partial
 from pathlib import Path
 from typing import Any
 
-from uwfuse.errors import InputError, UwfuseError
+from uwfuse.errors import InputError, UwfuseError, WorkerDiedError
 from uwfuse.estimate import checkpoints as ck
 from uwfuse.estimate.camera_aid_pass import aid_pass
 from uwfuse.estimate.config import EstimateConfig
@@ -32,11 +32,20 @@ from uwfuse.estimate.results import (
     write_outputs,
 )
 from uwfuse.estimate.tasks import clear_source_cache, open_plan
+from uwfuse.io.atomic import output_lock, remove_tree
 from uwfuse.io.warnings import Warnings, reset_warning_log
 
 
+def run_estimate(*args: Any, lock: bool = True, **kwargs: Any) -> dict[str, Any]:
+    """:func:`estimate` (same arguments) holding :func:`~uwfuse.io.atomic.output_lock` on its
+    output folder for the whole run (``lock=False``: the caller holds one around it)."""
+    out = kwargs["out_dir"] if "out_dir" in kwargs else args[1]
+    with output_lock(out) if lock else contextlib.nullcontext():
+        return estimate(*args, **kwargs)
+
+
 @sigterm_as_interrupt()
-def run_estimate(
+def estimate(
     input_path: str | Path,
     out_dir: str | Path,
     config: EstimateConfig | None = None,
@@ -49,6 +58,7 @@ def run_estimate(
     sonar_topic: str | None = None,
     max_gap_s: float | None = 2.0,
     resume: bool = False,
+    output_root: str | Path | None = None,
 ) -> dict[str, Any]:
     """Estimate every consecutive sonar and camera pair of ``input_path`` into ``out_dir``.
 
@@ -57,7 +67,9 @@ def run_estimate(
     written with 0 inliers (warning ``gaps``; None = no limit). Each completed task is saved
     under ``out_dir/.partial/``; ``resume`` reuses those of an interrupted run with the same
     input, config and options (the CSVs come out byte-identical), and they are deleted once
-    the outputs are written. Returns the summary also written into ``manifest.json``.
+    the outputs are written. ``output_root``: the output this run is part of (default
+    ``out_dir``); its files are never taken for input (an output inside the input folder).
+    Returns the summary also written into ``manifest.json``.
     """
     t_wall = time.perf_counter()
     reset_warning_log()
@@ -75,7 +87,7 @@ def run_estimate(
     tasks = plan.tasks
 
     # checkpoints: what an interrupted run of the same input, config and options finished
-    fingerprint = ck.input_fingerprint(input_path)
+    fingerprint = ck.input_fingerprint(input_path, output_root or out)
     same = {"topics": plan.topics, "start_ns": plan.start_ns, "end_ns": plan.end_ns}
     key = ck.run_key(input_path, fingerprint, cfg, {**same, "max_gap_ns": max_gap_ns})
     ck_dir = ck.checkpoint_dir(out, key, resume)
@@ -91,8 +103,10 @@ def run_estimate(
             with progress_bar(plan.total_frames, progress) as advance:
                 advance(sum(r.frames for r in results.values()))
                 done = run_jobs(ex, ck.run_and_save_job, jobs, lambda r: advance(r.frames))
+        except WorkerDiedError:
+            raise  # the finished tasks stay for --resume
         except UwfuseError:
-            shutil.rmtree(out / ck.PARTIAL_DIR, ignore_errors=True)  # bad input: nothing to resume
+            remove_tree(out / ck.PARTIAL_DIR)  # bad input: nothing to resume
             raise
         results.update(zip(todo, done, strict=True))
         cam_ms, son_tasks, son_ms = by_stream(tasks, results)
@@ -107,6 +121,6 @@ def run_estimate(
     counts = {"frames": sum(r.frames for r in results.values()), "tasks": len(tasks)}
     summary = write_outputs(out, files, cam_ms, son_ms, aided_ms, head, counts, n_aided,
                             warnings.summary(), t_wall)  # fmt: skip
-    shutil.rmtree(out / ck.PARTIAL_DIR, ignore_errors=True)  # done: nothing to resume
+    remove_tree(out / ck.PARTIAL_DIR)  # done: nothing to resume
     log_summary(summary, warnings.counts(), out)
     return summary

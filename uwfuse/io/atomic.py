@@ -7,6 +7,7 @@ that looks complete.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import tempfile
 from collections.abc import Iterator
@@ -66,3 +67,84 @@ def write_text(path: str | Path, text: str) -> None:
     """Atomically write a text file."""
     with atomic_open(path, "w", encoding="utf-8") as fh:
         fh.write(text)
+
+
+def remove_tree(path: str | Path) -> None:
+    """Remove ``path`` without ever following a symlink out of it: a link (or file) is
+    unlinked, a real folder removed with :func:`shutil.rmtree` (which leaves links inside
+    alone). Nothing there is not an error."""
+    import shutil
+
+    p = Path(path)
+    if p.is_symlink() or (p.exists() and not p.is_dir()):
+        p.unlink()
+    elif p.is_dir():
+        shutil.rmtree(p)
+
+
+def lock_path_for(path: str | Path) -> Path:
+    """The lock file of an output folder or file: ``.NAME.lock`` beside it."""
+    p = Path(path)
+    return p.parent / f".{p.name}.lock"
+
+
+@contextlib.contextmanager
+def output_lock(path: str | Path) -> Iterator[None]:
+    """Hold an exclusive lock on the output ``path`` (``fcntl.flock`` on :func:`lock_path_for`,
+    which holds the owner's pid, removed on release) for the whole command; a second writer
+    gets :class:`~uwfuse.errors.OutputLockedError`. The kernel drops the lock if the process
+    dies (the file then stays, unlocked, and is reused)."""
+    import fcntl
+
+    from uwfuse.errors import OutputLockedError
+
+    lock = lock_path_for(path)
+    above = next((p for p in lock.parents if p.exists()), None)
+    if above is not None and not above.is_dir():
+        raise NotADirectoryError(errno.ENOTDIR, os.strerror(errno.ENOTDIR), str(above))
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            owner = os.read(fd, 32).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise OutputLockedError(
+                f"{path}: locked by pid {owner} (another uwfuse command is writing it)"
+            ) from None
+        st = os.fstat(fd)
+        try:
+            cur = os.stat(lock, follow_symlinks=False)
+        except FileNotFoundError:
+            cur = None
+        if cur is not None and (cur.st_ino, cur.st_dev) == (st.st_ino, st.st_dev):
+            break
+        os.close(fd)  # its holder removed it as we opened it: lock the new one
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            lock.unlink()  # while still held, so no one locks the removed file
+        os.close(fd)
+
+
+def is_output_file(f: str | Path, out: str | Path) -> bool:
+    """Whether ``f`` belongs to the output ``out``: ``out`` itself, a file below it, or below
+    one of its siblings ``.OUT.*`` (lock, staging folder, previous run set aside). An output
+    inside an input folder is never read as input."""
+    f, out = Path(f).resolve(), Path(out).resolve()
+    if f == out or out in f.parents:
+        return True
+    try:
+        first = f.relative_to(out.parent).parts[0]
+    except (ValueError, IndexError):
+        return False
+    return first.startswith(f".{out.name}.")
+
+
+def input_files_outside(files: list[Path], out: str | Path | None) -> list[Path]:
+    """``files`` without those of the output ``out`` (:func:`is_output_file`)."""
+    return files if out is None else [f for f in files if not is_output_file(f, out)]
