@@ -92,7 +92,7 @@ def _value_at(data: dict, key: str):
 
 def test_simulate_checks_command_line_overrides(tmp_path: Path) -> None:
     r = CliRunner().invoke(
-        cli, ["simulate", str(tmp_path / "o"), "--camera-size", "200000x200000", "--show-config"]
+        cli, ["simulate", str(tmp_path / "o"), "--camera-size", "9000x100", "--show-config"]
     )
     assert r.exit_code == 1 and "sim.camera.width" in r.stderr and "[16, 8192]" in r.stderr
 
