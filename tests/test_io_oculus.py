@@ -22,7 +22,7 @@ from uwfuse.errors import InputError
 from uwfuse.estimate.config import EstimateConfig, SonarConfig
 from uwfuse.estimate.pipeline import run_estimate
 from uwfuse.estimate.rigid2d import kabsch, ransac_rigid2d
-from uwfuse.estimate.sonar import SonarEstimator, sensor_to_body_2d
+from uwfuse.estimate.sonar import RANSAC_ITERATIONS, SonarEstimator, sensor_to_body_2d
 from uwfuse.estimate.sonar_image import pixels_to_metres
 from uwfuse.io.config import InputConfig
 from uwfuse.io.estimates import read_sonar_estimates
@@ -343,7 +343,7 @@ def _truth_at_inliers(mission: Path, pair: int, beams: int, bins: int) -> tuple[
     q0, q1 = est.match(v0, v1)
     P, Q = pixels_to_metres(q0, v0), pixels_to_metres(q1, v1)
     c = est.cfg
-    fit = ransac_rigid2d(P, Q, c.ransac_threshold_px * v0.m_per_px, c.ransac_iterations, seed=0)
+    fit = ransac_rigid2d(P, Q, c.ransac_threshold_px * v0.m_per_px, RANSAC_ITERATIONS, seed=0)
     P = P[fit.inliers]
     r, b = np.hypot(P[:, 0], P[:, 1]), np.arctan2(P[:, 1], P[:, 0])
     col = np.interp(b, table, np.arange(nb)) + beams
