@@ -139,7 +139,12 @@ def single_frame(root: Path) -> Path:
 
 
 def _mcap_with(
-    root: Path, camera_msg: dict | None, sonar_dtype: int | None, info: bool, dup: bool = False
+    root: Path,
+    camera_msg: dict | None,
+    sonar_dtype: int | None,
+    info: bool,
+    dup: bool = False,
+    beam_count: int = 32,
 ) -> Path:
     """A 5-frame MCAP written with uwfuse's writer, with chosen damage."""
     from uwfuse.io.mcap_writer import McapMissionWriter
@@ -174,7 +179,7 @@ def _mcap_with(
                     "ranges": [float(x) for x in np.linspace(1, 30, 64)],
                     "image": {
                         "dtype": sonar_dtype,
-                        "beam_count": 32,
+                        "beam_count": beam_count,
                         "data": img[:64, :32].tobytes(),
                     },
                 }
@@ -204,6 +209,10 @@ def check_mcap_duplicate(out: Path, man: dict) -> None:
 
 def mcap_unknown_dtype(root: Path) -> Path:
     return _mcap_with(root, None, 42, True)
+
+
+def mcap_bad_beam_count(root: Path) -> Path:
+    return _mcap_with(root, None, 0, True, beam_count=16)
 
 
 # ----------------------------------------------------------------------------- checks
@@ -339,6 +348,12 @@ CASES = [
         mcap_unknown_dtype,
         1,
         r"crafted\.mcap: /sonar/image at \d+ ns: unknown SonarImageData dtype 42",
+    ),
+    Case(
+        "mcap beam_count inconsistent with the data",
+        mcap_bad_beam_count,
+        1,
+        r"/sonar/image: none of its 5 messages is readable; the first: .*beam_count 16 but 32",
     ),
     Case(
         "mcap no CameraInfo",

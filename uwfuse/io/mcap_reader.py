@@ -288,8 +288,20 @@ class McapSource(McapChannels):
 
     @cached_property
     def _sonar_geometry(self) -> SonarGeometry:
+        before = {k: set(v) for k, v in self.warnings.items.items()}
         first = next(self.iter_sonar(), None)
         if first is None:
+            skipped = [
+                msg
+                for kind in ("skipped_frames", "oversized_frames")
+                for key, msg in self.warnings.items.get(kind, {}).items()
+                if key not in before.get(kind, set())
+            ]
+            if skipped:
+                raise InputError(
+                    f"{self.path}: sonar topic {self.sonar_topic}: none of its "
+                    f"{len(skipped)} messages is readable; the first: {skipped[0]}"
+                )
             raise InputError(f"{self.path}: sonar topic {self.sonar_topic} has no messages")
         return first.geometry
 
