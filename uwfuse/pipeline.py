@@ -27,6 +27,7 @@ import hashlib
 import json
 import logging
 import time
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
@@ -130,18 +131,23 @@ def run_mission(
     progress: bool = False,
     camera_topic: str | None = None,
     sonar_topic: str | None = None,
+    pool: Executor | None = None,
+    resume: bool = False,
 ) -> dict[str, Any]:
-    """Run every stage on one dive log into ``run_dir``; returns the run manifest."""
+    """Run every stage on one dive log into ``run_dir``; returns the run manifest.
+
+    ``pool``: an executor (local processes, or a Dask client's) that runs the estimate's
+    windows, the three fusions and the report, reading and writing ``run_dir`` by path; None:
+    ``workers`` local processes for the windows, the rest in this process. ``resume``: reuse
+    the estimate checkpoints an interrupted run left in ``run_dir/estimates``."""
     from uwfuse.config import load_config, to_mapping
     from uwfuse.estimate.pipeline import run_estimate
     from uwfuse.evaluate.summary import evaluate_run, json_safe
-    from uwfuse.fuse import fuse_estimates
-    from uwfuse.fuse.pipeline import read_estimates_dir, sonar_table, with_camera_lever_arm
+    from uwfuse.fuse.pipeline import read_estimates_dir, with_camera_lever_arm
     from uwfuse.io.atomic import write_text
-    from uwfuse.io.estimates import SONAR_FILE, read_sonar_estimates
     from uwfuse.io.trajectory import cov_path_for, write_ground_truth, write_trajectory, write_tum
     from uwfuse.io.trajectory_mcap import write_trajectory_mcap
-    from uwfuse.report import write_report
+    from uwfuse.stages import fuse_all, write_report_on
 
     input_path = Path(input_path)
     run_dir = Path(run_dir)
@@ -156,14 +162,12 @@ def run_mission(
     est_summary = run_estimate(
         input_path, run_dir / "estimates", cfgs["estimate"], workers=workers,
         progress=progress, overwrite=True, camera_topic=camera_topic, sonar_topic=sonar_topic,
+        resume=resume, pool=pool,
     )  # fmt: skip
     timings["estimate"] = time.perf_counter() - t
 
     gt = load_ground_truth(ground_truth, input_path, cfgs["input"], camera_topic, sonar_topic)
-    sonar, camera = read_estimates_dir(run_dir / "estimates", ("sonar", "camera"))
-    # the sonar-only baseline is the sonar alone: its table without the camera's aid, if any
-    alone_p = sonar_table(run_dir / "estimates", BASELINES["sonar"])
-    sonar_alone = sonar if alone_p.name == SONAR_FILE else read_sonar_estimates(alone_p)
+    camera = read_estimates_dir(run_dir / "estimates", ("sonar", "camera"))[1]
     fuse_cfg = with_camera_lever_arm(cfgs["fuse"], run_dir / "estimates")
     if gt is not None and len(camera):
         fuse_cfg = prior_from_ground_truth(fuse_cfg, gt, float(camera.t0[0]))
@@ -171,16 +175,15 @@ def run_mission(
         write_tum(run_dir / "ground_truth.tum", gt)  # for evo
 
     runs: dict[str, Any] = {}
-    for name, sensors in {"fused": fuse_cfg.sensors, **BASELINES}.items():
-        t = time.perf_counter()
-        son = sonar_alone if tuple(sensors) == BASELINES["sonar"] else sonar
-        res = fuse_estimates(son, camera, fuse_cfg, sensors=tuple(sensors))
+    # the sonar-only baseline is the sonar alone: its table without the camera's aid, if any
+    sets = {"fused": tuple(fuse_cfg.sensors), **BASELINES}
+    for name, (res, seconds) in fuse_all(run_dir / "estimates", sets, fuse_cfg, pool).items():
         folder = run_dir if name == "fused" else run_dir / "baselines" / name
         csv_path = folder / "trajectory.csv"
         write_trajectory(csv_path, res.trajectory, cov_path_for(csv_path))
         write_tum(folder / "trajectory.tum", res.trajectory)
         runs[name] = res
-        timings[f"fuse_{name}"] = time.perf_counter() - t
+        timings[f"fuse_{name}"] = seconds
         log.info(
             "fuse %s: %d nodes, %d factors, %d LM iterations, error %.6g → %.6g, %.2f s",
             name, res.nodes, res.factors, res.iterations, res.initial_error,
@@ -222,7 +225,7 @@ def run_mission(
     }
     write_text(run_dir / "manifest.json", json.dumps(json_safe(manifest), indent=2) + "\n")
     t = time.perf_counter()
-    write_report(run_dir)
+    write_report_on(run_dir, pool)
     timings["report"] = time.perf_counter() - t
     # again, now that timings (the manifest's stage_timings) holds the report's too
     write_text(run_dir / "manifest.json", json.dumps(json_safe(manifest), indent=2) + "\n")

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from uwfuse.cli.campaign import backend_options, run_many
 from uwfuse.cli.options import (
     camera_topic_option,
     config_option,
@@ -21,14 +22,17 @@ log = logging.getLogger("uwfuse")
 
 
 @click.command(name="run")
-@click.argument("input_path", metavar="INPUT", type=click.Path(path_type=Path))
+@click.argument(
+    "inputs", metavar="INPUT...", nargs=-1, required=True, type=click.Path(path_type=Path)
+)
 @click.option(
     "-o",
     "--output",
     "run_dir",
     required=True,
     type=click.Path(path_type=Path),
-    help="Run folder to create (estimates/, trajectory.csv, baselines/, report.html…).",
+    help="Run folder to create (estimates/, trajectory.csv, baselines/, report.html…); "
+    "with several inputs, the campaign folder (a run folder each, campaign.csv, index.html).",
 )
 @click.option(
     "--ground-truth",
@@ -38,6 +42,7 @@ log = logging.getLogger("uwfuse")
     "folder's ground_truth.csv or a PoseStamped topic of the MCAP, if any.",
 )
 @workers_option
+@backend_options
 @camera_topic_option
 @sonar_topic_option
 @config_option
@@ -46,10 +51,13 @@ log = logging.getLogger("uwfuse")
 @click.pass_context
 def command(
     ctx,
-    input_path,
+    inputs,
     run_dir,
     ground_truth,
     workers,
+    scheduler,
+    cluster,
+    worker_memory,
     camera_topic,
     sonar_topic,
     config_path,
@@ -58,9 +66,18 @@ def command(
     """Estimate, fuse (fused and both single-sensor baselines), evaluate and report.
 
     INPUT is an .mcap file or a mission folder. Everything goes into RUN_DIR, including
-    manifest.json (inputs with hashes, effective config, stage timings).
+    manifest.json (inputs with hashes, effective config, stage timings). Several INPUTs are
+    a campaign: RUN_DIR/<dive>/ each, campaign.csv, index.html; a re-run keeps finished dives.
     """
     from uwfuse.pipeline import run_mission
+
+    if len(inputs) > 1 or scheduler or cluster:
+        if len(inputs) > 1 and ground_truth is not None:
+            raise click.UsageError("--ground-truth takes one input (each dive has its own)")
+        run_many(list(inputs), run_dir, workers, scheduler, cluster, worker_memory,
+                 config_path, ground_truth, camera_topic, sonar_topic, overwrite)  # fmt: skip
+        return
+    (input_path,) = inputs
 
     m = run_mission(
         input_path, run_dir, config_path=config_path, ground_truth=ground_truth,

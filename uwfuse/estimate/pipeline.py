@@ -13,8 +13,10 @@ handled as Ctrl-C (KeyboardInterrupt, exit 130), which keeps the checkpoints.
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import time
+from concurrent.futures import Executor
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -49,6 +51,7 @@ def run_estimate(
     sonar_topic: str | None = None,
     max_gap_s: float | None = 2.0,
     resume: bool = False,
+    pool: Executor | None = None,
 ) -> dict[str, Any]:
     """Estimate every consecutive sonar and camera pair of ``input_path`` into ``out_dir``.
 
@@ -57,7 +60,10 @@ def run_estimate(
     written with 0 inliers (warning ``gaps``; None = no limit). Each completed task is saved
     under ``out_dir/.partial/``; ``resume`` reuses those of an interrupted run with the same
     input, config and options (the CSVs come out byte-identical), and they are deleted once
-    the outputs are written. Returns the summary also written into ``manifest.json``.
+    the outputs are written. ``pool``: run the jobs on this executor (e.g. a Dask client's,
+    whose workers read ``input_path`` and write the checkpoints by path; it is not shut
+    down) instead of ``workers`` local processes. Returns the summary also written into
+    ``manifest.json``.
     """
     t_wall = time.perf_counter()
     reset_warning_log()
@@ -86,7 +92,8 @@ def run_estimate(
              str(ck_dir / ck.task_file(tasks[i]))) for i in todo]  # fmt: skip
 
     # no more processes than jobs; the camera's aid has jobs of its own, even on a resume
-    with executor(min(workers, max(len(todo), 2 if cfg.sonar.camera_aid else 1))) as ex:
+    n = min(workers, max(len(todo), 2 if cfg.sonar.camera_aid else 1))
+    with executor(n) if pool is None else contextlib.nullcontext(pool) as ex:
         try:
             with progress_bar(plan.total_frames, progress) as advance:
                 advance(sum(r.frames for r in results.values()))
