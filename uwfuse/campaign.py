@@ -149,7 +149,8 @@ def run_campaign(
             row = dive_row(name, path, run_dir)
         except Exception as e:  # noqa: BLE001 - a failed dive is a row; the others go on
             log.error("campaign: %s failed: %s", name, e)
-            return DiveResult(name, str(path), "failed", error=f"{type(e).__name__}: {e}")
+            error = " ".join(f"{type(e).__name__}: {e}".split())  # one line
+            return DiveResult(name, str(path), "failed", error=error)
         log.info("campaign: %s done", name)
         return row
 

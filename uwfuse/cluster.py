@@ -100,7 +100,7 @@ def open_backend(
         if cluster is not None:
             lc = LocalCluster(
                 n_workers=parse_cluster(cluster), threads_per_worker=1, processes=True,
-                memory_limit=worker_memory or "auto", host="127.0.0.1", dashboard_address=None,
+                memory_limit=worker_memory or "auto", host="127.0.0.1", dashboard_address=":0",
                 silence_logs=logging.ERROR,
             )  # fmt: skip
             stack.enter_context(lc)
