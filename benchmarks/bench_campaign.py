@@ -22,6 +22,7 @@ printed apart and not in the ratios.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import shutil
 import subprocess
@@ -30,7 +31,7 @@ import time
 from pathlib import Path
 
 from uwfuse.campaign import run_campaign
-from uwfuse.cluster import open_backend, worker_memory
+from uwfuse.cluster import open_backend, peak_rss_bytes, worker_memory
 from uwfuse.pipeline import run_mission
 
 MB = 1024 * 1024
@@ -52,8 +53,6 @@ def simulate(out: Path, duration: float, size: str, seed: int) -> Path:
 def probe_window(path: str, kind: str) -> dict:
     """Run the first full window of ``kind`` of the dive in this (worker) process: seconds,
     RSS before, after and at peak (MiB)."""
-    import resource
-
     import psutil
 
     from uwfuse.estimate.config import EstimateConfig
@@ -67,6 +66,8 @@ def probe_window(path: str, kind: str) -> dict:
     plan = open_plan(path, cfg, (None, None), None, None, Warnings())
     task = next(t for t in plan.tasks if t.kind == kind)
     rss0 = proc.memory_info().rss
+    with contextlib.suppress(OSError):  # reset the peak (VmHWM) to now
+        Path("/proc/self/clear_refs").write_text("5")
     t = time.perf_counter()
     r = run_task(path, cfg, plan.topics, task, int(2e9))
     dt = time.perf_counter() - t
@@ -77,7 +78,7 @@ def probe_window(path: str, kind: str) -> dict:
         "window_s": (task.w1_ns - task.w0_ns) * 1e-9 if task.w1_ns and task.w0_ns else None,
         "rss_before_mib": rss0 / MB,
         "rss_after_mib": proc.memory_info().rss / MB,
-        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "peak_rss_mib": peak_rss_bytes() / MB,
     }
 
 
@@ -116,6 +117,7 @@ def main() -> None:
     ap.add_argument("--dives", type=int, default=4)
     ap.add_argument("--long-s", type=float, default=120.0)
     ap.add_argument("--out", type=Path, default=Path("/tmp/bench_campaign"))
+    ap.add_argument("--skip-campaign", action="store_true", help="only the long dive")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     t = time.perf_counter()
@@ -123,8 +125,11 @@ def main() -> None:
     long = simulate(a.out / "long" / "dive", a.long_s, a.size, 100)
     print(f"simulated in {time.perf_counter() - t:.0f} s (camera {a.size})", flush=True)
 
-    su1, serial, _ = timed_campaign(dives, a.out / "serial", workers=1)
-    su2, dask2, mem_c = timed_campaign(dives, a.out / "cluster", cluster="local:2")
+    serial = dask2 = su2 = float("nan")
+    mem_c: list = []
+    if not a.skip_campaign:
+        serial = timed_campaign(dives, a.out / "serial", workers=1)[1]
+        su2, dask2, mem_c = timed_campaign(dives, a.out / "cluster", cluster="local:2")
     print(f"campaign of {a.dives} × {a.dive_s:.0f} s dives: serial {serial:.1f} s, "
           f"LocalCluster(2) {dask2:.1f} s (+{su2:.1f} s start-up) → {serial / dask2:.2f}×; "
           f"worker peak RSS {mem_c} MiB", flush=True)  # fmt: skip

@@ -110,8 +110,15 @@ def open_backend(
         yield dask_backend(client)
 
 
-def _peak_rss_bytes() -> int:
-    """This process's peak resident set size (bytes; Linux ``ru_maxrss`` is in KiB)."""
+def peak_rss_bytes() -> int:
+    """This process's peak resident set size (bytes): Linux ``VmHWM`` (reset by a fork, unlike
+    ``ru_maxrss``, which a forked worker inherits from its parent), else ``ru_maxrss``."""
+    try:
+        for line in open("/proc/self/status", encoding="ascii"):
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024  # kB
+    except OSError:
+        pass
     return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024
 
 
@@ -124,6 +131,6 @@ def _rss_bytes() -> int:
 
 def worker_memory(client: Any) -> dict[str, dict[str, int]]:
     """Each Dask worker's ``{"rss": now, "peak_rss": peak}`` (bytes), by worker address."""
-    peak = client.run(_peak_rss_bytes)
+    peak = client.run(peak_rss_bytes)
     now = client.run(_rss_bytes)
     return {a: {"rss": now[a], "peak_rss": peak[a]} for a in peak}
