@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from uwfuse.cli.campaign import backend_options, run_many
 from uwfuse.cli.options import (
     camera_topic_option,
     config_option,
@@ -21,14 +22,17 @@ log = logging.getLogger("uwfuse")
 
 
 @click.command(name="run")
-@click.argument("input_path", metavar="INPUT", type=click.Path(path_type=Path))
+@click.argument(
+    "inputs", metavar="INPUT...", nargs=-1, required=True, type=click.Path(path_type=Path)
+)
 @click.option(
     "-o",
     "--output",
     "run_dir",
     required=True,
     type=click.Path(path_type=Path),
-    help="Run folder to create (estimates/, trajectory.csv, baselines/, report.html…).",
+    help="Run folder to create (estimates/, trajectory.csv, baselines/, report.html…); "
+    "with several inputs, the campaign folder (a run folder each, campaign.csv, index.html).",
 )
 @click.option(
     "--ground-truth",
@@ -45,6 +49,7 @@ log = logging.getLogger("uwfuse")
     "beside RUN_DIR; same input, config and options).",
 )
 @workers_option
+@backend_options
 @camera_topic_option
 @sonar_topic_option
 @config_option
@@ -53,11 +58,14 @@ log = logging.getLogger("uwfuse")
 @click.pass_context
 def command(
     ctx,
-    input_path,
+    inputs,
     run_dir,
     ground_truth,
     resume,
     workers,
+    scheduler,
+    cluster,
+    worker_memory,
     camera_topic,
     sonar_topic,
     config_path,
@@ -68,9 +76,19 @@ def command(
     INPUT is an .mcap file or a mission folder. Everything goes into RUN_DIR, including
     manifest.json (inputs with hashes, effective config, stage timings). The run is built
     beside RUN_DIR and swapped in when complete: a failed or interrupted run leaves RUN_DIR
-    as it was (continue it with --resume); one command at a time writes a RUN_DIR.
+    as it was (continue it with --resume); one command at a time writes a RUN_DIR. Several
+    INPUTs are a campaign: RUN_DIR/<dive>/ each, campaign.csv, index.html; a re-run keeps
+    finished dives.
     """
     from uwfuse.pipeline import run_mission
+
+    if len(inputs) > 1 or scheduler or cluster:
+        if len(inputs) > 1 and ground_truth is not None:
+            raise click.UsageError("--ground-truth takes one input (each dive has its own)")
+        run_many(list(inputs), run_dir, workers, scheduler, cluster, worker_memory,
+                 config_path, ground_truth, camera_topic, sonar_topic, overwrite)  # fmt: skip
+        return
+    (input_path,) = inputs
 
     m = run_mission(
         input_path, run_dir, config_path=config_path, ground_truth=ground_truth,

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import time
+from concurrent.futures import Executor
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -59,6 +60,7 @@ def estimate(
     max_gap_s: float | None = 2.0,
     resume: bool = False,
     output_root: str | Path | None = None,
+    pool: Executor | None = None,
 ) -> dict[str, Any]:
     """Estimate every consecutive sonar and camera pair of ``input_path`` into ``out_dir``.
 
@@ -69,7 +71,9 @@ def estimate(
     input, config and options (the CSVs come out byte-identical), and they are deleted once
     the outputs are written. ``output_root``: the output this run is part of (default
     ``out_dir``); its files are never taken for input (an output inside the input folder).
-    Returns the summary also written into ``manifest.json``.
+    ``pool``: run the jobs on this executor (e.g. a Dask client's, whose workers read
+    ``input_path`` and write the checkpoints by path; it is not shut down) instead of
+    ``workers`` local processes. Returns the summary also written into ``manifest.json``.
     """
     t_wall = time.perf_counter()
     reset_warning_log()
@@ -98,7 +102,8 @@ def estimate(
              str(ck_dir / ck.task_file(tasks[i]))) for i in todo]  # fmt: skip
 
     # no more processes than jobs; the camera's aid has jobs of its own, even on a resume
-    with executor(min(workers, max(len(todo), 2 if cfg.sonar.camera_aid else 1))) as ex:
+    n = min(workers, max(len(todo), 2 if cfg.sonar.camera_aid else 1))
+    with executor(n) if pool is None else contextlib.nullcontext(pool) as ex:
         try:
             with progress_bar(plan.total_frames, progress) as advance:
                 advance(sum(r.frames for r in results.values()))
@@ -115,7 +120,7 @@ def estimate(
 
     for i in range(len(tasks)):
         warnings.merge(results[i].warnings)
-    warnings.merge(getattr(plan.src, "warnings", None))
+    warnings.merge(plan.src.warnings)
     options = {"start_s": start_s, "end_s": end_s, "max_gap_s": max_gap_s, "workers": workers}
     head = manifest_head(input_path, fingerprint, plan, cfg, options, len(tasks) - len(todo))
     counts = {"frames": sum(r.frames for r in results.values()), "tasks": len(tasks)}
