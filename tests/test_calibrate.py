@@ -121,3 +121,32 @@ def test_calibrated_coverage_on_held_out_dives(held_out_calibration):
     assert r.exit_code == 0, r.output
     assert stage_config(out, "fuse").noise == dataclasses.replace(cal.noise)
     assert png.stat().st_size > 10_000
+
+
+def test_noise_toml_carries_the_check_as_comments_the_loader_ignores(tmp_path):
+    """The written table loads back as the fitted NoiseConfig; its head lists each factor's
+    pairs and share inside 95 % (base → fitted), and says where the check was made."""
+    from uwfuse.calibrate import Calibration, noise_toml
+    from uwfuse.config import stage_config
+    from uwfuse.fuse.config import NoiseConfig
+
+    cfg = dataclasses.replace(NoiseConfig(), sonar_rot_var_min=2.5e-6)
+    shares = {"sonar_trans": (0.707, 0.941), "sonar_rot": (0.963, 0.926)}
+    cal = Calibration(
+        noise=cfg,
+        fits={},
+        before={f: b for f, (b, _) in shares.items()},
+        after={f: a for f, (_, a) in shares.items()},
+        pairs={"sonar_trans": 1234, "sonar_rot": 1234},
+        errors={},
+        checked_on_holdout=True,
+    )
+    text = noise_toml(cfg, cal, runs=4)
+    print(text)
+    p = tmp_path / "noise.toml"
+    p.write_text(text, encoding="utf-8")
+    assert stage_config(p, "fuse").noise == cfg
+    assert "on 4 run(s)" in text and "held-out runs" in text
+    assert "#   sonar_trans    1234 pairs   70.7% ->  94.1%" in text
+    assert "#   sonar_rot      1234 pairs   96.3% ->  92.6%" in text
+    assert not any(line and not line.startswith("#") for line in text.split("[fuse")[0].split("\n"))

@@ -42,6 +42,7 @@ class Calibration:
     after: dict[str, float]
     pairs: dict[str, int]
     errors: dict[str, PairErrors]
+    checked_on_holdout: bool = False
 
 
 def read_run(run_dir: str | Path) -> dict[str, PairErrors]:
@@ -142,13 +143,28 @@ def calibrate_runs(
         after=evaluate(check, cfg),
         pairs={f: len(e.inliers) for f, e in check.items()},
         errors=errors,
+        checked_on_holdout=bool(holdout),
     )
 
 
-def noise_toml(cfg: NoiseConfig) -> str:
-    """The ``[fuse.noise]`` table as TOML text (``--config`` of fuse / run)."""
+def noise_toml(cfg: NoiseConfig, cal: Calibration | None = None, runs: int = 0) -> str:
+    """The ``[fuse.noise]`` table as TOML text (``--config`` of fuse / run); with ``cal``,
+    headed by comment lines holding its per-factor check (the loader ignores them)."""
     import tomli_w
 
     from uwfuse.config import to_mapping
 
-    return tomli_w.dumps({"fuse": {"noise": to_mapping(cfg)}})
+    head = []
+    if cal is not None:
+        where = "held-out runs" if cal.checked_on_holdout else "the fitted runs themselves"
+        head = [
+            f"# [fuse.noise] fitted by uwfuse calibrate on {runs} run(s) with ground truth.",
+            f"# Per-factor check on {where}: share of pairs inside the model's 95 % ellipsoid",
+            "# (about 95 % if the model is consistent), base table -> this table:",
+        ]
+        head += [
+            f"#   {f:<12} {cal.pairs[f]:>6} pairs  {cal.before[f]:6.1%} -> {cal.after[f]:6.1%}"
+            for f in cal.before
+        ]
+        head.append("")
+    return "\n".join(head) + tomli_w.dumps({"fuse": {"noise": to_mapping(cfg)}})

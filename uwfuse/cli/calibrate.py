@@ -53,7 +53,7 @@ def command(run_dirs, output, holdout, plot, config_path, overwrite) -> None:
     check_overwrite(outs, overwrite)
     base = load_config(config_path)["fuse"].noise
     cal = calibrate_runs(list(run_dirs), base, list(holdout) or None)
-    output.write_text(noise_toml(cal.noise), encoding="utf-8")
+    output.write_text(noise_toml(cal.noise, cal, len(run_dirs)), encoding="utf-8")
     for f, fit in cal.fits.items():
         click.echo(f"{f}: {fit}")
     click.echo("factor         pairs  inside 95 % (base → fitted)")

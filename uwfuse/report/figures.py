@@ -268,10 +268,14 @@ def _position_unobserved(tr: Trajectory) -> bool:
 
 
 def fig_errors(data: RunData, max_dt_s: float = 0.01):
-    """Position error (unaligned) over time for every run, and the fused position NEES."""
+    """Position error (unaligned) over time for every run, and each run's position NEES over
+    time against χ²₃: its 95 % band (0.22–9.35), mean 3 and the 3σ line 14.16."""
     from uwfuse.errors import InputError
     from uwfuse.evaluate.consistency import chi2_threshold
     from uwfuse.evaluate.summary import node_errors
+
+    def chi2_band(k: int) -> tuple[float, float]:
+        return chi2_threshold(k, 0.025), chi2_threshold(k, 0.975)
 
     if data.ground_truth is None:
         return None
@@ -305,7 +309,10 @@ def fig_errors(data: RunData, max_dt_s: float = 0.01):
                 left_out.append(STYLE[name]["label"])
                 continue
             ax.plot(e["t"] - t_ref, np.where(v > 0, v, np.nan), **STYLE[name])
-        ax.axhline(3.0, color="gray", lw=0.8, label="expected 3")
+        lo, hi = chi2_band(3)
+        ax.axhspan(lo, hi, color="gray", alpha=0.22, lw=0,
+                   label=f"χ²₃ 95 %: {lo:.2f}–{hi:.2f}")  # fmt: skip
+        ax.axhline(3.0, color="gray", lw=0.8, label="χ²₃ mean 3")
         ax.axhline(chi2_threshold(3), color="red", ls="--", lw=1.0, label="3σ: χ²₃(0.9973) = 14.16")
         ax.set_yscale("log")
         ax.set_ylim(*NEES_BAND)

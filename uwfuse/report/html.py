@@ -10,6 +10,7 @@ import logging
 from pathlib import Path
 
 from uwfuse import __version__
+from uwfuse.report.consistency import consistency_section
 from uwfuse.report.rundir import RunData, load_run
 from uwfuse.report.tables import (
     config_section,
@@ -53,8 +54,10 @@ CAPTIONS = {
     "in turns, as fuse applies it).",
     "errors": "Top: position error against ground truth without alignment (the start pose is "
     "known) of the fused, sonar-only and camera-only runs. Bottom: the position NEES per node "
-    "of each run whose position is observed: 3 on average if its covariances are honest; "
-    "nodes above the dashed line lie outside their 3σ ellipsoid. The axis shows 0.01–1000; "
+    "of each run whose position is observed, against χ²₃ (what a consistent 3-DOF error "
+    "follows): shaded, its central 95 %; solid, its mean 3; nodes above the dashed line lie "
+    "outside their 3σ ellipsoid. The nodes of one dive are correlated: the curve is one draw, "
+    "not a test of the covariances (see the noise model's check below). The axis shows 0.01–1000; "
     "values outside it (NEES ≈ 0 at the prior's node) are off the axis.",
 }
 
@@ -151,7 +154,8 @@ def render_html(data: RunData, metrics: dict, figures: dict[str, Path], notes: l
     )
     for n in metrics.get("notes") or []:
         acc.append(f'<p class="meta">{E(str(n))}</p>')
-    acc.append(figs("errors") + "</section>")
+    acc.append(figs("errors"))
+    acc.append(consistency_section(data) + "</section>")
     body.append("".join(acc))
     body.append(f'<section id="details"><h2>Run details</h2>{run_details(data)}</section>')
     body.append(f'<section id="config"><h2>Configuration</h2>{config_section(data)}</section>')

@@ -1,0 +1,88 @@
+"""The noise tables uwfuse ships and the pooled per-factor check behind each.
+
+A run's consistency verdict comes from the calibration's pooled check (thousands of pairs on
+dives not used for the fit), not from the run's own NEES (one dive is one draw, its nodes are
+correlated). :func:`check_for` names the table a run used by its ``[fuse.noise]`` values.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+#: Table I of the paper (Sec. V): chosen "based on relative considerations", not calibrated.
+PAPER_TABLE_I = {
+    "inlier_threshold": 200,
+    "sonar_trans_var_max": 1e-2,
+    "sonar_trans_var_min": 1e-4,
+    "sonar_rot_var_max": 1e-3,
+    "sonar_rot_var_min": 1e-5,
+    "camera_trans_mult_max": 1.0,
+    "camera_trans_mult_min": 1e-4,
+    "camera_rot_var_max": 1e-3,
+    "camera_rot_var_min": 1e-5,
+}
+
+
+@dataclass(frozen=True)
+class CoverageCheck:
+    """One shipped table's pooled check: per factor type, the pairs checked and their share
+    inside the model's 95 % ellipsoid under the paper's Table I (``before``) and this table
+    (``after``); a consistent model holds about 95 %."""
+
+    name: str
+    fitted_on: str
+    checked_on: str
+    noise: Mapping[str, float]
+    pairs: Mapping[str, int]
+    before: Mapping[str, float]
+    after: Mapping[str, float]
+
+
+#: The default ``[fuse.noise]`` (uwfuse/fuse/config.py NoiseConfig), fitted by ``uwfuse
+#: calibrate`` with the paper's table as the base.
+DEFAULT = CoverageCheck(
+    name="uwfuse's default (calibrated on uwfuse's own front ends)",
+    fitted_on="simulated dives nominal and turns, seeds 0-1, 20 s, 320x240",
+    checked_on="simulated dives not used for the fit (nominal and turns, seeds 100-103)",
+    noise={
+        "inlier_threshold": 200,
+        "sonar_trans_var_max": 0.027361100408513007,
+        "sonar_trans_var_min": 0.0012401605998910313,
+        "sonar_rot_var_max": 0.00012234860877339816,
+        "sonar_rot_var_min": 1.7389435997041246e-06,
+        "camera_trans_mult_max": 1.0,
+        "camera_trans_mult_min": 0.0001,
+        "camera_rot_var_max": 5.724758446974629e-06,
+        "camera_rot_var_min": 1.7858441766632367e-07,
+        "unobserved_var": 1e6,
+        "camera_direction_sd_deg": 0.004736081198923303,
+        "camera_across_var_min": 5.270532417992247e-07,
+    },
+    pairs={"sonar_trans": 188, "sonar_rot": 188, "camera_rot": 1196, "camera_dir": 1196},
+    before={"sonar_trans": 0.707, "sonar_rot": 0.963, "camera_rot": 1.0, "camera_dir": 1.0},
+    after={"sonar_trans": 0.941, "sonar_rot": 0.926, "camera_rot": 0.945, "camera_dir": 0.925},
+)
+
+SHIPPED = (DEFAULT,)
+
+
+def _same(noise: Mapping, ref: Mapping) -> bool:
+    try:
+        return all(math.isclose(float(noise[k]), float(v), rel_tol=1e-9) for k, v in ref.items())
+    except (KeyError, TypeError, ValueError):
+        return False
+
+
+def check_for(noise: Mapping | None) -> CoverageCheck | str | None:
+    """The shipped table whose values ``noise`` (a ``[fuse.noise]`` mapping) has, with its
+    check; the string ``"paper"`` for the paper's Table I variances (uncalibrated); None for
+    any other table (its check is the one ``uwfuse calibrate`` printed and wrote into its
+    noise.toml)."""
+    if not isinstance(noise, Mapping):
+        return None
+    for c in SHIPPED:
+        if _same(noise, c.noise):
+            return c
+    return "paper" if _same(noise, PAPER_TABLE_I) else None
