@@ -10,8 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uwfuse.calibrate.shipped import DEFAULT, PAPER_TABLE_I
-from uwfuse.config import to_mapping
+from uwfuse.calibrate.shipped import CALIBRATED_320X240 as CAL
+from uwfuse.calibrate.shipped import PAPER_TABLE_I, check_for
+from uwfuse.config import stage_config, to_mapping
 from uwfuse.fuse.config import NoiseConfig
 from uwfuse.report import write_report
 from uwfuse.report.consistency import consistency_section
@@ -34,14 +35,27 @@ def run_dir(tmp_path):
     return make_run_dir(tmp_path)
 
 
+def test_shipped_tables_are_recognised():
+    """sample_data/calibrated_320x240.toml is the table whose check uwfuse quotes; the
+    default [fuse.noise] and paper.toml carry Table I's variances (uncalibrated)."""
+    cal = to_mapping(stage_config(SAMPLE / "calibrated_320x240.toml", "fuse").noise)
+    assert check_for(cal) is CAL
+    assert set(CAL.after) == set(CAL.before) == set(CAL.pairs)
+    assert check_for(to_mapping(NoiseConfig())) == "paper"
+    paper = to_mapping(stage_config(SAMPLE / "paper.toml", "fuse").noise)
+    assert check_for(paper) == "paper"
+    other = to_mapping(dataclasses.replace(NoiseConfig(), sonar_rot_var_min=3e-6))
+    assert check_for(other) is None and check_for(None) is None
+
+
 def test_report_quotes_the_check_of_the_table_in_use(run_dir):
     """Default table: the per-factor check with its numbers; the paper's: uncalibrated; an
     unknown table: not shipped; never a per-dive verdict."""
-    html = consistency_section(load_run(_with_noise(run_dir, dict(DEFAULT.noise))))
+    html = consistency_section(load_run(_with_noise(run_dir, dict(CAL.noise))))
     assert "calibrated on uwfuse&#x27;s own front ends" in html
-    for f, share in DEFAULT.after.items():
+    for f, share in CAL.after.items():
         assert f"<td>{100 * share:.1f}</td>" in html, f
-        assert f"<td>{100 * DEFAULT.before[f]:.1f}</td>" in html, f
+        assert f"<td>{100 * CAL.before[f]:.1f}</td>" in html, f
     assert "one draw" in html and "honest" not in html
     html = consistency_section(load_run(_with_noise(run_dir, dict(PAPER_TABLE_I))))
     assert "uncalibrated" in html and "<table" not in html
@@ -51,7 +65,7 @@ def test_report_quotes_the_check_of_the_table_in_use(run_dir):
     html = consistency_section(load_run(_with_noise(run_dir, None)))
     assert "No [fuse.noise] table" in html
     # in the page, after the NEES figure
-    text = write_report(_with_noise(run_dir, dict(DEFAULT.noise))).read_text()
+    text = write_report(_with_noise(run_dir, dict(CAL.noise))).read_text()
     assert text.index('id="fig-errors"') < text.index("Consistency of the noise model")
     assert "honest" not in text
 

@@ -118,6 +118,9 @@ def fit_noise(errors: dict[str, PairErrors], base: NoiseConfig) -> tuple[NoiseCo
     fits["camera_dir"] = d
     new["camera_direction_sd_deg"] = d.sd_deg
     new["camera_across_var_min"] = d.floor_m2
+    # Eq. 13-14: a robust camera pair's translation is the robust sonar's scale times its
+    # direction, so its variance along the step is the robust sonar's (the paper's 1e-4 both)
+    new["camera_trans_mult_min"] = min(new["sonar_trans_var_min"], base.camera_trans_mult_max)
     cfg = dataclasses.replace(base, **new)
     cfg.validate()
     return cfg, fits

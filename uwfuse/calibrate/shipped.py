@@ -40,12 +40,13 @@ class CoverageCheck:
     after: Mapping[str, float]
 
 
-#: The default ``[fuse.noise]`` (uwfuse/fuse/config.py NoiseConfig), fitted by ``uwfuse
-#: calibrate`` with the paper's table as the base.
-DEFAULT = CoverageCheck(
-    name="uwfuse's default (calibrated on uwfuse's own front ends)",
+#: sample_data/calibrated_320x240.toml, fitted by ``uwfuse calibrate`` with the paper's table
+#: as the base (the default [fuse.noise] keeps Table I's variances).
+CALIBRATED_320X240 = CoverageCheck(
+    name="sample_data/calibrated_320x240.toml (calibrated on uwfuse's own front ends)",
     fitted_on="simulated dives nominal and turns, seeds 0-1, 20 s, 320x240",
-    checked_on="simulated dives not used for the fit (nominal and turns, seeds 100-103)",
+    checked_on="12 simulated dives not used for the fit (nominal and turns, seeds 100-111, "
+    "20 s, 320x240)",
     noise={
         "inlier_threshold": 200,
         "sonar_trans_var_max": 0.027361100408513007,
@@ -53,24 +54,23 @@ DEFAULT = CoverageCheck(
         "sonar_rot_var_max": 0.00012234860877339816,
         "sonar_rot_var_min": 1.7389435997041246e-06,
         "camera_trans_mult_max": 1.0,
-        "camera_trans_mult_min": 0.0001,
+        "camera_trans_mult_min": 0.0012401605998910313,
         "camera_rot_var_max": 5.724758446974629e-06,
         "camera_rot_var_min": 1.7858441766632367e-07,
-        "unobserved_var": 1e6,
         "camera_direction_sd_deg": 0.004736081198923303,
         "camera_across_var_min": 5.270532417992247e-07,
     },
-    pairs={"sonar_trans": 188, "sonar_rot": 188, "camera_rot": 1196, "camera_dir": 1196},
-    before={"sonar_trans": 0.707, "sonar_rot": 0.963, "camera_rot": 1.0, "camera_dir": 1.0},
-    after={"sonar_trans": 0.941, "sonar_rot": 0.926, "camera_rot": 0.945, "camera_dir": 0.925},
+    pairs={"sonar_trans": 1198, "sonar_rot": 1198, "camera_rot": 7058, "camera_dir": 7058},
+    before={"sonar_trans": 0.625, "sonar_rot": 0.982, "camera_rot": 1.0, "camera_dir": 1.0},
+    after={"sonar_trans": 0.941, "sonar_rot": 0.929, "camera_rot": 0.897, "camera_dir": 0.902},
 )
 
-SHIPPED = (DEFAULT,)
+SHIPPED = (CALIBRATED_320X240,)
 
 
 def _same(noise: Mapping, ref: Mapping) -> bool:
     try:
-        return all(math.isclose(float(noise[k]), float(v), rel_tol=1e-9) for k, v in ref.items())
+        return all(math.isclose(float(noise[k]), float(v), rel_tol=1e-6) for k, v in ref.items())
     except (KeyError, TypeError, ValueError):
         return False
 
