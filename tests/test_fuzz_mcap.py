@@ -90,22 +90,18 @@ def _check(mcap_file, tmp_path: Path, d) -> None:
             assert src.warnings.counts(), (kind, flips, cut, len(got), len(full))
 
 
-@settings(
-    max_examples=40,
-    deadline=5000,
-    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
-)
+#: the fixtures are built once per test, not per example, and a damaged file may read slowly
+HEALTH = dict(suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+
+
+@settings(max_examples=40, deadline=5000, **HEALTH)
 @given(d=damage)
 def test_mcap_reader_fuzz(mcap_file, tmp_path: Path, d) -> None:
     _check(mcap_file, tmp_path, d)
 
 
 @pytest.mark.slow
-@settings(
-    max_examples=400,
-    deadline=10000,
-    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
-)
+@settings(max_examples=400, deadline=10000, **HEALTH)
 @given(d=damage)
 def test_mcap_reader_fuzz_long(mcap_file, tmp_path: Path, d) -> None:
     _check(mcap_file, tmp_path, d)

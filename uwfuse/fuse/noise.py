@@ -30,32 +30,32 @@ def interpolate_variance(
     return v_max + (v_min - v_max) * f
 
 
+def _table_row(inliers: np.ndarray | float, cfg: NoiseConfig, row: str) -> np.ndarray:
+    """:func:`interpolate_variance` between ``cfg``'s ``<row>_max`` and ``<row>_min`` (one row
+    of Table I) at ``cfg.inlier_threshold``."""
+    return interpolate_variance(
+        inliers, getattr(cfg, row + "_max"), getattr(cfg, row + "_min"), cfg.inlier_threshold
+    )
+
+
 def sonar_trans_var(inliers: np.ndarray | float, cfg: NoiseConfig) -> np.ndarray:
     """Sonar translational variance, m² (Table I row "Sonar Transl": 0.01 → 1e-4)."""
-    return interpolate_variance(
-        inliers, cfg.sonar_trans_var_max, cfg.sonar_trans_var_min, cfg.inlier_threshold
-    )
+    return _table_row(inliers, cfg, "sonar_trans_var")
 
 
 def sonar_rot_var(inliers: np.ndarray | float, cfg: NoiseConfig) -> np.ndarray:
     """Sonar yaw variance, rad² (Table I row "Sonar Rot": 1e-3 → 1e-5)."""
-    return interpolate_variance(
-        inliers, cfg.sonar_rot_var_max, cfg.sonar_rot_var_min, cfg.inlier_threshold
-    )
+    return _table_row(inliers, cfg, "sonar_rot_var")
 
 
 def camera_rot_var(inliers: np.ndarray | float, cfg: NoiseConfig) -> np.ndarray:
     """Camera rotational variance, rad² (Table I row "Camera Rot": 1e-3 → 1e-5)."""
-    return interpolate_variance(
-        inliers, cfg.camera_rot_var_max, cfg.camera_rot_var_min, cfg.inlier_threshold
-    )
+    return _table_row(inliers, cfg, "camera_rot_var")
 
 
 def camera_trans_mult(inliers: np.ndarray | float, cfg: NoiseConfig) -> np.ndarray:
     """Camera-only translational noise multiplier (Eq. 13's camNoise): 1 → 1e-4."""
-    return interpolate_variance(
-        inliers, cfg.camera_trans_mult_max, cfg.camera_trans_mult_min, cfg.inlier_threshold
-    )
+    return _table_row(inliers, cfg, "camera_trans_mult")
 
 
 def camera_trans_var(
