@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import csv
 import logging
-import math
 from pathlib import Path
 from typing import Any
 
@@ -16,9 +15,10 @@ import numpy as np
 
 from uwfuse.errors import InputError
 from uwfuse.io.config import InputConfig
+from uwfuse.io.sensors import number
 from uwfuse.io.stamps import drop_outliers, seconds_to_ns
 
-__all__ = ["fps_times", "listed_files", "read_times", "video_frame_times", "yaml_number"]
+__all__ = ["fps_times", "listed_files", "read_times", "video_frame_times"]
 
 log = logging.getLogger("uwfuse")
 
@@ -178,22 +178,10 @@ def fps_times(y: dict[str, Any], n: int, no_fps: str, where: Path) -> np.ndarray
     the error when camera.yaml has no fps."""
     if "fps" not in y:
         raise InputError(no_fps)
-    fps = yaml_number(y, "fps", where)
-    t0 = yaml_number(y, "start_time", where, 0.0)
+    fps = number(y, "fps", f"{where}: ")
+    t0 = number(y, "start_time", f"{where}: ", 0.0)
     if not 0 < fps <= 1e6 or abs(t0) > 9e9:
         raise InputError(
             f"{where}: need 0 < fps ≤ 1e6 and |start_time| ≤ 9e9 s, got fps {fps}, start_time {t0}"
         )
     return np.round((t0 + np.arange(n) / fps) * 1e9).astype(np.int64)
-
-
-def yaml_number(y: dict[str, Any], key: str, where: Path, default: float | None = None) -> float:
-    """YAML value ``key`` as a finite float (:class:`InputError` naming the file and key)."""
-    v: Any = y.get(key, default)
-    try:
-        x = float(v)
-    except (TypeError, ValueError, OverflowError):
-        raise InputError(f"{where}: key '{key}': not a number: {v!r}") from None
-    if not math.isfinite(x):
-        raise InputError(f"{where}: key '{key}': not finite: {v!r}")
-    return x

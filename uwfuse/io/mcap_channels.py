@@ -7,6 +7,7 @@ channel of a topic is one stream, its messages and counts merged.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -119,22 +120,20 @@ class McapChannels:
         parts = [self._index[c] for c in self._cids(topic) if self._index and c in self._index]
         return np.sort(np.concatenate(parts)) if parts else None
 
-    def _camera_info_topic(self) -> str | None:
-        cands = [
-            cid
-            for cid in self._channels
-            if self._kind(cid) == "camera_info" and self._count(cid) > 0
+    def _best_topic(self, kind: str, key: Callable[[str], Any]) -> str | None:
+        """The topic of a ``kind`` channel with messages that sorts first by ``key`` (a topic
+        → sort key), or None if there is none."""
+        topics = [
+            ch.topic
+            for cid, ch in self._channels.items()
+            if self._kind(cid) == kind and self._count(cid) > 0
         ]
-        if not cands:
-            return None
+        return min(topics, key=key) if topics else None
+
+    def _camera_info_topic(self) -> str | None:
+        """The CameraInfo topic beside the camera topic (same namespace), else the first."""
         ns = self.camera_topic.rsplit("/", 1)[0] if self.camera_topic else ""
-        cands.sort(
-            key=lambda c: (
-                not self._channels[c].topic.startswith(ns + "/"),
-                self._channels[c].topic,
-            )
-        )
-        return self._channels[cands[0]].topic
+        return self._best_topic("camera_info", lambda t: (not t.startswith(ns + "/"), t))
 
     def streams(self, mark: bool = True) -> list[StreamInfo]:
         out = []

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -306,22 +306,26 @@ class McapSource(McapChannels):
         compressed = self._schema_name(self._cid(topic)) == COMPRESSED
         i = 0
         cap = self.cfg.max_image_pixels
+        decode = decode_compressed if compressed else decode_image
         for t, msg in self._iter_window(topic, "camera", start_ns, end_ns):
             where = f"{self.path}: {topic} at {t} ns"
-            try:
-                if compressed:
-                    img = decode_compressed(msg, where, cap)
-                else:
-                    img = decode_image(msg, where, cap)
-            except OversizedImage as e:
-                self.warnings.add("oversized_frames", t, f"{e}; frame skipped")
-                continue
-            except MALFORMED as e:
-                e = e if isinstance(e, BadFrame) else BadFrame(f"{where}: malformed message: {e}")
-                self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
+            img = self._decoded(t, where, decode, msg, where, cap)
+            if img is None:
                 continue
             yield CameraFrame(i, t, img)
             i += 1
+
+    def _decoded(self, t: int, where: str, decode: Callable[..., Any], *args: Any) -> Any:
+        """``decode(*args)``, or None with the frame at ``t`` (ns) counted in :attr:`warnings`
+        as ``oversized_frames`` or ``skipped_frames`` (a malformed message)."""
+        try:
+            return decode(*args)
+        except OversizedImage as e:
+            self.warnings.add("oversized_frames", t, f"{e}; frame skipped")
+        except MALFORMED as e:
+            e = e if isinstance(e, BadFrame) else BadFrame(f"{where}: malformed message: {e}")
+            self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
+        return None
 
     def iter_sonar(
         self, start_ns: int | None = None, end_ns: int | None = None
@@ -341,14 +345,8 @@ class McapSource(McapChannels):
             where = f"{self.path}: {topic} at {t} ns"
             i += 1
             if is_fan:
-                try:
-                    img = decode_image(msg, where, self.cfg.max_image_pixels)
-                except OversizedImage as e:
-                    self.warnings.add("oversized_frames", t, f"{e}; frame skipped")
-                    continue
-                except MALFORMED as e:
-                    e = e if isinstance(e, BadFrame) else BadFrame(f"{where}: malformed: {e}")
-                    self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
+                img = self._decoded(t, where, decode_image, msg, where, self.cfg.max_image_pixels)
+                if img is None:
                     continue
                 if geom is None:
                     geom = sonar_geometry_from_mapping(
@@ -356,12 +354,10 @@ class McapSource(McapChannels):
                     )
                 yield SonarFrame(i, t, img, geom)
                 continue
-            try:
-                img, ranges, bearings = decode_sonar(msg, where)
-            except MALFORMED as e:
-                e = e if isinstance(e, BadFrame) else BadFrame(f"{where}: malformed: {e}")
-                self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
+            decoded = self._decoded(t, where, decode_sonar, msg, where)
+            if decoded is None:
                 continue
+            img, ranges, bearings = decoded
             if (
                 geom is None
                 or not np.array_equal(geom.ranges_m, ranges)
@@ -379,15 +375,5 @@ class McapSource(McapChannels):
             yield SonarFrame(i, t, img, geom)
 
     def ground_truth(self) -> GroundTruth | None:
-        cands = [
-            cid
-            for cid in self._channels
-            if self._kind(cid) == "ground_truth" and self._count(cid) > 0
-        ]
-        if not cands:
-            return None
-        cands.sort(
-            key=lambda c: ("ground_truth" not in self._channels[c].topic, self._channels[c].topic)
-        )
-        topic = self._channels[cands[0]].topic
-        return ground_truth_from_poses(self._iter_raw(topic))
+        topic = self._best_topic("ground_truth", lambda t: ("ground_truth" not in t, t))
+        return None if topic is None else ground_truth_from_poses(self._iter_raw(topic))
