@@ -7,20 +7,15 @@ from pathlib import Path
 
 import click
 
-from uwfuse.cli.options import config_option, overwrite_option, verbosity_options
+from uwfuse.cli import options
 
 log = logging.getLogger("uwfuse")
 
 
 @click.command(name="calibrate")
 @click.argument("run_dirs", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=Path("noise.toml"),
-    show_default=True,
-    help="TOML file with the fitted [fuse.noise] table (for fuse / run --config).",
+@options.output_file_option(
+    "noise.toml", "TOML file with the fitted [fuse.noise] table (for fuse / run --config)."
 )
 @click.option(
     "--holdout",
@@ -28,15 +23,12 @@ log = logging.getLogger("uwfuse")
     type=click.Path(path_type=Path),
     help="Run folder checked but not fitted on (repeatable); default: the fitted runs.",
 )
-@click.option(
-    "--plot",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Also write a PNG of each factor's errors against inliers with both models.",
+@options.file_option(
+    "--plot", help="Also write a PNG of each factor's errors against inliers with both models."
 )
-@config_option
-@overwrite_option
-@verbosity_options
+@options.config_option
+@options.overwrite_option
+@options.verbosity_options
 def command(run_dirs, output, holdout, plot, config_path, overwrite) -> None:
     """Fit each sensor's inlier-to-variance curve (Eq. 11) to runs with ground truth.
 

@@ -6,14 +6,19 @@ import click
 
 from uwfuse.cli.options import (
     FiniteFloat,
-    camera_topic_option,
     config_option,
     overwrite_option,
     show_progress,
-    sonar_topic_option,
+    topic_options,
     verbosity_options,
     workers_option,
 )
+
+
+def _seconds_option(flag: str, dest: str, help: str, default=None, zero_ok: bool = False):
+    """An option of a time in seconds: finite and > 0 (≥ 0 with ``zero_ok``)."""
+    bound = FiniteFloat(min=0, min_open=not zero_ok)
+    return click.option(flag, dest, type=bound, default=default, show_default=True, help=help)
 
 
 @click.command(name="estimate")
@@ -26,31 +31,21 @@ from uwfuse.cli.options import (
     type=click.Path(file_okay=False, path_type=str),
     help="Folder for sonar_estimates.csv, camera_estimates.csv and manifest.json.",
 )
-@camera_topic_option
-@sonar_topic_option
+@topic_options
 @config_option
 @workers_option
-@click.option(
+@_seconds_option(
     "--start",
     "start_s",
-    type=FiniteFloat(min=0),
-    default=None,
-    help="Skip frames before this time, s from the first camera/sonar frame.",
+    "Skip frames before this time, s from the first camera/sonar frame.",
+    zero_ok=True,
 )
-@click.option(
-    "--end",
-    "end_s",
-    type=FiniteFloat(min=0, min_open=True),
-    default=None,
-    help="Stop at this time, s from the first camera/sonar frame.",
-)
-@click.option(
+@_seconds_option("--end", "end_s", "Stop at this time, s from the first camera/sonar frame.")
+@_seconds_option(
     "--max-gap",
     "max_gap_s",
-    type=FiniteFloat(min=0, min_open=True),
+    "Frame pairs further apart than this (s) are written with 0 inliers (warning: gap).",
     default=2.0,
-    show_default=True,
-    help="Frame pairs further apart than this (s) are written with 0 inliers (warning: gap).",
 )
 @click.option(
     "--resume",

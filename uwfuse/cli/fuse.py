@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from uwfuse.cli.options import config_option, overwrite_option, verbosity_options
+from uwfuse.cli import options
 
 log = logging.getLogger("uwfuse")
 
@@ -44,13 +44,9 @@ def _parse_pose(ctx: click.Context, param: click.Parameter, value: str | None):
 
 @click.command(name="fuse")
 @click.argument("estimates_dir", required=False, type=click.Path(path_type=Path))
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=Path("trajectory.csv"),
-    show_default=True,
-    help="Trajectory CSV to write; the N×6×6 covariances go to <stem>_cov.npy beside it.",
+@options.output_file_option(
+    "trajectory.csv",
+    "Trajectory CSV to write; the N×6×6 covariances go to <stem>_cov.npy beside it.",
 )
 @click.option(
     "--sensors",
@@ -59,16 +55,11 @@ def _parse_pose(ctx: click.Context, param: click.Parameter, value: str | None):
     help="Factors to use: sonar,camera (default, from config), sonar or camera "
     "(single-sensor baselines; camera-only still takes its scale from sonar).",
 )
-@click.option(
-    "--tum",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Also write the trajectory in TUM format (t tx ty tz qx qy qz qw) for evo.",
+@options.file_option(
+    "--tum", help="Also write the trajectory in TUM format (t tx ty tz qx qy qz qw) for evo."
 )
-@click.option(
+@options.file_option(
     "--ground-truth",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
     help="ground_truth.csv or TUM file: the prior (start pose) is its pose at the first "
     "camera frame, as `uwfuse run` sets it.",
 )
@@ -81,9 +72,9 @@ def _parse_pose(ctx: click.Context, param: click.Parameter, value: str | None):
     "config's [fuse.prior] (the origin, level, heading north).",
 )
 @click.option("--show-config", is_flag=True, help="Print the effective config as TOML and exit.")
-@config_option
-@overwrite_option
-@verbosity_options
+@options.config_option
+@options.overwrite_option
+@options.verbosity_options
 def command(
     estimates_dir, output, sensors, tum, ground_truth, start_pose, show_config, config_path,
     overwrite,

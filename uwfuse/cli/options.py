@@ -6,6 +6,7 @@ import logging
 import math
 import os
 import sys
+from pathlib import Path
 
 import click
 
@@ -81,6 +82,22 @@ camera_topic_option = click.option(
 sonar_topic_option = click.option(
     "--sonar-topic", default=None, help="MCAP sonar topic (when there are several)."
 )
+
+
+def topic_options(f):
+    """--camera-topic and --sonar-topic: which MCAP topics to read."""
+    return camera_topic_option(sonar_topic_option(f))
+
+
+def file_option(*decls: str, **kwargs):
+    """An option naming a file (not a folder), passed on as a :class:`~pathlib.Path`."""
+    return click.option(*decls, type=click.Path(dir_okay=False, path_type=Path), **kwargs)
+
+
+def output_file_option(default: str, help: str):
+    """-o/--output: the file the command writes, ``default`` (in the current folder) unless
+    given."""
+    return file_option("-o", "--output", default=Path(default), show_default=True, help=help)
 
 
 class FiniteFloat(click.FloatRange):
