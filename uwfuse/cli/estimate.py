@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 
 from uwfuse.cli.options import (
     FiniteFloat,
     config_option,
+    output_folder_option,
     overwrite_option,
     show_progress,
     topic_options,
@@ -23,13 +26,8 @@ def _seconds_option(flag: str, dest: str, help: str, default=None, zero_ok: bool
 
 @click.command(name="estimate")
 @click.argument("input_path", metavar="INPUT", type=click.Path(path_type=str))
-@click.option(
-    "-o",
-    "--output",
-    "out_dir",
-    required=True,
-    type=click.Path(file_okay=False, path_type=str),
-    help="Folder for sonar_estimates.csv, camera_estimates.csv and manifest.json.",
+@output_folder_option(
+    "out_dir", "Folder for sonar_estimates.csv, camera_estimates.csv and manifest.json."
 )
 @topic_options
 @config_option
@@ -60,7 +58,7 @@ def _seconds_option(flag: str, dest: str, help: str, default=None, zero_ok: bool
 def command(
     ctx: click.Context,
     input_path: str,
-    out_dir: str,
+    out_dir: Path,
     camera_topic: str | None,
     sonar_topic: str | None,
     config_path: str | None,

@@ -94,6 +94,18 @@ def file_option(*decls: str, **kwargs):
     return click.option(*decls, type=click.Path(dir_okay=False, path_type=Path), **kwargs)
 
 
+def output_folder_option(dest: str, help: str):
+    """-o/--output, required: the folder the command writes, passed on as ``dest``."""
+    return click.option(
+        "-o",
+        "--output",
+        dest,
+        required=True,
+        type=click.Path(file_okay=False, path_type=Path),
+        help=help,
+    )
+
+
 def output_file_option(default: str, help: str):
     """-o/--output: the file the command writes, ``default`` (in the current folder) unless
     given."""

@@ -82,29 +82,20 @@ def load_done(tasks: list[Task], ck_dir: Path, resume: bool) -> dict[int, TaskRe
     return results
 
 
-def run_and_save(
-    path: str,
-    cfg: EstimateConfig,
-    topics: tuple[str | None, str | None],
-    task: Task,
-    max_gap_ns: int | None,
-    checkpoint: str,
-) -> TaskResult:
-    """:func:`~uwfuse.estimate.tasks.run_task`, its result saved to ``checkpoint`` (a file
-    path) before it is returned; its tracks go to a file beside it (so memory stays flat in
-    mission length) and the result names that file."""
-    r = run_task(path, cfg, topics, task, max_gap_ns)
+def run_and_save_job(job: tuple) -> TaskResult:
+    """:func:`~uwfuse.estimate.tasks.run_task` of one picklable job for an executor, ``(path,
+    cfg, topics, task, max_gap_ns, checkpoint)``, its result saved to the file ``checkpoint``
+    before it is returned; its tracks go to a file beside it (so memory stays flat in mission
+    length) and the result names that file."""
+    *args, checkpoint = job
+    task = args[3]
+    r = run_task(*args)
     if r.tracks:
         kept = tracks_file(Path(checkpoint))
         save_tracks(kept, r.tracks)
         r = dataclasses.replace(r, tracks=str(kept))
     save_checkpoint(Path(checkpoint), task, r)
     return r
-
-
-def run_and_save_job(args: tuple) -> TaskResult:
-    """:func:`run_and_save` of one argument tuple (a picklable job for an executor)."""
-    return run_and_save(*args)
 
 
 def task_file(task: Task) -> str:

@@ -79,6 +79,15 @@ def _window(t: np.ndarray, start_ns: int | None, end_ns: int | None) -> tuple[in
     return a, b
 
 
+def _frame_stream(name: str, kind: str, desc: str, t: np.ndarray) -> StreamInfo:
+    """The :class:`StreamInfo` of a stream of frames at times ``t`` (ns): their count, first
+    and last time; used when it has a pair of frames."""
+    n = len(t)
+    return StreamInfo(
+        name, kind, desc, n, int(t[0]) if n else None, int(t[-1]) if n else None, used=n > 1
+    )
+
+
 class FolderSource:
     """A mission folder opened for reading (implements :class:`~uwfuse.io.frames.Source`)."""
 
@@ -181,17 +190,9 @@ class FolderSource:
         cam = self._camera
         if cam is not None:
             kind, files, t = cam
-            out.append(
-                StreamInfo(
-                    "camera/" + (files[0].name if kind == "video" else ""),
-                    "camera",
-                    f"video ({files[0].suffix[1:]})" if kind == "video" else "image files",
-                    len(t),
-                    int(t[0]) if len(t) else None,
-                    int(t[-1]) if len(t) else None,
-                    used=len(t) > 1,
-                )
-            )
+            name = "camera/" + (files[0].name if kind == "video" else "")
+            desc = f"video ({files[0].suffix[1:]})" if kind == "video" else "image files"
+            out.append(_frame_stream(name, "camera", desc, t))
         if self._cam_yaml is not None:
             out.append(
                 StreamInfo(
@@ -204,17 +205,7 @@ class FolderSource:
             layout = str((self._son_yaml or {}).get("layout", "polar"))
             ext = files[0].suffix[1:] if files else "-"
             desc = self._oculus.describe() if self._oculus else f"{layout} frames ({ext})"
-            out.append(
-                StreamInfo(
-                    "sonar/",
-                    "sonar",
-                    desc,
-                    len(t),
-                    int(t[0]) if len(t) else None,
-                    int(t[-1]) if len(t) else None,
-                    used=len(t) > 1,
-                )
-            )
+            out.append(_frame_stream("sonar/", "sonar", desc, t))
         if self._son_yaml is not None:
             out.append(
                 StreamInfo("sonar.yaml", "sonar_info", "yaml", 1, None, None, used=son is not None)
