@@ -198,7 +198,7 @@ def bench_sonar(
             f = SonarFrame(i, i * 10**8, decode(b), geom)
             v = est.view(f)
             if prev is not None:
-                est.estimate_pair(prev[0], f, prev[1], v)
+                est.estimate_pair_tracks(prev[0], f, prev[1], v)
             prev = (f, v)
 
     pre = SonarPreprocessor(s)

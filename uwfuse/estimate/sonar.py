@@ -145,34 +145,28 @@ class SonarEstimator:
         return p0[good], p1[good]
 
     def estimate_pair(
-        self,
-        f0: SonarFrame,
-        f1: SonarFrame,
-        v0: TrackingView | None = None,
-        v1: TrackingView | None = None,
-        prior: SonarMotion | None = None,
+        self, f0: SonarFrame, f1: SonarFrame, prior: SonarMotion | None = None
     ) -> SonarMotion:
         """Body-frame motion from ping ``f0`` to ping ``f1`` (Eq. 5).
 
         ``prior``: a recent pair's motion (not failed); LK then starts from where that motion,
         at the same velocity, puts the corners (a turn of several degrees a ping moves the far
         range by more than LK's pyramid reaches from no motion)."""
-        return self.estimate_pair_tracks(f0, f1, v0, v1, prior)[0]
+        return self.estimate_pair_tracks(f0, f1, self.view(f0), self.view(f1), prior)[0]
 
     def estimate_pair_tracks(
         self,
         f0: SonarFrame,
         f1: SonarFrame,
-        v0: TrackingView | None = None,
-        v1: TrackingView | None = None,
+        v0: TrackingView,
+        v1: TrackingView,
         prior: SonarMotion | None = None,
     ) -> tuple[SonarMotion, PairTracks | None]:
-        """As :meth:`estimate_pair`, with the inlier tracks in range/bearing where the pings
-        were projected on the imaged surface (for the camera's aid,
+        """As :meth:`estimate_pair`, on the pings' views ``v0``, ``v1`` (:meth:`view`; a
+        stream reuses each for two pairs), with the inlier tracks in range/bearing where the
+        pings were projected on the imaged surface (for the camera's aid,
         :mod:`uwfuse.estimate.sonar_aid`; None for sonar-plane views and failed pairs)."""
         c = self.cfg
-        v0 = v0 or self.view(f0)
-        v1 = v1 or self.view(f1)
         # body-frame views are already in body axes; sonar-plane ones go through the mount
         T_mount = f0.geometry.T_body_sensor if v0.frame == "sensor" else np.eye(4)
         guess = None
