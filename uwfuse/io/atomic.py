@@ -9,19 +9,12 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
-import tempfile
+import secrets
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
 from uwfuse.errors import OutputExistsError
-
-
-def _default_mode() -> int:
-    """Permissions a plain ``open(..., 'w')`` would give under the current umask."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
 
 
 def check_overwrite(paths: list[Path], overwrite: bool) -> None:
@@ -37,13 +30,27 @@ def check_overwrite(paths: list[Path], overwrite: bool) -> None:
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; on success rename it onto ``path``."""
+    """Yield a temporary path beside ``path``; on success rename it onto ``path``.
+
+    The temporary name is chosen before the file is created, so an interrupt (SIGTERM, Ctrl-C)
+    at any point removes it: no ``.*.part`` file is left behind."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    os.close(fd)
-    tmp_path = Path(tmp)
-    os.chmod(tmp_path, _default_mode())  # mkstemp makes 0600; outputs are ordinary files
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+    for _ in range(100):
+        tmp_path = path.parent / f".{path.name}.{secrets.token_hex(4)}.part"
+        try:
+            # mode 0o666 under the umask: the permissions a plain open(..., "w") gives
+            os.close(os.open(tmp_path, flags, 0o666))
+            break
+        except FileExistsError:
+            continue
+        except BaseException:
+            with contextlib.suppress(FileNotFoundError):
+                tmp_path.unlink()
+            raise
+    else:
+        raise FileExistsError(errno.EEXIST, "no free temporary name", str(path))
     try:
         yield tmp_path
         os.replace(tmp_path, path)
