@@ -1,6 +1,7 @@
 """Blueprint Oculus ``.raw`` files (liboculus's recording) as a folder's sonar input.
 
-The fixture is liboculus's own test data (tests/data/oculus_pings, BSD-3): three consecutive
+The fixture is liboculus's own test data (../shared/data/oculus_pings, BSD-3; the tests skip
+without it): three consecutive
 V1 pings of a near-static M1200d-class sonar at 2.1 MHz. The test reads the message layout
 itself (offsets from Blueprint's ``Oculus.h``, packed little-endian) where it needs the truth,
 so a decoder that misread a field disagrees with it.
@@ -17,6 +18,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from tests.helpers.data import shared_data_path
 from uwfuse.cli.main import cli
 from uwfuse.errors import InputError
 from uwfuse.estimate.config import EstimateConfig, SonarConfig
@@ -29,8 +31,14 @@ from uwfuse.io.estimates import read_sonar_estimates
 from uwfuse.io.folder_reader import FolderSource
 from uwfuse.io.oculus import scan_raw
 
-DATA = Path(__file__).parent / "data" / "oculus_pings"
-THREE = DATA / "three_pings_8bit.raw"
+THREE = "three_pings_8bit.raw"
+
+
+def _data(name: str) -> Path:
+    """``../shared/data/oculus_pings/name``, or the test skips."""
+    return shared_data_path("oculus_pings", name)
+
+
 PING_BYTES = 182016  # one V1 message: 16-byte header + 182000-byte payload
 
 # OculusSimplePingResult (V1) field offsets from the message start (Oculus.h, packed)
@@ -51,7 +59,7 @@ def _field(msg: bytes, fmt: str, off: int):
 
 
 def _messages() -> list[bytes]:
-    data = THREE.read_bytes()
+    data = _data(THREE).read_bytes()
     return [data[i : i + PING_BYTES] for i in range(0, len(data), PING_BYTES)]
 
 
@@ -98,11 +106,11 @@ def _estimates(mission: Path):
 def test_fixture_decodes_to_the_reference_polar_image():
     """3 × 703 ranges × 256 beams, byte-identical to the data's own decode; bearings −30…+30°
     and 2.842 mm range bins as its README states."""
-    ref = np.load(DATA / "three_pings_polar_uint8.npy")
+    ref = np.load(_data("three_pings_polar_uint8.npy"))
     assert ref.shape == (3, 703, 256) and ref.dtype == np.uint8
-    pings = scan_raw(THREE)
+    pings = scan_raw(_data(THREE))
     assert [p.offset for p in pings] == [0, PING_BYTES, 2 * PING_BYTES]
-    data = THREE.read_bytes()
+    data = _data(THREE).read_bytes()
     for k, p in enumerate(pings):
         img, gains = p.decode(data[p.offset : p.offset + p.packet_size])
         assert img.dtype == np.uint8 and gains is None
@@ -113,7 +121,7 @@ def test_fixture_decodes_to_the_reference_polar_image():
         assert p.bearings_cdeg[0] == -3000 and p.bearings_cdeg[-1] == 3000
         assert p.frequency_hz == pytest.approx(2.1e6, rel=1e-3)
         assert p.speed_of_sound_mps == pytest.approx(1490.66, abs=0.01)
-    one = scan_raw(DATA / "one_ping_8bit.raw")
+    one = scan_raw(_data("one_ping_8bit.raw"))
     assert len(one) == 1 and one[0].ping_id == pings[0].ping_id
 
 
@@ -123,7 +131,7 @@ def test_folder_geometry_is_the_pings_own(tmp_path):
     msg = _messages()[0]
     m = _mission(
         tmp_path / "m",
-        THREE.read_bytes(),
+        _data(THREE).read_bytes(),
         "ping_rate_hz: 10\nT_body_sensor: [0.5, 0, 0.2, 0, 0, 0]\n",
     )
     src = FolderSource(m, InputConfig())
@@ -195,7 +203,7 @@ def test_v2_pings_are_timed_by_their_own_clock(tmp_path):
     raw = b"".join(_as_v2(m, 12.5 + 0.0625 * k) for k, m in enumerate(msgs))
     src = FolderSource(_mission(tmp_path / "m", raw, "start_time: 100.0\n"), InputConfig())
     assert src.sonar_times().tolist() == [112_500_000_000, 112_562_500_000, 112_625_000_000]
-    ref = np.load(DATA / "three_pings_polar_uint8.npy")
+    ref = np.load(_data("three_pings_polar_uint8.npy"))
     for k, f in enumerate(src.iter_sonar()):
         np.testing.assert_array_equal(f.image, ref[k])
     assert src.streams()[0].message_type == "Oculus SimplePingResult V2, 8-bit"
@@ -223,7 +231,7 @@ def test_v1_times_from_times_csv_or_an_error(tmp_path):
         1_700_000_000_060_000_000,
         1_700_000_000_125_000_000,
     ]
-    ref = np.load(DATA / "three_pings_polar_uint8.npy")
+    ref = np.load(_data("three_pings_polar_uint8.npy"))
     frames = list(src.iter_sonar())
     assert [f.index for f in frames] == [0, 1, 2]
     for k, f in enumerate(frames):
@@ -235,7 +243,7 @@ def test_v1_times_from_times_csv_or_an_error(tmp_path):
 
 # ------------------------------------------------------------------------ faults
 def test_truncated_foreign_and_trailing_garbage_files_name_file_and_byte(tmp_path):
-    data = THREE.read_bytes()
+    data = _data(THREE).read_bytes()
     cases = {
         "cut": (
             data[: 2 * PING_BYTES + 5000],
@@ -271,7 +279,7 @@ def test_inconsistent_image_size_is_refused(tmp_path):
 
 # ------------------------------------------------------------------------ inspect
 def test_inspect_describes_the_stream(tmp_path):
-    m = _mission(tmp_path / "m", THREE.read_bytes(), "ping_rate_hz: 16\n")
+    m = _mission(tmp_path / "m", _data(THREE).read_bytes(), "ping_rate_hz: 16\n")
     r = CliRunner().invoke(cli, ["inspect", str(m)])
     assert r.exit_code == 0, r.output
     row = next(ln for ln in r.output.splitlines() if ln.startswith("sonar/ "))
@@ -286,7 +294,7 @@ def test_inspect_describes_the_stream(tmp_path):
 # ------------------------------------------------------------------------ estimate
 def test_estimate_on_the_static_pings_is_near_zero(tmp_path):
     """Sonar-only folder (no camera/): the near-static sonar's three pings."""
-    est = _estimates(_mission(tmp_path / "m", THREE.read_bytes()))
+    est = _estimates(_mission(tmp_path / "m", _data(THREE).read_bytes()))
     assert len(est.t0) == 2
     print(
         "static pairs: dx, dy mm",
