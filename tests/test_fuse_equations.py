@@ -9,7 +9,7 @@ from uwfuse.fuse import fuse_estimates, noise
 from uwfuse.fuse.config import FuseConfig, NoiseConfig
 from uwfuse.fuse.measurements import camera_scale, compute_measurements
 from uwfuse.fuse.synthetic import constant_motion
-from uwfuse.fuse.timing import node_times, sonar_per_interval, sonar_velocity
+from uwfuse.fuse.timing import node_times, node_times_ns, sonar_per_interval, sonar_velocity
 from uwfuse.io.estimates import CameraEstimates, SonarEstimates
 
 CFG = NoiseConfig()
@@ -268,11 +268,11 @@ def test_weak_sonar_pairs_give_way_to_a_robust_camera():
     inl = np.full(16, 300)
     inl[4] = 0  # mean over pair 2's intervals 4–5: 150 < 200
     cam2 = CameraEstimates(cam.t0, cam.t1, cam.u, cam.drpy_rad, inl)
-    weak = weak_sonar_pairs(son, node_times(cam2), inl.astype(float), 50, 200)
+    weak = weak_sonar_pairs(son, node_times_ns(cam2), inl.astype(float), 50, 200)
     np.testing.assert_array_equal(weak, [False, False, False, True, False, False, False, False])
     # a pair outside the camera's span is never gated
     late = sonar(np.arange(9) * 0.2 + 10.0, dx, inliers=[30] * 8)
-    assert not weak_sonar_pairs(late, node_times(cam), np.full(16, 300.0), 50, 200).any()
+    assert not weak_sonar_pairs(late, node_times_ns(cam), np.full(16, 300.0), 50, 200).any()
 
 
 def test_sonar_min_inliers_is_validated():

@@ -179,21 +179,22 @@ def test_fuse_with_ground_truth_starts_where_run_does(run_dir, tmp_path):
     assert r.exit_code == 2 and "--start-pose" in r.output
 
 
-def test_trajectory_mcap_stamps_are_the_camera_frames(run_dir):
-    """Every fused pose and /tf stamp in trajectory.mcap is an input camera frame's header
-    stamp (the MCAP's own), and the body frame hangs off world_ned. Times pass through float
-    seconds today (0.24 µs resolution at 1.7e9 s), so they agree to 250 ns; to the ns once
-    stamps are integer ns end to end (the strict xfail below)."""
+def test_trajectory_mcap_stamps_equal_camera_frames_to_the_ns(run_dir):
+    """Every fused pose, /tf and path stamp in trajectory.mcap is an input camera frame's
+    header stamp (the MCAP's own) to the ns, and the body frame hangs off world_ned; so are
+    the times of trajectory.csv and trajectory.tum, read as decimals."""
+    from decimal import Decimal
+
     stamps, cam = _mcap_and_camera_stamps(run_dir)
     assert len(stamps["/uwfuse/pose"]) == len(cam) == 600
+    # a float at 1.7e9 s resolves 0.24 µs: these stamps are not all on that grid
+    assert np.any(cam != np.round(cam / 1e9 * 1e9).astype(np.int64))
     for topic in ("/uwfuse/pose", "/tf", "/uwfuse/path"):
-        assert np.max(np.abs(np.array(stamps[topic]) - cam)) <= 250, topic
-
-
-@pytest.mark.xfail(strict=True, reason="stamps pass through float seconds (integer-ns work)")
-def test_trajectory_mcap_stamps_equal_camera_frames_to_the_ns(run_dir):
-    stamps, cam = _mcap_and_camera_stamps(run_dir)
-    assert stamps["/uwfuse/pose"] == cam.tolist()
+        assert stamps[topic] == cam.tolist(), topic
+    for name, sep in (("trajectory.csv", ","), ("trajectory.tum", " ")):
+        lines = (run_dir / name).read_text().splitlines()[name.endswith(".csv") :]
+        t = [int(Decimal(line.split(sep)[0]) * 10**9) for line in lines]
+        assert t == cam.tolist(), name
 
 
 def _mcap_and_camera_stamps(run_dir):

@@ -119,7 +119,7 @@ def load_ground_truth(
     gt = open_source(input_path, input_cfg, camera_topic, sonar_topic).ground_truth()
     if gt is None or len(gt.t_ns) == 0:
         return None
-    return Trajectory(gt.t_ns * 1e-9, gt.positions_xyz, gt.orientations_rpy)
+    return Trajectory.from_ns(gt.t_ns, gt.positions_xyz, gt.orientations_rpy)
 
 
 def prior_from_ground_truth(fuse_cfg, gt, t0: float):

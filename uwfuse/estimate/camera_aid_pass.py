@@ -29,7 +29,7 @@ AID_WINDOW_PAIRS = 10
 def camera_window(cam: CameraEstimates, t0_s: float, t1_s: float) -> CameraEstimates:
     """The camera pairs overlapping [t0, t1] s (what a sonar task's aid needs)."""
     k = (cam.t1 > t0_s) & (cam.t0 < t1_s)
-    return CameraEstimates(cam.t0[k], cam.t1[k], cam.u[k], cam.drpy_rad[k], cam.inliers[k])
+    return cam.take(k)
 
 
 def aid_task(

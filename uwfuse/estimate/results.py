@@ -26,6 +26,7 @@ from uwfuse.io.estimates import (
     SONAR_ONLY_FILE,
     CameraEstimates,
     SonarEstimates,
+    from_ns,
     write_camera_estimates,
     write_sonar_estimates,
 )
@@ -45,12 +46,11 @@ def to_sonar_estimates(ms: list) -> SonarEstimates:
     if any(m.heave for m in ms):  # pairs without one (failed) get zeros
         heave = np.array([m.heave or (0.0, 0.0, 0.0) for m in ms], dtype=float).reshape(n, 3)
     return SonarEstimates(
-        np.array([m.t0_ns for m in ms], dtype=np.int64) / 1e9,
-        np.array([m.t1_ns for m in ms], dtype=np.int64) / 1e9,
-        np.array([(m.dx, m.dy) for m in ms], dtype=float).reshape(n, 2),
-        np.array([m.dyaw for m in ms], dtype=float),
-        np.array([m.inliers for m in ms], dtype=np.int64),
-        heave,
+        dxy_m=np.array([(m.dx, m.dy) for m in ms], dtype=float).reshape(n, 2),
+        dyaw_rad=np.array([m.dyaw for m in ms], dtype=float),
+        inliers=np.array([m.inliers for m in ms], dtype=np.int64),
+        heave=heave,
+        **_times(ms),
     )
 
 
@@ -58,11 +58,19 @@ def to_camera_estimates(ms: list) -> CameraEstimates:
     """Camera motion records (:class:`~uwfuse.estimate.camera.CameraMotion`) as one table."""
     n = len(ms)
     return CameraEstimates(
-        np.array([m.t0_ns for m in ms], dtype=np.int64) / 1e9,
-        np.array([m.t1_ns for m in ms], dtype=np.int64) / 1e9,
-        np.array([m.u for m in ms], dtype=float).reshape(n, 3),
-        np.array([m.drpy for m in ms], dtype=float).reshape(n, 3),
-        np.array([m.inliers for m in ms], dtype=np.int64),
+        u=np.array([m.u for m in ms], dtype=float).reshape(n, 3),
+        drpy_rad=np.array([m.drpy for m in ms], dtype=float).reshape(n, 3),
+        inliers=np.array([m.inliers for m in ms], dtype=np.int64),
+        **_times(ms),
+    )
+
+
+def _times(ms: list) -> dict[str, np.ndarray]:
+    """The time fields of an estimates table of motion records: their exact ns stamps (and
+    seconds)."""
+    return from_ns(
+        np.array([m.t0_ns for m in ms], dtype=np.int64),
+        np.array([m.t1_ns for m in ms], dtype=np.int64),
     )
 
 

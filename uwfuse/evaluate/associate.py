@@ -41,12 +41,7 @@ def matching_time_indices(
 
 def subset(traj: Trajectory, idx: np.ndarray) -> Trajectory:
     """The nodes ``idx`` of a trajectory (covariances kept)."""
-    return Trajectory(
-        traj.t[idx],
-        traj.positions_xyz[idx],
-        traj.orientations_rpy[idx],
-        None if traj.cov6 is None else traj.cov6[idx],
-    )
+    return traj.take(idx)
 
 
 def associate(

@@ -101,7 +101,7 @@ def apply_alignment(traj: Trajectory, a: Alignment) -> Trajectory:
         cov = cov.copy()
         cov[:, TRANS, :] *= a.s
         cov[:, :, TRANS] *= a.s
-    return Trajectory(traj.t, p, matrix_to_rpy_batch(R), cov)
+    return Trajectory(traj.t, p, matrix_to_rpy_batch(R), cov, traj.t_ns)
 
 
 def align(

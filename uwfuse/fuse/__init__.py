@@ -60,7 +60,7 @@ def fuse_estimates(
 
     ``sensors`` overrides ``config.sensors`` (("sonar",) / ("camera",) give the paper's
     single-sensor baselines). The first node takes the prior's pose; times are the camera
-    frames' (s).
+    frames' (their stamps, int ns, in ``trajectory.t_ns``).
     """
     from uwfuse.fuse.covariance import marginal_covariances, run_with_stack
     from uwfuse.fuse.graph import build_graph, extract_poses, key, optimize
@@ -105,7 +105,7 @@ def fuse_estimates(
     if not np.isfinite(cov).all():
         bad = int(np.nonzero(~np.isfinite(cov).all(axis=(1, 2)))[0][0])
         raise RunError(f"marginal covariance not finite at node {bad} (t={meas.t[bad]:.9f})")
-    traj = Trajectory(meas.t.copy(), p, matrix_to_rpy_batch(R), cov)
+    traj = Trajectory(meas.t.copy(), p, matrix_to_rpy_batch(R), cov, meas.t_ns)
     thr = cfg.noise.inlier_threshold
     counts = {
         "camera_intervals": int(n - 1),

@@ -13,15 +13,17 @@ import numpy as np
 
 import uwfuse.fuse.noise as noise
 from uwfuse.fuse.config import FuseConfig
-from uwfuse.fuse.timing import camera_index, forward_fill, node_times, sonar_per_interval
+from uwfuse.fuse.timing import camera_index, forward_fill, node_times_ns, sonar_per_interval
 from uwfuse.io.estimates import CameraEstimates, SonarEstimates
+from uwfuse.io.stamps import ns_to_seconds, seconds_to_ns_array
 
 
 @dataclass(frozen=True)
 class Measurements:
     """Everything the graph needs, per node and per camera interval.
 
-    Nodes: ``t`` (N,) s. Intervals k = 0..N-2, each in the body frame at ``t[k]``:
+    Nodes: ``t`` (N,) s and ``t_ns`` (N,) int64 ns, the camera frames' stamps. Intervals
+    k = 0..N-2, each in the body frame at ``t[k]``:
     ``sonar_delta`` (K, 3) [dx m, dy m, dyaw rad] (Eq. 7); ``sonar_var_t`` (K,) m²,
     ``sonar_var_r`` (K,) rad² (Table I); ``camera_rpy`` (K, 3) rad; ``camera_t`` (K, 3) m
     (Eq. 8–10: scale · unit direction, plus the lens's swing ``(I − R)·p`` in a turn);
@@ -51,6 +53,11 @@ class Measurements:
     camera_scale_known: np.ndarray
     sonar_set_aside: int = 0
     camera_var_across: np.ndarray | None = None
+    t_ns: np.ndarray = None  # type: ignore[assignment]  # filled in __post_init__
+
+    def __post_init__(self) -> None:
+        if self.t_ns is None:
+            object.__setattr__(self, "t_ns", seconds_to_ns_array(self.t))
 
 
 def _rotvec_from_rpy(rpy: np.ndarray) -> np.ndarray:
@@ -126,11 +133,11 @@ def lever_arm_swing(rpy: np.ndarray, lever_arm_m) -> np.ndarray:
 
 
 def weak_sonar_pairs(
-    sonar: SonarEstimates, t: np.ndarray, camera_inliers: np.ndarray, min_inliers: int,
+    sonar: SonarEstimates, t_ns: np.ndarray, camera_inliers: np.ndarray, min_inliers: int,
     threshold: int,
 ) -> np.ndarray:  # fmt: skip
     """(M,) bool: sonar pairs with a motion but fewer than ``min_inliers`` inliers whose whole
-    interval [t0, t1] lies in camera intervals (node times ``t`` s) whose camera inliers
+    interval [t0, t1] lies in camera intervals (node stamps ``t_ns``, int ns) whose camera inliers
     (K,) (0 where the camera has no motion) average at least ``threshold`` (robust), and
     after a robust sonar pair (≥ ``threshold`` inliers): a weak pair is only set aside for a
     robust velocity that exists to hold; before the first one it is used as measured (the
@@ -141,8 +148,8 @@ def weak_sonar_pairs(
     weak = finite & (sonar.inliers < min_inliers) & robust_before
     if k == 0 or not weak.any():
         return np.zeros(len(sonar), dtype=bool)
-    lo = np.searchsorted(t, sonar.t0, side="right") - 1  # interval holding t0
-    hi = np.searchsorted(t, sonar.t1, side="left") - 1  # interval holding t1
+    lo = np.searchsorted(t_ns, sonar.t0_ns, side="right") - 1  # interval holding t0
+    hi = np.searchsorted(t_ns, sonar.t1_ns, side="left") - 1  # interval holding t1
     inside = (lo >= 0) & (hi < k) & (hi >= lo)
     cum = np.concatenate([[0.0], np.cumsum(camera_inliers)])
     a, b = np.clip(lo, 0, k - 1), np.clip(hi, 0, k - 1)
@@ -187,13 +194,15 @@ def compute_measurements(
         # no camera at all: nodes at the sonar frames, every camera pair missing
         n = len(sonar)
         camera = CameraEstimates(
-            sonar.t0, sonar.t1, np.full((n, 3), np.nan), np.full((n, 3), np.nan), np.zeros(n, int)
-        )
-    t = node_times(camera)
+            sonar.t0, sonar.t1, np.full((n, 3), np.nan), np.full((n, 3), np.nan),
+            np.zeros(n, int), sonar.t0_ns, sonar.t1_ns,
+        )  # fmt: skip
+    t_ns = node_times_ns(camera)
+    t = ns_to_seconds(t_ns)
     k = max(len(t) - 1, 0)
     dt = np.diff(t)
 
-    idx = camera_index(camera, t) if len(t) else np.zeros(0, dtype=np.int64)
+    idx = camera_index(camera, t_ns) if len(t) else np.zeros(0, dtype=np.int64)
     present = idx >= 0
     rpy = np.full((k, 3), np.nan)
     u = np.full((k, 3), np.nan)
@@ -209,7 +218,7 @@ def compute_measurements(
     set_aside = 0
     camera_in_graph = "camera" in in_graph
     if camera_in_graph and "sonar" in in_graph and cfg.sonar_min_inliers > 0:
-        weak = weak_sonar_pairs(sonar, t, n_cam, cfg.sonar_min_inliers, thr)
+        weak = weak_sonar_pairs(sonar, t_ns, n_cam, cfg.sonar_min_inliers, thr)
         sonar = _as_failed(sonar, weak)
         set_aside = int(weak.sum())
     son = sonar_per_interval(sonar, t, thr)
@@ -259,6 +268,7 @@ def compute_measurements(
     )
     return Measurements(
         t=t,
+        t_ns=t_ns,
         sonar_delta=sonar_delta,
         sonar_var_t=son_var_t,
         sonar_var_r=son_var_r,

@@ -19,9 +19,10 @@ import numpy as np
 from uwfuse.errors import InputError
 from uwfuse.fuse.noise import inlier_fraction
 from uwfuse.io.estimates import CameraEstimates, SonarEstimates
+from uwfuse.io.stamps import ns_to_seconds, ns_to_seconds_text
 
-#: Two timestamps closer than this (s) are the same camera frame.
-TIME_TOL_S = 1e-6
+#: Two timestamps closer than this (ns) are the same camera frame.
+TIME_TOL_NS = 1000
 
 
 def forward_fill(valid: np.ndarray) -> np.ndarray:
@@ -30,31 +31,38 @@ def forward_fill(valid: np.ndarray) -> np.ndarray:
     return np.maximum.accumulate(idx) if len(idx) else idx
 
 
-def node_times(camera: CameraEstimates) -> np.ndarray:
-    """One node per camera timestamp: the sorted union of all pair times t0 and t1, s."""
-    t = np.concatenate([camera.t0, camera.t1])
+def node_times_ns(camera: CameraEstimates) -> np.ndarray:
+    """One node per camera frame: the sorted union of all pair stamps t0 and t1, int64 ns
+    (stamps within :data:`TIME_TOL_NS` of the one before are the same frame)."""
+    t = np.concatenate([camera.t0_ns, camera.t1_ns]).astype(np.int64)
     if len(t) == 0:
         return t
     t = np.sort(t)
-    keep = np.concatenate([[True], np.diff(t) > TIME_TOL_S])
+    keep = np.concatenate([[True], np.diff(t) > TIME_TOL_NS])
     return t[keep]
 
 
-def camera_index(camera: CameraEstimates, nodes: np.ndarray) -> np.ndarray:
-    """For each node interval k (nodes[k] → nodes[k+1]), the row of the camera pair that spans
-    exactly it, or -1 where no camera pair does (a gap in the camera stream).
+def node_times(camera: CameraEstimates) -> np.ndarray:
+    """:func:`node_times_ns` in seconds (for arithmetic)."""
+    return ns_to_seconds(node_times_ns(camera))
+
+
+def camera_index(camera: CameraEstimates, nodes_ns: np.ndarray) -> np.ndarray:
+    """For each node interval k (nodes_ns[k] → nodes_ns[k+1], int ns), the row of the camera
+    pair that spans exactly it, or -1 where no camera pair does (a gap in the camera stream).
 
     Raises InputError if a camera pair spans more than one node interval (pairs overlap).
     """
-    n_int = max(len(nodes) - 1, 0)
+    n_int = max(len(nodes_ns) - 1, 0)
     idx = np.full(n_int, -1, dtype=np.int64)
-    k0 = np.searchsorted(nodes, camera.t0 - TIME_TOL_S)
-    k1 = np.searchsorted(nodes, camera.t1 - TIME_TOL_S)
+    k0 = np.searchsorted(nodes_ns, camera.t0_ns - TIME_TOL_NS)
+    k1 = np.searchsorted(nodes_ns, camera.t1_ns - TIME_TOL_NS)
     bad = np.nonzero(k1 - k0 != 1)[0]
     if len(bad):
         i = int(bad[0])
+        a, b = ns_to_seconds_text(camera.t0_ns[i]), ns_to_seconds_text(camera.t1_ns[i])
         raise InputError(
-            f"camera estimates: row {i + 1}: pair {camera.t0[i]:.9f}→{camera.t1[i]:.9f} spans "
+            f"camera estimates: row {i + 1}: pair {a}→{b} spans "
             f"{int(k1[i] - k0[i])} camera intervals (pairs overlap)"
         )
     idx[k0] = np.arange(len(camera.t0))
@@ -109,12 +117,13 @@ def sonar_timeline(
             np.array([lo, hi]), z, z.copy(), np.zeros(1), np.zeros(1), np.zeros(1), z.copy(),
             z.copy(),
         )  # fmt: skip
-    overlap = np.nonzero(sonar.t0[1:] < sonar.t1[:-1] - TIME_TOL_S)[0]
+    overlap = np.nonzero(sonar.t0_ns[1:] < sonar.t1_ns[:-1] - TIME_TOL_NS)[0]
     if len(overlap):
         j = int(overlap[0]) + 1
+        a, b = ns_to_seconds_text(sonar.t0_ns[j]), ns_to_seconds_text(sonar.t1_ns[j - 1])
         raise InputError(
-            f"sonar estimates: row {j + 1}: pair starts at {sonar.t0[j]:.9f} before the previous "
-            f"one ends at {sonar.t1[j - 1]:.9f} (pairs overlap)"
+            f"sonar estimates: row {j + 1}: pair starts at {a} before the previous "
+            f"one ends at {b} (pairs overlap)"
         )
     v = sonar_velocity(sonar)
     finite = np.isfinite(v).all(axis=1)

@@ -7,7 +7,8 @@ formats").
 the camera's heave)
 ``camera_estimates.csv``: ``t0, t1, ux, uy, uz, droll_deg, dpitch_deg, dyaw_deg, inliers``
 
-One row per consecutive frame pair, times in float seconds (``%.9f``), motion of t1 seen from
+One row per consecutive frame pair, times in decimal seconds printed from the integer ns
+exactly (nine fraction digits; read back exactly, any number of digits), motion of t1 seen from
 the body frame at t0, angles in degrees in the file and radians in memory. A pair whose
 estimation failed has ``inliers = 0`` and empty motion fields (NaN in memory); a pair may
 also carry a motion with 0 inliers (an unreliable estimate, weighted as such). Users write
@@ -26,6 +27,7 @@ import numpy as np
 
 from uwfuse.errors import InputError
 from uwfuse.io.atomic import atomic_open
+from uwfuse.io.stamps import ns_to_seconds, ns_to_seconds_text, seconds_to_ns, seconds_to_ns_array
 
 SONAR_FILE = "sonar_estimates.csv"
 #: the sonar's own motion, without the camera's aid (``estimate``'s first pass; same columns):
@@ -44,8 +46,10 @@ CAMERA_COLUMNS = ("t0", "t1", "ux", "uy", "uz", "droll_deg", "dpitch_deg", "dyaw
 class SonarEstimates:
     """Sonar frame-to-frame motion (paper Eq. 5), body frame at t0.
 
-    ``t0``, ``t1`` (N,) seconds; ``dxy_m`` (N, 2) surge/sway metres; ``dyaw_rad`` (N,);
-    ``inliers`` (N,) int. Failed pairs: inliers 0 and NaN motion.
+    ``t0``, ``t1`` (N,) seconds, for arithmetic; ``dxy_m`` (N, 2) surge/sway metres;
+    ``dyaw_rad`` (N,); ``inliers`` (N,) int. Failed pairs: inliers 0 and NaN motion.
+    ``t0_ns``, ``t1_ns`` (N,) int64: the frames' stamps, exact (the files' times); None:
+    ``t0``, ``t1`` rounded to the ns.
     """
 
     t0: np.ndarray
@@ -55,6 +59,11 @@ class SonarEstimates:
     inliers: np.ndarray
     #: (N, 3) apparent (dx m, dy m, dyaw rad) per metre of body heave, or None (not given)
     heave: np.ndarray | None = None
+    t0_ns: np.ndarray = None  # type: ignore[assignment]  # filled in __post_init__
+    t1_ns: np.ndarray = None  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        _fill_ns(self)
 
     def __len__(self) -> int:
         return len(self.t0)
@@ -65,7 +74,8 @@ class CameraEstimates:
     """Camera frame-to-frame motion (paper Eq. 4), body frame at t0.
 
     ``u`` (N, 3) unit translation direction (NaN rows where failed); ``drpy_rad`` (N, 3)
-    change of roll, pitch, yaw (Z-Y-X, rad); ``inliers`` (N,) int.
+    change of roll, pitch, yaw (Z-Y-X, rad); ``inliers`` (N,) int; ``t0``, ``t1`` (N,) s and
+    ``t0_ns``, ``t1_ns`` (N,) int64 ns as in :class:`SonarEstimates`.
     """
 
     t0: np.ndarray
@@ -73,9 +83,35 @@ class CameraEstimates:
     u: np.ndarray
     drpy_rad: np.ndarray
     inliers: np.ndarray
+    t0_ns: np.ndarray = None  # type: ignore[assignment]  # filled in __post_init__
+    t1_ns: np.ndarray = None  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        _fill_ns(self)
 
     def __len__(self) -> int:
         return len(self.t0)
+
+    def take(self, k: np.ndarray) -> CameraEstimates:
+        """The rows ``k`` (indices or a mask)."""
+        return CameraEstimates(
+            self.t0[k], self.t1[k], self.u[k], self.drpy_rad[k], self.inliers[k],
+            self.t0_ns[k], self.t1_ns[k],
+        )  # fmt: skip
+
+
+def _fill_ns(est: SonarEstimates | CameraEstimates) -> None:
+    """Give a table built from seconds alone its ns stamps (the seconds rounded)."""
+    for name in ("t0", "t1"):
+        if getattr(est, name + "_ns") is None:
+            object.__setattr__(est, name + "_ns", seconds_to_ns_array(getattr(est, name)))
+
+
+def from_ns(t0_ns: np.ndarray, t1_ns: np.ndarray) -> dict[str, np.ndarray]:
+    """The four time fields of an estimates table from int ns stamps: ``t0``, ``t1`` s
+    (for arithmetic) and ``t0_ns``, ``t1_ns``; pass as keywords."""
+    a, b = np.asarray(t0_ns, dtype=np.int64), np.asarray(t1_ns, dtype=np.int64)
+    return {"t0": ns_to_seconds(a), "t1": ns_to_seconds(b), "t0_ns": a, "t1_ns": b}
 
 
 def _fmt(x: float, spec: str) -> str:
@@ -107,8 +143,8 @@ def sonar_rows(est: SonarEstimates) -> list[list[str]]:
     for i in range(len(est)):
         ok = bool(np.isfinite(est.dxy_m[i]).all() and np.isfinite(est.dyaw_rad[i]))
         row = [
-            f"{est.t0[i]:.9f}",
-            f"{est.t1[i]:.9f}",
+            ns_to_seconds_text(est.t0_ns[i]),
+            ns_to_seconds_text(est.t1_ns[i]),
             _fmt(est.dxy_m[i, 0], ".6f") if ok else "",
             _fmt(est.dxy_m[i, 1], ".6f") if ok else "",
             _fmt(math.degrees(est.dyaw_rad[i]), ".6f") if ok else "",
@@ -132,7 +168,7 @@ def camera_rows(est: CameraEstimates) -> list[list[str]]:
         ok = bool(np.isfinite(est.u[i]).all() and np.isfinite(est.drpy_rad[i]).all())
         d = np.degrees(est.drpy_rad[i])
         rows.append(
-            [f"{est.t0[i]:.9f}", f"{est.t1[i]:.9f}"]
+            [ns_to_seconds_text(est.t0_ns[i]), ns_to_seconds_text(est.t1_ns[i])]
             + ([f"{v:.8f}" for v in est.u[i]] if ok else ["", "", ""])
             + ([f"{v:.6f}" for v in d] if ok else ["", "", ""])
             + [str(int(est.inliers[i]) if ok else 0)]
@@ -195,13 +231,26 @@ def _cell(at: str, c: str, s: str, may_be_empty: set[str]) -> float:
     return v
 
 
+def _time_cell(at: str, c: str, s: str) -> int:
+    """The time in cell ``s`` (stripped) of column ``c`` as exact integer ns."""
+    if s == "":
+        raise InputError(f"{at}: column {c} is empty")
+    try:
+        return seconds_to_ns(s)
+    except ValueError as e:
+        raise InputError(f"{at}: column {c}: {e}") from None
+
+
 def _row_values(at: str, row: list[str], lay: _Layout) -> dict[str, float]:
     """Column → value of one non-blank data row, validated: field count, numbers, an
-    inlier count, t1 > t0, motion present where inliers > 0."""
+    inlier count, t1 > t0, motion present where inliers > 0. The times ``t0``, ``t1`` are
+    exact integer ns."""
     if len(row) < len(lay.header):
         raise InputError(f"{at}: {len(row)} fields, expected {len(lay.header)}")
-    vals = {
-        c: _cell(at, c, row[j].strip(), lay.may_be_empty)
+    vals: dict[str, float] = {
+        c: _time_cell(at, c, row[j].strip())
+        if c in ("t0", "t1")
+        else _cell(at, c, row[j].strip(), lay.may_be_empty)
         for c, j in zip(lay.columns, lay.idx, strict=True)
     }
     n = vals["inliers"]
@@ -209,22 +258,23 @@ def _row_values(at: str, row: list[str], lay: _Layout) -> dict[str, float]:
         raw = row[lay.header.index("inliers")]
         raise InputError(f"{at}: column inliers: {raw!r} is not a count in 0…{MAX_INLIERS}")
     if vals["t1"] <= vals["t0"]:
-        raise InputError(f"{at}: t1 ≤ t0 ({vals['t1']} ≤ {vals['t0']})")
+        t0, t1 = (ns_to_seconds_text(int(vals[c])) for c in ("t0", "t1"))
+        raise InputError(f"{at}: t1 ≤ t0 ({t1} ≤ {t0})")
     if n > 0 and any(math.isnan(vals[c]) for c in lay.motion):
         empty = [c for c in lay.motion if math.isnan(vals[c])]
         raise InputError(f"{at}: column {empty[0]} is empty but inliers = {int(n)}")
     return vals
 
 
-def _check_t0_increasing(path: Path, t0: np.ndarray, lines: list[int]) -> None:
-    """:class:`InputError` naming the first row whose t0 is not after the previous row's."""
-    if len(t0) > 1:
-        bad = np.nonzero(np.diff(t0) <= 0)[0]
+def _check_t0_increasing(path: Path, t0_ns: np.ndarray, lines: list[int]) -> None:
+    """:class:`InputError` naming the first row whose t0 (ns) is not after the previous
+    row's."""
+    if len(t0_ns) > 1:
+        bad = np.nonzero(np.diff(t0_ns) <= 0)[0]
         if len(bad):
             k = bad[0] + 1
-            raise InputError(
-                f"{path}: line {lines[k]}: t0 not increasing ({t0[k]} after {t0[k - 1]})"
-            )
+            now, before = ns_to_seconds_text(t0_ns[k]), ns_to_seconds_text(t0_ns[k - 1])
+            raise InputError(f"{path}: line {lines[k]}: t0 not increasing ({now} after {before})")
 
 
 def _read_table(
@@ -235,7 +285,8 @@ def _read_table(
     Motion columns may be empty only where ``inliers`` is 0; ``optional`` columns are read
     when the header has all of them (empty cells: NaN). Raises :class:`InputError` naming
     file, line (of the file, 1-based: the header is line 1; blank lines count) and column.
-    The returned ``"line"`` array holds each row's line number.
+    The returned ``"line"`` array holds each row's line number; ``"t0"``, ``"t1"`` are
+    seconds and ``"t0_ns"``, ``"t1_ns"`` the exact int64 ns they were read as.
     """
     if not path.exists():
         raise InputError(f"{path}: file not found")
@@ -260,9 +311,12 @@ def _read_table(
         raise InputError(f"{path}: not a text CSV file") from None
     except csv.Error as e:
         raise InputError(f"{path}: malformed CSV: {e}") from None
-    out = {c: np.asarray(v, dtype=float) for c, v in data.items()}
+    out = {c: np.asarray(v, dtype=float) for c, v in data.items() if c not in ("t0", "t1")}
+    for c in ("t0", "t1"):
+        out[c + "_ns"] = np.asarray(data[c], dtype=np.int64)
+        out[c] = ns_to_seconds(out[c + "_ns"])
     out["line"] = np.asarray(lines, dtype=np.int64)
-    _check_t0_increasing(path, out["t0"], lines)
+    _check_t0_increasing(path, out["t0_ns"], lines)
     return out
 
 
@@ -280,7 +334,9 @@ def read_sonar_estimates(path: str | Path) -> SonarEstimates:
         heave = np.nan_to_num(
             np.column_stack([d["heave_dx"], d["heave_dy"], np.radians(d["heave_dyaw_deg"])])
         ).reshape(-1, 3)
-    return SonarEstimates(d["t0"], d["t1"], dxy, dyaw, inl, heave)
+    return SonarEstimates(
+        d["t0"], d["t1"], dxy, dyaw, inl, heave, t0_ns=d["t0_ns"], t1_ns=d["t1_ns"]
+    )
 
 
 def read_camera_estimates(path: str | Path) -> CameraEstimates:
@@ -315,4 +371,4 @@ def read_camera_estimates(path: str | Path) -> CameraEstimates:
     failed = ~(np.isfinite(u).all(axis=1) & np.isfinite(drpy).all(axis=1))
     u[failed] = np.nan
     drpy[failed] = np.nan
-    return CameraEstimates(d["t0"], d["t1"], u, drpy, inl)
+    return CameraEstimates(d["t0"], d["t1"], u, drpy, inl, d["t0_ns"], d["t1_ns"])

@@ -378,7 +378,7 @@ class FolderSource:
 
         tr = read_ground_truth(p)
         return GroundTruth(
-            np.round(np.asarray(tr.t) * 1e9).astype(np.int64),
+            np.asarray(tr.t_ns, dtype=np.int64),
             np.asarray(tr.positions_xyz),
             np.asarray(tr.orientations_rpy),
         )

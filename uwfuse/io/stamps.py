@@ -50,6 +50,40 @@ def seconds_to_ns(text: str) -> int:
     return int(ns)
 
 
+def ns_to_seconds_text(ns: int) -> str:
+    """Integer ns → decimal seconds text with all nine fraction digits, exactly
+    (``1700000000966666667`` → ``"1700000000.966666667"``, ``-1`` → ``"-0.000000001"``):
+    the inverse of :func:`seconds_to_ns` on what it prints."""
+    ns = int(ns)
+    sign = "-" if ns < 0 else ""
+    s, f = divmod(abs(ns), 1_000_000_000)
+    return f"{sign}{s}.{f:09d}"
+
+
+def seconds_text_to_ns(values: Iterable[str], where: str = "") -> np.ndarray:
+    """Many decimal seconds texts → (N,) int64 ns, exactly (:func:`seconds_to_ns`);
+    ``ValueError`` naming ``where`` and the row (0-based) of the first bad one."""
+    out = []
+    for i, text in enumerate(values):
+        try:
+            out.append(seconds_to_ns(str(text)))
+        except ValueError as e:
+            raise ValueError(f"{where}row {i}: {e}") from None
+    return np.asarray(out, dtype=np.int64)
+
+
+def ns_to_seconds(t_ns: np.ndarray) -> np.ndarray:
+    """(N,) int64 ns → float64 seconds, the nearest double to ``t_ns / 1e9`` up to one ulp
+    (0.24 µs at 1.7e9 s): for arithmetic on times, never for a stamp that must survive."""
+    return np.asarray(t_ns, dtype=np.int64) / 1e9
+
+
+def seconds_to_ns_array(t_s: np.ndarray) -> np.ndarray:
+    """(N,) float seconds → int64 ns, rounded: for times that were only ever floats (a
+    simulator's, a test's)."""
+    return np.round(np.asarray(t_s, dtype=np.float64) * 1e9).astype(np.int64)
+
+
 def outlier_fence(t: np.ndarray, cfg: InputConfig) -> tuple[float, float]:
     """(lo, hi) ns: the times of a stream outside which a frame is an outlier (module
     docstring); everything is kept for fewer than 4 times."""

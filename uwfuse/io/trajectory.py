@@ -1,9 +1,12 @@
 """Trajectory and ground-truth files: ``trajectory.csv``, ``trajectory_cov.npy``, TUM, and
 ``ground_truth.csv`` (docs/design.md, "Public file formats").
 
-In memory a :class:`Trajectory` holds float seconds, NED metres, roll/pitch/yaw in radians and
+In memory a :class:`Trajectory` holds its stamps as int64 ns (and float seconds for
+arithmetic), NED metres, roll/pitch/yaw in radians and
 the N×6×6 marginal covariances in GTSAM's tangent order and (body) frame. The files carry
-degrees and the world-frame position covariance (m²); conversion happens here only.
+degrees and the world-frame position covariance (m²); conversion happens here only. Times
+in the files are decimal seconds printed from the ns exactly (nine fraction digits) and read
+back exactly (:func:`~uwfuse.io.stamps.seconds_to_ns`), so a stamp survives a round trip.
 """
 
 from __future__ import annotations
@@ -25,7 +28,13 @@ from uwfuse.geometry import (
     world_position_covariance,
 )
 from uwfuse.io.atomic import atomic_open, atomic_path
-from uwfuse.io.stamps import MAX_ABS_S
+from uwfuse.io.stamps import (
+    MAX_ABS_S,
+    ns_to_seconds,
+    ns_to_seconds_text,
+    seconds_to_ns,
+    seconds_to_ns_array,
+)
 
 TRAJECTORY_COLUMNS = (
     "t", "x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg", "qw", "qx", "qy", "qz",
@@ -39,14 +48,42 @@ GROUND_TRUTH_COLUMNS = ("t", "x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_
 class Trajectory:
     """A 6-DOF trajectory: body FRD in world NED.
 
-    ``t`` (N,) s; ``positions_xyz`` (N, 3) m; ``orientations_rpy`` (N, 3) rad (Z-Y-X);
-    ``cov6`` (N, 6, 6) GTSAM tangent order [rx, ry, rz, tx, ty, tz], body frame, or None.
+    ``t`` (N,) s, for arithmetic; ``positions_xyz`` (N, 3) m; ``orientations_rpy`` (N, 3)
+    rad (Z-Y-X); ``cov6`` (N, 6, 6) GTSAM tangent order [rx, ry, rz, tx, ty, tz], body frame,
+    or None; ``t_ns`` (N,) int64: the stamps, exact, what the files carry (None: ``t``
+    rounded to the ns). Build one from ns stamps with :meth:`from_ns`.
     """
 
     t: np.ndarray
     positions_xyz: np.ndarray
     orientations_rpy: np.ndarray
     cov6: np.ndarray | None = None
+    t_ns: np.ndarray = None  # type: ignore[assignment]  # filled in __post_init__
+
+    def __post_init__(self) -> None:
+        if self.t_ns is None:
+            object.__setattr__(self, "t_ns", seconds_to_ns_array(self.t))
+        if len(self.t_ns) != len(self.t):
+            raise ValueError(f"trajectory: {len(self.t_ns)} ns stamps for {len(self.t)} times")
+
+    @classmethod
+    def from_ns(
+        cls,
+        t_ns: np.ndarray,
+        positions_xyz: np.ndarray,
+        orientations_rpy: np.ndarray,
+        cov6: np.ndarray | None = None,
+    ) -> Trajectory:
+        """A trajectory stamped ``t_ns`` (int ns); ``t`` is their seconds."""
+        t_ns = np.asarray(t_ns, dtype=np.int64)
+        return cls(ns_to_seconds(t_ns), positions_xyz, orientations_rpy, cov6, t_ns)
+
+    def take(self, idx: np.ndarray) -> Trajectory:
+        """The nodes ``idx`` (indices or a mask), covariances and stamps kept."""
+        cov = None if self.cov6 is None else self.cov6[idx]
+        return Trajectory(
+            self.t[idx], self.positions_xyz[idx], self.orientations_rpy[idx], cov, self.t_ns[idx]
+        )
 
     def __len__(self) -> int:
         return len(self.t)
@@ -69,8 +106,8 @@ class Trajectory:
 
     def check(self) -> None:
         """Raise InputError unless timestamps are strictly increasing and values finite."""
-        if len(self.t) > 1 and not np.all(np.diff(self.t) > 0):
-            i = int(np.nonzero(np.diff(self.t) <= 0)[0][0])
+        if len(self.t) > 1 and not np.all(np.diff(self.t_ns) > 0):
+            i = int(np.nonzero(np.diff(self.t_ns) <= 0)[0][0])
             raise InputError(f"trajectory: timestamps not increasing at node {i + 1}")
         if not (np.isfinite(self.positions_xyz).all() and np.isfinite(self.orientations_rpy).all()):
             raise InputError("trajectory: non-finite pose values")
@@ -112,21 +149,26 @@ def trajectory_frame(traj: Trajectory) -> pd.DataFrame:
     return pd.DataFrame(d, columns=list(TRAJECTORY_COLUMNS))
 
 
-def _write_table(path: str | Path, df: pd.DataFrame, time_col: str = "t") -> None:
-    """Atomically write a numeric table: ``time_col`` at ``%.9f`` (docs/design.md), the rest at
-    ``%.9g``, NaN as an empty field. One format string per row: ~3× faster than pandas."""
+def _write_table(
+    path: str | Path, df: pd.DataFrame, t_ns: np.ndarray, time_col: str = "t"
+) -> None:
+    """Atomically write a numeric table: ``time_col`` the stamps ``t_ns`` in seconds, exactly
+    (:func:`~uwfuse.io.stamps.ns_to_seconds_text`, docs/design.md), the rest at ``%.9g``,
+    NaN as an empty field. One format string per row: ~3× faster than pandas."""
     cols = list(df.columns)
     a = df.to_numpy(dtype=float)
     nan_cols = [j for j in range(a.shape[1]) if np.isnan(a[:, j]).all()]
     fmt = ",".join(
-        "" if j in nan_cols else ("%.9f" if c == time_col else "%.9g") for j, c in enumerate(cols)
+        "" if j in nan_cols else ("%s" if c == time_col else "%.9g") for j, c in enumerate(cols)
     )
     keep = [j for j in range(a.shape[1]) if j not in nan_cols]
-    rows = a[:, keep].tolist()
+    rows = a[:, keep].astype(object)
+    if time_col in cols:
+        rows[:, keep.index(cols.index(time_col))] = [ns_to_seconds_text(v) for v in t_ns]
     with atomic_open(path, "w", newline="", encoding="utf-8") as fh:
         fh.write(",".join(cols) + "\n")
-        if rows:
-            fh.write("\n".join([fmt % tuple(r) for r in rows]))
+        if len(rows):
+            fh.write("\n".join([fmt % tuple(r) for r in rows.tolist()]))
             fh.write("\n")
 
 
@@ -140,7 +182,7 @@ def write_trajectory(
     path: str | Path, traj: Trajectory, cov_path: str | Path | None = None
 ) -> None:
     """Atomically write ``trajectory.csv`` and, if ``cov_path``, ``trajectory_cov.npy``."""
-    _write_table(path, trajectory_frame(traj))
+    _write_table(path, trajectory_frame(traj), traj.t_ns)
     if cov_path is not None and traj.cov6 is not None:
         with atomic_path(cov_path) as tmp:
             with open(tmp, "wb") as fh:
@@ -159,9 +201,10 @@ def read_trajectory(path: str | Path, cov_path: str | Path | None = None) -> Tra
 
 
 def _checked_trajectory(df: pd.DataFrame, cov6: np.ndarray | None = None) -> Trajectory:
-    """The checked :class:`Trajectory` of a table from :func:`_read_csv` (degrees → radians)."""
-    traj = Trajectory(
-        df["t"].to_numpy(float),
+    """The checked :class:`Trajectory` of a table from :func:`_read_csv` (degrees → radians;
+    the ``t`` column's exact ns in ``df.attrs["t_ns"]``)."""
+    traj = Trajectory.from_ns(
+        df.attrs["t_ns"],
         df[["x_m", "y_m", "z_m"]].to_numpy(float),
         np.radians(df[["roll_deg", "pitch_deg", "yaw_deg"]].to_numpy(float)),
         cov6,
@@ -174,7 +217,7 @@ def _read_csv(path: Path, required: tuple[str, ...]) -> pd.DataFrame:
     if not path.exists():
         raise InputError(f"{path}: file not found")
     try:
-        df = pd.read_csv(path, encoding="utf-8-sig")
+        df = pd.read_csv(path, encoding="utf-8-sig", dtype={"t": str})
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
         why = " ".join(str(e).split())
         raise InputError(f"{path}: not a readable CSV: {why}") from None
@@ -182,6 +225,7 @@ def _read_csv(path: Path, required: tuple[str, ...]) -> pd.DataFrame:
     missing = [c for c in required if c not in df.columns]
     if missing:
         raise InputError(f"{path}: missing column(s) {', '.join(missing)}")
+    raw_t = df["t"].astype(str).tolist() if "t" in required else []
     for c in required:
         col = pd.to_numeric(df[c], errors="coerce")
         v = col.to_numpy(float)
@@ -194,7 +238,21 @@ def _read_csv(path: Path, required: tuple[str, ...]) -> pd.DataFrame:
             line = _file_line(path, int(far[0]))
             raise InputError(f"{path}: line {line}: column {c}: {v[far[0]]:g} is out of range")
         df[c] = col
+        if c == "t":  # the exact stamps, from the text (the float column is checked above)
+            df.attrs["t_ns"] = _exact_ns(path, raw_t, lambda i: _file_line(path, i))
     return df
+
+
+def _exact_ns(path: Path, texts: list[str], line_of) -> np.ndarray:
+    """(N,) int64 ns of time texts, exactly; InputError naming the file line
+    (``line_of(row)``) of the first that is not a time."""
+    out = np.empty(len(texts), dtype=np.int64)
+    for i, text in enumerate(texts):
+        try:
+            out[i] = seconds_to_ns(text)
+        except ValueError as e:
+            raise InputError(f"{path}: line {line_of(i)}: column t: {e}") from None
+    return out
 
 
 def _file_line(path: Path, row: int) -> int:
@@ -211,7 +269,7 @@ def _file_line(path: Path, row: int) -> int:
 
 def write_ground_truth(path: str | Path, traj: Trajectory) -> None:
     """Atomically write ``ground_truth.csv`` (t, position m, roll/pitch/yaw degrees)."""
-    _write_table(path, trajectory_frame(traj)[list(GROUND_TRUTH_COLUMNS)])
+    _write_table(path, trajectory_frame(traj)[list(GROUND_TRUTH_COLUMNS)], traj.t_ns)
 
 
 def read_ground_truth(path: str | Path) -> Trajectory:
@@ -226,7 +284,7 @@ def write_tum(path: str | Path, traj: Trajectory) -> None:
         for i in range(len(traj)):
             p = traj.positions_xyz[i]
             fh.write(
-                f"{traj.t[i]:.9f} {p[0]:.9f} {p[1]:.9f} {p[2]:.9f} "
+                f"{ns_to_seconds_text(traj.t_ns[i])} {p[0]:.9f} {p[1]:.9f} {p[2]:.9f} "
                 f"{q[i, 1]:.9f} {q[i, 2]:.9f} {q[i, 3]:.9f} {q[i, 0]:.9f}\n"
             )
 
@@ -276,6 +334,19 @@ def read_tum(path: str | Path) -> Trajectory:
         line = _text_line(Path(path), int(bad[0]))
         raise InputError(f"{path}: line {line}: quaternion (qx, qy, qz, qw) has zero length")
     R = quat_wxyz_to_matrix_batch(a[:, [7, 4, 5, 6]])
-    traj = Trajectory(a[:, 0], a[:, 1:4], matrix_to_rpy_batch(R))
+    path = Path(path)
+    firsts = _first_tokens(path)
+    if len(firsts) != len(a):  # pragma: no cover (loadtxt read the same lines)
+        raise InputError(f"{path}: {len(firsts)} time fields for {len(a)} rows")
+    t_ns = _exact_ns(path, firsts, lambda i: _text_line(path, i))
+    traj = Trajectory.from_ns(t_ns, a[:, 1:4], matrix_to_rpy_batch(R))
     traj.check()
     return traj
+
+
+def _first_tokens(path: Path) -> list[str]:
+    """The first field of every data row of a whitespace table (comments and blank lines
+    skipped as ``np.loadtxt`` does): the times of a TUM file as written."""
+    with path.open(encoding="utf-8-sig", errors="replace") as fh:
+        rows = (text.split("#", 1)[0].split() for text in fh)
+        return [r[0] for r in rows if r]

@@ -124,8 +124,8 @@ def ros_to_gtsam_covariance(R_w_b: np.ndarray, cov_ros: np.ndarray) -> np.ndarra
 
 
 def stamps_ns(traj: Trajectory) -> np.ndarray:
-    """(N,) int64 ns of the node times (s)."""
-    return np.round(np.asarray(traj.t, dtype=np.float64) * 1e9).astype(np.int64)
+    """(N,) int64 ns: the trajectory's stamps (``Trajectory.t_ns``)."""
+    return np.asarray(traj.t_ns, dtype=np.int64)
 
 
 def _ros_covariance(traj: Trajectory) -> np.ndarray:
@@ -269,7 +269,7 @@ def write_trajectory_mcap(
 ) -> None:
     """Atomically write ``traj`` (and the ``baselines``, ``ground_truth`` where given) as an
     MCAP; see the module doc for topics and frames. ``t_ns``: the nodes' stamps (int ns),
-    default the node times rounded to ns."""
+    default the trajectory's own (``traj.t_ns``)."""
     if pose_topic.rsplit("/", 1)[0] != path_topic.rsplit("/", 1)[0]:
         raise ValueError("pose_topic and path_topic must share their prefix")
     prefix = pose_topic.rsplit("/", 1)[0]
@@ -297,12 +297,13 @@ def read_trajectory_mcap(path: str | Path, pose_topic: str = POSE_TOPIC) -> Traj
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: file not found")
-    t, p, q, c = [], [], [], []
+    t: list[int] = []
+    p, q, c = [], [], []
     with open(path, "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         for _, _, _, ros in reader.iter_decoded_messages(topics=[pose_topic]):
             st = ros.header.stamp
-            t.append(st.sec + st.nanosec * 1e-9)
+            t.append(int(st.sec) * 1_000_000_000 + int(st.nanosec))
             pp, oo = ros.pose.pose.position, ros.pose.pose.orientation
             p.append([pp.x, pp.y, pp.z])
             q.append([oo.w, oo.x, oo.y, oo.z])
@@ -312,4 +313,4 @@ def read_trajectory_mcap(path: str | Path, pose_topic: str = POSE_TOPIC) -> Traj
     R = quat_wxyz_to_matrix_batch(np.array(q))
     C = np.array(c).reshape(-1, 6, 6)
     cov6 = None if np.all(C[:, 0, 0] == -1.0) else ros_to_gtsam_covariance(R, C)
-    return Trajectory(np.array(t), np.array(p), matrix_to_rpy_batch(R), cov6)
+    return Trajectory.from_ns(np.array(t), np.array(p), matrix_to_rpy_batch(R), cov6)

@@ -147,7 +147,7 @@ class Scene:
         t_s = (
             np.asarray(t_ns, np.int64) // 1_000_000_000 + (np.asarray(t_ns) % 1_000_000_000) * 1e-9
         )
-        return Trajectory(t_s.astype(float), pos, rpy)
+        return Trajectory(t_s.astype(float), pos, rpy, t_ns=np.asarray(t_ns, np.int64))
 
 
 # ----- rendering, in this process or in a pool of worker processes -----
