@@ -12,10 +12,12 @@ import pytest
 from click.testing import CliRunner
 
 from uwfuse.cli.main import cli
-from uwfuse.io.trajectory import TRAJECTORY_COLUMNS
+from uwfuse.io.trajectory import LATLON_COLUMNS, TRAJECTORY_COLUMNS
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "sample_data" / "nominal_20s" / "mission.mcap"
+#: the run fixture's --origin: an ice hole off McMurdo, world x 20° east of true north
+ORIGIN = "-77.85,166.67,20"
 
 
 @pytest.fixture(scope="module")
@@ -23,8 +25,8 @@ def run_dir(tmp_path_factory):
     if not SAMPLE.exists():
         pytest.skip(f"sample mission missing: {SAMPLE}")
     out = tmp_path_factory.mktemp("run") / "sample"
-    r = CliRunner().invoke(cli, ["run", str(SAMPLE), "-o", str(out), "--workers", "2"],
-                           catch_exceptions=False)  # fmt: skip
+    r = CliRunner().invoke(cli, ["run", str(SAMPLE), "-o", str(out), "--workers", "2",
+                                 "--origin", ORIGIN], catch_exceptions=False)  # fmt: skip
     assert r.exit_code == 0, r.output
     (out.parent / "run_stderr.txt").write_text(r.stderr)
     return out
@@ -45,7 +47,7 @@ def test_every_output_exists_and_parses(run_dir):
     for name in ("trajectory.csv", "baselines/sonar/trajectory.csv",
                  "baselines/camera/trajectory.csv"):  # fmt: skip
         df = pd.read_csv(run_dir / name)
-        assert list(df.columns) == list(TRAJECTORY_COLUMNS) and len(df) == 600
+        assert list(df.columns) == list(TRAJECTORY_COLUMNS + LATLON_COLUMNS) and len(df) == 600
         cov = np.load((run_dir / name).with_name("trajectory_cov.npy"))
         assert cov.shape == (600, 6, 6) and np.isfinite(cov).all()
         tum = np.loadtxt((run_dir / name).with_name("trajectory.tum"))
@@ -177,6 +179,27 @@ def test_fuse_with_ground_truth_starts_where_run_does(run_dir, tmp_path):
     assert at_origin > 3.0 * run_ate
     r = CliRunner().invoke(cli, ["fuse", str(run_dir / "estimates"), "--start-pose", "1,2"])
     assert r.exit_code == 2 and "--start-pose" in r.output
+
+
+def test_run_origin_places_every_track_on_earth(run_dir):
+    """``--origin``: each trajectory.csv has latitude/longitude from its x, y, z and a
+    GeoJSON LineString ([lon, lat], RFC 7946) beside it; the manifest records the origin."""
+    import json
+
+    from uwfuse.geodesy import Origin, world_to_latlon
+
+    origin = Origin.parse(ORIGIN)
+    for folder in (run_dir, run_dir / "baselines" / "sonar", run_dir / "baselines" / "camera"):
+        df = pd.read_csv(folder / "trajectory.csv")
+        lat, lon = world_to_latlon(df[["x_m", "y_m", "z_m"]].to_numpy(), origin)
+        np.testing.assert_allclose(df["latitude_deg"], lat, atol=1e-9)
+        np.testing.assert_allclose(df["longitude_deg"], lon, atol=1e-9)
+        assert abs(df["latitude_deg"] + 77.85).max() < 0.01  # within ~1 km of the hole
+        gj = json.loads((folder / "trajectory.geojson").read_text())
+        coords = np.array(gj["features"][0]["geometry"]["coordinates"])
+        np.testing.assert_allclose(coords, df[["longitude_deg", "latitude_deg"]], atol=1e-8)
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    assert manifest["origin"] == {"lat_deg": -77.85, "lon_deg": 166.67, "heading_deg": 20.0}
 
 
 def test_trajectory_mcap_stamps_equal_camera_frames_to_the_ns(run_dir):

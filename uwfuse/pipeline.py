@@ -7,6 +7,7 @@ Run folder layout::
       estimates/            sonar_estimates.csv, camera_estimates.csv, manifest.json
       trajectory.csv        fused (+ trajectory_cov.npy, trajectory.tum)
       trajectory.mcap       fused, baselines and ground truth for Foxglove (io.trajectory_mcap)
+      trajectory.geojson    with --origin: the track on the map (io.geojson; baselines too)
       baselines/sonar/      trajectory.csv (+ _cov.npy, .tum): sonar factors only
       baselines/camera/     trajectory.csv (+ _cov.npy, .tum): camera factors only
       ground_truth.csv      where ground truth was found (+ ground_truth.tum, for evo)
@@ -170,13 +171,16 @@ def run_mission(
     sonar_topic: str | None = None,
     resume: bool = False,
     pool: Executor | None = None,
+    origin: Any = None,
 ) -> dict[str, Any]:
     """Run every stage on one dive log into ``run_dir`` (one transaction, see the module
     doc); returns the run manifest. ``resume``: reuse the estimate checkpoints of a failed
     or interrupted run of the same input, config and options. ``pool``: an executor (local
     processes, or a Dask client's) that runs the estimate's windows, the three fusions and
     the report, reading and writing the staging folder by path; None: ``workers`` local
-    processes for the windows, the rest in this process."""
+    processes for the windows, the rest in this process. ``origin``: where the world frame
+    is on Earth (:class:`~uwfuse.geodesy.Origin`): the trajectory CSVs gain latitude and
+    longitude and a ``trajectory.geojson`` track goes beside each."""
     from uwfuse.io.atomic import is_output_file, output_lock, remove_tree
 
     input_path = Path(input_path)
@@ -199,7 +203,7 @@ def run_mission(
         staging.mkdir(exist_ok=True)
         manifest = _run_into(
             input_path, staging, config_path, ground_truth, workers, progress,
-            camera_topic, sonar_topic, resume, run_dir, pool,
+            camera_topic, sonar_topic, resume, run_dir, pool, origin,
         )  # fmt: skip
         swap_in(staging, run_dir)
     return manifest
@@ -217,6 +221,7 @@ def _run_into(
     resume: bool,
     output_root: Path,
     pool: Executor | None = None,
+    origin: Any = None,
 ) -> dict[str, Any]:
     """Every stage into the (staging) folder ``run_dir`` of the run folder ``output_root``;
     returns the run manifest."""
@@ -225,6 +230,7 @@ def _run_into(
     from uwfuse.evaluate.summary import evaluate_run, json_safe
     from uwfuse.fuse.pipeline import read_estimates_dir, with_camera_lever_arm
     from uwfuse.io.atomic import write_text
+    from uwfuse.io.geojson import geojson_path_for, write_geojson
     from uwfuse.io.trajectory import cov_path_for, write_ground_truth, write_trajectory, write_tum
     from uwfuse.io.trajectory_mcap import write_trajectory_mcap
     from uwfuse.stages import fuse_all, write_report_on
@@ -254,8 +260,10 @@ def _run_into(
     for name, (res, seconds) in fuse_all(run_dir / "estimates", sets, fuse_cfg, pool).items():
         folder = run_dir if name == "fused" else run_dir / "baselines" / name
         csv_path = folder / "trajectory.csv"
-        write_trajectory(csv_path, res.trajectory, cov_path_for(csv_path))
+        write_trajectory(csv_path, res.trajectory, cov_path_for(csv_path), origin)
         write_tum(folder / "trajectory.tum", res.trajectory)
+        if origin is not None:
+            write_geojson(geojson_path_for(csv_path), res.trajectory, origin, f"uwfuse {name}")
         runs[name] = res
         timings[f"fuse_{name}"] = seconds
         log.info(
@@ -304,6 +312,7 @@ def _run_into(
         "fuse": {k: r.summary() for k, r in runs.items()},
         "ground_truth": "given" if ground_truth else ("found in input" if gt is not None else None),
         "workers": workers,
+        "origin": None if origin is None else origin.as_dict(),
     }
     write_text(run_dir / "manifest.json", json.dumps(json_safe(manifest), indent=2) + "\n")
     t = time.perf_counter()

@@ -50,9 +50,11 @@ def run_many(
     camera_topic: str | None,
     sonar_topic: str | None,
     overwrite: bool,
+    origin=None,
 ) -> None:
     """A campaign (:func:`uwfuse.campaign.run_campaign`) of ``inputs`` into ``out_dir``, or
-    one dive on a Dask backend when there is one input; raises :class:`RunError` (exit 1)
+    one dive on a Dask backend when there is one input (placed on Earth at ``origin``, a
+    :class:`~uwfuse.geodesy.Origin`, if given); raises :class:`RunError` (exit 1)
     when a dive failed, after campaign.csv and index.html are written."""
     from uwfuse.campaign import run_campaign, write_campaign
     from uwfuse.cluster import open_backend
@@ -64,7 +66,7 @@ def run_many(
             run_mission(
                 inputs[0], out_dir, config_path=config_path, ground_truth=ground_truth,
                 overwrite=overwrite, camera_topic=camera_topic, sonar_topic=sonar_topic,
-                pool=be.executor,
+                pool=be.executor, origin=origin,
             )  # fmt: skip
             return
         res = run_campaign(inputs, out_dir, be.executor, be.slots, config_path=config_path,

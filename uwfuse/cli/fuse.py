@@ -71,13 +71,14 @@ def _parse_pose(ctx: click.Context, param: click.Parameter, value: str | None):
     help="Start pose for the prior: world NED metres and Z-Y-X degrees. Default: the "
     "config's [fuse.prior] (the origin, level, heading north).",
 )
+@options.origin_option
 @click.option("--show-config", is_flag=True, help="Print the effective config as TOML and exit.")
 @options.config_option
 @options.overwrite_option
 @options.verbosity_options
 def command(
-    estimates_dir, output, sensors, tum, ground_truth, start_pose, show_config, config_path,
-    overwrite,
+    estimates_dir, output, sensors, tum, ground_truth, start_pose, origin, show_config,
+    config_path, overwrite,
 ) -> None:  # fmt: skip
     """Fuse sonar and camera estimates in a GTSAM factor graph (paper Sec. V).
 
@@ -115,7 +116,9 @@ def command(
     from uwfuse.io.atomic import output_lock
 
     with output_lock(output):
-        result = run_fuse(estimates_dir, output, cfg, tum_path=tum, overwrite=overwrite)
+        result = run_fuse(
+            estimates_dir, output, cfg, tum_path=tum, overwrite=overwrite, origin=origin
+        )
     log.info(
         "fuse: %d nodes, %d factors (%s), %d LM iterations, error %.6g → %.6g, %.2f s",
         result.nodes,

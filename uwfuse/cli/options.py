@@ -135,6 +135,28 @@ workers_option = click.option(
     help="Processes for estimate (one per core); results are identical for any value.",
 )
 
+
+def _parse_origin(ctx: click.Context, param: click.Parameter, value: str | None):
+    if value is None:
+        return None
+    from uwfuse.geodesy import Origin
+
+    try:
+        return Origin.parse(value)
+    except ValueError as e:
+        raise click.BadParameter(str(e), ctx, param) from None
+
+
+origin_option = click.option(
+    "--origin",
+    callback=_parse_origin,
+    default=None,
+    metavar="LAT,LON[,HEADING]",
+    help="Where the world frame's origin is on Earth (the ice hole; WGS84 degrees) and the "
+    "heading of its x axis (degrees from true north, default 0): trajectory.csv gains "
+    "latitude_deg, longitude_deg and a GeoJSON track (trajectory.geojson) goes beside it.",
+)
+
 overwrite_option = click.option(
     "--overwrite", is_flag=True, default=False, help="Replace existing outputs."
 )

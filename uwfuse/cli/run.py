@@ -11,6 +11,7 @@ from uwfuse.cli.campaign import backend_options, run_many
 from uwfuse.cli.options import (
     camera_topic_option,
     config_option,
+    origin_option,
     overwrite_option,
     show_progress,
     sonar_topic_option,
@@ -48,6 +49,7 @@ log = logging.getLogger("uwfuse")
     help="Continue a failed or interrupted run from its checkpoints (in .RUN_DIR.partial/ "
     "beside RUN_DIR; same input, config and options).",
 )
+@origin_option
 @workers_option
 @backend_options
 @camera_topic_option
@@ -62,6 +64,7 @@ def command(
     run_dir,
     ground_truth,
     resume,
+    origin,
     workers,
     scheduler,
     cluster,
@@ -85,15 +88,18 @@ def command(
     if len(inputs) > 1 or scheduler or cluster:
         if len(inputs) > 1 and ground_truth is not None:
             raise click.UsageError("--ground-truth takes one input (each dive has its own)")
+        if len(inputs) > 1 and origin is not None:
+            raise click.UsageError("--origin takes one input (each dive has its own)")
         run_many(list(inputs), run_dir, workers, scheduler, cluster, worker_memory,
-                 config_path, ground_truth, camera_topic, sonar_topic, overwrite)  # fmt: skip
+                 config_path, ground_truth, camera_topic, sonar_topic, overwrite,
+                 origin)  # fmt: skip
         return
     (input_path,) = inputs
 
     m = run_mission(
         input_path, run_dir, config_path=config_path, ground_truth=ground_truth,
         workers=workers, overwrite=overwrite, progress=show_progress(ctx),
-        camera_topic=camera_topic, sonar_topic=sonar_topic, resume=resume,
+        camera_topic=camera_topic, sonar_topic=sonar_topic, resume=resume, origin=origin,
     )  # fmt: skip
     t = m["stage_timings"]
     log.info(

@@ -12,6 +12,7 @@ import numpy as np
 from uwfuse.errors import InputError
 from uwfuse.fuse import FuseResult, fuse_estimates
 from uwfuse.fuse.config import FuseConfig, sensor_order
+from uwfuse.geodesy import Origin
 from uwfuse.io.atomic import check_overwrite
 from uwfuse.io.estimates import (
     CAMERA_FILE,
@@ -23,6 +24,7 @@ from uwfuse.io.estimates import (
     read_camera_estimates,
     read_sonar_estimates,
 )
+from uwfuse.io.geojson import geojson_path_for, write_geojson
 from uwfuse.io.trajectory import cov_path_for, write_trajectory, write_tum
 
 log = logging.getLogger("uwfuse.fuse")
@@ -96,18 +98,25 @@ def run_fuse(
     tum_path: str | Path | None = None,
     overwrite: bool = False,
     sensors: tuple[str, ...] | None = None,
+    origin: Origin | None = None,
 ) -> FuseResult:
     """Fuse ``estimates_dir`` into ``output`` (trajectory.csv), ``<stem>_cov.npy`` and
-    optionally a TUM file. Outputs are written atomically, after the solve succeeded."""
+    optionally a TUM file; with ``origin`` (where the world frame is on Earth) latitude and
+    longitude columns and ``<stem>.geojson``. Outputs are written atomically, after the
+    solve succeeded."""
     output = Path(output)
     cov_path = cov_path_for(output)
     outs = [output, cov_path] + ([Path(tum_path)] if tum_path else [])
+    if origin is not None:
+        outs.append(geojson_path_for(output))
     check_overwrite(outs, overwrite)
     use = sensor_order(sensors or cfg.sensors)
     sonar, camera = read_estimates_dir(estimates_dir, use)
     cfg = with_camera_lever_arm(cfg, estimates_dir)
     result = fuse_estimates(sonar, camera, cfg, sensors=use)
-    write_trajectory(output, result.trajectory, cov_path)
+    write_trajectory(output, result.trajectory, cov_path, origin)
     if tum_path:
         write_tum(tum_path, result.trajectory)
+    if origin is not None:
+        write_geojson(geojson_path_for(output), result.trajectory, origin)
     return result

@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from uwfuse.errors import InputError
+from uwfuse.geodesy import Origin, world_to_latlon
 from uwfuse.geometry import (
     ROT,
     matrix_to_quat_wxyz_batch,
@@ -42,6 +43,9 @@ TRAJECTORY_COLUMNS = (
     "sd_roll_deg", "sd_pitch_deg", "sd_yaw_deg",
 )  # fmt: skip
 GROUND_TRUTH_COLUMNS = ("t", "x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
+#: columns ``trajectory.csv`` gains when the world frame's origin on Earth is known: WGS84
+#: degrees (uwfuse.geodesy), printed to 1e-9° (0.1 mm)
+LATLON_COLUMNS = ("latitude_deg", "longitude_deg")
 
 
 @dataclass(frozen=True)
@@ -113,8 +117,9 @@ class Trajectory:
             raise InputError("trajectory: non-finite pose values")
 
 
-def trajectory_frame(traj: Trajectory) -> pd.DataFrame:
-    """The ``trajectory.csv`` table of a trajectory (degrees, world position covariance)."""
+def trajectory_frame(traj: Trajectory, origin: Origin | None = None) -> pd.DataFrame:
+    """The ``trajectory.csv`` table of a trajectory (degrees, world position covariance),
+    with :data:`LATLON_COLUMNS` at the end where the world frame's ``origin`` is given."""
     n = len(traj)
     q = traj.orientations_quat_wxyz if n else np.zeros((0, 4))
     d = {
@@ -146,12 +151,14 @@ def trajectory_frame(traj: Trajectory) -> pd.DataFrame:
     else:
         for name in TRAJECTORY_COLUMNS[11:]:
             d[name] = np.full(n, np.nan)
-    return pd.DataFrame(d, columns=list(TRAJECTORY_COLUMNS))
+    columns = list(TRAJECTORY_COLUMNS)
+    if origin is not None:
+        d["latitude_deg"], d["longitude_deg"] = world_to_latlon(traj.positions_xyz, origin)
+        columns += LATLON_COLUMNS
+    return pd.DataFrame(d, columns=columns)
 
 
-def _write_table(
-    path: str | Path, df: pd.DataFrame, t_ns: np.ndarray, time_col: str = "t"
-) -> None:
+def _write_table(path: str | Path, df: pd.DataFrame, t_ns: np.ndarray, time_col: str = "t") -> None:
     """Atomically write a numeric table: ``time_col`` the stamps ``t_ns`` in seconds, exactly
     (:func:`~uwfuse.io.stamps.ns_to_seconds_text`, docs/design.md), the rest at ``%.9g``,
     NaN as an empty field. One format string per row: ~3× faster than pandas."""
@@ -159,7 +166,10 @@ def _write_table(
     a = df.to_numpy(dtype=float)
     nan_cols = [j for j in range(a.shape[1]) if np.isnan(a[:, j]).all()]
     fmt = ",".join(
-        "" if j in nan_cols else ("%s" if c == time_col else "%.9g") for j, c in enumerate(cols)
+        ""
+        if j in nan_cols
+        else ("%s" if c == time_col else "%.9f" if c in LATLON_COLUMNS else "%.9g")
+        for j, c in enumerate(cols)
     )
     keep = [j for j in range(a.shape[1]) if j not in nan_cols]
     rows = a[:, keep].astype(object)
@@ -179,10 +189,14 @@ def cov_path_for(trajectory_path: str | Path) -> Path:
 
 
 def write_trajectory(
-    path: str | Path, traj: Trajectory, cov_path: str | Path | None = None
+    path: str | Path,
+    traj: Trajectory,
+    cov_path: str | Path | None = None,
+    origin: Origin | None = None,
 ) -> None:
-    """Atomically write ``trajectory.csv`` and, if ``cov_path``, ``trajectory_cov.npy``."""
-    _write_table(path, trajectory_frame(traj), traj.t_ns)
+    """Atomically write ``trajectory.csv`` (with latitude and longitude where the world
+    frame's ``origin`` is given) and, if ``cov_path``, ``trajectory_cov.npy``."""
+    _write_table(path, trajectory_frame(traj, origin), traj.t_ns)
     if cov_path is not None and traj.cov6 is not None:
         with atomic_path(cov_path) as tmp:
             with open(tmp, "wb") as fh:
