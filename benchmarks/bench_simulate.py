@@ -91,7 +91,7 @@ def main() -> None:
     ct, st = camera_times_ns(cfg), sonar_times_ns(cfg)
     cam_ev = [(int(t), 0, i) for i, t in enumerate(ct[: a.frames + 1])]
     son_ev = [(int(t), 1, i) for i, t in enumerate(st[: a.frames // 3 + 1])]
-    son = f"{cfg.sonar.n_ranges}x{cfg.sonar.n_beams}"
+    son = f"{cfg.sonar.n_beams} beams x {cfg.sonar.n_ranges} range bins"
     for w in sorted({1, a.workers}):
         fc = _rate(sc, cam_ev, int(st[0]), w)
         fs = _rate(sc, son_ev, int(st[0]), w)

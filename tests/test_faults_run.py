@@ -384,7 +384,7 @@ def test_run_inside_the_input_folder_hashes_the_input_alone(dive, tmp_path):
 
 def test_sigterm_during_report_leaves_no_part_files(previous_run, tmp_path):
     run, before = _fresh_copy(previous_run, tmp_path)
-    proc = start("report", str(run), "-q")
+    proc = start("report", str(run), "-q", "--overwrite")
     deadline, sent = time.monotonic() + 50, False
     while proc.poll() is None and time.monotonic() < deadline:
         if list((run / "figures").glob(".*.part")):
@@ -404,7 +404,7 @@ def test_report_of_a_folder_a_run_holds_is_locked(previous_run, tmp_path):
 
     run, _ = _fresh_copy(previous_run, tmp_path)
     with output_lock(run):  # as a `uwfuse run --overwrite` of the folder holds it
-        r = uwfuse("report", str(run), "-q")
+        r = uwfuse("report", str(run), "-q", "--overwrite")
     assert r.returncode == 1
     assert f"locked by pid {os.getpid()}" in one_line_error(r.stderr)
 

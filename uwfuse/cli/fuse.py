@@ -43,7 +43,10 @@ def _parse_pose(ctx: click.Context, param: click.Parameter, value: str | None):
 
 
 @click.command(name="fuse")
-@click.argument("estimates_dir", required=False, type=click.Path(path_type=Path))
+# required except with --show-config (checked in the command); the metavar shows it required
+@click.argument(
+    "estimates_dir", metavar="ESTIMATES_DIR", required=False, type=click.Path(path_type=Path)
+)
 @options.output_file_option(
     "trajectory.csv",
     "Trajectory CSV to write; the N×6×6 covariances go to <stem>_cov.npy beside it.",

@@ -72,8 +72,13 @@ def inspect_table(src: Source, path: str) -> tuple[str, list[dict[str, Any]]]:
     used = [s for s in streams if s.used]
     cam = [s.name for s in used if s.kind == "camera"]
     son = [s.name for s in used if s.kind == "sonar"]
+    gt = [s.name for s in used if s.kind == "ground_truth"]
     lines.append(
         f"estimate would use: camera {cam[0] if cam else 'none'}, sonar {son[0] if son else 'none'}"
+    )
+    lines.append(
+        f"run would use ground truth: {gt[0] if gt else 'none'}"
+        + (" (the start pose and the evaluation; --ground-truth overrides)" if gt else "")
     )
     for kind, d in src.warnings.summary().items():
         lines.append(f"warning: {d['count']} {kind}: {d['examples'][0]}")
@@ -114,6 +119,7 @@ def command(
             "streams": rows,
             "camera": next((r["stream"] for r in used if r["kind"] == "camera"), None),
             "sonar": next((r["stream"] for r in used if r["kind"] == "sonar"), None),
+            "ground_truth": next((r["stream"] for r in used if r["kind"] == "ground_truth"), None),
             "sonar_details": getattr(src, "sonar_details", list)(),
             "warnings": src.warnings.summary(),
         }

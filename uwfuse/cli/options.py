@@ -127,12 +127,17 @@ class FiniteFloat(click.FloatRange):
 #: the most worker processes asked for (more than the jobs are never started anyway)
 MAX_WORKERS = max(64, 4 * (os.cpu_count() or 1))
 
+#: every command's ``--workers`` default: one process (the work stays in this one); more is
+#: asked for, never assumed (a shared or batch machine's cores are not all this command's)
+DEFAULT_WORKERS = 1
+
 workers_option = click.option(
     "--workers",
     type=click.IntRange(min=1, max=MAX_WORKERS),
-    default=1,
+    default=DEFAULT_WORKERS,
     show_default=True,
-    help="Processes for estimate (one per core); results are identical for any value.",
+    help="Worker processes (1: all in this process; up to one per core pays); the output "
+    "is identical for any value.",
 )
 
 

@@ -5,12 +5,12 @@ from __future__ import annotations
 import click
 
 from uwfuse.cli.options import (
-    MAX_WORKERS,
     FiniteFloat,
     config_option,
     overwrite_option,
     show_progress,
     verbosity_options,
+    workers_option,
 )
 
 #: the largest camera image simulate renders, pixels (16 Mpx; 4K is 8.3 Mpx)
@@ -73,13 +73,7 @@ def _parse_size(ctx, param, value: str | None):
     default=None,
     help="Ice underside above the vehicle, or a seafloor below.  [default: ice]",
 )
-@click.option(
-    "--workers",
-    type=click.IntRange(min=1, max=MAX_WORKERS),
-    default=None,
-    help="Render in N processes (1: in this one); the output is the same for any N.  "
-    "[default: all cores]",
-)
+@workers_option
 @config_option
 @click.option(
     "--show-config",
@@ -110,7 +104,6 @@ def command(
     PoseStamped) and/or the folder layout (camera/, sonar/, camera.yaml, sonar.yaml,
     ground_truth.csv), plus OUT/scenario.json. Refuses a non-empty OUT without --overwrite.
     """
-    import os
     import sys
 
     from uwfuse.config import stage_config
@@ -152,7 +145,7 @@ def command(
     try:
         simulate(
             cfg, out, formats=formats, overwrite=overwrite, progress=progress,
-            workers=workers or os.cpu_count() or 1,
+            workers=workers,
         )  # fmt: skip
     finally:
         if bar is not None:

@@ -185,15 +185,15 @@ def log_summary(summary: dict[str, Any], warning_counts: dict[str, int], out: Pa
     c = summary["counts"]
     log.info(
         "estimate: %d camera pairs (%d failed, median %g inliers), %d sonar pairs (%d failed, "
-        "median %g inliers) in %.1f s (%.2f× real time), %s → %s",
+        "median %g inliers); processed %.1f s of dive in %.1f s, %s → %s",
         c["camera"]["pairs"],
         c["camera"]["failed_pairs"],
         c["camera"]["median_inliers"],
         c["sonar"]["pairs"],
         c["sonar"]["failed_pairs"],
         c["sonar"]["median_inliers"],
+        summary["mission_duration_s"],
         summary["wall_time_s"],
-        summary["realtime_factor"] or 0.0,
         ("warnings: " + ", ".join(f"{n} {k}" for k, n in warning_counts.items()))
         if warning_counts
         else "no warnings",

@@ -222,6 +222,7 @@ class FolderSource:
                     n,
                     int(g.t_ns[0]) if g is not None and n else None,
                     int(g.t_ns[-1]) if g is not None and n else None,
+                    used=n > 0,
                 )
             )
         return out

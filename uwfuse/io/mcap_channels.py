@@ -135,9 +135,14 @@ class McapChannels:
         ns = self.camera_topic.rsplit("/", 1)[0] if self.camera_topic else ""
         return self._best_topic("camera_info", lambda t: (not t.startswith(ns + "/"), t))
 
+    def ground_truth_topic(self) -> str | None:
+        """The ``PoseStamped`` topic read as ground truth: one named ``…ground_truth…``
+        first, else the first by name; None if there is none."""
+        return self._best_topic("ground_truth", lambda t: ("ground_truth" not in t, t))
+
     def streams(self, mark: bool = True) -> list[StreamInfo]:
         out = []
-        used = {self.camera_topic, self.sonar_topic} if mark else set()
+        used = {self.camera_topic, self.sonar_topic, self.ground_truth_topic()} if mark else set()
         info_topic = self._camera_info_topic() if mark and self.camera_topic else None
         for cid in sorted(self._first_cids(), key=lambda c: self._channels[c].topic):
             ch = self._channels[cid]

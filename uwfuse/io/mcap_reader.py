@@ -387,5 +387,5 @@ class McapSource(McapChannels):
             yield SonarFrame(i, t, img, geom)
 
     def ground_truth(self) -> GroundTruth | None:
-        topic = self._best_topic("ground_truth", lambda t: ("ground_truth" not in t, t))
+        topic = self.ground_truth_topic()
         return None if topic is None else ground_truth_from_poses(self._iter_raw(topic))

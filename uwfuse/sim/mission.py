@@ -297,7 +297,8 @@ def simulate(
 
     ``workers`` > 1 renders frames and pings in that many processes (the output is
     byte-identical to ``workers=1``); the frames are written in time order by this process.
-    ``render_s`` timings then add up the workers' time (CPU-seconds, not wall).
+    ``render_s`` timings then add up the workers' busy time (summed over processes, not
+    wall time; the summary line says so).
     """
     from uwfuse.io.mcap_writer import McapMissionWriter
 
@@ -308,9 +309,10 @@ def simulate(
     cam_t = camera_times_ns(cfg)
     son_t = sonar_times_ns(cfg)
     log.info(
-        "simulate: %s, %.1f s, %d camera frames (%dx%d), %d sonar pings (%d×%d), seed %d",
+        "simulate: %s, %.1f s, %d camera frames (%dx%d px), %d sonar pings (%d beams × %d "
+        "range bins), seed %d",
         cfg.scenario, cfg.duration_s, len(cam_t), cfg.camera.width, cfg.camera.height,
-        len(son_t), cfg.sonar.n_ranges, cfg.sonar.n_beams, cfg.seed,
+        len(son_t), cfg.sonar.n_beams, cfg.sonar.n_ranges, cfg.seed,
     )  # fmt: skip
     result = SimResult(out=out)
     gt = scene.ground_truth(cam_t)
@@ -368,8 +370,9 @@ def simulate(
         raise
     result.wall_s = time.perf_counter() - t_start
     log.info(
-        "simulate: wrote %s in %.1f s with %d worker(s) (camera %.1f s, sonar %.1f s, "
-        "writing %.1f s)", ", ".join(result.files), result.wall_s, workers,
+        "simulate: wrote %s in %.1f s (wall) with %d worker(s); rendering time summed over "
+        "the workers: camera %.1f s, sonar %.1f s; writing %.1f s",
+        ", ".join(result.files), result.wall_s, workers,
         result.camera_render_s, result.sonar_render_s, result.write_s,
     )  # fmt: skip
     return result
