@@ -224,19 +224,23 @@ def test_failed_pairs_are_written_not_dropped(mission: Path, tmp_path: Path) -> 
     ]
 
 
-def test_real_mcap_no_stream_and_inspect(tmp_path: Path, shared_data) -> None:
-    p = shared_data("mcap", "nav2_turtlebot.mcap")
+def test_foreign_mcap_no_stream_and_inspect(tmp_path: Path) -> None:
+    """A navigation log written by mcap-ros2-support (not our writer): estimate says it has
+    no camera or sonar and what it has; inspect lists it."""
+    from tests.helpers.foreign_mcap import write_nav_mcap
+
+    p = write_nav_mcap(tmp_path / "nav.mcap", n_odom=2639 // 20, n_tf=542, n_amcl=13)
     r = CliRunner().invoke(cli, ["estimate", str(p), "-o", str(tmp_path / "o")])
     assert r.exit_code == 1
     assert "no camera/sonar stream found in" in r.output
     assert (
-        "/odom (nav_msgs/msg/Odometry, 2639 msgs)" in r.output
-        and "/tf (tf2_msgs/msg/TFMessage, 5422 msgs)" in r.output
+        "/odom (nav_msgs/msg/Odometry, 131 msgs)" in r.output
+        and "/tf (tf2_msgs/msg/TFMessage, 542 msgs)" in r.output
     )
     assert not (tmp_path / "o" / "camera_estimates.csv").exists()
     r = CliRunner().invoke(cli, ["inspect", str(p)])
     assert r.exit_code == 0
-    for topic, n in (("/odom", 2639), ("/tf", 5422), ("/tf_static", 1), ("/amcl_pose", 135)):
+    for topic, n in (("/odom", 131), ("/tf", 542), ("/amcl_pose", 13)):
         assert any(
             line.startswith(topic + " ") and f" {n} " in line for line in r.output.splitlines()
         ), topic
@@ -244,7 +248,7 @@ def test_real_mcap_no_stream_and_inspect(tmp_path: Path, shared_data) -> None:
     r = CliRunner().invoke(cli, ["inspect", str(p), "--json"])
     doc = json.loads(r.output)
     odom = next(s for s in doc["streams"] if s["stream"] == "/odom")
-    assert odom["count"] == 2639 and odom["rate_hz"] == pytest.approx(27.1, abs=0.1)
+    assert odom["count"] == 131 and odom["rate_hz"] == pytest.approx(20.0, abs=0.01)
     assert doc["camera"] is None and doc["sonar"] is None
 
 

@@ -242,16 +242,20 @@ def test_ground_truth_pose_and_several_cameras(tmp_path: Path) -> None:
     assert s.rate_hz == pytest.approx(10.0)
 
 
-def test_real_mcap_without_images(shared_data) -> None:
-    p = shared_data("mcap", "nav2_turtlebot.mcap")
+def test_foreign_mcap_without_images(tmp_path: Path) -> None:
+    """A navigation log written by mcap-ros2-support (not our writer): its streams, and no
+    camera or sonar, said with what it has."""
+    from tests.helpers.foreign_mcap import write_nav_mcap
+
+    p = write_nav_mcap(tmp_path / "nav.mcap", n_odom=64, n_tf=91, n_amcl=7)
     src = open_source(p, InputConfig())
     counts = {s.name: s.count for s in src.streams()}
-    assert counts["/odom"] == 2639 and counts["/tf"] == 5422 and counts["/amcl_pose"] == 135
+    assert counts == {"/odom": 64, "/tf": 91, "/amcl_pose": 7}
     assert not src.has_camera() and not src.has_sonar()
     with pytest.raises(
         StreamNotFoundError,
-        match=r"no camera stream found in .*nav2_turtlebot.mcap; it has: "
-        r".*/odom \(nav_msgs/msg/Odometry, 2639 msgs\)",
+        match=r"no camera stream found in .*nav.mcap; it has: "
+        r".*/odom \(nav_msgs/msg/Odometry, 64 msgs\)",
     ):
         src.camera_info()
 
