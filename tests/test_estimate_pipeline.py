@@ -15,7 +15,7 @@ from click.testing import CliRunner
 
 from tests.helpers.camera_scene import R_BC, D, H, K, W, render, scene
 from tests.helpers.mcap_messages import McapFixture, camera_info_msg, image_msg, sonar_msg
-from tests.helpers.sonar_scene import aris_fan, polar_from_scene, sonar_moved
+from tests.helpers.sonar_scene import polar_from_scene, sonar_moved, synthetic_fan
 from uwfuse.cli.main import cli
 from uwfuse.geometry import make_T, rpy_to_matrix
 from uwfuse.io.config import InputConfig
@@ -40,8 +40,11 @@ def _cam_frames():
         pose = pose @ step
 
 
-def _son_frames(shared_data):
-    scene_img = cv2.GaussianBlur(aris_fan(shared_data, 5), (0, 0), 0.7)
+def _son_frames():
+    """Sonar pings of a made-up fan texture moved by SON_STEP per ping (the plumbing under
+    test needs known motion, not a real sonar's look: tests/test_estimate_sonar.py has the
+    real ARIS fans)."""
+    scene_img = cv2.GaussianBlur(synthetic_fan(5), (0, 0), 0.7)
     T = np.eye(3)
     dx, dy, yaw = SON_STEP
     c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
@@ -54,7 +57,7 @@ def _son_frames(shared_data):
 
 
 @pytest.fixture(scope="module")
-def mission(tmp_path_factory, shared_data) -> Path:
+def mission(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("mission")
     (root / "camera").mkdir()
     (root / "sonar").mkdir()
@@ -65,7 +68,7 @@ def mission(tmp_path_factory, shared_data) -> Path:
             fh.write(f"{i:05d}.png,{t / 1e9:.9f}\n")
     with open(root / "sonar" / "times.csv", "w") as fh:
         fh.write("file,t\n")
-        for i, t, img in _son_frames(shared_data):
+        for i, t, img in _son_frames():
             np.save(root / "sonar" / f"{i:05d}.npy", img)
             fh.write(f"{i:05d}.npy,{t / 1e9:.9f}\n")
     (root / "camera.yaml").write_text(
@@ -80,7 +83,7 @@ def mission(tmp_path_factory, shared_data) -> Path:
 
 
 @pytest.fixture(scope="module")
-def mission_mcap(tmp_path_factory, shared_data) -> Path:
+def mission_mcap(tmp_path_factory) -> Path:
     p = tmp_path_factory.mktemp("mcap") / "mission.mcap"
     f = McapFixture(p)
     f.write(
@@ -91,7 +94,7 @@ def mission_mcap(tmp_path_factory, shared_data) -> Path:
     )
     for _, t, img in _cam_frames():
         f.write("/camera/image_raw", "sensor_msgs/msg/Image", image_msg(t, img, "mono8"), t + 1000)
-    for _, t, img in _son_frames(shared_data):
+    for _, t, img in _son_frames():
         f.write(
             "/sonar/image",
             "marine_acoustic_msgs/msg/ProjectedSonarImage",

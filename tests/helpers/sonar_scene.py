@@ -37,6 +37,20 @@ def aris_fan(shared_data: Callable[..., Path], k: int) -> np.ndarray:
     return cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
 
 
+def synthetic_fan(seed: int = 0, shape: tuple[int, int] = (480, 320)) -> np.ndarray:
+    """A made-up fan image the size of the ARIS ones (grey, uint8): seeded bright returns of
+    a few pixels to tens of pixels (debris, rocks) on a dim speckled floor; a texture the
+    sonar front end can track, for tests that need motion rather than a real sonar's look."""
+    rng = np.random.default_rng(seed)
+    img = rng.gamma(2.0, 8.0, shape).astype(np.float32)  # speckled floor, mean ~16
+    for _ in range(900):
+        r = rng.uniform(1.0, 6.0)
+        v, u = rng.uniform(0, shape[0]), rng.uniform(0, shape[1])
+        cv2.circle(img, (int(u), int(v)), int(round(r)), float(rng.uniform(80, 250)), -1)
+    img = cv2.GaussianBlur(img, (0, 0), 1.2)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
 def polar_from_scene(scene: np.ndarray, ranges: np.ndarray, bearings: np.ndarray) -> np.ndarray:
     """Sample a Cartesian scene (pixel → metres as the ARIS fan) on a polar (range, beam) grid."""
     rr, bb = np.meshgrid(ranges, bearings, indexing="ij")
