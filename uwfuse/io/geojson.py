@@ -74,4 +74,4 @@ def write_geojson(
     """Atomically write :func:`track_geojson` to ``path``."""
     if len(traj) == 0:
         raise ValueError("an empty trajectory has no track")
-    write_text(path, json.dumps(track_geojson(traj, origin, name), indent=1) + "\n")
+    write_text(path, json.dumps(track_geojson(traj, origin, name)) + "\n")
