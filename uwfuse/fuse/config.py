@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, field
 from typing import ClassVar, Literal
 
+from uwfuse.config_schema import check_tree
 from uwfuse.errors import ConfigError
 
 #: a variance (or a multiplier of one): positive, at most 1e6
@@ -70,24 +71,7 @@ class NoiseConfig:
     camera_across_var_min: float = 1e-6
 
     def validate(self) -> None:
-        if self.inlier_threshold <= 0:
-            raise ConfigError("config key 'fuse.noise.inlier_threshold' must be > 0")
-        for name in (
-            "sonar_trans_var_max",
-            "sonar_trans_var_min",
-            "sonar_rot_var_max",
-            "sonar_rot_var_min",
-            "camera_trans_mult_max",
-            "camera_trans_mult_min",
-            "camera_rot_var_max",
-            "camera_rot_var_min",
-            "unobserved_var",
-            "camera_across_var_min",
-        ):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"config key 'fuse.noise.{name}' must be > 0")
-        if not 0 <= self.camera_direction_sd_deg < 90:
-            raise ConfigError("config key 'fuse.noise.camera_direction_sd_deg' must be in [0, 90)")
+        check_tree(self, "fuse.noise")
         for a in ("sonar_trans_var", "sonar_rot_var", "camera_trans_mult", "camera_rot_var"):
             if getattr(self, f"{a}_min") > getattr(self, f"{a}_max"):
                 raise ConfigError(f"config key 'fuse.noise.{a}_min' must be ≤ '{a}_max'")
@@ -121,8 +105,7 @@ class PriorConfig:
     trans_var: float = 1e-10
 
     def validate(self) -> None:
-        if not (self.rot_var > 0 and self.trans_var > 0):
-            raise ConfigError("config keys 'fuse.prior.rot_var' and 'trans_var' must be > 0")
+        check_tree(self, "fuse.prior")
 
 
 @dataclass(frozen=True)
