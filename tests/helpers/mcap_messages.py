@@ -143,17 +143,27 @@ def sonar_msg(
     dtype_code: int,
     z_forward: bool = False,
     bigendian: bool = False,
+    tilt_rad: float = 0.0,
+    sound_speed: float = 1500.0,
 ) -> dict:
-    if z_forward:  # older convention: Z forward, X up, Y starboard
-        dirs = [{"x": 0.0, "y": float(np.sin(b)), "z": float(np.cos(b))} for b in bearings]
+    """A ProjectedSonarImage of ``img`` (rows = ``ranges``, cols = ``bearings``, rad, positive
+    to starboard). Beam directions as the message definition states them (X forward, +Y
+    starboard, Z down; the fan pitched up by ``tilt_rad``), or ``z_forward`` as the older
+    Oculus driver / the package's migration rule wrote them: (0, −sin b, cos b), +Y to port."""
+    if z_forward:
+        dirs = [{"x": 0.0, "y": float(-np.sin(b)), "z": float(np.cos(b))} for b in bearings]
     else:
-        dirs = [{"x": float(np.cos(b)), "y": float(np.sin(b)), "z": 0.0} for b in bearings]
+        ce, se = np.cos(tilt_rad), np.sin(tilt_rad)
+        dirs = [
+            {"x": float(ce * np.cos(b)), "y": float(np.sin(b)), "z": float(-se * np.cos(b))}
+            for b in bearings
+        ]
     a = img.astype(img.dtype.newbyteorder(">" if bigendian else "<"))
     return {
         "header": header(t_ns, "sonar"),
         "ping_info": {
             "frequency": 9e5,
-            "sound_speed": 1500.0,
+            "sound_speed": float(sound_speed),
             "tx_beamwidths": [0.35],
             "rx_beamwidths": [0.01],
         },

@@ -49,6 +49,7 @@ from uwfuse.estimate.essential import (
 )
 from uwfuse.estimate.tracking import Corners, Flow, detect_corners, track_lk_status
 from uwfuse.geometry import matrix_to_rpy
+from uwfuse.io.camera_model import undistort_points
 from uwfuse.io.frames import CameraFrame, CameraInfo
 
 #: Shi–Tomasi corners and pyramidal LK of the camera tracker
@@ -177,7 +178,7 @@ class CameraTracker:
     def _undistort(self, p: np.ndarray) -> np.ndarray:
         """(N, 2) pixels → (N, 2) normalised coordinates (point by point: a subset comes out
         the same bits)."""
-        return cv2.undistortPoints(p.reshape(-1, 1, 2), self.K, self.D).reshape(-1, 2)
+        return undistort_points(p, self.K, self.D, self.info.distortion_model)
 
     def step(self, frame: CameraFrame) -> list[CameraMotion]:
         """Track ``frame``; the pairs whose motion is now final, in time order (none for the

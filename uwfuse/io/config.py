@@ -76,6 +76,9 @@ class InputConfig:
         "max_image_mpx": "(0, 1e5]",
         "outlier_factor": "(0, 1e6]",
         "outlier_min_s": "(0, 1e9]",
+        "sound_speed_mps": "[0, 2000]",
+        "camera_time_offset_s": "[-86400, 86400]",
+        "sonar_time_offset_s": "[-86400, 86400]",
     }
 
     fan: FanConfig = field(default_factory=FanConfig)
@@ -109,6 +112,20 @@ class InputConfig:
     #: (warning ``outlier_timestamp``)
     outlier_factor: float = 4.0
     outlier_min_s: float = 600.0
+    #: accept camera intrinsics that fail the sanity checks (horizontal field of view outside
+    #: 10°…170°, fx/fy outside 0.8…1.25, principal point outside the image); focal lengths
+    #: that are not positive numbers are refused regardless
+    accept_intrinsics: bool = False
+    #: speed of sound in the water: sonar ranges a ping computed at another
+    #: ``sound_speed`` are rescaled by the ratio (0: ranges as the pings give them)
+    sound_speed_mps: float = 0.0
+    #: convention of ProjectedSonarImage beam directions: "x_forward" (the message
+    #: definition: X forward, Z down), "z_forward" (older: Z forward, +Y to port) or "auto"
+    #: (detected per message)
+    sonar_beam_convention: Literal["auto", "x_forward", "z_forward"] = "auto"
+    #: added to every camera / sonar time stamp as read (s): the clock offset of that sensor
+    camera_time_offset_s: float = 0.0
+    sonar_time_offset_s: float = 0.0
 
     @property
     def max_chunk_bytes(self) -> int:

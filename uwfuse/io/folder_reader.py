@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Iterator
+from dataclasses import replace
 from functools import cached_property, partial
 from pathlib import Path
 from typing import Any
@@ -43,7 +44,7 @@ from uwfuse.io.sensors import (
     require_intrinsics,
     sonar_geometry_from_mapping,
 )
-from uwfuse.io.stamps import seconds_to_ns
+from uwfuse.io.stamps import offset_ns, seconds_to_ns
 from uwfuse.io.warnings import Warnings
 
 __all__ = ["FolderSource", "seconds_to_ns"]
@@ -110,7 +111,15 @@ class FolderSource:
     # -------------------------------------------------------------- camera index
     @cached_property
     def _camera(self) -> tuple[str, list[Path], np.ndarray] | None:
-        """(kind 'images'|'video', files, t_ns) or None when there is no camera."""
+        """(kind 'images'|'video', files, t_ns + ``[input] camera_time_offset_s``) or None
+        when there is no camera."""
+        cam = self._camera_files
+        if cam is None:
+            return None
+        return cam[0], cam[1], cam[2] + offset_ns(self.cfg.camera_time_offset_s)
+
+    @cached_property
+    def _camera_files(self) -> tuple[str, list[Path], np.ndarray] | None:
         d = self._cam_dir
         if not d.is_dir():
             return None
@@ -172,6 +181,12 @@ class FolderSource:
 
     @cached_property
     def _sonar(self) -> tuple[list[Path], np.ndarray] | None:
+        """(files, t_ns + ``[input] sonar_time_offset_s``) or None when there is no sonar."""
+        son = self._sonar_files
+        return None if son is None else (son[0], son[1] + offset_ns(self.cfg.sonar_time_offset_s))
+
+    @cached_property
+    def _sonar_files(self) -> tuple[list[Path], np.ndarray] | None:
         d = self._son_dir
         if not d.is_dir():
             return None
@@ -349,7 +364,9 @@ class FolderSource:
         geom = self.sonar_geometry()
         a, b = _window(t, start_ns, end_ns)
         if self._oculus is not None:
-            yield from self._oculus.iter_frames(a, b)
+            off = offset_ns(self.cfg.sonar_time_offset_s)
+            for fr in self._oculus.iter_frames(a, b):
+                yield fr if off == 0 else replace(fr, t_ns=fr.t_ns + off)
             return
         for i in range(a, b):
             img = self._read_frame(files[i], int(t[i]))

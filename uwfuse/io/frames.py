@@ -19,10 +19,12 @@ from uwfuse.io.warnings import Warnings
 
 @dataclass(frozen=True)
 class CameraInfo:
-    """Pinhole intrinsics with OpenCV distortion, and the camera mount.
+    """Camera intrinsics with their distortion model, and the camera mount.
 
-    ``K`` 3×3 (pixels), ``D`` OpenCV order (k1, k2, p1, p2[, k3...]), ``T_body_sensor`` 4×4:
-    pose of the camera optical frame (x right, y down, z out of the lens) in the body (FRD) frame.
+    ``K`` 3×3 (pixels); ``D`` in OpenCV order for ``distortion_model``: ``plumb_bob`` /
+    ``rational_polynomial`` (k1, k2, p1, p2[, k3, k4, k5, k6]; ``cv2.undistortPoints``) or
+    ``equidistant`` (fisheye k1…k4; ``cv2.fisheye``); ``T_body_sensor`` 4×4: pose of the
+    camera optical frame (x right, y down, z out of the lens) in the body (FRD) frame.
     """
 
     width: int
@@ -30,6 +32,7 @@ class CameraInfo:
     K: np.ndarray
     D: np.ndarray
     T_body_sensor: np.ndarray
+    distortion_model: str = "plumb_bob"
 
 
 @dataclass(frozen=True)
@@ -52,6 +55,9 @@ class SonarGeometry:
     #: right. ``ranges_m`` / ``bearings_rad`` then give the fan's extent only.
     cartesian_origin_px: tuple[float, float] | None = None
     cartesian_m_per_px: float | None = None
+    #: ProjectedSonarImage beam-direction convention the pings came in ("x_forward",
+    #: "z_forward": :mod:`uwfuse.io.sonar_beams`); "" for other inputs
+    beam_convention: str = ""
 
     @property
     def is_cartesian(self) -> bool:

@@ -50,6 +50,7 @@ from uwfuse.io.ros_messages import (
     IMAGE,
     MALFORMED,
     BadFrame,
+    SonarPing,
     camera_info_values,
     decode_compressed,
     decode_image,
@@ -65,7 +66,8 @@ from uwfuse.io.sensors import (
     require_intrinsics,
     sonar_geometry_from_mapping,
 )
-from uwfuse.io.stamps import in_stamp_order, outlier_fence
+from uwfuse.io.sonar_beams import rescaled_ranges, tilted_mount
+from uwfuse.io.stamps import in_stamp_order, offset_ns, outlier_fence, unshifted_window
 from uwfuse.io.warnings import Warnings
 
 log = logging.getLogger("uwfuse")
@@ -156,11 +158,12 @@ class McapSource(McapChannels):
         return t[(t >= lo) & (t <= hi)]
 
     def camera_times(self) -> np.ndarray:
-        """Log times (ns) of the camera messages (header stamps may differ slightly)."""
-        return self._times(self.camera_topic, "camera")
+        """Log times (ns) of the camera messages (header stamps may differ slightly), plus
+        ``[input] camera_time_offset_s``."""
+        return self._times(self.camera_topic, "camera") + offset_ns(self.cfg.camera_time_offset_s)
 
     def sonar_times(self) -> np.ndarray:
-        return self._times(self.sonar_topic, "sonar")
+        return self._times(self.sonar_topic, "sonar") + offset_ns(self.cfg.sonar_time_offset_s)
 
     def _decoder(self, schema: Any) -> Any:
         dec = self._decoders.get(schema.id)
@@ -319,12 +322,13 @@ class McapSource(McapChannels):
         i = 0
         cap = self.cfg.max_image_pixels
         decode = decode_compressed if compressed else decode_image
-        for t, msg in self._iter_window(topic, "camera", start_ns, end_ns):
+        off = offset_ns(self.cfg.camera_time_offset_s)
+        for t, msg in self._iter_window(topic, "camera", *unshifted_window(start_ns, end_ns, off)):
             where = f"{self.path}: {topic} at {t} ns"
             img = self._decoded(t, where, decode, msg, where, cap)
             if img is None:
                 continue
-            yield CameraFrame(i, t, img)
+            yield CameraFrame(i, t + off, img)
             i += 1
 
     def _decoded(self, t: int, where: str, decode: Callable[..., Any], *args: Any) -> Any:
@@ -351,9 +355,11 @@ class McapSource(McapChannels):
         T = extrinsic_matrix(
             meta.get("T_body_sensor"), self.cfg.sonar_extrinsic, f"{self.path}: uwfuse.sonar: "
         )
+        mount_given = True if "T_body_sensor" in meta else None
+        cfg, off = self.cfg, offset_ns(self.cfg.sonar_time_offset_s)
         geom: SonarGeometry | None = None
         i = -1
-        for t, msg in self._iter_window(topic, "sonar", start_ns, end_ns):
+        for t, msg in self._iter_window(topic, "sonar", *unshifted_window(start_ns, end_ns, off)):
             where = f"{self.path}: {topic} at {t} ns"
             i += 1
             if is_fan:
@@ -364,16 +370,19 @@ class McapSource(McapChannels):
                     geom = sonar_geometry_from_mapping(
                         meta, img.shape[:2], self.cfg, where + ": ", self.cfg.sonar_image_layout
                     )
-                yield SonarFrame(i, t, img, geom)
+                yield SonarFrame(i, t + off, img, geom)
                 continue
-            decoded = self._decoded(t, where, decode_sonar, msg, where)
-            if decoded is None:
+            ping = self._decoded(t, where, decode_sonar, msg, where, cfg.sonar_beam_convention)
+            if ping is None:
                 continue
-            img, ranges, bearings = decoded
+            self._note_ping(topic, ping)
+            ranges = rescaled_ranges(ping.ranges_m, ping.sound_speed, cfg.sound_speed_mps)
+            bearings = ping.bearings_rad
             if (
                 geom is None
                 or not np.array_equal(geom.ranges_m, ranges)
                 or not np.array_equal(geom.bearings_rad, bearings)
+                or geom.beam_convention != ping.convention
             ):
                 if len(ranges) > 1 and np.any(np.diff(ranges) <= 0):
                     raise InputError(f"{where}: ranges must increase")
@@ -383,8 +392,35 @@ class McapSource(McapChannels):
                     if tx and tx[0] > 0
                     else math.radians(number(meta, "vertical_aperture_deg", where + ": ", 20.0))
                 )
-                geom = SonarGeometry(ranges, bearings, T, vertical_aperture_rad=ap)
-            yield SonarFrame(i, t, img, geom)
+                T_ping, why = tilted_mount(T, ping.tilt_rad, mount_given, where + ": ")
+                if why is not None:
+                    self.warnings.add("sonar_tilt_mismatch", topic, why)
+                geom = SonarGeometry(
+                    ranges, bearings, T_ping, vertical_aperture_rad=ap,
+                    beam_convention=ping.convention,
+                )  # fmt: skip
+            yield SonarFrame(i, t + off, ping.image, geom)
+
+    def _note_ping(self, topic: str, ping: SonarPing) -> None:
+        """Record the older beam convention (``sonar_beam_convention``) and a rescaled sound
+        speed (``sound_speed_rescaled``), once per topic and value."""
+        where = f"{self.path}: {topic}"
+        if ping.convention == "z_forward":
+            self.warnings.add(
+                "sonar_beam_convention",
+                f"{topic}:z_forward",
+                f"{where}: beam directions in the older Z-forward convention (bearing = "
+                "atan2(-y, z), +y to port, as sonar_image_proc reads them); read as such",
+            )
+        c, water = ping.sound_speed, self.cfg.sound_speed_mps
+        if water > 0 and c > 0 and c != water:
+            self.warnings.add(
+                "sound_speed_rescaled",
+                f"{topic}:{c:g}",
+                f"{where}: pings computed ranges at {c:g} m/s; rescaled to the configured "
+                f"{water:g} m/s (× {water / c:.4f})",
+                level=logging.INFO,
+            )
 
     def ground_truth(self) -> GroundTruth | None:
         topic = self._best_topic("ground_truth", lambda t: ("ground_truth" not in t, t))

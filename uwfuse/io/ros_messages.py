@@ -5,21 +5,24 @@
 - sonar: ``marine_acoustic_msgs/msg/ProjectedSonarImage`` (every SonarImageData dtype, data
   range-major as ``sonar_image_proc`` reads it: ``data[(range * n_beams + beam) * size]``).
 
-Beam directions: current convention X forward, Z down (bearing = atan2(y, x)); the older
-convention has Z forward, X up (bearing = atan2(y, z)); detected per message from which of |x|,
-|z| dominates. In both, +y is starboard, so bearings are positive to starboard.
+Beam directions (:mod:`uwfuse.io.sonar_beams`): the current convention X forward, +Y
+starboard, Z down (bearing = atan2(y, x), the tilt from their elevation); the older one Z
+forward, +Y to port (bearing = atan2(-y, z), as ``sonar_image_proc`` reads it); detected per
+message. Bearings come out positive to starboard, increasing along the image columns.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from uwfuse.errors import InputError
+from uwfuse.io.camera_model import distortion_model
 from uwfuse.io.frames import GroundTruth
 from uwfuse.io.images import check_pixels, decode_bytes, to_gray
+from uwfuse.io.sonar_beams import Convention, beam_bearings, beam_convention, beam_tilt
 
 IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED = "sensor_msgs/msg/CompressedImage"
@@ -117,18 +120,23 @@ def decode_compressed(msg: Any, where: str, max_pixels: int = 50_000_000) -> np.
     return to_gray(img, order)
 
 
-def beam_bearings(dirs: np.ndarray) -> np.ndarray:
-    """(n, 3) beam direction vectors → bearings (rad, positive to starboard), detecting the
-    X-forward/Z-down or the older Z-forward/X-up convention."""
-    if len(dirs) == 0:
-        return np.zeros(0)
-    ax, az = np.abs(dirs[:, 0]).mean(), np.abs(dirs[:, 2]).mean()
-    fwd = dirs[:, 2] if az > ax else dirs[:, 0]
-    return np.arctan2(dirs[:, 1], fwd)
+class SonarPing(NamedTuple):
+    """One decoded ProjectedSonarImage: ``image`` (n_ranges, n_beams), ``ranges_m`` (as the
+    message gives them), ``bearings_rad`` (increasing, positive to starboard, in the fan's own
+    frame), the beam-direction ``convention``, the fan's ``tilt_rad`` (positive up, 0 when the
+    beams give none) and the ping's ``sound_speed`` (m/s, 0 = not given)."""
+
+    image: np.ndarray
+    ranges_m: np.ndarray
+    bearings_rad: np.ndarray
+    convention: Convention
+    tilt_rad: float
+    sound_speed: float
 
 
-def decode_sonar(msg: Any, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """ProjectedSonarImage → (image (n_ranges, n_beams), ranges_m, bearings_rad)."""
+def decode_sonar(msg: Any, where: str, convention: str = "auto") -> SonarPing:
+    """ProjectedSonarImage → :class:`SonarPing`; ``convention`` ``"auto"`` detects the
+    beam-direction convention (:func:`~uwfuse.io.sonar_beams.beam_convention`)."""
     im = msg.image
     if int(im.dtype) not in SONAR_DTYPES:
         raise InputError(f"{where}: unknown SonarImageData dtype {im.dtype}")
@@ -149,26 +157,29 @@ def decode_sonar(msg: Any, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarr
     img = data.reshape(n_r, n_b)
     if dtype.byteorder == ">":
         img = img.astype(dtype.newbyteorder("="))
-    bearings = beam_bearings(dirs)
+    conv = beam_convention(dirs, convention)
+    bearings = beam_bearings(dirs, conv)
     if n_b > 1 and bearings[-1] < bearings[0]:  # beams listed port-last: flip to increasing
         img, bearings = img[:, ::-1], bearings[::-1]
-    return img, ranges, bearings
+    c = float(getattr(msg.ping_info, "sound_speed", 0.0) or 0.0)
+    return SonarPing(img, ranges, bearings, conv, beam_tilt(dirs, conv), c)
 
 
 def camera_info_values(m: Any, where: str) -> dict[str, Any]:
-    """sensor_msgs/CameraInfo → camera.yaml-style keys (fx, fy, cx, cy, distortion[, width,
-    height]); checked where they are used (:func:`~uwfuse.io.sensors.camera_info_from_mapping`)."""
+    """sensor_msgs/CameraInfo → camera.yaml-style keys (fx, fy, cx, cy, distortion,
+    distortion_model[, width, height]); an unsupported ``distortion_model`` is refused by name
+    here, the values are checked where they are used
+    (:func:`~uwfuse.io.sensors.camera_info_from_mapping`)."""
     try:
         K = np.asarray(m.k, dtype=float).reshape(3, 3)
-        model = str(m.distortion_model or "plumb_bob").lower()
+        model = m.distortion_model
         d: dict[str, Any] = dict(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2])
         d["distortion"] = [float(x) for x in m.d]
         if m.width and m.height:
             d.update(width=int(m.width), height=int(m.height))
     except MALFORMED as e:
         raise InputError(f"{where}: malformed CameraInfo: {e}") from None
-    if model not in ("plumb_bob", "rational_polynomial", ""):
-        raise InputError(f"{where}: distortion model {m.distortion_model!r} not supported")
+    d["distortion_model"] = distortion_model(model, f"{where}: ")
     return d
 
 

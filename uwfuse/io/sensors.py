@@ -4,8 +4,10 @@ with the ``[input]`` config for what the input does not say.
 
 Keys (docs/design.md, "Folder input"):
 
-- camera: ``fx, fy, cx, cy`` (px), ``distortion`` (OpenCV order), optional ``width, height``,
-  ``T_body_sensor``; for video, optional ``start_time`` (s) and ``fps``.
+- camera: ``fx, fy, cx, cy`` (px), ``distortion`` (OpenCV order), optional
+  ``distortion_model`` (``plumb_bob``, ``rational_polynomial``, ``equidistant``:
+  :mod:`uwfuse.io.camera_model`), ``width, height``, ``T_body_sensor``; for video, optional
+  ``start_time`` (s) and ``fps``.
 - sonar: ``range_min_m, range_max_m, fov_deg`` (even bins/beams across the fan), or explicit
   ``ranges_m`` / ``bearings_deg`` lists (uneven); ``layout: polar|cartesian``; for Cartesian
   fans ``origin_col, origin_row, m_per_px``; ``T_body_sensor``.
@@ -24,6 +26,7 @@ import numpy as np
 
 from uwfuse.errors import InputError
 from uwfuse.geometry import make_T, rpy_to_matrix
+from uwfuse.io.camera_model import check_distortion, check_intrinsics, distortion_model
 from uwfuse.io.config import InputConfig
 from uwfuse.io.frames import CameraInfo, SonarGeometry
 
@@ -119,7 +122,9 @@ def require_intrinsics(cfg: InputConfig, what: str) -> None:
 def camera_info_from_mapping(
     d: dict[str, Any] | None, width: int, height: int, cfg: InputConfig, where: str = ""
 ) -> CameraInfo:
-    """CameraInfo from camera.yaml-style keys, falling back to the [input] config."""
+    """CameraInfo from camera.yaml-style keys, falling back to the [input] config; the
+    intrinsics pass :func:`~uwfuse.io.camera_model.check_intrinsics` (or ``[input]
+    accept_intrinsics``)."""
     d = d or {}
     fx0, fy0, cx0, cy0 = cfg.camera_intrinsics or (None, None, -1.0, -1.0)
     width = _size(d, "width", where, width)
@@ -128,17 +133,18 @@ def camera_info_from_mapping(
     fy = number(d, "fy", where, fy0)
     cx = number(d, "cx", where, cx0 if cx0 >= 0 else (width - 1) / 2.0)
     cy = number(d, "cy", where, cy0 if cy0 >= 0 else (height - 1) / 2.0)
-    if not (fx > 0 and fy > 0):
-        raise InputError(f"{where}focal lengths must be > 0 px, got fx = {fx}, fy = {fy}")
+    model = distortion_model(d.get("distortion_model"), where)
+    check_intrinsics(fx, fy, cx, cy, width, height, model, cfg.accept_intrinsics, where)
     try:
         D = np.asarray(d.get("distortion", d.get("D", [])) or [], dtype=float).ravel()
     except (TypeError, ValueError) as e:
         raise InputError(f"{where}key 'distortion': not a list of numbers ({e})") from None
     if not np.all(np.isfinite(D)):
         raise InputError(f"{where}key 'distortion': not finite: {D.tolist()}")
+    check_distortion(D, model, where)
     K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
     T = extrinsic_matrix(d.get("T_body_sensor"), cfg.camera_extrinsic, where)
-    return CameraInfo(width=width, height=height, K=K, D=D, T_body_sensor=T)
+    return CameraInfo(width=width, height=height, K=K, D=D, T_body_sensor=T, distortion_model=model)
 
 
 def sonar_geometry_from_mapping(

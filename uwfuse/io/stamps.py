@@ -111,3 +111,19 @@ def in_stamp_order(
             yield from release()
     while heap:
         yield from release()
+
+
+def offset_ns(seconds: float) -> int:
+    """A sensor's clock offset (``[input] camera_time_offset_s`` / ``sonar_time_offset_s``)
+    in integer ns: added to each of that sensor's times as read."""
+    return int(round(float(seconds) * 1e9))
+
+
+def unshifted_window(
+    start_ns: int | None, end_ns: int | None, off_ns: int
+) -> tuple[int | None, int | None]:
+    """A window of shifted times (``stamp + off_ns``) as a window of the stamps read."""
+    return (
+        None if start_ns is None else start_ns - off_ns,
+        None if end_ns is None else end_ns - off_ns,
+    )
