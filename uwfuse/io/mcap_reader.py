@@ -355,7 +355,6 @@ class McapSource(McapChannels):
         T = extrinsic_matrix(
             meta.get("T_body_sensor"), self.cfg.sonar_extrinsic, f"{self.path}: uwfuse.sonar: "
         )
-        mount_given = True if "T_body_sensor" in meta else None
         cfg, off = self.cfg, offset_ns(self.cfg.sonar_time_offset_s)
         geom: SonarGeometry | None = None
         i = -1
@@ -392,7 +391,7 @@ class McapSource(McapChannels):
                     if tx and tx[0] > 0
                     else math.radians(number(meta, "vertical_aperture_deg", where + ": ", 20.0))
                 )
-                T_ping, why = tilted_mount(T, ping.tilt_rad, mount_given, where + ": ")
+                T_ping, why = tilted_mount(T, ping.tilt_rad, None, where + ": ")
                 if why is not None:
                     self.warnings.add("sonar_tilt_mismatch", topic, why)
                 geom = SonarGeometry(

@@ -81,9 +81,10 @@ def tilted_mount(
 ) -> tuple[np.ndarray, str | None]:
     """The sonar mount given the beams' tilt: (4×4 mount, warning or None).
 
-    A mount that says no tilt (``explicit`` False, or None with its x axis level) takes the
-    beams' tilt (``T_body_sensor @ Ry(tilt)``); a mount that says one (``explicit`` True, or
-    None with a tilted x axis) is kept, and a beams' tilt differing from it by more than
+    A mount that says no tilt (``explicit`` False, or None with its x axis level: a mount of
+    the frame the beams are given in) takes the beams' tilt (``T_body_sensor @ Ry(tilt)``); a
+    mount that says one (``explicit`` True, e.g. set in the config, or None with a tilted x
+    axis) is kept, and a beams' tilt differing from it by more than
     :data:`TILT_TOLERANCE_RAD` is a warning. An untilted fan changes nothing."""
     T = np.asarray(T_body_sensor, dtype=float)
     if tilt_rad == 0.0:
