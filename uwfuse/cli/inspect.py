@@ -72,8 +72,10 @@ def inspect_table(src: Source, path: str) -> tuple[str, list[dict[str, Any]]]:
     used = [s for s in streams if s.used]
     cam = [s.name for s in used if s.kind == "camera"]
     son = [s.name for s in used if s.kind == "sonar"]
+    nav = "".join(f", {s.kind} {s.name}" for s in used if s.kind in ("depth", "attitude"))
     lines.append(
         f"estimate would use: camera {cam[0] if cam else 'none'}, sonar {son[0] if son else 'none'}"
+        + nav
     )
     for kind, d in src.warnings.summary().items():
         lines.append(f"warning: {d['count']} {kind}: {d['examples'][0]}")
@@ -114,6 +116,9 @@ def command(
             "streams": rows,
             "camera": next((r["stream"] for r in used if r["kind"] == "camera"), None),
             "sonar": next((r["stream"] for r in used if r["kind"] == "sonar"), None),
+            **{
+                k: r["stream"] for k in ("depth", "attitude") for r in used if r["kind"] == k
+            },
             "sonar_details": getattr(src, "sonar_details", list)(),
             "warnings": src.warnings.summary(),
         }

@@ -64,6 +64,28 @@ class FanConfig:
 
 
 @dataclass(frozen=True)
+class NavInputConfig:
+    """How the navigation messages read (:mod:`uwfuse.io.nav_messages`): a pressure → depth
+    (p − surface) / (ρ g), and the frames of an ``sensor_msgs/msg/Imu`` orientation."""
+
+    RANGES: ClassVar = {
+        "water_density_kg_m3": "[900, 1100]",
+        "surface_pressure_pa": "[0, 2e5]",
+        "gravity_mps2": "[9.7, 9.9]",
+    }
+
+    #: water density, kg/m³ (sea water ≈ 1027, fresh 1000)
+    water_density_kg_m3: float = 1027.0
+    #: pressure at the surface (the atmosphere's), Pa
+    surface_pressure_pa: float = 101325.0
+    #: gravity, m/s² (standard; 9.78 at the equator … 9.83 at the poles)
+    gravity_mps2: float = 9.80665
+    #: frames of an Imu orientation: "auto" (NED/FRD where the header's frame_id ends in _ned
+    #: or _frd, else REP 103's ENU/FLU), "enu_flu" or "ned_frd"
+    imu_frames: Literal["auto", "enu_flu", "ned_frd"] = "auto"
+
+
+@dataclass(frozen=True)
 class InputConfig:
     """Sensor description for inputs that lack it (docs/design.md, "Folder input")."""
 
@@ -79,6 +101,7 @@ class InputConfig:
     }
 
     fan: FanConfig = field(default_factory=FanConfig)
+    nav: NavInputConfig = field(default_factory=NavInputConfig)
     #: camera mount [x, y, z, roll_deg, pitch_deg, yaw_deg]; the default looks forward
     #: (optical z = body x, optical x = body y, optical y = body z)
     camera_extrinsic: tuple[float, float, float, float, float, float] = (

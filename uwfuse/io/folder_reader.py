@@ -10,6 +10,7 @@ mission/
                or Blueprint Oculus .raw files (uwfuse.io.oculus)
   sonar.yaml   range_min_m, range_max_m, fov_deg, T_body_sensor
   ground_truth.csv   optional (t, x_m, y_m, z_m, roll_deg, pitch_deg, yaw_deg)
+  depth.csv, attitude.csv   optional navigation samples (uwfuse.io.nav_inputs)
 ```
 Times in the CSVs are float seconds; records carry integer nanoseconds.
 """
@@ -37,6 +38,7 @@ from uwfuse.io.frames import (
     no_stream_error,
 )
 from uwfuse.io.images import OversizedImage, check_pixels, read_image_file, to_gray
+from uwfuse.io.nav_inputs import ATTITUDE_FILE, DEPTH_FILE, NavInputs, read_nav_dir
 from uwfuse.io.oculus import OculusStream
 from uwfuse.io.sensors import (
     camera_info_from_mapping,
@@ -210,6 +212,19 @@ class FolderSource:
             out.append(
                 StreamInfo("sonar.yaml", "sonar_info", "yaml", 1, None, None, used=son is not None)
             )
+        nav = self.navigation()
+        for name, kind, rec in (
+            (DEPTH_FILE, "depth", nav.depth),
+            (ATTITUDE_FILE, "attitude", nav.attitude),
+        ):
+            if rec is not None:
+                t = rec.t_ns
+                out.append(
+                    StreamInfo(
+                        name, kind, "csv", len(t), int(t[0]) if len(t) else None,
+                        int(t[-1]) if len(t) else None, used=len(t) > 0,
+                    )  # fmt: skip
+                )
         gt = self.root / "ground_truth.csv"
         if gt.exists():
             g = self.ground_truth()
@@ -369,6 +384,14 @@ class FolderSource:
         except InputError as e:
             self.warnings.add("skipped_frames", t_ns, f"{e}; frame skipped")
         return None
+
+    @cached_property
+    def _navigation(self) -> NavInputs:
+        return read_nav_dir(self.root)
+
+    def navigation(self) -> NavInputs:
+        """The folder's ``depth.csv`` / ``attitude.csv`` (None where absent)."""
+        return self._navigation
 
     def ground_truth(self) -> GroundTruth | None:
         p = self.root / "ground_truth.csv"

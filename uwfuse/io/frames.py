@@ -14,6 +14,7 @@ from typing import Protocol
 import numpy as np
 
 from uwfuse.errors import StreamNotFoundError
+from uwfuse.io.nav_inputs import NavInputs
 from uwfuse.io.warnings import Warnings
 
 
@@ -165,3 +166,7 @@ class Source(Protocol):
     ) -> Iterator[SonarFrame]: ...
 
     def ground_truth(self) -> GroundTruth | None: ...
+
+    def navigation(self) -> NavInputs:
+        """The depth and attitude samples the log holds (:mod:`uwfuse.io.nav_inputs`)."""
+        ...

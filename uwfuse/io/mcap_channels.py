@@ -14,6 +14,7 @@ import numpy as np
 
 from uwfuse.errors import InputError
 from uwfuse.io.frames import StreamInfo, no_stream_error
+from uwfuse.io.nav_messages import FLUID_PRESSURE, IMU
 from uwfuse.io.ros_messages import CAMERA_INFO, COMPRESSED, IMAGE, POSE, SONAR, normalize_schema
 
 log = logging.getLogger("uwfuse")
@@ -32,6 +33,9 @@ class McapChannels:
     _statistics: Any
     camera_topic: str | None
     sonar_topic: str | None
+    #: the navigation topics used (:meth:`_nav_topic`), None where the file has none
+    depth_topic: str | None = None
+    attitude_topic: str | None = None
 
     # -------------------------------------------------------------- channels
     def _schema_name(self, cid: int) -> str:
@@ -72,6 +76,10 @@ class McapChannels:
             return "camera_info"
         if name == POSE:
             return "ground_truth"
+        if name == FLUID_PRESSURE:
+            return "depth"
+        if name == IMU:
+            return "attitude"
         return "other"
 
     def _topic_cid(self, topic: str) -> int | None:
@@ -130,6 +138,10 @@ class McapChannels:
         ]
         return min(topics, key=key) if topics else None
 
+    def _nav_topic(self, kind: str) -> str | None:
+        """The ``depth`` or ``attitude`` topic with the most messages (then by name)."""
+        return self._best_topic(kind, lambda t: (-self._count(self._topic_cid(t) or 0), t))
+
     def _camera_info_topic(self) -> str | None:
         """The CameraInfo topic beside the camera topic (same namespace), else the first."""
         ns = self.camera_topic.rsplit("/", 1)[0] if self.camera_topic else ""
@@ -137,7 +149,11 @@ class McapChannels:
 
     def streams(self, mark: bool = True) -> list[StreamInfo]:
         out = []
-        used = {self.camera_topic, self.sonar_topic} if mark else set()
+        used = (
+            {self.camera_topic, self.sonar_topic, self.depth_topic, self.attitude_topic} - {None}
+            if mark
+            else set()
+        )
         info_topic = self._camera_info_topic() if mark and self.camera_topic else None
         for cid in sorted(self._first_cids(), key=lambda c: self._channels[c].topic):
             ch = self._channels[cid]

@@ -9,6 +9,9 @@ Topics are found by schema name (payloads decoded in :mod:`uwfuse.io.ros_message
   ``sensor_msgs/msg/Image`` (BlueView ``image_mono``, mono16) with the geometry of the
   ``[input.fan]`` config / ``uwfuse.sonar`` metadata.
 - ground truth: ``geometry_msgs/msg/PoseStamped`` (body FRD in world NED).
+- navigation (optional, :mod:`uwfuse.io.nav_messages`): depth from
+  ``sensor_msgs/msg/FluidPressure``, attitude from ``sensor_msgs/msg/Imu``; of several
+  topics of one kind, the one with the most messages.
 
 Frame times: ``header.stamp``, or the log time where the stamp is zero. Extrinsics from the
 metadata records ``uwfuse.camera`` / ``uwfuse.sonar`` (keys as camera.yaml / sonar.yaml).
@@ -44,6 +47,7 @@ from uwfuse.io.images import OversizedImage
 from uwfuse.io.mcap_channels import McapChannels
 from uwfuse.io.mcap_index import MAGIC, NeedScan, read_index
 from uwfuse.io.mcap_salvage import cached_scan, salvage_messages
+from uwfuse.io.nav_inputs import NavInputs
 from uwfuse.io.ros_messages import (
     CAMERA_INFO,
     COMPRESSED,
@@ -130,6 +134,8 @@ class McapSource(McapChannels):
         self._fences: dict[str, tuple[float, float]] = {}
         self.camera_topic = self._choose("camera", camera_topic)
         self.sonar_topic = self._choose("sonar", sonar_topic)
+        self.depth_topic = self._nav_topic("depth")
+        self.attitude_topic = self._nav_topic("attitude")
 
     # -------------------------------------------------------------- Source API
     def has_camera(self) -> bool:
@@ -385,6 +391,24 @@ class McapSource(McapChannels):
                 )
                 geom = SonarGeometry(ranges, bearings, T, vertical_aperture_rad=ap)
             yield SonarFrame(i, t, img, geom)
+
+    def navigation(self) -> NavInputs:
+        """The depth and attitude samples of the file's navigation topics (None where it has
+        none), frames converted (:mod:`uwfuse.io.nav_messages`)."""
+        from uwfuse.io.nav_messages import attitude_from_imu, depth_from_pressures
+
+        c = self.cfg.nav
+        d = a = None
+        if self.depth_topic is not None:
+            d = depth_from_pressures(
+                self._iter_raw(self.depth_topic),
+                c.water_density_kg_m3,
+                c.surface_pressure_pa,
+                c.gravity_mps2,
+            )
+        if self.attitude_topic is not None:
+            a = attitude_from_imu(self._iter_raw(self.attitude_topic), c.imu_frames)
+        return NavInputs(d, a)
 
     def ground_truth(self) -> GroundTruth | None:
         topic = self._best_topic("ground_truth", lambda t: ("ground_truth" not in t, t))
