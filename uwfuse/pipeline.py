@@ -9,6 +9,9 @@ Run folder layout::
       trajectory.mcap       fused, baselines and ground truth for Foxglove (io.trajectory_mcap)
       baselines/sonar/      trajectory.csv (+ _cov.npy, .tum): sonar factors only
       baselines/camera/     trajectory.csv (+ _cov.npy, .tum): camera factors only
+      baselines/sonar+camera/, baselines/sonar+depth+attitude/, …: where the input has
+                            navigation sensors (depth.csv / attitude.csv), the paper's pair
+                            and each single sensor with them (:func:`run_sets`)
       ground_truth.csv      where ground truth was found (+ ground_truth.tum, for evo)
       metrics.json          evaluation (uwfuse.evaluate)
       report.html, figures/*.png
@@ -134,6 +137,35 @@ def prior_from_ground_truth(fuse_cfg, gt, t0: float):
     return with_start_pose(fuse_cfg, (*gt.positions_xyz[i], *np.degrees(gt.orientations_rpy[i])))
 
 
+def run_sets(fused: tuple[str, ...]) -> dict[str, tuple[str, ...]]:
+    """The sensor sets a run fuses, by name: ``fused`` (the sensors it found and was asked
+    for), the single-sensor :data:`BASELINES` and, where ``fused`` holds navigation sensors,
+    the paper's pair ``sonar+camera`` and each single sensor with them (``sonar+depth+
+    attitude``, ``camera+depth+attitude``): a name is its sensors joined by ``+``."""
+    from uwfuse.fuse.config import sensor_order
+    from uwfuse.io.nav_inputs import NAV_SENSORS
+
+    sets = {"fused": fused, **BASELINES}
+    nav = tuple(s for s in fused if s in NAV_SENSORS)
+    if nav:
+        for extra in (("sonar", "camera"), ("sonar", *nav), ("camera", *nav)):
+            extra = sensor_order(extra)
+            if extra != sensor_order(fused):
+                sets["+".join(extra)] = extra
+    return sets
+
+
+def fused_sensors(estimates_dir: Path, fuse_cfg, sensors: tuple[str, ...] | None):
+    """The sensors the fused run uses: ``sensors`` (given: the navigation ones among them must
+    be in the estimates folder) or the config's, the navigation ones only where present."""
+    from uwfuse.fuse.config import motion_sensors, sensor_order
+    from uwfuse.fuse.pipeline import read_navigation
+
+    want = sensor_order(sensors or fuse_cfg.sensors)
+    have = read_navigation(estimates_dir, want, required=sensors is not None).sensors()
+    return tuple(s for s in want if s in motion_sensors(want) or s in have)
+
+
 def staging_dir(run_dir: Path) -> Path:
     """The sibling folder a run of ``run_dir`` is built in."""
     return run_dir.parent / f".{run_dir.name}.partial"
@@ -170,11 +202,14 @@ def run_mission(
     sonar_topic: str | None = None,
     resume: bool = False,
     pool: Executor | None = None,
+    sensors: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
     """Run every stage on one dive log into ``run_dir`` (one transaction, see the module
     doc); returns the run manifest. ``resume``: reuse the estimate checkpoints of a failed
-    or interrupted run of the same input, config and options. ``pool``: an executor (local
-    processes, or a Dask client's) that runs the estimate's windows, the three fusions and
+    or interrupted run of the same input, config and options. ``sensors``: what the fused
+    run uses (default: the config's ``[fuse] sensors``, every sensor the log has; the
+    baselines beside it: :func:`run_sets`). ``pool``: an executor (local
+    processes, or a Dask client's) that runs the estimate's windows, the fusions and
     the report, reading and writing the staging folder by path; None: ``workers`` local
     processes for the windows, the rest in this process."""
     from uwfuse.io.atomic import is_output_file, output_lock, remove_tree
@@ -199,7 +234,7 @@ def run_mission(
         staging.mkdir(exist_ok=True)
         manifest = _run_into(
             input_path, staging, config_path, ground_truth, workers, progress,
-            camera_topic, sonar_topic, resume, run_dir, pool,
+            camera_topic, sonar_topic, resume, run_dir, pool, sensors,
         )  # fmt: skip
         swap_in(staging, run_dir)
     return manifest
@@ -217,6 +252,7 @@ def _run_into(
     resume: bool,
     output_root: Path,
     pool: Executor | None = None,
+    sensors: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
     """Every stage into the (staging) folder ``run_dir`` of the run folder ``output_root``;
     returns the run manifest."""
@@ -250,7 +286,7 @@ def _run_into(
 
     runs: dict[str, Any] = {}
     # the sonar-only baseline is the sonar alone: its table without the camera's aid, if any
-    sets = {"fused": tuple(fuse_cfg.sensors), **BASELINES}
+    sets = run_sets(fused_sensors(run_dir / "estimates", fuse_cfg, sensors))
     for name, (res, seconds) in fuse_all(run_dir / "estimates", sets, fuse_cfg, pool).items():
         folder = run_dir if name == "fused" else run_dir / "baselines" / name
         csv_path = folder / "trajectory.csv"
@@ -265,11 +301,16 @@ def _run_into(
         )  # fmt: skip
 
     t = time.perf_counter()
+    extra = [k for k in sets if k != "fused" and k not in BASELINES]
     metrics = evaluate_run(
         runs["fused"].trajectory,
-        {f"{k}_only": runs[k].trajectory for k in BASELINES},
+        {f"{k}_only": runs[k].trajectory for k in BASELINES}
+        | {k: runs[k].trajectory for k in extra},
         gt,
     )
+    if extra:  # a run with navigation sensors: the sensors of each of its trajectories
+        names = {"fused": "fused", **{k: f"{k}_only" for k in BASELINES}}
+        metrics["sensors"] = {names.get(k, k): list(runs[k].sensors) for k in sets}
     write_text(run_dir / "metrics.json", json.dumps(metrics, indent=2, allow_nan=False) + "\n")
     timings["evaluate"] = time.perf_counter() - t
 
@@ -277,7 +318,8 @@ def _run_into(
     try:
         write_trajectory_mcap(
             run_dir / "trajectory.mcap", runs["fused"].trajectory,
-            baselines={k: runs[k].trajectory for k in BASELINES}, ground_truth=gt,
+            baselines={k.replace("+", "_"): runs[k].trajectory for k in sets if k != "fused"},
+            ground_truth=gt,
         )  # fmt: skip
     except (struct.error, OverflowError) as e:  # a time a ROS stamp cannot hold
         t = runs["fused"].trajectory.t

@@ -15,20 +15,23 @@ from uwfuse.estimate.pool import run_jobs
 
 def fuse_job(args: tuple) -> tuple[Any, float]:
     """Fuse a run's ``estimates/`` with one sensor set: ``(estimates_dir, fuse_cfg, sensors)``
-    → (:class:`~uwfuse.fuse.FuseResult`, wall time s). The sonar-only run fuses the sonar
-    alone (its table without the camera's aid, where the folder has one)."""
+    → (:class:`~uwfuse.fuse.FuseResult`, wall time s). A run without the camera fuses the
+    sonar alone (its table without the camera's aid, where the folder has one); the
+    navigation sensors among ``sensors`` come from the folder's depth.csv / attitude.csv."""
     from uwfuse.fuse import fuse_estimates
-    from uwfuse.fuse.pipeline import read_estimates_dir, sonar_table
+    from uwfuse.fuse.config import motion_sensors
+    from uwfuse.fuse.pipeline import read_estimates_dir, read_navigation, sonar_table
     from uwfuse.io.estimates import SONAR_FILE, read_sonar_estimates
 
     estimates_dir, fuse_cfg, sensors = args
     t = time.perf_counter()
     sensors = tuple(sensors)
     sonar, camera = read_estimates_dir(estimates_dir, ("sonar", "camera"))
-    if sensors == ("sonar",):
+    if motion_sensors(sensors) == ("sonar",):
         alone_p = sonar_table(estimates_dir, sensors)
         sonar = sonar if alone_p.name == SONAR_FILE else read_sonar_estimates(alone_p)
-    res = fuse_estimates(sonar, camera, fuse_cfg, sensors=sensors)
+    nav = read_navigation(estimates_dir, sensors)
+    res = fuse_estimates(sonar, camera, fuse_cfg, sensors=sensors, nav=nav)
     return res, time.perf_counter() - t
 
 

@@ -13,17 +13,19 @@ from uwfuse.cli import options
 log = logging.getLogger("uwfuse")
 
 
-def _parse_sensors(ctx: click.Context, param: click.Parameter, value: str | None):
+def parse_sensors(ctx: click.Context, param: click.Parameter, value: str | None):
     if value is None:
         return None
-    items = tuple(s.strip() for s in value.split(",") if s.strip())
-    bad = [s for s in items if s not in ("sonar", "camera")]
-    if bad or not items:
-        raise click.BadParameter(
-            f"expected 'sonar', 'camera' or 'sonar,camera', got {value!r}", param_hint="--sensors"
-        )
-    from uwfuse.fuse.config import sensor_order
+    from uwfuse.fuse.config import SENSORS, motion_sensors, sensor_order
 
+    items = tuple(s.strip() for s in value.split(",") if s.strip())
+    bad = [s for s in items if s not in SENSORS]
+    if bad or not motion_sensors(items):
+        raise click.BadParameter(
+            f"expected sonar and/or camera, optionally with depth and/or attitude (e.g. "
+            f"'sonar,camera,depth,attitude'), got {value!r}",
+            param_hint="--sensors",
+        )
     return sensor_order(items)
 
 
@@ -50,10 +52,12 @@ def _parse_pose(ctx: click.Context, param: click.Parameter, value: str | None):
 )
 @click.option(
     "--sensors",
-    callback=_parse_sensors,
+    callback=parse_sensors,
     default=None,
-    help="Factors to use: sonar,camera (default, from config), sonar or camera "
-    "(single-sensor baselines; camera-only still takes its scale from sonar).",
+    help="Factors to use, any of sonar,camera,depth,attitude with sonar or camera among them "
+    "(default: the config's, all four; depth and attitude where ESTIMATES_DIR has depth.csv / "
+    "attitude.csv). sonar or camera alone: the single-sensor baselines (camera-only still "
+    "takes its scale from sonar). Named here, depth or attitude must be there.",
 )
 @options.file_option(
     "--tum", help="Also write the trajectory in TUM format (t tx ty tz qx qy qz qw) for evo."
@@ -81,8 +85,8 @@ def command(
 ) -> None:  # fmt: skip
     """Fuse sonar and camera estimates in a GTSAM factor graph (paper Sec. V).
 
-    Reads ESTIMATES_DIR/sonar_estimates.csv and camera_estimates.csv (formats:
-    docs/design.md in the uwfuse repository),
+    Reads ESTIMATES_DIR/sonar_estimates.csv and camera_estimates.csv, and depth.csv /
+    attitude.csv where present (formats: docs/design.md in the uwfuse repository),
     optimizes with Levenberg–Marquardt and writes every node's pose with its marginal
     covariance (position covariance in the world frame, m²; rotation standard deviations, °).
     """
@@ -115,7 +119,9 @@ def command(
     from uwfuse.io.atomic import output_lock
 
     with output_lock(output):
-        result = run_fuse(estimates_dir, output, cfg, tum_path=tum, overwrite=overwrite)
+        result = run_fuse(
+            estimates_dir, output, cfg, tum_path=tum, overwrite=overwrite, sensors=sensors
+        )
     log.info(
         "fuse: %d nodes, %d factors (%s), %d LM iterations, error %.6g → %.6g, %.2f s",
         result.nodes,

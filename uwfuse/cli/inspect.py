@@ -116,9 +116,7 @@ def command(
             "streams": rows,
             "camera": next((r["stream"] for r in used if r["kind"] == "camera"), None),
             "sonar": next((r["stream"] for r in used if r["kind"] == "sonar"), None),
-            **{
-                k: r["stream"] for k in ("depth", "attitude") for r in used if r["kind"] == k
-            },
+            **{k: r["stream"] for k in ("depth", "attitude") for r in used if r["kind"] == k},
             "sonar_details": getattr(src, "sonar_details", list)(),
             "warnings": src.warnings.summary(),
         }

@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from uwfuse.cli.campaign import backend_options, run_many
+from uwfuse.cli.fuse import parse_sensors
 from uwfuse.cli.options import (
     camera_topic_option,
     config_option,
@@ -48,6 +49,15 @@ log = logging.getLogger("uwfuse")
     help="Continue a failed or interrupted run from its checkpoints (in .RUN_DIR.partial/ "
     "beside RUN_DIR; same input, config and options).",
 )
+@click.option(
+    "--sensors",
+    callback=parse_sensors,
+    default=None,
+    help="Sensors of the fused run, any of sonar,camera,depth,attitude with sonar or camera "
+    "among them (default: every one the input has). Named here, depth or attitude must be "
+    "there. The baselines sonar, camera (and, with depth or attitude, sonar+camera and each "
+    "single sensor with them) are fused beside it.",
+)
 @workers_option
 @backend_options
 @camera_topic_option
@@ -62,6 +72,7 @@ def command(
     run_dir,
     ground_truth,
     resume,
+    sensors,
     workers,
     scheduler,
     cluster,
@@ -85,6 +96,8 @@ def command(
     if len(inputs) > 1 or scheduler or cluster:
         if len(inputs) > 1 and ground_truth is not None:
             raise click.UsageError("--ground-truth takes one input (each dive has its own)")
+        if sensors is not None:
+            raise click.UsageError("--sensors takes one input (a campaign fuses what it finds)")
         run_many(list(inputs), run_dir, workers, scheduler, cluster, worker_memory,
                  config_path, ground_truth, camera_topic, sonar_topic, overwrite)  # fmt: skip
         return
@@ -93,7 +106,7 @@ def command(
     m = run_mission(
         input_path, run_dir, config_path=config_path, ground_truth=ground_truth,
         workers=workers, overwrite=overwrite, progress=show_progress(ctx),
-        camera_topic=camera_topic, sonar_topic=sonar_topic, resume=resume,
+        camera_topic=camera_topic, sonar_topic=sonar_topic, resume=resume, sensors=sensors,
     )  # fmt: skip
     t = m["stage_timings"]
     log.info(

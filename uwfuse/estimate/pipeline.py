@@ -1,5 +1,6 @@
 """``uwfuse estimate`` as a function: stream a dive log through the sonar and camera front ends
-and write ``sonar_estimates.csv``, ``camera_estimates.csv`` and ``manifest.json``.
+and write ``sonar_estimates.csv``, ``camera_estimates.csv`` and ``manifest.json`` (and the
+input's ``depth.csv`` / ``attitude.csv``, where it has them).
 
 The steps, each in its own module: :mod:`~uwfuse.estimate.tasks` opens the input and cuts it
 into tasks over windows of stream time (so the output is byte-identical whatever ``workers``
@@ -30,6 +31,7 @@ from uwfuse.estimate.results import (
     log_summary,
     manifest_head,
     output_files,
+    write_navigation,
     write_outputs,
 )
 from uwfuse.estimate.tasks import clear_source_cache, open_plan
@@ -124,6 +126,7 @@ def estimate(
     options = {"start_s": start_s, "end_s": end_s, "max_gap_s": max_gap_s, "workers": workers}
     head = manifest_head(input_path, fingerprint, plan, cfg, options, len(tasks) - len(todo))
     counts = {"frames": sum(r.frames for r in results.values()), "tasks": len(tasks)}
+    counts |= write_navigation(out, plan)  # before the manifest, which comes last
     summary = write_outputs(out, files, cam_ms, son_ms, aided_ms, head, counts, n_aided,
                             warnings.summary(), t_wall)  # fmt: skip
     remove_tree(out / ck.PARTIAL_DIR)  # done: nothing to resume

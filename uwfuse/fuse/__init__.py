@@ -15,10 +15,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from uwfuse.errors import InputError, RunError
-from uwfuse.fuse.config import FuseConfig, sensor_order
+from uwfuse.fuse.config import FuseConfig, motion_sensors, sensor_order
 from uwfuse.io.estimates import CameraEstimates, SonarEstimates
 
 if TYPE_CHECKING:
+    from uwfuse.io.nav_inputs import NavInputs
     from uwfuse.io.trajectory import Trajectory
 
 
@@ -55,12 +56,15 @@ def fuse_estimates(
     camera: CameraEstimates,
     config: FuseConfig | None = None,
     sensors: tuple[str, ...] | None = None,
+    nav: NavInputs | None = None,
 ) -> FuseResult:
     """Fuse the estimate tables into a trajectory with per-node marginal covariances.
 
     ``sensors`` overrides ``config.sensors`` (("sonar",) / ("camera",) give the paper's
-    single-sensor baselines). The first node takes the prior's pose; times are the camera
-    frames' (s).
+    single-sensor baselines). "depth" / "attitude" among them add ``nav``'s samples as
+    absolute factors where ``nav`` has them (:mod:`uwfuse.fuse.nav_factors`); the result's
+    ``sensors`` are those that had measurements. The first node takes the prior's pose;
+    times are the camera frames' (s).
     """
     from uwfuse.fuse.covariance import marginal_covariances, run_with_stack
     from uwfuse.fuse.graph import build_graph, extract_poses, key, optimize
@@ -70,11 +74,13 @@ def fuse_estimates(
 
     cfg = config or FuseConfig()
     use = sensor_order(sensors or cfg.sensors)
-    if not use:
+    have = nav.sensors() if nav is not None else ()
+    use = tuple(s for s in use if s in motion_sensors(use) or s in have)
+    if not motion_sensors(use):
         raise InputError("no sensors selected (choose sonar and/or camera)")
     timings: dict[str, float] = {}
     t = time.perf_counter()
-    meas = compute_measurements(sonar, camera, cfg, in_graph=use)
+    meas = compute_measurements(sonar, camera, cfg, in_graph=motion_sensors(use))
     n = len(meas.t)
     if n == 0:
         raise InputError("no frame pairs in the estimates: nothing to fuse")
@@ -82,7 +88,7 @@ def fuse_estimates(
 
     def solve():
         t1 = time.perf_counter()
-        built = build_graph(meas, cfg, use)
+        built = build_graph(meas, cfg, use, nav)
         timings["build"] = time.perf_counter() - t1
         values, info = optimize(built, cfg)
         timings["optimize"] = info.seconds
@@ -114,6 +120,7 @@ def fuse_estimates(
         "sonar_uncovered": int((meas.sonar_coverage < 1.0 - 1e-9).sum()),
         "sonar_below_threshold": int((meas.sonar_inliers_eff < thr - 1e-9).sum()),
         "sonar_pairs_set_aside": meas.sonar_set_aside,
+        **built.nav_counts,
     }
     timings["total"] = sum(timings.values())
     return FuseResult(

@@ -17,9 +17,52 @@ from uwfuse.errors import ConfigError
 _VAR = "[1e-20, 1e6]"
 
 
+#: every sensor a graph may hold, in their fixed order: the two whose motions make the chain
+#: of nodes, then the vehicle's own navigation sensors (absolute factors on its nodes)
+SENSORS = ("sonar", "camera", "depth", "attitude")
+MOTION_SENSORS = ("sonar", "camera")
+
+
 def sensor_order(sensors: tuple[str, ...]) -> tuple[str, ...]:
-    """The known sensors among ``sensors``, in the fixed order ("sonar", "camera")."""
-    return tuple(s for s in ("sonar", "camera") if s in sensors)
+    """The known sensors among ``sensors``, in the fixed order of :data:`SENSORS`."""
+    return tuple(s for s in SENSORS if s in sensors)
+
+
+def motion_sensors(sensors: tuple[str, ...]) -> tuple[str, ...]:
+    """The sonar and/or camera among ``sensors`` (the graph's between-factors)."""
+    return tuple(s for s in MOTION_SENSORS if s in sensors)
+
+
+@dataclass(frozen=True)
+class DepthFactorConfig:
+    """Absolute depth factors (:mod:`uwfuse.fuse.nav_factors`): one per depth sample."""
+
+    RANGES: ClassVar = {
+        "sigma_m": "(0, 1000]",
+        "max_dt_s": "(0, 10]",
+        "lever_arm_m": "[-100, 100]",
+    }
+
+    #: σ of a depth sample whose input gives none, m: a Keller Series 33X class pressure
+    #: transducer, 0.01 % of a 300 m full scale
+    sigma_m: float = 0.03
+    #: a sample further than this from every graph node (camera frame) is left out, s
+    max_dt_s: float = 0.05
+    #: position of the depth sensor in the body frame (FRD), m
+    lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class AttitudeFactorConfig:
+    """Absolute roll/pitch factors (:mod:`uwfuse.fuse.nav_factors`): one per AHRS sample."""
+
+    RANGES: ClassVar = {"sigma_deg": "(0, 90]", "max_dt_s": "(0, 10]"}
+
+    #: σ of roll and pitch (the gravity direction), deg: a MEMS AHRS of the Xsens MTi-630
+    #: class (0.25° RMS dynamic, noise and slow bias together)
+    sigma_deg: float = 0.25
+    #: a sample further than this from every graph node (camera frame) is left out, s
+    max_dt_s: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -175,8 +218,10 @@ class FuseConfig:
 
     #: Eq. 8 guard: a unit-direction component below this is not divided by (paper: 0.1).
     scale_guard: float = 0.1
-    #: Sensors whose factors enter the graph: "sonar", "camera" or both.
-    sensors: tuple[str, ...] = ("sonar", "camera")
+    #: Sensors whose factors enter the graph: "sonar" and/or "camera" (the chain of nodes),
+    #: and "depth", "attitude" (the vehicle's own, where the estimates folder has their
+    #: depth.csv / attitude.csv; listed but absent, they are left out).
+    sensors: tuple[str, ...] = SENSORS
     #: Camera lens position in the body frame, m (FRD). The camera's direction is that of the
     #: lens, which in a turn also swings by (I − R)·p about the body origin; Eq. 8's scale
     #: and the factor take it out. Unset: from the estimates folder's manifest.json (where
@@ -205,6 +250,8 @@ class FuseConfig:
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     prior: PriorConfig = field(default_factory=PriorConfig)
     optimizer: OptimizerConfig = field(default_factory=OptimizerConfig)
+    depth: DepthFactorConfig = field(default_factory=DepthFactorConfig)
+    attitude: AttitudeFactorConfig = field(default_factory=AttitudeFactorConfig)
 
     def validate(self) -> None:
         if not 0 < self.scale_guard < 1:
@@ -216,9 +263,9 @@ class FuseConfig:
         arm = self.camera_lever_arm_m
         if arm is not None and (len(arm) != 3 or not all(math.isfinite(v) for v in arm)):
             raise ConfigError("config key 'fuse.camera_lever_arm_m' must be 3 finite numbers (m)")
-        bad = [s for s in self.sensors if s not in ("sonar", "camera")]
-        if bad or not self.sensors:
+        bad = [s for s in self.sensors if s not in SENSORS]
+        if bad or not motion_sensors(self.sensors):
             raise ConfigError(
-                f"config key 'fuse.sensors' must list 'sonar' and/or 'camera', "
-                f"got {list(self.sensors)}"
+                f"config key 'fuse.sensors' must list 'sonar' and/or 'camera' (and may add "
+                f"'depth', 'attitude'), got {list(self.sensors)}"
             )

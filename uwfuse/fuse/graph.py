@@ -23,17 +23,20 @@ camera-only run keep Eq. 13 on all three axes (the paper's "camera with the sona
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from uwfuse.fuse.config import FuseConfig, sensor_order
+from uwfuse.fuse.config import FuseConfig, motion_sensors, sensor_order
 from uwfuse.fuse.measurements import Measurements
+from uwfuse.fuse.nav_factors import add_nav_factors
 from uwfuse.geometry import ROT, TRANS, pose_tangent, rpy_to_matrix_batch
 
 if TYPE_CHECKING:
     import gtsam
+
+    from uwfuse.io.nav_inputs import NavInputs
 
 
 def key(k: int) -> int:
@@ -110,9 +113,10 @@ def relative_motions(meas: Measurements, sensors: tuple[str, ...]) -> tuple[np.n
     camera alone (the sonar does not observe them).
     """
     son_rpy, son_t = _sonar_step(meas)
-    if sensors == ("sonar",):
+    motion = motion_sensors(sensors)
+    if motion == ("sonar",):
         rpy, t = son_rpy, son_t
-    elif sensors == ("camera",):
+    elif motion == ("camera",):
         rpy, t = meas.camera_rpy, meas.camera_t
     else:
         rpy = meas.camera_rpy.copy()
@@ -157,6 +161,8 @@ class Graph:
     initial: gtsam.Values
     ordering: gtsam.Ordering
     n_factors: int
+    #: factors of the navigation sensors by kind (``depth_factors``, ``attitude_factors``)
+    nav_counts: dict[str, int] = field(default_factory=dict)
 
 
 def _noise_cache():
@@ -176,12 +182,17 @@ def _noise_cache():
 
 
 def build_graph(
-    meas: Measurements, cfg: FuseConfig, sensors: tuple[str, ...] | None = None
+    meas: Measurements,
+    cfg: FuseConfig,
+    sensors: tuple[str, ...] | None = None,
+    nav: NavInputs | None = None,
 ) -> Graph:
     """Build the factor graph and initial values for the chosen sensors (Fig. 3).
 
     ``sensors``: ("sonar", "camera") (default: the config's), ("sonar",) or ("camera",) for the
     single-sensor baselines. Camera-only still takes its translation scale from the sonar.
+    With "depth" / "attitude" among them, ``nav``'s samples add absolute factors on the nodes
+    (:mod:`uwfuse.fuse.nav_factors`).
     """
     import gtsam
 
@@ -230,10 +241,11 @@ def build_graph(
             g.add(Between(a, b, Pose3(Rot3(R_cam[k]), t_k), nm))
     R_rel, t_rel = relative_motions(meas, sensors)
     R, p = accumulate(T0, R_rel, t_rel)
+    nav_counts = add_nav_factors(g, key, meas.t, p, nav, cfg, sensors)
     for k in range(n):
         values.insert(key(k), Pose3(Rot3(R[k]), p[k]))
     ordering = gtsam.Ordering([key(k) for k in range(n)])
-    return Graph(g, values, ordering, g.size())
+    return Graph(g, values, ordering, g.size(), nav_counts)
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ import numpy as np
 
 from uwfuse.errors import InputError
 from uwfuse.fuse import FuseResult, fuse_estimates
-from uwfuse.fuse.config import FuseConfig, sensor_order
+from uwfuse.fuse.config import FuseConfig, motion_sensors, sensor_order
 from uwfuse.io.atomic import check_overwrite
 from uwfuse.io.estimates import (
     CAMERA_FILE,
@@ -23,6 +23,7 @@ from uwfuse.io.estimates import (
     read_camera_estimates,
     read_sonar_estimates,
 )
+from uwfuse.io.nav_inputs import ATTITUDE_FILE, DEPTH_FILE, NAV_SENSORS, NavInputs, read_nav_dir
 from uwfuse.io.trajectory import cov_path_for, write_trajectory, write_tum
 
 log = logging.getLogger("uwfuse.fuse")
@@ -60,7 +61,7 @@ def sonar_table(estimates_dir: str | Path, sensors: tuple[str, ...]) -> Path:
     sonar-only run where the folder has it (the sonar without the camera's aid, so the run is
     the sonar alone), else ``sonar_estimates.csv``."""
     d = Path(estimates_dir)
-    if sensors == ("sonar",) and (d / SONAR_ONLY_FILE).exists():
+    if motion_sensors(sensors) == ("sonar",) and (d / SONAR_ONLY_FILE).exists():
         return d / SONAR_ONLY_FILE
     return d / SONAR_FILE
 
@@ -82,11 +83,32 @@ def read_estimates_dir(
     sonar = read_sonar_estimates(son_p)
     if cam_p.exists():
         camera = read_camera_estimates(cam_p)
-    elif sensors == ("sonar",):
+    elif motion_sensors(sensors) == ("sonar",):
         camera = _empty_camera()
     else:
         raise InputError(f"{cam_p}: file not found")
     return sonar, camera
+
+
+def read_navigation(
+    estimates_dir: str | Path, sensors: tuple[str, ...], required: bool = False
+) -> NavInputs:
+    """The estimates folder's ``depth.csv`` / ``attitude.csv`` (:mod:`uwfuse.io.nav_inputs`)
+    for the navigation sensors among ``sensors``. One listed but absent is left out, or, when
+    ``required`` (named on the command line), an InputError."""
+    d = Path(estimates_dir)
+    files = {"depth": DEPTH_FILE, "attitude": ATTITUDE_FILE}
+    wanted = [s for s in NAV_SENSORS if s in sensors]
+    missing = [files[s] for s in wanted if not (d / files[s]).is_file()]
+    if required and missing:
+        raise InputError(
+            f"{d}: no {', '.join(missing)} for --sensors {','.join(sensors)} (the input had "
+            "no such samples, or `uwfuse estimate` did not copy them)"
+        )
+    nav = read_nav_dir(d)
+    return NavInputs(
+        nav.depth if "depth" in wanted else None, nav.attitude if "attitude" in wanted else None
+    )
 
 
 def run_fuse(
@@ -105,8 +127,9 @@ def run_fuse(
     check_overwrite(outs, overwrite)
     use = sensor_order(sensors or cfg.sensors)
     sonar, camera = read_estimates_dir(estimates_dir, use)
+    nav = read_navigation(estimates_dir, use, required=sensors is not None)
     cfg = with_camera_lever_arm(cfg, estimates_dir)
-    result = fuse_estimates(sonar, camera, cfg, sensors=use)
+    result = fuse_estimates(sonar, camera, cfg, sensors=use, nav=nav)
     write_trajectory(output, result.trajectory, cov_path)
     if tum_path:
         write_tum(tum_path, result.trajectory)

@@ -221,8 +221,13 @@ class FolderSource:
                 t = rec.t_ns
                 out.append(
                     StreamInfo(
-                        name, kind, "csv", len(t), int(t[0]) if len(t) else None,
-                        int(t[-1]) if len(t) else None, used=len(t) > 0,
+                        name,
+                        kind,
+                        "csv",
+                        len(t),
+                        int(t[0]) if len(t) else None,
+                        int(t[-1]) if len(t) else None,
+                        used=len(t) > 0,
                     )  # fmt: skip
                 )
         gt = self.root / "ground_truth.csv"

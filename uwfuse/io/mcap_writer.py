@@ -19,7 +19,12 @@ time = the sample time, int ns):
   little-endian uint8 or uint16; ``ping_info.tx_beamwidths`` = vertical aperture (rad) and
   ``rx_beamwidths`` = horizontal beam spacing (rad), one per beam;
 - ``/ground_truth/pose`` ``geometry_msgs/msg/PoseStamped``: body FRD in world NED,
-  frame_id ``world_ned``.
+  frame_id ``world_ned``;
+- ``/depth/pressure`` ``sensor_msgs/msg/FluidPressure``: absolute pressure, Pa, with its
+  variance, Pa² (the simulator's water density and surface pressure give depth);
+- ``/imu/data`` ``sensor_msgs/msg/Imu``: the AHRS orientation of the body FLU in world ENU
+  (REP 103, frame_id ``imu_link``), ``orientation_covariance`` diagonal rad² (a heading
+  variance of 1e6: no heading); no rates or accelerations (their covariance[0] = −1).
 
 Metadata records ``uwfuse.camera`` and ``uwfuse.sonar`` carry the same keys as
 ``camera.yaml`` / ``sonar.yaml`` of the folder layout (values JSON-encoded strings), including
@@ -116,6 +121,8 @@ TOPIC_IMAGE_COMPRESSED = "/camera/image_raw/compressed"
 TOPIC_CAMERA_INFO = "/camera/camera_info"
 TOPIC_SONAR = "/sonar/image"
 TOPIC_POSE = "/ground_truth/pose"
+TOPIC_PRESSURE = "/depth/pressure"
+TOPIC_IMU = "/imu/data"
 
 
 class McapMissionWriter:
@@ -242,6 +249,35 @@ class McapMissionWriter:
         """Ground-truth pose of the body (FRD) in the world (NED)."""
         msg = {"header": header_msg(t_ns, frame_id), "pose": pose_msg(position, quat_wxyz)}
         self._write(TOPIC_POSE, "geometry_msgs/msg/PoseStamped", msg, t_ns)
+
+    def write_pressure(
+        self, t_ns: int, pressure_pa: float, variance_pa2: float, frame_id: str = "depth"
+    ) -> None:
+        """One absolute pressure reading (Pa) with its variance (Pa², 0 = unknown)."""
+        msg = {
+            "header": header_msg(t_ns, frame_id),
+            "fluid_pressure": float(pressure_pa),
+            "variance": float(variance_pa2),
+        }
+        self._write(TOPIC_PRESSURE, "sensor_msgs/msg/FluidPressure", msg, t_ns)
+
+    def write_imu(
+        self, t_ns: int, quat_wxyz: np.ndarray, orientation_cov: list[float],
+        frame_id: str = "imu_link",
+    ) -> None:  # fmt: skip
+        """One orientation (body FLU in world ENU, REP 103) with its 3×3 covariance, row-major;
+        angular velocity and acceleration marked absent (covariance[0] = −1)."""
+        q = quat_wxyz
+        absent = [-1.0] + [0.0] * 8
+        zero = {"x": 0.0, "y": 0.0, "z": 0.0}
+        msg = {
+            "header": header_msg(t_ns, frame_id),
+            "orientation": {"x": float(q[1]), "y": float(q[2]), "z": float(q[3]), "w": float(q[0])},
+            "orientation_covariance": [float(v) for v in orientation_cov],
+            "angular_velocity": zero, "angular_velocity_covariance": absent,
+            "linear_acceleration": zero, "linear_acceleration_covariance": absent,
+        }  # fmt: skip
+        self._write(TOPIC_IMU, "sensor_msgs/msg/Imu", msg, t_ns)
 
     def close(self) -> None:
         self._w.finish()

@@ -71,7 +71,9 @@ def depth_from_pressures(
     )
 
 
-def attitude_from_imu(items: Iterable[tuple[int, Any]], frames: str = "auto") -> AttitudeSamples | None:
+def attitude_from_imu(
+    items: Iterable[tuple[int, Any]], frames: str = "auto"
+) -> AttitudeSamples | None:
     """(log_time, Imu) → roll, pitch (and heading where it has one) of the FRD body in NED.
     ``frames``: "auto" (by ``header.frame_id``, see the module doc), "enu_flu" or "ned_frd"."""
     from uwfuse.geometry import matrix_to_rpy_batch, quat_wxyz_to_matrix_batch

@@ -6,6 +6,7 @@ Layout::
       trajectory.csv, trajectory_cov.npy, trajectory.tum     fused trajectory (required: .csv)
       baselines/sonar/trajectory.csv (+ trajectory_cov.npy)  single-sensor runs (optional)
       baselines/camera/trajectory.csv (+ trajectory_cov.npy)
+      baselines/<a>+<b>/trajectory.csv   runs with navigation sensors (optional)
       estimates/sonar_estimates.csv, camera_estimates.csv, manifest.json   (optional)
       ground_truth.csv                                        (optional)
       metrics.json, manifest.json                             (optional)
@@ -136,8 +137,11 @@ def _load_baselines(data: RunData) -> None:
     """The single-sensor baselines' trajectories into ``data``; a note for each one missing."""
     from uwfuse.io.trajectory import cov_path_for, read_trajectory
 
-    for name in BASELINES:
-        p = data.run_dir / "baselines" / name / "trajectory.csv"
+    root = data.run_dir / "baselines"
+    # the runs with navigation sensors (sonar+camera, sonar+depth+attitude, ...) where present
+    extra = sorted(p.name for p in root.glob("*+*") if (p / "trajectory.csv").is_file())
+    for name in (*BASELINES, *extra):
+        p = root / name / "trajectory.csv"
         if not p.exists():
             data.notes.append(f"no {name}-only baseline (baselines/{name}/trajectory.csv missing)")
             continue

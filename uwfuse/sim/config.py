@@ -1,9 +1,10 @@
 """Configuration of ``uwfuse simulate`` (the ``[sim]`` table).
 
 Frozen dataclasses, nested one table per part: ``[sim.world]``, ``[sim.vehicle]``,
-``[sim.camera]``, ``[sim.sonar]``. Units are in the key names (``_m``, ``_deg``, ``_s``,
-``_hz``); frames follow docs/design.md (world NED, body FRD, camera optical x right / y down /
-z out of the lens, sonar x along the fan's centre beam / y starboard / z down).
+``[sim.camera]``, ``[sim.sonar]``, ``[sim.depth]``, ``[sim.ahrs]``. Units are in the key names
+(``_m``, ``_deg``, ``_s``, ``_hz``); frames follow docs/design.md (world NED, body FRD,
+camera optical x right / y down / z out of the lens, sonar x along the fan's centre beam /
+y starboard / z down).
 
 The CLI options ``--duration``, ``--scenario``, ``--seed``, ``--camera-size`` and
 ``--surface`` override the matching keys of a ``--config`` file. Each class's ``RANGES``
@@ -311,6 +312,69 @@ class SonarConfig:
 
 
 @dataclass(frozen=True)
+class DepthSensorConfig:
+    """Pressure depth sensor at the body origin, Keller Series 33X class (digital
+    piezoresistive transducer, accuracy ≈ 0.01 % of full scale typical): depth + white noise
+    of σ = ``noise_fs`` · ``full_scale_m`` (0.03 m at 300 m) + ``offset_m``, at ``rate_hz``.
+    Written as depth.csv (``t, depth_m, sigma_m``) and as the absolute pressure
+    p = ``surface_pressure_pa`` + ρ g depth of a ``sensor_msgs/msg/FluidPressure``."""
+
+    RANGES: ClassVar = {
+        "rate_hz": "(0, 1000]",
+        "full_scale_m": "(0, 11000]",
+        "noise_fs": "[0, 0.1]",
+        "offset_m": "[-100, 100]",
+        "water_density_kg_m3": "[900, 1100]",
+        "surface_pressure_pa": "[0, 2e5]",
+        "gravity_mps2": "[9.7, 9.9]",
+    }
+
+    #: Write the sensor's samples (new files and topics only: camera and sonar unchanged).
+    enabled: bool = True
+    rate_hz: float = 10.0
+    #: Full-scale range, m, and the noise σ as a fraction of it.
+    full_scale_m: float = 300.0
+    noise_fs: float = 1e-4
+    #: Constant zero offset, m (a surface pressure set wrong).
+    offset_m: float = 0.0
+    #: Water density, kg/m³, surface (atmospheric) pressure, Pa, and gravity, m/s², of the
+    #: pressure written to the MCAP (the reader's ``[input.nav]`` must match to read depth).
+    water_density_kg_m3: float = 1027.0
+    surface_pressure_pa: float = 101325.0
+    gravity_mps2: float = 9.80665
+
+
+@dataclass(frozen=True)
+class AhrsConfig:
+    """MEMS AHRS, Xsens MTi-630 class (roll/pitch 0.2° RMS static, 0.25° dynamic; gyro
+    in-run bias stability 8°/h): roll and pitch with white noise ``noise_deg`` plus a slowly
+    varying bias (first-order Gauss–Markov, σ ``bias_deg``, correlation time ``bias_time_s``)
+    at ``rate_hz``. Magnetic heading is unusable near the magnetic poles, so it is off by
+    default (``heading``); on, it is yaw + white noise ``heading_noise_deg`` + a drift of
+    ``heading_drift_deg_per_h`` (the gyro's bias instability integrated). Written as
+    attitude.csv and as ``sensor_msgs/msg/Imu`` orientations (ENU/FLU, REP 103)."""
+
+    RANGES: ClassVar = {
+        "rate_hz": "(0, 1000]",
+        "noise_deg": "[0, 10]",
+        "bias_deg": "[0, 10]",
+        "bias_time_s": "(0, 1e6]",
+        "heading_noise_deg": "[0, 90]",
+        "heading_drift_deg_per_h": "[0, 3600]",
+    }
+
+    #: Write the sensor's samples (new files and topics only: camera and sonar unchanged).
+    enabled: bool = True
+    rate_hz: float = 20.0
+    noise_deg: float = 0.1
+    bias_deg: float = 0.2
+    bias_time_s: float = 300.0
+    heading: bool = False
+    heading_noise_deg: float = 1.0
+    heading_drift_deg_per_h: float = 10.0
+
+
+@dataclass(frozen=True)
 class SimConfig:
     """Simulator parameters: one synthetic dive."""
 
@@ -340,6 +404,8 @@ class SimConfig:
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     sonar: SonarConfig = field(default_factory=SonarConfig)
+    depth: DepthSensorConfig = field(default_factory=DepthSensorConfig)
+    ahrs: AhrsConfig = field(default_factory=AhrsConfig)
 
     def validate(self) -> None:
         """Every number of the tree in range (also after command-line overrides)."""

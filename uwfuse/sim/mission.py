@@ -5,7 +5,8 @@ Camera frames at ``i / fps`` from ``start_time_s``; sonar pings at a jittered pe
 the range (:meth:`SonarConfig.ping_period_s`), starting ``ping_offset_s`` after the first
 frame, so pings and frames are not synchronised. Ground truth at the camera frame times.
 Each frame and ping draws its noise from its own seeded generator
-(``default_rng([seed, sensor, index])``): same seed, same frames.
+(``default_rng([seed, sensor, index])``): same seed, same frames. The navigation sensors
+(:mod:`uwfuse.sim.navsensors`) draw from streams of their own and are written beside them.
 """
 
 from __future__ import annotations
@@ -19,9 +20,11 @@ from typing import Any
 
 import numpy as np
 
+from uwfuse.io.nav_inputs import write_nav_dir
 from uwfuse.io.trajectory import Trajectory, write_ground_truth
 from uwfuse.sim.camera import CameraRenderer
 from uwfuse.sim.config import SimConfig
+from uwfuse.sim.navsensors import NavMcapStream, nav_samples
 from uwfuse.sim.scenarios import degraded, outage_windows, scenario_record
 from uwfuse.sim.sonar import SonarRenderer
 from uwfuse.sim.vehicle import VehiclePath
@@ -232,6 +235,17 @@ class _Sink:
     mcap: Any
     result: SimResult
     log_gain: Any = None  # camera auto-exposure state, carried from frame to frame
+    nav: NavMcapStream | None = None  # the navigation messages, between frames in time order
+
+    def event(self, t_ns: int, kind: int, i: int, payload: Any, render_s: float) -> None:
+        """One rendered event (kind 0: camera frame, 1: sonar ping), after the navigation
+        messages stamped before it."""
+        if self.nav is not None:
+            self.nav.flush(t_ns)
+        if kind == 0:
+            self.camera(t_ns, i, payload, render_s)
+        else:
+            self.sonar(t_ns, payload, render_s)
 
     def camera(self, t_ns: int, i: int, payload: Any, render_s: float) -> None:
         """Finish camera frame ``i`` (exposure, noise), encode it and write it with its
@@ -320,6 +334,8 @@ def simulate(
     staging = Staging(out)
     folder = mcap = mcap_fh = None
     enc = cfg.camera.encoding
+    nav = nav_samples(cfg, scene.path)
+    nav_mcap = None
     try:
         if "folder" in formats:
             folder = FolderMissionWriter(
@@ -332,22 +348,23 @@ def simulate(
             mcap.add_metadata("uwfuse.camera", cam_yaml)
             mcap.add_metadata("uwfuse.sonar", son_yaml)
             mcap.add_metadata("uwfuse.scenario", record)
+            nav_mcap = NavMcapStream(cfg, nav, mcap)
         # events in time order: (t_ns, kind, index); camera before sonar on a tie
         events = sorted(
             [(int(t), 0, i) for i, t in enumerate(cam_t)]
             + [(int(t), 1, i) for i, t in enumerate(son_t)]
         )
         total = len(events)
-        sink = _Sink(cfg, scene, gt, quats, folder, mcap, result)
+        sink = _Sink(cfg, scene, gt, quats, folder, mcap, result, nav=nav_mcap)
         stream = render_stream(scene, events, son_t[0] if len(son_t) else None, workers)
         for k, ((t_ns, kind, i), payload, render_s) in enumerate(stream):
-            if kind == 0:
-                sink.camera(t_ns, i, payload, render_s)
-            else:
-                sink.sonar(t_ns, payload, render_s)
+            sink.event(t_ns, kind, i, payload, render_s)
             if progress is not None:
                 progress(k + 1, total)
+        if nav_mcap is not None:
+            nav_mcap.flush()
         if folder is not None:
+            write_nav_dir(staging.path, nav)
             folder.finish(gt, record)
         else:  # MCAP only: ground truth is small, keep it as CSV too
             write_scenario(staging.path, record)
