@@ -4,7 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-OUTPUTS = ("sonar_estimates.csv", "camera_estimates.csv", "manifest.json")
+#: the simulator's depth and AHRS are on by default, and estimate copies their samples
+OUTPUTS = (
+    "sonar_estimates.csv",
+    "camera_estimates.csv",
+    "manifest.json",
+    "depth.csv",
+    "attitude.csv",
+)
 
 
 def tiny_mission(out: Path, duration_s: float = 1.0, seed: int = 3) -> Path:

@@ -35,34 +35,35 @@ def motion_sensors(sensors: tuple[str, ...]) -> tuple[str, ...]:
 
 @dataclass(frozen=True)
 class DepthFactorConfig:
-    """Absolute depth factors (:mod:`uwfuse.fuse.nav_factors`): one per depth sample."""
+    """Absolute depth factors (:mod:`uwfuse.fuse.nav_factors`), interpolated to the nodes."""
 
     RANGES: ClassVar = {
         "sigma_m": "(0, 1000]",
-        "max_dt_s": "(0, 10]",
+        "max_gap_s": "(0, 3600]",
         "lever_arm_m": "[-100, 100]",
     }
 
     #: σ of a depth sample whose input gives none, m: a Keller Series 33X class pressure
     #: transducer, 0.01 % of a 300 m full scale
     sigma_m: float = 0.03
-    #: a sample further than this from every graph node (camera frame) is left out, s
-    max_dt_s: float = 0.05
+    #: two samples further apart than this interpolate no node between them (a gap), s
+    max_gap_s: float = 1.0
     #: position of the depth sensor in the body frame (FRD), m
     lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
 class AttitudeFactorConfig:
-    """Absolute roll/pitch factors (:mod:`uwfuse.fuse.nav_factors`): one per AHRS sample."""
+    """Absolute roll/pitch factors (:mod:`uwfuse.fuse.nav_factors`), interpolated to the
+    nodes."""
 
-    RANGES: ClassVar = {"sigma_deg": "(0, 90]", "max_dt_s": "(0, 10]"}
+    RANGES: ClassVar = {"sigma_deg": "(0, 90]", "max_gap_s": "(0, 3600]"}
 
     #: σ of roll and pitch (the gravity direction), deg: a MEMS AHRS of the Xsens MTi-630
     #: class (0.25° RMS dynamic, noise and slow bias together)
     sigma_deg: float = 0.25
-    #: a sample further than this from every graph node (camera frame) is left out, s
-    max_dt_s: float = 0.05
+    #: two samples further apart than this interpolate no node between them (a gap), s
+    max_gap_s: float = 1.0
 
 
 @dataclass(frozen=True)

@@ -18,12 +18,27 @@ from uwfuse.report.rundir import RunData, load_run
 
 log = logging.getLogger("uwfuse")
 
-STYLE = {
-    "fused": {"color": "#1f77b4", "lw": 1.8, "label": "fused"},
-    "sonar": {"color": "#ff7f0e", "lw": 1.1, "ls": "--", "label": "sonar only"},
-    "camera": {"color": "#2ca02c", "lw": 1.1, "ls": "-.", "label": "camera only"},
-    "ground_truth": {"color": "black", "lw": 1.1, "ls": ":", "label": "ground truth"},
-}
+
+class _Styles(dict):
+    """Line style by run name; a run named by its sensors (``sonar+depth+attitude``, a run
+    with navigation sensors) gets the next colour of :attr:`EXTRA` on first use."""
+
+    EXTRA = ("#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+
+    def __missing__(self, name: str) -> dict:
+        n = len(self) - 4
+        self[name] = {"color": self.EXTRA[n % len(self.EXTRA)], "lw": 0.9, "label": name}
+        return self[name]
+
+
+STYLE = _Styles(
+    {
+        "fused": {"color": "#1f77b4", "lw": 1.8, "label": "fused"},
+        "sonar": {"color": "#ff7f0e", "lw": 1.1, "ls": "--", "label": "sonar only"},
+        "camera": {"color": "#2ca02c", "lw": 1.1, "ls": "-.", "label": "camera only"},
+        "ground_truth": {"color": "black", "lw": 1.1, "ls": ":", "label": "ground truth"},
+    }
+)
 DPI = 110
 #: the NEES panel's axis: a position NEES of 3 is ideal, 14.16 the 3σ bound; the prior's node
 #: (NEES ≈ 0) and far-off values lie outside

@@ -1,0 +1,262 @@
+"""The vehicle's own navigation sensors (issue 21, first slice): depth and attitude from the
+simulator, through the readers (folder CSV and ROS 2 MCAP, frames converted at the boundary)
+into the factor graph, against ground truth.
+
+The fusion tests print their table (``pytest -s``). The fast one fuses estimate tables made
+from the simulator's path; the slow one runs the whole pipeline on rendered dives."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.helpers.nav_dive import path_dive
+from uwfuse.fuse import fuse_estimates
+from uwfuse.fuse.config import FuseConfig
+from uwfuse.geometry import rpy_to_matrix_batch
+from uwfuse.io.nav_inputs import (
+    AttitudeSamples,
+    DepthSamples,
+    read_attitude,
+    read_depth,
+    write_attitude,
+    write_depth,
+)
+from uwfuse.pipeline import run_sets, with_start_pose
+from uwfuse.sim.config import SimConfig
+from uwfuse.sim.navsensors import nav_samples
+from uwfuse.sim.vehicle import VehiclePath
+
+DEPTH_SD = SimConfig().depth.noise_fs * SimConfig().depth.full_scale_m  # 0.03 m
+
+
+# ----------------------------------------------------------------------------- files, frames
+
+
+def test_nav_csv_round_trip_and_bad_rows(tmp_path: Path) -> None:
+    t = 1_700_000_000_000_000_000 + np.arange(3) * 100_000_001
+    d = DepthSamples(t, np.array([5.0, 5.1, 5.25]), np.full(3, 0.03))
+    write_depth(tmp_path / "depth.csv", d)
+    back = read_depth(tmp_path / "depth.csv")
+    assert (back.t_ns == t).all()  # exact ns through %.9f text
+    assert np.allclose(back.depth_m, d.depth_m) and np.allclose(back.sigma_m, 0.03)
+    a = AttitudeSamples(t, np.radians([1.0, 2.0, 3.0]), np.radians([-1.0, 0.5, 0.0]))
+    write_attitude(tmp_path / "attitude.csv", a)
+    assert (tmp_path / "attitude.csv").read_text().splitlines()[0] == "t,roll_deg,pitch_deg"
+    back_a = read_attitude(tmp_path / "attitude.csv")
+    assert np.allclose(np.degrees(back_a.roll_rad), [1, 2, 3]) and back_a.yaw_rad is None
+    from uwfuse.errors import InputError
+
+    (tmp_path / "bad.csv").write_text("t,depth_m\n1.0,2.0\n0.5,2.1\n")
+    with pytest.raises(InputError, match="line 3: time does not increase"):
+        read_depth(tmp_path / "bad.csv")
+    (tmp_path / "bad.csv").write_text("t,roll_deg,pitch_deg\n1.0,nan,0\n")
+    with pytest.raises(InputError, match="line 2"):
+        read_attitude(tmp_path / "bad.csv")
+
+
+def test_imu_frames_enu_flu_to_ned_frd() -> None:
+    """REP 103 → uwfuse: heading east, 10° starboard down, 5° nose up in NED/FRD is, in
+    ENU/FLU, heading 0 (x east), roll +10° (left side up), pitch −5° (FLU's y points left)."""
+    from uwfuse.io.nav_messages import enu_flu_from_ned_frd, ned_frd_from_enu_flu
+
+    ned = rpy_to_matrix_batch(np.radians([[10.0, 5.0, 90.0]]))
+    enu = rpy_to_matrix_batch(np.radians([[10.0, -5.0, 0.0]]))
+    assert np.allclose(enu_flu_from_ned_frd(ned), enu, atol=1e-12)
+    assert np.allclose(ned_frd_from_enu_flu(enu), ned, atol=1e-12)
+
+
+def test_mcap_nav_topics_read_back_as_written(tmp_path: Path) -> None:
+    """FluidPressure → depth with the reader's density and surface pressure; Imu (ENU/FLU)
+    → roll/pitch in NED/FRD; a heading variance of 1e6 reads as no heading; inspect marks
+    both topics used."""
+    from uwfuse.io.config import InputConfig
+    from uwfuse.io.mcap_reader import McapSource
+    from uwfuse.io.mcap_writer import McapMissionWriter
+    from uwfuse.sim.navsensors import NavMcapStream
+
+    cfg = SimConfig(duration_s=3.0, seed=1)
+    nav = nav_samples(cfg, VehiclePath(cfg))
+    p = tmp_path / "nav.mcap"
+    with open(p, "wb") as fh:
+        w = McapMissionWriter(fh)
+        NavMcapStream(cfg, nav, w).flush()
+        w.close()
+    src = McapSource(p, InputConfig())
+    back = src.navigation()
+    assert back.depth is not None and back.attitude is not None
+    assert (back.depth.t_ns == nav.depth.t_ns).all()
+    assert np.abs(back.depth.depth_m - nav.depth.depth_m).max() < 1e-9
+    assert np.allclose(back.depth.sigma_m, DEPTH_SD)
+    assert np.abs(back.attitude.roll_rad - nav.attitude.roll_rad).max() < 1e-9
+    assert np.abs(back.attitude.pitch_rad - nav.attitude.pitch_rad).max() < 1e-9
+    assert back.attitude.yaw_rad is None
+    used = {s.kind: s.name for s in src.streams() if s.used}
+    assert used == {"depth": "/depth/pressure", "attitude": "/imu/data"}
+
+
+def test_sim_nav_sensors_have_their_stated_noise() -> None:
+    """Depth: white σ = 0.01 % of 300 m; AHRS: white 0.1° (from differences) over a bias of
+    σ 0.2°; heading off; the same seed, the same samples."""
+    cfg = SimConfig(duration_s=600.0, seed=0)
+    path = VehiclePath(cfg)
+    nav = nav_samples(cfg, path)
+    d, a = nav.depth, nav.attitude
+    t = (d.t_ns - d.t_ns[0]) * 1e-9
+    err = d.depth_m - path.pose(t)[0][:, 2]
+    assert len(d) == 6000 and abs(np.std(err) / DEPTH_SD - 1) < 0.05
+    assert abs(np.mean(err)) < 3 * DEPTH_SD / np.sqrt(len(d))
+    ta = (a.t_ns - a.t_ns[0]) * 1e-9
+    e_roll = a.roll_rad - path.pose(ta)[1][:, 0]
+    white = np.degrees(np.std(np.diff(e_roll)) / np.sqrt(2))
+    assert len(a) == 12000 and abs(white / 0.1 - 1) < 0.05 and a.yaw_rad is None
+    total = np.degrees(np.std(e_roll))
+    assert 0.1 < total < 0.4  # white 0.1° and a 0.2° bias over a 600 s dive (τ 300 s)
+    again = nav_samples(cfg, path)
+    assert (again.depth.depth_m == d.depth_m).all()
+
+
+# ----------------------------------------------------------------------------- fusion
+
+
+def _errors(traj, t, pos, rpy) -> dict[str, float]:
+    from uwfuse.evaluate.metrics import path_lengths
+
+    p = traj.positions_xyz
+    assert np.allclose(traj.t, t)
+    dz = p[:, 2] - pos[:, 2]
+    L = float(path_lengths(pos)[-1])
+    rp = np.degrees(traj.orientations_rpy[:, :2] - rpy[:, :2])
+    return {
+        "drift_pct": 100 * float(np.linalg.norm(p[-1] - pos[-1])) / L,
+        "depth_err_max_m": float(np.abs(dz).max()),
+        "depth_sd_max_m": float(np.sqrt(traj.position_cov_world[:, 2, 2]).max()),
+        "roll_pitch_err_max_deg": float(np.abs(rp).max()),
+    }
+
+
+def _table(rows: dict[str, dict[str, float]], title: str) -> str:
+    out = io.StringIO()
+    out.write(f"\n{title}\n{'run':28s} {'drift %':>8s} {'|dz| max':>9s} {'σz max':>9s}")
+    out.write(f" {'|droll,dpitch| max °':>20s}\n")
+    for name, r in rows.items():
+        out.write(
+            f"{name:28s} {r['drift_pct']:8.2f} {r['depth_err_max_m']:9.4f} "
+            f"{r['depth_sd_max_m']:9.4g} {r['roll_pitch_err_max_deg']:20.3f}\n"
+        )
+    return out.getvalue()
+
+
+@pytest.mark.parametrize("scenario", ["nominal", "turns"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_depth_and_attitude_in_the_graph(scenario: str, seed: int) -> None:
+    """20 s dive from the simulator's path, start pose known: every run with depth has its
+    depth within 3 σ of the sensor; sonar-only with depth and attitude has its depth σ at
+    most the sensor's; the paper's pair drifts less with them than without, and less than the
+    sonar with them. (Here the camera's scale is the sonar's, 5 % short, in the pair and in
+    camera-only alike, so the two drift alike: the ordering of fused and camera-only with
+    depth and attitude is the rendered dives' test below.)"""
+    cfg = SimConfig(duration_s=20.0, seed=seed, scenario=scenario)
+    sonar, camera, nav, t, pos, rpy = path_dive(cfg)
+    fcfg = with_start_pose(FuseConfig(), (*pos[0], *np.degrees(rpy[0])))
+    sets = run_sets(("sonar", "camera", "depth", "attitude"))
+    assert set(sets) == {"fused", "sonar", "camera", "sonar+camera",
+                         "sonar+depth+attitude", "camera+depth+attitude"}  # fmt: skip
+    rows = {}
+    for name, sensors in sets.items():
+        res = fuse_estimates(sonar, camera, fcfg, sensors=sensors, nav=nav)
+        assert res.sensors == sensors
+        rows[name] = _errors(res.trajectory, t, pos, rpy)
+    print(_table(rows, f"{scenario}, seed {seed}, 20 s, from the path (depth σ {DEPTH_SD} m)"))
+    for name in ("fused", "sonar+depth+attitude", "camera+depth+attitude"):
+        assert rows[name]["depth_err_max_m"] <= 3 * DEPTH_SD, name
+        assert rows[name]["roll_pitch_err_max_deg"] < 1.0, name
+    assert rows["sonar+depth+attitude"]["depth_sd_max_m"] <= DEPTH_SD * (1 + 1e-6)
+    assert rows["sonar"]["depth_sd_max_m"] > 100  # without it: unobserved
+    fused = rows["fused"]["drift_pct"]
+    assert fused < rows["sonar+camera"]["drift_pct"]
+    assert fused < rows["sonar+depth+attitude"]["drift_pct"]
+
+
+def test_fuse_cli_sensors_and_missing_nav(tmp_path: Path) -> None:
+    """``fuse --sensors`` takes the navigation sensors; one named but absent is an error, the
+    config's default leaves it out; a table the folder has enters the graph."""
+    from click.testing import CliRunner
+
+    from uwfuse.cli.main import cli
+    from uwfuse.io.estimates import write_camera_estimates, write_sonar_estimates
+    from uwfuse.io.nav_inputs import write_nav_dir
+
+    cfg = SimConfig(duration_s=4.0, seed=0)
+    sonar, camera, nav, *_ = path_dive(cfg)
+    est = tmp_path / "est"
+    est.mkdir()
+    write_sonar_estimates(est / "sonar_estimates.csv", sonar)
+    write_camera_estimates(est / "camera_estimates.csv", camera)
+    run = CliRunner().invoke
+    r = run(cli, ["fuse", str(est), "-o", str(tmp_path / "a.csv"), "--sensors", "sonar,depth"])
+    assert r.exit_code == 1 and "depth.csv" in r.output, r.output
+    r = run(cli, ["fuse", str(est), "-o", str(tmp_path / "b.csv"), "--sensors", "depth"])
+    assert r.exit_code == 2
+    r = run(cli, ["fuse", str(est), "-o", str(tmp_path / "c.csv")])
+    assert r.exit_code == 0, r.output
+    write_nav_dir(est, nav)
+    r = run(cli, ["fuse", str(est), "-o", str(tmp_path / "d.csv"), "--sensors", "sonar,depth"])
+    assert r.exit_code == 0, r.output
+    from uwfuse.io.trajectory import read_trajectory
+
+    no_nav = read_trajectory(tmp_path / "c.csv", tmp_path / "c_cov.npy")
+    with_depth = read_trajectory(tmp_path / "d.csv", tmp_path / "d_cov.npy")
+    sd_z = np.sqrt(with_depth.position_cov_world[:, 2, 2])
+    assert sd_z.max() <= DEPTH_SD * (1 + 1e-6)  # sonar and depth: each node its depth's σ
+    assert sd_z[-1] < np.sqrt(no_nav.position_cov_world[-1, 2, 2])  # the pair's z grows
+    assert not np.allclose(no_nav.positions_xyz[:, 2], with_depth.positions_xyz[:, 2])
+
+
+# ----------------------------------------------------------------------------- whole pipeline
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["nominal", "turns"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_run_with_depth_and_attitude(tmp_path: Path, scenario: str, seed: int) -> None:
+    """Rendered 20 s dive at 320×240 through ``uwfuse run``: the table of every run in
+    metrics.json; depth within 3 σ of the sensor in every run with depth; sonar-only with
+    depth and attitude has its depth σ at most the sensor's; fused drifts least of the runs
+    with depth and attitude."""
+    from uwfuse.io.trajectory import read_ground_truth, read_trajectory
+    from uwfuse.pipeline import run_mission
+    from uwfuse.sim.mission import simulate
+
+    cfg = SimConfig(duration_s=20.0, seed=seed, scenario=scenario).replace(
+        camera={"width": 320, "height": 240}
+    )
+    dive = tmp_path / "dive"
+    simulate(cfg, dive, formats=("folder",), workers=2)
+    run = tmp_path / "run"
+    run_mission(dive, run, workers=2)
+    m = json.loads((run / "metrics.json").read_text())
+    gt = read_ground_truth(run / "ground_truth.csv")
+    folders = {"fused": run, "sonar_only": run / "baselines/sonar",
+               "camera_only": run / "baselines/camera"}  # fmt: skip
+    folders |= {k: run / "baselines" / k for k in m["trajectories"] if "+" in k}
+    rows = {}
+    for name, folder in folders.items():
+        tr = read_trajectory(folder / "trajectory.csv", folder / "trajectory_cov.npy")
+        i = np.clip(np.searchsorted(gt.t, tr.t), 0, len(gt.t) - 1)
+        assert np.abs(gt.t[i] - tr.t).max() < 1e-6
+        e = _errors(tr, gt.t[i], gt.positions_xyz[i], gt.orientations_rpy[i])
+        e["drift_pct"] = m["trajectories"][name]["evaluation"]["drift"]["final_pct"]
+        rows[name] = e
+    print(_table(rows, f"uwfuse run: {scenario}, seed {seed}, 20 s, 320×240"))
+    assert m["sensors"]["fused"] == ["sonar", "camera", "depth", "attitude"]
+    for name in ("fused", "sonar+depth+attitude", "camera+depth+attitude"):
+        assert rows[name]["depth_err_max_m"] <= 3 * DEPTH_SD, name
+    assert rows["sonar+depth+attitude"]["depth_sd_max_m"] <= DEPTH_SD * (1 + 1e-6)
+    fused = rows["fused"]["drift_pct"]
+    assert fused < rows["camera+depth+attitude"]["drift_pct"]
+    assert fused < rows["sonar+depth+attitude"]["drift_pct"]
