@@ -80,7 +80,7 @@ def add_nav_factors(
         sig = d.sigma_m if d.sigma_m is not None else np.full(len(d), dc.sigma_m)
         sig = np.maximum(sig[i0], sig[i0 + 1]) * np.sqrt(inflate if coupled else 1.0)
         arm = np.asarray(dc.lever_arm_m, float)
-        models: dict[float, object] = {}
+        models: dict[float, gtsam.noiseModel.Diagonal] = {}
         for node, z, s in zip(nodes.tolist(), depth.tolist(), sig.tolist(), strict=True):
             nm = models.get(s)
             if nm is None:

@@ -92,8 +92,8 @@ class NavInputs:
 
     def sensors(self) -> tuple[str, ...]:
         """The navigation sensors with samples, in :data:`NAV_SENSORS` order."""
-        have = {"depth": self.depth, "attitude": self.attitude}
-        return tuple(s for s in NAV_SENSORS if have[s] is not None and len(have[s]) > 0)
+        n = {"depth": len(self.depth or ()), "attitude": len(self.attitude or ())}
+        return tuple(s for s in NAV_SENSORS if n[s] > 0)
 
     def window(self, start_ns: int | None, end_ns: int | None) -> NavInputs:
         d, a = self.depth, self.attitude
