@@ -260,3 +260,33 @@ def test_run_with_depth_and_attitude(tmp_path: Path, scenario: str, seed: int) -
     fused = rows["fused"]["drift_pct"]
     assert fused < rows["camera+depth+attitude"]["drift_pct"]
     assert fused < rows["sonar+depth+attitude"]["drift_pct"]
+
+
+def test_estimate_copies_the_nav_samples(tmp_path: Path) -> None:
+    """``estimate`` writes the input's depth and attitude into the estimates folder (from the
+    MCAP's FluidPressure / Imu as from the folder's CSVs), and removes a stale table when the
+    input has none."""
+    import shutil
+
+    from click.testing import CliRunner
+
+    from tests.helpers.missions import tiny_mission
+    from uwfuse.cli.main import cli
+
+    dive = tiny_mission(tmp_path / "dive", duration_s=1.0)
+    ref_d, ref_a = read_depth(dive / "depth.csv"), read_attitude(dive / "attitude.csv")
+    for name, inp in (("mcap", dive / "mission.mcap"), ("folder", dive)):
+        out = tmp_path / name
+        r = CliRunner().invoke(cli, ["estimate", str(inp), "-o", str(out), "-q"])
+        assert r.exit_code == 0, r.output
+        d, a = read_depth(out / "depth.csv"), read_attitude(out / "attitude.csv")
+        assert (d.t_ns == ref_d.t_ns).all() and np.abs(d.depth_m - ref_d.depth_m).max() < 2e-6
+        assert np.allclose(d.sigma_m, DEPTH_SD)
+        assert (a.t_ns == ref_a.t_ns).all()
+        assert np.degrees(np.abs(a.pitch_rad - ref_a.pitch_rad)).max() < 2e-6
+    bare = tmp_path / "bare"
+    shutil.copytree(dive, bare, ignore=shutil.ignore_patterns("*.mcap", "depth.csv", "attitude*"))
+    out = tmp_path / "folder"
+    r = CliRunner().invoke(cli, ["estimate", str(bare), "-o", str(out), "-q", "--overwrite"])
+    assert r.exit_code == 0, r.output
+    assert not (out / "depth.csv").exists() and not (out / "attitude.csv").exists()
