@@ -22,7 +22,7 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
-from tests.helpers.missions import OUTPUTS, tiny_mission
+from tests.helpers.missions import NAV_OUTPUTS, OUTPUTS, tiny_mission
 from uwfuse.cli.main import cli
 from uwfuse.io.estimates import read_camera_estimates, read_sonar_estimates
 
@@ -383,7 +383,8 @@ def test_bad_input(case: Case, base: Path, tmp_path: Path) -> None:
     if case.exit_code != 0:
         assert not out.exists() or not any(out.iterdir()), list(out.iterdir())
         return
-    assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUTS)  # complete, no .partial
+    names = sorted(p.name for p in out.iterdir() if p.name not in NAV_OUTPUTS)
+    assert names == sorted(OUTPUTS)  # complete, no .partial
     man = json.loads((out / "manifest.json").read_text())
     counts = {k: v["count"] for k, v in man["warnings"].items()}
     line = [x for x in r.output.splitlines() if x.startswith("estimate: ")][-1]

@@ -4,14 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-#: the simulator's depth and AHRS are on by default, and estimate copies their samples
-OUTPUTS = (
-    "sonar_estimates.csv",
-    "camera_estimates.csv",
-    "manifest.json",
-    "depth.csv",
-    "attitude.csv",
-)
+OUTPUTS = ("sonar_estimates.csv", "camera_estimates.csv", "manifest.json")
+#: what estimate adds where the input has depth / attitude samples (a simulated dive does)
+NAV_OUTPUTS = ("depth.csv", "attitude.csv")
 
 
 def tiny_mission(out: Path, duration_s: float = 1.0, seed: int = 3) -> Path:
