@@ -247,7 +247,7 @@ def test_run_with_depth_and_attitude(tmp_path: Path, scenario: str, seed: int) -
     rows = {}
     for name, folder in folders.items():
         tr = read_trajectory(folder / "trajectory.csv", folder / "trajectory_cov.npy")
-        i = np.clip(np.searchsorted(gt.t, tr.t), 0, len(gt.t) - 1)
+        i = np.clip(np.searchsorted(gt.t, tr.t - 1e-6), 0, len(gt.t) - 1)  # same frame times
         assert np.abs(gt.t[i] - tr.t).max() < 1e-6
         e = _errors(tr, gt.t[i], gt.positions_xyz[i], gt.orientations_rpy[i])
         e["drift_pct"] = m["trajectories"][name]["evaluation"]["drift"]["final_pct"]
