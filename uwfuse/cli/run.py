@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from uwfuse.cli.campaign import backend_options, run_many
+from uwfuse.cli.fuse import parse_sensors
 from uwfuse.cli.options import (
     camera_topic_option,
     config_option,
@@ -49,6 +50,15 @@ log = logging.getLogger("uwfuse")
     help="Continue a failed or interrupted run from its checkpoints (in .RUN_DIR.partial/ "
     "beside RUN_DIR; same input, config and options).",
 )
+@click.option(
+    "--sensors",
+    callback=parse_sensors,
+    default=None,
+    help="Sensors of the fused run, any of sonar,camera,depth,attitude with sonar or camera "
+    "among them (default: every one the input has). Named here, depth or attitude must be "
+    "there. The baselines sonar, camera (and, with depth or attitude, sonar+camera and each "
+    "single sensor with them) are fused beside it.",
+)
 @origin_option
 @workers_option
 @backend_options
@@ -65,6 +75,7 @@ def command(
     ground_truth,
     resume,
     origin,
+    sensors,
     workers,
     scheduler,
     cluster,
@@ -90,6 +101,8 @@ def command(
             raise click.UsageError("--ground-truth takes one input (each dive has its own)")
         if len(inputs) > 1 and origin is not None:
             raise click.UsageError("--origin takes one input (each dive has its own)")
+        if sensors is not None:
+            raise click.UsageError("--sensors takes one input (a campaign fuses what it finds)")
         run_many(list(inputs), run_dir, workers, scheduler, cluster, worker_memory,
                  config_path, ground_truth, camera_topic, sonar_topic, overwrite,
                  origin)  # fmt: skip
@@ -99,7 +112,8 @@ def command(
     m = run_mission(
         input_path, run_dir, config_path=config_path, ground_truth=ground_truth,
         workers=workers, overwrite=overwrite, progress=show_progress(ctx),
-        camera_topic=camera_topic, sonar_topic=sonar_topic, resume=resume, origin=origin,
+        camera_topic=camera_topic, sonar_topic=sonar_topic, resume=resume, sensors=sensors,
+        origin=origin,
     )  # fmt: skip
     t = m["stage_timings"]
     log.info(

@@ -10,6 +10,7 @@ mission/
                or Blueprint Oculus .raw files (uwfuse.io.oculus)
   sonar.yaml   range_min_m, range_max_m, fov_deg, T_body_sensor
   ground_truth.csv   optional (t, x_m, y_m, z_m, roll_deg, pitch_deg, yaw_deg)
+  depth.csv, attitude.csv   optional navigation samples (uwfuse.io.nav_inputs)
 ```
 Times in the CSVs are float seconds; records carry integer nanoseconds.
 """
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Iterator
+from dataclasses import replace
 from functools import cached_property, partial
 from pathlib import Path
 from typing import Any
@@ -37,13 +39,14 @@ from uwfuse.io.frames import (
     no_stream_error,
 )
 from uwfuse.io.images import OversizedImage, check_pixels, read_image_file, to_gray
+from uwfuse.io.nav_inputs import ATTITUDE_FILE, DEPTH_FILE, NavInputs, read_nav_dir
 from uwfuse.io.oculus import OculusStream
 from uwfuse.io.sensors import (
     camera_info_from_mapping,
     require_intrinsics,
     sonar_geometry_from_mapping,
 )
-from uwfuse.io.stamps import seconds_to_ns
+from uwfuse.io.stamps import offset_ns, seconds_to_ns
 from uwfuse.io.warnings import Warnings
 
 __all__ = ["FolderSource", "seconds_to_ns"]
@@ -110,7 +113,15 @@ class FolderSource:
     # -------------------------------------------------------------- camera index
     @cached_property
     def _camera(self) -> tuple[str, list[Path], np.ndarray] | None:
-        """(kind 'images'|'video', files, t_ns) or None when there is no camera."""
+        """(kind 'images'|'video', files, t_ns + ``[input] camera_time_offset_s``) or None
+        when there is no camera."""
+        cam = self._camera_files
+        if cam is None:
+            return None
+        return cam[0], cam[1], cam[2] + offset_ns(self.cfg.camera_time_offset_s)
+
+    @cached_property
+    def _camera_files(self) -> tuple[str, list[Path], np.ndarray] | None:
         d = self._cam_dir
         if not d.is_dir():
             return None
@@ -172,6 +183,12 @@ class FolderSource:
 
     @cached_property
     def _sonar(self) -> tuple[list[Path], np.ndarray] | None:
+        """(files, t_ns + ``[input] sonar_time_offset_s``) or None when there is no sonar."""
+        son = self._sonar_files
+        return None if son is None else (son[0], son[1] + offset_ns(self.cfg.sonar_time_offset_s))
+
+    @cached_property
+    def _sonar_files(self) -> tuple[list[Path], np.ndarray] | None:
         d = self._son_dir
         if not d.is_dir():
             return None
@@ -210,6 +227,24 @@ class FolderSource:
             out.append(
                 StreamInfo("sonar.yaml", "sonar_info", "yaml", 1, None, None, used=son is not None)
             )
+        nav = self.navigation()
+        for name, kind, rec in (
+            (DEPTH_FILE, "depth", nav.depth),
+            (ATTITUDE_FILE, "attitude", nav.attitude),
+        ):
+            if rec is not None:
+                t = rec.t_ns
+                out.append(
+                    StreamInfo(
+                        name,
+                        kind,
+                        "csv",
+                        len(t),
+                        int(t[0]) if len(t) else None,
+                        int(t[-1]) if len(t) else None,
+                        used=len(t) > 0,
+                    )  # fmt: skip
+                )
         gt = self.root / "ground_truth.csv"
         if gt.exists():
             g = self.ground_truth()
@@ -350,7 +385,9 @@ class FolderSource:
         geom = self.sonar_geometry()
         a, b = _window(t, start_ns, end_ns)
         if self._oculus is not None:
-            yield from self._oculus.iter_frames(a, b)
+            off = offset_ns(self.cfg.sonar_time_offset_s)
+            for fr in self._oculus.iter_frames(a, b):
+                yield fr if off == 0 else replace(fr, t_ns=fr.t_ns + off)
             return
         for i in range(a, b):
             img = self._read_frame(files[i], int(t[i]))
@@ -370,6 +407,14 @@ class FolderSource:
         except InputError as e:
             self.warnings.add("skipped_frames", t_ns, f"{e}; frame skipped")
         return None
+
+    @cached_property
+    def _navigation(self) -> NavInputs:
+        return read_nav_dir(self.root)
+
+    def navigation(self) -> NavInputs:
+        """The folder's ``depth.csv`` / ``attitude.csv`` (None where absent)."""
+        return self._navigation
 
     def ground_truth(self) -> GroundTruth | None:
         p = self.root / "ground_truth.csv"
