@@ -47,7 +47,7 @@ REMOVED = {
     "estimate.camera.planar_check": "always on",
     "estimate.camera.planar_ratio": "uwfuse.estimate.camera.PLANAR_RATIO",
     "estimate.camera.rotation_given_direction": "always on",
-    "estimate.camera.direction_baseline_frames": "uwfuse.estimate.camera.DIRECTION_BASELINE_FRAMES",
+    "estimate.camera.direction_baseline_frames": "uwfuse.estimate.camera.DIRECTION_BASELINE_S",
     "estimate.camera.max_depth_baselines": "uwfuse.estimate.camera.MAX_DEPTH_BASELINES",
     "estimate.camera.min_parallax_px": "uwfuse.estimate.camera.MIN_PARALLAX_PX",
     "sim.world.grid_res_m": "uwfuse.sim.world.GRID_RES_M",

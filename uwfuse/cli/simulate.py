@@ -36,6 +36,18 @@ def _parse_size(ctx, param, value: str | None):
     return w, h
 
 
+def _camera_overrides(size, fps, mount) -> dict:
+    """The ``[sim.camera]`` keys the options set."""
+    cam: dict = {}
+    if size is not None:
+        cam.update(width=size[0], height=size[1])
+    if fps is not None:
+        cam["fps"] = fps
+    if mount is not None:
+        cam["mount"] = mount
+    return cam
+
+
 @click.command(name="simulate")
 @click.argument("out", type=click.Path(file_okay=False, path_type=str))
 @click.option(
@@ -68,6 +80,19 @@ def _parse_size(ctx, param, value: str | None):
     help="Camera image size WIDTHxHEIGHT, px.  [default: 640x480]",
 )
 @click.option(
+    "--camera-fps",
+    type=FiniteFloat(min=0, min_open=True, max=1000),
+    default=None,
+    help="Camera frame rate, frames/s.  [default: 30]",
+)
+@click.option(
+    "--camera-mount",
+    type=click.Choice(["auto", "up", "down", "forward"]),
+    default=None,
+    help="Where the camera looks: up at ice / down at a seafloor (auto), or forward, "
+    "tilted toward the surface by sim.camera.forward_tilt_deg.  [default: auto]",
+)
+@click.option(
     "--surface",
     type=click.Choice(["ice", "seafloor"]),
     default=None,
@@ -98,6 +123,8 @@ def command(
     fmt,
     seed,
     camera_size,
+    camera_fps,
+    camera_mount,
     surface,
     workers,
     config_path,
@@ -129,8 +156,9 @@ def command(
         top["seed"] = seed
     if surface is not None:
         top["surface"] = surface
-    if camera_size is not None:
-        top["camera"] = {"width": camera_size[0], "height": camera_size[1]}
+    cam = _camera_overrides(camera_size, camera_fps, camera_mount)
+    if cam:
+        top["camera"] = cam
     if top:
         cfg = cfg.replace(**top)
     cfg.validate()

@@ -5,17 +5,20 @@ Each frame becomes a tracking image (:mod:`uwfuse.estimate.camera_image`). Corne
 (Shi–Tomasi) are tracked from frame to frame with pyramidal LK and a forward–backward check
 (:mod:`uwfuse.estimate.tracking`); tracks are kept and corners re-detected only
 when fewer than ``REDETECT_BELOW`` survive (and at every ``reset_period_s`` boundary of stream
-time, which makes the result independent of how ``--workers`` split the stream). Per pair, the
+time, which makes the result independent of how ``--workers`` split the stream). Where LK
+keeps less than ``RETRACK_BELOW`` of the tracks (a flow beyond its pyramid's reach: a low
+frame rate, a fast turn), they are tracked again from a guess out of descriptor matches
+(:func:`~uwfuse.estimate.tracking.guess_flow`). Per pair, the
 tracked points are undistorted to normalised coordinates, Nistér's 5-point algorithm runs in
 RANSAC (``cv2.findEssentialMat``; OpenCV's USAC "accurate" variant: 5-point minimal
 samples plus local optimisation, which on rendered pairs halves the rotation error of plain
 RANSAC) and ``cv2.recoverPose`` picks the (R, t) with points in front of both cameras. (R, t)
 is refined on the Sampson error (:mod:`uwfuse.estimate.essential`); the direction written is a
-chord's over up to ``DIRECTION_BASELINE_FRAMES`` frames, and the pair's rotation is refined once
-more with its direction held at the chord's: the pair's own direction is noisy at video rates
+chord's over up to ``DIRECTION_BASELINE_S`` of stream time, and the pair's rotation is refined
+once more with its direction held at the chord's: the pair's own direction is noisy at video rates
 and its rotation absorbs that noise (roll for sway). The chord is the one centred on the pair (the
 trailing chord of a pair up to half a baseline later, ``direction_centred``), so a pair's
-motion is final only that many frames later: :meth:`CameraTracker.step` hands out the pairs
+motion is final only that much later: :meth:`CameraTracker.step` hands out the pairs
 that are, :meth:`CameraTracker.flush` the rest.
 
 Signs: OpenCV's ``(R, t)`` maps points from camera-0 to camera-1 coordinates
@@ -47,7 +50,14 @@ from uwfuse.estimate.essential import (
     robust_cost,
     sampson_px,
 )
-from uwfuse.estimate.tracking import Corners, Flow, detect_corners, track_lk_status
+from uwfuse.estimate.tracking import (
+    Corners,
+    Flow,
+    Guide,
+    detect_corners,
+    guess_flow,
+    track_lk_status,
+)
 from uwfuse.geometry import matrix_to_rpy
 from uwfuse.io.frames import CameraFrame, CameraInfo
 
@@ -56,13 +66,21 @@ CORNERS = Corners()
 FLOW = Flow()
 #: re-detect corners when fewer tracks than this survive
 REDETECT_BELOW = 200
+#: track a pair again from descriptor matches (GUIDE) when LK keeps less than this fraction
+#: of the tracks offered
+RETRACK_BELOW = 0.5
+GUIDE = Guide()
 #: the 5-point RANSAC's confidence (``cv2.findEssentialMat(method=cv2.USAC_ACCURATE)``)
 RANSAC_CONFIDENCE = 0.999
 #: a scene counts as planar (its planar twin resolved through the homography's
 #: decomposition) when the homography keeps this fraction of the 5-point inliers
 PLANAR_RATIO = 0.8
-#: translation direction over a trailing baseline of up to this many frames
-DIRECTION_BASELINE_FRAMES = 20
+#: translation direction over a trailing chord of the pairs within this much stream time, s
+#: (a pair counts while the chord spans at most this plus half the latest pair: 20 pairs at
+#: 30 frames/s, 3 at 5, the pair alone at 2 or fewer)
+DIRECTION_BASELINE_S = 2.0 / 3.0
+#: a chord spans at most this many pairs (the track history kept: 40 pairs at 60 frames/s)
+MAX_CHORD_PAIRS = 64
 #: cheirality test: points beyond this many baselines count as at infinity
 MAX_DEPTH_BASELINES = 10000.0
 #: median flow below this (px) means "no parallax": rotation only, translation unknown
@@ -144,7 +162,7 @@ class CameraTracker:
     def reset(self) -> None:
         self.prev: np.ndarray | None = None
         self.prev_t: int | None = None
-        L = DIRECTION_BASELINE_FRAMES
+        L = MAX_CHORD_PAIRS
         #: track positions (N, L + 1, 2) at the last L + 1 frames (NaN: not tracked then);
         #: column −1 is the latest frame
         self.hist = np.full((0, L + 1, 2), np.nan)
@@ -182,7 +200,7 @@ class CameraTracker:
     def step(self, frame: CameraFrame) -> list[CameraMotion]:
         """Track ``frame``; the pairs whose motion is now final, in time order (none for the
         first frame; with ``direction_centred`` a good pair is final once the chord centred on
-        it is known, up to half a baseline of frames later: :meth:`flush` hands out the rest)."""
+        it is known, up to half a baseline later: :meth:`flush` hands out the rest)."""
         img = prepare_image(frame.image, self.cfg)
         if self.prev is None:
             self.prev, self.prev_t = img, frame.t_ns
@@ -216,7 +234,8 @@ class CameraTracker:
         period began): the next pair starts its chord afresh, its twin choice from the
         assumed direction of travel (``cold_start_direction``); the pairs waiting for a
         centred chord take the best one the chain has."""
-        self.rots: list[np.ndarray] = []  # points-move rotations of the last L pairs
+        self.rots: list[np.ndarray] = []  # points-move rotations of the chord's pairs
+        self._rot_t0: list[int] = []  # their start times, ns
         #: camera-motion direction of the last good pair, camera frame at the next pair's t0
         self.t_prior: np.ndarray | None = self._t_cold
         self._finish_chain()
@@ -292,6 +311,12 @@ class CameraTracker:
             self._break_chain()
             return CameraMotion.failed(t0, t1)
         good, p1 = track_lk_status(img0, img1, self.pts, FLOW)
+        if np.count_nonzero(good) < RETRACK_BELOW * len(good):
+            guess = guess_flow(img0, img1, self.pts, GUIDE)
+            if guess is not None:
+                g2, q1 = track_lk_status(img0, img1, self.pts, FLOW, None, guess, True)
+                if np.count_nonzero(g2) > np.count_nonzero(good):
+                    good, p1 = g2, q1
         a = self.hist[good, -1]
         b = p1[good]
         nb = self._undistort(b)  # kept in the history: the next pair's na, the chord's ends
@@ -338,7 +363,7 @@ class CameraTracker:
         if ninl < c.min_inliers:
             self._break_chain()
             return CameraMotion.failed(t0, t1, n)
-        self.rots = (self.rots + [R])[-(self.hist.shape[1] - 1) :]
+        self._trim_chord(R, t0, t1)
         t_cam, k = self._chord_direction(R, t, thr)
         R_pair = R
         if c.refine_iterations > 0:
@@ -351,13 +376,26 @@ class CameraTracker:
         self._queue(_Pending(t0, t1, R_pair, na_in, nb_in, ninl, n, t_cam, R), k)
         return None
 
+    def _trim_chord(self, R: np.ndarray, t0: int, t1: int) -> None:
+        """Add the pair (t0, t1) (ns) with rotation ``R`` to the chord; keep the trailing pairs
+        it spans within ``DIRECTION_BASELINE_S`` plus half this pair (at most
+        ``MAX_CHORD_PAIRS``)."""
+        self.rots.append(R)
+        self._rot_t0.append(t0)
+        span_ns = int(round(DIRECTION_BASELINE_S * 1e9)) + (t1 - t0) // 2
+        n = 1
+        most = min(len(self._rot_t0), MAX_CHORD_PAIRS)
+        while n < most and t1 - self._rot_t0[-n - 1] <= span_ns:
+            n += 1
+        self.rots, self._rot_t0 = self.rots[-n:], self._rot_t0[-n:]
+
     def _chord_direction(self, R: np.ndarray, t: np.ndarray, thr: float) -> tuple[np.ndarray, int]:
         """Camera translation direction of the latest pair, in the camera frame at t0, and the
         number of pairs its chord spans (1: the pair's own direction).
 
         The pair's own direction is poorly conditioned at video rates (a 2 cm step at 8 m is
         ~1 px of parallax, easily traded for a little rotation), so it is re-estimated over a
-        trailing baseline of up to ``DIRECTION_BASELINE_FRAMES`` frames from the tracks kept
+        trailing baseline of up to ``DIRECTION_BASELINE_S`` from the tracks kept
         that long: (R, t) of frames a → now refined on the Sampson error from the chained
         pair rotations; assuming a constant velocity in the moving frame over the baseline,
         the chord is the sum of the steps rotated by the chained rotations, which is solved

@@ -107,11 +107,11 @@ class CameraConfig:
     #: Gauss–Newton iterations refining (R, t) on the Sampson error of the inliers (0 = off)
     refine_iterations: int = 8
     #: write for each pair the direction of the chord centred on it (the trailing chord of the
-    #: pair up to half a baseline later; the baseline: camera.DIRECTION_BASELINE_FRAMES), its
-    #: rotation held at that direction, instead of its
+    #: pair up to half a baseline later; the baseline: camera.DIRECTION_BASELINE_S of stream
+    #: time), its rotation held at that direction, instead of its
     #: own trailing chord: a manoeuvre turns the direction of travel in the body frame, which
     #: a trailing chord follows half a baseline late. A pair's motion is then written up to
-    #: half a baseline of frames later
+    #: half a baseline later
     direction_centred: bool = True
     #: fewer inliers than this (after cheirality): failure
     min_inliers: int = 15

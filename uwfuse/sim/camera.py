@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from uwfuse.geometry import make_T
-from uwfuse.sim.config import CAMERA_DOWN_R, CAMERA_UP_R, SimConfig
+from uwfuse.sim.config import CAMERA_DOWN_R, CAMERA_UP_R, SimConfig, camera_forward_r
 from uwfuse.sim.world import World
 
 #: ray casting runs on a grid this many px apart, bilinear in between
@@ -27,10 +27,13 @@ RAYCAST_STEP = 6
 def camera_T_body_sensor(cfg: SimConfig) -> np.ndarray:
     """4×4 pose of the camera optical frame in the body frame."""
     c = cfg.camera
+    mount = c.mount if c.mount != "auto" else ("up" if cfg.surface == "ice" else "down")
     if c.R_body_sensor is not None:
         R = np.asarray(c.R_body_sensor, float)
+    elif mount == "forward":
+        R = camera_forward_r(c.forward_tilt_deg, cfg.surface)
     else:
-        R = np.asarray(CAMERA_UP_R if cfg.surface == "ice" else CAMERA_DOWN_R, float)
+        R = np.asarray(CAMERA_UP_R if mount == "up" else CAMERA_DOWN_R, float)
     return make_T(R, np.asarray(c.t_body_sensor_m, float))
 
 

@@ -5,9 +5,10 @@ Frozen dataclasses, nested one table per part: ``[sim.world]``, ``[sim.vehicle]`
 ``_hz``); frames follow docs/design.md (world NED, body FRD, camera optical x right / y down /
 z out of the lens, sonar x along the fan's centre beam / y starboard / z down).
 
-The CLI options ``--duration``, ``--scenario``, ``--seed``, ``--camera-size`` and
-``--surface`` override the matching keys of a ``--config`` file. Each class's ``RANGES``
-gives the valid interval of its numbers (``uwfuse.config``).
+The CLI options ``--duration``, ``--scenario``, ``--seed``, ``--camera-size``,
+``--camera-fps``, ``--camera-mount`` and ``--surface`` override the matching keys of a
+``--config`` file. Each class's ``RANGES`` gives the valid interval of its numbers
+(``uwfuse.config``).
 """
 
 from __future__ import annotations
@@ -32,6 +33,16 @@ CAMERA_UP_R = ((0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, -1.0))
 #: R_body_optical of a camera looking down (optical z = body +z): image right = starboard,
 #: image up = forward.
 CAMERA_DOWN_R = ((0.0, -1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+
+
+def camera_forward_r(tilt_deg: float, surface: str) -> np.ndarray:
+    """R_body_optical of a forward-looking camera (image right = starboard) whose optical
+    axis is pitched ``tilt_deg`` from body +x toward the surface: up (body −z) under ice, down
+    (body +z) over a seafloor. 0: level, looking straight ahead."""
+    a = np.radians(tilt_deg) * (-1.0 if surface == "ice" else 1.0)  # optical z's body z
+    z = np.array([np.cos(a), 0.0, np.sin(a)])  # optical axis, body frame
+    x = np.array([0.0, 1.0, 0.0])  # image right: starboard
+    return np.column_stack([x, np.cross(z, x), z]) + 0.0  # (no −0.0 in camera.yaml)
 
 
 @dataclass(frozen=True)
@@ -139,6 +150,7 @@ class CameraConfig:
         "cy": "[-1e6, 1e6]",
         "distortion": "[-100, 100]",
         "R_body_sensor": "[-1, 1]",
+        "forward_tilt_deg": "[-90, 90]",
         "t_body_sensor_m": "[-100, 100]",
         "jpeg_quality": "[1, 100]",
         "attenuation_per_m": "[0, 10]",
@@ -164,8 +176,15 @@ class CameraConfig:
     cy: float | None = None
     #: OpenCV order (k1, k2, p1, p2, k3).
     distortion: tuple[float, ...] = (-0.08, 0.02, 0.0004, -0.0003, 0.0)
-    #: Rotation body → optical frame columns (3×3); None: looking up at ice, down at seafloor.
+    #: Rotation body → optical frame columns (3×3); None: from ``mount``.
     R_body_sensor: tuple[tuple[float, float, float], ...] | None = None
+    #: Where the camera looks when ``R_body_sensor`` is unset: "auto" (up at ice, down at a
+    #: seafloor), "up", "down", or "forward" (pitched ``forward_tilt_deg`` toward the surface).
+    mount: Literal["auto", "up", "down", "forward"] = "auto"
+    #: Forward camera: its optical axis pitched this far from straight ahead toward the
+    #: surface (up at ice, down at a seafloor), deg; a level camera under ice sees the ice
+    #: only far ahead, at grazing incidence, and open water below the horizon.
+    forward_tilt_deg: float = 45.0
     #: Lens position in the body frame, m (FRD).
     t_body_sensor_m: tuple[float, float, float] = (0.4, 0.0, -0.15)
     #: MCAP image message: "png" or "jpeg" CompressedImage, or "raw" sensor_msgs/Image.
