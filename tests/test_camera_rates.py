@@ -59,6 +59,27 @@ def test_chord_spans_two_thirds_of_a_second_at_any_rate() -> None:
         assert len(tr.rots) == want, fps
 
 
+def test_simulate_camera_fps_and_mount_options() -> None:
+    """``simulate --camera-fps --camera-mount`` set the keys; the forward camera's optical
+    axis is pitched 45° up at the ice (45° down at a seafloor), image right to starboard."""
+    from uwfuse.cli.main import cli
+    from uwfuse.sim.camera import camera_T_body_sensor
+
+    args = ["simulate", "unused", "--show-config", "--camera-fps", "5", "--camera-mount", "forward"]
+    r = CliRunner().invoke(cli, args)
+    assert r.exit_code == 0, r.output
+    assert "fps = 5.0" in r.output and 'mount = "forward"' in r.output
+    s = np.sqrt(0.5)
+    for surface, z in (("ice", -s), ("seafloor", s)):
+        cfg = SimConfig(surface=surface).replace(camera={"mount": "forward"})
+        R = camera_T_body_sensor(cfg)[:3, :3]
+        np.testing.assert_allclose(R[:, 2], [s, 0.0, z], atol=1e-12)  # optical axis
+        np.testing.assert_allclose(R[:, 0], [0.0, 1.0, 0.0], atol=1e-12)  # image right
+        assert np.linalg.det(R) == pytest.approx(1.0)
+    up = camera_T_body_sensor(SimConfig().replace(camera={"mount": "up"}))[:3, :3]
+    np.testing.assert_allclose(up[:, 2], [0.0, 0.0, -1.0])
+
+
 def _render(scene: Scene, T_wb: np.ndarray, index: int, log_gain=None) -> tuple[np.ndarray, float]:
     S, lg = scene.camera.signal(T_wb)
     g = scene.camera.next_gain(log_gain, lg)
