@@ -291,6 +291,22 @@ def test_inspect_describes_the_stream(tmp_path):
     assert "estimate would use: camera none, sonar sonar/" in r.output
 
 
+def test_inspect_lists_untimed_v1_pings_and_estimate_says_what_to_give(tmp_path):
+    """V1 pings without times.csv or ping_rate_hz: inspect lists them (exit 0) with what is
+    missing; estimate exits 1 naming it."""
+    m = _mission(tmp_path / "m", _data(THREE).read_bytes(), None)
+    r = CliRunner().invoke(cli, ["inspect", str(m)])
+    assert r.exit_code == 0, r.output
+    row = next(ln for ln in r.output.splitlines() if ln.startswith("sonar/ "))
+    assert row.split()[-4:] == ["3", "-", "-", "-"], row
+    assert "703 ranges × 2.842 mm (to 1.998 m), 8-bit, no gains" in r.output
+    assert "sonar/: V1 SimplePingResult pings carry no time" in r.output
+    assert "estimate would use: camera none, sonar none" in r.output
+    r = CliRunner().invoke(cli, ["estimate", str(m), "-o", str(tmp_path / "est")])
+    assert r.exit_code == 1, r.output
+    assert "ping_000.raw: V1 SimplePingResult pings carry no time" in r.output
+
+
 # ------------------------------------------------------------------------ estimate
 def test_estimate_on_the_static_pings_is_near_zero(tmp_path):
     """Sonar-only folder (no camera/): the near-static sonar's three pings."""

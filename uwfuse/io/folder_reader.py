@@ -199,7 +199,10 @@ class FolderSource:
                     "camera.yaml", "camera_info", "yaml", 1, None, None, used=cam is not None
                 )
             )
-        son = self._sonar
+        oc = self._oculus
+        son = self._sonar if oc is None or oc.timed else None
+        if oc is not None and not oc.timed:  # listed untimed: estimate says what to give
+            out.append(StreamInfo("sonar/", "sonar", oc.describe(), len(oc.pings), None, None))
         if son is not None:
             files, t = son
             layout = str((self._son_yaml or {}).get("layout", "polar"))

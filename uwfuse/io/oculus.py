@@ -223,13 +223,15 @@ class OculusStream:
                 self._geoms[k] = SonarGeometry(r, b, T, vertical_aperture_rad=ap)
         idx, t, self.time_source = self._times(pings, yaml_path.parent / "sonar", read_times)
         self.pings = [pings[i] for i in idx]
-        self.t_ns = t
+        #: None for untimed (V1) pings: :attr:`time_source` then says what is missing
+        self._t_ns = t
         self.geometry = self._geoms[_geometry_key(self.pings[0])]
 
     def _times(
         self, pings: list[OculusPing], d: Path, read_times: Callable
-    ) -> tuple[list[int], np.ndarray, str]:
-        """(ping indices kept, their times ns, where the times came from)."""
+    ) -> tuple[list[int], np.ndarray | None, str]:
+        """(ping indices kept, their times ns, where the times came from); times None and
+        the text what to give for V1 pings with neither times.csv nor ping_rate_hz."""
         y = self._yaml
         times = d / "times.csv"
         if times.exists():
@@ -255,10 +257,11 @@ class OculusStream:
             return list(range(len(pings))), t, "sonar.yaml ping_rate_hz"
         v1 = next((p for p in pings if p.version == 1), None)
         if v1 is not None:
-            raise InputError(
+            why = (
                 f"{v1.path}: V1 SimplePingResult pings carry no time of a documented unit; give "
                 f"sonar/times.csv (ping, t) or ping_rate_hz (and start_time) in sonar.yaml"
             )
+            return list(range(len(pings))), None, why
         t = np.array([p.time_ns for p in pings], dtype=np.int64) + round(t0 * 1e9)
         back = np.nonzero(np.diff(t) <= 0)[0]
         if len(back):
@@ -268,6 +271,18 @@ class OculusStream:
                 f"follow the previous ping's; give sonar/times.csv (ping, t)"
             )
         return list(range(len(pings))), t, "pingStartTime (V2)"
+
+    @property
+    def timed(self) -> bool:
+        """The pings have times (else :attr:`t_ns` is an :class:`InputError` saying why)."""
+        return self._t_ns is not None
+
+    @property
+    def t_ns(self) -> np.ndarray:
+        """(n,) int64 ns of the pings."""
+        if self._t_ns is None:
+            raise InputError(self.time_source)
+        return self._t_ns
 
     @property
     def ping_files(self) -> list[Path]:
@@ -295,8 +310,10 @@ class OculusStream:
                 f"{p.n_ranges * p.range_resolution_m:.3f} m), {8 * p.data_size}-bit, "
                 f"{'gains per range (not applied)' if p.has_gain else 'no gains'}, "
                 f"{p.frequency_hz / 1e6:.2f} MHz, sound speed {p.speed_of_sound_mps:.2f} m/s; "
-                f"times from {self.time_source}"
+                + (f"times from {self.time_source}" if self.timed else "no times")
             )
+        if not self.timed:
+            out.append(self.time_source.split(": ", 1)[-1])
         return out
 
     def iter_frames(self, a: int, b: int) -> Iterator[SonarFrame]:
