@@ -1,17 +1,8 @@
 """ROS 2 MCAP reader (``mcap`` + ``mcap-ros2-support``), streaming one message at a time.
 
-Topics are found by schema name (payloads decoded in :mod:`uwfuse.io.ros_messages`):
-
-- camera: ``sensor_msgs/msg/Image`` or ``sensor_msgs/msg/CompressedImage``; intrinsics from
-  ``sensor_msgs/msg/CameraInfo`` (K, D, plumb_bob); an Image topic whose name contains "sonar"
-  is taken as a sonar.
-- sonar: ``marine_acoustic_msgs/msg/ProjectedSonarImage``, or a Cartesian fan
-  ``sensor_msgs/msg/Image`` (BlueView ``image_mono``, mono16) with the geometry of the
-  ``[input.fan]`` config / ``uwfuse.sonar`` metadata.
-- ground truth: ``geometry_msgs/msg/PoseStamped`` (body FRD in world NED).
-
-Frame times: ``header.stamp``, or the log time where the stamp is zero. Extrinsics from the
-metadata records ``uwfuse.camera`` / ``uwfuse.sonar`` (keys as camera.yaml / sonar.yaml).
+Topics and frames as :mod:`uwfuse.io.ros_log_source` describes them; extrinsics and what
+else the messages lack from the metadata records ``uwfuse.camera`` / ``uwfuse.sonar`` (keys as
+camera.yaml / sonar.yaml).
 
 Chunks are read one at a time through :mod:`uwfuse.io.mcap_salvage` (log-time order, each
 CRC checked, its declared size capped by ``[input] max_chunk_mib``), every channel of a topic
@@ -21,57 +12,20 @@ dropped and counted (:mod:`uwfuse.io.stamps`).
 
 from __future__ import annotations
 
-import logging
-import math
-from collections.abc import Callable, Iterator
-from functools import cached_property
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from uwfuse.errors import InputError
 from uwfuse.io.config import InputConfig
-from uwfuse.io.frames import (
-    CameraFrame,
-    CameraInfo,
-    GroundTruth,
-    SonarFrame,
-    SonarGeometry,
-    no_stream_error,
-)
-from uwfuse.io.images import OversizedImage
-from uwfuse.io.mcap_channels import McapChannels
 from uwfuse.io.mcap_index import MAGIC, NeedScan, read_index
 from uwfuse.io.mcap_salvage import cached_scan, salvage_messages
-from uwfuse.io.ros_messages import (
-    CAMERA_INFO,
-    COMPRESSED,
-    IMAGE,
-    MALFORMED,
-    BadFrame,
-    camera_info_values,
-    decode_compressed,
-    decode_image,
-    decode_sonar,
-    ground_truth_from_poses,
-    stamp_ns,
-)
-from uwfuse.io.sensors import (
-    camera_info_from_mapping,
-    extrinsic_matrix,
-    number,
-    parse_metadata_values,
-    require_intrinsics,
-    sonar_geometry_from_mapping,
-)
-from uwfuse.io.stamps import in_stamp_order, outlier_fence
+from uwfuse.io.ros_log_source import RosLogSource
+from uwfuse.io.sensors import parse_metadata_values
 from uwfuse.io.warnings import Warnings
 
-log = logging.getLogger("uwfuse")
 
-
-class McapSource(McapChannels):
+class McapSource(RosLogSource):
     """An MCAP file opened for reading (implements :class:`~uwfuse.io.frames.Source`).
 
     Damaged files: with an intact summary (its CRC, and message-index times inside their
@@ -131,37 +85,7 @@ class McapSource(McapChannels):
         self.camera_topic = self._choose("camera", camera_topic)
         self.sonar_topic = self._choose("sonar", sonar_topic)
 
-    # -------------------------------------------------------------- Source API
-    def has_camera(self) -> bool:
-        return self.camera_topic is not None
-
-    def has_sonar(self) -> bool:
-        return self.sonar_topic is not None
-
-    def _fence(self, topic: str) -> tuple[float, float]:
-        """(lo, hi) log times (ns) outside which a message of ``topic`` is an outlier."""
-        fences = self._fences
-        if topic not in fences:
-            t = self._topic_times(topic)
-            fences[topic] = outlier_fence(t if t is not None else np.zeros(0), self.cfg)
-        return fences[topic]
-
-    def _times(self, topic: str | None, what: str) -> np.ndarray:
-        if topic is None:
-            raise no_stream_error(what, self.path, self.streams())
-        t = self._topic_times(topic)
-        if t is None:
-            t = np.asarray([lt for lt, _ in self._iter_raw(topic)], dtype=np.int64)
-        lo, hi = self._fence(topic)
-        return t[(t >= lo) & (t <= hi)]
-
-    def camera_times(self) -> np.ndarray:
-        """Log times (ns) of the camera messages (header stamps may differ slightly)."""
-        return self._times(self.camera_topic, "camera")
-
-    def sonar_times(self) -> np.ndarray:
-        return self._times(self.sonar_topic, "sonar")
-
+    # -------------------------------------------------------------- messages
     def _decoder(self, schema: Any) -> Any:
         dec = self._decoders.get(schema.id)
         if dec is None:
@@ -215,177 +139,11 @@ class McapSource(McapChannels):
             self.path, refs, cids, t0, self._size, self.warnings, self.cfg.max_chunk_bytes
         )
 
-    def _iter_window(self, topic: str, kind: str, start_ns: int | None, end_ns: int | None):
-        """(stamp, message) of ``topic`` with ``start_ns ≤ stamp < end_ns`` in stamp order:
-        read from ``start_ns - stamp_slack_s`` in log time, outliers, repeated and late
-        stamps dropped and counted (:mod:`uwfuse.io.stamps`)."""
-        slack = int(self.cfg.stamp_slack_s * 1e9)
-        lo, hi = self._fence(topic)
-        start_log = None if start_ns is None else max(0, start_ns - slack)
-        where = f"{self.path}: {topic}"
-
-        def items():
-            prev, same = None, 0
-            for log_t, msg in self._iter_raw(topic, start_log):
-                same = same + 1 if log_t == prev else 0
-                prev = log_t
-                key = f"{kind}:{log_t}" + (f"#{same}" if same else "")
-                t = stamp_ns(msg, log_t)
-                if not lo <= log_t <= hi or abs(t - log_t) > slack:
-                    self.warnings.add(
-                        "outlier_timestamp",
-                        key,
-                        f"{where}: {kind} frame stamped {t / 1e9:.9f} s at log time "
-                        f"{log_t / 1e9:.9f} s is far outside the stream's times (log "
-                        f"{lo / 1e9:.3f} … {hi / 1e9:.3f} s, stamp within "
-                        f"{self.cfg.stamp_slack_s:g} s of log time); dropped",
-                    )
-                    continue
-                yield log_t, t, key, msg
-                if end_ns is not None and log_t >= end_ns + slack:
-                    return
-
-        for t, _key, msg in in_stamp_order(items(), self.warnings, where, kind):
-            if (start_ns is None or t >= start_ns) and (end_ns is None or t < end_ns):
-                yield t, msg
-
     def _metadata_values(self, name: str) -> dict[str, Any] | None:
         d = self._metadata.get(name)
         return parse_metadata_values(d) if d is not None else None
 
-    @cached_property
-    def first_camera_shape(self) -> tuple[int, int]:
-        """(height, width) of the first readable camera frame."""
-        first = next(self.iter_camera(), None)
-        if first is None:
-            raise InputError(f"{self.path}: camera topic {self.camera_topic}: no readable frame")
-        h, w = first.image.shape[:2]
-        return h, w
-
-    @cached_property
-    def _camera_info(self) -> CameraInfo:
-        if self.camera_topic is None:
-            raise no_stream_error("camera", self.path, self.streams())
-        meta = self._metadata_values("uwfuse.camera") or {}
-        h, w = self.first_camera_shape
-        info_topic = self._camera_info_topic()
-        d = dict(meta)
-        m = next(self._iter_raw(info_topic), (None, None))[1] if info_topic else None
-        if info_topic is not None and m is None:
-            log.warning("%s: %s: no readable CameraInfo message", self.path, info_topic)
-        if m is not None:
-            d.update(camera_info_values(m, f"{self.path}: {info_topic}"))
-        elif "fx" not in meta:
-            require_intrinsics(
-                self.cfg,
-                f"{self.path}: camera {self.camera_topic}: no intrinsics (no "
-                f"{CAMERA_INFO} topic and no uwfuse.camera metadata)",
-            )
-        return camera_info_from_mapping(d, w, h, self.cfg, where=f"{self.path}: camera: ")
-
-    def camera_info(self) -> CameraInfo:
-        return self._camera_info
-
-    @cached_property
-    def _sonar_geometry(self) -> SonarGeometry:
-        before = {k: set(v) for k, v in self.warnings.items.items()}
-        first = next(self.iter_sonar(), None)
-        if first is None:
-            skipped = [
-                msg
-                for kind in ("skipped_frames", "oversized_frames")
-                for key, msg in self.warnings.items.get(kind, {}).items()
-                if key not in before.get(kind, set())
-            ]
-            if skipped:
-                raise InputError(
-                    f"{self.path}: sonar topic {self.sonar_topic}: none of its "
-                    f"{len(skipped)} messages is readable; the first: {skipped[0]}"
-                )
-            raise InputError(f"{self.path}: sonar topic {self.sonar_topic} has no messages")
-        return first.geometry
-
-    def sonar_geometry(self) -> SonarGeometry:
-        return self._sonar_geometry
-
-    def iter_camera(
-        self, start_ns: int | None = None, end_ns: int | None = None
-    ) -> Iterator[CameraFrame]:
-        """Grayscale camera frames with ``start_ns ≤ stamp < end_ns``."""
-        topic = self.camera_topic
-        if topic is None:
-            raise no_stream_error("camera", self.path, self.streams())
-        compressed = self._schema_name(self._cid(topic)) == COMPRESSED
-        i = 0
-        cap = self.cfg.max_image_pixels
-        decode = decode_compressed if compressed else decode_image
-        for t, msg in self._iter_window(topic, "camera", start_ns, end_ns):
-            where = f"{self.path}: {topic} at {t} ns"
-            img = self._decoded(t, where, decode, msg, where, cap)
-            if img is None:
-                continue
-            yield CameraFrame(i, t, img)
-            i += 1
-
-    def _decoded(self, t: int, where: str, decode: Callable[..., Any], *args: Any) -> Any:
-        """``decode(*args)``, or None with the frame at ``t`` (ns) counted in :attr:`warnings`
-        as ``oversized_frames`` or ``skipped_frames`` (a malformed message)."""
-        try:
-            return decode(*args)
-        except OversizedImage as e:
-            self.warnings.add("oversized_frames", t, f"{e}; frame skipped")
-        except MALFORMED as e:
-            e = e if isinstance(e, BadFrame) else BadFrame(f"{where}: malformed message: {e}")
-            self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
-        return None
-
-    def iter_sonar(
-        self, start_ns: int | None = None, end_ns: int | None = None
-    ) -> Iterator[SonarFrame]:
-        """Sonar pings with ``start_ns ≤ stamp < end_ns`` (polar, or a Cartesian fan image)."""
-        topic = self.sonar_topic
-        if topic is None:
-            raise no_stream_error("sonar", self.path, self.streams())
-        is_fan = self._schema_name(self._cid(topic)) == IMAGE
-        meta = self._metadata_values("uwfuse.sonar") or {}
-        T = extrinsic_matrix(
-            meta.get("T_body_sensor"), self.cfg.sonar_extrinsic, f"{self.path}: uwfuse.sonar: "
-        )
-        geom: SonarGeometry | None = None
-        i = -1
-        for t, msg in self._iter_window(topic, "sonar", start_ns, end_ns):
-            where = f"{self.path}: {topic} at {t} ns"
-            i += 1
-            if is_fan:
-                img = self._decoded(t, where, decode_image, msg, where, self.cfg.max_image_pixels)
-                if img is None:
-                    continue
-                if geom is None:
-                    geom = sonar_geometry_from_mapping(
-                        meta, img.shape[:2], self.cfg, where + ": ", self.cfg.sonar_image_layout
-                    )
-                yield SonarFrame(i, t, img, geom)
-                continue
-            decoded = self._decoded(t, where, decode_sonar, msg, where)
-            if decoded is None:
-                continue
-            img, ranges, bearings = decoded
-            if (
-                geom is None
-                or not np.array_equal(geom.ranges_m, ranges)
-                or not np.array_equal(geom.bearings_rad, bearings)
-            ):
-                if len(ranges) > 1 and np.any(np.diff(ranges) <= 0):
-                    raise InputError(f"{where}: ranges must increase")
-                tx = list(getattr(msg.ping_info, "tx_beamwidths", []) or [])
-                ap = (
-                    float(tx[0])
-                    if tx and tx[0] > 0
-                    else math.radians(number(meta, "vertical_aperture_deg", where + ": ", 20.0))
-                )
-                geom = SonarGeometry(ranges, bearings, T, vertical_aperture_rad=ap)
-            yield SonarFrame(i, t, img, geom)
-
-    def ground_truth(self) -> GroundTruth | None:
-        topic = self._best_topic("ground_truth", lambda t: ("ground_truth" not in t, t))
-        return None if topic is None else ground_truth_from_poses(self._iter_raw(topic))
+    def _sensor_keys(self, sensor: str) -> tuple[dict[str, Any] | None, str, str]:
+        """The metadata record ``uwfuse.<sensor>``."""
+        name = f"uwfuse.{sensor}"
+        return self._metadata_values(name), f"{self.path}: {name}: ", f"{name} metadata"

@@ -1,0 +1,298 @@
+"""A ROS log's topics as a :class:`~uwfuse.io.frames.Source`: the stream logic shared by the
+MCAP and the bag readers (:mod:`uwfuse.io.mcap_reader`, :mod:`uwfuse.io.bag_reader`).
+
+Topics are found by message type (payloads decoded in :mod:`uwfuse.io.ros_messages`):
+
+- camera: ``sensor_msgs/msg/Image`` or ``sensor_msgs/msg/CompressedImage``; intrinsics from
+  ``sensor_msgs/msg/CameraInfo`` (K, D, plumb_bob); an Image topic whose name contains "sonar"
+  is taken as a sonar.
+- sonar: ``marine_acoustic_msgs/msg/ProjectedSonarImage``, or a Cartesian fan
+  ``sensor_msgs/msg/Image`` (BlueView ``image_mono``, mono16) with the geometry of the
+  ``[input.fan]`` config / the log's sonar description.
+- ground truth: ``geometry_msgs/msg/PoseStamped`` (body FRD in world NED).
+
+Frame times: ``header.stamp``, or the log time where the stamp is zero. Extrinsics and what
+else the messages lack from the log's sensor descriptions (:meth:`RosLogSource._sensor_keys`:
+keys as camera.yaml / sonar.yaml), else the ``[input]`` config. Frames are yielded in
+header-stamp order with outliers, duplicates and late stamps dropped and counted
+(:mod:`uwfuse.io.stamps`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Iterator
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+
+from uwfuse.errors import InputError
+from uwfuse.io.config import InputConfig
+from uwfuse.io.frames import (
+    CameraFrame,
+    CameraInfo,
+    GroundTruth,
+    SonarFrame,
+    SonarGeometry,
+    no_stream_error,
+)
+from uwfuse.io.images import OversizedImage
+from uwfuse.io.mcap_channels import McapChannels
+from uwfuse.io.ros_messages import (
+    CAMERA_INFO,
+    COMPRESSED,
+    IMAGE,
+    MALFORMED,
+    BadFrame,
+    camera_info_values,
+    decode_compressed,
+    decode_image,
+    decode_sonar,
+    ground_truth_from_poses,
+    stamp_ns,
+)
+from uwfuse.io.sensors import (
+    camera_info_from_mapping,
+    extrinsic_matrix,
+    number,
+    require_intrinsics,
+    sonar_geometry_from_mapping,
+)
+from uwfuse.io.stamps import in_stamp_order, outlier_fence
+from uwfuse.io.warnings import Warnings
+
+log = logging.getLogger("uwfuse")
+
+
+class RosLogSource(McapChannels):
+    """The topics of a ROS log as a :class:`~uwfuse.io.frames.Source`.
+
+    Subclasses open the log and set what :class:`~uwfuse.io.mcap_channels.McapChannels`
+    needs, ``cfg`` and ``warnings``, and implement :meth:`_iter_raw` (decoded messages of a
+    topic in log-time order) and :meth:`_sensor_keys`."""
+
+    cfg: InputConfig
+    warnings: Warnings
+    _fences: dict[str, tuple[float, float]]
+
+    def _iter_raw(self, topic: str, start_log_ns: int | None = None) -> Iterator[tuple[int, Any]]:
+        """(log_time ns, decoded message) of ``topic`` in log-time order from ``start_log_ns``;
+        a message that cannot be decoded is skipped (warning ``skipped_frames``)."""
+        raise NotImplementedError
+
+    def _sensor_keys(self, sensor: str) -> tuple[dict[str, Any] | None, str, str]:
+        """What the log says of ``sensor`` ("camera" or "sonar") beyond its messages: (keys
+        as camera.yaml / sonar.yaml or None, prefix for messages about them, what to name
+        where none are found)."""
+        raise NotImplementedError
+
+    def tf_static_messages(self) -> list[tuple[int, Any]]:
+        """(log time ns, ``tf2_msgs/msg/TFMessage``) of the ``/tf_static`` topic, in log-time
+        order; empty where there is none."""
+        if self._topic_cid("/tf_static") is None:
+            return []
+        return list(self._iter_raw("/tf_static"))
+
+    # -------------------------------------------------------------- Source API
+    def has_camera(self) -> bool:
+        return self.camera_topic is not None
+
+    def has_sonar(self) -> bool:
+        return self.sonar_topic is not None
+
+    def _fence(self, topic: str) -> tuple[float, float]:
+        """(lo, hi) log times (ns) outside which a message of ``topic`` is an outlier."""
+        fences = self._fences
+        if topic not in fences:
+            t = self._topic_times(topic)
+            fences[topic] = outlier_fence(t if t is not None else np.zeros(0), self.cfg)
+        return fences[topic]
+
+    def _times(self, topic: str | None, what: str) -> np.ndarray:
+        if topic is None:
+            raise no_stream_error(what, self.path, self.streams())
+        t = self._topic_times(topic)
+        if t is None:
+            t = np.asarray([lt for lt, _ in self._iter_raw(topic)], dtype=np.int64)
+        lo, hi = self._fence(topic)
+        return t[(t >= lo) & (t <= hi)]
+
+    def camera_times(self) -> np.ndarray:
+        """Log times (ns) of the camera messages (header stamps may differ slightly)."""
+        return self._times(self.camera_topic, "camera")
+
+    def sonar_times(self) -> np.ndarray:
+        return self._times(self.sonar_topic, "sonar")
+
+    def _iter_window(self, topic: str, kind: str, start_ns: int | None, end_ns: int | None):
+        """(stamp, message) of ``topic`` with ``start_ns ≤ stamp < end_ns`` in stamp order:
+        read from ``start_ns - stamp_slack_s`` in log time, outliers, repeated and late
+        stamps dropped and counted (:mod:`uwfuse.io.stamps`)."""
+        slack = int(self.cfg.stamp_slack_s * 1e9)
+        lo, hi = self._fence(topic)
+        start_log = None if start_ns is None else max(0, start_ns - slack)
+        where = f"{self.path}: {topic}"
+
+        def items():
+            prev, same = None, 0
+            for log_t, msg in self._iter_raw(topic, start_log):
+                same = same + 1 if log_t == prev else 0
+                prev = log_t
+                key = f"{kind}:{log_t}" + (f"#{same}" if same else "")
+                t = stamp_ns(msg, log_t)
+                if not lo <= log_t <= hi or abs(t - log_t) > slack:
+                    self.warnings.add(
+                        "outlier_timestamp",
+                        key,
+                        f"{where}: {kind} frame stamped {t / 1e9:.9f} s at log time "
+                        f"{log_t / 1e9:.9f} s is far outside the stream's times (log "
+                        f"{lo / 1e9:.3f} … {hi / 1e9:.3f} s, stamp within "
+                        f"{self.cfg.stamp_slack_s:g} s of log time); dropped",
+                    )
+                    continue
+                yield log_t, t, key, msg
+                if end_ns is not None and log_t >= end_ns + slack:
+                    return
+
+        for t, _key, msg in in_stamp_order(items(), self.warnings, where, kind):
+            if (start_ns is None or t >= start_ns) and (end_ns is None or t < end_ns):
+                yield t, msg
+
+    @cached_property
+    def first_camera_shape(self) -> tuple[int, int]:
+        """(height, width) of the first readable camera frame."""
+        first = next(self.iter_camera(), None)
+        if first is None:
+            raise InputError(f"{self.path}: camera topic {self.camera_topic}: no readable frame")
+        h, w = first.image.shape[:2]
+        return h, w
+
+    @cached_property
+    def _camera_info(self) -> CameraInfo:
+        if self.camera_topic is None:
+            raise no_stream_error("camera", self.path, self.streams())
+        keys, _where, missing = self._sensor_keys("camera")
+        meta = keys or {}
+        h, w = self.first_camera_shape
+        info_topic = self._camera_info_topic()
+        d = dict(meta)
+        m = next(self._iter_raw(info_topic), (None, None))[1] if info_topic else None
+        if info_topic is not None and m is None:
+            log.warning("%s: %s: no readable CameraInfo message", self.path, info_topic)
+        if m is not None:
+            d.update(camera_info_values(m, f"{self.path}: {info_topic}"))
+        elif "fx" not in meta:
+            require_intrinsics(
+                self.cfg,
+                f"{self.path}: camera {self.camera_topic}: no intrinsics (no "
+                f"{CAMERA_INFO} topic and no {missing})",
+            )
+        return camera_info_from_mapping(d, w, h, self.cfg, where=f"{self.path}: camera: ")
+
+    def camera_info(self) -> CameraInfo:
+        return self._camera_info
+
+    @cached_property
+    def _sonar_geometry(self) -> SonarGeometry:
+        before = {k: set(v) for k, v in self.warnings.items.items()}
+        first = next(self.iter_sonar(), None)
+        if first is None:
+            skipped = [
+                msg
+                for kind in ("skipped_frames", "oversized_frames")
+                for key, msg in self.warnings.items.get(kind, {}).items()
+                if key not in before.get(kind, set())
+            ]
+            if skipped:
+                raise InputError(
+                    f"{self.path}: sonar topic {self.sonar_topic}: none of its "
+                    f"{len(skipped)} messages is readable; the first: {skipped[0]}"
+                )
+            raise InputError(f"{self.path}: sonar topic {self.sonar_topic} has no messages")
+        return first.geometry
+
+    def sonar_geometry(self) -> SonarGeometry:
+        return self._sonar_geometry
+
+    def iter_camera(
+        self, start_ns: int | None = None, end_ns: int | None = None
+    ) -> Iterator[CameraFrame]:
+        """Grayscale camera frames with ``start_ns ≤ stamp < end_ns``."""
+        topic = self.camera_topic
+        if topic is None:
+            raise no_stream_error("camera", self.path, self.streams())
+        compressed = self._schema_name(self._cid(topic)) == COMPRESSED
+        i = 0
+        cap = self.cfg.max_image_pixels
+        decode = decode_compressed if compressed else decode_image
+        for t, msg in self._iter_window(topic, "camera", start_ns, end_ns):
+            where = f"{self.path}: {topic} at {t} ns"
+            img = self._decoded(t, where, decode, msg, where, cap)
+            if img is None:
+                continue
+            yield CameraFrame(i, t, img)
+            i += 1
+
+    def _decoded(self, t: int, where: str, decode: Callable[..., Any], *args: Any) -> Any:
+        """``decode(*args)``, or None with the frame at ``t`` (ns) counted in :attr:`warnings`
+        as ``oversized_frames`` or ``skipped_frames`` (a malformed message)."""
+        try:
+            return decode(*args)
+        except OversizedImage as e:
+            self.warnings.add("oversized_frames", t, f"{e}; frame skipped")
+        except MALFORMED as e:
+            e = e if isinstance(e, BadFrame) else BadFrame(f"{where}: malformed message: {e}")
+            self.warnings.add("skipped_frames", t, f"{e}; frame skipped")
+        return None
+
+    def iter_sonar(
+        self, start_ns: int | None = None, end_ns: int | None = None
+    ) -> Iterator[SonarFrame]:
+        """Sonar pings with ``start_ns ≤ stamp < end_ns`` (polar, or a Cartesian fan image)."""
+        topic = self.sonar_topic
+        if topic is None:
+            raise no_stream_error("sonar", self.path, self.streams())
+        is_fan = self._schema_name(self._cid(topic)) == IMAGE
+        keys, keys_where, _missing = self._sensor_keys("sonar")
+        meta = keys or {}
+        T = extrinsic_matrix(meta.get("T_body_sensor"), self.cfg.sonar_extrinsic, keys_where)
+        geom: SonarGeometry | None = None
+        i = -1
+        for t, msg in self._iter_window(topic, "sonar", start_ns, end_ns):
+            where = f"{self.path}: {topic} at {t} ns"
+            i += 1
+            if is_fan:
+                img = self._decoded(t, where, decode_image, msg, where, self.cfg.max_image_pixels)
+                if img is None:
+                    continue
+                if geom is None:
+                    geom = sonar_geometry_from_mapping(
+                        meta, img.shape[:2], self.cfg, where + ": ", self.cfg.sonar_image_layout
+                    )
+                yield SonarFrame(i, t, img, geom)
+                continue
+            decoded = self._decoded(t, where, decode_sonar, msg, where)
+            if decoded is None:
+                continue
+            img, ranges, bearings = decoded
+            if (
+                geom is None
+                or not np.array_equal(geom.ranges_m, ranges)
+                or not np.array_equal(geom.bearings_rad, bearings)
+            ):
+                if len(ranges) > 1 and np.any(np.diff(ranges) <= 0):
+                    raise InputError(f"{where}: ranges must increase")
+                tx = list(getattr(msg.ping_info, "tx_beamwidths", []) or [])
+                ap = (
+                    float(tx[0])
+                    if tx and tx[0] > 0
+                    else math.radians(number(meta, "vertical_aperture_deg", where + ": ", 20.0))
+                )
+                geom = SonarGeometry(ranges, bearings, T, vertical_aperture_rad=ap)
+            yield SonarFrame(i, t, img, geom)
+
+    def ground_truth(self) -> GroundTruth | None:
+        topic = self._best_topic("ground_truth", lambda t: ("ground_truth" not in t, t))
+        return None if topic is None else ground_truth_from_poses(self._iter_raw(topic))
