@@ -19,6 +19,7 @@ from uwfuse.config import to_mapping
 from uwfuse.estimate.config import EstimateConfig
 from uwfuse.estimate.tasks import Task, TaskResult, run_task
 from uwfuse.io.atomic import atomic_open, input_files_outside, remove_tree
+from uwfuse.io.bag_reader import bag_sidecars, is_bag
 from uwfuse.io.sources import input_files
 
 log = logging.getLogger("uwfuse")
@@ -26,14 +27,16 @@ PARTIAL_DIR = ".partial"
 
 
 def input_fingerprint(path: str | Path, output: str | Path | None = None) -> list:
-    """(name, size, mtime_ns) of the input file or of every file of an input folder, but
-    the files of ``output`` (an output folder inside the input: see
-    :func:`~uwfuse.io.atomic.is_output_file`)."""
+    """(name, size, mtime_ns) of the input file (and a bag file's camera.yaml / sonar.yaml
+    beside it) or of every file of an input folder, but the files of ``output`` (an output
+    folder inside the input: see :func:`~uwfuse.io.atomic.is_output_file`)."""
     p = Path(path)
     out = []
-    for f in input_files_outside(input_files(p), output):
+    sidecars = bag_sidecars(p) if p.is_file() and is_bag(p) else []
+    for f in input_files_outside(input_files(p), output) + sidecars:
         st = f.stat()
-        out.append([str(f.relative_to(p)) if f != p else "", st.st_size, st.st_mtime_ns])
+        name = "" if f == p else f.name if f in sidecars else str(f.relative_to(p))
+        out.append([name, st.st_size, st.st_mtime_ns])
     return out
 
 

@@ -54,7 +54,7 @@ VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".npy")
 
 
-def _read_yaml(path: Path) -> dict[str, Any] | None:
+def read_yaml(path: Path) -> dict[str, Any] | None:
     import yaml
 
     if not path.exists():
@@ -100,8 +100,8 @@ class FolderSource:
         self.cfg = config
         self._cam_dir = self.root / "camera"
         self._son_dir = self.root / "sonar"
-        self._cam_yaml = _read_yaml(self.root / "camera.yaml")
-        self._son_yaml = _read_yaml(self.root / "sonar.yaml")
+        self._cam_yaml = read_yaml(self.root / "camera.yaml")
+        self._son_yaml = read_yaml(self.root / "sonar.yaml")
         self.warnings = Warnings()
 
     def __repr__(self) -> str:

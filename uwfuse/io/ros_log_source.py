@@ -284,7 +284,8 @@ class RosLogSource(McapChannels):
             ):
                 if len(ranges) > 1 and np.any(np.diff(ranges) <= 0):
                     raise InputError(f"{where}: ranges must increase")
-                tx = list(getattr(msg.ping_info, "tx_beamwidths", []) or [])
+                tx = getattr(msg.ping_info, "tx_beamwidths", None)
+                tx = [] if tx is None else list(tx)
                 ap = (
                     float(tx[0])
                     if tx and tx[0] > 0

@@ -1,0 +1,75 @@
+"""Message types of a bag for ``rosbags``' (de)serializers: one typestore per bag.
+
+Each connection's type is registered from the definition the bag carries (ROS 1 connection
+headers, rosbag2 ``message_definitions`` or MCAP schemas, ``msg`` or ``idl`` text); where it
+carries none (rosbag2 before Iron), from ``rosbags``' store of the distribution, else from
+uwfuse's own ``uwfuse/io/msgdefs`` (``marine_acoustic_msgs``). A type that cannot be had is
+recorded with the reason, so that only its topic fails, when it is read.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from uwfuse.io.ros_messages import normalize_schema
+
+#: the separator of concatenated IDL definitions in rosbag2 ``message_definitions``
+_IDL_SEPARATOR = "=" * 80 + "\n"
+
+
+def _types_of(conn: Any, ros1: bool, store_cache: dict[str, Any]) -> dict[str, Any]:
+    """The parse trees (``rosbags`` Typesdict) of ``conn``'s type and its dependencies."""
+    from rosbags.interfaces import MessageDefinitionFormat
+    from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+
+    fmt, text = conn.msgdef.format, conn.msgdef.data
+    if fmt == MessageDefinitionFormat.MSG and text:
+        return get_types_from_msg(text, conn.msgtype)
+    if fmt == MessageDefinitionFormat.IDL and text:
+        if not text.startswith(f"{_IDL_SEPARATOR}IDL: "):
+            return get_types_from_idl(text)
+        typs: dict[str, Any] = {}
+        for part in text.split(_IDL_SEPARATOR)[1:]:
+            typs.update(get_types_from_idl(part.split("\n", 1)[1]))
+        return typs
+    if "store" not in store_cache:
+        store_cache["store"] = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    store = store_cache["store"]
+    name = normalize_schema(conn.msgtype)
+    if name in store.fielddefs:
+        return get_types_from_msg(
+            store.generate_msgdef(name, ros_version=1 if ros1 else 2)[0], name
+        )
+    if not ros1:
+        from uwfuse.io.mcap_writer import schema_text
+
+        try:
+            return get_types_from_msg(schema_text(name), name)
+        except FileNotFoundError:
+            pass
+    raise LookupError(
+        f"type {conn.msgtype} has no definition in the bag, in rosbags' "
+        f"{'ROS1_NOETIC' if ros1 else 'ROS2_HUMBLE'} store or in uwfuse's msgdefs"
+    )
+
+
+def bag_typestore(connections: list[Any], ros1: bool) -> tuple[Any, dict[str, str]]:
+    """(``rosbags`` typestore with the types of ``connections``, message type → why it is
+    not in the store). ``ros1``: the bag is a ROS 1 bag (``Stores.ROS1_NOETIC`` for what it
+    lacks; else ``Stores.ROS2_HUMBLE``)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    types = get_typestore(Stores.EMPTY)
+    broken: dict[str, str] = {}
+    done: set[str] = set()
+    cache: dict[str, Any] = {}
+    # the bag's own definitions first: a fallback must not shadow one of them
+    for conn in sorted(connections, key=lambda c: not c.msgdef.data):
+        if conn.msgtype in done or conn.msgtype in broken:
+            continue
+        try:
+            types.register(_types_of(conn, ros1, cache))
+            done.add(conn.msgtype)
+        except Exception as e:  # the msg/idl parsers and register() raise several kinds
+            broken[conn.msgtype] = f"message type {conn.msgtype} unusable ({type(e).__name__}: {e})"
+    return types, broken
