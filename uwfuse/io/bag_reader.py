@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from uwfuse.errors import InputError
-from uwfuse.io.bag_types import bag_typestore
+from uwfuse.io.bag_types import bag_typestores
 from uwfuse.io.config import InputConfig
 from uwfuse.io.folder_reader import read_yaml
 from uwfuse.io.ros_log_source import RosLogSource
@@ -156,7 +156,7 @@ class BagSource(RosLogSource):
         if not conns:
             raise InputError(f"{self.path}: the bag has no topics")
         self._conns = {c.id: c for c in conns}
-        self._types, self._broken = bag_typestore(conns, self.ros1)
+        self._types = bag_typestores(conns, self.ros1)
         sids = {t: i for i, t in enumerate(sorted({c.msgtype for c in conns}), 1)}
         self._schemas = {i: _Schema(i, t) for t, i in sids.items()}
         self._channels = {c.id: _Channel(c.topic, sids[c.msgtype]) for c in conns}
@@ -179,13 +179,11 @@ class BagSource(RosLogSource):
         conns = [self._conns[c] for c in sorted(self._cids(topic))]
         if not conns:
             self._cid(topic)  # raises: no such topic
-        for c in conns:
-            if c.msgtype in self._broken:
-                raise InputError(f"{self.path}: {topic}: {self._broken[c.msgtype]}")
-        deserialize = self._types.deserialize_ros1 if self.ros1 else self._types.deserialize_cdr
-        rename = {
-            c.msgtype for c in conns if self.ros1 and normalize_schema(c.msgtype) == CAMERA_INFO
-        }
+        stores = {c.msgtype: self._types[c.msgtype] for c in conns}
+        for why in stores.values():
+            if isinstance(why, str):
+                raise InputError(f"{self.path}: {topic}: {why}")
+        ros1_names = {t for t in stores if self.ros1 and normalize_schema(t) == CAMERA_INFO}
         messages = self._reader.messages(connections=conns, start=start_log_ns)
         while True:
             try:
@@ -198,7 +196,11 @@ class BagSource(RosLogSource):
                     f"{' '.join(str(e).split())})"
                 ) from None
             try:
-                msg = deserialize(raw, conn.msgtype)
+                store = stores[conn.msgtype]
+                if self.ros1:
+                    msg = store.deserialize_ros1(raw, conn.msgtype)
+                else:
+                    msg = store.deserialize_cdr(raw, conn.msgtype)
             except Exception as e:  # rosbags' deserializers raise plain exceptions
                 self.warnings.add(
                     "skipped_frames",
@@ -207,4 +209,4 @@ class BagSource(RosLogSource):
                     f"deserialized ({type(e).__name__}: {e}); skipped",
                 )
                 continue
-            yield int(log_t), (_Ros2Names(msg) if conn.msgtype in rename else msg)
+            yield int(log_t), (_Ros2Names(msg) if conn.msgtype in ros1_names else msg)

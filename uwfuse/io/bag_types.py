@@ -3,8 +3,9 @@
 Each connection's type is registered from the definition the bag carries (ROS 1 connection
 headers, rosbag2 ``message_definitions`` or MCAP schemas, ``msg`` or ``idl`` text); where it
 carries none (rosbag2 before Iron), from ``rosbags``' store of the distribution, else from
-uwfuse's own ``uwfuse/io/msgdefs`` (``marine_acoustic_msgs``). A type that cannot be had is
-recorded with the reason, so that only its topic fails, when it is read.
+uwfuse's own ``uwfuse/io/msgdefs`` (``marine_acoustic_msgs``). One typestore per message
+type; a type that cannot be had is recorded with the reason, so that only its topic fails,
+when it is read.
 """
 
 from __future__ import annotations
@@ -53,23 +54,23 @@ def _types_of(conn: Any, ros1: bool, store_cache: dict[str, Any]) -> dict[str, A
     )
 
 
-def bag_typestore(connections: list[Any], ros1: bool) -> tuple[Any, dict[str, str]]:
-    """(``rosbags`` typestore with the types of ``connections``, message type → why it is
-    not in the store). ``ros1``: the bag is a ROS 1 bag (``Stores.ROS1_NOETIC`` for what it
+def bag_typestores(connections: list[Any], ros1: bool) -> dict[str, Any]:
+    """Message type → ``rosbags`` typestore holding it (one per type, so that two
+    connections whose definitions of a shared dependency differ are both read), or the
+    text why it cannot be had. ``ros1``: a ROS 1 bag (``Stores.ROS1_NOETIC`` for what it
     lacks; else ``Stores.ROS2_HUMBLE``)."""
     from rosbags.typesys import Stores, get_typestore
 
-    types = get_typestore(Stores.EMPTY)
-    broken: dict[str, str] = {}
-    done: set[str] = set()
+    out: dict[str, Any] = {}
     cache: dict[str, Any] = {}
-    # the bag's own definitions first: a fallback must not shadow one of them
+    # a connection carrying a definition first: the fallbacks serve only where none does
     for conn in sorted(connections, key=lambda c: not c.msgdef.data):
-        if conn.msgtype in done or conn.msgtype in broken:
+        if conn.msgtype in out:
             continue
+        store = get_typestore(Stores.EMPTY)
         try:
-            types.register(_types_of(conn, ros1, cache))
-            done.add(conn.msgtype)
+            store.register(_types_of(conn, ros1, cache))
+            out[conn.msgtype] = store
         except Exception as e:  # the msg/idl parsers and register() raise several kinds
-            broken[conn.msgtype] = f"message type {conn.msgtype} unusable ({type(e).__name__}: {e})"
-    return types, broken
+            out[conn.msgtype] = f"message type {conn.msgtype} unusable ({type(e).__name__}: {e})"
+    return out
