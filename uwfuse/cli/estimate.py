@@ -71,9 +71,10 @@ def command(
 ) -> None:
     """Frame-to-frame sonar (x, y, yaw) and camera (roll, pitch, yaw, direction) motion.
 
-    INPUT is an .mcap file (ROS 2) or a mission folder (camera/, sonar/, camera.yaml,
-    sonar.yaml). Writes one row per consecutive frame pair, in the body frame at t0; pairs
-    that cannot be estimated get 0 inliers and empty motion.
+    INPUT is an .mcap file (ROS 2), a ROS 1 .bag, a rosbag2 directory or .db3, or a mission
+    folder (camera/, sonar/, camera.yaml, sonar.yaml). Writes one row per consecutive frame
+    pair, in the body frame at t0; pairs that cannot be estimated get 0 inliers and empty
+    motion.
 
     Faults are warned about, counted in the summary line and in manifest.json ("warnings"),
     and estimation goes on: undecodable frames are skipped (the pair bridges them), frames

@@ -82,8 +82,8 @@ def inspect_table(src: Source, path: str) -> tuple[str, list[dict[str, Any]]]:
 
 @click.command(name="inspect")
 @click.argument("input_path", metavar="INPUT", type=click.Path(path_type=str))
-@click.option("--camera-topic", default=None, help="MCAP camera topic estimate should use.")
-@click.option("--sonar-topic", default=None, help="MCAP sonar topic estimate should use.")
+@click.option("--camera-topic", default=None, help="MCAP/bag camera topic estimate should use.")
+@click.option("--sonar-topic", default=None, help="MCAP/bag sonar topic estimate should use.")
 @click.option(
     "--json", "as_json", is_flag=True, default=False, help="Print JSON instead of a table."
 )
@@ -96,9 +96,10 @@ def command(
     as_json: bool,
     config_path: str | None,
 ) -> None:
-    """List the streams of INPUT (.mcap or mission folder): types, counts, rates, time span,
-    and which ones `uwfuse estimate` would use. A damaged MCAP (truncated, corrupt chunks,
-    no summary) is listed as far as it reads, with what was lost."""
+    """List the streams of INPUT (.mcap, ROS 1 .bag, rosbag2 directory or .db3, or mission
+    folder): types, counts, rates, time span, and which ones `uwfuse estimate` would use. A
+    damaged MCAP (truncated, corrupt chunks, no summary) is listed as far as it reads, with
+    what was lost."""
     import json
 
     from uwfuse.config import stage_config

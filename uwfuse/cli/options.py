@@ -77,10 +77,10 @@ config_option = click.option(
 )
 
 camera_topic_option = click.option(
-    "--camera-topic", default=None, help="MCAP camera topic (when there are several)."
+    "--camera-topic", default=None, help="MCAP/bag camera topic (when there are several)."
 )
 sonar_topic_option = click.option(
-    "--sonar-topic", default=None, help="MCAP sonar topic (when there are several)."
+    "--sonar-topic", default=None, help="MCAP/bag sonar topic (when there are several)."
 )
 
 

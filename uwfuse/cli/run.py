@@ -73,10 +73,11 @@ def command(
 ) -> None:
     """Estimate, fuse (fused and both single-sensor baselines), evaluate and report.
 
-    INPUT is an .mcap file or a mission folder. Everything goes into RUN_DIR, including
-    manifest.json (inputs with hashes, effective config, stage timings). The run is built
-    beside RUN_DIR and swapped in when complete: a failed or interrupted run leaves RUN_DIR
-    as it was (continue it with --resume); one command at a time writes a RUN_DIR. Several
+    INPUT is an .mcap file, a bag (.bag, rosbag2 directory or .db3) or a mission folder.
+    Everything goes into RUN_DIR, including manifest.json (inputs with hashes, effective
+    config, stage timings). The run is built beside RUN_DIR and swapped in when complete: a
+    failed or interrupted run leaves RUN_DIR as it was (continue it with --resume); one
+    command at a time writes a RUN_DIR. Several
     INPUTs are a campaign: RUN_DIR/<dive>/ each, campaign.csv, index.html; a re-run keeps
     finished dives.
     """

@@ -27,7 +27,6 @@ from uwfuse.io.config import InputConfig
 from uwfuse.io.folder_reader import read_yaml
 from uwfuse.io.ros_log_source import RosLogSource
 from uwfuse.io.ros_messages import CAMERA_INFO, normalize_schema
-from uwfuse.io.warnings import Warnings
 
 #: suffixes of the bag files this reader opens (a rosbag2 directory has ``metadata.yaml``)
 BAG_SUFFIXES = (".bag", ".db3")
@@ -140,11 +139,7 @@ class BagSource(RosLogSource):
         camera_topic: str | None = None,
         sonar_topic: str | None = None,
     ):
-        self.path = Path(path)
-        self.cfg = config
-        self.warnings = Warnings()
-        self.camera_topic: str | None = None
-        self.sonar_topic: str | None = None
+        super().__init__(path, config)
         self.ros1 = self.path.is_file() and self.path.suffix.lower() == ".bag"
         self._reader = _open_reader(self.path, self.ros1)
         where = f"{self.path}: not a readable {'ROS 1 bag' if self.ros1 else 'rosbag2 recording'}"
@@ -161,7 +156,6 @@ class BagSource(RosLogSource):
         self._schemas = {i: _Schema(i, t) for t, i in sids.items()}
         self._channels = {c.id: _Channel(c.topic, sids[c.msgtype]) for c in conns}
         self._statistics = None
-        self._fences: dict[str, tuple[float, float]] = {}
         self._dir = self.path if self.path.is_dir() else self.path.parent
         self._yaml = {s: read_yaml(self._dir / f"{s}.yaml") for s in ("camera", "sonar")}
         self.camera_topic = self._choose("camera", camera_topic)

@@ -22,7 +22,6 @@ from uwfuse.io.mcap_index import MAGIC, NeedScan, read_index
 from uwfuse.io.mcap_salvage import cached_scan, salvage_messages
 from uwfuse.io.ros_log_source import RosLogSource
 from uwfuse.io.sensors import parse_metadata_values
-from uwfuse.io.warnings import Warnings
 
 
 class McapSource(RosLogSource):
@@ -47,12 +46,7 @@ class McapSource(RosLogSource):
         camera_topic: str | None = None,
         sonar_topic: str | None = None,
     ):
-        self.path = Path(path)
-        self.cfg = config
-        self.warnings = Warnings()
-        #: None until the topics are chosen (streams() marks the used ones from then on)
-        self.camera_topic: str | None = None
-        self.sonar_topic: str | None = None
+        super().__init__(path, config)
         #: the summary and its chunk index are usable (else the file was scanned)
         self._intact = True
         try:
@@ -81,7 +75,6 @@ class McapSource(RosLogSource):
             detail = lost[0].removeprefix(f"{self.path}: ") if lost else "no channel records"
             raise InputError(f"{self.path}: not a readable MCAP file: {detail}")
         self._decoders: dict[int, Any] = {}
-        self._fences: dict[str, tuple[float, float]] = {}
         self.camera_topic = self._choose("camera", camera_topic)
         self.sonar_topic = self._choose("sonar", sonar_topic)
 

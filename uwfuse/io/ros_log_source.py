@@ -24,6 +24,7 @@ import logging
 import math
 from collections.abc import Callable, Iterator
 from functools import cached_property
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -70,12 +71,17 @@ class RosLogSource(McapChannels):
     """The topics of a ROS log as a :class:`~uwfuse.io.frames.Source`.
 
     Subclasses open the log and set what :class:`~uwfuse.io.mcap_channels.McapChannels`
-    needs, ``cfg`` and ``warnings``, and implement :meth:`_iter_raw` (decoded messages of a
+    needs, and implement :meth:`_iter_raw` (decoded messages of a
     topic in log-time order) and :meth:`_sensor_keys`."""
 
-    cfg: InputConfig
-    warnings: Warnings
-    _fences: dict[str, tuple[float, float]]
+    def __init__(self, path: Path, config: InputConfig):
+        self.path = Path(path)
+        self.cfg = config
+        self.warnings = Warnings()
+        #: None until the topics are chosen (streams() marks the used ones from then on)
+        self.camera_topic: str | None = None
+        self.sonar_topic: str | None = None
+        self._fences: dict[str, tuple[float, float]] = {}
 
     def _iter_raw(self, topic: str, start_log_ns: int | None = None) -> Iterator[tuple[int, Any]]:
         """(log_time ns, decoded message) of ``topic`` in log-time order from ``start_log_ns``;
