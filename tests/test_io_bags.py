@@ -202,3 +202,52 @@ def test_truncated_and_foreign_bags_are_input_errors(dive, tmp_path):
             assert r.exit_code == 1, (name, r.output)
             lines = [ln for ln in r.output.splitlines() if ln.strip()]
             assert len(lines) == 1 and "Traceback" not in r.output, (name, r.output)
+
+
+def _read_all(path: Path) -> None:
+    """Everything estimate reads of a source."""
+    src = open_source(path)
+    if src.has_camera():
+        src.camera_times()
+        src.camera_info()
+        for _ in src.iter_camera():
+            pass
+    if src.has_sonar():
+        src.sonar_times()
+        for _ in src.iter_sonar():
+            pass
+    src.ground_truth()
+    src.streams()
+
+
+def _byte_flip_cases(n: int):
+    @pytest.mark.parametrize("kind", [".bag", ".db3"])
+    def test(tmp_path, kind):
+        """Seeded byte flips (1, 5 or 50 bytes) anywhere in a tiny bag: every reader view
+        returns, or raises an InputError of one line; never another exception."""
+        from tests.helpers.missions import tiny_mission
+
+        mcap = tiny_mission(tmp_path / "m", duration_s=0.5) / "mission.mcap"
+        if kind == ".bag":
+            good = write_ros1_bag(mcap, tmp_path / "good.bag").read_bytes()
+        else:
+            good = (write_rosbag2(mcap, tmp_path / "r2") / "r2.db3").read_bytes()
+        rng = np.random.default_rng(20)
+        for k in range(n):
+            data = bytearray(good)
+            at = rng.integers(0, len(data), int(rng.choice([1, 5, 50])))
+            data_at = rng.integers(0, 256, len(at))
+            for i, v in zip(at, data_at, strict=True):
+                data[i] = int(v)
+            p = tmp_path / f"flip{k}{kind}"
+            p.write_bytes(bytes(data))
+            try:
+                _read_all(p)
+            except InputError as e:
+                assert "\n" not in str(e), str(e)
+
+    return test
+
+
+test_byte_flips = _byte_flip_cases(12)
+test_byte_flips_long = pytest.mark.slow(_byte_flip_cases(300))

@@ -74,12 +74,14 @@ class _Ros2Names:
 
 
 def _read_errors() -> tuple[type[BaseException], ...]:
-    """What ``rosbags`` readers raise for a damaged file (besides OSError)."""
+    """What ``rosbags`` readers raise for a damaged file (the ROS 1 reader checks some of
+    its records with ``assert``)."""
     import apsw
     from rosbags.rosbag1 import ReaderError as ReaderError1
     from rosbags.rosbag2 import ReaderError as ReaderError2
 
-    return (ReaderError1, ReaderError2, apsw.Error, OSError, EOFError, ValueError, KeyError)
+    errors = (ReaderError1, ReaderError2, apsw.Error, OSError, EOFError, ValueError, KeyError)
+    return (*errors, AssertionError)
 
 
 def _open_reader(path: Path, ros1: bool) -> Any:
@@ -179,16 +181,19 @@ class BagSource(RosLogSource):
                 raise InputError(f"{self.path}: {topic}: {why}")
         ros1_names = {t for t in stores if self.ros1 and normalize_schema(t) == CAMERA_INFO}
         messages = self._reader.messages(connections=conns, start=start_log_ns)
+        last = start_log_ns or 0
         while True:
             try:
                 conn, log_t, raw = next(messages)
             except StopIteration:
                 return
             except _read_errors() as e:
+                why = " ".join(str(e).split()) or "a record fails its check"
                 raise InputError(
-                    f"{self.path}: {topic}: the bag cannot be read on ({type(e).__name__}: "
-                    f"{' '.join(str(e).split())})"
+                    f"{self.path}: {topic}: damaged after log time {last} ns "
+                    f"({type(e).__name__}: {why})"
                 ) from None
+            last = int(log_t)
             try:
                 store = stores[conn.msgtype]
                 if self.ros1:
@@ -203,4 +208,4 @@ class BagSource(RosLogSource):
                     f"deserialized ({type(e).__name__}: {e}); skipped",
                 )
                 continue
-            yield int(log_t), (_Ros2Names(msg) if conn.msgtype in ros1_names else msg)
+            yield last, (_Ros2Names(msg) if conn.msgtype in ros1_names else msg)

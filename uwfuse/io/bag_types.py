@@ -72,5 +72,7 @@ def bag_typestores(connections: list[Any], ros1: bool) -> dict[str, Any]:
             store.register(_types_of(conn, ros1, cache))
             out[conn.msgtype] = store
         except Exception as e:  # the msg/idl parsers and register() raise several kinds
-            out[conn.msgtype] = f"message type {conn.msgtype} unusable ({type(e).__name__}: {e})"
+            why = " ".join(str(e).split())
+            why = why if len(why) <= 160 else why[:160] + "…"
+            out[conn.msgtype] = f"message type {conn.msgtype} unusable ({type(e).__name__}: {why})"
     return out
