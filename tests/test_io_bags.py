@@ -107,6 +107,11 @@ def test_frames_times_and_sensors_match_the_mcap(dive, kind):
     gt, gt_ref = src.ground_truth(), ref.ground_truth()
     np.testing.assert_array_equal(gt.t_ns, gt_ref.t_ns)
     np.testing.assert_array_equal(gt.positions_xyz, gt_ref.positions_xyz)
+    nav, nav_ref = src.navigation(), ref.navigation()
+    assert nav.sensors() == nav_ref.sensors() == ("depth", "attitude")
+    np.testing.assert_array_equal(nav.depth.depth_m, nav_ref.depth.depth_m)
+    np.testing.assert_array_equal(nav.attitude.t_ns, nav_ref.attitude.t_ns)
+    np.testing.assert_array_equal(nav.attitude.roll_rad, nav_ref.attitude.roll_rad)
 
 
 def test_without_sidecars_the_config_mounts_are_used(dive, tmp_path):
@@ -126,7 +131,7 @@ def test_rosbag2_without_definitions_uses_the_stores(dive, tmp_path):
     db3 = tmp_path / "old.db3"
     shutil.copy(dive["db3"] / "dive_db3.db3", db3)
     with sqlite3.connect(db3) as con:
-        assert con.execute("SELECT COUNT(*) FROM message_definitions").fetchone()[0] == 4
+        assert con.execute("SELECT COUNT(*) FROM message_definitions").fetchone()[0] >= 4
         con.execute("DELETE FROM message_definitions")
     src, ref = open_source(db3), open_source(dive["mcap"])
     first, want = next(src.iter_sonar()), next(ref.iter_sonar())

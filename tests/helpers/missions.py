@@ -5,6 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 OUTPUTS = ("sonar_estimates.csv", "camera_estimates.csv", "manifest.json")
+#: what estimate adds where the input has depth / attitude samples (a simulated dive does)
+NAV_OUTPUTS = ("depth.csv", "attitude.csv")
 
 
 def tiny_mission(out: Path, duration_s: float = 1.0, seed: int = 3) -> Path:

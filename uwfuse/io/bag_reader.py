@@ -160,8 +160,7 @@ class BagSource(RosLogSource):
         self._statistics = None
         self._dir = self.path if self.path.is_dir() else self.path.parent
         self._yaml = {s: read_yaml(self._dir / f"{s}.yaml") for s in ("camera", "sonar")}
-        self.camera_topic = self._choose("camera", camera_topic)
-        self.sonar_topic = self._choose("sonar", sonar_topic)
+        self._choose_topics(camera_topic, sonar_topic)
 
     def _sensor_keys(self, sensor: str) -> tuple[dict[str, Any] | None, str, str]:
         """``camera.yaml`` / ``sonar.yaml`` beside the bag."""

@@ -75,8 +75,7 @@ class McapSource(RosLogSource):
             detail = lost[0].removeprefix(f"{self.path}: ") if lost else "no channel records"
             raise InputError(f"{self.path}: not a readable MCAP file: {detail}")
         self._decoders: dict[int, Any] = {}
-        self.camera_topic = self._choose("camera", camera_topic)
-        self.sonar_topic = self._choose("sonar", sonar_topic)
+        self._choose_topics(camera_topic, sonar_topic)
 
     # -------------------------------------------------------------- messages
     def _decoder(self, schema: Any) -> Any:
