@@ -57,7 +57,7 @@ VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".npy")
 
 
-def _read_yaml(path: Path) -> dict[str, Any] | None:
+def read_yaml(path: Path) -> dict[str, Any] | None:
     import yaml
 
     if not path.exists():
@@ -103,8 +103,8 @@ class FolderSource:
         self.cfg = config
         self._cam_dir = self.root / "camera"
         self._son_dir = self.root / "sonar"
-        self._cam_yaml = _read_yaml(self.root / "camera.yaml")
-        self._son_yaml = _read_yaml(self.root / "sonar.yaml")
+        self._cam_yaml = read_yaml(self.root / "camera.yaml")
+        self._son_yaml = read_yaml(self.root / "sonar.yaml")
         self.warnings = Warnings()
 
     def __repr__(self) -> str:
@@ -216,7 +216,10 @@ class FolderSource:
                     "camera.yaml", "camera_info", "yaml", 1, None, None, used=cam is not None
                 )
             )
-        son = self._sonar
+        oc = self._oculus
+        son = self._sonar if oc is None or oc.timed else None
+        if oc is not None and not oc.timed:  # listed untimed: estimate says what to give
+            out.append(StreamInfo("sonar/", "sonar", oc.describe(), len(oc.pings), None, None))
         if son is not None:
             files, t = son
             layout = str((self._son_yaml or {}).get("layout", "polar"))
