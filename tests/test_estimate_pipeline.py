@@ -280,3 +280,43 @@ def test_jobs_run_alike_in_this_process_and_a_pool() -> None:
     with executor(1) as ex, pytest.raises(ZeroDivisionError):
         run_jobs(ex, lambda x: 1 / x, [1, 0, 2], done.append)
     assert done == [1.0]  # the jobs after a failed one do not run
+
+
+def _step_power(k: int) -> np.ndarray:
+    """The 2-D body motion of ``k`` sonar steps (3×3 homogeneous)."""
+    dx, dy, yaw = SON_STEP
+    c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
+    step = np.array([[c, -s, dx], [s, c, dy], [0, 0, 1]])
+    return np.linalg.matrix_power(step, k)
+
+
+def test_keyframe_registration_workers_identical_and_true(mission: Path, tmp_path: Path) -> None:
+    """Keyframe rows: t0 is the keyframe's (shared by its rows), the motion is the true one
+    over the keyframe's baseline, the keyframe restarts at each 0.5 s window, and the CSV is
+    the same for 1 and 2 workers."""
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(
+        '[estimate.camera]\nreset_period_s = 0.5\n[estimate.sonar]\nregistration = "keyframe"\n'
+    )
+    for w in ("1", "2"):
+        args = ["estimate", str(mission), "-o", str(tmp_path / w), "--config", str(cfg)]
+        r = CliRunner().invoke(cli, [*args, "--workers", w])
+        assert r.exit_code == 0, r.output
+    name = "sonar_estimates.csv"
+    assert (tmp_path / "1" / name).read_bytes() == (tmp_path / "2" / name).read_bytes()
+    assert _rows(tmp_path / "1" / name)[0][-1] == "keyframe"
+    son = read_sonar_estimates(tmp_path / "1" / name)
+    assert len(son) == N_SON - 1 and son.keyframe is not None and son.keyframe.all()
+    assert (son.inliers > 100).all()
+    t_ping = 1.02 + SON_DT * np.arange(N_SON)
+    k0 = np.rint((son.t0 - t_ping[0]) / SON_DT).astype(int)
+    k1 = np.rint((son.t1 - t_ping[0]) / SON_DT).astype(int)
+    assert (k1 == np.arange(1, N_SON)).all()
+    assert (k1 - k0 > 1).sum() >= 2, (k0, k1)  # some rows span more than one ping
+    for i in range(len(son)):  # each window (0.5 s) starts its own keyframe: no row reaches
+        inner = t_ping[k0[i] + 1 : k1[i]]  # past a ping of the next window
+        assert (np.floor(inner / 0.5) == np.floor(son.t0[i] / 0.5)).all(), (k0, k1)
+        T = _step_power(int(k1[i] - k0[i]))
+        err = math.hypot(son.dxy_m[i, 0] - T[0, 2], son.dxy_m[i, 1] - T[1, 2])
+        assert err < 0.03 * math.hypot(T[0, 2], T[1, 2]), (i, son.dxy_m[i], T[:2, 2])
+        assert abs(math.degrees(son.dyaw_rad[i]) - (k1[i] - k0[i]) * SON_STEP[2]) < 0.2

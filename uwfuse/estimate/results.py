@@ -39,11 +39,15 @@ MANIFEST_SCHEMA = "uwfuse.estimate-manifest/1"
 
 def to_sonar_estimates(ms: list) -> SonarEstimates:
     """Sonar motion records (:class:`~uwfuse.estimate.sonar.SonarMotion`) as one table (s, m,
-    rad); the heave columns only where some pair has them (zeros for the others)."""
+    rad); the heave columns only where some pair has them (zeros for the others), the
+    keyframe column only where some pair is a keyframe pair."""
     n = len(ms)
     heave = None
     if any(m.heave for m in ms):  # pairs without one (failed) get zeros
         heave = np.array([m.heave or (0.0, 0.0, 0.0) for m in ms], dtype=float).reshape(n, 3)
+    keyframe = None
+    if any(m.keyframe for m in ms):
+        keyframe = np.array([m.keyframe for m in ms], dtype=bool)
     return SonarEstimates(
         np.array([m.t0_ns for m in ms], dtype=np.int64) / 1e9,
         np.array([m.t1_ns for m in ms], dtype=np.int64) / 1e9,
@@ -51,6 +55,7 @@ def to_sonar_estimates(ms: list) -> SonarEstimates:
         np.array([m.dyaw for m in ms], dtype=float),
         np.array([m.inliers for m in ms], dtype=np.int64),
         heave,
+        keyframe,
     )
 
 

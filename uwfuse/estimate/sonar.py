@@ -49,7 +49,9 @@ class SonarMotion:
     ``inliers`` = matches consistent with the one rigid motion (0 = failed, motion NaN);
     ``matches`` = tracked corners offered to RANSAC; ``heave``: (ddx, ddy m, ddyaw rad) per
     metre of body heave between the pings (:func:`heave_sensitivity`; empty where not
-    computed: sonar-plane views and failed pairs).
+    computed: sonar-plane views and failed pairs); ``keyframe``: ``t0`` is the keyframe the
+    ping at ``t1`` was registered against, which other pairs may share
+    (:mod:`uwfuse.estimate.sonar_keyframes`).
     """
 
     t0_ns: int
@@ -60,6 +62,7 @@ class SonarMotion:
     inliers: int
     matches: int = 0
     heave: tuple[float, ...] = ()
+    keyframe: bool = False
 
     @staticmethod
     def failed(t0_ns: int, t1_ns: int, matches: int = 0) -> SonarMotion:

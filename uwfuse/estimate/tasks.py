@@ -276,12 +276,46 @@ def _same_geometry(a: Any, b: Any) -> bool:
     )
 
 
+def _pair_fault(
+    prev: Any, f: Any, view: Any, prev_view: Any, max_gap_ns: int | None, warnings: Warnings
+) -> tuple[Any, bool]:
+    """The sonar pair ``prev`` → ``f`` written failed without tracking, if it must be: a gap
+    longer than ``max_gap_ns``, a change of geometry, an unreadable ping (``view`` None).
+    Returns (the failed motion or None, whether LK's prior motion is void after it)."""
+    from uwfuse.estimate.sonar import SonarMotion
+
+    if max_gap_ns is not None and f.t_ns - prev.t_ns > max_gap_ns:
+        _gap("sonar", prev.t_ns, f.t_ns, warnings)
+        return SonarMotion.failed(prev.t_ns, f.t_ns), True
+    if prev.image.shape != f.image.shape or not _same_geometry(prev.geometry, f.geometry):
+        warnings.add(
+            "sonar_geometry_changes",
+            f.t_ns,
+            f"sonar geometry changes at {f.t_ns / 1e9:.9f} s (image "
+            f"{prev.image.shape} → {f.image.shape}): that pair is written with "
+            "0 inliers",
+        )
+        return SonarMotion.failed(prev.t_ns, f.t_ns), True
+    if view is None or prev_view is None:
+        return SonarMotion.failed(prev.t_ns, f.t_ns), False
+    return None, False
+
+
 def _sonar_pairs(
     frames: _Frames, cfg: EstimateConfig, max_gap_ns: int | None, warnings: Warnings
 ) -> tuple[list, list]:
-    """The sonar loop: a motion per consecutive ping pair, and the pairs' inlier tracks."""
-    from uwfuse.estimate.sonar import SonarEstimator, SonarMotion
+    """The sonar loop: a motion per consecutive ping pair, and the pairs' inlier tracks (or,
+    with ``registration = "keyframe"``, :func:`~uwfuse.estimate.sonar_keyframes.keyframe_pairs`,
+    no tracks)."""
+    from uwfuse.estimate.sonar import SonarEstimator
 
+    if cfg.sonar.registration == "keyframe":
+        from uwfuse.estimate.sonar_keyframes import keyframe_pairs
+
+        def fault(prev: Any, f: Any, view: Any, prev_view: Any) -> Any:
+            return _pair_fault(prev, f, view, prev_view, max_gap_ns, warnings)[0]
+
+        return keyframe_pairs(frames, cfg, warnings, fault), []
     est = SonarEstimator(cfg.sonar)
     if cfg.sonar.camera_aid:  # its second pass runs in this process too: import it now
         import scipy.optimize  # noqa: F401
@@ -296,22 +330,11 @@ def _sonar_pairs(
             warnings.add("skipped_frames", f"sonar:{f.t_ns}", f"sonar frame at {f.t_ns} ns: {e}")
             view = None
         if prev is not None:
-            if max_gap_ns is not None and f.t_ns - prev.t_ns > max_gap_ns:
-                _gap("sonar", prev.t_ns, f.t_ns, warnings)
-                out.append(SonarMotion.failed(prev.t_ns, f.t_ns))
-                prior = None  # the motion before a gap says nothing of the one after
-            elif prev.image.shape != f.image.shape or not _same_geometry(prev.geometry, f.geometry):
-                warnings.add(
-                    "sonar_geometry_changes",
-                    f.t_ns,
-                    f"sonar geometry changes at {f.t_ns / 1e9:.9f} s (image "
-                    f"{prev.image.shape} → {f.image.shape}): that pair is written with "
-                    "0 inliers",
-                )
-                out.append(SonarMotion.failed(prev.t_ns, f.t_ns))
-                prior = None
-            elif view is None or prev_view is None:
-                out.append(SonarMotion.failed(prev.t_ns, f.t_ns))
+            bad, void = _pair_fault(prev, f, view, prev_view, max_gap_ns, warnings)
+            if bad is not None:
+                out.append(bad)
+                if void:
+                    prior = None  # the motion before a gap says nothing of the one after
             else:
                 use = prior if since < SONAR_PRIOR_PAIRS else None
                 m, tr = est.estimate_pair_tracks(prev, f, prev_view, view, prior=use)

@@ -209,16 +209,21 @@ def build_graph(
         # the scale came from the sonar, whose factor is in the graph: count it once
         scale_once = use_son and cfg.camera_factor == "direction"
     Pose3, Rot3, Between = gtsam.Pose3, gtsam.Rot3, gtsam.BetweenFactorPose3
+    spans = meas.sonar_spans
+    # keyframe sonar pairs: one factor per pair over the intervals it spans (docs/design.md)
+    in_span = np.zeros(max(n - 1, 0), dtype=bool) if spans is None else spans.covered(n - 1)
     for k in range(n - 1):
         a, b = key(k), key(k + 1)
-        if use_son:
+        if use_son and not in_span[k]:
             nm = noise(sonar_tangent_variances(meas.sonar_var_t[k], meas.sonar_var_r[k], unobs))
             g.add(Between(a, b, Pose3(Rot3(R_son[k]), t_son[k]), nm))
         if use_cam:
             v_t, v_r = meas.camera_var_t[k], meas.camera_var_r[k]
             v_across = v_t if across is None else across[k]
             t_k = meas.camera_t[k]
-            if scale_once and meas.camera_scale_known[k]:
+            # inside a keyframe span the sonar fixes only the span's length: the camera's
+            # Eq. 13 variance along its direction splits it between the intervals
+            if scale_once and meas.camera_scale_known[k] and not in_span[k]:
                 if np.linalg.norm(t_k) > 0:  # along: the sonar's; across: the camera's
                     nm = camera_noise_model(unobs, v_across, v_r, R_cam[k], t_k)
                 else:  # a zero scale has no direction: all of it is the sonar's
@@ -228,6 +233,13 @@ def build_graph(
             else:
                 nm = noise(camera_tangent_variances(v_t, v_r))
             g.add(Between(a, b, Pose3(Rot3(R_cam[k]), t_k), nm))
+    if use_son and spans is not None:
+        z0 = np.zeros(len(spans.delta))
+        R_sp = rpy_to_matrix_batch(np.column_stack([z0, z0, spans.delta[:, 2]]))
+        for s_, (i, j) in enumerate(spans.nodes):
+            var = sonar_tangent_variances(spans.var_t[s_], spans.var_r[s_], unobs)
+            t_sp = np.array([spans.delta[s_, 0], spans.delta[s_, 1], 0.0])
+            g.add(Between(key(int(i)), key(int(j)), Pose3(Rot3(R_sp[s_]), t_sp), noise(var)))
     R_rel, t_rel = relative_motions(meas, sensors)
     R, p = accumulate(T0, R_rel, t_rel)
     for k in range(n):

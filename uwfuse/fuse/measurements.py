@@ -13,6 +13,7 @@ import numpy as np
 
 import uwfuse.fuse.noise as noise
 from uwfuse.fuse.config import FuseConfig
+from uwfuse.fuse.keyframes import SonarSpans, keyframe_chain, sonar_spans
 from uwfuse.fuse.timing import camera_index, forward_fill, node_times, sonar_per_interval
 from uwfuse.io.estimates import CameraEstimates, SonarEstimates
 
@@ -33,7 +34,9 @@ class Measurements:
     ``camera_present`` (K,) bool; ``camera_scale_known`` (K,) bool: a robust sonar velocity
     gave the camera its scale (where not, the camera factor carries rotation only: its
     translation variance is ``unobserved_var``); ``sonar_set_aside``: weak sonar pairs treated
-    as failed under a robust camera (:func:`weak_sonar_pairs`).
+    as failed under a robust camera (:func:`weak_sonar_pairs`); ``sonar_spans``: with keyframe
+    sonar pairs, their factors (:mod:`uwfuse.fuse.keyframes`), which replace the per-interval
+    sonar factors of the intervals they span (None: no keyframe pairs).
     """
 
     t: np.ndarray
@@ -51,6 +54,7 @@ class Measurements:
     camera_scale_known: np.ndarray
     sonar_set_aside: int = 0
     camera_var_across: np.ndarray | None = None
+    sonar_spans: SonarSpans | None = None
 
 
 def _rotvec_from_rpy(rpy: np.ndarray) -> np.ndarray:
@@ -183,6 +187,7 @@ def compute_measurements(
     """
     ncfg = cfg.noise
     thr = ncfg.inlier_threshold
+    sonar = keyframe_chain(sonar)  # keyframe pairs: the chain of each keyframe's last pair
     if len(camera) == 0 and len(sonar) > 0:
         # no camera at all: nodes at the sonar frames, every camera pair missing
         n = len(sonar)
@@ -243,9 +248,13 @@ def compute_measurements(
     scale_known = scale_ok & (son.robust_known > 0.0) & np.isfinite(u).all(axis=1)
     cam_t[scale_known] += swing[scale_known]
     sonar_delta = son.delta
+    dz = np.zeros(k)
     if heave:  # the tilted fan read the body's heave as surge: take the camera's heave out
         dz = np.where(scale_known & robust, cam_t[:, 2], 0.0)
         sonar_delta = son.delta - son.heave * dz[:, None]
+    spans = None
+    if sonar.keyframe is not None and sonar.keyframe.any():
+        spans = sonar_spans(sonar, t, dz if heave else np.zeros(k), ncfg)
 
     n_son = son.fraction * thr
     son_var_t = noise.sonar_trans_var(n_son, ncfg)
@@ -273,4 +282,5 @@ def compute_measurements(
         camera_present=present,
         camera_scale_known=scale_known,
         sonar_set_aside=set_aside,
+        sonar_spans=spans,
     )

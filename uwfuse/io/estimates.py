@@ -4,15 +4,18 @@ formats").
 ``sonar_estimates.csv``: ``t0, t1, dx_m, dy_m, dyaw_deg, inliers`` and, optionally,
 ``heave_dx, heave_dy, heave_dyaw_deg``: what the pair's x, y, yaw read per metre of body heave
 (m/m, m/m, deg/m; ``uwfuse estimate`` writes them for a tilted fan, ``fuse`` removes that with
-the camera's heave)
+the camera's heave), and ``keyframe`` (0/1): 1 where ``t0`` is the keyframe the ping at
+``t1`` was registered against (``[estimate.sonar] registration = "keyframe"``); rows of one
+keyframe share its ``t0`` (their ``t1`` increasing), and ``fuse`` uses the last of them, the
+one that ends at the next keyframe (docs/design.md, "Keyframe sonar pairs")
 ``camera_estimates.csv``: ``t0, t1, ux, uy, uz, droll_deg, dpitch_deg, dyaw_deg, inliers``
 
-One row per consecutive frame pair, times in float seconds (``%.9f``), motion of t1 seen from
-the body frame at t0, angles in degrees in the file and radians in memory. A pair whose
-estimation failed has ``inliers = 0`` and empty motion fields (NaN in memory); a pair may
-also carry a motion with 0 inliers (an unreliable estimate, weighted as such). Users write
-these files from their own front ends, so the reader validates every row and names the first
-bad one.
+One row per consecutive frame pair (sonar keyframe rows: one per ping, against its keyframe),
+times in float seconds (``%.9f``), motion of t1 seen from the body frame at t0, angles in
+degrees in the file and radians in memory. A pair whose estimation failed has ``inliers = 0``
+and empty motion fields (NaN in memory); a pair may also carry a motion with 0 inliers (an
+unreliable estimate, weighted as such). Users write these files from their own front ends,
+so the reader validates every row and names the first bad one.
 """
 
 from __future__ import annotations
@@ -37,6 +40,8 @@ MANIFEST_FILE = "manifest.json"
 SONAR_COLUMNS = ("t0", "t1", "dx_m", "dy_m", "dyaw_deg", "inliers")
 #: optional sonar columns: the pair's apparent (dx m, dy m, dyaw deg) per metre of body heave
 HEAVE_COLUMNS = ("heave_dx", "heave_dy", "heave_dyaw_deg")
+#: optional sonar column: 1 = the row's t0 is a keyframe other rows may share
+KEYFRAME_COLUMN = "keyframe"
 CAMERA_COLUMNS = ("t0", "t1", "ux", "uy", "uz", "droll_deg", "dpitch_deg", "dyaw_deg", "inliers")
 
 
@@ -55,6 +60,9 @@ class SonarEstimates:
     inliers: np.ndarray
     #: (N, 3) apparent (dx m, dy m, dyaw rad) per metre of body heave, or None (not given)
     heave: np.ndarray | None = None
+    #: (N,) bool: t0 is a keyframe the row may share with others (None: no column, all
+    #: consecutive pairs)
+    keyframe: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.t0)
@@ -96,8 +104,9 @@ def _write_rows(path: str | Path, columns: tuple[str, ...], rows: list[list[str]
 
 def write_sonar_estimates(path: str | Path, est: SonarEstimates) -> None:
     """Atomically write ``sonar_estimates.csv`` (angles converted rad → deg here), with the
-    heave columns when ``est`` has them."""
+    heave and keyframe columns when ``est`` has them."""
     cols = SONAR_COLUMNS + (HEAVE_COLUMNS if est.heave is not None else ())
+    cols += (KEYFRAME_COLUMN,) if est.keyframe is not None else ()
     _write_rows(path, cols, sonar_rows(est))
 
 
@@ -121,6 +130,8 @@ def sonar_rows(est: SonarEstimates) -> list[list[str]]:
                 if ok
                 else ["", "", ""]
             )
+        if est.keyframe is not None:
+            row.append("1" if est.keyframe[i] else "0")
         rows.append(row)
     return rows
 
@@ -216,10 +227,16 @@ def _row_values(at: str, row: list[str], lay: _Layout) -> dict[str, float]:
     return vals
 
 
-def _check_t0_increasing(path: Path, t0: np.ndarray, lines: list[int]) -> None:
-    """:class:`InputError` naming the first row whose t0 is not after the previous row's."""
+def _check_t0_increasing(
+    path: Path, t0: np.ndarray, lines: list[int], t1: np.ndarray, shared: np.ndarray | None
+) -> None:
+    """:class:`InputError` naming the first row whose t0 is not after the previous row's
+    (equal is fine between two rows ``shared`` marks, a keyframe's, if t1 increases)."""
     if len(t0) > 1:
-        bad = np.nonzero(np.diff(t0) <= 0)[0]
+        ok = np.zeros(len(t0) - 1, dtype=bool)
+        if shared is not None:
+            ok = shared[1:] & shared[:-1] & (np.diff(t0) == 0) & (np.diff(t1) > 0)
+        bad = np.nonzero((np.diff(t0) <= 0) & ~ok)[0]
         if len(bad):
             k = bad[0] + 1
             raise InputError(
@@ -228,14 +245,15 @@ def _check_t0_increasing(path: Path, t0: np.ndarray, lines: list[int]) -> None:
 
 
 def _read_table(
-    path: Path, columns: tuple[str, ...], optional: tuple[str, ...] = ()
+    path: Path, columns: tuple[str, ...], optional: tuple[str, ...] = (), flag: str = ""
 ) -> dict[str, np.ndarray]:
     """Read a CSV with the given columns (extra columns ignored), validating every row.
 
     Motion columns may be empty only where ``inliers`` is 0; ``optional`` columns are read
     when the header has all of them (empty cells: NaN). Raises :class:`InputError` naming
     file, line (of the file, 1-based: the header is line 1; blank lines count) and column.
-    The returned ``"line"`` array holds each row's line number.
+    The returned ``"line"`` array holds each row's line number. ``flag``: a 0/1 column read
+    when the header has it (rows it marks may share t0).
     """
     if not path.exists():
         raise InputError(f"{path}: file not found")
@@ -247,12 +265,18 @@ def _read_table(
             except StopIteration:
                 raise InputError(f"{path}: empty file (no header)") from None
             lay = _layout(path, header, columns, optional)
+            if flag in header:
+                lay = _Layout(header, lay.columns + (flag,), lay.idx + [header.index(flag)],
+                              lay.motion, lay.may_be_empty)  # fmt: skip
             data: dict[str, list[float]] = {c: [] for c in lay.columns}
             lines: list[int] = []
             for row in reader:
                 if not row or all(not x.strip() for x in row):
                     continue
-                vals = _row_values(f"{path}: line {reader.line_num}", row, lay)
+                at = f"{path}: line {reader.line_num}"
+                vals = _row_values(at, row, lay)
+                if flag in vals and vals[flag] not in (0.0, 1.0):
+                    raise InputError(f"{at}: column {flag}: {vals[flag]!r} is not 0 or 1")
                 for c in lay.columns:
                     data[c].append(vals[c])
                 lines.append(reader.line_num)
@@ -262,13 +286,14 @@ def _read_table(
         raise InputError(f"{path}: malformed CSV: {e}") from None
     out = {c: np.asarray(v, dtype=float) for c, v in data.items()}
     out["line"] = np.asarray(lines, dtype=np.int64)
-    _check_t0_increasing(path, out["t0"], lines)
+    shared = out[flag] == 1 if flag in out else None
+    _check_t0_increasing(path, out["t0"], lines, out["t1"], shared)
     return out
 
 
 def read_sonar_estimates(path: str | Path) -> SonarEstimates:
     """Read and validate ``sonar_estimates.csv`` (degrees → radians here)."""
-    d = _read_table(Path(path), SONAR_COLUMNS, HEAVE_COLUMNS)
+    d = _read_table(Path(path), SONAR_COLUMNS, HEAVE_COLUMNS, KEYFRAME_COLUMN)
     inl = d["inliers"].astype(np.int64)
     dxy = np.stack([d["dx_m"], d["dy_m"]], axis=1) if len(inl) else np.zeros((0, 2))
     dyaw = np.radians(d["dyaw_deg"])
@@ -280,7 +305,8 @@ def read_sonar_estimates(path: str | Path) -> SonarEstimates:
         heave = np.nan_to_num(
             np.column_stack([d["heave_dx"], d["heave_dy"], np.radians(d["heave_dyaw_deg"])])
         ).reshape(-1, 3)
-    return SonarEstimates(d["t0"], d["t1"], dxy, dyaw, inl, heave)
+    keyframe = d[KEYFRAME_COLUMN] == 1 if KEYFRAME_COLUMN in d else None
+    return SonarEstimates(d["t0"], d["t1"], dxy, dyaw, inl, heave, keyframe)
 
 
 def read_camera_estimates(path: str | Path) -> CameraEstimates:
