@@ -31,12 +31,12 @@ from uwfuse.io.warnings import Warnings
 
 #: a registration against the keyframe with fewer inliers than this share of the keyframe's
 #: first pair's has lost too much overlap: the consecutive pair is used instead
-MIN_INLIER_SHARE = 0.6
+MIN_INLIER_SHARE = 0.5
 #: a pair at least this long (m, horizontal), turned this far (deg) or this long (s) makes
 #: its ping the next keyframe
 MAX_DISTANCE_M = 1.0
 MAX_YAW_DEG = 8.0
-MAX_BASELINE_S = 1.0
+MAX_BASELINE_S = 0.5
 
 
 def _as_keyframe_row(m: Any) -> Any:

@@ -175,6 +175,35 @@ def _noise_cache():
     return get
 
 
+def _sonar_interval_variances(
+    meas: Measurements, cfg: FuseConfig, k: int, in_span: np.ndarray, inner: np.ndarray,
+    use_cam: bool,
+) -> np.ndarray | None:  # fmt: skip
+    """Tangent variances of interval k's own sonar factor, or None for none: Table I's where
+    no keyframe span covers it; inside a span only without the camera, on the span's inner
+    nodes, at the largest variance (the span's velocity, there to place them)."""
+    unobs = cfg.noise.unobserved_var
+    if not in_span[k]:
+        return sonar_tangent_variances(meas.sonar_var_t[k], meas.sonar_var_r[k], unobs)
+    if not use_cam and inner[k]:
+        nc = cfg.noise
+        return sonar_tangent_variances(nc.sonar_trans_var_max, nc.sonar_rot_var_max, unobs)
+    return None
+
+
+def _add_span_factors(g, spans, unobs: float, noise) -> None:
+    """One sonar ``BetweenFactorPose3`` per keyframe span (:mod:`uwfuse.fuse.keyframes`)."""
+    import gtsam
+
+    z0 = np.zeros(len(spans.delta))
+    R_sp = rpy_to_matrix_batch(np.column_stack([z0, z0, spans.delta[:, 2]]))
+    for s, (i, j) in enumerate(spans.nodes):
+        var = sonar_tangent_variances(spans.var_t[s], spans.var_r[s], unobs)
+        t_sp = np.array([spans.delta[s, 0], spans.delta[s, 1], 0.0])
+        pose = gtsam.Pose3(gtsam.Rot3(R_sp[s]), t_sp)
+        g.add(gtsam.BetweenFactorPose3(key(int(i)), key(int(j)), pose, noise(var)))
+
+
 def build_graph(
     meas: Measurements, cfg: FuseConfig, sensors: tuple[str, ...] | None = None
 ) -> Graph:
@@ -212,11 +241,14 @@ def build_graph(
     spans = meas.sonar_spans
     # keyframe sonar pairs: one factor per pair over the intervals it spans (docs/design.md)
     in_span = np.zeros(max(n - 1, 0), dtype=bool) if spans is None else spans.covered(n - 1)
+    inner = in_span if spans is None else spans.covered(n - 1, 2)  # spans' inner nodes
     for k in range(n - 1):
         a, b = key(k), key(k + 1)
-        if use_son and not in_span[k]:
-            nm = noise(sonar_tangent_variances(meas.sonar_var_t[k], meas.sonar_var_r[k], unobs))
-            g.add(Between(a, b, Pose3(Rot3(R_son[k]), t_son[k]), nm))
+        v_son = (
+            _sonar_interval_variances(meas, cfg, k, in_span, inner, use_cam) if use_son else None
+        )
+        if v_son is not None:
+            g.add(Between(a, b, Pose3(Rot3(R_son[k]), t_son[k]), noise(v_son)))
         if use_cam:
             v_t, v_r = meas.camera_var_t[k], meas.camera_var_r[k]
             v_across = v_t if across is None else across[k]
@@ -234,12 +266,7 @@ def build_graph(
                 nm = noise(camera_tangent_variances(v_t, v_r))
             g.add(Between(a, b, Pose3(Rot3(R_cam[k]), t_k), nm))
     if use_son and spans is not None:
-        z0 = np.zeros(len(spans.delta))
-        R_sp = rpy_to_matrix_batch(np.column_stack([z0, z0, spans.delta[:, 2]]))
-        for s_, (i, j) in enumerate(spans.nodes):
-            var = sonar_tangent_variances(spans.var_t[s_], spans.var_r[s_], unobs)
-            t_sp = np.array([spans.delta[s_, 0], spans.delta[s_, 1], 0.0])
-            g.add(Between(key(int(i)), key(int(j)), Pose3(Rot3(R_sp[s_]), t_sp), noise(var)))
+        _add_span_factors(g, spans, unobs, noise)
     R_rel, t_rel = relative_motions(meas, sensors)
     R, p = accumulate(T0, R_rel, t_rel)
     for k in range(n):

@@ -68,12 +68,31 @@ class SonarSpans:
     var_t: np.ndarray
     var_r: np.ndarray
 
-    def covered(self, k: int) -> np.ndarray:
-        """(k,) bool: the node intervals inside some span."""
+    def covered(self, k: int, min_intervals: int = 1) -> np.ndarray:
+        """(k,) bool: the node intervals inside a span of at least ``min_intervals``."""
+        use = self.nodes[:, 1] - self.nodes[:, 0] >= min_intervals
         c = np.zeros(k + 1, dtype=np.int64)
-        np.add.at(c, self.nodes[:, 0], 1)
-        np.add.at(c, self.nodes[:, 1], -1)
+        np.add.at(c, self.nodes[use, 0], 1)
+        np.add.at(c, self.nodes[use, 1], -1)
         return np.cumsum(c)[:k] > 0
+
+
+def _se2_V(th: np.ndarray) -> np.ndarray:
+    """(M, 2, 2) the SE(2) exponential's left Jacobian at yaw ``th``: ``t = V(θ) v``."""
+    small = np.abs(th) < 1e-9
+    ts = np.where(small, 1.0, th)
+    a = np.where(small, 1.0, np.sin(ts) / ts)
+    b = np.where(small, 0.0, (1.0 - np.cos(ts)) / ts)
+    return np.stack([np.stack([a, -b], -1), np.stack([b, a], -1)], -2)
+
+
+def scale_motion(d: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """(M, 3) planar motions (dx, dy m, dyaw rad) at the same constant twist over ``k`` (M,)
+    times their duration: the SE(2) log, scaled, and exponentiated."""
+    th = d[:, 2]
+    v = np.linalg.solve(_se2_V(th), d[:, :2, None])[..., 0]
+    t = (_se2_V(k * th) @ (k[:, None] * v)[..., None])[..., 0]
+    return np.column_stack([t, k * th])
 
 
 def _nearest(t: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -87,7 +106,8 @@ def sonar_spans(
     """The factors of a keyframe chain (:func:`keyframe_chain`) on the nodes ``t`` (N,) s.
 
     Each pair with a motion spans the nodes nearest its ping times, ``a`` and ``b``; its motion
-    is carried to them at its own velocity (× ``(t_b − t_a) / (t1 − t0)``), so the offsets
+    is carried to them at its own constant twist (:func:`scale_motion` by
+    ``(t_b − t_a) / (t1 − t0)``), so the offsets
     come from the pair itself and no other pair's error enters it. ``dz`` (N−1,) m: the
     camera's heave per interval to take out with the pair's heave columns (0 = none). Pairs
     whose two ping times share the nearest node make no factor (their time is left to the
@@ -101,7 +121,7 @@ def sonar_spans(
     ok &= b > a
     a, b = a[ok], b[ok]
     k = (t[b] - t[a]) / (chain.t1[ok] - chain.t0[ok])
-    d = np.column_stack([chain.dxy_m[ok], chain.dyaw_rad[ok]]) * k[:, None]
+    d = scale_motion(np.column_stack([chain.dxy_m[ok], chain.dyaw_rad[ok]]), k)
     if chain.heave is not None:
         cz = np.concatenate([[0.0], np.cumsum(dz)])
         d = d - np.nan_to_num(chain.heave[ok]) * (cz[b] - cz[a])[:, None]
