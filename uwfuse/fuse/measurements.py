@@ -254,7 +254,7 @@ def compute_measurements(
         sonar_delta = son.delta - son.heave * dz[:, None]
     spans = None
     if sonar.keyframe is not None and sonar.keyframe.any():
-        spans = sonar_spans(sonar, t, dz if heave else np.zeros(k), ncfg)
+        spans = sonar_spans(sonar, t, dz, ncfg)
 
     n_son = son.fraction * thr
     son_var_t = noise.sonar_trans_var(n_son, ncfg)
