@@ -49,10 +49,10 @@ def aid_task(
     fails (the first pass's motion stands)."""
     from uwfuse.estimate.sonar_aid import camera_aid, fit_aided, fit_plane_height
 
-    by_t0 = {t.t0_ns: t for t in load_tracks(tracks_src)}
+    by_pair = {(t.t0_ns, t.t1_ns): t for t in load_tracks(tracks_src)}  # keyframes share t0
     out: list = []
     for i, m in enumerate(motions):
-        tr = by_t0.get(m.t0_ns) if m.inliers > 0 else None
+        tr = by_pair.get((m.t0_ns, m.t1_ns)) if m.inliers > 0 else None
         aid = camera_aid(camera, tr.t0_ns / 1e9, tr.t1_ns / 1e9) if tr is not None else None
         start = (m.dx, m.dy, m.dyaw)
         try:  # a fit that fails numerically leaves the pair as the first pass had it

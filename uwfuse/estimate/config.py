@@ -62,16 +62,12 @@ class SonarConfig:
     #: what each ping is registered against: the ping before it ("consecutive", the paper),
     #: or the current keyframe, an earlier ping, for a longer baseline (uwfuse.estimate.
     #: sonar_keyframes; the rows then share their keyframe's t0, marked by the CSV's
-    #: keyframe column). "keyframe" does not combine with camera_aid
+    #: keyframe column)
     registration: Literal["consecutive", "keyframe"] = "consecutive"
 
     def validate(self) -> None:
         if self.median_kernel > 1 and self.median_kernel % 2 == 0:
             raise ConfigError("estimate.sonar.median_kernel must be odd (or 0 for off)")
-        if self.registration == "keyframe" and self.camera_aid:
-            raise ConfigError(
-                'estimate.sonar.registration = "keyframe" does not combine with camera_aid'
-            )
 
 
 @dataclass(frozen=True)

@@ -54,17 +54,22 @@ def _closes(m: Any, t0_ns: int) -> bool:
     )
 
 
-def keyframe_pairs(frames: Any, cfg: EstimateConfig, warnings: Warnings, fault: Any) -> list:
+def keyframe_pairs(
+    frames: Any, cfg: EstimateConfig, warnings: Warnings, fault: Any
+) -> tuple[list, list]:
     """The keyframe loop over one window's pings: a motion per ping after the first, each
     against its keyframe (module doc). ``fault(prev, f, view, prev_view)``: the consecutive
     loop's check of the pair (gap, geometry change, unreadable ping): a failed motion or None
     (:func:`uwfuse.estimate.tasks._pair_fault`); after a fault the ping is the next keyframe.
+    Also returns the rows' inlier tracks where ``camera_aid`` is on (else empty).
     """
     from uwfuse.estimate.sonar import SonarEstimator
 
     est = SonarEstimator(cfg.sonar)
     min_n = cfg.sonar.min_inliers
     out: list = []
+    tracks: list = []
+    keep = cfg.sonar.camera_aid
     kf = kf_view = None  # the keyframe and its view
     kf_first = 0  # inliers of the keyframe's first pair
     prev = prev_view = None
@@ -87,17 +92,19 @@ def keyframe_pairs(frames: Any, cfg: EstimateConfig, warnings: Warnings, fault: 
             continue
         m = None
         if kf is not prev:
-            m = est.estimate_pair_tracks(kf, f, kf_view, view, prior=last)[0]
+            m, tr = est.estimate_pair_tracks(kf, f, kf_view, view, prior=last)
             if m.inliers < max(min_n, MIN_INLIER_SHARE * kf_first):
                 m = None  # overlap lost: the previous ping (already ending kf) is the keyframe
                 kf, kf_view, kf_first = prev, prev_view, 0
         if m is None:  # the consecutive pair, against the (new) keyframe prev
-            m = est.estimate_pair_tracks(prev, f, prev_view, view, prior=last)[0]
+            m, tr = est.estimate_pair_tracks(prev, f, prev_view, view, prior=last)
             kf_first = m.inliers
         out.append(_as_keyframe_row(m))
+        if keep and tr is not None:
+            tracks.append(tr)
         if m.inliers > 0:
             last = m
         if _closes(m, kf.t_ns):
             kf, kf_view, kf_first = f, view, 0
         prev, prev_view = f, view
-    return out
+    return out, tracks

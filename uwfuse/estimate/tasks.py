@@ -305,20 +305,19 @@ def _sonar_pairs(
     frames: _Frames, cfg: EstimateConfig, max_gap_ns: int | None, warnings: Warnings
 ) -> tuple[list, list]:
     """The sonar loop: a motion per consecutive ping pair, and the pairs' inlier tracks (or,
-    with ``registration = "keyframe"``, :func:`~uwfuse.estimate.sonar_keyframes.keyframe_pairs`,
-    no tracks)."""
+    with ``registration = "keyframe"``, :func:`~uwfuse.estimate.sonar_keyframes.keyframe_pairs`)."""
     from uwfuse.estimate.sonar import SonarEstimator
 
+    if cfg.sonar.camera_aid:  # its second pass runs in this process too: import it now
+        import scipy.optimize  # noqa: F401
     if cfg.sonar.registration == "keyframe":
         from uwfuse.estimate.sonar_keyframes import keyframe_pairs
 
         def fault(prev: Any, f: Any, view: Any, prev_view: Any) -> Any:
             return _pair_fault(prev, f, view, prev_view, max_gap_ns, warnings)[0]
 
-        return keyframe_pairs(frames, cfg, warnings, fault), []
+        return keyframe_pairs(frames, cfg, warnings, fault)
     est = SonarEstimator(cfg.sonar)
-    if cfg.sonar.camera_aid:  # its second pass runs in this process too: import it now
-        import scipy.optimize  # noqa: F401
     out: list = []
     tracks: list = []  # the sonar pairs' inlier tracks, for the camera's aid
     prev = prev_view = None
