@@ -100,7 +100,9 @@ def test_keyframe_chain_fuses_to_the_truth_with_one_factor_per_kept_pair() -> No
     # each span's motion is its pair's, carried to the nodes' times at its own twist
     a, b = spans.nodes[0]
     # (at the node times the graph uses: the frames' stamps, whole ns)
-    np.testing.assert_allclose(spans.delta[0], _arc(np.array([meas.t[b] - meas.t[a]]))[0], rtol=1e-9)
+    np.testing.assert_allclose(
+        spans.delta[0], _arc(np.array([meas.t[b] - meas.t[a]]))[0], rtol=1e-9
+    )
     for sensors in (("sonar", "camera"), ("sonar",), ("camera",)):
         res = fuse_estimates(son, cam, cfg, sensors=sensors)
         err = _final_error(res, cam_t[-1])
