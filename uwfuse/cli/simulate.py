@@ -58,7 +58,7 @@ def _camera_overrides(size, fps, mount) -> dict:
 )
 @click.option(
     "--scenario",
-    type=click.Choice(["nominal", "dropouts", "featureless", "turns"]),
+    type=click.Choice(["nominal", "dropouts", "featureless", "turns", "dvl_outages"]),
     default=None,
     help="What happens in the dive.  [default: nominal]",
 )

@@ -30,7 +30,7 @@ from uwfuse.io.estimates import (
     write_camera_estimates,
     write_sonar_estimates,
 )
-from uwfuse.io.nav_inputs import ATTITUDE_FILE, DEPTH_FILE, write_nav_dir
+from uwfuse.io.nav_inputs import ATTITUDE_FILE, DEPTH_FILE, DVL_FILE, INS_FILE, write_nav_dir
 
 log = logging.getLogger("uwfuse")
 
@@ -187,17 +187,19 @@ def write_outputs(
 
 
 def write_navigation(out: Path, plan: Plan) -> dict[str, int]:
-    """Copy the input's depth and attitude samples in the run's window into ``out``
-    (``depth.csv``, ``attitude.csv``, :mod:`uwfuse.io.nav_inputs`), so ``fuse`` finds every
-    measurement in the estimates folder; a table this input lacks is removed (never a stale
-    one from an earlier run). Returns the sample counts of the tables written."""
+    """Copy the input's depth, attitude, DVL and INS samples in the run's window into ``out``
+    (``depth.csv``, ``attitude.csv``, ``dvl.csv``, ``nav.csv``, :mod:`uwfuse.io.nav_inputs`),
+    so ``fuse`` finds every measurement in the estimates folder; a table this input lacks is
+    removed (never a stale one from an earlier run). Returns the sample counts of the tables
+    written."""
     nav = plan.src.navigation().window(plan.start_ns, plan.end_ns)
     out.mkdir(parents=True, exist_ok=True)
     written = write_nav_dir(out, nav)
-    for name in (DEPTH_FILE, ATTITUDE_FILE):
+    for name in (DEPTH_FILE, ATTITUDE_FILE, DVL_FILE, INS_FILE):
         if name not in written:
             (out / name).unlink(missing_ok=True)
-    tables = {DEPTH_FILE: nav.depth, ATTITUDE_FILE: nav.attitude}
+    tables = {DEPTH_FILE: nav.depth, ATTITUDE_FILE: nav.attitude, DVL_FILE: nav.dvl}
+    tables |= {INS_FILE: nav.ins}
     return {name.removesuffix(".csv"): len(tables[name] or ()) for name in written}
 
 

@@ -1,6 +1,6 @@
-"""The vehicle's own navigation sensors: depth and attitude samples and their CSV files.
+"""The vehicle's own navigation: depth, attitude, DVL and INS samples and their CSV files.
 
-The same two files are a mission folder's optional inputs and the estimates folder's
+The same files are a mission folder's optional inputs and the estimates folder's
 navigation tables (``uwfuse estimate`` copies what the input has, in its time window, so
 ``fuse`` reads every measurement from one folder):
 
@@ -10,6 +10,12 @@ navigation tables (``uwfuse estimate`` copies what the input has, in its time wi
 - ``attitude.csv``: ``t, roll_deg, pitch_deg[, yaw_deg]``: the body (FRD) in the world (NED)
   as Z-Y-X Euler angles, deg, as ``ground_truth.csv``; ``yaw_deg`` optional (an AHRS's
   magnetic heading, unusable near the poles; an empty cell is no heading).
+- ``dvl.csv``: ``t, vx_mps, vy_mps, vz_mps, valid``: the velocity of the body over the ice or
+  seabed the DVL locks on, m/s, in the body frame (FRD); ``valid`` 1 where the DVL has bottom
+  (ice) lock, 0 where not (an unlocked row's velocity cells may be empty).
+- ``nav.csv``: ``t, x, y, z, roll, pitch, yaw``: the vehicle's own navigation (INS)
+  solution, the body (FRD) in the world (NED): position m, Z-Y-X Euler angles deg, as
+  ``ground_truth.csv`` (a baseline: never a factor beside the raw sensors it came from).
 
 Rows in time order; a row that is not numbers, not finite, or out of order is an
 :class:`~uwfuse.errors.InputError` naming its line. In memory times are int ns, angles rad.
@@ -34,8 +40,14 @@ DEPTH_COLUMNS = ("t", "depth_m")
 DEPTH_OPTIONAL = ("sigma_m",)
 ATTITUDE_COLUMNS = ("t", "roll_deg", "pitch_deg")
 ATTITUDE_OPTIONAL = ("yaw_deg",)
-#: the navigation sensors, in the order ``--sensors`` lists them
-NAV_SENSORS = ("depth", "attitude")
+DVL_FILE = "dvl.csv"
+INS_FILE = "nav.csv"
+DVL_COLUMNS = ("t", "vx_mps", "vy_mps", "vz_mps", "valid")
+INS_COLUMNS = ("t", "x", "y", "z", "roll", "pitch", "yaw")
+
+#: the navigation sensors whose factors a graph may hold, in the order ``--sensors`` lists
+#: them (the INS solution, ``nav.csv``, is a baseline only)
+NAV_SENSORS = ("depth", "attitude", "dvl")
 
 
 @dataclass(frozen=True)
@@ -84,22 +96,69 @@ class AttitudeSamples:
 
 
 @dataclass(frozen=True)
+class DvlSamples:
+    """Body-frame (FRD) velocity ``v_mps`` (N, 3) m/s at ``t_ns`` (N,) int64; ``valid`` (N,)
+    bool: bottom (ice) lock (the velocity of an unlocked sample is meaningless, NaN in files
+    read with empty cells)."""
+
+    t_ns: np.ndarray
+    v_mps: np.ndarray
+    valid: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t_ns)
+
+    def window(self, start_ns: int | None, end_ns: int | None) -> DvlSamples:
+        k = _in_window(self.t_ns, start_ns, end_ns)
+        return DvlSamples(self.t_ns[k], self.v_mps[k], self.valid[k])
+
+    def locked(self) -> DvlSamples:
+        """The samples with lock only."""
+        k = np.asarray(self.valid, bool)
+        return DvlSamples(self.t_ns[k], self.v_mps[k], self.valid[k])
+
+
+@dataclass(frozen=True)
+class InsSamples:
+    """The vehicle's navigation solution: ``positions_xyz`` (N, 3) m and ``rpy_rad`` (N, 3)
+    (Z-Y-X) of the body (FRD) in the world (NED) at ``t_ns`` (N,) int64."""
+
+    t_ns: np.ndarray
+    positions_xyz: np.ndarray
+    rpy_rad: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t_ns)
+
+    def window(self, start_ns: int | None, end_ns: int | None) -> InsSamples:
+        k = _in_window(self.t_ns, start_ns, end_ns)
+        return InsSamples(self.t_ns[k], self.positions_xyz[k], self.rpy_rad[k])
+
+
+@dataclass(frozen=True)
 class NavInputs:
     """The navigation samples a dive log (or an estimates folder) holds; None: not there."""
 
     depth: DepthSamples | None = None
     attitude: AttitudeSamples | None = None
+    dvl: DvlSamples | None = None
+    #: the vehicle's own solution (a baseline, never a factor beside its raw sensors)
+    ins: InsSamples | None = None
 
     def sensors(self) -> tuple[str, ...]:
-        """The navigation sensors with samples, in :data:`NAV_SENSORS` order."""
-        n = {"depth": len(self.depth or ()), "attitude": len(self.attitude or ())}
+        """The navigation sensors with samples, in :data:`NAV_SENSORS` order (a DVL counts
+        where it has a locked sample)."""
+        dvl = 0 if self.dvl is None else int(np.count_nonzero(self.dvl.valid))
+        n = {"depth": len(self.depth or ()), "attitude": len(self.attitude or ()), "dvl": dvl}
         return tuple(s for s in NAV_SENSORS if n[s] > 0)
 
     def window(self, start_ns: int | None, end_ns: int | None) -> NavInputs:
-        d, a = self.depth, self.attitude
+        d, a, v, i = self.depth, self.attitude, self.dvl, self.ins
         return NavInputs(
             None if d is None else d.window(start_ns, end_ns),
             None if a is None else a.window(start_ns, end_ns),
+            None if v is None else v.window(start_ns, end_ns),
+            None if i is None else i.window(start_ns, end_ns),
         )
 
 
@@ -222,13 +281,63 @@ def read_attitude(path: str | Path) -> AttitudeSamples:
     )
 
 
+def write_dvl(path: str | Path, d: DvlSamples) -> None:
+    """Atomically write ``dvl.csv``."""
+    rows = []
+    for i in range(len(d)):
+        ok = bool(d.valid[i])
+        vel = [f"{v:.6f}" if ok and math.isfinite(v) else "" for v in d.v_mps[i]]
+        rows.append([_fmt_t(d.t_ns[i]), *vel, "1" if ok else "0"])
+    _write(path, list(DVL_COLUMNS), rows)
+
+
+def write_ins(path: str | Path, s: InsSamples) -> None:
+    """Atomically write ``nav.csv`` (angles deg)."""
+    deg = np.degrees(s.rpy_rad)
+    rows = [
+        [
+            _fmt_t(s.t_ns[i]),
+            *(f"{v:.6f}" for v in s.positions_xyz[i]),
+            *(f"{v:.6f}" for v in deg[i]),
+        ]
+        for i in range(len(s))
+    ]
+    _write(path, list(INS_COLUMNS), rows)
+
+
+def read_dvl(path: str | Path) -> DvlSamples:
+    """Read ``dvl.csv`` (see the module doc); a locked row needs its three velocities."""
+    p = Path(path)
+    t, v = _read_table(p, ("t", "valid"), ("vx_mps", "vy_mps", "vz_mps"))
+    if not np.isin(v["valid"], (0.0, 1.0)).all():
+        raise InputError(f"{p}: valid must be 0 or 1 on every row")
+    valid = v["valid"] == 1.0
+    cols = [v.get(c, np.full(len(t), np.nan)) for c in ("vx_mps", "vy_mps", "vz_mps")]
+    vel = np.column_stack(cols) if len(t) else np.zeros((0, 3))
+    bad = np.nonzero(valid & ~np.isfinite(vel).all(axis=1))[0]
+    if len(bad):
+        raise InputError(f"{p}: line {bad[0] + 2}: a locked row (valid 1) needs vx, vy, vz")
+    return DvlSamples(t, vel, valid)
+
+
+def read_ins(path: str | Path) -> InsSamples:
+    """Read ``nav.csv`` (see the module doc); degrees → rad."""
+    t, v = _read_table(Path(path), INS_COLUMNS, ())
+    pos = np.column_stack([v["x"], v["y"], v["z"]]) if len(t) else np.zeros((0, 3))
+    rpy = np.column_stack([v["roll"], v["pitch"], v["yaw"]]) if len(t) else np.zeros((0, 3))
+    return InsSamples(t, pos, np.radians(rpy))
+
+
 def read_nav_dir(folder: str | Path) -> NavInputs:
-    """The ``depth.csv`` / ``attitude.csv`` of a folder, each None where absent."""
+    """The ``depth.csv`` / ``attitude.csv`` / ``dvl.csv`` / ``nav.csv`` of a folder, each
+    None where absent."""
     d = Path(folder)
-    dp, ap = d / DEPTH_FILE, d / ATTITUDE_FILE
+    dp, ap, vp, ip = d / DEPTH_FILE, d / ATTITUDE_FILE, d / DVL_FILE, d / INS_FILE
     return NavInputs(
         read_depth(dp) if dp.is_file() else None,
         read_attitude(ap) if ap.is_file() else None,
+        read_dvl(vp) if vp.is_file() else None,
+        read_ins(ip) if ip.is_file() else None,
     )
 
 
@@ -242,4 +351,10 @@ def write_nav_dir(folder: str | Path, nav: NavInputs) -> list[str]:
     if nav.attitude is not None and len(nav.attitude):
         write_attitude(d / ATTITUDE_FILE, nav.attitude)
         out.append(ATTITUDE_FILE)
+    if nav.dvl is not None and len(nav.dvl):
+        write_dvl(d / DVL_FILE, nav.dvl)
+        out.append(DVL_FILE)
+    if nav.ins is not None and len(nav.ins):
+        write_ins(d / INS_FILE, nav.ins)
+        out.append(INS_FILE)
     return out

@@ -25,7 +25,7 @@ from uwfuse.errors import ConfigError
 
 Matrix4 = tuple[tuple[float, ...], ...]
 
-SCENARIOS = ("nominal", "dropouts", "featureless", "turns")
+SCENARIOS = ("nominal", "dropouts", "featureless", "turns", "dvl_outages")
 SURFACES = ("ice", "seafloor")
 
 #: R_body_optical (rows; its columns are the optical axes in the body frame) of a camera
@@ -394,6 +394,48 @@ class AhrsConfig:
 
 
 @dataclass(frozen=True)
+class DvlConfig:
+    """Doppler velocity log looking at the ice (or seabed), Nortek DVL500 / Teledyne
+    Pathfinder class (long-term accuracy ±0.1–0.4 % ± 1–2 mm/s, 4–8 Hz, 0.3–90 m range):
+    the body-frame (FRD) velocity times (1 + ``scale_error``) plus white noise ``noise_mps``
+    per axis, at ``rate_hz``; lock (``valid``) is lost where the range to the surface it looks
+    at exceeds ``range_m`` and in the ``dvl_outages`` scenario's windows. Written as dvl.csv
+    (``t, vx_mps, vy_mps, vz_mps, valid``)."""
+
+    RANGES: ClassVar = {
+        "rate_hz": "(0, 100]",
+        "noise_mps": "[0, 1]",
+        "scale_error": "[-0.1, 0.1]",
+        "range_m": "(0, 1000]",
+    }
+
+    #: Write the sensor's samples (new files and topics only: camera and sonar unchanged).
+    enabled: bool = True
+    rate_hz: float = 5.0
+    noise_mps: float = 0.003
+    scale_error: float = 0.005
+    range_m: float = 60.0
+
+
+@dataclass(frozen=True)
+class InsConfig:
+    """The vehicle's own navigation solution, dead-reckoned as a DVL-aided INS computes it
+    (the Sonardyne SPRINT / Kongsberg HAIN class without position aiding): the DVL
+    velocity, held at its last locked value through an outage, rotated by the attitude
+    (roll, pitch of the AHRS; heading from integrating a gyro whose bias ``gyro_bias_deg_per_h``
+    is a MEMS gyro's in-run bias instability, since magnetic heading is off) and integrated
+    at ``rate_hz``; z from the depth sensor where it is on. Starts at the true start pose.
+    Written as nav.csv (``t, x, y, z, roll, pitch, yaw``)."""
+
+    RANGES: ClassVar = {"rate_hz": "(0, 1000]", "gyro_bias_deg_per_h": "[-3600, 3600]"}
+
+    #: Write the solution (needs the DVL; new files only: camera and sonar unchanged).
+    enabled: bool = True
+    rate_hz: float = 10.0
+    gyro_bias_deg_per_h: float = 10.0
+
+
+@dataclass(frozen=True)
 class SimConfig:
     """Simulator parameters: one synthetic dive."""
 
@@ -409,7 +451,8 @@ class SimConfig:
     #: "nominal": survey under ridged ice; "dropouts": camera and sonar out in turn
     #: (``dropout_windows``); "featureless": a flat refrozen lead, both sensors weak;
     #: "turns": tight turns between short legs, with depth changes (uwfuse.sim.scenarios).
-    scenario: Literal["nominal", "dropouts", "featureless", "turns"] = "nominal"
+    #: "dvl_outages": the nominal survey with the DVL's lock lost for 40 % of the dive.
+    scenario: Literal["nominal", "dropouts", "featureless", "turns", "dvl_outages"] = "nominal"
     #: What the sensors look at: the ice above or the seafloor below.
     surface: Literal["ice", "seafloor"] = "ice"
     #: Seed of every random draw (world, motion, noise): the same seed, the same dive.
@@ -425,6 +468,8 @@ class SimConfig:
     sonar: SonarConfig = field(default_factory=SonarConfig)
     depth: DepthSensorConfig = field(default_factory=DepthSensorConfig)
     ahrs: AhrsConfig = field(default_factory=AhrsConfig)
+    dvl: DvlConfig = field(default_factory=DvlConfig)
+    ins: InsConfig = field(default_factory=InsConfig)
 
     def validate(self) -> None:
         """Every number of the tree in range (also after command-line overrides)."""

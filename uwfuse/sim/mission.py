@@ -336,7 +336,7 @@ def simulate(
     staging = Staging(out)
     folder = mcap = mcap_fh = None
     enc = cfg.camera.encoding
-    nav = nav_samples(cfg, scene.path)
+    nav = nav_samples(cfg, scene.path, scene.world.height, scene.windows)
     nav_mcap = None
     try:
         if "folder" in formats:

@@ -1,10 +1,12 @@
-"""The vehicle's own navigation sensors in the simulator: pressure depth and a MEMS AHRS.
+"""The vehicle's own navigation in the simulator: pressure depth, a MEMS AHRS, a DVL and
+the INS solution dead-reckoned from them.
 
 Each sensor samples the ground-truth path at its own rate from the mission start and draws
 its noise from its own seeded generator (``default_rng([seed, 20])`` depth,
-``default_rng([seed, 21])`` AHRS), so the camera and sonar of a seed are the same with or
-without them. Classes and numbers: :class:`~uwfuse.sim.config.DepthSensorConfig`,
-:class:`~uwfuse.sim.config.AhrsConfig`.
+``default_rng([seed, 21])`` AHRS, ``[seed, 22]`` DVL), so the camera and sonar of a seed are
+the same with or without them. Classes and numbers: :class:`~uwfuse.sim.config.DepthSensorConfig`,
+:class:`~uwfuse.sim.config.AhrsConfig`, :class:`~uwfuse.sim.config.DvlConfig`,
+:class:`~uwfuse.sim.config.InsConfig`.
 """
 
 from __future__ import annotations
@@ -13,7 +15,13 @@ from typing import Any
 
 import numpy as np
 
-from uwfuse.io.nav_inputs import AttitudeSamples, DepthSamples, NavInputs
+from uwfuse.io.nav_inputs import (
+    AttitudeSamples,
+    DepthSamples,
+    DvlSamples,
+    InsSamples,
+    NavInputs,
+)
 from uwfuse.sim.config import SimConfig
 from uwfuse.sim.vehicle import VehiclePath
 
@@ -78,9 +86,84 @@ def ahrs_samples(cfg: SimConfig, path: VehiclePath) -> AttitudeSamples | None:
     return AttitudeSamples(t_ns, roll, pitch, yaw)
 
 
-def nav_samples(cfg: SimConfig, path: VehiclePath) -> NavInputs:
+def body_velocity(path: VehiclePath, t_rel: np.ndarray, h: float = 1e-3) -> np.ndarray:
+    """(N, 3) velocity of the body origin in the body frame (FRD), m/s (central difference
+    of the path over ±``h`` s)."""
+    from uwfuse.geometry import rpy_to_matrix_batch
+
+    if not len(t_rel):
+        return np.zeros((0, 3))
+    v_w = (path.pose(t_rel + h)[0] - path.pose(t_rel - h)[0]) / (2 * h)
+    R = rpy_to_matrix_batch(path.pose(t_rel)[1])
+    return np.einsum("nji,nj->ni", R, v_w)
+
+
+def dvl_samples(cfg: SimConfig, path: VehiclePath, surface_z=None, windows=()) -> DvlSamples | None:
+    """Body velocity with the DVL's scale error and noise; ``valid`` False where the range
+    to the surface (``surface_z(x, y)`` world z, m; None: always in range) exceeds
+    ``range_m`` or in a ``dvl`` outage window (None: the DVL is off)."""
+    c = cfg.dvl
+    if not c.enabled:
+        return None
+    t_rel, t_ns = _times(cfg, c.rate_hz)
+    rng = np.random.default_rng([cfg.seed, 22])
+    v = body_velocity(path, t_rel) * (1.0 + c.scale_error)
+    v = v + c.noise_mps * rng.standard_normal(v.shape)
+    valid = np.ones(len(t_rel), dtype=bool)
+    if surface_z is not None and len(t_rel):
+        p = path.pose(t_rel)[0]
+        valid &= np.abs(p[:, 2] - surface_z(p[:, 0], p[:, 1])) <= c.range_m
+    for w in windows:
+        if w.sensor == "dvl":
+            valid &= ~((t_rel >= w.start_s) & (t_rel < w.end_s))
+    return DvlSamples(t_ns, v, valid)
+
+
+def ins_solution(
+    cfg: SimConfig, path: VehiclePath, dvl: DvlSamples | None, ahrs: AttitudeSamples | None,
+    depth: DepthSamples | None,
+) -> InsSamples | None:  # fmt: skip
+    """The vehicle's dead-reckoned solution at ``ins.rate_hz`` (None: off or no DVL): from
+    the true start pose, p += R(roll, pitch, yaw) · v Δt with v the latest locked DVL sample
+    (held through an outage; zero before the first), roll and pitch the AHRS's (the truth
+    where it is off), yaw the true one plus the gyro bias integrated; z the depth sensor's
+    where it is on."""
+    from uwfuse.geometry import rpy_to_matrix_batch
+
+    c = cfg.ins
+    if not c.enabled or dvl is None:
+        return None
+    t_rel, t_ns = _times(cfg, c.rate_hz)
+    n = len(t_rel)
+    if n == 0:
+        return None
+    dt = 1.0 / c.rate_hz
+    p_true, rpy_true = path.pose(t_rel)
+    rpy = rpy_true.copy()
+    if ahrs is not None and len(ahrs):
+        ta = (ahrs.t_ns - t_ns[0]) * 1e-9
+        rpy[:, 0] = np.interp(t_rel, ta, ahrs.roll_rad)
+        rpy[:, 1] = np.interp(t_rel, ta, ahrs.pitch_rad)
+    rpy[:, 2] = rpy[:, 2] + np.radians(c.gyro_bias_deg_per_h) / 3600.0 * t_rel
+    rpy[:, 2] = np.arctan2(np.sin(rpy[:, 2]), np.cos(rpy[:, 2]))
+    lk = dvl.locked()
+    t_dvl = (lk.t_ns - t_ns[0]) * 1e-9
+    j = np.searchsorted(t_dvl, t_rel, side="right") - 1
+    v = np.where((j >= 0)[:, None], lk.v_mps[np.clip(j, 0, max(len(lk) - 1, 0))], 0.0)
+    if not len(lk):
+        v = np.zeros((n, 3))
+    step = np.einsum("nij,nj->ni", rpy_to_matrix_batch(rpy), v) * dt
+    p = p_true[0] + np.vstack([np.zeros(3), np.cumsum(step[:-1], axis=0)])
+    if depth is not None and len(depth):
+        p[:, 2] = np.interp(t_rel, (depth.t_ns - t_ns[0]) * 1e-9, depth.depth_m)
+    return InsSamples(t_ns, p, rpy)
+
+
+def nav_samples(cfg: SimConfig, path: VehiclePath, surface_z=None, windows=()) -> NavInputs:
     """Every navigation sensor's samples of the mission (None for a sensor that is off)."""
-    return NavInputs(depth_samples(cfg, path), ahrs_samples(cfg, path))
+    d, a = depth_samples(cfg, path), ahrs_samples(cfg, path)
+    v = dvl_samples(cfg, path, surface_z, windows)
+    return NavInputs(d, a, v, ins_solution(cfg, path, v, a, d))
 
 
 class NavMcapStream:

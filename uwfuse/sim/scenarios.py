@@ -7,12 +7,14 @@
   (veiling light, no texture); sonar outage: noise-only pings.
 - ``featureless``: a flat refrozen lead: no keels, almost no relief, faint texture, no strong
   features (both sensors weak). The world builder reads the scenario.
+- ``dvl_outages``: the nominal mission with the DVL's bottom (ice) lock lost in two windows,
+  20–40 % and 55–75 % of the dive (40 % in all; camera and sonar good).
 - ``turns``: tight turns (150° in 6 s) between short legs and ±2.5 m depth changes (the
   vehicle path reads the scenario).
 
 The outage windows are written to ``scenario.json`` (and the MCAP metadata record
-``uwfuse.scenario``) as ``{"sensor": "camera"|"sonar", "start_s": …, "end_s": …,
-"kind": "turbid"|"noise"}`` with times in seconds since the UNIX epoch, like the frames;
+``uwfuse.scenario``) as ``{"sensor": "camera"|"sonar"|"dvl", "start_s": …, "end_s": …,
+"kind": "turbid"|"noise"|"no_lock"}`` with times in seconds since the UNIX epoch, like the frames;
 ``start_s`` inclusive, ``end_s`` exclusive.
 """
 
@@ -22,10 +24,13 @@ from dataclasses import dataclass
 
 from uwfuse.sim.config import SimConfig
 
+#: the ``dvl_outages`` windows, as fractions of the dive: [start, end)
+DVL_OUTAGES = ((0.20, 0.40), (0.55, 0.75))
+
 
 @dataclass(frozen=True)
 class Window:
-    sensor: str  # "camera" or "sonar"
+    sensor: str  # "camera", "sonar" or "dvl"
     start_s: float  # relative to the mission start
     end_s: float
     kind: str
@@ -36,6 +41,9 @@ class Window:
 
 def outage_windows(cfg: SimConfig) -> list[Window]:
     """Sensor-outage windows of the scenario, in seconds from the first camera frame."""
+    if cfg.scenario == "dvl_outages":
+        d = cfg.duration_s
+        return [Window("dvl", a * d, b * d, "no_lock") for a, b in DVL_OUTAGES]
     if cfg.scenario != "dropouts":
         return []
     n = cfg.dropout_windows
