@@ -10,6 +10,8 @@ Run folder layout::
       trajectory.geojson    with --origin: the track on the map (io.geojson; baselines too)
       baselines/sonar/      trajectory.csv (+ _cov.npy, .tum): sonar factors only
       baselines/camera/     trajectory.csv (+ _cov.npy, .tum): camera factors only
+      baselines/ins/        trajectory.csv, .tum: the vehicle's own INS solution (nav.csv), where
+                            the input has one, at the fused run's stamps (no covariance)
       baselines/sonar+camera/, baselines/sonar+depth+attitude/, …: where the input has
                             navigation sensors (depth.csv / attitude.csv), the paper's pair
                             and each single sensor with them (:func:`run_sets`)
@@ -167,6 +169,27 @@ def fused_sensors(estimates_dir: Path, fuse_cfg, sensors: tuple[str, ...] | None
     return tuple(s for s in want if s in motion_sensors(want) or s in have)
 
 
+def ins_baseline(run_dir: Path, t_ns: np.ndarray, origin: Any = None):
+    """The vehicle's INS solution (the estimates folder's ``nav.csv``) at the fused run's
+    stamps, written to ``baselines/ins/`` (trajectory.csv, .tum, no covariance); None where
+    the input has none (:mod:`uwfuse.evaluate.ins_baseline`)."""
+    from uwfuse.evaluate.ins_baseline import ins_trajectory
+    from uwfuse.io.geojson import geojson_path_for, write_geojson
+    from uwfuse.io.nav_inputs import INS_FILE, read_ins
+    from uwfuse.io.trajectory import write_trajectory, write_tum
+
+    p = run_dir / "estimates" / INS_FILE
+    tr = ins_trajectory(read_ins(p), t_ns) if p.is_file() else None
+    if tr is None:
+        return None
+    folder = run_dir / "baselines" / "ins"
+    write_trajectory(folder / "trajectory.csv", tr, None, origin)
+    write_tum(folder / "trajectory.tum", tr)
+    if origin is not None:
+        write_geojson(geojson_path_for(folder / "trajectory.csv"), tr, origin, "uwfuse ins")
+    return tr
+
+
 def staging_dir(run_dir: Path) -> Path:
     """The sibling folder a run of ``run_dir`` is built in."""
     return run_dir.parent / f".{run_dir.name}.partial"
@@ -310,15 +333,21 @@ def _run_into(
 
     t = time.perf_counter()
     extra = [k for k in sets if k != "fused" and k not in BASELINES]
+    trajs = {k: runs[k].trajectory for k in sets}
+    ins = ins_baseline(run_dir, runs["fused"].trajectory.t_ns, origin)
+    if ins is not None:  # the vehicle's own solution (nav.csv), evaluated like the others
+        trajs["ins"] = ins
     metrics = evaluate_run(
-        runs["fused"].trajectory,
-        {f"{k}_only": runs[k].trajectory for k in BASELINES}
-        | {k: runs[k].trajectory for k in extra},
+        trajs["fused"],
+        {f"{k}_only": trajs[k] for k in BASELINES} | {k: trajs[k] for k in extra}
+        | ({"ins": ins} if ins is not None else {}),
         gt,
-    )
-    if extra:  # a run with navigation sensors: the sensors of each of its trajectories
+    )  # fmt: skip
+    if extra or ins is not None:  # navigation sensors: the sensors of each trajectory
         names = {"fused": "fused", **{k: f"{k}_only" for k in BASELINES}}
         metrics["sensors"] = {names.get(k, k): list(runs[k].sensors) for k in sets}
+        if ins is not None:
+            metrics["sensors"]["ins"] = ["ins"]
     write_text(run_dir / "metrics.json", json.dumps(metrics, indent=2, allow_nan=False) + "\n")
     timings["evaluate"] = time.perf_counter() - t
 
@@ -326,7 +355,7 @@ def _run_into(
     try:
         write_trajectory_mcap(
             run_dir / "trajectory.mcap", runs["fused"].trajectory,
-            baselines={k.replace("+", "_"): runs[k].trajectory for k in sets if k != "fused"},
+            baselines={k.replace("+", "_"): trajs[k] for k in trajs if k != "fused"},
             ground_truth=gt,
         )  # fmt: skip
     except (struct.error, OverflowError) as e:  # a time a ROS stamp cannot hold

@@ -11,6 +11,7 @@ from uwfuse.io.estimates import CameraEstimates, SonarEstimates
 from uwfuse.io.nav_inputs import NavInputs
 from uwfuse.sim.config import SimConfig
 from uwfuse.sim.navsensors import nav_samples
+from uwfuse.sim.scenarios import outage_windows
 from uwfuse.sim.vehicle import VehiclePath
 
 #: the sonar's steps read short by this much (the issue: 3–10 %), and its scatter
@@ -50,5 +51,5 @@ def path_dive(cfg: SimConfig, fps: float = 30.0, sonar_period_s: float = 0.18):
     dyaw = matrix_to_rpy_batch(Rs)[:, 2] + rng.normal(0, 2e-3, m)
     scale = SONAR_SCALE + SONAR_SCALE_SD * rng.standard_normal((m, 1))
     sonar = SonarEstimates(t[j[:-1]], t[j[1:]], ts[:, :2] * scale, dyaw, np.full(m, 300))
-    nav: NavInputs = nav_samples(cfg, path)
+    nav: NavInputs = nav_samples(cfg, path, windows=outage_windows(cfg))
     return sonar, camera, nav, t, pos, rpy

@@ -8,6 +8,7 @@ Stages (each a plain function): :mod:`~uwfuse.fuse.timing` (Eq. 6–7) and
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -80,6 +81,12 @@ def fuse_estimates(
         raise InputError("no sensors selected (choose sonar and/or camera)")
     timings: dict[str, float] = {}
     t = time.perf_counter()
+    if "dvl" in use and cfg.dvl.scale_sonar:  # the sonar's scale from the DVL's lock
+        from uwfuse.fuse.nav_factors import sonar_scale_from_dvl
+
+        k = sonar_scale_from_dvl(sonar, nav, cfg)
+        if k is not None:
+            sonar = dataclasses.replace(sonar, dxy_m=np.asarray(sonar.dxy_m) * k)
     meas = compute_measurements(sonar, camera, cfg, in_graph=motion_sensors(use))
     n = len(meas.t)
     if n == 0:

@@ -20,7 +20,7 @@ _VAR = "[1e-20, 1e6]"
 
 #: every sensor a graph may hold, in their fixed order: the two whose motions make the chain
 #: of nodes, then the vehicle's own navigation sensors (absolute factors on its nodes)
-SENSORS = ("sonar", "camera", "depth", "attitude")
+SENSORS = ("sonar", "camera", "depth", "attitude", "dvl", "ins")
 MOTION_SENSORS = ("sonar", "camera")
 
 
@@ -64,6 +64,52 @@ class AttitudeFactorConfig:
     #: class (0.25° RMS dynamic, noise and slow bias together)
     sigma_deg: float = 0.25
     #: two samples further apart than this interpolate no node between them (a gap), s
+    max_gap_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class DvlFactorConfig:
+    """DVL translation factors (:mod:`uwfuse.fuse.nav_factors`): the locked velocity
+    integrated over each camera interval."""
+
+    RANGES: ClassVar = {
+        "sigma_mps": "(0, 10]",
+        "scale_sigma": "[0, 1]",
+        "max_gap_s": "(0, 3600]",
+    }
+
+    #: σ of one velocity sample per axis, m/s: a Nortek DVL500 / Teledyne Pathfinder class
+    #: DVL (a few mm/s single-ping noise)
+    sigma_mps: float = 0.005
+    #: σ of its scale error, a fraction of the speed (the class's ±0.1–0.5 % long-term
+    #: accuracy), added to ``sigma_mps`` in quadrature
+    scale_sigma: float = 0.005
+    #: two locked samples further apart than this give no factor to the intervals between
+    #: them (an outage), s
+    max_gap_s: float = 1.0
+    #: Scale the sonar's horizontal steps to the locked DVL's speed (one factor per dive)
+    #: before the graph, so the sonar (and the camera's Eq. 8 scale from it) carries the
+    #: DVL's scale through its outages.
+    scale_sonar: bool = True
+
+
+@dataclass(frozen=True)
+class InsFactorConfig:
+    """INS increment factors (:mod:`uwfuse.fuse.nav_factors`): the vehicle's solution between
+    consecutive nodes, only its parts no raw sensor in the graph holds."""
+
+    RANGES: ClassVar = {
+        "yaw_drift_deg_per_h": "(0, 3600]",
+        "bias_time_s": "(0, 1e6]",
+        "max_gap_s": "(0, 3600]",
+    }
+
+    #: heading drift of the INS, deg/h: a MEMS gyro's in-run bias instability (Xsens MTi-630
+    #: class, 8–10 °/h), magnetic heading off
+    yaw_drift_deg_per_h: float = 10.0
+    #: time over which that bias is taken as constant, s
+    bias_time_s: float = 600.0
+    #: two solution samples further apart than this give no factor between them, s
     max_gap_s: float = 1.0
 
 
@@ -203,8 +249,9 @@ class FuseConfig:
     #: Eq. 8 guard: a unit-direction component below this is not divided by (paper: 0.1).
     scale_guard: float = 0.1
     #: Sensors whose factors enter the graph: "sonar" and/or "camera" (the chain of nodes),
-    #: and "depth", "attitude" (the vehicle's own, where the estimates folder has their
-    #: depth.csv / attitude.csv; listed but absent, they are left out).
+    #: and "depth", "attitude", "dvl", "ins" (the vehicle's own, where the estimates folder
+    #: has their depth.csv / attitude.csv / dvl.csv / nav.csv; listed but absent, they are
+    #: left out).
     sensors: tuple[str, ...] = SENSORS
     #: Camera lens position in the body frame, m (FRD). The camera's direction is that of the
     #: lens, which in a turn also swings by (I − R)·p about the body origin; Eq. 8's scale
@@ -236,6 +283,8 @@ class FuseConfig:
     optimizer: OptimizerConfig = field(default_factory=OptimizerConfig)
     depth: DepthFactorConfig = field(default_factory=DepthFactorConfig)
     attitude: AttitudeFactorConfig = field(default_factory=AttitudeFactorConfig)
+    dvl: DvlFactorConfig = field(default_factory=DvlFactorConfig)
+    ins: InsFactorConfig = field(default_factory=InsFactorConfig)
 
     def validate(self) -> None:
         if not 0 < self.scale_guard < 1:
@@ -251,5 +300,5 @@ class FuseConfig:
         if bad or not motion_sensors(self.sensors):
             raise ConfigError(
                 f"config key 'fuse.sensors' must list 'sonar' and/or 'camera' (and may add "
-                f"'depth', 'attitude'), got {list(self.sensors)}"
+                f"'depth', 'attitude', 'dvl', 'ins'), got {list(self.sensors)}"
             )

@@ -30,7 +30,7 @@ import numpy as np
 
 from uwfuse.fuse.config import FuseConfig, motion_sensors, sensor_order
 from uwfuse.fuse.measurements import Measurements
-from uwfuse.fuse.nav_factors import add_nav_factors
+from uwfuse.fuse.nav_factors import add_dvl_factors, add_ins_factors, add_nav_factors
 from uwfuse.geometry import ROT, TRANS, pose_tangent, rpy_to_matrix_batch
 
 if TYPE_CHECKING:
@@ -161,7 +161,8 @@ class Graph:
     initial: gtsam.Values
     ordering: gtsam.Ordering
     n_factors: int
-    #: factors of the navigation sensors by kind (``depth_factors``, ``attitude_factors``)
+    #: factors of the navigation sensors by kind (``depth_factors``, ``attitude_factors``,
+    #: ``dvl_factors``, ``ins_factors``)
     nav_counts: dict[str, int] = field(default_factory=dict)
 
 
@@ -281,6 +282,8 @@ def build_graph(
     R_rel, t_rel = relative_motions(meas, sensors)
     R, p = accumulate(T0, R_rel, t_rel)
     nav_counts = add_nav_factors(g, key, meas.t, p, nav, cfg, sensors)
+    nav_counts |= add_dvl_factors(g, key, meas.t, R, nav, cfg, sensors)
+    nav_counts |= add_ins_factors(g, key, meas.t, nav, cfg, sensors)
     for k in range(n):
         values.insert(key(k), Pose3(Rot3(R[k]), p[k]))
     ordering = gtsam.Ordering([key(k) for k in range(n)])

@@ -1,5 +1,5 @@
 """Factors of the vehicle's own navigation sensors, GTSAM's own: absolute depth and absolute
-roll/pitch on the graph's nodes.
+roll/pitch on the graph's nodes, and the DVL's translation between consecutive nodes.
 
 - depth: ``gtsam.GPSFactor`` (``GPSFactorArm`` with a sensor lever arm), a world-position
   prior on the node, with σ = the samples' (or ``[fuse.depth] sigma_m``) on z and
@@ -23,6 +23,28 @@ factor's variance is then multiplied by nodes / samples over the span, so the sa
 information enters once in total. Without the camera the nodes' z, roll and pitch are
 independent and each factor is that node's own measurement (no factor). Where the samples
 outnumber the nodes, the two around a node are used and the rest left out (conservative).
+
+- DVL: one ``gtsam.BetweenFactorPose3`` per camera interval [t_k, t_k+1] with locked
+  samples around its midpoint (interpolated as above, only locked samples, none across a gap
+  over ``[fuse.dvl] max_gap_s``: an outage): translation v_mid · Δt in the body frame at
+  t_k (the rotation within one camera interval is neglected), rotation the initial values'
+  relative rotation with σ = √``unobserved_var`` (translation only). Per axis σ =
+  √(``sigma_mps``² + (``scale_sigma`` · |v|)²) · Δt, its variance times max(1, intervals /
+  samples) so each sample's information enters once (a 5 Hz DVL, 30 Hz nodes).
+- with ``[fuse.dvl] scale_sonar``, the sonar's horizontal steps are first multiplied by the
+  factor they read short by against the locked DVL (:func:`sonar_scale_from_dvl`, one number
+  per dive): the best robust velocity available then sets the sonar's (and through Eq. 8
+  the camera's) scale where the DVL has no lock. This one scale is the only DVL information
+  that enters the sonar's factors.
+- INS increments (``ins``): one ``gtsam.BetweenFactorPose3`` per camera interval with the
+  INS solution (``nav.csv``) interpolated at both nodes (none across a gap over
+  ``[fuse.ins] max_gap_s``). Its yaw increment is the gyro's, which no other factor holds:
+  σ_yaw = b · √(Δt · τ) with b = ``[fuse.ins] yaw_drift_deg_per_h`` and τ = ``bias_time_s``
+  (a bias held for τ: over a span T ≤ τ the summed σ b·√(T τ) ≥ the drift b·T). Roll and
+  pitch come from the AHRS and translation from the DVL, so with ``attitude`` / ``dvl`` in
+  the graph those parts have σ √``unobserved_var`` (no information twice); without, roll and
+  pitch σ √2 · ``[fuse.attitude] sigma_deg`` and translation σ per axis
+  (``[fuse.dvl] sigma_mps`` Δt + ``scale_sigma`` |Δp|) · √(intervals / samples).
 """
 
 from __future__ import annotations
@@ -31,6 +53,9 @@ import numpy as np
 
 from uwfuse.fuse.config import FuseConfig
 from uwfuse.io.nav_inputs import AttitudeSamples, NavInputs
+
+#: sonar pairs inside the DVL's lock needed to scale the sonar to it
+MIN_SCALE_PAIRS = 10
 
 
 def interpolation(
@@ -105,3 +130,98 @@ def add_nav_factors(
             graph.add(gtsam.AttitudeFactorPose3(key(node), down, nm, gtsam.Unit3(g_b[j])))
         counts["attitude_factors"] = len(nodes)
     return counts
+
+
+def add_dvl_factors(
+    graph, key, node_t: np.ndarray, R_init: np.ndarray, nav: NavInputs | None,
+    cfg: FuseConfig, sensors: tuple[str, ...],
+) -> dict[str, int]:  # fmt: skip
+    """Add the DVL translation factors (module doc) between nodes ``key(k)`` at ``node_t`` s
+    with initial rotations ``R_init`` (N, 3, 3); returns ``{"dvl_factors": count}`` (empty
+    without a locked DVL)."""
+    import gtsam
+
+    if nav is None or nav.dvl is None or "dvl" not in sensors:
+        return {}
+    lk = nav.dvl.locked()
+    node_t = np.asarray(node_t, float)
+    if len(lk) < 2 or len(node_t) < 2:
+        return {}
+    c = cfg.dvl
+    mid = 0.5 * (node_t[:-1] + node_t[1:])
+    ks, i0, w, inflate = interpolation(mid, lk.t_ns * 1e-9, c.max_gap_s)
+    v = (1 - w)[:, None] * lk.v_mps[i0] + w[:, None] * lk.v_mps[i0 + 1]
+    dt = node_t[ks + 1] - node_t[ks]
+    speed = np.linalg.norm(v, axis=1)
+    sig = np.sqrt(c.sigma_mps**2 + (c.scale_sigma * speed) ** 2) * dt * np.sqrt(inflate)
+    free = float(np.sqrt(cfg.noise.unobserved_var))
+    for j, k in enumerate(ks.tolist()):
+        nm = gtsam.noiseModel.Diagonal.Sigmas(np.array([free, free, free, *([sig[j]] * 3)]))
+        R_rel = gtsam.Rot3(R_init[k].T @ R_init[k + 1])
+        pose = gtsam.Pose3(R_rel, v[j] * dt[j])
+        graph.add(gtsam.BetweenFactorPose3(key(k), key(k + 1), pose, nm))
+    return {"dvl_factors": len(ks)}
+
+
+def sonar_scale_from_dvl(sonar, nav: NavInputs | None, cfg: FuseConfig) -> float | None:
+    """The factor the sonar's horizontal steps are short by against the DVL: the median over
+    the sonar pairs with motion (≥ 1 cm, inliers > 0) inside the DVL's lock (interpolated at
+    the pair's midpoint, as the factors) of |v_xy| Δt / |Δxy_sonar|; None with fewer than
+    :data:`MIN_SCALE_PAIRS` such pairs or no DVL."""
+    if nav is None or nav.dvl is None or not len(sonar):
+        return None
+    lk = nav.dvl.locked()
+    t0, t1 = np.asarray(sonar.t0, float), np.asarray(sonar.t1, float)
+    ks, i0, w, _ = interpolation(0.5 * (t0 + t1), lk.t_ns * 1e-9, cfg.dvl.max_gap_s)
+    if not len(ks):
+        return None
+    v = (1 - w)[:, None] * lk.v_mps[i0, :2] + w[:, None] * lk.v_mps[i0 + 1, :2]
+    d_dvl = np.linalg.norm(v, axis=1) * (t1[ks] - t0[ks])
+    d_son = np.linalg.norm(np.asarray(sonar.dxy_m, float)[ks], axis=1)
+    ok = np.isfinite(d_son) & (d_son >= 0.01) & (np.asarray(sonar.inliers)[ks] > 0)
+    if ok.sum() < MIN_SCALE_PAIRS:
+        return None
+    return float(np.median(d_dvl[ok] / d_son[ok]))
+
+
+def add_ins_factors(
+    graph, key, node_t: np.ndarray, nav: NavInputs | None, cfg: FuseConfig,
+    sensors: tuple[str, ...],
+) -> dict[str, int]:  # fmt: skip
+    """Add the INS increment factors (module doc) between nodes ``key(k)`` at ``node_t`` s;
+    returns ``{"ins_factors": count}`` (empty without an INS solution)."""
+    import gtsam
+
+    from uwfuse.geometry import rpy_to_matrix_batch
+
+    if nav is None or nav.ins is None or "ins" not in sensors or len(nav.ins) < 2:
+        return {}
+    node_t = np.asarray(node_t, float)
+    ins, c = nav.ins, cfg.ins
+    nodes, i0, w, inflate = interpolation(node_t, ins.t_ns * 1e-9, c.max_gap_s)
+    if len(nodes) < 2:
+        return {}
+    ang = np.unwrap(ins.rpy_rad, axis=0)
+    rpy = (1 - w)[:, None] * ang[i0] + w[:, None] * ang[i0 + 1]
+    pos = (1 - w)[:, None] * ins.positions_xyz[i0] + w[:, None] * ins.positions_xyz[i0 + 1]
+    R = rpy_to_matrix_batch(rpy)
+    free = float(np.sqrt(cfg.noise.unobserved_var))
+    b = np.radians(c.yaw_drift_deg_per_h) / 3600.0
+    rp = free if "attitude" in sensors else float(np.sqrt(2.0) * np.radians(cfg.attitude.sigma_deg))
+    count = 0
+    for j in np.nonzero(np.diff(nodes) == 1)[0].tolist():
+        k = int(nodes[j])
+        dt = node_t[k + 1] - node_t[k]
+        dp = R[j].T @ (pos[j + 1] - pos[j])
+        if "dvl" in sensors:
+            st = free
+        else:
+            st = (cfg.dvl.sigma_mps * dt + cfg.dvl.scale_sigma * np.linalg.norm(dp)) * np.sqrt(
+                inflate
+            )
+        sy = max(b * np.sqrt(dt * c.bias_time_s), 1e-9)
+        nm = gtsam.noiseModel.Diagonal.Sigmas(np.array([rp, rp, sy, st, st, st]))
+        pose = gtsam.Pose3(gtsam.Rot3(R[j].T @ R[j + 1]), dp)
+        graph.add(gtsam.BetweenFactorPose3(key(k), key(k + 1), pose, nm))
+        count += 1
+    return {"ins_factors": count}

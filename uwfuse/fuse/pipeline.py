@@ -25,7 +25,15 @@ from uwfuse.io.estimates import (
     read_sonar_estimates,
 )
 from uwfuse.io.geojson import geojson_path_for, write_geojson
-from uwfuse.io.nav_inputs import ATTITUDE_FILE, DEPTH_FILE, NAV_SENSORS, NavInputs, read_nav_dir
+from uwfuse.io.nav_inputs import (
+    ATTITUDE_FILE,
+    DEPTH_FILE,
+    DVL_FILE,
+    INS_FILE,
+    NAV_SENSORS,
+    NavInputs,
+    read_nav_dir,
+)
 from uwfuse.io.trajectory import cov_path_for, write_trajectory, write_tum
 
 log = logging.getLogger("uwfuse.fuse")
@@ -95,11 +103,12 @@ def read_estimates_dir(
 def read_navigation(
     estimates_dir: str | Path, sensors: tuple[str, ...], required: bool = False
 ) -> NavInputs:
-    """The estimates folder's ``depth.csv`` / ``attitude.csv`` (:mod:`uwfuse.io.nav_inputs`)
+    """The estimates folder's ``depth.csv`` / ``attitude.csv`` / ``dvl.csv`` / ``nav.csv``
+    (:mod:`uwfuse.io.nav_inputs`)
     for the navigation sensors among ``sensors``. One listed but absent is left out, or, when
     ``required`` (named on the command line), an InputError."""
     d = Path(estimates_dir)
-    files = {"depth": DEPTH_FILE, "attitude": ATTITUDE_FILE}
+    files = {"depth": DEPTH_FILE, "attitude": ATTITUDE_FILE, "dvl": DVL_FILE, "ins": INS_FILE}
     wanted = [s for s in NAV_SENSORS if s in sensors]
     missing = [files[s] for s in wanted if not (d / files[s]).is_file()]
     if required and missing:
@@ -109,7 +118,10 @@ def read_navigation(
         )
     nav = read_nav_dir(d)
     return NavInputs(
-        nav.depth if "depth" in wanted else None, nav.attitude if "attitude" in wanted else None
+        nav.depth if "depth" in wanted else None,
+        nav.attitude if "attitude" in wanted else None,
+        nav.dvl if "dvl" in wanted else None,
+        nav.ins if "ins" in wanted else None,
     )
 
 

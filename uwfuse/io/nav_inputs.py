@@ -15,7 +15,8 @@ navigation tables (``uwfuse estimate`` copies what the input has, in its time wi
   (ice) lock, 0 where not (an unlocked row's velocity cells may be empty).
 - ``nav.csv``: ``t, x, y, z, roll, pitch, yaw``: the vehicle's own navigation (INS)
   solution, the body (FRD) in the world (NED): position m, Z-Y-X Euler angles deg, as
-  ``ground_truth.csv`` (a baseline: never a factor beside the raw sensors it came from).
+  ``ground_truth.csv`` (a baseline; as factors only the part the raw sensors in the graph
+  do not give).
 
 Rows in time order; a row that is not numbers, not finite, or out of order is an
 :class:`~uwfuse.errors.InputError` naming its line. In memory times are int ns, angles rad.
@@ -46,8 +47,8 @@ DVL_COLUMNS = ("t", "vx_mps", "vy_mps", "vz_mps", "valid")
 INS_COLUMNS = ("t", "x", "y", "z", "roll", "pitch", "yaw")
 
 #: the navigation sensors whose factors a graph may hold, in the order ``--sensors`` lists
-#: them (the INS solution, ``nav.csv``, is a baseline only)
-NAV_SENSORS = ("depth", "attitude", "dvl")
+#: them (``ins``: the INS solution's increments, only what the raw sensors do not give)
+NAV_SENSORS = ("depth", "attitude", "dvl", "ins")
 
 
 @dataclass(frozen=True)
@@ -142,7 +143,7 @@ class NavInputs:
     depth: DepthSamples | None = None
     attitude: AttitudeSamples | None = None
     dvl: DvlSamples | None = None
-    #: the vehicle's own solution (a baseline, never a factor beside its raw sensors)
+    #: the vehicle's own solution (a baseline; in the graph only what its raw sensors lack)
     ins: InsSamples | None = None
 
     def sensors(self) -> tuple[str, ...]:
@@ -150,6 +151,7 @@ class NavInputs:
         where it has a locked sample)."""
         dvl = 0 if self.dvl is None else int(np.count_nonzero(self.dvl.valid))
         n = {"depth": len(self.depth or ()), "attitude": len(self.attitude or ()), "dvl": dvl}
+        n["ins"] = len(self.ins or ())
         return tuple(s for s in NAV_SENSORS if n[s] > 0)
 
     def window(self, start_ns: int | None, end_ns: int | None) -> NavInputs:
