@@ -96,7 +96,8 @@ def test_mcap_nav_topics_read_back_as_written(tmp_path: Path) -> None:
     assert np.abs(back.attitude.pitch_rad - nav.attitude.pitch_rad).max() < 1e-9
     assert back.attitude.yaw_rad is None
     used = {s.kind: s.name for s in src.streams() if s.used}
-    assert used == {"depth": "/depth/pressure", "attitude": "/imu/data"}
+    assert used == {"depth": "/depth/pressure", "attitude": "/imu/data",
+                    "dvl": "/dvl/twist", "ins": "/ins/odometry"}  # fmt: skip
 
 
 def test_sim_nav_sensors_have_their_stated_noise() -> None:

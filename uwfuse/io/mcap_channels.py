@@ -14,7 +14,7 @@ import numpy as np
 
 from uwfuse.errors import InputError
 from uwfuse.io.frames import StreamInfo, no_stream_error
-from uwfuse.io.nav_messages import FLUID_PRESSURE, IMU
+from uwfuse.io.nav_messages import FLUID_PRESSURE, IMU, ODOMETRY, TWIST_COV
 from uwfuse.io.ros_messages import CAMERA_INFO, COMPRESSED, IMAGE, POSE, SONAR, normalize_schema
 
 log = logging.getLogger("uwfuse")
@@ -36,6 +36,8 @@ class McapChannels:
     #: the navigation topics used (:meth:`_nav_topic`), None where the file has none
     depth_topic: str | None = None
     attitude_topic: str | None = None
+    dvl_topic: str | None = None
+    ins_topic: str | None = None
 
     # -------------------------------------------------------------- channels
     def _schema_name(self, cid: int) -> str:
@@ -80,6 +82,10 @@ class McapChannels:
             return "depth"
         if name == IMU:
             return "attitude"
+        if name == TWIST_COV:
+            return "dvl"
+        if name == ODOMETRY:
+            return "ins"
         return "other"
 
     def _topic_cid(self, topic: str) -> int | None:
@@ -139,7 +145,8 @@ class McapChannels:
         return min(topics, key=key) if topics else None
 
     def _nav_topic(self, kind: str) -> str | None:
-        """The ``depth`` or ``attitude`` topic with the most messages (then by name)."""
+        """The ``depth``, ``attitude``, ``dvl`` or ``ins`` topic with the most messages (then
+        by name)."""
         return self._best_topic(kind, lambda t: (-self._count(self._topic_cid(t) or 0), t))
 
     def _camera_info_topic(self) -> str | None:
@@ -157,7 +164,7 @@ class McapChannels:
         used = (
             (
                 {self.camera_topic, self.sonar_topic, self.depth_topic, self.attitude_topic}
-                | {self.ground_truth_topic()}
+                | {self.dvl_topic, self.ins_topic, self.ground_truth_topic()}
             )
             - {None}
             if mark

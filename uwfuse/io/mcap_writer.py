@@ -24,7 +24,12 @@ time = the sample time, int ns):
   variance, Pa² (the simulator's water density and surface pressure give depth);
 - ``/imu/data`` ``sensor_msgs/msg/Imu``: the AHRS orientation of the body FLU in world ENU
   (REP 103, frame_id ``imu_link``), ``orientation_covariance`` diagonal rad² (a heading
-  variance of 1e6: no heading); no rates or accelerations (their covariance[0] = −1).
+  variance of 1e6: no heading); no rates or accelerations (their covariance[0] = −1);
+- ``/dvl/twist`` ``geometry_msgs/msg/TwistWithCovarianceStamped``: the DVL's body velocity,
+  m/s, in the body FLU (REP 103, frame_id ``dvl_link``), covariance diagonal (m/s)²; a
+  sample without bottom lock has zero velocity and covariance[0] = −1;
+- ``/ins/odometry`` ``nav_msgs/msg/Odometry``: the vehicle's INS solution, the body FLU
+  (``base_link``) in world ENU (``odom``), REP 103; no twist (its covariance[0] = −1).
 
 Metadata records ``uwfuse.camera`` and ``uwfuse.sonar`` carry the same keys as
 ``camera.yaml`` / ``sonar.yaml`` of the folder layout (values JSON-encoded strings), including
@@ -123,6 +128,8 @@ TOPIC_SONAR = "/sonar/image"
 TOPIC_POSE = "/ground_truth/pose"
 TOPIC_PRESSURE = "/depth/pressure"
 TOPIC_IMU = "/imu/data"
+TOPIC_DVL = "/dvl/twist"
+TOPIC_INS = "/ins/odometry"
 
 
 class McapMissionWriter:
@@ -278,6 +285,38 @@ class McapMissionWriter:
             "linear_acceleration": zero, "linear_acceleration_covariance": absent,
         }  # fmt: skip
         self._write(TOPIC_IMU, "sensor_msgs/msg/Imu", msg, t_ns)
+
+    def write_dvl(
+        self, t_ns: int, v_flu: np.ndarray | None, var_mps2: float, frame_id: str = "dvl_link"
+    ) -> None:
+        """One DVL velocity (body FLU, m/s) with its per-axis variance; ``v_flu`` None: no
+        lock (zero velocity, covariance[0] = −1)."""
+        cov = [0.0] * 36
+        if v_flu is None:
+            v, cov[0] = (0.0, 0.0, 0.0), -1.0
+        else:
+            v = tuple(float(x) for x in v_flu)
+            cov[0] = cov[7] = cov[14] = float(var_mps2)
+            cov[21] = cov[28] = cov[35] = -1.0  # no angular rate
+        zero = {"x": 0.0, "y": 0.0, "z": 0.0}
+        twist = {"linear": {"x": v[0], "y": v[1], "z": v[2]}, "angular": zero}
+        msg = {"header": header_msg(t_ns, frame_id), "twist": {"twist": twist, "covariance": cov}}
+        self._write(TOPIC_DVL, "geometry_msgs/msg/TwistWithCovarianceStamped", msg, t_ns)
+
+    def write_odometry(
+        self, t_ns: int, position_enu: np.ndarray, quat_wxyz: np.ndarray,
+        frame_id: str = "odom", child_frame_id: str = "base_link",
+    ) -> None:  # fmt: skip
+        """One INS solution: the body FLU in world ENU (REP 103); covariances unknown (0),
+        no twist (covariance[0] = −1)."""
+        zero = {"x": 0.0, "y": 0.0, "z": 0.0}
+        msg = {
+            "header": header_msg(t_ns, frame_id), "child_frame_id": child_frame_id,
+            "pose": {"pose": pose_msg(position_enu, quat_wxyz), "covariance": [0.0] * 36},
+            "twist": {"twist": {"linear": zero, "angular": zero},
+                      "covariance": [-1.0] + [0.0] * 35},
+        }  # fmt: skip
+        self._write(TOPIC_INS, "nav_msgs/msg/Odometry", msg, t_ns)
 
     def close(self) -> None:
         self._w.finish()

@@ -10,6 +10,13 @@
   NED/FRD already (``[input.nav] imu_frames`` overrides). ``orientation_covariance[0] = −1``
   (no orientation) drops the message; a heading variance (element 8) ≥
   :data:`NO_HEADING_VAR` rad² means no usable heading (a MEMS AHRS near the poles).
+- DVL: ``geometry_msgs/msg/TwistWithCovarianceStamped`` ``twist.twist.linear``, the body's
+  velocity in FLU (REP 103) → FRD: ``v_frd = B · v_flu`` (a ``frame_id`` ending ``_frd``:
+  FRD already); ``twist.covariance[0] < 0`` or a non-finite velocity is a sample without
+  bottom lock (``valid`` 0).
+- INS: ``nav_msgs/msg/Odometry`` ``pose.pose``, the body FLU in world ENU →
+  ``p_ned = A · p_enu`` and ``R_ned_frd`` as for the Imu (a ``header.frame_id`` ending
+  ``_ned``: NED/FRD already).
 """
 
 from __future__ import annotations
@@ -19,11 +26,13 @@ from typing import Any
 
 import numpy as np
 
-from uwfuse.io.nav_inputs import AttitudeSamples, DepthSamples
+from uwfuse.io.nav_inputs import AttitudeSamples, DepthSamples, DvlSamples, InsSamples
 from uwfuse.io.ros_messages import MALFORMED, stamp_ns
 
 FLUID_PRESSURE = "sensor_msgs/msg/FluidPressure"
 IMU = "sensor_msgs/msg/Imu"
+TWIST_COV = "geometry_msgs/msg/TwistWithCovarianceStamped"
+ODOMETRY = "nav_msgs/msg/Odometry"
 
 #: heading variance (rad²) at or above which an Imu orientation carries no heading
 NO_HEADING_VAR = 1.0
@@ -108,3 +117,68 @@ def attitude_from_imu(
     has = np.asarray(heading, dtype=bool)[order][keep]
     yaw = np.where(has, rpy[:, 2], np.nan) if has.any() else None
     return AttitudeSamples(t_ns[keep], rpy[:, 0], rpy[:, 1], yaw)
+
+
+def _first_per_stamp(t: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """(order, keep): stamp order, then the first of repeated stamps."""
+    order = np.argsort(np.asarray(t, dtype=np.int64), kind="stable")
+    t_ns = np.asarray(t, dtype=np.int64)[order]
+    return order, np.concatenate([[True], np.diff(t_ns) > 0])
+
+
+def dvl_from_twists(items: Iterable[tuple[int, Any]]) -> DvlSamples | None:
+    """(log_time, TwistWithCovarianceStamped) → body FRD velocities with their lock."""
+    t, v, ok = [], [], []
+    for log_t, m in items:
+        try:
+            lin, cov = m.twist.twist.linear, list(m.twist.covariance)
+            row = (stamp_ns(m, log_t), np.array([lin.x, lin.y, lin.z], dtype=float))
+            frd = str(m.header.frame_id).lower().endswith("_frd")
+        except MALFORMED:
+            continue
+        good = np.isfinite(row[1]).all() and not (len(cov) == 36 and cov[0] < 0)
+        t.append(row[0])
+        v.append(row[1] if frd else R_FLU_FRD @ row[1])
+        ok.append(bool(good))
+    if not t:
+        return None
+    order, keep = _first_per_stamp(t)
+    t_ns = np.asarray(t, dtype=np.int64)[order][keep]
+    valid = np.asarray(ok, dtype=bool)[order][keep]
+    vel = np.asarray(v)[order][keep]
+    vel[~valid] = np.nan
+    return DvlSamples(t_ns, vel, valid)
+
+
+def ins_from_odometry(items: Iterable[tuple[int, Any]]) -> InsSamples | None:
+    """(log_time, Odometry) → the INS solution, body FRD in world NED."""
+    from uwfuse.geometry import matrix_to_rpy_batch, quat_wxyz_to_matrix_batch
+
+    t, p, q, ned = [], [], [], []
+    for log_t, m in items:
+        try:
+            pose = m.pose.pose
+            o, pp = pose.orientation, pose.position
+            row = (stamp_ns(m, log_t), np.array([o.w, o.x, o.y, o.z], dtype=float))
+            pos = np.array([pp.x, pp.y, pp.z], dtype=float)
+            fid = str(m.header.frame_id).lower()
+        except MALFORMED:
+            continue
+        if not (np.isfinite(row[1]).all() and np.isfinite(pos).all()):
+            continue
+        if not np.linalg.norm(row[1]) > 1e-9:
+            continue
+        t.append(row[0])
+        q.append(row[1] / np.linalg.norm(row[1]))
+        p.append(pos)
+        ned.append(fid.endswith("_ned"))
+    if not t:
+        return None
+    R = quat_wxyz_to_matrix_batch(np.asarray(q))
+    P = np.asarray(p)
+    enu = ~np.asarray(ned, dtype=bool)
+    R[enu] = ned_frd_from_enu_flu(R[enu])
+    P[enu] = P[enu] @ R_NED_ENU.T
+    order, keep = _first_per_stamp(t)
+    t_ns = np.asarray(t, dtype=np.int64)[order][keep]
+    return InsSamples(t_ns, P[order][keep], matrix_to_rpy_batch(R)[order][keep])

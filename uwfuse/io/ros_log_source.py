@@ -11,7 +11,9 @@ Topics are found by message type (payloads decoded in :mod:`uwfuse.io.ros_messag
   ``[input.fan]`` config / the log's sonar description.
 - ground truth: ``geometry_msgs/msg/PoseStamped`` (body FRD in world NED).
 - navigation (optional, :mod:`uwfuse.io.nav_messages`): depth from
-  ``sensor_msgs/msg/FluidPressure``, attitude from ``sensor_msgs/msg/Imu``; of several
+  ``sensor_msgs/msg/FluidPressure``, attitude from ``sensor_msgs/msg/Imu``, DVL velocity
+  from ``geometry_msgs/msg/TwistWithCovarianceStamped``, the INS solution from
+  ``nav_msgs/msg/Odometry``; of several
   topics of one kind, the one with the most messages.
 
 Frame times: ``header.stamp``, or the log time where the stamp is zero. Extrinsics and what
@@ -107,6 +109,8 @@ class RosLogSource(McapChannels):
         self.sonar_topic = self._choose("sonar", sonar_topic)
         self.depth_topic = self._nav_topic("depth")
         self.attitude_topic = self._nav_topic("attitude")
+        self.dvl_topic = self._nav_topic("dvl")
+        self.ins_topic = self._nav_topic("ins")
 
     def tf_static_messages(self) -> list[tuple[int, Any]]:
         """(log time ns, ``tf2_msgs/msg/TFMessage``) of the ``/tf_static`` topic, in log-time
@@ -348,9 +352,14 @@ class RosLogSource(McapChannels):
             )
 
     def navigation(self) -> NavInputs:
-        """The depth and attitude samples of the file's navigation topics (None where it has
-        none), frames converted (:mod:`uwfuse.io.nav_messages`)."""
-        from uwfuse.io.nav_messages import attitude_from_imu, depth_from_pressures
+        """The depth, attitude, DVL and INS samples of the file's navigation topics (None where
+        it has none), frames converted (:mod:`uwfuse.io.nav_messages`)."""
+        from uwfuse.io.nav_messages import (
+            attitude_from_imu,
+            depth_from_pressures,
+            dvl_from_twists,
+            ins_from_odometry,
+        )
 
         c = self.cfg.nav
         d = a = None
@@ -363,7 +372,9 @@ class RosLogSource(McapChannels):
             )
         if self.attitude_topic is not None:
             a = attitude_from_imu(self._iter_raw(self.attitude_topic), c.imu_frames)
-        return NavInputs(d, a)
+        v = None if self.dvl_topic is None else dvl_from_twists(self._iter_raw(self.dvl_topic))
+        i = None if self.ins_topic is None else ins_from_odometry(self._iter_raw(self.ins_topic))
+        return NavInputs(d, a, v, i)
 
     def ground_truth(self) -> GroundTruth | None:
         topic = self.ground_truth_topic()

@@ -149,9 +149,9 @@ def ins_solution(
     lk = dvl.locked()
     t_dvl = (lk.t_ns - t_ns[0]) * 1e-9
     j = np.searchsorted(t_dvl, t_rel, side="right") - 1
-    v = np.where((j >= 0)[:, None], lk.v_mps[np.clip(j, 0, max(len(lk) - 1, 0))], 0.0)
-    if not len(lk):
-        v = np.zeros((n, 3))
+    v = np.zeros((n, 3))
+    if len(lk):
+        v = np.where((j >= 0)[:, None], lk.v_mps[np.clip(j, 0, len(lk) - 1)], 0.0)
     step = np.einsum("nij,nj->ni", rpy_to_matrix_batch(rpy), v) * dt
     p = p_true[0] + np.vstack([np.zeros(3), np.cumsum(step[:-1], axis=0)])
     if depth is not None and len(depth):
@@ -177,6 +177,10 @@ class NavMcapStream:
             ev += [(int(t), 0, i) for i, t in enumerate(nav.depth.t_ns)]
         if nav.attitude is not None:
             ev += [(int(t), 1, i) for i, t in enumerate(nav.attitude.t_ns)]
+        if nav.dvl is not None:
+            ev += [(int(t), 2, i) for i, t in enumerate(nav.dvl.t_ns)]
+        if nav.ins is not None:
+            ev += [(int(t), 3, i) for i, t in enumerate(nav.ins.t_ns)]
         self.events = sorted(ev)
         self.k = 0
         a = cfg.ahrs
@@ -187,7 +191,7 @@ class NavMcapStream:
     def flush(self, until_ns: int | None = None) -> None:
         """Write every pending message stamped before ``until_ns`` (None: all)."""
         from uwfuse.geometry import matrix_to_quat_wxyz_batch, rpy_to_matrix_batch
-        from uwfuse.io.nav_messages import enu_flu_from_ned_frd
+        from uwfuse.io.nav_messages import R_FLU_FRD, R_NED_ENU, enu_flu_from_ned_frd
 
         c = self.cfg.depth
         while self.k < len(self.events) and (until_ns is None or self.events[self.k][0] < until_ns):
@@ -199,6 +203,20 @@ class NavMcapStream:
                 rho_g = c.water_density_kg_m3 * c.gravity_mps2
                 p = c.surface_pressure_pa + rho_g * float(d.depth_m[i])
                 self.mcap.write_pressure(t_ns, p, (rho_g * float(d.sigma_m[i])) ** 2)
+                continue
+            if kind == 2:
+                v = self.nav.dvl
+                assert v is not None
+                ok = bool(v.valid[i])
+                v_flu = R_FLU_FRD @ v.v_mps[i] if ok else None
+                self.mcap.write_dvl(t_ns, v_flu, self.cfg.dvl.noise_mps**2)
+                continue
+            if kind == 3:
+                s = self.nav.ins
+                assert s is not None
+                R = rpy_to_matrix_batch(s.rpy_rad[i : i + 1])
+                q = matrix_to_quat_wxyz_batch(enu_flu_from_ned_frd(R))[0]
+                self.mcap.write_odometry(t_ns, R_NED_ENU @ s.positions_xyz[i], q)
                 continue
             a = self.nav.attitude
             assert a is not None
