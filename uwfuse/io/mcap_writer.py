@@ -293,9 +293,9 @@ class McapMissionWriter:
         lock (zero velocity, covariance[0] = −1)."""
         cov = [0.0] * 36
         if v_flu is None:
-            v, cov[0] = (0.0, 0.0, 0.0), -1.0
+            v, cov[0] = [0.0, 0.0, 0.0], -1.0
         else:
-            v = tuple(float(x) for x in v_flu)
+            v = [float(x) for x in v_flu]
             cov[0] = cov[7] = cov[14] = float(var_mps2)
             cov[21] = cov[28] = cov[35] = -1.0  # no angular rate
         zero = {"x": 0.0, "y": 0.0, "z": 0.0}

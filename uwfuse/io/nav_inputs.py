@@ -13,7 +13,7 @@ navigation tables (``uwfuse estimate`` copies what the input has, in its time wi
 - ``dvl.csv``: ``t, vx_mps, vy_mps, vz_mps, valid``: the velocity of the body over the ice or
   seabed the DVL locks on, m/s, in the body frame (FRD); ``valid`` 1 where the DVL has bottom
   (ice) lock, 0 where not (an unlocked row's velocity cells may be empty).
-- ``nav.csv``: ``t, x, y, z, roll, pitch, yaw``: the vehicle's own navigation (INS)
+- ``nav.csv``: ``t, x_m, y_m, z_m, roll_deg, pitch_deg, yaw_deg``: the vehicle's own (INS)
   solution, the body (FRD) in the world (NED): position m, Z-Y-X Euler angles deg, as
   ``ground_truth.csv`` (a baseline; as factors only the part the raw sensors in the graph
   do not give).
@@ -44,7 +44,7 @@ ATTITUDE_OPTIONAL = ("yaw_deg",)
 DVL_FILE = "dvl.csv"
 INS_FILE = "nav.csv"
 DVL_COLUMNS = ("t", "vx_mps", "vy_mps", "vz_mps", "valid")
-INS_COLUMNS = ("t", "x", "y", "z", "roll", "pitch", "yaw")
+INS_COLUMNS = ("t", "x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
 
 #: the navigation sensors whose factors a graph may hold, in the order ``--sensors`` lists
 #: them (``ins``: the INS solution's increments, only what the raw sensors do not give)
@@ -325,8 +325,9 @@ def read_dvl(path: str | Path) -> DvlSamples:
 def read_ins(path: str | Path) -> InsSamples:
     """Read ``nav.csv`` (see the module doc); degrees → rad."""
     t, v = _read_table(Path(path), INS_COLUMNS, ())
-    pos = np.column_stack([v["x"], v["y"], v["z"]]) if len(t) else np.zeros((0, 3))
-    rpy = np.column_stack([v["roll"], v["pitch"], v["yaw"]]) if len(t) else np.zeros((0, 3))
+    pos = np.column_stack([v["x_m"], v["y_m"], v["z_m"]]) if len(t) else np.zeros((0, 3))
+    angles = [v["roll_deg"], v["pitch_deg"], v["yaw_deg"]]
+    rpy = np.column_stack(angles) if len(t) else np.zeros((0, 3))
     return InsSamples(t, pos, np.radians(rpy))
 
 

@@ -425,7 +425,7 @@ class InsConfig:
     (roll, pitch of the AHRS; heading from integrating a gyro whose bias ``gyro_bias_deg_per_h``
     is a MEMS gyro's in-run bias instability, since magnetic heading is off) and integrated
     at ``rate_hz``; z from the depth sensor where it is on. Starts at the true start pose.
-    Written as nav.csv (``t, x, y, z, roll, pitch, yaw``)."""
+    Written as nav.csv (``t, x_m, y_m, z_m, roll_deg, pitch_deg, yaw_deg``, NED)."""
 
     RANGES: ClassVar = {"rate_hz": "(0, 1000]", "gyro_bias_deg_per_h": "[-3600, 3600]"}
 
