@@ -22,8 +22,8 @@ def parse_sensors(ctx: click.Context, param: click.Parameter, value: str | None)
     bad = [s for s in items if s not in SENSORS]
     if bad or not motion_sensors(items):
         raise click.BadParameter(
-            f"expected sonar and/or camera, optionally with depth and/or attitude (e.g. "
-            f"'sonar,camera,depth,attitude'), got {value!r}",
+            f"expected sonar and/or camera, optionally with depth, attitude, dvl, ins (e.g. "
+            f"'sonar,camera,depth,attitude,dvl'), got {value!r}",
             param_hint="--sensors",
         )
     return sensor_order(items)
@@ -57,10 +57,11 @@ def _parse_pose(ctx: click.Context, param: click.Parameter, value: str | None):
     "--sensors",
     callback=parse_sensors,
     default=None,
-    help="Factors to use, any of sonar,camera,depth,attitude with sonar or camera among them "
-    "(default: the config's, all four; depth and attitude where ESTIMATES_DIR has depth.csv / "
-    "attitude.csv). sonar or camera alone: the single-sensor baselines (camera-only still "
-    "takes its scale from sonar). Named here, depth or attitude must be there.",
+    help="Factors to use, any of sonar,camera,depth,attitude,dvl,ins with sonar or camera among "
+    "them (default: the config's, all six; the navigation ones where ESTIMATES_DIR has their "
+    "depth.csv / attitude.csv / dvl.csv / nav.csv). sonar or camera alone: the single-sensor "
+    "baselines (camera-only still takes its scale from sonar). Named here, a navigation "
+    "sensor must be there.",
 )
 @options.file_option(
     "--tum", help="Also write the trajectory in TUM format (t tx ty tz qx qy qz qw) for evo."
@@ -90,8 +91,8 @@ def command(
     """Fuse sonar and camera estimates in a GTSAM factor graph (paper Sec. V).
 
     Reads ESTIMATES_DIR/sonar_estimates.csv and camera_estimates.csv, and depth.csv /
-    attitude.csv where present (formats: docs/design.md in the uwfuse repository),
-    optimizes with Levenberg–Marquardt and writes every node's pose with its marginal
+    attitude.csv / dvl.csv / nav.csv where present (formats: docs/design.md in the uwfuse
+    repository), optimizes with Levenberg–Marquardt and writes every node's pose with its marginal
     covariance (position covariance in the world frame, m²; rotation standard deviations, °).
     """
     from uwfuse.config import load_config

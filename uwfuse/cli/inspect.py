@@ -73,7 +73,8 @@ def inspect_table(src: Source, path: str) -> tuple[str, list[dict[str, Any]]]:
     cam = [s.name for s in used if s.kind == "camera"]
     son = [s.name for s in used if s.kind == "sonar"]
     gt = [s.name for s in used if s.kind == "ground_truth"]
-    nav = "".join(f", {s.kind} {s.name}" for s in used if s.kind in ("depth", "attitude"))
+    nav_kinds = ("depth", "attitude", "dvl", "ins")
+    nav = "".join(f", {s.kind} {s.name}" for s in used if s.kind in nav_kinds)
     lines.append(
         f"estimate would use: camera {cam[0] if cam else 'none'}, sonar {son[0] if son else 'none'}"
         + nav
@@ -123,7 +124,12 @@ def command(
             "camera": next((r["stream"] for r in used if r["kind"] == "camera"), None),
             "sonar": next((r["stream"] for r in used if r["kind"] == "sonar"), None),
             "ground_truth": next((r["stream"] for r in used if r["kind"] == "ground_truth"), None),
-            **{k: r["stream"] for k in ("depth", "attitude") for r in used if r["kind"] == k},
+            **{
+                k: r["stream"]
+                for k in ("depth", "attitude", "dvl", "ins")
+                for r in used
+                if r["kind"] == k
+            },
             "sonar_details": getattr(src, "sonar_details", list)(),
             "warnings": src.warnings.summary(),
         }

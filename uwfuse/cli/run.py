@@ -54,10 +54,11 @@ log = logging.getLogger("uwfuse")
     "--sensors",
     callback=parse_sensors,
     default=None,
-    help="Sensors of the fused run, any of sonar,camera,depth,attitude with sonar or camera "
-    "among them (default: every one the input has). Named here, depth or attitude must be "
-    "there. The baselines sonar, camera (and, with depth or attitude, sonar+camera and each "
-    "single sensor with them) are fused beside it.",
+    help="Sensors of the fused run, any of sonar,camera,depth,attitude,dvl,ins with sonar or "
+    "camera among them (default: every one the input has). Named here, a navigation sensor "
+    "must be there. The baselines sonar, camera (and, with navigation sensors, sonar+camera "
+    "and each single sensor with them) are fused beside it; an INS solution in the input is "
+    "the baseline ins.",
 )
 @origin_option
 @workers_option

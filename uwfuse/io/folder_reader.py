@@ -10,7 +10,8 @@ mission/
                or Blueprint Oculus .raw files (uwfuse.io.oculus)
   sonar.yaml   range_min_m, range_max_m, fov_deg, T_body_sensor
   ground_truth.csv   optional (t, x_m, y_m, z_m, roll_deg, pitch_deg, yaw_deg)
-  depth.csv, attitude.csv   optional navigation samples (uwfuse.io.nav_inputs)
+  depth.csv, attitude.csv,  optional navigation samples (uwfuse.io.nav_inputs)
+  dvl.csv, nav.csv
 ```
 Times in the CSVs are float seconds; records carry integer nanoseconds.
 """
@@ -39,7 +40,14 @@ from uwfuse.io.frames import (
     no_stream_error,
 )
 from uwfuse.io.images import OversizedImage, check_pixels, read_image_file, to_gray
-from uwfuse.io.nav_inputs import ATTITUDE_FILE, DEPTH_FILE, NavInputs, read_nav_dir
+from uwfuse.io.nav_inputs import (
+    ATTITUDE_FILE,
+    DEPTH_FILE,
+    DVL_FILE,
+    INS_FILE,
+    NavInputs,
+    read_nav_dir,
+)
 from uwfuse.io.oculus import OculusStream
 from uwfuse.io.sensors import (
     camera_info_from_mapping,
@@ -234,6 +242,8 @@ class FolderSource:
         for name, kind, rec in (
             (DEPTH_FILE, "depth", nav.depth),
             (ATTITUDE_FILE, "attitude", nav.attitude),
+            (DVL_FILE, "dvl", nav.dvl),
+            (INS_FILE, "ins", nav.ins),
         ):
             if rec is not None:
                 t = rec.t_ns
@@ -416,7 +426,8 @@ class FolderSource:
         return read_nav_dir(self.root)
 
     def navigation(self) -> NavInputs:
-        """The folder's ``depth.csv`` / ``attitude.csv`` (None where absent)."""
+        """The folder's ``depth.csv`` / ``attitude.csv`` / ``dvl.csv`` / ``nav.csv`` (None
+        where absent)."""
         return self._navigation
 
     def ground_truth(self) -> GroundTruth | None:
