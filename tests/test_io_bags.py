@@ -108,10 +108,12 @@ def test_frames_times_and_sensors_match_the_mcap(dive, kind):
     np.testing.assert_array_equal(gt.t_ns, gt_ref.t_ns)
     np.testing.assert_array_equal(gt.positions_xyz, gt_ref.positions_xyz)
     nav, nav_ref = src.navigation(), ref.navigation()
-    assert nav.sensors() == nav_ref.sensors() == ("depth", "attitude")
+    assert nav.sensors() == nav_ref.sensors() == ("depth", "attitude", "dvl", "ins")
     np.testing.assert_array_equal(nav.depth.depth_m, nav_ref.depth.depth_m)
     np.testing.assert_array_equal(nav.attitude.t_ns, nav_ref.attitude.t_ns)
     np.testing.assert_array_equal(nav.attitude.roll_rad, nav_ref.attitude.roll_rad)
+    np.testing.assert_array_equal(nav.dvl.v_mps, nav_ref.dvl.v_mps)
+    np.testing.assert_array_equal(nav.ins.positions_xyz, nav_ref.ins.positions_xyz)
 
 
 def test_without_sidecars_the_config_mounts_are_used(dive, tmp_path):

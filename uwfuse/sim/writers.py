@@ -10,8 +10,9 @@ float seconds ``%.9f`` since the UNIX epoch, exactly the MCAP ``header.stamp``);
 evenly spaced across ``fov_deg``, column 0 the most port bearing (−fov/2), bearing increasing
 to starboard; uint8 (or uint16) intensities; ``sonar/times.csv`` (``file, t``); ``sonar.yaml``;
 ``ground_truth.csv`` (docs/design.md columns, at the camera frame times; written with the MCAP
-alone too); ``depth.csv`` and ``attitude.csv`` of the navigation sensors that are on
-(:mod:`uwfuse.io.nav_inputs`; in the MCAP, topics ``/depth/pressure`` and ``/imu/data``);
+alone too); ``depth.csv``, ``attitude.csv``, ``dvl.csv`` and ``nav.csv`` of the navigation
+sensors that are on (:mod:`uwfuse.io.nav_inputs`; in the MCAP, topics ``/depth/pressure``,
+``/imu/data``, ``/dvl/twist`` and ``/ins/odometry``);
 and always ``scenario.json`` (scenario name, seed, duration, outage windows).
 Every file is written under a temporary name and renamed into place when the whole mission
 has rendered.
@@ -72,7 +73,7 @@ log = logging.getLogger("uwfuse")
 #: Everything the folder layout puts in OUT (the MCAP is ``mission.mcap``).
 FOLDER_ENTRIES = (
     "camera", "sonar", "camera.yaml", "sonar.yaml", "ground_truth.csv", "scenario.json",
-    "depth.csv", "attitude.csv",
+    "depth.csv", "attitude.csv", "dvl.csv", "nav.csv",
 )  # fmt: skip
 MCAP_NAME = "mission.mcap"
 
