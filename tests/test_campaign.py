@@ -110,8 +110,8 @@ def test_local_campaign_rows_match_each_dive(local_campaign, dives):
         )
         assert float(r[name]["drift_pct"]) == pytest.approx(ev["drift"]["final_pct"], rel=1e-5)
         assert float(r[name]["duration_s"]) == pytest.approx(3.9667, abs=1e-3)
-        # the simulator's depth and AHRS are on by default: the fused run has them too
-        assert r[name]["sensors"] == "sonar+camera+depth+attitude"
+        # the simulator's depth, AHRS, DVL and INS are on by default: the fused run has them
+        assert r[name]["sensors"] == "sonar+camera+depth+attitude+dvl+ins"
         assert r[name]["warnings"] == "0"
         assert is_complete(local_campaign / name)
     index = (local_campaign / "index.html").read_text()
