@@ -108,6 +108,7 @@ def manifest_head(
         },
         "topics": {"camera": plan.topics[0], "sonar": plan.topics[1]},
         "T_body_sensor": plan.mounts,
+        "mounts": plan.mount_records,
         **options,
         "resumed_tasks": resumed_tasks,
         "config": to_mapping(cfg),

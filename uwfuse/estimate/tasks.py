@@ -14,7 +14,7 @@ camera frame whose size differs from the first frame's is an :class:`~uwfuse.err
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -70,6 +70,8 @@ class Plan:
     #: T_body_sensor (4×4 nested lists) of each stream present, for the manifest
     mounts: dict[str, list]
     total_frames: int  # frames in range over both streams (the progress bar's length)
+    #: each mount as xyz, rpy and where it came from (:func:`uwfuse.io.mounts.mount_record`)
+    mount_records: dict[str, dict] = field(default_factory=dict)
 
 
 #: one opened source per process, reused by its tasks (key: path, size, mtime, topics, config)
@@ -116,6 +118,7 @@ def open_plan(
     end_ns = origin + round(end_s * 1e9) if end_s is not None else None
     if start_ns is not None and end_ns is not None and end_ns <= start_ns:
         raise InputError(f"--end ({end_s} s) must be after --start ({start_s} s)")
+    records = _mount_records(src, has, input_path)
     mounts: dict[str, list] = {}  # T_body_sensor used, for the manifest (fuse reads the camera's)
     if has["camera"]:
         mounts["camera"] = src.camera_info().T_body_sensor.tolist()  # fails early if bad
@@ -133,7 +136,24 @@ def open_plan(
                 kind,
                 f"{input_path}: the {kind} stream has {n} frame(s) in range: no {kind} pairs",
             )
-    return Plan(src, tasks, topics, start_ns, end_ns, mounts, total)
+    return Plan(src, tasks, topics, start_ns, end_ns, mounts, total, records)
+
+
+def _mount_records(src: Any, has: dict[str, bool], input_path: str | Path) -> dict[str, dict]:
+    """Each present sensor's mount record (:func:`~uwfuse.io.mounts.mount_record`); sensors
+    without a mount are one :class:`~uwfuse.errors.InputError` line naming them all."""
+    from uwfuse.io.mounts import MountNotFound, combined_error, mount_record
+
+    out, missing = {}, []
+    for kind in KINDS:
+        if has[kind]:
+            try:
+                out[kind] = mount_record(src.mount(kind))
+            except MountNotFound as e:
+                missing.append(e)
+    if missing:
+        raise combined_error(str(input_path), missing)
+    return out
 
 
 def _in_range(t: np.ndarray, start_ns: int | None, end_ns: int | None) -> np.ndarray:

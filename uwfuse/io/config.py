@@ -1,8 +1,9 @@
 """Configuration of the readers (the ``[input]`` table): what the input does not say itself.
 
 Every value here is used only where the input carries none (camera.yaml / sonar.yaml / MCAP
-metadata ``uwfuse.camera`` / ``uwfuse.sonar`` / ``sensor_msgs/msg/CameraInfo``). Mounts are
-``[x, y, z, roll_deg, pitch_deg, yaw_deg]`` of the sensor frame in the body (FRD) frame.
+metadata ``uwfuse.camera`` / ``uwfuse.sonar`` / ``sensor_msgs/msg/CameraInfo``), except the
+mounts, ``[x, y, z, roll_deg, pitch_deg, yaw_deg]`` of the sensor frame in the body (FRD)
+frame: set, they win over the input's (:mod:`uwfuse.io.mounts`).
 Each class's ``RANGES`` gives the valid interval of its numbers (``uwfuse.config``).
 """
 
@@ -79,18 +80,19 @@ class InputConfig:
     }
 
     fan: FanConfig = field(default_factory=FanConfig)
-    #: camera mount [x, y, z, roll_deg, pitch_deg, yaw_deg]; the default looks forward
-    #: (optical z = body x, optical x = body y, optical y = body z)
-    camera_extrinsic: tuple[float, float, float, float, float, float] = (
-        0.0,
-        0.0,
-        0.0,
-        90.0,
-        0.0,
-        90.0,
-    )
-    #: sonar mount [x, y, z, roll_deg, pitch_deg, yaw_deg]
-    sonar_extrinsic: tuple[float, float, float, float, float, float] = (0.0,) * 6
+    #: camera mount [x, y, z, roll_deg, pitch_deg, yaw_deg] of the optical frame (x right,
+    #: y down, z out of the lens) in the body; set, it wins over the log's. Unset: the log's
+    #: (camera.yaml, uwfuse.camera metadata, /tf_static, /tf; docs/design.md, "Mounts")
+    camera_extrinsic: tuple[float, float, float, float, float, float] | None = None
+    #: sonar mount [x, y, z, roll_deg, pitch_deg, yaw_deg] of the sonar frame (x along the
+    #: fan's centre, y starboard, z down) in the body; set, it wins; unset: the log's
+    sonar_extrinsic: tuple[float, float, float, float, float, float] | None = None
+    #: the body frame of the log's transform tree (REP 105 ``base_link``, FLU unless its name
+    #: ends in ``_frd``); mounts from /tf_static and /tf are chains from it
+    body_frame: str = "base_link"
+    #: a sensor whose mount is found nowhere gets a forward-looking one (camera optical z =
+    #: body x, sonar level; warning ``assumed_mounts``) instead of an error
+    assume_mounts: bool = False
     #: intrinsics for a camera whose input has none: fx, fy, cx, cy (px; cx, cy < 0: image
     #: centre). Unset: such a camera is an error
     camera_intrinsics: tuple[float, float, float, float] | None = None

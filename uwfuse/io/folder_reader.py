@@ -37,6 +37,7 @@ from uwfuse.io.frames import (
     no_stream_error,
 )
 from uwfuse.io.images import OversizedImage, check_pixels, read_image_file, to_gray
+from uwfuse.io.mounts import Mount, resolve_mount
 from uwfuse.io.oculus import OculusStream
 from uwfuse.io.sensors import (
     camera_info_from_mapping,
@@ -103,6 +104,7 @@ class FolderSource:
         self._cam_yaml = _read_yaml(self.root / "camera.yaml")
         self._son_yaml = _read_yaml(self.root / "sonar.yaml")
         self.warnings = Warnings()
+        self._mounts: dict[str, Mount] = {}
 
     def __repr__(self) -> str:
         return f"FolderSource({str(self.root)!r})"
@@ -168,7 +170,21 @@ class FolderSource:
         if not raws:
             return None
         read = partial(read_times, warnings=self.warnings, cfg=self.cfg)
-        return OculusStream(raws, self._son_yaml, self.cfg, read, self.root / "sonar.yaml")
+        where = self.root / "sonar.yaml"
+        return OculusStream(
+            raws, self._son_yaml, self.cfg, read, where, partial(self.mount, "sonar")
+        )
+
+    def mount(self, kind: str) -> Mount:
+        """The ``kind`` ("camera" / "sonar") sensor's mount: the config's, else
+        ``camera.yaml`` / ``sonar.yaml`` ``T_body_sensor`` (:mod:`uwfuse.io.mounts`)."""
+        if kind not in self._mounts:
+            y = (self._cam_yaml if kind == "camera" else self._son_yaml) or {}
+            where = f"{self.root / f'{kind}.yaml'}: "
+            self._mounts[kind] = resolve_mount(
+                kind, self.cfg, y.get("T_body_sensor"), f"{kind}.yaml", where, self.warnings
+            )
+        return self._mounts[kind]
 
     @cached_property
     def _sonar(self) -> tuple[list[Path], np.ndarray] | None:
@@ -269,7 +285,8 @@ class FolderSource:
                 + " (camera intrinsics)",
             )
         h, w = self.first_camera_shape
-        return camera_info_from_mapping(y, w, h, self.cfg, where=f"{self.root / 'camera.yaml'}: ")
+        where = f"{self.root / 'camera.yaml'}: "
+        return camera_info_from_mapping(y, w, h, self.cfg, self.mount("camera"), where)
 
     def camera_info(self) -> CameraInfo:
         return self._camera_info
@@ -295,7 +312,11 @@ class FolderSource:
         if self._son_yaml is None:
             log.warning("%s: no sonar.yaml; using the [input.fan] geometry", self.root)
         return sonar_geometry_from_mapping(
-            self._son_yaml, img.shape[:2], self.cfg, where=f"{self.root / 'sonar.yaml'}: "
+            self._son_yaml,
+            img.shape[:2],
+            self.cfg,
+            self.mount("sonar"),
+            where=f"{self.root / 'sonar.yaml'}: ",
         )
 
     def sonar_geometry(self) -> SonarGeometry:

@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -30,6 +30,8 @@ class CameraInfo:
     K: np.ndarray
     D: np.ndarray
     T_body_sensor: np.ndarray
+    #: where the mount came from (:class:`uwfuse.io.mounts.Mount`)
+    mount_source: str = ""
 
 
 @dataclass(frozen=True)
@@ -52,6 +54,8 @@ class SonarGeometry:
     #: right. ``ranges_m`` / ``bearings_rad`` then give the fan's extent only.
     cartesian_origin_px: tuple[float, float] | None = None
     cartesian_m_per_px: float | None = None
+    #: where the mount came from (:class:`uwfuse.io.mounts.Mount`)
+    mount_source: str = ""
 
     @property
     def is_cartesian(self) -> bool:
@@ -153,6 +157,10 @@ class Source(Protocol):
         ...
 
     def camera_info(self) -> CameraInfo: ...
+
+    def mount(self, kind: str) -> Any:
+        """The ``kind`` ("camera" / "sonar") sensor's :class:`~uwfuse.io.mounts.Mount`."""
+        ...
 
     def sonar_geometry(self) -> SonarGeometry: ...
 

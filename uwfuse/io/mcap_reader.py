@@ -10,8 +10,9 @@ Topics are found by schema name (payloads decoded in :mod:`uwfuse.io.ros_message
   ``[input.fan]`` config / ``uwfuse.sonar`` metadata.
 - ground truth: ``geometry_msgs/msg/PoseStamped`` (body FRD in world NED).
 
-Frame times: ``header.stamp``, or the log time where the stamp is zero. Extrinsics from the
-metadata records ``uwfuse.camera`` / ``uwfuse.sonar`` (keys as camera.yaml / sonar.yaml).
+Frame times: ``header.stamp``, or the log time where the stamp is zero. Mounts from the config,
+the metadata records ``uwfuse.camera`` / ``uwfuse.sonar`` (keys as camera.yaml / sonar.yaml)
+or ``/tf_static`` / ``/tf`` (:mod:`uwfuse.io.mcap_mounts`).
 
 Chunks are read one at a time through :mod:`uwfuse.io.mcap_salvage` (log-time order, each
 CRC checked, its declared size capped by ``[input] max_chunk_mib``), every channel of a topic
@@ -43,7 +44,9 @@ from uwfuse.io.frames import (
 from uwfuse.io.images import OversizedImage
 from uwfuse.io.mcap_channels import McapChannels
 from uwfuse.io.mcap_index import MAGIC, NeedScan, read_index
+from uwfuse.io.mcap_mounts import McapMounts
 from uwfuse.io.mcap_salvage import cached_scan, salvage_messages
+from uwfuse.io.mounts import Mount
 from uwfuse.io.ros_messages import (
     CAMERA_INFO,
     COMPRESSED,
@@ -59,7 +62,6 @@ from uwfuse.io.ros_messages import (
 )
 from uwfuse.io.sensors import (
     camera_info_from_mapping,
-    extrinsic_matrix,
     number,
     parse_metadata_values,
     require_intrinsics,
@@ -130,6 +132,11 @@ class McapSource(McapChannels):
         self._fences: dict[str, tuple[float, float]] = {}
         self.camera_topic = self._choose("camera", camera_topic)
         self.sonar_topic = self._choose("sonar", sonar_topic)
+        self.mounts = McapMounts(self)
+
+    def mount(self, kind: str) -> Mount:
+        """The ``kind`` ("camera" / "sonar") sensor's mount (:mod:`uwfuse.io.mcap_mounts`)."""
+        return self.mounts.mount(kind)
 
     # -------------------------------------------------------------- Source API
     def has_camera(self) -> bool:
@@ -281,7 +288,8 @@ class McapSource(McapChannels):
                 f"{self.path}: camera {self.camera_topic}: no intrinsics (no "
                 f"{CAMERA_INFO} topic and no uwfuse.camera metadata)",
             )
-        return camera_info_from_mapping(d, w, h, self.cfg, where=f"{self.path}: camera: ")
+        where = f"{self.path}: camera: "
+        return camera_info_from_mapping(d, w, h, self.cfg, self.mount("camera"), where)
 
     def camera_info(self) -> CameraInfo:
         return self._camera_info
@@ -348,9 +356,7 @@ class McapSource(McapChannels):
             raise no_stream_error("sonar", self.path, self.streams())
         is_fan = self._schema_name(self._cid(topic)) == IMAGE
         meta = self._metadata_values("uwfuse.sonar") or {}
-        T = extrinsic_matrix(
-            meta.get("T_body_sensor"), self.cfg.sonar_extrinsic, f"{self.path}: uwfuse.sonar: "
-        )
+        mount = self.mount("sonar")
         geom: SonarGeometry | None = None
         i = -1
         for t, msg in self._iter_window(topic, "sonar", start_ns, end_ns):
@@ -361,8 +367,9 @@ class McapSource(McapChannels):
                 if img is None:
                     continue
                 if geom is None:
+                    layout = self.cfg.sonar_image_layout
                     geom = sonar_geometry_from_mapping(
-                        meta, img.shape[:2], self.cfg, where + ": ", self.cfg.sonar_image_layout
+                        meta, img.shape[:2], self.cfg, mount, where + ": ", layout
                     )
                 yield SonarFrame(i, t, img, geom)
                 continue
@@ -383,7 +390,9 @@ class McapSource(McapChannels):
                     if tx and tx[0] > 0
                     else math.radians(number(meta, "vertical_aperture_deg", where + ": ", 20.0))
                 )
-                geom = SonarGeometry(ranges, bearings, T, vertical_aperture_rad=ap)
+                geom = SonarGeometry(
+                    ranges, bearings, mount.T, vertical_aperture_rad=ap, mount_source=mount.source
+                )
             yield SonarFrame(i, t, img, geom)
 
     def ground_truth(self) -> GroundTruth | None:

@@ -29,6 +29,7 @@ import math
 import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -37,7 +38,7 @@ import numpy as np
 from uwfuse.errors import InputError
 from uwfuse.io.config import InputConfig
 from uwfuse.io.frames import SonarFrame, SonarGeometry
-from uwfuse.io.sensors import extrinsic_matrix
+from uwfuse.io.mounts import Mount
 
 log = logging.getLogger("uwfuse")
 
@@ -202,29 +203,45 @@ class OculusStream:
         cfg: InputConfig,
         read_times: Callable[[Path, str], tuple[list[str], np.ndarray]],
         yaml_path: Path,
+        mount: Callable[[], Mount],
     ):
+        """``mount``: resolves the sonar's mount (:mod:`uwfuse.io.mounts`) when a geometry is
+        first needed."""
         self.files = files
+        self._mount = mount
         self._yaml = yaml or {}
         self._where = f"{yaml_path}: "
         pings = [p for f in files for p in scan_raw(f)]
         if not pings:
             names = ", ".join(f.name for f in files[:3]) + (", ..." if len(files) > 3 else "")
             raise InputError(f"{files[0].parent}: no SimplePingResult message in {names}")
-        T = extrinsic_matrix(self._yaml.get("T_body_sensor"), cfg.sonar_extrinsic, self._where)
-        ap = math.radians(float(self._yaml.get("vertical_aperture_deg", 20.0)))
-        self._geoms: dict[tuple, SonarGeometry] = {}
+        self._aperture = math.radians(float(self._yaml.get("vertical_aperture_deg", 20.0)))
+        #: (ranges m, bearings rad) of each ping geometry
+        self._polar: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
         for p in pings:
             k = _geometry_key(p)
-            if k not in self._geoms:
+            if k not in self._polar:
                 b = np.radians(np.asarray(p.bearings_cdeg, float) / 100.0)
                 if np.any(np.diff(b) <= 0):
                     raise InputError(f"{p.path}: byte {p.offset}: bearings do not increase")
                 r = (np.arange(p.n_ranges) + 0.5) * p.range_resolution_m
-                self._geoms[k] = SonarGeometry(r, b, T, vertical_aperture_rad=ap)
+                self._polar[k] = (r, b)
         idx, t, self.time_source = self._times(pings, yaml_path.parent / "sonar", read_times)
         self.pings = [pings[i] for i in idx]
         self.t_ns = t
-        self.geometry = self._geoms[_geometry_key(self.pings[0])]
+
+    @cached_property
+    def _geoms(self) -> dict[tuple, SonarGeometry]:
+        m = self._mount()
+        return {
+            k: SonarGeometry(r, b, m.T, vertical_aperture_rad=self._aperture, mount_source=m.source)
+            for k, (r, b) in self._polar.items()
+        }
+
+    @property
+    def geometry(self) -> SonarGeometry:
+        """The first ping's geometry."""
+        return self._geoms[_geometry_key(self.pings[0])]
 
     def _times(
         self, pings: list[OculusPing], d: Path, read_times: Callable
@@ -283,12 +300,12 @@ class OculusStream:
     def details(self) -> list[str]:
         """One line per geometry: beams, bearings, ranges, bit depth, gain, times."""
         out = []
-        for k, g in self._geoms.items():
+        for k, (_r, b_rad) in self._polar.items():
             ps = [p for p in self.pings if _geometry_key(p) == k]
             if not ps:
                 continue
             p = ps[0]
-            b = np.degrees(g.bearings_rad)
+            b = np.degrees(b_rad)
             out.append(
                 f"{len(ps)} pings: {p.n_beams} beams {b[0]:+.2f}…{b[-1]:+.2f}°, {p.n_ranges} "
                 f"ranges × {p.range_resolution_m * 1000:.3f} mm (to "

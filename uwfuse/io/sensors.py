@@ -1,6 +1,7 @@
 """Sensor descriptions: camera.yaml / sonar.yaml keys (the same keys as the MCAP metadata
 records ``uwfuse.camera`` / ``uwfuse.sonar``) → :class:`CameraInfo` / :class:`SonarGeometry`,
-with the ``[input]`` config for what the input does not say.
+with the ``[input]`` config for what the input does not say; the mounts come resolved
+(:mod:`uwfuse.io.mounts`).
 
 Keys (docs/design.md, "Folder input"):
 
@@ -23,42 +24,18 @@ from typing import Any
 import numpy as np
 
 from uwfuse.errors import InputError
-from uwfuse.geometry import make_T, rpy_to_matrix
 from uwfuse.io.config import InputConfig
 from uwfuse.io.frames import CameraInfo, SonarGeometry
+from uwfuse.io.mounts import Mount, extrinsic_matrix
 
-
-def extrinsic_matrix(value: Any, default6: tuple[float, ...], where: str = "") -> np.ndarray:
-    """``T_body_sensor`` (4×4) from any accepted spelling (module docstring); ``None`` →
-    ``default6`` = [x, y, z, roll_deg, pitch_deg, yaw_deg]."""
-    if value is None:
-        value = list(default6)
-    if isinstance(value, str):
-        import yaml
-
-        try:
-            value = yaml.safe_load(value)
-        except yaml.YAMLError:
-            raise InputError(f"{where}T_body_sensor: not valid YAML: {value[:60]!r}") from None
-    try:
-        if isinstance(value, dict):
-            xyz = np.asarray(value.get("xyz", [0, 0, 0]), dtype=float).reshape(3)
-            rpy = np.radians(np.asarray(value.get("rpy_deg", [0, 0, 0]), dtype=float).reshape(3))
-            return make_T(rpy_to_matrix(*rpy), xyz)
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as e:
-        raise InputError(f"{where}T_body_sensor: not numbers: {e}") from None
-    if a.size == 6:
-        return make_T(rpy_to_matrix(*np.radians(a[3:6])), a[:3])
-    if a.size == 16:
-        T = a.reshape(4, 4)
-        R = T[:3, :3]
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
-            raise InputError(f"{where}T_body_sensor: rotation block is not a proper rotation")
-        return T.copy()
-    raise InputError(
-        f"{where}T_body_sensor: expected 4×4, 16 or 6 numbers, got {a.size} (shape {a.shape})"
-    )
+__all__ = [
+    "camera_info_from_mapping",
+    "extrinsic_matrix",
+    "number",
+    "parse_metadata_values",
+    "require_intrinsics",
+    "sonar_geometry_from_mapping",
+]
 
 
 def number(d: dict, key: str, where: str, default: float | None = None) -> float:
@@ -117,9 +94,15 @@ def require_intrinsics(cfg: InputConfig, what: str) -> None:
 
 
 def camera_info_from_mapping(
-    d: dict[str, Any] | None, width: int, height: int, cfg: InputConfig, where: str = ""
+    d: dict[str, Any] | None,
+    width: int,
+    height: int,
+    cfg: InputConfig,
+    mount: Mount,
+    where: str = "",
 ) -> CameraInfo:
-    """CameraInfo from camera.yaml-style keys, falling back to the [input] config."""
+    """CameraInfo from camera.yaml-style keys, falling back to the [input] config; the mount
+    as resolved (:func:`uwfuse.io.mounts.resolve_mount`)."""
     d = d or {}
     fx0, fy0, cx0, cy0 = cfg.camera_intrinsics or (None, None, -1.0, -1.0)
     width = _size(d, "width", where, width)
@@ -137,14 +120,16 @@ def camera_info_from_mapping(
     if not np.all(np.isfinite(D)):
         raise InputError(f"{where}key 'distortion': not finite: {D.tolist()}")
     K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
-    T = extrinsic_matrix(d.get("T_body_sensor"), cfg.camera_extrinsic, where)
-    return CameraInfo(width=width, height=height, K=K, D=D, T_body_sensor=T)
+    return CameraInfo(
+        width=width, height=height, K=K, D=D, T_body_sensor=mount.T, mount_source=mount.source
+    )
 
 
 def sonar_geometry_from_mapping(
     d: dict[str, Any] | None,
     shape: tuple[int, int],
     cfg: InputConfig,
+    mount: Mount,
     where: str = "",
     layout: str | None = None,
 ) -> SonarGeometry:
@@ -159,7 +144,7 @@ def sonar_geometry_from_mapping(
     layout = str(d.get("layout", layout or "polar")).lower()
     if layout not in ("polar", "cartesian"):
         raise InputError(f"{where}layout must be 'polar' or 'cartesian', got {layout!r}")
-    T = extrinsic_matrix(d.get("T_body_sensor"), cfg.sonar_extrinsic, where)
+    T, src = mount.T, mount.source
     rmin = number(d, "range_min_m", where, fan.range_min_m)
     rmax = number(d, "range_max_m", where, fan.range_max_m)
     fov = math.radians(number(d, "fov_deg", where, fan.fov_deg))
@@ -181,7 +166,12 @@ def sonar_geometry_from_mapping(
         ranges = np.linspace(rmin, rmax, n_r)
         bearings = np.linspace(-fov / 2, fov / 2, n_b)
         return SonarGeometry(
-            ranges, bearings, T, cartesian_origin_px=(oc, orow), cartesian_m_per_px=s
+            ranges,
+            bearings,
+            T,
+            cartesian_origin_px=(oc, orow),
+            cartesian_m_per_px=s,
+            mount_source=src,
         )
     if "ranges_m" in d:
         ranges = _numbers(d, "ranges_m", where)
@@ -199,4 +189,4 @@ def sonar_geometry_from_mapping(
     if np.any(np.diff(ranges) <= 0) or np.any(np.diff(bearings) <= 0):
         raise InputError(f"{where}ranges and bearings must increase")
     ap = math.radians(number(d, "vertical_aperture_deg", where, 20.0))
-    return SonarGeometry(ranges, bearings, T, vertical_aperture_rad=ap)
+    return SonarGeometry(ranges, bearings, T, vertical_aperture_rad=ap, mount_source=src)

@@ -1,0 +1,141 @@
+"""The sensor mounts of an MCAP log (:mod:`uwfuse.io.mounts` gives the order): the metadata
+records ``uwfuse.camera`` / ``uwfuse.sonar``, else the ``tf2_msgs/msg/TFMessage`` topics —
+``/tf_static`` (every topic named ``*tf_static``), then ``/tf`` (the others) around the
+sensor's first message — composed from ``[input] body_frame`` to that message's
+``header.frame_id`` and converted to uwfuse's axes once (:mod:`uwfuse.io.tf_tree`).
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+
+from uwfuse.io.mounts import Mount, resolve_mount
+from uwfuse.io.tf_tree import (
+    TF_MESSAGE,
+    TF_WINDOW_NS,
+    TfTree,
+    describe_edges,
+    looks_optical,
+    ros_to_uwfuse,
+)
+
+#: ``inspect`` reads at most this many /tf messages to list the dynamic edges
+INSPECT_TF_MESSAGES = 1000
+
+
+class McapMounts:
+    """Mount look-ups of one :class:`~uwfuse.io.mcap_reader.McapSource` (``src``), cached."""
+
+    def __init__(self, src: Any):
+        self.src = src
+        self._mounts: dict[str, Mount] = {}
+
+    @cached_property
+    def _tf_topics(self) -> tuple[list[str], list[str]]:
+        """(static topics, dynamic topics) of schema ``tf2_msgs/msg/TFMessage``."""
+        src = self.src
+        topics = sorted(
+            {src._channels[c].topic for c in src._first_cids() if src._schema_name(c) == TF_MESSAGE}
+        )
+        static = [t for t in topics if t.rstrip("/").endswith("tf_static")]
+        return static, [t for t in topics if t not in static]
+
+    @cached_property
+    def static_tree(self) -> TfTree:
+        """Every transform of the static topics."""
+        tree = TfTree()
+        for topic in self._tf_topics[0]:
+            for _log_t, msg in self.src._iter_raw(topic):
+                tree.add(msg, static=True)
+        return tree
+
+    def tree_at(self, t_ns: int) -> TfTree:
+        """The static tree plus the /tf samples logged within :data:`TF_WINDOW_NS` (and the
+        stamp slack) of ``t_ns``."""
+        tree = TfTree(static=dict(self.static_tree.static))
+        pad = TF_WINDOW_NS + int(self.src.cfg.stamp_slack_s * 1e9)
+        for topic in self._tf_topics[1]:
+            for log_t, msg in self.src._iter_raw(topic, max(0, t_ns - pad)):
+                if log_t > t_ns + pad:
+                    break
+                tree.add(msg, static=False)
+        return tree
+
+    def edges_seen(self) -> list[tuple[str, str, str]]:
+        """(parent, child, static|dynamic) of the static topics and the first
+        :data:`INSPECT_TF_MESSAGES` messages of the dynamic ones (``inspect``)."""
+        tree = TfTree(static=dict(self.static_tree.static))
+        for topic in self._tf_topics[1]:
+            for n, (_log_t, msg) in enumerate(self.src._iter_raw(topic)):
+                if n >= INSPECT_TF_MESSAGES:
+                    break
+                tree.add(msg, static=False)
+        return tree.edges()
+
+    def _first_message(self, kind: str) -> tuple[str | None, int | None]:
+        """(header.frame_id, stamp ns) of the ``kind`` stream's first message."""
+        src = self.src
+        topic = src.camera_topic if kind == "camera" else src.sonar_topic
+        if topic is None:
+            return None, None
+        first = next(src._iter_window(topic, kind, None, None), None)
+        if first is None:
+            return None, None
+        t, msg = first
+        frame = str(getattr(msg.header, "frame_id", "") or "").lstrip("/")
+        return frame or None, int(t)
+
+    def _from_tf(self, kind: str) -> tuple[Mount | None, str | None, str]:
+        """(mount or None, the sensor's frame id, why none) from the transform topics."""
+        static, dynamic = self._tf_topics
+        frame, t = self._first_message(kind)
+        body = self.src.cfg.body_frame
+        if not static and not dynamic:
+            return None, frame, f"the log has no {TF_MESSAGE} topic"
+        if frame is None:
+            return None, frame, f"the {kind} messages have an empty header.frame_id"
+        T = self.static_tree.lookup(body, frame)
+        via = " ".join(static) or "/tf_static"
+        if T is None and dynamic and t is not None:
+            tree = self.tree_at(t)
+            T = tree.lookup(body, frame, t)
+            via = f"{' '.join(dynamic)} at {t / 1e9:.3f} s"
+            edges = tree.edges()
+        else:
+            edges = self.static_tree.edges()
+        if T is None:
+            why = (
+                f"no transform chain from body frame '{body}' to '{frame}' (edges seen: "
+                f"{describe_edges(edges)})"
+            )
+            return None, frame, why
+        if kind == "camera" and not looks_optical(frame):
+            self.src.warnings.add(
+                "camera_frame_not_optical",
+                frame,
+                f"{self.src.path}: camera frame '{frame}' does not look like an optical frame "
+                "(x right, y down, z forward, REP 103 '*_optical'); taken as one",
+            )
+        T_uw = ros_to_uwfuse(np.asarray(T), kind, body, frame)
+        return Mount(T_uw, f"{via} {body}→{frame}"), frame, ""
+
+    def mount(self, kind: str) -> Mount:
+        """The ``kind`` ("camera" / "sonar") sensor's mount, resolved once."""
+        if kind not in self._mounts:
+            src = self.src
+            meta = src._metadata_values(f"uwfuse.{kind}") or {}
+            static, dynamic = self._tf_topics
+            self._mounts[kind] = resolve_mount(
+                kind,
+                src.cfg,
+                meta.get("T_body_sensor"),
+                f"mcap metadata uwfuse.{kind}",
+                f"{src.path}: uwfuse.{kind}: ",
+                src.warnings,
+                tf=lambda: self._from_tf(kind),
+                tf_places=[*(static or ["/tf_static"]), *(dynamic or ["/tf"])],
+            )
+        return self._mounts[kind]
