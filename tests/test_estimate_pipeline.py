@@ -214,7 +214,9 @@ def test_failed_pairs_are_written_not_dropped(mission: Path, tmp_path: Path) -> 
         for i in range(4):
             cv2.imwrite(str(m / "camera" / f"{i}.png"), np.full((120, 160), 80, np.uint8))
             fh.write(f"{i}.png,{i / 30:.9f}\n")
-    (m / "camera.yaml").write_text("fx: 500\nfy: 500\ncx: 79.5\ncy: 59.5\n")  # intrinsics required
+    (m / "camera.yaml").write_text(  # intrinsics and mount required
+        "fx: 500\nfy: 500\ncx: 79.5\ncy: 59.5\nT_body_sensor: [0, 0, 0, 90, 0, 90]\n"
+    )
     r = CliRunner().invoke(cli, ["estimate", str(m), "-o", str(tmp_path / "o")])
     assert r.exit_code == 0, r.output
     rows = _rows(tmp_path / "o" / "camera_estimates.csv")

@@ -96,14 +96,25 @@ def size_change(root: Path) -> Path:
     return folder(root)
 
 
-def no_intrinsics(root: Path) -> Path:
+def _camera_yaml_to_config(root: Path, extra: str = "") -> None:
+    """Remove camera.yaml, keeping its mount as ``[input] camera_extrinsic`` in cfg.toml."""
+    import yaml
+
+    from uwfuse.geometry import matrix_to_rpy
+
+    T = np.asarray(yaml.safe_load((root / "camera.yaml").read_text())["T_body_sensor"])
+    six = [float(v) for v in (*T[:3, 3], *np.degrees(matrix_to_rpy(T[:3, :3])))]
     (root / "camera.yaml").unlink()
+    (root / "cfg.toml").write_text(f"[input]\ncamera_extrinsic = {six}\n{extra}")
+
+
+def no_intrinsics(root: Path) -> Path:
+    _camera_yaml_to_config(root)
     return folder(root)
 
 
 def intrinsics_from_config(root: Path) -> Path:
-    (root / "camera.yaml").unlink()
-    (root / "cfg.toml").write_text("[input]\ncamera_intrinsics = [57.2, 57.2, 47.5, 35.5]\n")
+    _camera_yaml_to_config(root, "camera_intrinsics = [57.2, 57.2, 47.5, 35.5]\n")
     return folder(root)
 
 
@@ -154,6 +165,8 @@ def _mcap_with(
     img = (np.random.default_rng(0).random((72, 96)) * 255).astype(np.uint8)
     K = np.array([[57.2, 0, 47.5], [0, 57.2, 35.5], [0, 0, 1.0]])
     with open(p, "wb") as fh, McapMissionWriter(fh, encoding="raw") as w:
+        w.add_metadata("uwfuse.camera", {"T_body_sensor": [0, 0, 0, 90, 0, 90]})  # forward
+        w.add_metadata("uwfuse.sonar", {"T_body_sensor": [0] * 6})  # level
         for i in range(5):
             t = t0 + i * 33_333_333
             if dup and i == 3:  # frame 3 stamped like frame 2 (log times still increase)
@@ -313,7 +326,14 @@ CASES = [
         r"sonar: no readable sonar frame .*unsupported pixel array complex64",
     ),
     Case("size change", size_change, 1, r"is 192×144 px but the stream's first frame is 96×72"),
-    Case("no intrinsics", no_intrinsics, 1, r"camera\.yaml: missing \(camera intrinsics\)"),
+    Case(
+        "no intrinsics",
+        no_intrinsics,
+        1,
+        r"camera\.yaml: missing \(camera intrinsics\)",
+        None,
+        ("--config", "{root}/cfg.toml"),
+    ),
     Case(
         "intrinsics from config",
         intrinsics_from_config,
@@ -460,6 +480,7 @@ def _crafted(
     img = (np.random.default_rng(1).random((72, 96)) * 255).astype(np.uint8)
     K = np.array([[57.2, 0, 47.5], [0, 57.2, 35.5], [0, 0, 1.0]]) if K is None else K
     with open(p, "wb") as fh, McapMissionWriter(fh, encoding="png") as w:
+        w.add_metadata("uwfuse.camera", {"T_body_sensor": [0, 0, 0, 90, 0, 90]})  # forward
         for i in range(n):
             t = t0 + i * 33_333_333
             shifted = np.roll(img, 2 * i, axis=1)

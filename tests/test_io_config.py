@@ -76,7 +76,10 @@ def test_explicit_intrinsics_equal_to_the_old_default_are_used(tmp_path: Path) -
     root = _mission_without_camera_yaml(tmp_path / "m")
     with pytest.raises(InputError, match="camera_intrinsics"):
         open_source(root, InputConfig()).camera_info()
-    info = open_source(root, InputConfig(camera_intrinsics=(500.0, 500.0, -1.0, -1.0)))
+    cfg = InputConfig(
+        camera_intrinsics=(500.0, 500.0, -1.0, -1.0), camera_extrinsic=(0, 0, 0, 90, 0, 90)
+    )
+    info = open_source(root, cfg)
     K = info.camera_info().K
     np.testing.assert_array_equal(K, [[500.0, 0.0, 31.5], [0.0, 500.0, 23.5], [0.0, 0.0, 1.0]])
 

@@ -129,6 +129,10 @@ DTYPES = [
 ]
 
 
+#: a level sonar at the body origin: fixtures without a mount of their own give it in the config
+LEVEL = (0.0,) * 6
+
+
 @pytest.mark.parametrize(("code", "dt"), DTYPES)
 def test_projected_sonar_all_dtypes_range_major(tmp_path: Path, code: int, dt) -> None:
     n_r, n_b = 40, 16
@@ -145,7 +149,7 @@ def test_projected_sonar_all_dtypes_range_major(tmp_path: Path, code: int, dt) -
         2 * 10**9,
     )
     f.close()
-    src = open_source(p, InputConfig())
+    src = open_source(p, InputConfig(sonar_extrinsic=LEVEL))  # the message has no mount
     fr = next(src.iter_sonar())
     assert fr.image.dtype == np.dtype(dt)
     np.testing.assert_array_equal(fr.image, img)
@@ -191,7 +195,7 @@ def test_cartesian_fan_sonar_image(tmp_path: Path) -> None:
     p = image_mcap(
         tmp_path / "b.mcap", "/blueview/sonar/image_mono", fan, "mono16", [10**9, 2 * 10**9]
     )
-    cfg = InputConfig()
+    cfg = InputConfig(sonar_extrinsic=LEVEL)
     src = open_source(p, cfg)
     assert src.sonar_topic == "/blueview/sonar/image_mono" and src.camera_topic is None
     fr = next(src.iter_sonar())

@@ -92,8 +92,10 @@ def _mission(
     raws = [raw] if isinstance(raw, bytes) else raw
     for i, r in enumerate(raws):
         (root / "sonar" / f"ping_{i:03d}.raw").write_bytes(r)
-    if sonar_yaml is not None:
-        (root / "sonar.yaml").write_text(sonar_yaml)
+    text = sonar_yaml or ""
+    if "T_body_sensor" not in text:  # the mount: level, at the body origin
+        text += "T_body_sensor: [0, 0, 0, 0, 0, 0]\n"
+    (root / "sonar.yaml").write_text(text)
     return root
 
 
