@@ -9,7 +9,9 @@ no code with uwfuse (``mcap_ros2.writer.Writer`` and the message definitions wri
 - the mounts only as ROS transforms (REP 103/105): ``base_link`` (FLU) → ``camera_link`` (FLU,
   x along the lens axis) → ``camera_optical_frame`` (x right, y down, z forward), and
   ``base_link`` → ``sonar_link`` (FLU), on ``/tf_static`` or, with ``tf="dynamic"``, on ``/tf``
-  at 5 Hz over the dive; ``tf=None`` writes none. No uwfuse metadata record.
+  at 5 Hz over the dive (from 2.5 s before it; until 1 s before the first message the camera
+  link is logged yawed 30° off, so only a look-up at the message's time finds the mount);
+  ``tf=None`` writes none. No uwfuse metadata record.
 
 The folder's ``T_body_sensor`` (body FRD; camera optical, sonar FRD) is turned into ROS's here,
 independently of ``uwfuse.io.tf_tree``: with ``F = diag(1, -1, -1)``, the FLU body's pose of the
@@ -129,9 +131,11 @@ def ros_mounts(folder: Path) -> list[tuple[str, str, np.ndarray]]:
     ]
 
 
-def write_ros2_mcap(folder: Path, out: Path, tf: str | None = "static") -> Path:
+def write_ros2_mcap(
+    folder: Path, out: Path, tf: str | None = "static", camera_frame: str = "camera_optical_frame"
+) -> Path:
     """The folder's camera and sonar as ``out`` (module docstring); ``tf``: "static",
-    "dynamic" or None."""
+    "dynamic" or None; ``camera_frame``: the images' ``frame_id``."""
     import cv2
     from mcap_ros2.writer import Writer
 
@@ -153,8 +157,11 @@ def write_ros2_mcap(folder: Path, out: Path, tf: str | None = "static") -> Path:
         events = [(t, "camera", p) for p, t in cams] + [(t, "sonar", p) for p, t in pings]
         if tf == "dynamic":
             t_end = max(cams[-1][1], pings[-1][1])
-            for t in range(t0 - 500_000_000, t_end + 200_000_000, 200_000_000):
+            for t in range(t0 - 2_500_000_000, t_end + 200_000_000, 200_000_000):
                 events.append((t, "tf", None))
+        cy, sy = np.cos(np.radians(30)), np.sin(np.radians(30))
+        yaw30 = np.array([[cy, -sy, 0, 0], [sy, cy, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+        decoy = [(p, ch, yaw30 @ T if ch == "camera_link" else T) for p, ch, T in mounts]
         K = [cam_yaml["fx"], 0.0, cam_yaml["cx"], 0.0, cam_yaml["fy"], cam_yaml["cy"], 0, 0, 1]
         n_r, n_b = int(son_yaml["n_ranges"]), int(son_yaml["n_beams"])
         ranges = np.linspace(son_yaml["range_min_m"], son_yaml["range_max_m"], n_r)
@@ -164,13 +171,14 @@ def write_ros2_mcap(folder: Path, out: Path, tf: str | None = "static") -> Path:
         ap = float(np.radians(son_yaml["vertical_aperture_deg"]))
         for t, kind, path in sorted(events, key=lambda e: (e[0], e[1])):
             if kind == "tf":
-                msg = {"transforms": [_transform(p, c, T, t) for p, c, T in mounts]}
+                now = decoy if t < t0 - 1_000_000_000 else mounts
+                msg = {"transforms": [_transform(p, c, T, t) for p, c, T in now]}
                 put("/tf", "tf2_msgs/msg/TFMessage", msg, t)
                 continue
             img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
             if kind == "camera":
                 h, wd = img.shape
-                head = {"stamp": _stamp(t), "frame_id": "camera_optical_frame"}
+                head = {"stamp": _stamp(t), "frame_id": camera_frame}
                 im = {"header": head, "height": h, "width": wd, "encoding": "mono8",
                       "is_bigendian": 0, "step": wd, "data": img.tobytes()}  # fmt: skip
                 put("/camera/image_raw", "sensor_msgs/msg/Image", im, t)

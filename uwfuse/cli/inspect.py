@@ -75,9 +75,36 @@ def inspect_table(src: Source, path: str) -> tuple[str, list[dict[str, Any]]]:
     lines.append(
         f"estimate would use: camera {cam[0] if cam else 'none'}, sonar {son[0] if son else 'none'}"
     )
+    for parent, child, how in tf_edges(src):
+        lines.append(f"tf: {parent}→{child} ({how})")
+    for kind, source in mount_sources(src).items():
+        lines.append(f"{kind} mount: {source}")
     for kind, d in src.warnings.summary().items():
         lines.append(f"warning: {d['count']} {kind}: {d['examples'][0]}")
     return "\n".join(lines), rows
+
+
+def tf_edges(src: Source) -> list[tuple[str, str, str]]:
+    """(parent, child, static|dynamic) of the transforms an MCAP's tf topics hold."""
+    mounts = getattr(src, "mounts", None)
+    return mounts.edges_seen() if mounts is not None else []
+
+
+def mount_sources(src: Source) -> dict[str, str]:
+    """Where ``estimate`` would take each present sensor's mount from, or why it cannot."""
+    from uwfuse.errors import InputError
+    from uwfuse.io.mounts import MountNotFound
+
+    out = {}
+    for kind, has in (("camera", src.has_camera()), ("sonar", src.has_sonar())):
+        if has:
+            try:
+                out[kind] = src.mount(kind).source
+            except MountNotFound as e:
+                out[kind] = f"none ({e.part()})"
+            except InputError as e:
+                out[kind] = f"none ({e})"
+    return out
 
 
 @click.command(name="inspect")
@@ -115,6 +142,8 @@ def command(
             "camera": next((r["stream"] for r in used if r["kind"] == "camera"), None),
             "sonar": next((r["stream"] for r in used if r["kind"] == "sonar"), None),
             "sonar_details": getattr(src, "sonar_details", list)(),
+            "tf": [{"parent": p, "child": c, "kind": k} for p, c, k in tf_edges(src)],
+            "mounts": mount_sources(src),
             "warnings": src.warnings.summary(),
         }
         click.echo(json.dumps(doc, indent=2))

@@ -87,7 +87,7 @@ class StreamInfo:
     """What ``inspect`` reports of one stream (topic or folder)."""
 
     name: str
-    kind: str  # "camera", "camera_info", "sonar", "ground_truth", "other"
+    kind: str  # "camera", "camera_info", "sonar", "ground_truth", "tf", "other"
     message_type: str
     count: int
     t_start_ns: int | None

@@ -15,6 +15,7 @@ import numpy as np
 from uwfuse.errors import InputError
 from uwfuse.io.frames import StreamInfo, no_stream_error
 from uwfuse.io.ros_messages import CAMERA_INFO, COMPRESSED, IMAGE, POSE, SONAR, normalize_schema
+from uwfuse.io.tf_tree import TF_MESSAGE
 
 log = logging.getLogger("uwfuse")
 
@@ -72,6 +73,8 @@ class McapChannels:
             return "camera_info"
         if name == POSE:
             return "ground_truth"
+        if name == TF_MESSAGE:
+            return "tf"
         return "other"
 
     def _topic_cid(self, topic: str) -> int | None:

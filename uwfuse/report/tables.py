@@ -323,13 +323,15 @@ def used_config(data: RunData) -> tuple[dict, list[str]]:
 
 
 def mounts_table(data: RunData) -> str:
-    """The sensor mounts ``estimate`` used (``estimates/manifest.json``), and the camera lever
-    arm ``fuse`` applied, as translation (m) and Z-Y-X roll, pitch, yaw (deg) in the body."""
+    """The sensor mounts ``estimate`` used (``estimates/manifest.json``) and where each came
+    from (config, camera.yaml, MCAP metadata, /tf_static...), and the camera lever arm ``fuse``
+    applied, as translation (m) and Z-Y-X roll, pitch, yaw (deg) in the body."""
     import numpy as np
 
     from uwfuse.geometry import matrix_to_rpy
 
     mounts = _get(data.estimates_manifest, "T_body_sensor") or {}
+    records = _get(data.estimates_manifest, "mounts") or {}
     rows = []
     for sensor, T in mounts.items():
         try:
@@ -338,11 +340,14 @@ def mounts_table(data: RunData) -> str:
             continue
         rpy = np.degrees(matrix_to_rpy(T[:3, :3]))
         cells = "".join(f"<td>{_fmt(float(v))}</td>" for v in (*T[:3, 3], *rpy))
+        rec = records.get(sensor) if isinstance(records, dict) else None
+        src = rec.get("source") if isinstance(rec, dict) else None
+        cells += f"<td>{E(str(src)) if src else '-'}</td>"
         rows.append(f'<tr><td class="k">{E(str(sensor))}</td>{cells}</tr>')
     if not rows:
         return "<p>No sensor mounts recorded (estimates/manifest.json).</p>"
     head = "".join(f"<th>{h}</th>" for h in ("x [m]", "y [m]", "z [m]", "roll [°]",
-                                              "pitch [°]", "yaw [°]"))  # fmt: skip
+                                              "pitch [°]", "yaw [°]", "from"))  # fmt: skip
     arm = data.camera_lever_arm_m
     arm_p = (
         f'<p class="meta">Camera lever arm fuse applied (lens in the body frame): '
