@@ -170,10 +170,8 @@ class FolderSource:
         if not raws:
             return None
         read = partial(read_times, warnings=self.warnings, cfg=self.cfg)
-        where = self.root / "sonar.yaml"
-        return OculusStream(
-            raws, self._son_yaml, self.cfg, read, where, partial(self.mount, "sonar")
-        )
+        mount = partial(self.mount, "sonar")
+        return OculusStream(raws, self._son_yaml, self.cfg, read, self.root / "sonar.yaml", mount)
 
     def mount(self, kind: str) -> Mount:
         """The ``kind`` ("camera" / "sonar") sensor's mount: the config's, else
@@ -311,13 +309,8 @@ class FolderSource:
             raise InputError(f"{self._son_dir}: no readable sonar frame (first: {err})")
         if self._son_yaml is None:
             log.warning("%s: no sonar.yaml; using the [input.fan] geometry", self.root)
-        return sonar_geometry_from_mapping(
-            self._son_yaml,
-            img.shape[:2],
-            self.cfg,
-            self.mount("sonar"),
-            where=f"{self.root / 'sonar.yaml'}: ",
-        )
+        m, where = self.mount("sonar"), f"{self.root / 'sonar.yaml'}: "
+        return sonar_geometry_from_mapping(self._son_yaml, img.shape[:2], self.cfg, m, where)
 
     def sonar_geometry(self) -> SonarGeometry:
         return self._sonar_geometry

@@ -10,9 +10,8 @@ Topics are found by schema name (payloads decoded in :mod:`uwfuse.io.ros_message
   ``[input.fan]`` config / ``uwfuse.sonar`` metadata.
 - ground truth: ``geometry_msgs/msg/PoseStamped`` (body FRD in world NED).
 
-Frame times: ``header.stamp``, or the log time where the stamp is zero. Mounts from the config,
-the metadata records ``uwfuse.camera`` / ``uwfuse.sonar`` (keys as camera.yaml / sonar.yaml)
-or ``/tf_static`` / ``/tf`` (:mod:`uwfuse.io.mcap_mounts`).
+Frame times: ``header.stamp``, or the log time where the stamp is zero. Mounts: config, metadata
+``uwfuse.camera`` / ``uwfuse.sonar``, ``/tf_static``, ``/tf`` (:mod:`uwfuse.io.mcap_mounts`).
 
 Chunks are read one at a time through :mod:`uwfuse.io.mcap_salvage` (log-time order, each
 CRC checked, its declared size capped by ``[input] max_chunk_mib``), every channel of a topic
