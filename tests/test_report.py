@@ -262,7 +262,10 @@ def test_report_marks_unobserved_axes_and_says_what_cards_measure(tmp_path):
     man["config"]["estimate"] = {"input": {"camera_extrinsic": [0.4, 0, 0.15, 0, 90, 0]}}
     (run / "manifest.json").write_text(json.dumps(man))
     T = [[0, 1, 0, 0.4], [1, 0, 0, 0], [0, 0, -1, -0.15], [0, 0, 0, 1]]
-    (run / "estimates" / "manifest.json").write_text(json.dumps({"T_body_sensor": {"camera": T}}))
+    src = {"camera": {"source": "/tf_static base_link→cam_optical"}}
+    (run / "estimates" / "manifest.json").write_text(
+        json.dumps({"T_body_sensor": {"camera": T}, "mounts": src})
+    )
     (run / "metrics.json").unlink()
     text = write_report(run).read_text(encoding="utf-8")
     rows = {r.split("</td>")[0]: r for r in text.split('<tr><td class="k">')[1:]}
@@ -277,6 +280,7 @@ def test_report_marks_unobserved_axes_and_says_what_cards_measure(tmp_path):
     assert "[sim]" not in cfg_text and "camera_extrinsic" not in cfg_text
     assert "[fuse" in cfg_text
     assert "Sensor mounts used" in text and "0.4, 0, -0.15 m" in text
+    assert "<td>/tf_static base_link→cam_optical</td></tr>" in text  # where the mount came from
 
 
 def _chromium() -> str | None:
