@@ -200,3 +200,14 @@ def test_camera_frame_not_optical_warns(dive: Path, tmp_path: Path) -> None:
         w["count"] == 1
         and "'camera_link' does not look like an optical frame" in (w["examples"][0])
     )
+
+
+def test_wrong_body_frame_names_the_edges_seen(mcaps: dict) -> None:
+    from uwfuse.io.mounts import MountNotFound
+
+    src = open_source(mcaps["static"], InputConfig(body_frame="base_footprint"))
+    with pytest.raises(MountNotFound) as e:
+        src.camera_info()
+    msg = str(e.value)
+    assert "no transform chain from body frame 'base_footprint' to 'camera_optical_frame'" in msg
+    assert "base_link→camera_link (static)" in msg and "\n" not in msg

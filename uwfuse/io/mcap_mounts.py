@@ -107,9 +107,10 @@ class McapMounts:
         else:
             edges = self.static_tree.edges()
         if T is None:
+            bad = self.static_tree.bad
             why = (
                 f"no transform chain from body frame '{body}' to '{frame}' (edges seen: "
-                f"{describe_edges(edges)})"
+                f"{describe_edges(edges)}" + (f"; {bad} unreadable" if bad else "") + ")"
             )
             return None, frame, why
         if kind == "camera" and not looks_optical(frame):

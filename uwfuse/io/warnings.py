@@ -27,7 +27,8 @@ class Warnings:
     ``skipped_frames``, ``duplicate_timestamps``, ``backwards_timestamps``,
     ``reordered_timestamps``, ``outlier_timestamp``, ``oversized_frames``, ``gaps``,
     ``sonar_geometry_changes``, ``mcap_truncated``, ``mcap_corrupt_chunks``,
-    ``mcap_corrupt_summary``, ``mcap_oversized_chunks``.
+    ``mcap_corrupt_summary``, ``mcap_oversized_chunks``, ``assumed_mounts``,
+    ``camera_frame_not_optical``.
     """
 
     def __init__(self) -> None:
