@@ -77,9 +77,11 @@ def test_explicit_intrinsics_equal_to_the_old_default_are_used(tmp_path: Path) -
     with pytest.raises(InputError, match="camera_intrinsics"):
         open_source(root, InputConfig()).camera_info()
     cfg = InputConfig(
-        camera_intrinsics=(500.0, 500.0, -1.0, -1.0), camera_extrinsic=(0, 0, 0, 90, 0, 90)
+        camera_intrinsics=(500.0, 500.0, -1.0, -1.0),
+        accept_intrinsics=True,
+        camera_extrinsic=(0, 0, 0, 90, 0, 90),
     )
-    info = open_source(root, cfg)
+    info = open_source(root, cfg)  # a 7° field of view: accepted on request
     K = info.camera_info().K
     np.testing.assert_array_equal(K, [[500.0, 0.0, 31.5], [0.0, 500.0, 23.5], [0.0, 0.0, 1.0]])
 

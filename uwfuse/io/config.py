@@ -65,6 +65,28 @@ class FanConfig:
 
 
 @dataclass(frozen=True)
+class NavInputConfig:
+    """How the navigation messages read (:mod:`uwfuse.io.nav_messages`): a pressure → depth
+    (p − surface) / (ρ g), and the frames of an ``sensor_msgs/msg/Imu`` orientation."""
+
+    RANGES: ClassVar = {
+        "water_density_kg_m3": "[900, 1100]",
+        "surface_pressure_pa": "[0, 2e5]",
+        "gravity_mps2": "[9.7, 9.9]",
+    }
+
+    #: water density, kg/m³ (sea water ≈ 1027, fresh 1000)
+    water_density_kg_m3: float = 1027.0
+    #: pressure at the surface (the atmosphere's), Pa
+    surface_pressure_pa: float = 101325.0
+    #: gravity, m/s² (standard; 9.78 at the equator … 9.83 at the poles)
+    gravity_mps2: float = 9.80665
+    #: frames of an Imu orientation: "auto" (NED/FRD where the header's frame_id ends in _ned
+    #: or _frd, else REP 103's ENU/FLU), "enu_flu" or "ned_frd"
+    imu_frames: Literal["auto", "enu_flu", "ned_frd"] = "auto"
+
+
+@dataclass(frozen=True)
 class InputConfig:
     """Sensor description for inputs that lack it (docs/design.md, "Folder input")."""
 
@@ -77,9 +99,13 @@ class InputConfig:
         "max_image_mpx": "(0, 1e5]",
         "outlier_factor": "(0, 1e6]",
         "outlier_min_s": "(0, 1e9]",
+        "sound_speed_mps": "[0, 2000]",
+        "camera_time_offset_s": "[-86400, 86400]",
+        "sonar_time_offset_s": "[-86400, 86400]",
     }
 
     fan: FanConfig = field(default_factory=FanConfig)
+    nav: NavInputConfig = field(default_factory=NavInputConfig)
     #: camera mount [x, y, z, roll_deg, pitch_deg, yaw_deg] of the optical frame (x right,
     #: y down, z out of the lens) in the body; set, it wins over the log's. Unset: the log's
     #: (camera.yaml, uwfuse.camera metadata, /tf_static, /tf; docs/design.md, "Mounts")
@@ -111,6 +137,20 @@ class InputConfig:
     #: (warning ``outlier_timestamp``)
     outlier_factor: float = 4.0
     outlier_min_s: float = 600.0
+    #: accept camera intrinsics that fail the sanity checks (horizontal field of view outside
+    #: 10°…170°, fx/fy outside 0.8…1.25, principal point outside the image); focal lengths
+    #: that are not positive numbers are refused regardless
+    accept_intrinsics: bool = False
+    #: speed of sound in the water: sonar ranges a ping computed at another
+    #: ``sound_speed`` are rescaled by the ratio (0: ranges as the pings give them)
+    sound_speed_mps: float = 0.0
+    #: convention of ProjectedSonarImage beam directions: "x_forward" (the message
+    #: definition: X forward, Z down), "z_forward" (older: Z forward, +Y to port) or "auto"
+    #: (detected per message)
+    sonar_beam_convention: Literal["auto", "x_forward", "z_forward"] = "auto"
+    #: added to every camera / sonar time stamp as read (s): the clock offset of that sensor
+    camera_time_offset_s: float = 0.0
+    sonar_time_offset_s: float = 0.0
 
     @property
     def max_chunk_bytes(self) -> int:

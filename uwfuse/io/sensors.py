@@ -5,8 +5,10 @@ with the ``[input]`` config for what the input does not say; the mounts come res
 
 Keys (docs/design.md, "Folder input"):
 
-- camera: ``fx, fy, cx, cy`` (px), ``distortion`` (OpenCV order), optional ``width, height``,
-  ``T_body_sensor``; for video, optional ``start_time`` (s) and ``fps``.
+- camera: ``fx, fy, cx, cy`` (px), ``distortion`` (OpenCV order), optional
+  ``distortion_model`` (``plumb_bob``, ``rational_polynomial``, ``equidistant``:
+  :mod:`uwfuse.io.camera_model`), ``width, height``, ``T_body_sensor``; for video, optional
+  ``start_time`` (s) and ``fps``.
 - sonar: ``range_min_m, range_max_m, fov_deg`` (even bins/beams across the fan), or explicit
   ``ranges_m`` / ``bearings_deg`` lists (uneven); ``layout: polar|cartesian``; for Cartesian
   fans ``origin_col, origin_row, m_per_px``; ``T_body_sensor``.
@@ -24,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from uwfuse.errors import InputError
+from uwfuse.io.camera_model import check_distortion, check_intrinsics, distortion_model
 from uwfuse.io.config import InputConfig
 from uwfuse.io.frames import CameraInfo, SonarGeometry
 from uwfuse.io.mounts import Mount, extrinsic_matrix
@@ -101,8 +104,9 @@ def camera_info_from_mapping(
     mount: Mount,
     where: str = "",
 ) -> CameraInfo:
-    """CameraInfo from camera.yaml-style keys, falling back to the [input] config; the mount
-    as resolved (:func:`uwfuse.io.mounts.resolve_mount`)."""
+    """CameraInfo from camera.yaml-style keys, falling back to the [input] config; the
+    intrinsics pass :func:`~uwfuse.io.camera_model.check_intrinsics` (or ``[input]
+    accept_intrinsics``); the mount as resolved (:func:`uwfuse.io.mounts.resolve_mount`)."""
     d = d or {}
     fx0, fy0, cx0, cy0 = cfg.camera_intrinsics or (None, None, -1.0, -1.0)
     width = _size(d, "width", where, width)
@@ -111,17 +115,24 @@ def camera_info_from_mapping(
     fy = number(d, "fy", where, fy0)
     cx = number(d, "cx", where, cx0 if cx0 >= 0 else (width - 1) / 2.0)
     cy = number(d, "cy", where, cy0 if cy0 >= 0 else (height - 1) / 2.0)
-    if not (fx > 0 and fy > 0):
-        raise InputError(f"{where}focal lengths must be > 0 px, got fx = {fx}, fy = {fy}")
+    model = distortion_model(d.get("distortion_model"), where)
+    check_intrinsics(fx, fy, cx, cy, width, height, model, cfg.accept_intrinsics, where)
     try:
         D = np.asarray(d.get("distortion", d.get("D", [])) or [], dtype=float).ravel()
     except (TypeError, ValueError) as e:
         raise InputError(f"{where}key 'distortion': not a list of numbers ({e})") from None
     if not np.all(np.isfinite(D)):
         raise InputError(f"{where}key 'distortion': not finite: {D.tolist()}")
+    check_distortion(D, model, where)
     K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
     return CameraInfo(
-        width=width, height=height, K=K, D=D, T_body_sensor=mount.T, mount_source=mount.source
+        width=width,
+        height=height,
+        K=K,
+        D=D,
+        T_body_sensor=mount.T,
+        distortion_model=model,
+        mount_source=mount.source,
     )
 
 
