@@ -18,6 +18,7 @@ from uwfuse.estimate.config import CameraConfig
 from uwfuse.io.camera_model import undistort_points
 from uwfuse.io.config import InputConfig
 from uwfuse.io.frames import CameraInfo
+from uwfuse.io.mounts import Mount
 from uwfuse.io.sensors import camera_info_from_mapping
 from uwfuse.io.sources import open_source
 
@@ -37,9 +38,9 @@ IMPLAUSIBLE = [
 
 
 def _info(d: dict, accept: bool = False) -> CameraInfo:
-    return camera_info_from_mapping(
-        {**GOOD, **d}, W, H, InputConfig(accept_intrinsics=accept), where="camera.yaml: "
-    )
+    cfg = InputConfig(accept_intrinsics=accept)
+    mount = Mount(np.eye(4), "test")
+    return camera_info_from_mapping({**GOOD, **d}, W, H, cfg, mount, "camera.yaml: ")
 
 
 def test_plausible_intrinsics_pass() -> None:
@@ -84,6 +85,7 @@ def _camera_info_mcap(p: Path, K: np.ndarray, model: str = "plumb_bob") -> Path:
         msg = camera_info_msg(t, 1280, 720, K, [0.0] * 5)
         msg["distortion_model"] = model
         f.write("/camera/camera_info", "sensor_msgs/msg/CameraInfo", msg, t)
+    f.metadata("uwfuse.camera", {"T_body_sensor": [0, 0, 0, 90, 0, 90]})  # forward
     f.close()
     return p
 

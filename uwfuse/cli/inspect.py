@@ -78,6 +78,10 @@ def inspect_table(src: Source, path: str) -> tuple[str, list[dict[str, Any]]]:
         f"estimate would use: camera {cam[0] if cam else 'none'}, sonar {son[0] if son else 'none'}"
         + nav
     )
+    for parent, child, how in tf_edges(src):
+        lines.append(f"tf: {parent}→{child} ({how})")
+    for kind, source in mount_sources(src).items():
+        lines.append(f"{kind} mount: {source}")
     lines.append(
         f"run would use ground truth: {gt[0] if gt else 'none'}"
         + (" (the start pose and the evaluation; --ground-truth overrides)" if gt else "")
@@ -85,6 +89,35 @@ def inspect_table(src: Source, path: str) -> tuple[str, list[dict[str, Any]]]:
     for kind, d in src.warnings.summary().items():
         lines.append(f"warning: {d['count']} {kind}: {d['examples'][0]}")
     return "\n".join(lines), rows
+
+
+def tf_edges(src: Source) -> list[tuple[str, str, str]]:
+    """(parent, child, static|dynamic) of the transforms an MCAP's tf topics hold."""
+    mounts = getattr(src, "mounts", None)
+    return mounts.edges_seen() if mounts is not None else []
+
+
+def mount_sources(src: Source) -> dict[str, str]:
+    """Where ``estimate`` would take each present sensor's mount from, or why it cannot."""
+    from uwfuse.errors import InputError
+    from uwfuse.io.mounts import MountNotFound
+
+    def has(kind: str) -> bool:
+        try:
+            return src.has_camera() if kind == "camera" else src.has_sonar()
+        except InputError:  # there but not usable as it is (untimed pings): still mounted
+            return True
+
+    out = {}
+    for kind in ("camera", "sonar"):
+        if has(kind):
+            try:
+                out[kind] = src.mount(kind).source
+            except MountNotFound as e:
+                out[kind] = f"none ({e.part()})"
+            except InputError as e:
+                out[kind] = f"none ({e})"
+    return out
 
 
 @click.command(name="inspect")
@@ -125,6 +158,8 @@ def command(
             "ground_truth": next((r["stream"] for r in used if r["kind"] == "ground_truth"), None),
             **{k: r["stream"] for k in ("depth", "attitude") for r in used if r["kind"] == k},
             "sonar_details": getattr(src, "sonar_details", list)(),
+            "tf": [{"parent": p, "child": c, "kind": k} for p, c, k in tf_edges(src)],
+            "mounts": mount_sources(src),
             "warnings": src.warnings.summary(),
         }
         click.echo(json.dumps(doc, indent=2))

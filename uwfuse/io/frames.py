@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -34,6 +34,8 @@ class CameraInfo:
     D: np.ndarray
     T_body_sensor: np.ndarray
     distortion_model: str = "plumb_bob"
+    #: where the mount came from (:class:`uwfuse.io.mounts.Mount`)
+    mount_source: str = ""
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,8 @@ class SonarGeometry:
     #: ProjectedSonarImage beam-direction convention the pings came in ("x_forward",
     #: "z_forward": :mod:`uwfuse.io.sonar_beams`); "" for other inputs
     beam_convention: str = ""
+    #: where the mount came from (:class:`uwfuse.io.mounts.Mount`)
+    mount_source: str = ""
 
     @property
     def is_cartesian(self) -> bool:
@@ -90,7 +94,7 @@ class StreamInfo:
     """What ``inspect`` reports of one stream (topic or folder)."""
 
     name: str
-    kind: str  # "camera", "camera_info", "sonar", "ground_truth", "other"
+    kind: str  # "camera", "camera_info", "sonar", "ground_truth", "tf", "other"
     message_type: str
     count: int
     t_start_ns: int | None
@@ -160,6 +164,10 @@ class Source(Protocol):
         ...
 
     def camera_info(self) -> CameraInfo: ...
+
+    def mount(self, kind: str) -> Any:
+        """The ``kind`` ("camera" / "sonar") sensor's :class:`~uwfuse.io.mounts.Mount`."""
+        ...
 
     def sonar_geometry(self) -> SonarGeometry: ...
 

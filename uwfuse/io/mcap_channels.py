@@ -16,6 +16,7 @@ from uwfuse.errors import InputError
 from uwfuse.io.frames import StreamInfo, no_stream_error
 from uwfuse.io.nav_messages import FLUID_PRESSURE, IMU
 from uwfuse.io.ros_messages import CAMERA_INFO, COMPRESSED, IMAGE, POSE, SONAR, normalize_schema
+from uwfuse.io.tf_tree import TF_MESSAGE
 
 log = logging.getLogger("uwfuse")
 
@@ -80,6 +81,8 @@ class McapChannels:
             return "depth"
         if name == IMU:
             return "attitude"
+        if name == TF_MESSAGE:
+            return "tf"
         return "other"
 
     def _topic_cid(self, topic: str) -> int | None:

@@ -138,4 +138,4 @@ class McapSource(RosLogSource):
     def _sensor_keys(self, sensor: str) -> tuple[dict[str, Any] | None, str, str]:
         """The metadata record ``uwfuse.<sensor>``."""
         name = f"uwfuse.{sensor}"
-        return self._metadata_values(name), f"{self.path}: {name}: ", f"{name} metadata"
+        return self._metadata_values(name), f"{self.path}: {name}: ", f"mcap metadata {name}"

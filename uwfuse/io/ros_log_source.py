@@ -14,9 +14,10 @@ Topics are found by message type (payloads decoded in :mod:`uwfuse.io.ros_messag
   ``sensor_msgs/msg/FluidPressure``, attitude from ``sensor_msgs/msg/Imu``; of several
   topics of one kind, the one with the most messages.
 
-Frame times: ``header.stamp``, or the log time where the stamp is zero. Extrinsics and what
-else the messages lack from the log's sensor descriptions (:meth:`RosLogSource._sensor_keys`:
-keys as camera.yaml / sonar.yaml), else the ``[input]`` config. Frames are yielded in
+Frame times: ``header.stamp``, or the log time where the stamp is zero. Mounts: config, the
+log's sensor descriptions, ``/tf_static``, ``/tf`` (:mod:`uwfuse.io.mcap_mounts`). What else
+the messages lack from those descriptions (:meth:`RosLogSource._sensor_keys`: keys as
+camera.yaml / sonar.yaml), else the ``[input]`` config. Frames are yielded in
 header-stamp order with outliers, duplicates and late stamps dropped and counted
 (:mod:`uwfuse.io.stamps`).
 """
@@ -44,6 +45,8 @@ from uwfuse.io.frames import (
 )
 from uwfuse.io.images import OversizedImage
 from uwfuse.io.mcap_channels import McapChannels
+from uwfuse.io.mcap_mounts import McapMounts
+from uwfuse.io.mounts import Mount
 from uwfuse.io.nav_inputs import NavInputs
 from uwfuse.io.ros_messages import (
     CAMERA_INFO,
@@ -61,7 +64,6 @@ from uwfuse.io.ros_messages import (
 )
 from uwfuse.io.sensors import (
     camera_info_from_mapping,
-    extrinsic_matrix,
     number,
     require_intrinsics,
     sonar_geometry_from_mapping,
@@ -107,6 +109,11 @@ class RosLogSource(McapChannels):
         self.sonar_topic = self._choose("sonar", sonar_topic)
         self.depth_topic = self._nav_topic("depth")
         self.attitude_topic = self._nav_topic("attitude")
+        self.mounts = McapMounts(self)
+
+    def mount(self, kind: str) -> Mount:
+        """The ``kind`` ("camera" / "sonar") sensor's mount (:mod:`uwfuse.io.mcap_mounts`)."""
+        return self.mounts.mount(kind)
 
     def tf_static_messages(self) -> list[tuple[int, Any]]:
         """(log time ns, ``tf2_msgs/msg/TFMessage``) of the ``/tf_static`` topic, in log-time
@@ -210,7 +217,8 @@ class RosLogSource(McapChannels):
                 f"{self.path}: camera {self.camera_topic}: no intrinsics (no "
                 f"{CAMERA_INFO} topic and no {missing})",
             )
-        return camera_info_from_mapping(d, w, h, self.cfg, where=f"{self.path}: camera: ")
+        where = f"{self.path}: camera: "
+        return camera_info_from_mapping(d, w, h, self.cfg, self.mount("camera"), where)
 
     def camera_info(self) -> CameraInfo:
         return self._camera_info
@@ -277,10 +285,10 @@ class RosLogSource(McapChannels):
         if topic is None:
             raise no_stream_error("sonar", self.path, self.streams())
         is_fan = self._schema_name(self._cid(topic)) == IMAGE
-        keys, keys_where, _missing = self._sensor_keys("sonar")
+        keys, _where, _missing = self._sensor_keys("sonar")
         meta = keys or {}
-        T = extrinsic_matrix(meta.get("T_body_sensor"), self.cfg.sonar_extrinsic, keys_where)
-        cfg, off = self.cfg, offset_ns(self.cfg.sonar_time_offset_s)
+        mount = self.mount("sonar")
+        T, cfg, off = mount.T, self.cfg, offset_ns(self.cfg.sonar_time_offset_s)
         geom: SonarGeometry | None = None
         i = -1
         for t, msg in self._iter_window(topic, "sonar", *unshifted_window(start_ns, end_ns, off)):
@@ -291,8 +299,9 @@ class RosLogSource(McapChannels):
                 if img is None:
                     continue
                 if geom is None:
+                    layout = self.cfg.sonar_image_layout
                     geom = sonar_geometry_from_mapping(
-                        meta, img.shape[:2], self.cfg, where + ": ", self.cfg.sonar_image_layout
+                        meta, img.shape[:2], self.cfg, mount, where + ": ", layout
                     )
                 yield SonarFrame(i, t + off, img, geom)
                 continue
@@ -317,12 +326,13 @@ class RosLogSource(McapChannels):
                     if tx and tx[0] > 0
                     else math.radians(number(meta, "vertical_aperture_deg", where + ": ", 20.0))
                 )
-                T_ping, why = tilted_mount(T, ping.tilt_rad, None, where + ": ")
+                says = True if mount.source == "config" else None  # a set mount keeps its tilt
+                T_ping, why = tilted_mount(T, ping.tilt_rad, says, where + ": ")
                 if why is not None:
                     self.warnings.add("sonar_tilt_mismatch", topic, why)
                 geom = SonarGeometry(
                     ranges, bearings, T_ping, vertical_aperture_rad=ap,
-                    beam_convention=ping.convention,
+                    beam_convention=ping.convention, mount_source=mount.source,
                 )  # fmt: skip
             yield SonarFrame(i, t + off, ping.image, geom)
 
