@@ -1,15 +1,24 @@
-"""Per-trajectory consistency over many dives: the final node's position NEES of the fused and
-the camera-only run on 12 simulated dives not used for calibration (issue 22).
+"""Per-trajectory consistency over many dives: the final node's position NEES of the fused run
+(sonar, camera, depth, attitude), camera-only and sonar-only with depth and attitude on 12
+simulated dives not used for calibration (issue 22).
 
 One dive's NEES is one draw; over 12 independent dives the mean final-node NEES of a
 consistent 3-DOF estimate lies in χ²₃₆/12's central 95 % (1.78–4.54), and a node lies inside
 its 3σ ellipsoid (NEES ≤ χ²₃(0.9973) = 14.16) with probability 99.73 %, so ≥ 11 of 12 are
-inside. The sonar-only run needs depth and attitude from navigation sensors (not built yet)
-and is left out.
+inside. The paper's pair without navigation sensors (``sonar+camera``) and camera-only with
+depth and attitude are printed beside them for reference, not asserted. Per dive the table
+also gives the final node's 2-DOF NEES and error in the world x–y plane and the x–y
+covariance's two standard deviations, which say whether a miss is horizontal or vertical and
+along which axis of the ellipse.
+
+``UWFUSE_CONSISTENCY_DIVES=DIR`` keeps the dives in DIR and reuses a dive whose run folder
+holds a ``metrics.json`` (to re-check without re-simulating); by default they are simulated
+into a fresh temporary folder.
 """
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -19,9 +28,22 @@ from scipy import stats
 
 #: 20 s 320×240 dives, seeds 100–111 (none used for calibration), nominal and turns mixed
 DIVES = [("nominal" if s % 2 == 0 else "turns", s) for s in range(100, 112)]
-RUNS = {"fused": "trajectory.csv", "camera_only": "baselines/camera/trajectory.csv"}
+#: runs the issue's criteria apply to: name → trajectory in the run folder
+RUNS = {
+    "fused": "trajectory.csv",
+    "camera_only": "baselines/camera/trajectory.csv",
+    "sonar+depth+attitude": "baselines/sonar+depth+attitude/trajectory.csv",
+}
+#: printed for reference, not asserted
+REFERENCE_RUNS = {
+    "sonar+camera": "baselines/sonar+camera/trajectory.csv",
+    "camera+depth+attitude": "baselines/camera+depth+attitude/trajectory.csv",
+}
+ALL_RUNS = RUNS | REFERENCE_RUNS
 MEAN_BAND = tuple(stats.chi2.ppf([0.025, 0.975], 3 * len(DIVES)) / len(DIVES))
 NEES_3SIGMA = stats.chi2.ppf(0.9973002039367398, 3)
+#: measured limit: the mean final NEES and the count inside 3σ miss the issue's criteria
+SONAR_NAV_XFAIL = None
 
 
 def simulated_run(root: Path, scenario: str, seed: int) -> Path:
@@ -32,6 +54,8 @@ def simulated_run(root: Path, scenario: str, seed: int) -> Path:
     from uwfuse.cli.main import cli
 
     dive, run = root / f"{scenario}_{seed}", root / f"{scenario}_{seed}_run"
+    if (run / "metrics.json").exists():
+        return run
     runner = CliRunner()
     sim = ["-q", "simulate", str(dive), "--duration", "20", "--camera-size", "320x240"]
     sim += ["--seed", str(seed), "--scenario", scenario, "--format", "mcap", "--workers", "1"]
@@ -42,43 +66,71 @@ def simulated_run(root: Path, scenario: str, seed: int) -> Path:
     return run
 
 
-def final_nees(run_dir: Path) -> dict[str, tuple[float, float]]:
-    """Per run of a run folder: (final-node position NEES, final position error m) against its
-    ground truth, unaligned (the start pose is known)."""
+def final_node(run_dir: Path) -> dict[str, dict]:
+    """Per run of a run folder, its final node against the ground truth, unaligned (the start
+    pose is known): ``nees`` (3-DOF position), ``nees_h`` (2-DOF, world x–y), ``err`` and
+    ``err_h`` (3-D and horizontal error, m), ``sd_h`` (√ of the smaller and the larger
+    eigenvalue of the world x–y covariance, m)."""
     from uwfuse.evaluate.summary import node_errors
     from uwfuse.io.trajectory import cov_path_for, read_ground_truth, read_trajectory
 
     gt = read_ground_truth(run_dir / "ground_truth.csv")
     out = {}
-    for name, rel in RUNS.items():
+    for name, rel in ALL_RUNS.items():
         p = run_dir / rel
-        e = node_errors(read_trajectory(p, cov_path_for(p)), gt)
-        ok = np.isfinite(e["position_nees"])
-        out[name] = (float(e["position_nees"][ok][-1]), float(e["translation_m"][ok][-1]))
+        traj = read_trajectory(p, cov_path_for(p))
+        e = node_errors(traj, gt)
+        i = np.nonzero(np.isfinite(e["position_nees"]))[0][-1]
+        j = int(np.argmin(np.abs(traj.t - e["t"][i])))
+        P_h = traj.position_cov_world[j, :2, :2]
+        d_h = e["error_xyz"][i, :2]
+        out[name] = {
+            "nees": float(e["position_nees"][i]),
+            "err": float(e["translation_m"][i]),
+            "nees_h": float(d_h @ np.linalg.solve(P_h, d_h)),
+            "err_h": float(np.hypot(*d_h)),
+            "sd_h": tuple(np.sqrt(np.linalg.eigvalsh(P_h))),
+        }
     return out
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def dive_table(tmp_path_factory):
-    """{run: (12,) final NEES}, the dives simulated once per session and cached there."""
-    root = tmp_path_factory.mktemp("consistency_dives")
+    """{run: (12,) final NEES}, the dives simulated once per module."""
+    keep = os.environ.get("UWFUSE_CONSISTENCY_DIVES")
+    root = Path(keep) if keep else tmp_path_factory.mktemp("consistency_dives")
+    root.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    rows = {f"{sc}_{seed}": final_nees(simulated_run(root, sc, seed)) for sc, seed in DIVES}
-    print(f"\n12 dives simulated and run in {time.perf_counter() - t0:.0f} s")
-    print(f"{'dive':<12}" + "".join(f"{n:>28}" for n in RUNS))
-    for dive, r in rows.items():
-        print(f"{dive:<12}" + "".join(f"  NEES {v:7.2f}  err {e:6.3f} m" for v, e in r.values()))
-    table = {n: np.array([r[n][0] for r in rows.values()]) for n in RUNS}
+    rows = {f"{sc}_{seed}": final_node(simulated_run(root, sc, seed)) for sc, seed in DIVES}
+    print(f"\n12 dives simulated and run in {time.perf_counter() - t0:.0f} s ({root})")
+    for name in ALL_RUNS:
+        print(f"{name}: final node     NEES  NEES_xy   err m  err_xy m  σ_xy m (min, max)")
+        for dive, r in rows.items():
+            d = r[name]
+            nees = f"{d['nees']:7.2f}{d['nees_h']:9.2f}"
+            err = f"{d['err']:8.3f}{d['err_h']:10.3f}"
+            print(f"  {dive:<18}{nees}{err}{d['sd_h'][0]:7.3f}{d['sd_h'][1]:7.3f}")
+    table = {n: np.array([r[n]["nees"] for r in rows.values()]) for n in ALL_RUNS}
+    band = f"band {MEAN_BAND[0]:.2f}–{MEAN_BAND[1]:.2f}"
+    print(f"{'run':<24}{'mean NEES':>10}{'inside 3σ':>11}  {band}")
     for n, v in table.items():
-        print(
-            f"{n}: mean final NEES {v.mean():.2f} (band {MEAN_BAND[0]:.2f}–{MEAN_BAND[1]:.2f}), "
-            f"{int(np.sum(v <= NEES_3SIGMA))}/12 inside 3σ"
-        )
+        inside = int(np.sum(v <= NEES_3SIGMA))
+        ok = MEAN_BAND[0] <= v.mean() <= MEAN_BAND[1] and inside >= len(v) - 1
+        verdict = ("meets" if ok else "misses") if n in RUNS else "(reference)"
+        print(f"{n:<24}{v.mean():10.2f}{inside:>8}/12  {verdict}")
     return table
 
 
+def _params() -> list:
+    """The asserted runs, sonar+depth+attitude a strict xfail where measured to miss."""
+    marks = {}
+    if SONAR_NAV_XFAIL:
+        marks["sonar+depth+attitude"] = pytest.mark.xfail(strict=True, reason=SONAR_NAV_XFAIL)
+    return [pytest.param(n, marks=marks.get(n, ())) for n in RUNS]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("run", list(RUNS))
+@pytest.mark.parametrize("run", _params())
 def test_mean_final_nees_in_chi2_band(dive_table, run):
     """The mean of 12 final-node NEES lies in χ²₃₆/12's central 95 %: 1.78–4.54."""
     assert MEAN_BAND[0] == pytest.approx(1.78, abs=0.01)
@@ -88,7 +140,7 @@ def test_mean_final_nees_in_chi2_band(dive_table, run):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("run", list(RUNS))
+@pytest.mark.parametrize("run", _params())
 def test_final_nodes_inside_3sigma(dive_table, run):
     """At least 11 of the 12 final nodes lie inside their 3σ ellipsoid (NEES ≤ 14.16)."""
     assert NEES_3SIGMA == pytest.approx(14.16, abs=0.01)
