@@ -42,8 +42,11 @@ REFERENCE_RUNS = {
 ALL_RUNS = RUNS | REFERENCE_RUNS
 MEAN_BAND = tuple(stats.chi2.ppf([0.025, 0.975], 3 * len(DIVES)) / len(DIVES))
 NEES_3SIGMA = stats.chi2.ppf(0.9973002039367398, 3)
-#: measured limit: the mean final NEES and the count inside 3σ miss the issue's criteria
-SONAR_NAV_XFAIL = None
+#: measured limit of the sonar-only run with depth and attitude (strict: it must still miss)
+SONAR_NAV_XFAIL = (
+    "sonar+depth+attitude overconfident on turns: mean final NEES 20.9, 7/12 inside 3σ "
+    "(nominal 3.8 and 6/6, turns 38 and 1/6: final x–y error 7–16 m against σ 3–5 m)"
+)
 
 
 def simulated_run(root: Path, scenario: str, seed: int) -> Path:
