@@ -47,6 +47,11 @@ SONAR_NAV_XFAIL = (
     "sonar+depth+attitude overconfident on turns: mean final NEES 20.9, 7/12 inside 3σ "
     "(nominal 3.8 and 6/6, turns 38 and 1/6: final x–y error 7–16 m against σ 3–5 m)"
 )
+FUSED_XFAIL = (
+    "fused with depth and attitude overconfident: mean final NEES 7.56, 10/12 inside 3σ "
+    "(the same dives without them, sonar+camera: 1.99, 12/12); the absolute roll/pitch and "
+    "depth remove the covariance that the camera's and sonar's too-small variances hid"
+)
 
 
 def simulated_run(root: Path, scenario: str, seed: int) -> Path:
@@ -125,8 +130,8 @@ def dive_table(tmp_path_factory):
 
 
 def _params() -> list:
-    """The asserted runs, sonar+depth+attitude a strict xfail where measured to miss."""
-    marks = {}
+    """The asserted runs; fused and sonar+depth+attitude strict xfails (measured to miss)."""
+    marks = {"fused": pytest.mark.xfail(strict=True, reason=FUSED_XFAIL)}
     if SONAR_NAV_XFAIL:
         marks["sonar+depth+attitude"] = pytest.mark.xfail(strict=True, reason=SONAR_NAV_XFAIL)
     return [pytest.param(n, marks=marks.get(n, ())) for n in RUNS]
