@@ -25,6 +25,7 @@ from uwfuse.cli.main import cli
 from uwfuse.errors import InputError
 from uwfuse.estimate.config import EstimateConfig
 from uwfuse.estimate.pipeline import run_estimate
+from uwfuse.geometry import matrix_to_rpy
 from uwfuse.io.bag_reader import BagSource
 from uwfuse.io.config import InputConfig
 from uwfuse.io.sources import open_source
@@ -116,12 +117,18 @@ def test_frames_times_and_sensors_match_the_mcap(dive, kind):
     np.testing.assert_array_equal(nav.ins.positions_xyz, nav_ref.ins.positions_xyz)
 
 
+def _xyz_rpy(T: np.ndarray) -> tuple[float, ...]:
+    """A 4×4 mount as the config's [x, y, z, roll_deg, pitch_deg, yaw_deg]."""
+    return (*map(float, T[:3, 3]), *np.degrees(matrix_to_rpy(T[:3, :3])))
+
+
 def test_without_sidecars_the_config_mounts_are_used(dive, tmp_path):
-    """A bag alone has no mounts: the [input] ones (here the defaults) are used."""
+    """A bag alone, without tf and sidecars, has no mounts: an error naming where it looked,
+    unless the [input] config sets them."""
     bag = tmp_path / "dive.bag"
     shutil.copy(dive["bag"], bag)
-    info = open_source(bag).camera_info()
-    np.testing.assert_allclose(info.T_body_sensor[:3, 3], [0, 0, 0])
+    with pytest.raises(InputError, match="camera.yaml beside the bag, /tf_static"):
+        open_source(bag).camera_info()
     cfg = InputConfig(camera_extrinsic=(0.4, 0.0, -0.15, 180.0, 0.0, 90.0))
     T = open_source(bag, cfg).camera_info().T_body_sensor
     np.testing.assert_allclose(T, open_source(dive["mcap"]).camera_info().T_body_sensor, atol=1e-12)
@@ -135,7 +142,9 @@ def test_rosbag2_without_definitions_uses_the_stores(dive, tmp_path):
     with sqlite3.connect(db3) as con:
         assert con.execute("SELECT COUNT(*) FROM message_definitions").fetchone()[0] >= 4
         con.execute("DELETE FROM message_definitions")
-    src, ref = open_source(db3), open_source(dive["mcap"])
+    ref = open_source(dive["mcap"])
+    mounts = {f"{k}_extrinsic": _xyz_rpy(ref.mount(k).T) for k in ("camera", "sonar")}
+    src = open_source(db3, InputConfig(**mounts))
     first, want = next(src.iter_sonar()), next(ref.iter_sonar())
     assert np.array_equal(first.image, want.image)
     np.testing.assert_array_equal(first.geometry.bearings_rad, want.geometry.bearings_rad)

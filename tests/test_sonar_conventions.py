@@ -69,7 +69,7 @@ def test_beam_order_handedness_and_range_major_layout(
     f = McapFixture(p)
     f.write("/sonar", SONAR, _ping_msg(10**9, [make(BEARINGS[b]) for b in cols], cols), 10**9)
     f.close()
-    src = open_source(p, InputConfig())
+    src = open_source(p, InputConfig(sonar_extrinsic=(0.0,) * 6))  # the message has no mount
     fr = next(src.iter_sonar())
     g = fr.geometry
     assert g.beam_convention == convention
@@ -110,7 +110,8 @@ def _tilt_mcap(p: Path, tilt_deg: float, mount: str | None) -> Path:
 
 
 def test_tilt_from_the_beams_elevation_feeds_an_untilted_mount(tmp_path: Path) -> None:
-    src = open_source(_tilt_mcap(tmp_path / "a.mcap", -12.0, None), InputConfig())
+    level = "[0, 0, 0, 0, 0, 0]"  # the log's mount: of the frame the beams are given in
+    src = open_source(_tilt_mcap(tmp_path / "a.mcap", -12.0, level), InputConfig())
     g = next(src.iter_sonar()).geometry
     assert _pitch_deg(g.T_body_sensor) == pytest.approx(-12.0, abs=1e-6)  # tilted down
     np.testing.assert_allclose(g.bearings_rad, BEARINGS, atol=1e-9)  # in the fan's own frame
@@ -161,7 +162,7 @@ def test_ranges_rescaled_to_the_waters_sound_speed(
     img = np.zeros((N_R, N_B), np.uint8)
     f.write("/sonar", SONAR, sonar_msg(10**9, img, RANGES, BEARINGS, 0, sound_speed=ping), 10**9)
     f.close()
-    src = open_source(p, InputConfig(sound_speed_mps=water))
+    src = open_source(p, InputConfig(sound_speed_mps=water, sonar_extrinsic=(0.0,) * 6))
     g = next(src.iter_sonar()).geometry
     np.testing.assert_allclose(g.ranges_m, RANGES.astype(np.float32).astype(float) * scale)
     assert bool(src.warnings.items.get("sound_speed_rescaled")) == (scale != 1.0)

@@ -16,6 +16,7 @@ from uwfuse.errors import InputError
 from uwfuse.io.frames import StreamInfo, no_stream_error
 from uwfuse.io.nav_messages import FLUID_PRESSURE, IMU, ODOMETRY, TWIST_COV
 from uwfuse.io.ros_messages import CAMERA_INFO, COMPRESSED, IMAGE, POSE, SONAR, normalize_schema
+from uwfuse.io.tf_tree import TF_MESSAGE
 
 log = logging.getLogger("uwfuse")
 
@@ -86,6 +87,8 @@ class McapChannels:
             return "dvl"
         if name == ODOMETRY:
             return "ins"
+        if name == TF_MESSAGE:
+            return "tf"
         return "other"
 
     def _topic_cid(self, topic: str) -> int | None:
