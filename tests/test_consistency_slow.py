@@ -47,6 +47,9 @@ SONAR_NAV_XFAIL = (
     "sonar+depth+attitude overconfident on turns: mean final NEES 20.9, 7/12 inside 3σ "
     "(nominal 3.8 and 6/6, turns 38 and 1/6: final x–y error 7–16 m against σ 3–5 m)"
 )
+#: the fused run's sensors: the paper's pair with depth and attitude (the DVL and the INS
+#: solution the simulator also writes are left out: their consistency is not measured yet)
+FUSED_SENSORS = "sonar,camera,depth,attitude"
 FUSED_XFAIL = (
     "fused with depth and attitude overconfident: mean final NEES 7.56, 10/12 inside 3σ "
     "(the same dives without them, sonar+camera: 1.99, 12/12); the absolute roll/pitch and "
@@ -69,7 +72,8 @@ def simulated_run(root: Path, scenario: str, seed: int) -> Path:
     sim += ["--seed", str(seed), "--scenario", scenario, "--format", "mcap", "--workers", "1"]
     r = runner.invoke(cli, sim)
     assert r.exit_code == 0, r.output
-    r = runner.invoke(cli, ["-q", "run", str(dive / "mission.mcap"), "-o", str(run)])
+    fused = ["--sensors", FUSED_SENSORS]
+    r = runner.invoke(cli, ["-q", "run", str(dive / "mission.mcap"), "-o", str(run), *fused])
     assert r.exit_code == 0, r.output
     return run
 

@@ -233,8 +233,9 @@ def test_run_with_depth_and_attitude(tmp_path: Path, scenario: str, seed: int) -
     from uwfuse.pipeline import run_mission
     from uwfuse.sim.mission import simulate
 
+    # depth and attitude only: the DVL and the INS are tests/test_dvl.py's
     cfg = SimConfig(duration_s=20.0, seed=seed, scenario=scenario).replace(
-        camera={"width": 320, "height": 240}
+        camera={"width": 320, "height": 240}, dvl={"enabled": False}, ins={"enabled": False}
     )
     dive = tmp_path / "dive"
     simulate(cfg, dive, formats=("folder",), workers=2)
