@@ -75,3 +75,45 @@ def test_bag_and_db3_estimate_the_mcaps_csvs(logs: dict, tmp_path: Path) -> None
     assert got["mcap"]["sonar_estimates.csv"].count(b"\n") > 10
     for kind in ("bag", "db3"):
         assert got[kind] == got["mcap"], kind
+
+
+def _with_sidecars(logs: dict, dst: Path, shift_m: float = 0.0, yaw_deg: float = 0.0) -> Path:
+    """The .bag beside the folder's camera.yaml / sonar.yaml, the sonar moved ``shift_m``
+    along body x and the camera turned ``yaw_deg`` about body z (in place)."""
+    import shutil
+
+    from uwfuse.geometry import rot_z
+
+    dst.mkdir()
+    bag = dst / "static.bag"
+    shutil.copy(logs["bag"], bag)
+    for kind in ("camera", "sonar"):
+        y = yaml.safe_load((logs["folder"] / f"{kind}.yaml").read_text())
+        T = np.asarray(y["T_body_sensor"], dtype=float)
+        if kind == "sonar":
+            T[0, 3] += shift_m
+        else:
+            T[:3, :3] = rot_z(np.radians(yaw_deg)) @ T[:3, :3]
+        y["T_body_sensor"] = T.tolist()
+        (dst / f"{kind}.yaml").write_text(yaml.safe_dump(y))
+    return bag
+
+
+def test_description_and_tf_static_disagreeing_warns(logs: dict, tmp_path: Path) -> None:
+    """camera.yaml / sonar.yaml win over /tf_static; 2 cm or 1° apart is a warning naming
+    both, 5 mm and 0.2° (within 1 cm / 0.5°) none."""
+    src = open_source(_with_sidecars(logs, tmp_path / "far", shift_m=0.02, yaw_deg=1.0))
+    cam, son = src.mount("camera"), src.mount("sonar")
+    assert (cam.source, son.source) == ("camera.yaml beside the bag", "sonar.yaml beside the bag")
+    assert son.T[0, 3] == pytest.approx(0.92, abs=1e-12)
+    w = src.warnings.summary()["mount_disagrees_with_tf"]
+    assert w["count"] == 2, w
+    text = " | ".join(w["examples"])
+    assert "sonar mount: sonar.yaml beside the bag (xyz [0.920, 0.000, -0.100] m" in text, text
+    assert "and /tf_static base_link→sonar_link (xyz [0.900, 0.000, -0.100] m" in text, text
+    assert "differ by 0.020 m and 0.00 deg; using sonar.yaml beside the bag" in text, text
+    assert "differ by 0.000 m and 1.00 deg; using camera.yaml beside the bag" in text, text
+    near = open_source(_with_sidecars(logs, tmp_path / "near", shift_m=0.005, yaw_deg=0.2))
+    assert near.mount("sonar").T[0, 3] == pytest.approx(0.905, abs=1e-12)
+    near.mount("camera")
+    assert "mount_disagrees_with_tf" not in near.warnings.counts()

@@ -123,6 +123,20 @@ class McapMounts:
         T_uw = ros_to_uwfuse(np.asarray(T), kind, body, frame)
         return Mount(T_uw, f"{via} {body}→{frame}"), frame, ""
 
+    def _from_tf_static(self, kind: str) -> Mount | None:
+        """The ``kind`` sensor's mount from the static topics alone (None: no static topic or
+        no chain), to compare with a described one; no warning of its own."""
+        static = self._tf_topics[0]
+        if not static:
+            return None
+        frame, _t = self._first_message(kind)
+        body = self.src.cfg.body_frame
+        T = self.static_tree.lookup(body, frame) if frame is not None else None
+        if T is None:
+            return None
+        T_uw = ros_to_uwfuse(np.asarray(T), kind, body, str(frame))
+        return Mount(T_uw, f"{' '.join(static)} {body}→{frame}")
+
     def mount(self, kind: str) -> Mount:
         """The ``kind`` ("camera" / "sonar") sensor's mount, resolved once."""
         if kind not in self._mounts:
@@ -138,5 +152,6 @@ class McapMounts:
                 src.warnings,
                 tf=lambda: self._from_tf(kind),
                 tf_places=[*(static or ["/tf_static"]), *(dynamic or ["/tf"])],
+                tf_static=lambda: self._from_tf_static(kind),
             )
         return self._mounts[kind]

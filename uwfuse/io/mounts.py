@@ -8,7 +8,9 @@
    (:mod:`uwfuse.io.tf_tree` converts it);
 4. with ``[input] assume_mounts = true``: :data:`ASSUMED` (warning ``assumed_mounts``);
 
-else :class:`MountNotFound`, naming the frame and the places looked.
+else :class:`MountNotFound`, naming the frame and the places looked. When the description
+(2.) wins but ``/tf_static`` also gives the mount and the two differ by more than
+:data:`DISAGREE_M` or :data:`DISAGREE_DEG`, warning ``mount_disagrees_with_tf`` names both.
 """
 
 from __future__ import annotations
@@ -28,6 +30,10 @@ from uwfuse.io.warnings import Warnings
 #: a camera looking forward (optical z = body x, x = body y, y = body z), a level sonar
 #: looking forward
 ASSUMED = {"camera": (0.0, 0.0, 0.0, 90.0, 0.0, 90.0), "sonar": (0.0,) * 6}
+#: a described mount and /tf_static's disagree beyond this translation (m) ...
+DISAGREE_M = 0.01
+#: ... or this rotation angle (deg, the angle of ``R_a⁻¹ R_b``)
+DISAGREE_DEG = 0.5
 
 
 def extrinsic_matrix(value: Any, where: str = "") -> np.ndarray:
@@ -110,18 +116,25 @@ def resolve_mount(
     warnings: Warnings,
     tf: Callable[[], tuple[Mount | None, str | None, str]] | None = None,
     tf_places: list[str] | None = None,
+    tf_static: Callable[[], Mount | None] | None = None,
 ) -> Mount:
     """The mount of sensor ``kind`` ("camera" / "sonar") by the order of the module docstring.
 
     ``described``: the log's ``T_body_sensor`` value (None: absent), found in
     ``described_name``; ``tf``: looks the mount up in the log's transforms, returning (the
-    mount or None, the sensor's frame id, why none), having looked in ``tf_places``."""
+    mount or None, the sensor's frame id, why none), having looked in ``tf_places``;
+    ``tf_static``: the mount ``/tf_static`` alone gives (or None), compared with a described
+    one (:func:`warn_if_disagree`)."""
     key = config_key(kind)
     value = getattr(cfg, key)
     if value is not None:
         return Mount(extrinsic_matrix(value, f"[input] {key}: "), "config")
     if described is not None:
-        return Mount(extrinsic_matrix(described, where), described_name)
+        used = Mount(extrinsic_matrix(described, where), described_name)
+        other = tf_static() if tf_static is not None else None
+        if other is not None:
+            warn_if_disagree(kind, used, other, where, warnings)
+        return used
     looked = [f"[input] {key}", described_name]
     frame, detail = None, ""
     if tf is not None:
@@ -138,6 +151,36 @@ def resolve_mount(
         )
         return Mount(extrinsic_matrix(ASSUMED[kind]), "assumed (assume_mounts)")
     raise MountNotFound(kind, frame, looked, detail)
+
+
+def mount_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """(translation distance m, rotation angle deg) between two 4×4 mounts."""
+    d = float(np.linalg.norm(np.asarray(a)[:3, 3] - np.asarray(b)[:3, 3]))
+    R = np.asarray(a)[:3, :3].T @ np.asarray(b)[:3, :3]
+    c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    return d, float(np.degrees(np.arccos(c)))
+
+
+def warn_if_disagree(kind: str, used: Mount, other: Mount, where: str, warnings: Warnings) -> None:
+    """Warning ``mount_disagrees_with_tf`` when ``used`` (the one taken) and ``other`` differ
+    by more than :data:`DISAGREE_M` / :data:`DISAGREE_DEG`; both are named, [x, y, z] m and
+    [roll, pitch, yaw] deg in the body FRD."""
+    d, ang = mount_difference(used.T, other.T)
+    if d <= DISAGREE_M and ang <= DISAGREE_DEG:
+        return
+
+    def show(m: Mount) -> str:
+        r = mount_record(m)
+        xyz = ", ".join(f"{v:.3f}" for v in r["xyz_m"])
+        rpy = ", ".join(f"{v:.2f}" for v in r["rpy_deg"])
+        return f"{m.source} (xyz [{xyz}] m, rpy [{rpy}] deg)"
+
+    warnings.add(
+        "mount_disagrees_with_tf",
+        kind,
+        f"{where}{kind} mount: {show(used)} and {show(other)} differ by {d:.3f} m and "
+        f"{ang:.2f} deg; using {used.source}",
+    )
 
 
 def mount_record(m: Mount) -> dict[str, Any]:
