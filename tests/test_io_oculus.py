@@ -43,6 +43,7 @@ PING_BYTES = 182016  # one V1 message: 16-byte header + 182000-byte payload
 
 # OculusSimplePingResult (V1) field offsets from the message start (Oculus.h, packed)
 OFF_FLAGS = 20  # header 16 + masterMode, pingRate, networkSpeed, gamma
+OFF_SOUND_SPEED = 85  # double speedOfSoundUsed, m/s
 OFF_PING_START = 93  # uint32
 OFF_DATA_SIZE = 97  # uint8 DataSizeType
 OFF_RANGE_RES = 98  # double, m
@@ -148,6 +149,40 @@ def test_folder_geometry_is_the_pings_own(tmp_path):
     frames = list(src.iter_sonar())
     assert [f.t_ns for f in frames] == [0, 100_000_000, 200_000_000]
     assert all(f.geometry is g and f.image.shape == (703, 256) for f in frames)
+
+
+def test_ranges_are_rescaled_to_the_configured_sound_speed(tmp_path):
+    """``[input] sound_speed_mps``: each ping's ranges, computed at its speedOfSoundUsed
+    (1490.66 m/s in the fixture; 1450 in a copy written here), scaled by 1500 / that speed;
+    a ping geometry per speed. Unset: the ranges as the pings give them, one geometry."""
+    raw = _data(THREE).read_bytes()
+    slow = bytearray(raw)
+    for k in range(3):
+        struct.pack_into("<d", slow, k * PING_BYTES + OFF_SOUND_SPEED, 1450.0)
+    m = _mission(tmp_path / "m", [raw, bytes(slow)])
+    msg = _messages()[0]
+    c = _field(msg, "d", OFF_SOUND_SPEED)
+    assert c == pytest.approx(1490.66, abs=0.01)
+    r = (np.arange(703) + 0.5) * _field(msg, "d", OFF_RANGE_RES)
+    src = FolderSource(m, InputConfig(sound_speed_mps=1500.0))
+    frames = list(src.iter_sonar())
+    assert len(frames) == 6
+    for f in frames[:3]:
+        np.testing.assert_allclose(f.geometry.ranges_m, r * 1500.0 / c, rtol=1e-12)
+        assert f.geometry is frames[0].geometry
+    for f in frames[3:]:
+        np.testing.assert_allclose(f.geometry.ranges_m, r * 1500.0 / 1450.0, rtol=1e-12)
+    # the last bin's centre: 702.5 × 2.8422 mm = 1.9966 m, × 1500 / 1490.66
+    assert frames[0].geometry.ranges_m[-1] == pytest.approx(2.0091, abs=1e-4)
+    w = src.warnings.summary()["sound_speed_rescaled"]
+    assert w["count"] == 2 and "at 1450 m/s; rescaled to the configured 1500 m/s" in " ".join(
+        w["examples"]
+    )
+    plain = FolderSource(m, InputConfig())
+    frames = list(plain.iter_sonar())
+    assert all(f.geometry is frames[0].geometry for f in frames)
+    np.testing.assert_allclose(frames[5].geometry.ranges_m, r, rtol=1e-15)
+    assert "sound_speed_rescaled" not in plain.warnings.counts()
 
 
 def test_sixteen_bit_with_gains_follows_liboculus(tmp_path):

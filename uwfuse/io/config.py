@@ -141,8 +141,9 @@ class InputConfig:
     #: 10°…170°, fx/fy outside 0.8…1.25, principal point outside the image); focal lengths
     #: that are not positive numbers are refused regardless
     accept_intrinsics: bool = False
-    #: speed of sound in the water: sonar ranges a ping computed at another
-    #: ``sound_speed`` are rescaled by the ratio (0: ranges as the pings give them)
+    #: speed of sound in the water: sonar ranges a ping computed at another speed
+    #: (ProjectedSonarImage ``sound_speed``, Oculus ``speedOfSoundUsed``) are rescaled by the
+    #: ratio (0: ranges as the pings give them)
     sound_speed_mps: float = 0.0
     #: convention of ProjectedSonarImage beam directions: "x_forward" (the message
     #: definition: X forward, Z down), "z_forward" (older: Z forward, +Y to port) or "auto"

@@ -182,7 +182,8 @@ class FolderSource:
             return None
         read = partial(read_times, warnings=self.warnings, cfg=self.cfg)
         mount = partial(self.mount, "sonar")
-        return OculusStream(raws, self._son_yaml, self.cfg, read, self.root / "sonar.yaml", mount)
+        where = self.root / "sonar.yaml"
+        return OculusStream(raws, self._son_yaml, self.cfg, read, where, mount, self.warnings)
 
     def mount(self, kind: str) -> Mount:
         """The ``kind`` ("camera" / "sonar") sensor's mount: the config's, else

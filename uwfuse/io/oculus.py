@@ -20,6 +20,10 @@ Ping times: V2 carries ``pingStartTime`` in seconds from sonar power-up; V1's ``
 ``pingStartTime`` has no documented unit, so V1 pings are timed by the folder
 (``sonar/times.csv`` with columns ``ping, t``, or ``ping_rate_hz`` and ``start_time`` in
 sonar.yaml). Times inside uwfuse are integer ns.
+
+With ``[input] sound_speed_mps`` set, each ping's ranges, computed by the sonar at its
+``speedOfSoundUsed``, are rescaled to it (:func:`uwfuse.io.sonar_beams.rescaled_ranges`;
+warning ``sound_speed_rescaled``, at INFO).
 """
 
 from __future__ import annotations
@@ -39,6 +43,8 @@ from uwfuse.errors import InputError
 from uwfuse.io.config import InputConfig
 from uwfuse.io.frames import SonarFrame, SonarGeometry
 from uwfuse.io.mounts import Mount
+from uwfuse.io.sonar_beams import rescaled_ranges
+from uwfuse.io.warnings import Warnings
 
 log = logging.getLogger("uwfuse")
 
@@ -188,8 +194,11 @@ def scan_raw(path: Path) -> list[OculusPing]:
     return pings
 
 
-def _geometry_key(p: OculusPing) -> tuple:
-    return (p.n_ranges, p.range_resolution_m, p.bearings_cdeg)
+def _geometry_key(p: OculusPing, by_speed: bool = False) -> tuple:
+    """What makes two pings' polar geometry the same (their sound speed too when ranges are
+    rescaled by it)."""
+    speed = p.speed_of_sound_mps if by_speed else None
+    return (p.n_ranges, p.range_resolution_m, p.bearings_cdeg, speed)
 
 
 class OculusStream:
@@ -204,10 +213,13 @@ class OculusStream:
         read_times: Callable[[Path, str], tuple[list[str], np.ndarray]],
         yaml_path: Path,
         mount: Callable[[], Mount],
+        warnings: Warnings | None = None,
     ):
         """``mount``: resolves the sonar's mount (:mod:`uwfuse.io.mounts`) when a geometry is
-        first needed."""
+        first needed; ``warnings``: where ``sound_speed_rescaled`` is noted."""
         self.files = files
+        water = float(cfg.sound_speed_mps)
+        self._by_speed = water > 0
         self._mount = mount
         self._yaml = yaml or {}
         self._where = f"{yaml_path}: "
@@ -219,17 +231,31 @@ class OculusStream:
         #: (ranges m, bearings rad) of each ping geometry
         self._polar: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
         for p in pings:
-            k = _geometry_key(p)
+            k = self._key(p)
             if k not in self._polar:
                 b = np.radians(np.asarray(p.bearings_cdeg, float) / 100.0)
                 if np.any(np.diff(b) <= 0):
                     raise InputError(f"{p.path}: byte {p.offset}: bearings do not increase")
                 r = (np.arange(p.n_ranges) + 0.5) * p.range_resolution_m
+                c = p.speed_of_sound_mps
+                if self._by_speed:
+                    r = rescaled_ranges(r, c, water)
+                if warnings is not None and self._by_speed and c > 0 and c != water:
+                    warnings.add(
+                        "sound_speed_rescaled",
+                        f"sonar/:{c:g}",
+                        f"{p.path}: pings computed ranges at {c:g} m/s; rescaled to the "
+                        f"configured {water:g} m/s (× {water / c:.4f})",
+                        level=logging.INFO,
+                    )
                 self._polar[k] = (r, b)
         idx, t, self.time_source = self._times(pings, yaml_path.parent / "sonar", read_times)
         self.pings = [pings[i] for i in idx]
         #: None for untimed (V1) pings: :attr:`time_source` then says what is missing
         self._t_ns = t
+
+    def _key(self, p: OculusPing) -> tuple:
+        return _geometry_key(p, self._by_speed)
 
     @cached_property
     def _geoms(self) -> dict[tuple, SonarGeometry]:
@@ -242,7 +268,7 @@ class OculusStream:
     @property
     def geometry(self) -> SonarGeometry:
         """The first ping's geometry."""
-        return self._geoms[_geometry_key(self.pings[0])]
+        return self._geoms[self._key(self.pings[0])]
 
     def _times(
         self, pings: list[OculusPing], d: Path, read_times: Callable
@@ -316,7 +342,7 @@ class OculusStream:
         """One line per geometry: beams, bearings, ranges, bit depth, gain, times."""
         out = []
         for k, (_r, b_rad) in self._polar.items():
-            ps = [p for p in self.pings if _geometry_key(p) == k]
+            ps = [p for p in self.pings if self._key(p) == k]
             if not ps:
                 continue
             p = ps[0]
@@ -347,7 +373,7 @@ class OculusStream:
                 assert fh is not None
                 fh.seek(p.offset)
                 img, _gains = p.decode(fh.read(p.packet_size))
-                yield SonarFrame(i, int(self.t_ns[i]), img, self._geoms[_geometry_key(p)])
+                yield SonarFrame(i, int(self.t_ns[i]), img, self._geoms[self._key(p)])
         finally:
             if fh is not None:
                 fh.close()
