@@ -188,3 +188,39 @@ def test_per_sensor_time_offsets_mcap_and_folder(tmp_path: Path) -> None:
         lo, hi = sb[1], sb[-1]
         assert [f.t_ns for f in b.iter_sonar(lo, hi)] == sb[1:-1]
         assert [f.t_ns for f in b.iter_camera(cb[1], cb[-1])] == cb[1:-1]
+
+
+def test_inspect_prints_the_beam_convention_seen(tmp_path: Path) -> None:
+    """``inspect`` names each ProjectedSonarImage topic's beam convention and fan tilt, as
+    text and JSON: the older Z-forward one on /old, the current one tilted 12° down on /new;
+    a forced convention is what it shows."""
+    import json
+
+    from click.testing import CliRunner
+
+    from uwfuse.cli.main import cli
+
+    p = tmp_path / "two.mcap"
+    f = McapFixture(p)
+    cols = list(range(N_B))
+    f.write("/old", SONAR, _ping_msg(10**9, [_older(BEARINGS[b]) for b in cols], cols), 10**9)
+    img = np.arange(N_R * N_B, dtype=np.uint8).reshape(N_R, N_B)
+    tilted = sonar_msg(10**9, img, RANGES, BEARINGS, 0, tilt_rad=math.radians(-12.0))
+    f.write("/new", SONAR, tilted, 10**9 + 1)
+    f.close()
+    r = CliRunner().invoke(cli, ["inspect", str(p)])
+    assert r.exit_code == 0, r.output
+    assert "sonar beams: /old z_forward (older: Z forward, +Y port), tilt +0.00°" in r.output
+    assert "sonar beams: /new x_forward (X forward, +Y starboard, Z down), tilt -12.00°" in (
+        r.output
+    )
+    r = CliRunner().invoke(cli, ["inspect", str(p), "--json"])
+    doc = json.loads(r.stdout)["sonar_beams"]
+    assert doc["/old"] == {"convention": "z_forward", "tilt_deg": 0.0}
+    assert doc["/new"]["convention"] == "x_forward"
+    assert doc["/new"]["tilt_deg"] == pytest.approx(-12.0, abs=1e-9)
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[input]\nsonar_beam_convention = "x_forward"\n')
+    r = CliRunner().invoke(cli, ["inspect", str(p), "--config", str(cfg), "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["sonar_beams"]["/old"]["convention"] == "x_forward"

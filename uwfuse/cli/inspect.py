@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any
 
 import click
@@ -69,6 +70,8 @@ def inspect_table(src: Source, path: str) -> tuple[str, list[dict[str, Any]]]:
         )
     for line in getattr(src, "sonar_details", list)():
         lines.append(f"sonar/: {line}")
+    for topic, (conv, tilt) in sonar_beams(src).items():
+        lines.append(f"sonar beams: {topic} {conv} ({CONVENTION_TEXT[conv]}), tilt {tilt:+.2f}°")
     used = [s for s in streams if s.used]
     cam = [s.name for s in used if s.kind == "camera"]
     son = [s.name for s in used if s.kind == "sonar"]
@@ -89,6 +92,19 @@ def inspect_table(src: Source, path: str) -> tuple[str, list[dict[str, Any]]]:
     for kind, d in src.warnings.summary().items():
         lines.append(f"warning: {d['count']} {kind}: {d['examples'][0]}")
     return "\n".join(lines), rows
+
+
+#: what each beam convention says (:mod:`uwfuse.io.sonar_beams`)
+CONVENTION_TEXT = {
+    "x_forward": "X forward, +Y starboard, Z down",
+    "z_forward": "older: Z forward, +Y port",
+}
+
+
+def sonar_beams(src: Source) -> dict[str, tuple[str, float]]:
+    """ProjectedSonarImage topic → (beam convention, fan tilt deg) of its first ping."""
+    seen = getattr(src, "sonar_beams_seen", dict)()
+    return {t: (c, math.degrees(tilt)) for t, (c, tilt) in seen.items()}
 
 
 def tf_edges(src: Source) -> list[tuple[str, str, str]]:
@@ -158,6 +174,9 @@ def command(
             "ground_truth": next((r["stream"] for r in used if r["kind"] == "ground_truth"), None),
             **{k: r["stream"] for k in ("depth", "attitude") for r in used if r["kind"] == k},
             "sonar_details": getattr(src, "sonar_details", list)(),
+            "sonar_beams": {
+                t: {"convention": c, "tilt_deg": tilt} for t, (c, tilt) in sonar_beams(src).items()
+            },
             "tf": [{"parent": p, "child": c, "kind": k} for p, c, k in tf_edges(src)],
             "mounts": mount_sources(src),
             "warnings": src.warnings.summary(),

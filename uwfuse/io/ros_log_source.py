@@ -53,6 +53,7 @@ from uwfuse.io.ros_messages import (
     COMPRESSED,
     IMAGE,
     MALFORMED,
+    SONAR,
     BadFrame,
     SonarPing,
     camera_info_values,
@@ -73,6 +74,10 @@ from uwfuse.io.stamps import in_stamp_order, offset_ns, outlier_fence, unshifted
 from uwfuse.io.warnings import Warnings
 
 log = logging.getLogger("uwfuse")
+
+
+#: ``inspect`` decodes at most this many pings of a sonar topic to see its beam convention
+INSPECT_PINGS = 10
 
 
 class RosLogSource(McapChannels):
@@ -121,6 +126,28 @@ class RosLogSource(McapChannels):
         if self._topic_cid("/tf_static") is None:
             return []
         return list(self._iter_raw("/tf_static"))
+
+    def sonar_beams_seen(self) -> dict[str, tuple[str, float]]:
+        """``ProjectedSonarImage`` topic → (beam convention, fan tilt rad) of its first ping
+        that decodes among the first :data:`INSPECT_PINGS` (``inspect``;
+        :mod:`uwfuse.io.sonar_beams`); a topic none of whose pings decodes is left out."""
+        out: dict[str, tuple[str, float]] = {}
+        for topic in sorted(
+            self._channels[c].topic for c in self._first_cids() if self._schema_name(c) == SONAR
+        ):
+            try:
+                for n, (_t, msg) in enumerate(self._iter_raw(topic)):
+                    if n >= INSPECT_PINGS:
+                        break
+                    try:
+                        ping = decode_sonar(msg, topic, self.cfg.sonar_beam_convention)
+                    except (InputError, *MALFORMED):
+                        continue
+                    out[topic] = (ping.convention, ping.tilt_rad)
+                    break
+            except InputError:
+                continue
+        return out
 
     # -------------------------------------------------------------- Source API
     def has_camera(self) -> bool:
