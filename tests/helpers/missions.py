@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from uwfuse.io.nav_inputs import ATTITUDE_FILE, DEPTH_FILE, DVL_FILE, INS_FILE
+
 OUTPUTS = ("sonar_estimates.csv", "camera_estimates.csv", "manifest.json")
-#: what estimate adds where the input has depth / attitude samples (a simulated dive does)
-NAV_OUTPUTS = ("depth.csv", "attitude.csv")
+#: what estimate adds where the input has navigation samples (a simulated dive does)
+NAV_OUTPUTS = (DEPTH_FILE, ATTITUDE_FILE, DVL_FILE, INS_FILE)
 
 
 def tiny_mission(out: Path, duration_s: float = 1.0, seed: int = 3) -> Path:
