@@ -33,9 +33,13 @@ TURNS = {"leg_duration_s": 2.0, "turn_duration_s": 10.0, "turn_angle_deg": 75.0}
 
 
 def _dive(out: Path, fps: float, mount: str, duration_s: float, size=(1280, 720)) -> Path:
+    # the camera and the sonar only: the fused drift here measures the camera front end
+    off = {"enabled": False}
     cfg = SimConfig(duration_s=duration_s).replace(
-        vehicle=TURNS, camera={"width": size[0], "height": size[1], "fps": fps, "mount": mount}
-    )
+        vehicle=TURNS,
+        camera={"width": size[0], "height": size[1], "fps": fps, "mount": mount},
+        depth=off, ahrs=off, dvl=off, ins=off,
+    )  # fmt: skip
     simulate(cfg, out, formats=("folder",), workers=2)
     return out
 
