@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tests.helpers.camera_scene import R_BC, D, H, K, W, render, scene
-from uwfuse.estimate.camera import CORNERS, CameraTracker
+from uwfuse.estimate.camera import CameraTracker
 from uwfuse.estimate.config import CameraConfig
 from uwfuse.estimate.essential import camera_to_body, follow_direction, refine_sampson, sampson
 from uwfuse.geometry import make_T, matrix_to_rpy, rpy_to_matrix
@@ -236,33 +236,3 @@ def test_centred_chords_are_trimmed_without_changing_the_motions(monkeypatch) ->
     assert max(full_kept) == 30  # untrimmed, one chord per pair of the chain
     # trimmed: the pairs waiting for their centred chord (half the 20-frame baseline) + < 3
     assert max(kept) <= 10 + 3
-
-
-def test_tracks_are_topped_up_before_a_pair_falls_below_the_inlier_threshold() -> None:
-    """A 1.5° a frame pan (and a 6 cm step) carries 10–25 tracks a pair out of view: the tracker
-    tops them up from new corners before a pair's inliers fall below the fusion's threshold
-    (``fuse.noise.inlier_threshold``, 200), keeping the tracks it has. Re-detecting at the
-    threshold itself lets the last pair of each cycle fall below it (195 here)."""
-    rng = np.random.default_rng(3)
-    n = 5000
-    b = rng.uniform(-math.pi, math.pi / 4, n)  # bearings, body frame: the pan sweeps to port
-    r = rng.uniform(4.0, 12.0, n)
-    X = np.stack([r * np.cos(b), r * np.sin(b), rng.uniform(-0.45, 0.45, n) * r], axis=1)
-    vals = rng.uniform(90, 255, n)
-    T_bc = make_T(R_BC, np.zeros(3))
-    tr = CameraTracker(CameraConfig(), CameraInfo(W, H, K, D, T_bc))
-    step = make_T(rpy_to_matrix(0.0, 0.0, math.radians(-1.5)), np.array([0.05, 0.03, 0.0]))
-    pose, out, before, after = np.eye(4), [], [], []
-    orig = tr._detect
-    tr._detect = lambda img: (before.append(len(tr.pts)), orig(img), after.append(len(tr.pts)))
-    for i in range(30):
-        out += tr.step(CameraFrame(i, i * 33_333_333, render(X, vals, T_bc, pose)))
-        pose = pose @ step
-    out += tr.flush()
-    inliers = [m.inliers for m in out]
-    print("\ninliers", inliers, "\ntracks at each detection", before, "→", after)
-    assert len(out) == 29
-    assert min(inliers) >= 200
-    assert len(before) >= 3 and before[0] == 0  # the first frame's, then top-ups
-    assert all(200 < k < CORNERS.max_corners for k in before[1:])  # the tracks kept ...
-    assert all(k == CORNERS.max_corners for k in after)  # ... topped up to the target

@@ -108,23 +108,6 @@ def test_fused_drifts_less_than_both_baselines_on_nominal_sample(run_dir):
     assert ate["fused"] < ate["sonar_only"] and ate["fused"] < 1.05 * ate["camera_only"]
 
 
-def test_no_camera_pair_below_the_inlier_threshold(run_dir):
-    """The tracker tops its tracks up before a pair's inliers can reach the fusion's threshold
-    (200, paper Sec. V): on the sample no camera pair is below it, so the report's sensor table
-    counts no camera outage windows (re-detecting at the threshold itself left 7 pairs below
-    it, min 195, each an "outage window")."""
-    from uwfuse.evaluate.sensors import stream_summary
-    from uwfuse.report.rundir import load_run
-
-    data = load_run(run_dir)
-    cam = data.camera
-    print(f"camera inliers: min {cam.inliers.min()}, median {np.median(cam.inliers):.0f}")
-    assert data.inlier_threshold == 200 and len(cam.inliers) == 599
-    assert cam.inliers.min() >= data.inlier_threshold
-    s = stream_summary(cam.t0, cam.t1, cam.inliers, data.inlier_threshold)
-    assert s["weak_pairs"] == 0 and s["outage_windows"] == 0
-
-
 def test_report_regenerates_from_the_run_folder(run_dir, tmp_path):
     out = tmp_path / "again.html"
     r = CliRunner().invoke(cli, ["report", str(run_dir), "-o", str(out)])

@@ -3,7 +3,7 @@ refs [12], [13].
 
 Each frame becomes a tracking image (:mod:`uwfuse.estimate.camera_image`). Corners
 (Shi–Tomasi) are tracked from frame to frame with pyramidal LK and a forward–backward check
-(:mod:`uwfuse.estimate.tracking`); tracks are kept and topped up with new corners only
+(:mod:`uwfuse.estimate.tracking`); tracks are kept and corners re-detected only
 when fewer than ``REDETECT_BELOW`` survive (and at every ``reset_period_s`` boundary of stream
 time, which makes the result independent of how ``--workers`` split the stream). Where LK
 keeps less than ``RETRACK_BELOW`` of the tracks (a flow beyond its pyramid's reach: a low
@@ -65,12 +65,8 @@ from uwfuse.io.frames import CameraFrame, CameraInfo
 #: Shi–Tomasi corners and pyramidal LK of the camera tracker
 CORNERS = Corners()
 FLOW = Flow()
-#: top the tracks up with new corners (to ``CORNERS.max_corners``, away from the tracks kept)
-#: when fewer than this survive: a margin above the fusion's inlier threshold
-#: (``fuse.noise.inlier_threshold``, 200, paper Sec. V) wider than the tracks one pair loses
-#: to LK and RANSAC, so that a pair's inliers stay above the threshold while the scene has
-#: corners
-REDETECT_BELOW = 250
+#: re-detect corners when fewer tracks than this survive
+REDETECT_BELOW = 200
 #: track a pair again from descriptor matches (GUIDE) when LK keeps less than this fraction
 #: of the tracks offered
 RETRACK_BELOW = 0.5
