@@ -1,6 +1,8 @@
 """A ROS 2 MCAP written by someone else's code: ``mcap-ros2-support``'s own writer and
 encoder (sharing nothing with uwfuse's writers), with the topics a navigation stack logs
-(odometry, tf, a localiser's pose) and no camera or sonar. For reader tests of foreign files."""
+(odometry, tf, a localiser's pose) and no camera or sonar. For reader tests of foreign files.
+Its message-definition pieces (:func:`msgdef`, ``TF_MESSAGE``) serve
+:mod:`tests.helpers.ros2_writer` too."""
 
 from __future__ import annotations
 
@@ -9,7 +11,8 @@ from pathlib import Path
 SEP = "=" * 80
 _HEADER = "builtin_interfaces/Time stamp\nstring frame_id\n"
 _TIME = "int32 sec\nuint32 nanosec\n"
-_POINT = "float64 x\nfloat64 y\nfloat64 z\n"
+#: geometry_msgs Point / Vector3 fields
+VECTOR3 = "float64 x\nfloat64 y\nfloat64 z\n"
 _QUAT = "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
 _POSE = "Point position\nQuaternion orientation\n"
 _POSE_COV = "Pose pose\nfloat64[36] covariance\n"
@@ -17,41 +20,43 @@ _TWIST = "Vector3 linear\nVector3 angular\n"
 _TWIST_COV = "Twist twist\nfloat64[36] covariance\n"
 
 
-def _msgdef(top: str, *deps: tuple[str, str]) -> str:
+def msgdef(top: str, *deps: tuple[str, str]) -> str:
+    """A ROS 2 message definition as MCAP stores it: ``top``, then each dependency."""
     return top + "".join(f"{SEP}\nMSG: {name}\n{text}" for name, text in deps)
 
 
 _GEOM = (
     ("geometry_msgs/Pose", _POSE),
-    ("geometry_msgs/Point", _POINT),
+    ("geometry_msgs/Point", VECTOR3),
     ("geometry_msgs/Quaternion", _QUAT),
 )
-_STAMP = (("std_msgs/Header", _HEADER), ("builtin_interfaces/Time", _TIME))
-ODOMETRY = _msgdef(
+#: the dependencies of a ``std_msgs/Header``
+STAMP = (("std_msgs/Header", _HEADER), ("builtin_interfaces/Time", _TIME))
+ODOMETRY = msgdef(
     "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/PoseWithCovariance pose\n"
     "geometry_msgs/TwistWithCovariance twist\n",
-    *_STAMP,
+    *STAMP,
     ("geometry_msgs/PoseWithCovariance", _POSE_COV),
     *_GEOM,
     ("geometry_msgs/TwistWithCovariance", _TWIST_COV),
     ("geometry_msgs/Twist", _TWIST),
-    ("geometry_msgs/Vector3", _POINT),
+    ("geometry_msgs/Vector3", VECTOR3),
 )
-POSE_WITH_COV_STAMPED = _msgdef(
+POSE_WITH_COV_STAMPED = msgdef(
     "std_msgs/Header header\ngeometry_msgs/PoseWithCovariance pose\n",
-    *_STAMP,
+    *STAMP,
     ("geometry_msgs/PoseWithCovariance", _POSE_COV),
     *_GEOM,
 )
-TF_MESSAGE = _msgdef(
+TF_MESSAGE = msgdef(
     "geometry_msgs/TransformStamped[] transforms\n",
     (
         "geometry_msgs/TransformStamped",
         "std_msgs/Header header\nstring child_frame_id\nTransform transform\n",
     ),
-    *_STAMP,
+    *STAMP,
     ("geometry_msgs/Transform", "Vector3 translation\nQuaternion rotation\n"),
-    ("geometry_msgs/Vector3", _POINT),
+    ("geometry_msgs/Vector3", VECTOR3),
     ("geometry_msgs/Quaternion", _QUAT),
 )
 

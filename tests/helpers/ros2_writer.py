@@ -26,44 +26,34 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-_SEP = "=" * 80
-_HEADER = "builtin_interfaces/Time stamp\nstring frame_id\n"
-_TIME = "int32 sec\nuint32 nanosec\n"
-_VECTOR3 = "float64 x\nfloat64 y\nfloat64 z\n"
-_QUATERNION = "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
+from tests.helpers.foreign_mcap import STAMP, TF_MESSAGE, VECTOR3, msgdef
 
-
-def _with(top: str, *deps: tuple[str, str]) -> str:
-    return top + "".join(f"{_SEP}\nMSG: {name}\n{text}" for name, text in deps)
-
-
-_STD = (("std_msgs/Header", _HEADER), ("builtin_interfaces/Time", _TIME))
 DEFINITIONS = {
-    "sensor_msgs/msg/Image": _with(
+    "sensor_msgs/msg/Image": msgdef(
         "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\n"
         "uint8 is_bigendian\nuint32 step\nuint8[] data\n",
-        *_STD,
+        *STAMP,
     ),
-    "sensor_msgs/msg/CameraInfo": _with(
+    "sensor_msgs/msg/CameraInfo": msgdef(
         "std_msgs/Header header\nuint32 height\nuint32 width\nstring distortion_model\n"
         "float64[] d\nfloat64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\n"
         "uint32 binning_y\nRegionOfInterest roi\n",
-        *_STD,
+        *STAMP,
         (
             "sensor_msgs/RegionOfInterest",
             "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n",
         ),
     ),
-    "marine_acoustic_msgs/msg/ProjectedSonarImage": _with(
+    "marine_acoustic_msgs/msg/ProjectedSonarImage": msgdef(
         "std_msgs/Header header\nPingInfo ping_info\ngeometry_msgs/Vector3[] beam_directions\n"
         "float32[] ranges\nSonarImageData image\n",
-        *_STD,
+        *STAMP,
         (
             "marine_acoustic_msgs/PingInfo",
             "float32 frequency\nfloat32 sound_speed\nfloat32[] tx_beamwidths\n"
             "float32[] rx_beamwidths\n",
         ),
-        ("geometry_msgs/Vector3", _VECTOR3),
+        ("geometry_msgs/Vector3", VECTOR3),
         (
             "marine_acoustic_msgs/SonarImageData",
             "bool is_bigendian\nuint32 DTYPE_UINT8=0\nuint32 DTYPE_INT8=1\n"
@@ -73,17 +63,7 @@ DEFINITIONS = {
             "uint8[] data\n",
         ),
     ),
-    "tf2_msgs/msg/TFMessage": _with(
-        "geometry_msgs/TransformStamped[] transforms\n",
-        (
-            "geometry_msgs/TransformStamped",
-            "std_msgs/Header header\nstring child_frame_id\nTransform transform\n",
-        ),
-        *_STD,
-        ("geometry_msgs/Transform", "Vector3 translation\nQuaternion rotation\n"),
-        ("geometry_msgs/Vector3", _VECTOR3),
-        ("geometry_msgs/Quaternion", _QUATERNION),
-    ),
+    "tf2_msgs/msg/TFMessage": TF_MESSAGE,
 }
 
 F = np.diag([1.0, -1.0, -1.0, 1.0])
