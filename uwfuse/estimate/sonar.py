@@ -30,6 +30,7 @@ from uwfuse.estimate.sonar_image import (
 )
 from uwfuse.estimate.tracking import Corners, Flow, detect_corners, track_lk_status
 from uwfuse.io.frames import SonarFrame
+from uwfuse.io.warnings import Warnings
 
 #: dense corners (4 px apart): at the camera's 8 px spacing a 256-bin ping has too few
 #: corners to reach the fusion's 200-inlier threshold even when every match fits
@@ -128,6 +129,16 @@ class SonarEstimator:
         """Preprocess one ping onto the Cartesian tracking grid
         (:meth:`SonarPreprocessor.view`)."""
         return self.preprocess.view(frame)
+
+    def view_or_skip(self, frame: SonarFrame, warnings: Warnings) -> TrackingView | None:
+        """:meth:`view`, or None with the ping counted as ``skipped_frames`` where it cannot
+        be preprocessed (cv2.error on a corrupt ping: the pair fails, not the run)."""
+        try:
+            return self.view(frame)
+        except Exception as e:
+            t = frame.t_ns
+            warnings.add("skipped_frames", f"sonar:{t}", f"sonar frame at {t} ns: {e}")
+            return None
 
     # ---------------------------------------------------------------- tracking
     def match(

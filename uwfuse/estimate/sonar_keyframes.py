@@ -75,11 +75,7 @@ def keyframe_pairs(
     prev = prev_view = None
     last = None  # the latest motion with inliers (LK's starting guess)
     for f in frames:
-        try:
-            view = est.view(f)
-        except Exception as e:  # cv2.error on a corrupt ping: the pair fails, not the run
-            warnings.add("skipped_frames", f"sonar:{f.t_ns}", f"sonar frame at {f.t_ns} ns: {e}")
-            view = None
+        view = est.view_or_skip(f, warnings)
         if prev is None:
             kf, kf_view, prev, prev_view = f, view, f, view
             continue

@@ -343,11 +343,7 @@ def _sonar_pairs(
     prev = prev_view = None
     prior, since = None, 0  # the last pair with a motion, and pairs since it
     for f in frames:
-        try:
-            view = est.view(f)
-        except Exception as e:  # cv2.error on a corrupt ping: the pair fails, not the run
-            warnings.add("skipped_frames", f"sonar:{f.t_ns}", f"sonar frame at {f.t_ns} ns: {e}")
-            view = None
+        view = est.view_or_skip(f, warnings)
         if prev is not None:
             bad, void = _pair_fault(prev, f, view, prev_view, max_gap_ns, warnings)
             if bad is not None:
