@@ -25,9 +25,9 @@ from uwfuse.cli.main import cli
 from uwfuse.errors import InputError
 from uwfuse.estimate.config import EstimateConfig
 from uwfuse.estimate.pipeline import run_estimate
-from uwfuse.geometry import matrix_to_rpy
 from uwfuse.io.bag_reader import BagSource
 from uwfuse.io.config import InputConfig
+from uwfuse.io.mounts import Mount, mount_record
 from uwfuse.io.sources import open_source
 
 CSVS = ("camera_estimates.csv", "sonar_estimates.csv")
@@ -117,9 +117,10 @@ def test_frames_times_and_sensors_match_the_mcap(dive, kind):
     np.testing.assert_array_equal(nav.ins.positions_xyz, nav_ref.ins.positions_xyz)
 
 
-def _xyz_rpy(T: np.ndarray) -> tuple[float, ...]:
-    """A 4×4 mount as the config's [x, y, z, roll_deg, pitch_deg, yaw_deg]."""
-    return (*map(float, T[:3, 3]), *np.degrees(matrix_to_rpy(T[:3, :3])))
+def _xyz_rpy(m: Mount) -> tuple[float, ...]:
+    """A mount as the config's [x, y, z, roll_deg, pitch_deg, yaw_deg]."""
+    r = mount_record(m)
+    return (*r["xyz_m"], *r["rpy_deg"])
 
 
 def test_without_sidecars_the_config_mounts_are_used(dive, tmp_path):
@@ -143,7 +144,7 @@ def test_rosbag2_without_definitions_uses_the_stores(dive, tmp_path):
         assert con.execute("SELECT COUNT(*) FROM message_definitions").fetchone()[0] >= 4
         con.execute("DELETE FROM message_definitions")
     ref = open_source(dive["mcap"])
-    mounts = {f"{k}_extrinsic": _xyz_rpy(ref.mount(k).T) for k in ("camera", "sonar")}
+    mounts = {f"{k}_extrinsic": _xyz_rpy(ref.mount(k)) for k in ("camera", "sonar")}
     src = open_source(db3, InputConfig(**mounts))
     first, want = next(src.iter_sonar()), next(ref.iter_sonar())
     assert np.array_equal(first.image, want.image)
