@@ -10,6 +10,7 @@ import multiprocessing as mp
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -112,10 +113,9 @@ def _death(ex: Executor, procs: list | None = None) -> str:
     procs = procs or list((getattr(ex, "_processes", None) or {}).values())
     codes = []
     for p in procs:
-        with contextlib.suppress(Exception):
-            p.join(timeout=1.0)
-        if p.exitcode is not None and p.exitcode != 0:
-            codes.append(p.exitcode)
+        code = _exitcode(p)
+        if code is not None and code != 0:
+            codes.append(code)
     # the pool terminates the survivors (SIGTERM) once one has died: name another first
     codes.sort(key=lambda c: c == -signal.SIGTERM)
     if not codes:
@@ -132,6 +132,18 @@ def _death(ex: Executor, procs: list | None = None) -> str:
         f"a worker process {how}; the run stopped and its finished tasks are kept: "
         "run again with --resume"
     )
+
+
+def _exitcode(p: Any, timeout_s: float = 2.0) -> int | None:
+    """A pool process's exit code, waiting up to ``timeout_s`` for it. The pool's own thread
+    may reap the process first, leaving ``exitcode`` unset for a moment in this thread."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        with contextlib.suppress(Exception):
+            p.join(timeout=0.1)
+        if p.exitcode is not None or time.monotonic() > deadline:
+            return p.exitcode
+        time.sleep(0.01)
 
 
 def _collect(futures: list[Future], on_done: Callable[[Any], None] | None) -> list:
