@@ -15,7 +15,7 @@ from click.testing import CliRunner
 
 from tests.helpers.camera_scene import R_BC, D, H, K, W, render, scene
 from tests.helpers.mcap_messages import McapFixture, camera_info_msg, image_msg, sonar_msg
-from tests.helpers.sonar_scene import polar_from_scene, sonar_moved, synthetic_fan
+from tests.helpers.sonar_scene import polar_from_scene, sonar_moved, synthetic_floor
 from uwfuse.cli.main import cli
 from uwfuse.geometry import make_T, rpy_to_matrix
 from uwfuse.io.config import InputConfig
@@ -41,10 +41,10 @@ def _cam_frames():
 
 
 def _son_frames():
-    """Sonar pings of a made-up fan texture moved by SON_STEP per ping (the plumbing under
+    """Sonar pings of a made-up sonar texture moved by SON_STEP per ping (the plumbing under
     test needs known motion, not a real sonar's look: tests/test_estimate_sonar.py has the
     real ARIS fans)."""
-    scene_img = cv2.GaussianBlur(synthetic_fan(5), (0, 0), 0.7)
+    scene_img = cv2.GaussianBlur(synthetic_floor(5), (0, 0), 0.7)
     T = np.eye(3)
     dx, dy, yaw = SON_STEP
     c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))

@@ -1,4 +1,5 @@
-"""Sonar estimator against known rigid motions of real sonar imagery (ARIS fans, Oculus pings)."""
+"""Sonar estimator against known rigid motions of sonar imagery: real ARIS fans (where
+../shared holds them), seeded synthetic fans (always) and real Oculus pings (tests/data)."""
 
 from __future__ import annotations
 
@@ -8,11 +9,15 @@ import cv2
 import numpy as np
 import pytest
 
+from tests.helpers.data import data_path
 from tests.helpers.sonar_scene import (
+    ARIS_FRAMES,
     U0,
     V0,
+    FanSource,
     S,
-    aris_fan,
+    fan_image,
+    fan_sources,
     polar_from_scene,
     rot2d,
     sonar_moved,
@@ -38,9 +43,9 @@ def _fan_geometry(T=None) -> SonarGeometry:
 MOTIONS = [(0.2, 0.05, 2.0), (-0.1, 0.15, -3.0), (0.3, -0.1, 1.0)]
 
 
-@pytest.mark.parametrize("k", range(12))
-def test_aris_fan_known_rigid_motions(k: int, shared_data) -> None:
-    img = aris_fan(shared_data, k)
+@pytest.mark.parametrize("src", fan_sources(range(ARIS_FRAMES), range(4)))
+def test_fan_known_rigid_motions(src: FanSource) -> None:
+    img = fan_image(src)
     est = SonarEstimator(SonarConfig())
     g = _fan_geometry()
     for dx, dy, yaw_deg in MOTIONS:
@@ -50,14 +55,15 @@ def test_aris_fan_known_rigid_motions(k: int, shared_data) -> None:
         )
         err = math.hypot(m.dx - dx, m.dy - dy) / math.hypot(dx, dy)
         yerr = abs(math.degrees(m.dyaw) - yaw_deg)
-        print(f"aris {k} ({dx}, {dy}, {yaw_deg}°): {100 * err:.2f} % yaw {yerr:.3f}° n {m.inliers}")
-        assert err <= 0.01, (k, dx, dy, yaw_deg, m)
-        assert yerr <= 0.2, (k, dx, dy, yaw_deg, m)
+        print(f"{src} ({dx}, {dy}, {yaw_deg}°): {100 * err:.2f} % yaw {yerr:.3f}° n {m.inliers}")
+        assert err <= 0.01, (src, dx, dy, yaw_deg, m)
+        assert yerr <= 0.2, (src, dx, dy, yaw_deg, m)
         assert m.inliers >= 200
 
 
-def test_noise_pings_have_few_inliers(shared_data) -> None:
-    img = aris_fan(shared_data, 0)
+@pytest.mark.parametrize("src", fan_sources([0], [0]))
+def test_noise_pings_have_few_inliers(src: FanSource) -> None:
+    img = fan_image(src)
     est = SonarEstimator(SonarConfig())
     g = _fan_geometry()
     rng = np.random.default_rng(1)
@@ -72,14 +78,14 @@ def test_noise_pings_have_few_inliers(shared_data) -> None:
     # 80 % signal, 20 % noise: fewer inliers than clean, more than pure noise
     mixed = cv2.addWeighted(sonar_moved(img, 0.1, 0.0, 0.01), 0.8, n1, 0.2, 0)
     half = est.estimate_pair(SonarFrame(0, 0, img, g), SonarFrame(1, 1, mixed, g)).inliers
-    print("inliers clean", good.inliers, "half noise", half, "noise", counts)
+    print(f"{src}: inliers clean", good.inliers, "half noise", half, "noise", counts)
     assert good.inliers > 300
     assert max(counts) < 0.05 * good.inliers
     assert max(counts) < half < good.inliers
 
 
-def test_oculus_static_pings_near_zero(shared_data) -> None:
-    p = shared_data("oculus_pings", "three_pings_polar_uint8.npy")
+def test_oculus_static_pings_near_zero() -> None:
+    p = data_path("oculus_pings", "three_pings_polar_uint8.npy")
     a = np.load(p)
     g = SonarGeometry(
         0.002842 * np.arange(1, a.shape[1] + 1),
@@ -95,9 +101,10 @@ def test_oculus_static_pings_near_zero(shared_data) -> None:
         assert abs(math.degrees(m.dyaw)) < 0.05
 
 
-def test_polar_uneven_bins_and_extrinsic(shared_data) -> None:
+@pytest.mark.parametrize("src", fan_sources([3], [0]))
+def test_polar_uneven_bins_and_extrinsic(src: FanSource) -> None:
     """Polar path: uneven range bins, 256 beams; a mount yawed 90° and shifted."""
-    scene = cv2.GaussianBlur(aris_fan(shared_data, 3), (0, 0), 0.7)
+    scene = cv2.GaussianBlur(fan_image(src), (0, 0), 0.7)
     ranges = 0.6 + 4.8 * np.linspace(0, 1, 600) ** 1.15  # uneven bins
     bearings = np.radians(np.linspace(-14, 14, 256))
     T = make_T(rpy_to_matrix(0.0, 0.0, math.radians(90.0)), np.array([1.0, 0.2, 0.0]))
@@ -113,7 +120,7 @@ def test_polar_uneven_bins_and_extrinsic(shared_data) -> None:
     B = np.eye(3)
     B[:2, :2], B[:2, 2] = rot2d(math.pi / 2), (1.0, 0.2)
     C = B @ A @ np.linalg.inv(B)
-    print("polar", m, "expected", C[0, 2], C[1, 2])
+    print(f"{src} polar", m, "expected", C[0, 2], C[1, 2])
     assert math.hypot(m.dx - C[0, 2], m.dy - C[1, 2]) < 0.01 * math.hypot(C[0, 2], C[1, 2])
     assert abs(m.dyaw - yaw) < math.radians(0.2)
 
@@ -151,14 +158,14 @@ def test_kabsch_and_ransac_recover_rigid_motion() -> None:
     np.testing.assert_array_equal(fit.R, fit2.R)
 
 
-@pytest.mark.parametrize("k", [0, 5])
-def test_motion_prior_helps_lk_through_a_fast_turn(k: int, shared_data) -> None:
+@pytest.mark.parametrize("src", fan_sources([0, 5], [0, 1]))
+def test_motion_prior_helps_lk_through_a_fast_turn(src: FanSource) -> None:
     """A turn of 6–10° a ping (a slow ping rate on a turning vehicle) moves the far range by
     tens of pixels; LK started where the previous pair's motion puts the corners keeps more
     of them than LK started at no motion, and the yaw stays within 0.05°."""
     from uwfuse.estimate.sonar import SonarMotion
 
-    img = aris_fan(shared_data, k)
+    img = fan_image(src)
     est = SonarEstimator(SonarConfig())
     g = _fan_geometry()
     for dx, yaw_deg in [(0.2, 6.0), (0.3, 10.0)]:
@@ -168,7 +175,7 @@ def test_motion_prior_helps_lk_through_a_fast_turn(k: int, shared_data) -> None:
         # the previous ping pair, 15 % slower: the guess is close, not exact
         prior = SonarMotion(-(10**8), 0, 0.85 * dx, 0.0, math.radians(0.85 * yaw_deg), 300)
         warm = est.estimate_pair(f0, f1, prior=prior)
-        print(f"aris {k} {yaw_deg}°: inliers {cold.inliers} cold, {warm.inliers} with the prior")
+        print(f"{src} {yaw_deg}°: inliers {cold.inliers} cold, {warm.inliers} with the prior")
         assert warm.inliers > 1.1 * cold.inliers
         assert abs(math.degrees(warm.dyaw) - yaw_deg) <= 0.05
         assert abs(warm.dx - dx) <= 0.01 * dx + 0.003

@@ -1,7 +1,6 @@
 """Blueprint Oculus ``.raw`` files (liboculus's recording) as a folder's sonar input.
 
-The fixture is liboculus's own test data (../shared/data/oculus_pings, BSD-3; the tests skip
-without it): three consecutive
+The fixture is liboculus's own test data (tests/data/oculus_pings, BSD-3): three consecutive
 V1 pings of a near-static M1200d-class sonar at 2.1 MHz. The test reads the message layout
 itself (offsets from Blueprint's ``Oculus.h``, packed little-endian) where it needs the truth,
 so a decoder that misread a field disagrees with it.
@@ -18,7 +17,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from tests.helpers.data import shared_data_path
+from tests.helpers.data import data_path
 from uwfuse.cli.main import cli
 from uwfuse.errors import InputError
 from uwfuse.estimate.config import EstimateConfig, SonarConfig
@@ -35,8 +34,8 @@ THREE = "three_pings_8bit.raw"
 
 
 def _data(name: str) -> Path:
-    """``../shared/data/oculus_pings/name``, or the test skips."""
-    return shared_data_path("oculus_pings", name)
+    """``tests/data/oculus_pings/name``."""
+    return data_path("oculus_pings", name)
 
 
 PING_BYTES = 182016  # one V1 message: 16-byte header + 182000-byte payload

@@ -166,26 +166,6 @@ def test_not_a_run_folder(tmp_path):
         load_run(tmp_path / "nope")
 
 
-def test_report_in_headless_browser(tmp_path):
-    exe = next((shutil.which(x) for x in ("chromium", "chromium-browser", "google-chrome")
-                if shutil.which(x)), None)  # fmt: skip
-    if exe is None:
-        pytest.skip("no Chromium/Chrome installed: headless-browser check not possible here")
-    run = make_run_dir(tmp_path)
-    out = write_report(run)
-    shot = tmp_path / "shot.png"
-    profile = tmp_path / "profile"
-    subprocess.run(
-        [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync", "--no-first-run",
-         f"--user-data-dir={profile}", "--window-size=1200,2400", f"--screenshot={shot}",
-         out.resolve().as_uri()],
-        check=True, timeout=120, capture_output=True,
-    )  # fmt: skip
-    raw = shot.read_bytes()
-    assert raw.startswith(PNG_MAGIC) and len(raw) > 20000
-
-
 def test_report_of_a_real_fused_run(tmp_path):
     """The report on trajectories from uwfuse.fuse itself (fused and single-sensor runs)."""
     import dataclasses
@@ -297,10 +277,13 @@ def test_report_renders_in_headless_chromium(tmp_path):
     run = make_run_dir(tmp_path)
     html_path = write_report(run)
     png = tmp_path / "shot.png"
-    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars"]
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}"]  # fmt: skip
     cmd = [_chromium(), *flags, "--window-size=1200,4000", f"--screenshot={png}",
            html_path.resolve().as_uri()]  # fmt: skip
     subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+    assert png.read_bytes().startswith(PNG_MAGIC)
     im = mpimg.imread(png)[..., :3]
     assert im.shape[:2] == (4000, 1200)
     # the fused track's blue (#1f77b4) is painted in the top view
