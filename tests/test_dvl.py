@@ -177,7 +177,7 @@ def test_dvl_and_ins_in_the_graph(scenario: str) -> None:
     fcfg = with_start_pose(FuseConfig(), (*pos[0], *np.degrees(rpy[0])))
     rows = {}
     sets = run_sets(ALL)
-    assert {"sonar+depth+attitude+dvl+ins", "camera+depth+attitude+dvl+ins"} <= set(sets)
+    assert {"sonar+depth+attitude", "camera+depth+attitude", "sonar+camera+depth+attitude"} <= set(sets)
     sets |= {"fused without dvl, ins": ("sonar", "camera", "depth", "attitude")}
     sets |= {"fused without ins": ("sonar", "camera", "depth", "attitude", "dvl")}
     for name, sensors in sets.items():

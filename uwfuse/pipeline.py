@@ -143,15 +143,20 @@ def prior_from_ground_truth(fuse_cfg, gt, t0: float):
 def run_sets(fused: tuple[str, ...]) -> dict[str, tuple[str, ...]]:
     """The sensor sets a run fuses, by name: ``fused`` (the sensors it found and was asked
     for), the single-sensor :data:`BASELINES` and, where ``fused`` holds navigation sensors,
-    the paper's pair ``sonar+camera`` and each single sensor with them (``sonar+depth+
-    attitude``, ``camera+depth+attitude``): a name is its sensors joined by ``+``."""
+    the paper's pair ``sonar+camera``; where it holds depth or attitude, the single sensors
+    and the pair with those absolute ones (``sonar+depth+attitude``, ``camera+depth+
+    attitude``, ``sonar+camera+depth+attitude``; the DVL and INS left out): a name is its
+    sensors joined by ``+``."""
     from uwfuse.fuse.config import sensor_order
     from uwfuse.io.nav_inputs import NAV_SENSORS
 
     sets = {"fused": fused, **BASELINES}
-    nav = tuple(s for s in fused if s in NAV_SENSORS)
-    if nav:
-        for extra in (("sonar", "camera"), ("sonar", *nav), ("camera", *nav)):
+    absolute = tuple(s for s in fused if s in NAV_SENSORS and s in ("depth", "attitude"))
+    if any(s in NAV_SENSORS for s in fused):
+        pairs = [("sonar", "camera")]
+        if absolute:
+            pairs += [("sonar", *absolute), ("camera", *absolute), ("sonar", "camera", *absolute)]
+        for extra in pairs:
             extra = sensor_order(extra)
             if extra != sensor_order(fused):
                 sets["+".join(extra)] = extra

@@ -8,9 +8,9 @@ Stages (each a plain function): :mod:`~uwfuse.fuse.timing` (Eq. 6–7) and
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -81,13 +81,16 @@ def fuse_estimates(
         raise InputError("no sensors selected (choose sonar and/or camera)")
     timings: dict[str, float] = {}
     t = time.perf_counter()
-    if "dvl" in use and cfg.dvl.scale_sonar:  # the sonar's scale from the DVL's lock
-        from uwfuse.fuse.nav_factors import sonar_scale_from_dvl
+    scale_velocity = None
+    if "dvl" in use:  # the best robust velocity: the DVL's in lock (Eq. 8), its scale outside
+        from uwfuse.fuse.nav_factors import dvl_displacement_xy, sonar_scaled_outside_lock
 
-        k = sonar_scale_from_dvl(sonar, nav, cfg)
-        if k is not None:
-            sonar = dataclasses.replace(sonar, dxy_m=np.asarray(sonar.dxy_m) * k)
-    meas = compute_measurements(sonar, camera, cfg, in_graph=motion_sensors(use))
+        if cfg.dvl.scale_sonar:
+            sonar = sonar_scaled_outside_lock(sonar, nav, cfg)
+        scale_velocity = partial(dvl_displacement_xy, nav=nav, cfg=cfg)
+    meas = compute_measurements(
+        sonar, camera, cfg, in_graph=motion_sensors(use), scale_velocity=scale_velocity
+    )
     n = len(meas.t)
     if n == 0:
         raise InputError("no frame pairs in the estimates: nothing to fuse")

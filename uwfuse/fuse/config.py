@@ -87,9 +87,9 @@ class DvlFactorConfig:
     #: two locked samples further apart than this give no factor to the intervals between
     #: them (an outage), s
     max_gap_s: float = 1.0
-    #: Scale the sonar's horizontal steps to the locked DVL's speed (one factor per dive)
-    #: before the graph, so the sonar (and the camera's Eq. 8 scale from it) carries the
-    #: DVL's scale through its outages.
+    #: Scale the sonar's horizontal steps outside the DVL's lock to the locked DVL's speed
+    #: (one factor per dive, measured inside the lock), so the sonar (and the camera's Eq. 8
+    #: scale from it) carries the DVL's scale through its outages.
     scale_sonar: bool = True
 
 

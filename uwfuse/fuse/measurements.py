@@ -7,6 +7,7 @@ variances, ready to become ``BetweenFactorPose3`` factors.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -174,6 +175,7 @@ def compute_measurements(
     camera: CameraEstimates,
     cfg: FuseConfig,
     in_graph: tuple[str, ...] = (),
+    scale_velocity: Callable[[np.ndarray], np.ndarray | None] | None = None,
 ) -> Measurements:
     """Both sensors' relative motions and variances per camera interval (Eq. 6–14).
 
@@ -191,6 +193,11 @@ def compute_measurements(
     s·u_z (plus the lens's swing), in Eq. 8's scale and in the sonar factor. With both, sonar
     pairs below ``cfg.sonar_min_inliers`` where the camera is robust on average are treated
     as failed (:func:`weak_sonar_pairs`).
+
+    ``scale_velocity(t)``: given the node times (N,) s, a robust displacement (K, 2) m per
+    interval in the body frame at its start, NaN where there is none (the locked DVL's,
+    :func:`~uwfuse.fuse.nav_factors.dvl_displacement_xy`), which sets Eq. 8's scale where
+    it has one in place of the sonar's ("the best robust velocity available").
     """
     ncfg = cfg.noise
     thr = ncfg.inlier_threshold
@@ -246,15 +253,23 @@ def compute_measurements(
     # only a robust camera pair's own direction is trusted for the heave (a turbid or held
     # one may point anywhere); elsewhere the sonar stands as read
     J_rob = np.where(robust[:, None], son.robust_heave, 0.0) if heave else None
+    robust_xy = son.robust_delta[:, :2].copy()
+    other = scale_velocity(t) if scale_velocity is not None and k > 0 else None
+    known = son.robust_known > 0.0
+    if other is not None:  # a better robust velocity: no sonar heave in it
+        better = np.isfinite(other).all(axis=1)
+        robust_xy[better] = other[better]
+        known = known | better
+        J_rob = None if J_rob is None else np.where(better[:, None], 0.0, J_rob)
     scale, scale_ok = camera_scale(
-        u, son.robust_delta[:, :2] - swing[:, :2], dt, cfg.scale_guard,
+        u, robust_xy - swing[:, :2], dt, cfg.scale_guard,
         None if J_rob is None else J_rob[:, :2], swing[:, 2],
     )  # fmt: skip
     cam_t = np.where(np.isfinite(u), u, 0.0) * scale[:, None]
     # Before the first robust sonar velocity the camera translation is 0 (the paper's rule)
     # and, having no scale, says nothing about translation: "relies only on the camera inputs
     # for rotational information" (Sec. V). It gets the unobserved variance, not a confident 0.
-    scale_known = scale_ok & (son.robust_known > 0.0) & np.isfinite(u).all(axis=1)
+    scale_known = scale_ok & known & np.isfinite(u).all(axis=1)
     cam_t[scale_known] += swing[scale_known]
     sonar_delta = son.delta
     dz = np.zeros(k)

@@ -31,11 +31,14 @@ outnumber the nodes, the two around a node are used and the rest left out (conse
   relative rotation with σ = √``unobserved_var`` (translation only). Per axis σ =
   √(``sigma_mps``² + (``scale_sigma`` · |v|)²) · Δt, its variance times max(1, intervals /
   samples) so each sample's information enters once (a 5 Hz DVL, 30 Hz nodes).
-- with ``[fuse.dvl] scale_sonar``, the sonar's horizontal steps are first multiplied by the
-  factor they read short by against the locked DVL (:func:`sonar_scale_from_dvl`, one number
-  per dive): the best robust velocity available then sets the sonar's (and through Eq. 8
-  the camera's) scale where the DVL has no lock. This one scale is the only DVL information
-  that enters the sonar's factors.
+- with ``[fuse.dvl] scale_sonar``, the horizontal steps of the sonar pairs outside the
+  DVL's lock are multiplied by the factor the sonar reads short by against the locked DVL
+  (:func:`sonar_scale_from_dvl`, one number per dive); inside the lock they stay as
+  measured, so no DVL sample enters twice. Through the DVL's outages the sonar (and the
+  camera's Eq. 8 scale from it) then carries the DVL's scale.
+- the camera's Eq. 8 scale takes the best robust velocity there is: the locked DVL's
+  displacement over the interval (:func:`dvl_displacement_xy`) where ``dvl`` is in the
+  graph, else the sonar's (the paper's).
 - INS increments (``ins``): one ``gtsam.BetweenFactorPose3`` per camera interval with the
   INS solution (``nav.csv``) interpolated at both nodes (none across a gap over
   ``[fuse.ins] max_gap_s``). Its yaw increment is the gyro's, which no other factor holds:
@@ -48,6 +51,9 @@ outnumber the nodes, the two around a node are used and the rest left out (conse
 """
 
 from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -132,6 +138,49 @@ def add_nav_factors(
     return counts
 
 
+@dataclass(frozen=True)
+class DvlSteps:
+    """The locked DVL integrated over camera intervals: interval indices ``k`` (M,) (node k
+    → k + 1), translation ``d_m`` (M, 3) m in the body frame at node k (v_mid · Δt), and its
+    σ per axis ``sigma_m`` (M,) m (module doc)."""
+
+    k: np.ndarray
+    d_m: np.ndarray
+    sigma_m: np.ndarray
+
+
+def dvl_steps(node_t: np.ndarray, nav: NavInputs | None, cfg: FuseConfig) -> DvlSteps | None:
+    """:class:`DvlSteps` between nodes at ``node_t`` s; None without a locked DVL."""
+    if nav is None or nav.dvl is None:
+        return None
+    lk = nav.dvl.locked()
+    node_t = np.asarray(node_t, float)
+    if len(lk) < 2 or len(node_t) < 2:
+        return None
+    c = cfg.dvl
+    mid = 0.5 * (node_t[:-1] + node_t[1:])
+    ks, i0, w, inflate = interpolation(mid, lk.t_ns * 1e-9, c.max_gap_s)
+    v = (1 - w)[:, None] * lk.v_mps[i0] + w[:, None] * lk.v_mps[i0 + 1]
+    dt = node_t[ks + 1] - node_t[ks]
+    speed = np.linalg.norm(v, axis=1)
+    sig = np.sqrt(c.sigma_mps**2 + (c.scale_sigma * speed) ** 2) * dt * np.sqrt(inflate)
+    return DvlSteps(ks, v * dt[:, None], sig)
+
+
+def dvl_displacement_xy(
+    node_t: np.ndarray, nav: NavInputs | None, cfg: FuseConfig
+) -> np.ndarray | None:
+    """(K, 2) m: the locked DVL's x, y displacement over each camera interval (body frame at
+    its start), NaN where it has no lock: the robust velocity of the camera's Eq. 8 scale;
+    None without a DVL."""
+    steps = dvl_steps(node_t, nav, cfg)
+    if steps is None:
+        return None
+    out = np.full((max(len(node_t) - 1, 0), 2), np.nan)
+    out[steps.k] = steps.d_m[:, :2]
+    return out
+
+
 def add_dvl_factors(
     graph, key, node_t: np.ndarray, R_init: np.ndarray, nav: NavInputs | None,
     cfg: FuseConfig, sensors: tuple[str, ...],
@@ -141,26 +190,29 @@ def add_dvl_factors(
     without a locked DVL)."""
     import gtsam
 
-    if nav is None or nav.dvl is None or "dvl" not in sensors:
+    steps = dvl_steps(node_t, nav, cfg) if "dvl" in sensors else None
+    if steps is None:
         return {}
-    lk = nav.dvl.locked()
-    node_t = np.asarray(node_t, float)
-    if len(lk) < 2 or len(node_t) < 2:
-        return {}
-    c = cfg.dvl
-    mid = 0.5 * (node_t[:-1] + node_t[1:])
-    ks, i0, w, inflate = interpolation(mid, lk.t_ns * 1e-9, c.max_gap_s)
-    v = (1 - w)[:, None] * lk.v_mps[i0] + w[:, None] * lk.v_mps[i0 + 1]
-    dt = node_t[ks + 1] - node_t[ks]
-    speed = np.linalg.norm(v, axis=1)
-    sig = np.sqrt(c.sigma_mps**2 + (c.scale_sigma * speed) ** 2) * dt * np.sqrt(inflate)
     free = float(np.sqrt(cfg.noise.unobserved_var))
-    for j, k in enumerate(ks.tolist()):
-        nm = gtsam.noiseModel.Diagonal.Sigmas(np.array([free, free, free, *([sig[j]] * 3)]))
+    for j, k in enumerate(steps.k.tolist()):
+        sig = steps.sigma_m[j]
+        nm = gtsam.noiseModel.Diagonal.Sigmas(np.array([free, free, free, sig, sig, sig]))
         R_rel = gtsam.Rot3(R_init[k].T @ R_init[k + 1])
-        pose = gtsam.Pose3(R_rel, v[j] * dt[j])
-        graph.add(gtsam.BetweenFactorPose3(key(k), key(k + 1), pose, nm))
-    return {"dvl_factors": len(ks)}
+        step = gtsam.Pose3(R_rel, steps.d_m[j])
+        graph.add(gtsam.BetweenFactorPose3(key(k), key(k + 1), step, nm))
+    return {"dvl_factors": len(steps.k)}
+
+
+def _sonar_in_lock(sonar, nav: NavInputs, cfg: FuseConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Sonar pairs whose midpoint the locked DVL brackets: (their indices, the DVL's x, y
+    velocity there (M, 2) m/s)."""
+    lk = nav.dvl.locked() if nav.dvl is not None else None
+    if lk is None or not len(sonar):
+        return np.zeros(0, dtype=int), np.zeros((0, 2))
+    mid = 0.5 * (np.asarray(sonar.t0, float) + np.asarray(sonar.t1, float))
+    ks, i0, w, _ = interpolation(mid, lk.t_ns * 1e-9, cfg.dvl.max_gap_s)
+    v = (1 - w)[:, None] * lk.v_mps[i0, :2] + w[:, None] * lk.v_mps[i0 + 1, :2]
+    return ks, v
 
 
 def sonar_scale_from_dvl(sonar, nav: NavInputs | None, cfg: FuseConfig) -> float | None:
@@ -170,18 +222,29 @@ def sonar_scale_from_dvl(sonar, nav: NavInputs | None, cfg: FuseConfig) -> float
     :data:`MIN_SCALE_PAIRS` such pairs or no DVL."""
     if nav is None or nav.dvl is None or not len(sonar):
         return None
-    lk = nav.dvl.locked()
-    t0, t1 = np.asarray(sonar.t0, float), np.asarray(sonar.t1, float)
-    ks, i0, w, _ = interpolation(0.5 * (t0 + t1), lk.t_ns * 1e-9, cfg.dvl.max_gap_s)
+    ks, v = _sonar_in_lock(sonar, nav, cfg)
     if not len(ks):
         return None
-    v = (1 - w)[:, None] * lk.v_mps[i0, :2] + w[:, None] * lk.v_mps[i0 + 1, :2]
+    t0, t1 = np.asarray(sonar.t0, float), np.asarray(sonar.t1, float)
     d_dvl = np.linalg.norm(v, axis=1) * (t1[ks] - t0[ks])
     d_son = np.linalg.norm(np.asarray(sonar.dxy_m, float)[ks], axis=1)
     ok = np.isfinite(d_son) & (d_son >= 0.01) & (np.asarray(sonar.inliers)[ks] > 0)
     if ok.sum() < MIN_SCALE_PAIRS:
         return None
     return float(np.median(d_dvl[ok] / d_son[ok]))
+
+
+def sonar_scaled_outside_lock(sonar, nav: NavInputs | None, cfg: FuseConfig):
+    """``sonar`` with the horizontal steps of its pairs outside the DVL's lock multiplied by
+    :func:`sonar_scale_from_dvl` (those inside stay as measured: there the DVL's own factors
+    hold its scale); ``sonar`` itself without a scale."""
+    k = sonar_scale_from_dvl(sonar, nav, cfg)
+    if k is None or nav is None:
+        return sonar
+    inside, _ = _sonar_in_lock(sonar, nav, cfg)
+    mult = np.full(len(sonar), k)
+    mult[inside] = 1.0
+    return dataclasses.replace(sonar, dxy_m=np.asarray(sonar.dxy_m) * mult[:, None])
 
 
 def add_ins_factors(
