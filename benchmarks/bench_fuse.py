@@ -13,7 +13,10 @@ measures in the same run:
   is printed too.
 
 It prints the ratio fuse wall / baseline wall per N. Targets: ratio ≤ 1.5, peak RSS ≤ 4 GiB at 200k,
-cost linear in N. Usage: ``python benchmarks/bench_fuse.py [N ...]``.
+cost linear in N. ``--nav``: the mission also has the vehicle's depth, roll/pitch, DVL (with
+an outage of 60 s in every 300 s) and INS solution (:func:`~uwfuse.fuse.synthetic.
+survey_navigation`), and both fuse every factor (issue 21). Usage: ``python
+benchmarks/bench_fuse.py [--nav] [N ...]``.
 """
 
 from __future__ import annotations
@@ -31,17 +34,27 @@ sys.path.insert(0, str(ROOT))
 
 BASELINE = r"""
 import json, sys, time, threading
+from functools import partial
 import gtsam
 from uwfuse.fuse.config import FuseConfig
 from uwfuse.fuse.graph import build_graph
 from uwfuse.fuse.measurements import compute_measurements
-from uwfuse.fuse.pipeline import read_estimates_dir
+from uwfuse.fuse.nav_factors import dvl_displacement_xy, sonar_scaled_outside_lock
+from uwfuse.fuse.pipeline import read_estimates_dir, read_navigation
 cfg = FuseConfig()
 sonar, camera = read_estimates_dir(sys.argv[1], cfg.sensors)
+nav = read_navigation(sys.argv[1], cfg.sensors)
+use = ("sonar", "camera", *nav.sensors())
 out = {}
 def solve():
+    global sonar
     t0 = time.perf_counter()
-    built = build_graph(compute_measurements(sonar, camera, cfg), cfg)
+    velocity = None
+    if nav.dvl is not None:
+        sonar = sonar_scaled_outside_lock(sonar, nav, cfg)
+        velocity = partial(dvl_displacement_xy, nav=nav, cfg=cfg)
+    meas = compute_measurements(sonar, camera, cfg, ("sonar", "camera"), velocity)
+    built = build_graph(meas, cfg, use, nav)
     t1 = time.perf_counter()
     opt = gtsam.LevenbergMarquardtOptimizer(built.graph, built.initial,
                                             gtsam.LevenbergMarquardtParams())
@@ -71,9 +84,10 @@ def run_with_rss(cmd: list[str]) -> tuple[float, float, str, str]:
     return wall, ru.ru_maxrss / 1024.0, out, err
 
 
-def main(ns: list[int]) -> None:
-    from uwfuse.fuse.synthetic import survey_mission
+def main(ns: list[int], nav: bool = False) -> None:
+    from uwfuse.fuse.synthetic import survey_mission, survey_navigation
     from uwfuse.io.estimates import write_camera_estimates, write_sonar_estimates
+    from uwfuse.io.nav_inputs import write_nav_dir
 
     rows = []
     head = ("N", "fuse s", "RSS MiB", "base s", "base MiB", "LM s", "build s", "LM it", "ratio")
@@ -84,6 +98,8 @@ def main(ns: list[int]) -> None:
             sonar, camera = survey_mission(n, seed=0)
             write_sonar_estimates(d / "est" / "sonar_estimates.csv", sonar)
             write_camera_estimates(d / "est" / "camera_estimates.csv", camera)
+            if nav:
+                write_nav_dir(d / "est", survey_navigation(n, seed=0))
             fuse_cmd = [sys.executable, "-m", "uwfuse", "-v", "fuse", str(d / "est"),
                         "-o", str(d / "trajectory.csv")]  # fmt: skip
             wall, rss, _, err = run_with_rss(fuse_cmd)
@@ -105,4 +121,5 @@ def main(ns: list[int]) -> None:
 
 
 if __name__ == "__main__":
-    main([int(a) for a in sys.argv[1:]] or [10_000, 50_000, 200_000])
+    args = [a for a in sys.argv[1:] if a != "--nav"]
+    main([int(a) for a in args] or [10_000, 50_000, 200_000], nav="--nav" in sys.argv[1:])

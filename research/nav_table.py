@@ -6,7 +6,8 @@ baseline and the camera/sonar runs with depth and attitude (research, not a test
         [--scenarios nominal turns dropouts dvl_outages] [--size 320x240]
         [--out /tmp/nav_table] [--workers 2] [--config extra.toml]
 
-Dives are kept in ``--out`` and reused; runs are redone unless ``--keep-runs``. Prints one
+Dives are kept in ``--out`` and reused; runs are redone unless ``--keep-runs``; ``--refuse``
+re-fuses a finished run's estimates in this process (after a change to ``fuse`` only). Prints one
 block per dive and a summary of the issue's checks, and writes ``table.json`` in ``--out``.
 """
 
@@ -26,30 +27,67 @@ from uwfuse.sim.config import SimConfig
 from uwfuse.sim.mission import simulate
 
 SCENARIOS = ("nominal", "turns", "dropouts", "dvl_outages")
+PRIOR_KEYS = ("x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
 
 
 def heading_error_deg(traj_csv: Path, gt_csv: Path) -> float:
     """|yaw error| at the trajectory's last node against the ground truth there, deg."""
     tr, gt = read_trajectory(traj_csv), read_trajectory(gt_csv)
     i = int(np.clip(np.searchsorted(gt.t_ns, tr.t_ns[-1]), 0, len(gt.t_ns) - 1))
-    d = np.degrees(tr.rpy_rad[-1, 2] - gt.rpy_rad[i, 2])
+    d = np.degrees(tr.orientations_rpy[-1, 2] - gt.orientations_rpy[i, 2])
     return float(abs((d + 180.0) % 360.0 - 180.0))
 
 
-def run_dive(dive: Path, run: Path, workers: int, config: Path | None) -> dict:
-    if run.exists():
-        shutil.rmtree(run)
+def run_dive(dive: Path, run: Path, workers: int, config: Path | None, keep: bool) -> dict:
     t = time.perf_counter()
-    run_mission(dive, run, config_path=config, workers=workers)
+    if not (keep and (run / "metrics.json").is_file()):
+        if run.exists():
+            shutil.rmtree(run)
+        run_mission(dive, run, config_path=config, workers=workers)
     m = json.loads((run / "metrics.json").read_text())
     rows = {}
     for name, v in m["trajectories"].items():
-        base = run if name == "fused" else run / "baselines" / name
+        base = run if name == "fused" else run / "baselines" / name.removesuffix("_only")
         csv = base / "trajectory.csv"
         rows[name] = {
             "drift_pct": v["evaluation"]["drift"]["final_pct"],
             "heading_deg": heading_error_deg(csv, dive / "ground_truth.csv"),
             "depth_rmse_m": v["evaluation"].get("depth_rmse_m"),
+        }
+    return {"rows": rows, "seconds": time.perf_counter() - t}
+
+
+def refuse_dive(dive: Path, run: Path) -> dict:
+    """The run's rows re-fused in this process from its ``estimates/`` (every set ``run``
+    fuses, start pose known, and the INS baseline): after a change to ``fuse`` only."""
+    from uwfuse.evaluate.ins_baseline import ins_trajectory
+    from uwfuse.evaluate.metrics import drift
+    from uwfuse.evaluate.summary import associate_for_evaluation
+    from uwfuse.fuse import fuse_estimates
+    from uwfuse.fuse.config import FuseConfig
+    from uwfuse.fuse.pipeline import read_estimates_dir, read_navigation
+    from uwfuse.pipeline import run_sets, with_start_pose
+
+    t = time.perf_counter()
+    every = ("sonar", "camera", "depth", "attitude", "dvl", "ins")
+    sonar, camera = read_estimates_dir(run / "estimates", every)
+    nav = read_navigation(run / "estimates", every)
+    gt = read_trajectory(dive / "ground_truth.csv")
+    used = json.loads((run / "manifest.json").read_text())["config"]["fuse"]
+    cfg = FuseConfig(camera_lever_arm_m=tuple(used["camera_lever_arm_m"]))  # the mount's
+    cfg = with_start_pose(cfg, tuple(used["prior"][k] for k in PRIOR_KEYS))
+    trajs = {}
+    for name, sensors in run_sets(("sonar", "camera", *nav.sensors())).items():
+        trajs[name] = fuse_estimates(sonar, camera, cfg, sensors=sensors, nav=nav).trajectory
+    if nav.ins is not None:
+        trajs["ins"] = ins_trajectory(nav.ins, trajs["fused"].t_ns)
+    rows = {}
+    for name, tr in trajs.items():
+        e, g, _ = associate_for_evaluation(tr, gt)
+        d = np.degrees(e.orientations_rpy[-1, 2] - g.orientations_rpy[-1, 2])
+        rows[name] = {
+            "drift_pct": drift(e, g)["final_pct"],
+            "heading_deg": float(abs((d + 180.0) % 360.0 - 180.0)),
         }
     return {"rows": rows, "seconds": time.perf_counter() - t}
 
@@ -64,6 +102,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--config", type=Path, default=None)
     ap.add_argument("--tag", default="", help="name of this configuration's runs")
+    ap.add_argument("--keep-runs", action="store_true", help="reuse finished runs")
+    ap.add_argument("--refuse", action="store_true", help="re-fuse finished runs' estimates")
     a = ap.parse_args()
     w, h = (int(x) for x in a.size.split("x"))
     table = {}
@@ -76,12 +116,17 @@ def main() -> None:
                     camera={"width": w, "height": h}
                 )
                 simulate(cfg, dive, formats=("folder",), workers=a.workers)
-            r = run_dive(dive, a.out / "runs" / (name + a.tag), a.workers, a.config)
+            run = a.out / "runs" / (name + a.tag)
+            if a.refuse and (run / "estimates").is_dir():
+                r = refuse_dive(dive, run)
+            else:
+                r = run_dive(dive, run, a.workers, a.config, a.keep_runs)
             table[name] = r
             print(f"\n{name} ({r['seconds']:.0f} s)")
             for k, v in r["rows"].items():
                 print(f"  {k:38s} {v['drift_pct']:8.3f} %  {v['heading_deg']:7.3f}°")
-    (a.out / f"table{a.tag}.json").write_text(json.dumps(table, indent=1))
+    kind = "_refused" if a.refuse else ""
+    (a.out / f"table{a.tag}{kind}.json").write_text(json.dumps(table, indent=1))
     print("\ncheck                                        dive        value")
     for name, r in table.items():
         rows = r["rows"]

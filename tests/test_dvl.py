@@ -7,6 +7,7 @@ from the simulator's path; the slow one runs ``uwfuse run`` on rendered dives.""
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 from pathlib import Path
@@ -177,7 +178,8 @@ def test_dvl_and_ins_in_the_graph(scenario: str) -> None:
     fcfg = with_start_pose(FuseConfig(), (*pos[0], *np.degrees(rpy[0])))
     rows = {}
     sets = run_sets(ALL)
-    assert {"sonar+depth+attitude", "camera+depth+attitude", "sonar+camera+depth+attitude"} <= set(sets)
+    with_abs = {"sonar+depth+attitude", "camera+depth+attitude", "sonar+camera+depth+attitude"}
+    assert with_abs <= set(sets)
     sets |= {"fused without dvl, ins": ("sonar", "camera", "depth", "attitude")}
     sets |= {"fused without ins": ("sonar", "camera", "depth", "attitude", "dvl")}
     for name, sensors in sets.items():
@@ -230,3 +232,24 @@ def test_run_with_dvl_and_ins(tmp_path: Path, scenario: str) -> None:
         assert ratio <= 0.55
     else:  # in lock both carry the DVL's 0.5 % scale error (measured 0.30 vs 0.25 %)
         assert rows["fused"] <= rows["ins"] + 0.5 * SimConfig().dvl.scale_error * 100
+
+
+def test_ins_increments_only_inside_the_solution() -> None:
+    """A node after the INS solution's last sample gets no INS increment (a held sample would
+    say "no motion"): on a turning dive whose solution stops 0.5 s before the camera, the last
+    node's heading stays within 0.25° of the truth with the INS in the graph."""
+    cfg = SimConfig(duration_s=6.0, seed=0, scenario="turns")
+    sonar, camera, nav, t, pos, rpy = path_dive(cfg)
+    ins = nav.ins
+    cut = ins.window(None, int(round((t[-1] - 0.5) * 1e9)))
+    nav = dataclasses.replace(nav, ins=cut)
+    fcfg = with_start_pose(FuseConfig(), (*pos[0], *np.degrees(rpy[0])))
+    res = fuse_estimates(sonar, camera, fcfg, sensors=("camera", "ins"), nav=nav)
+    node_t = res.trajectory.t
+    t_ins = cut.t_ns * 1e-9
+    inside = int(((node_t >= t_ins[0]) & (node_t <= t_ins[-1])).sum())
+    assert res.counts["ins_factors"] == inside - 1
+    yaw_rate = np.degrees(abs(rpy[-1, 2] - rpy[-16, 2])) / 0.5
+    d = np.degrees(res.trajectory.orientations_rpy[-1, 2] - rpy[-1, 2])
+    print(f"turning {yaw_rate:.1f}°/s at the end: final heading error {d:.3f}°")
+    assert yaw_rate > 1.0 and abs((d + 180) % 360 - 180) < 0.25  # 3.5° with held samples

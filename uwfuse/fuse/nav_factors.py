@@ -262,6 +262,10 @@ def add_ins_factors(
     node_t = np.asarray(node_t, float)
     ins, c = nav.ins, cfg.ins
     nodes, i0, w, inflate = interpolation(node_t, ins.t_ns * 1e-9, c.max_gap_s)
+    # an increment needs the solution at both nodes: a held sample would say "no motion"
+    t_ins = ins.t_ns * 1e-9
+    inside = (node_t[nodes] >= t_ins[0]) & (node_t[nodes] <= t_ins[-1])
+    nodes, i0, w = nodes[inside], i0[inside], w[inside]
     if len(nodes) < 2:
         return {}
     ang = np.unwrap(ins.rpy_rad, axis=0)

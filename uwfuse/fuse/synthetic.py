@@ -2,14 +2,19 @@
 
 These produce the public estimate tables directly (no images): constant motion with chosen
 inlier counts (Table III, Fig. 7, Fig. 8), and long noisy missions with unsynchronised sonar
-(benchmarks).
+and the vehicle's own navigation sensors on them (benchmarks).
 """
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from uwfuse.io.estimates import CameraEstimates, SonarEstimates
+
+if TYPE_CHECKING:
+    from uwfuse.io.nav_inputs import NavInputs
 
 
 def constant_motion(
@@ -54,19 +59,14 @@ def fig8_inliers(n_pairs: int = 30, good: int = 300) -> tuple[np.ndarray, np.nda
     return son.astype(np.int64), cam.astype(np.int64)
 
 
-def survey_mission(
-    n_camera: int,
-    seed: int = 0,
-    camera_fps: float = 30.0,
-    speed_m_s: float = 1.0,
-    sonar_period_s: tuple[float, float] = (0.067, 1.0),
-) -> tuple[SonarEstimates, CameraEstimates]:
-    """A long noisy mission: camera at ``camera_fps``, sonar pings at random periods in
-    ``sonar_period_s`` (not synchronised), gentle turns, realistic noise and inlier counts
-    with occasional dropouts. Deterministic for a seed."""
-    from uwfuse.geometry import matrix_to_rpy_batch, rpy_to_matrix_batch
+def survey_path(
+    n_camera: int, camera_fps: float = 30.0, speed_m_s: float = 1.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The long missions' path: times (n_camera + 1,) s at ``camera_fps``, R_world_body
+    (…, 3, 3), positions (…, 3) m (NED) and body velocities (…, 3) m/s; gentle turns, roll and
+    pitch of ~1°, ``speed_m_s`` forward."""
+    from uwfuse.geometry import rpy_to_matrix_batch
 
-    rng = np.random.default_rng(seed)
     dt = 1.0 / camera_fps
     t = np.arange(n_camera + 1) * dt
     yaw_rate = 0.05 * np.sin(2 * np.pi * t / 120.0)  # rad/s
@@ -77,9 +77,26 @@ def survey_mission(
     v_body = np.column_stack(
         [np.full(len(t), speed_m_s), 0.05 * np.sin(t / 7.0), 0.05 * np.sin(t / 13.0)]
     )
-    p = np.zeros((len(t), 3))
-    for i in range(1, len(t)):
-        p[i] = p[i - 1] + R[i - 1] @ v_body[i - 1] * dt
+    steps = np.einsum("nij,nj->ni", R[:-1], v_body[:-1]) * dt
+    p = np.concatenate([np.zeros((1, 3)), np.cumsum(steps, axis=0)])
+    return t, R, p, v_body
+
+
+def survey_mission(
+    n_camera: int,
+    seed: int = 0,
+    camera_fps: float = 30.0,
+    speed_m_s: float = 1.0,
+    sonar_period_s: tuple[float, float] = (0.067, 1.0),
+) -> tuple[SonarEstimates, CameraEstimates]:
+    """A long noisy mission on :func:`survey_path`: camera at ``camera_fps``, sonar pings at
+    random periods in ``sonar_period_s`` (not synchronised), realistic noise and inlier counts
+    with occasional dropouts. Deterministic for a seed."""
+    from uwfuse.geometry import matrix_to_rpy_batch
+
+    rng = np.random.default_rng(seed)
+    dt = 1.0 / camera_fps
+    t, R, p, _ = survey_path(n_camera, camera_fps, speed_m_s)
 
     def rel(i0: np.ndarray, i1: np.ndarray):
         Rr = np.swapaxes(R[i0], 1, 2) @ R[i1]
@@ -108,6 +125,55 @@ def survey_mission(
     son_in[rng.random(len(j) - 1) < 0.02] = 0
     sonar = SonarEstimates(tp[:-1], tp[1:], sxy, syaw, son_in)
     return sonar, camera
+
+
+def survey_navigation(
+    n_camera: int,
+    seed: int = 0,
+    camera_fps: float = 30.0,
+    speed_m_s: float = 1.0,
+    outage_every_s: float = 300.0,
+    outage_s: float = 60.0,
+) -> NavInputs:
+    """The vehicle's own sensors on :func:`survey_path`: depth at 10 Hz (σ 3 cm), roll and
+    pitch at 20 Hz (σ 0.25°), DVL at 5 Hz (3 mm/s noise, no lock for ``outage_s`` in every
+    ``outage_every_s``) and an INS solution at 10 Hz (the path with a heading drifting
+    10°/h and the DVL's noise integrated). Deterministic for a seed."""
+    from uwfuse.geometry import matrix_to_rpy_batch
+    from uwfuse.io.nav_inputs import (
+        AttitudeSamples,
+        DepthSamples,
+        DvlSamples,
+        InsSamples,
+        NavInputs,
+    )
+
+    rng = np.random.default_rng(seed + 1000)
+    t, R, p, v_body = survey_path(n_camera, camera_fps, speed_m_s)
+    rpy = matrix_to_rpy_batch(R)
+
+    def at(hz: float) -> tuple[np.ndarray, np.ndarray]:
+        ts = np.arange(0.0, t[-1], 1.0 / hz)
+        return ts, np.round(ts * 1e9).astype(np.int64)
+
+    def interp(ts: np.ndarray, x: np.ndarray) -> np.ndarray:
+        return np.column_stack([np.interp(ts, t, x[:, i]) for i in range(x.shape[1])])
+
+    td, td_ns = at(10.0)
+    depth = DepthSamples(td_ns, np.interp(td, t, p[:, 2]) + rng.normal(0, 0.03, len(td)))
+    ta, ta_ns = at(20.0)
+    ra = interp(ta, rpy[:, :2]) + rng.normal(0, np.radians(0.25), (len(ta), 2))
+    attitude = AttitudeSamples(ta_ns, ra[:, 0], ra[:, 1])
+    tv, tv_ns = at(5.0)
+    lock = (tv % outage_every_s) < outage_every_s - outage_s
+    v = interp(tv, v_body) + rng.normal(0, 0.003, (len(tv), 3))
+    dvl = DvlSamples(tv_ns, np.where(lock[:, None], v, np.nan), lock)
+    ti, ti_ns = at(10.0)
+    drift = np.radians(10.0 / 3600.0) * ti
+    ins_rpy = interp(ti, np.unwrap(rpy, axis=0)) + np.column_stack([0 * ti, 0 * ti, drift])
+    walk = np.cumsum(rng.normal(0, 0.003 * 0.1, (len(ti), 3)), axis=0)
+    ins = InsSamples(ti_ns, interp(ti, p) + walk, ins_rpy)
+    return NavInputs(depth, attitude, dvl, ins)
 
 
 def write_fig8_sample(out_dir: str) -> None:
