@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from uwfuse.io.trajectory import read_trajectory
+from uwfuse.io.trajectory import cov_path_for, read_trajectory
 from uwfuse.pipeline import run_mission
 from uwfuse.sim.config import SimConfig
 from uwfuse.sim.mission import simulate
@@ -38,6 +38,17 @@ def heading_error_deg(traj_csv: Path, gt_csv: Path) -> float:
     return float(abs((d + 180.0) % 360.0 - 180.0))
 
 
+def depth_stats(tr, gt) -> dict:
+    """Max |z error| (m) over the dive and the max world-z σ (m, None without covariances)."""
+    from uwfuse.evaluate.summary import associate_for_evaluation
+
+    e, g, _ = associate_for_evaluation(tr, gt)
+    out = {"dz_max_m": float(np.abs(e.positions_xyz[:, 2] - g.positions_xyz[:, 2]).max())}
+    P = e.position_cov_world
+    out["sz_max_m"] = None if P is None else float(np.sqrt(P[:, 2, 2].max()))
+    return out
+
+
 def run_dive(dive: Path, run: Path, workers: int, config: Path | None, keep: bool) -> dict:
     t = time.perf_counter()
     if not (keep and (run / "metrics.json").is_file()):
@@ -52,7 +63,9 @@ def run_dive(dive: Path, run: Path, workers: int, config: Path | None, keep: boo
         rows[name] = {
             "drift_pct": v["evaluation"]["drift"]["final_pct"],
             "heading_deg": heading_error_deg(csv, dive / "ground_truth.csv"),
-            "depth_rmse_m": v["evaluation"].get("depth_rmse_m"),
+            **depth_stats(
+                read_trajectory(csv, cov_path_for(csv)), read_trajectory(dive / "ground_truth.csv")
+            ),
         }
     return {"rows": rows, "seconds": time.perf_counter() - t}
 
@@ -88,6 +101,7 @@ def refuse_dive(dive: Path, run: Path) -> dict:
         rows[name] = {
             "drift_pct": drift(e, g)["final_pct"],
             "heading_deg": float(abs((d + 180.0) % 360.0 - 180.0)),
+            **depth_stats(tr, gt),
         }
     return {"rows": rows, "seconds": time.perf_counter() - t}
 
@@ -124,7 +138,9 @@ def main() -> None:
             table[name] = r
             print(f"\n{name} ({r['seconds']:.0f} s)")
             for k, v in r["rows"].items():
-                print(f"  {k:38s} {v['drift_pct']:8.3f} %  {v['heading_deg']:7.3f}°")
+                sz = "" if v.get("sz_max_m") is None else f"{v['sz_max_m']:9.4f}"
+                print(f"  {k:30s} {v['drift_pct']:8.3f} %  {v['heading_deg']:7.3f}°"
+                      f"  |dz| {v.get('dz_max_m', float('nan')):7.4f} m  σz {sz}")
     kind = "_refused" if a.refuse else ""
     (a.out / f"table{a.tag}{kind}.json").write_text(json.dumps(table, indent=1))
     print("\ncheck                                        dive        value")
