@@ -95,6 +95,72 @@ def test_mcap_dvl_and_ins_read_back_as_written(tmp_path: Path) -> None:
     assert np.abs(d).max() < 1e-9
 
 
+def _rot(axis: str, deg: float) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler(axis, deg, degrees=True).as_matrix()
+    return T
+
+
+@pytest.mark.parametrize("form", ["mcap", "db3"])
+def test_dvl_messages_read_back_in_body_frd(tmp_path: Path, form: str) -> None:
+    """``marine_acoustic_msgs/msg/Dvl`` from an independent writer, in four frames:
+    ``dvl_up`` looking up at the ice and yawed 45° and ``dvl_link`` looking down and yawed
+    −30° (both only from /tf_static), ``dvl_frd`` and ``sensor_dvl`` with no transform (by
+    name: FRD, else FLU, warned) → body FRD velocities; lock only for a bottom track with
+    ≥ 3 good beams and a finite velocity. ``db3``: a rosbag2 recording whose message
+    definitions are deleted (Dvl from uwfuse's msgdefs)."""
+    import sqlite3
+
+    from tests.helpers.bags import write_rosbag2
+    from tests.helpers.ros2_writer import write_dvl_mcap
+    from uwfuse.io.sources import open_source
+
+    up = _rot("z", 45.0)
+    up[:3, 3] = [0.3, 0.0, 0.2]
+    down = _rot("x", 180.0) @ _rot("z", -30.0)
+    mounts = [("base_link", "dvl_up", up), ("base_link", "dvl_link", down)]
+    F = np.diag([1.0, -1.0, -1.0])  # FLU ↔ FRD
+    axes = {"dvl_up": F @ up[:3, :3], "dvl_link": F @ down[:3, :3], "dvl_frd": np.eye(3)}
+    axes["sensor_dvl"] = F
+    v = [(0.5, 0.12, -0.04), (0.31, -0.2, 0.07)]
+    nan = (float("nan"),) * 3
+    rows = [  # frame, velocity_mode, num_good_beams, velocity, valid
+        ("dvl_up", 1, 4, v[0], True),
+        ("dvl_up", 2, 4, v[0], False),  # water track
+        ("dvl_up", 1, 2, v[1], False),
+        ("dvl_up", 1, 3, v[1], True),
+        ("dvl_up", 1, 4, nan, False),
+        ("dvl_link", 1, 4, v[0], True),
+        ("dvl_frd", 1, 4, v[1], True),
+        ("dvl_frd", 2, 4, v[1], False),
+        ("dvl_frd", 1, 2, v[0], False),
+        ("dvl_frd", 1, 4, nan, False),
+        ("sensor_dvl", 1, 3, v[0], True),
+    ]
+    t = 1_700_000_000_000_000_000 + np.arange(len(rows)) * 200_000_000
+    reports = [(int(ti), f, m, g, vel) for ti, (f, m, g, vel, _) in zip(t, rows, strict=True)]
+    path = write_dvl_mcap(tmp_path / "dvl.mcap", reports, mounts)
+    if form == "db3":
+        path = write_rosbag2(path, tmp_path / "dvl_db3")
+        with sqlite3.connect(path / "dvl_db3.db3") as con:
+            con.execute("DELETE FROM message_definitions")
+    src = open_source(path)
+    back = src.navigation().dvl
+    assert back is not None and (back.t_ns == t).all()
+    want_ok = np.array([r[4] for r in rows])
+    assert (back.valid == want_ok).all() and want_ok.sum() == 5
+    want = np.array([axes[f] @ np.array(vel) for f, _m, _g, vel, _ok in rows])
+    assert np.abs(back.v_mps[want_ok] - want[want_ok]).max() < 1e-9
+    assert np.isnan(back.v_mps[~want_ok]).all()
+    assert np.abs(back.v_mps[0] - [0.26870058, -0.43840620, 0.04]).max() < 1e-8  # up, 45°
+    assert list(src.warnings.items.get("dvl_frame_by_name", {})) == ["dvl_frd", "sensor_dvl"]
+    (dvl,) = [s for s in src.streams() if s.kind == "dvl"]
+    assert dvl.name == "/dvl/data" and dvl.message_type == "marine_acoustic_msgs/msg/Dvl"
+    assert dvl.used and dvl.count == len(rows)
+
+
 # ----------------------------------------------------------------------------- simulator
 
 

@@ -13,6 +13,9 @@ no code with uwfuse (``mcap_ros2.writer.Writer`` and the message definitions wri
   link is logged yawed 30° off, so only a look-up at the message's time finds the mount);
   ``tf=None`` writes none. No uwfuse metadata record.
 
+:func:`write_dvl_mcap` writes ``marine_acoustic_msgs/msg/Dvl`` reports (definition written out
+here from UW-APL's) and their frames' transforms on ``/tf_static``.
+
 The folder's ``T_body_sensor`` (body FRD; camera optical, sonar FRD) is turned into ROS's here,
 independently of ``uwfuse.io.tf_tree``: with ``F = diag(1, -1, -1)``, the FLU body's pose of the
 optical frame is ``F T``, the FLU sonar frame's ``F T F``.
@@ -65,6 +68,18 @@ DEFINITIONS = {
     ),
     "tf2_msgs/msg/TFMessage": TF_MESSAGE,
 }
+
+DVL = msgdef(
+    "std_msgs/Header header\nuint8 DVL_MODE_BOTTOM=1\nuint8 DVL_MODE_WATER=2\n"
+    "uint8 velocity_mode\nuint8 DVL_TYPE_PISTON=0\nuint8 DVL_TYPE_PHASED_ARRAY=1\n"
+    "uint8 dvl_type\ngeometry_msgs/Vector3 velocity\nfloat64[9] velocity_covar\n"
+    "float64 altitude\nfloat64 course_gnd\nfloat64 speed_gnd\nuint8 num_good_beams\n"
+    "float32 sound_speed\nbool beam_ranges_valid\nbool beam_velocities_valid\n"
+    "geometry_msgs/Vector3[4] beam_unit_vec\nfloat64[4] range\nfloat32[4] range_covar\n"
+    "float32[4] beam_quality\nfloat32[4] beam_velocity\nfloat32[4] beam_velocity_covar\n",
+    *STAMP,
+    ("geometry_msgs/Vector3", VECTOR3),
+)
 
 F = np.diag([1.0, -1.0, -1.0, 1.0])
 #: camera_link (FLU, x along the lens axis) → optical frame: x_opt = -y, y_opt = -z, z_opt = x
@@ -184,5 +199,42 @@ def write_ros2_mcap(
                           "data": np.ascontiguousarray(img).tobytes()},
             }  # fmt: skip
             put("/sonar/image", "marine_acoustic_msgs/msg/ProjectedSonarImage", ping, t)
+        w.finish()
+    return out
+
+
+def write_dvl_mcap(
+    out: Path,
+    reports: list[tuple[int, str, int, int, tuple[float, float, float]]],
+    mounts: list[tuple[str, str, np.ndarray]] | None = None,
+) -> Path:
+    """``out``: ``/dvl/data`` Dvl reports (stamp ns, frame_id, velocity_mode, num_good_beams,
+    velocity m/s; covariance −1: unknown) and ``mounts`` (parent, child, T_parent_child) on
+    ``/tf_static`` before them."""
+    from mcap_ros2.writer import Writer
+
+    c, s = np.cos(np.radians(20)), np.sin(np.radians(20))
+    beams = [{"x": c * x, "y": c * y, "z": s} for x, y in ((1, 0), (0, 1), (-1, 0), (0, -1))]
+    with open(out, "wb") as fh:
+        w = Writer(fh)
+        dvl = w.register_msgdef("marine_acoustic_msgs/msg/Dvl", DVL)
+        if mounts:
+            tf = w.register_msgdef("tf2_msgs/msg/TFMessage", TF_MESSAGE)
+            t0 = reports[0][0] - 1_000_000
+            msg = {"transforms": [_transform(p, ch, T, t0) for p, ch, T in mounts]}
+            w.write_message("/tf_static", tf, msg, log_time=t0, publish_time=t0)
+        for t, frame, mode, good, (vx, vy, vz) in reports:
+            msg = {
+                "header": {"stamp": _stamp(t), "frame_id": frame},
+                "velocity_mode": mode, "dvl_type": 1,
+                "velocity": {"x": vx, "y": vy, "z": vz}, "velocity_covar": [-1.0] * 9,
+                "altitude": 12.5, "course_gnd": 0.0, "speed_gnd": 0.0,
+                "num_good_beams": good, "sound_speed": 1440.0,
+                "beam_ranges_valid": True, "beam_velocities_valid": True,
+                "beam_unit_vec": beams, "range": [13.0] * 4, "range_covar": [0.01] * 4,
+                "beam_quality": [1.0] * 4, "beam_velocity": [0.0] * 4,
+                "beam_velocity_covar": [1e-6] * 4,
+            }  # fmt: skip
+            w.write_message("/dvl/data", dvl, msg, log_time=t, publish_time=t)
         w.finish()
     return out

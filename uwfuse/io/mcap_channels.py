@@ -14,7 +14,7 @@ import numpy as np
 
 from uwfuse.errors import InputError
 from uwfuse.io.frames import StreamInfo, no_stream_error
-from uwfuse.io.nav_messages import FLUID_PRESSURE, IMU, ODOMETRY, TWIST_COV
+from uwfuse.io.nav_messages import DVL, FLUID_PRESSURE, IMU, ODOMETRY, TWIST_COV
 from uwfuse.io.ros_messages import CAMERA_INFO, COMPRESSED, IMAGE, POSE, SONAR, normalize_schema
 from uwfuse.io.tf_tree import TF_MESSAGE
 
@@ -83,7 +83,7 @@ class McapChannels:
             return "depth"
         if name == IMU:
             return "attitude"
-        if name == TWIST_COV:
+        if name in (TWIST_COV, DVL):
             return "dvl"
         if name == ODOMETRY:
             return "ins"

@@ -2,7 +2,9 @@
 records ``uwfuse.camera`` / ``uwfuse.sonar``, else the ``tf2_msgs/msg/TFMessage`` topics —
 ``/tf_static`` (every topic named ``*tf_static``), then ``/tf`` (the others) around the
 sensor's first message — composed from ``[input] body_frame`` to that message's
-``header.frame_id`` and converted to uwfuse's axes once (:mod:`uwfuse.io.tf_tree`).
+``header.frame_id`` and converted to uwfuse's axes once (:mod:`uwfuse.io.tf_tree`). A DVL
+message's axes (:meth:`McapMounts.velocity_axes`) come from the same trees, else its frame's
+name.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from uwfuse.io.tf_tree import (
     TF_WINDOW_NS,
     TfTree,
     describe_edges,
+    is_frd,
     looks_optical,
     ros_to_uwfuse,
 )
@@ -32,6 +35,7 @@ class McapMounts:
     def __init__(self, src: Any):
         self.src = src
         self._mounts: dict[str, Mount] = {}
+        self._axes: dict[str, np.ndarray] = {}
 
     @cached_property
     def _tf_topics(self) -> tuple[list[str], list[str]]:
@@ -136,6 +140,32 @@ class McapMounts:
             return None
         T_uw = ros_to_uwfuse(np.asarray(T), kind, body, str(frame))
         return Mount(T_uw, f"{' '.join(static)} {body}→{frame}")
+
+    def velocity_axes(self, frame: str, t_ns: int) -> np.ndarray:
+        """``R_frd_frame`` (3×3): a vector in ROS frame ``frame`` (a DVL message's) → the body
+        FRD. From the chain ``[input] body_frame`` → ``frame`` on the static topics, else on
+        /tf around ``t_ns`` (ns); else by name: ``*_frd`` / ``*_ned`` FRD, else FLU (REP 103),
+        warning ``dvl_frame_by_name``. Resolved once per frame."""
+        frame = frame.lstrip("/")
+        if frame in self._axes:
+            return self._axes[frame]
+        body = self.src.cfg.body_frame
+        T = self.static_tree.lookup(body, frame) if frame else None
+        if T is None and frame and self._tf_topics[1]:
+            T = self.tree_at(t_ns).lookup(body, frame, t_ns)
+        if T is not None:
+            R = ros_to_uwfuse(np.asarray(T), "dvl", body, frame)[:3, :3]
+        else:
+            frd = is_frd(frame)
+            R = np.eye(3) if frd else np.diag([1.0, -1.0, -1.0])
+            self.src.warnings.add(
+                "dvl_frame_by_name",
+                frame,
+                f"{self.src.path}: no transform chain from body frame '{body}' to DVL frame "
+                f"'{frame}'; its velocity read as {'FRD' if frd else 'FLU (REP 103)'} body axes",
+            )
+        self._axes[frame] = R
+        return R
 
     def mount(self, kind: str) -> Mount:
         """The ``kind`` ("camera" / "sonar") sensor's mount, resolved once."""

@@ -14,6 +14,11 @@
   velocity in FLU (REP 103) → FRD: ``v_frd = B · v_flu`` (a ``frame_id`` ending ``_frd``:
   FRD already); ``twist.covariance[0] < 0`` or a non-finite velocity is a sample without
   bottom lock (``valid`` 0).
+- DVL: ``marine_acoustic_msgs/msg/Dvl`` ``velocity``, in the axes of its ``header.frame_id``
+  (z where the DVL points, x forward: a down-looking DVL's frame is FRD, an up-looking one's
+  FLU) → body FRD by ``R_frd_frame`` from the reader (:func:`dvl_from_dvl_msgs`); ``valid``
+  only for a bottom (ice) track (``velocity_mode`` 1, not water track) with ≥ 3 good beams
+  and a finite velocity (``velocity_covar`` −1 is "unknown", not invalid).
 - INS: ``nav_msgs/msg/Odometry`` ``pose.pose``, the body FLU in world ENU →
   ``p_ned = A · p_enu`` and ``R_ned_frd`` as for the Imu (a ``header.frame_id`` ending
   ``_ned``: NED/FRD already).
@@ -21,7 +26,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import numpy as np
@@ -32,10 +37,15 @@ from uwfuse.io.ros_messages import MALFORMED, stamp_ns
 FLUID_PRESSURE = "sensor_msgs/msg/FluidPressure"
 IMU = "sensor_msgs/msg/Imu"
 TWIST_COV = "geometry_msgs/msg/TwistWithCovarianceStamped"
+DVL = "marine_acoustic_msgs/msg/Dvl"
 ODOMETRY = "nav_msgs/msg/Odometry"
 
 #: heading variance (rad²) at or above which an Imu orientation carries no heading
 NO_HEADING_VAR = 1.0
+#: ``Dvl.velocity_mode`` of a bottom (here: ice) track; 2 is water track
+DVL_MODE_BOTTOM = 1
+#: fewest good beams of a 3-D DVL velocity
+MIN_GOOD_BEAMS = 3
 #: R_ned_enu: NED axes from ENU (north = y_enu, east = x_enu, down = −z_enu); its own inverse
 R_NED_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 #: R_flu_frd: FLU body axes from FRD; its own inverse
@@ -140,6 +150,36 @@ def dvl_from_twists(items: Iterable[tuple[int, Any]]) -> DvlSamples | None:
         t.append(row[0])
         v.append(row[1] if frd else R_FLU_FRD @ row[1])
         ok.append(bool(good))
+    return _dvl_samples(t, v, ok)
+
+
+def dvl_from_dvl_msgs(
+    items: Iterable[tuple[int, Any]], axes: Callable[[str, int], np.ndarray]
+) -> DvlSamples | None:
+    """(log_time, marine_acoustic_msgs Dvl) → body FRD velocities (m/s) with their lock.
+
+    ``axes(frame_id, stamp_ns)`` is ``R_frd_frame`` (3×3), taking a vector in the message's
+    frame into the body FRD. Only rotated: the lever arm's ω × r (the DVL's offset from the
+    body origin while the body turns) is neglected."""
+    t, v, ok = [], [], []
+    for log_t, m in items:
+        try:
+            vel = m.velocity
+            row = (stamp_ns(m, log_t), np.array([vel.x, vel.y, vel.z], dtype=float))
+            mode, beams = int(m.velocity_mode), int(m.num_good_beams)
+            frame = str(m.header.frame_id)
+        except MALFORMED:
+            continue
+        finite = bool(np.isfinite(row[1]).all())
+        good = finite and mode == DVL_MODE_BOTTOM and beams >= MIN_GOOD_BEAMS
+        t.append(row[0])
+        v.append(np.asarray(axes(frame, row[0]), float) @ row[1] if finite else row[1])
+        ok.append(good)
+    return _dvl_samples(t, v, ok)
+
+
+def _dvl_samples(t: list[int], v: list[np.ndarray], ok: list[bool]) -> DvlSamples | None:
+    """Stamp-ordered samples, the first of repeated stamps; NaN velocity where not valid."""
     if not t:
         return None
     order, keep = _first_per_stamp(t)

@@ -12,7 +12,8 @@ Topics are found by message type (payloads decoded in :mod:`uwfuse.io.ros_messag
 - ground truth: ``geometry_msgs/msg/PoseStamped`` (body FRD in world NED).
 - navigation (optional, :mod:`uwfuse.io.nav_messages`): depth from
   ``sensor_msgs/msg/FluidPressure``, attitude from ``sensor_msgs/msg/Imu``, DVL velocity
-  from ``geometry_msgs/msg/TwistWithCovarianceStamped``, the INS solution from
+  from ``geometry_msgs/msg/TwistWithCovarianceStamped`` or ``marine_acoustic_msgs/msg/Dvl``
+  (its axes from the transform trees), the INS solution from
   ``nav_msgs/msg/Odometry``; of several
   topics of one kind, the one with the most messages.
 
@@ -392,8 +393,10 @@ class RosLogSource(McapChannels):
         """The depth, attitude, DVL and INS samples of the file's navigation topics (None where
         it has none), frames converted (:mod:`uwfuse.io.nav_messages`)."""
         from uwfuse.io.nav_messages import (
+            DVL,
             attitude_from_imu,
             depth_from_pressures,
+            dvl_from_dvl_msgs,
             dvl_from_twists,
             ins_from_odometry,
         )
@@ -409,7 +412,11 @@ class RosLogSource(McapChannels):
             )
         if self.attitude_topic is not None:
             a = attitude_from_imu(self._iter_raw(self.attitude_topic), c.imu_frames)
-        v = None if self.dvl_topic is None else dvl_from_twists(self._iter_raw(self.dvl_topic))
+        v, dvl = None, self.dvl_topic
+        if dvl is not None and self._schema_name(self._cid(dvl)) == DVL:
+            v = dvl_from_dvl_msgs(self._iter_raw(dvl), self.mounts.velocity_axes)
+        elif dvl is not None:
+            v = dvl_from_twists(self._iter_raw(dvl))
         i = None if self.ins_topic is None else ins_from_odometry(self._iter_raw(self.ins_topic))
         return NavInputs(d, a, v, i)
 

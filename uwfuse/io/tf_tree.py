@@ -44,7 +44,8 @@ def looks_optical(frame: str) -> bool:
 
 def ros_to_uwfuse(T_ros: np.ndarray, kind: str, body_frame: str, sensor_frame: str) -> np.ndarray:
     """A sensor mount composed in ROS conventions (pose of ``sensor_frame`` in ``body_frame``)
-    → uwfuse's ``T_body_sensor`` (body FRD; camera optical, sonar FRD). ``kind``: camera/sonar."""
+    → uwfuse's ``T_body_sensor`` (body FRD; camera optical, sonar FRD). ``kind``: camera/sonar;
+    any other keeps the sensor frame's own axes (``S = I``: a DVL's velocity frame)."""
     left = FLIP if not is_frd(body_frame) else np.eye(4)
     right = FLIP if kind == "sonar" and not is_frd(sensor_frame) else np.eye(4)
     return left @ np.asarray(T_ros, dtype=float) @ right

@@ -28,7 +28,7 @@ class Warnings:
     ``reordered_timestamps``, ``outlier_timestamp``, ``oversized_frames``, ``gaps``,
     ``sonar_geometry_changes``, ``mcap_truncated``, ``mcap_corrupt_chunks``,
     ``mcap_corrupt_summary``, ``mcap_oversized_chunks``, ``assumed_mounts``,
-    ``camera_frame_not_optical``, ``mount_disagrees_with_tf``.
+    ``camera_frame_not_optical``, ``mount_disagrees_with_tf``, ``dvl_frame_by_name``.
     """
 
     def __init__(self) -> None:
