@@ -106,6 +106,34 @@ def refuse_dive(dive: Path, run: Path) -> dict:
     return {"rows": rows, "seconds": time.perf_counter() - t}
 
 
+COLUMNS = (
+    "fused",
+    "ins",
+    "sonar+camera+depth+attitude",
+    "camera+depth+attitude",
+    "sonar+depth+attitude",
+    "sonar+camera",
+    "camera",
+    "sonar",
+)
+
+
+def markdown(table: dict) -> str:
+    """Drift % (heading error °) per dive and run, the fused run's max |dz|."""
+    names = {"camera": ("camera", "camera_only"), "sonar": ("sonar", "sonar_only")}
+    head = "| dive | " + " | ".join(COLUMNS) + " | fused max dz |"
+    out = [head, "|" + " --- |" * (len(COLUMNS) + 2)]
+    for dive, r in table.items():
+        cells = []
+        for c in COLUMNS:
+            row = next((r["rows"][k] for k in names.get(c, (c,)) if k in r["rows"]), None)
+            txt = "" if row is None else f"{row['drift_pct']:.3f} ({row['heading_deg']:.2f}°)"
+            cells.append(txt)
+        dz = r["rows"]["fused"].get("dz_max_m")
+        out.append(f"| {dive} | " + " | ".join(cells) + f" | {dz:.3f} m |")
+    return "\n".join(out)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=60.0)
@@ -139,10 +167,13 @@ def main() -> None:
             print(f"\n{name} ({r['seconds']:.0f} s)")
             for k, v in r["rows"].items():
                 sz = "" if v.get("sz_max_m") is None else f"{v['sz_max_m']:9.4f}"
-                print(f"  {k:30s} {v['drift_pct']:8.3f} %  {v['heading_deg']:7.3f}°"
-                      f"  |dz| {v.get('dz_max_m', float('nan')):7.4f} m  σz {sz}")
+                print(
+                    f"  {k:30s} {v['drift_pct']:8.3f} %  {v['heading_deg']:7.3f}°"
+                    f"  |dz| {v.get('dz_max_m', float('nan')):7.4f} m  σz {sz}"
+                )
     kind = "_refused" if a.refuse else ""
     (a.out / f"table{a.tag}{kind}.json").write_text(json.dumps(table, indent=1))
+    print("\n" + markdown(table))
     print("\ncheck                                        dive        value")
     for name, r in table.items():
         rows = r["rows"]
