@@ -192,3 +192,30 @@ def test_unreadable_dive_fails_alone_and_rerun_resumes(local_campaign, dives, cl
     assert_same_dives(local_campaign, out, ["dive0", "dive2"])
     index = (out / "index.html").read_text()
     assert 'href="dive2/report.html"' in index and 'href="unreadable/report.html"' not in index
+
+
+def test_local_cluster_workers_keep_glibc_malloc_defaults():
+    """``--cluster local:N``: Dask's nanny would start each worker with
+    ``MALLOC_TRIM_THRESHOLD_=65536`` (sonar windows twice as slow); ours have it unset, their
+    profiler off, OpenCV at one thread, and a campaign runs two dives per worker thread."""
+    import os
+
+    from uwfuse.cluster import DIVES_PER_THREAD, open_backend
+
+    def worker_state():
+        import cv2
+        import dask
+
+        env = os.environ.get
+        profile = dask.config.get("distributed.worker.profile.enabled")
+        return (env("MALLOC_TRIM_THRESHOLD_"), env("OMP_NUM_THREADS"), profile, cv2.getNumThreads())
+
+    with open_backend(cluster="local:2", worker_memory="1GiB") as be:
+        states = be.client.run(worker_state)
+        assert be.slots == DIVES_PER_THREAD * 2 == 4
+    assert sorted(states.values()) == [(None, "1", False, 1)] * 2
+    with distributed.LocalCluster(n_workers=1, processes=True, dashboard_address=":0") as lc:
+        with distributed.Client(lc) as c:  # Dask's own default, which the test would miss
+            assert list(c.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_")).values()) == [
+                "65536"
+            ]

@@ -126,8 +126,8 @@ def run_campaign(
     keep_complete: bool = True,
 ) -> CampaignResult:
     """Every dive of ``inputs`` into ``out_dir/<name>`` on ``pool`` (None: each dive on this
-    process alone), ``slots`` dives at a time (the pool's parallel jobs; dives wait on
-    their jobs most of the time). Complete run folders are kept; the others are run, with
+    process alone), ``slots`` dives at a time (:attr:`~uwfuse.cluster.Backend.slots`; dives
+    wait on their jobs most of the time). Complete run folders are kept; the others are run, with
     their estimate checkpoints resumed (``keep_complete`` False: every dive is run again).
     ``run``: the per-dive function (default :func:`uwfuse.pipeline.run_mission`). Dives come
     back in input order."""

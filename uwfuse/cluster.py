@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import resource
 from collections.abc import Iterator
 from concurrent.futures import Executor
@@ -26,6 +27,24 @@ try:  # the plugin's base class, when Dask is installed (pickled by reference to
     from distributed.diagnostics.plugin import WorkerPlugin
 except ImportError:  # pragma: no cover - the local backend needs none of this
     WorkerPlugin = object  # type: ignore[misc,assignment]
+
+
+#: Dask settings for the workers of ``--cluster local:N``. Dask's nanny starts its workers
+#: with ``MALLOC_TRIM_THRESHOLD_=65536``, which turns off glibc's adaptive mmap threshold: each
+#: large temporary array is then mapped and unmapped afresh, and a sonar window takes twice
+#: as long (7.6 s against 4.0 s, a camera window 6.2 against 5.0). None unsets it (glibc's
+#: default); the worker's statistical profiler (about 9 % of a window) is off.
+LOCAL_WORKER_CONFIG = {
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    "distributed.worker.profile.enabled": False,
+}
+
+
+#: dives a campaign runs at once per worker thread: a dive's own stages between its jobs
+#: (planning, writing the estimates, evaluation, export) leave its workers idle, which a
+#: second dive's jobs fill (4 × 20 s dives on LocalCluster(2): 63.7 s one dive a thread,
+#: 54.7 s two)
+DIVES_PER_THREAD = 2
 
 
 class OpenCVThreads(WorkerPlugin):
@@ -42,8 +61,8 @@ class OpenCVThreads(WorkerPlugin):
 
 @dataclass(frozen=True)
 class Backend:
-    """An executor and how many jobs it runs at once (``slots``); ``client`` is the Dask
-    client, or None for local processes."""
+    """An executor and how many dives a campaign runs on it at once (``slots``); ``client`` is
+    the Dask client, or None for local processes."""
 
     executor: Executor
     slots: int
@@ -68,10 +87,11 @@ def require_distributed() -> None:
 
 def dask_backend(client: Any) -> Backend:
     """A :class:`Backend` on a connected ``distributed.Client``: :class:`OpenCVThreads`
-    registered, jobs submitted impure (each one runs), slots = the workers' threads."""
+    registered, jobs submitted impure (each one runs), slots = :data:`DIVES_PER_THREAD` × the
+    workers' threads."""
     client.register_plugin(OpenCVThreads())
-    slots = sum(w["nthreads"] for w in client.scheduler_info()["workers"].values())
-    return Backend(client.get_executor(pure=False), max(slots, 1), client)
+    threads = sum(w["nthreads"] for w in client.scheduler_info()["workers"].values())
+    return Backend(client.get_executor(pure=False), DIVES_PER_THREAD * max(threads, 1), client)
 
 
 @contextlib.contextmanager
@@ -90,14 +110,19 @@ def open_backend(
     if scheduler is None and cluster is None:
         from uwfuse.estimate.pool import executor
 
-        with executor(workers) as ex:
-            yield Backend(ex, workers)
+        with executor(workers) as ex:  # one process alone runs one dive at a time
+            yield Backend(ex, DIVES_PER_THREAD * workers if workers > 1 else 1)
         return
     require_distributed()
+    import dask
     from distributed import Client, LocalCluster
 
     with contextlib.ExitStack() as stack:
         if cluster is not None:
+            stack.enter_context(dask.config.set(LOCAL_WORKER_CONFIG))
+            # the nanny leaves its pre-spawn variables in this process's environment (a
+            # Dask cluster started here before would hand the threshold on to ours)
+            stack.enter_context(_unset_env("MALLOC_TRIM_THRESHOLD_"))
             lc = LocalCluster(
                 n_workers=parse_cluster(cluster), threads_per_worker=1, processes=True,
                 memory_limit=worker_memory or "auto", host="127.0.0.1", dashboard_address=":0",
@@ -108,6 +133,17 @@ def open_backend(
         else:
             client = stack.enter_context(Client(scheduler))
         yield dask_backend(client)
+
+
+@contextlib.contextmanager
+def _unset_env(name: str) -> Iterator[None]:
+    """``name`` absent from ``os.environ`` inside the block, restored after."""
+    old = os.environ.pop(name, None)
+    try:
+        yield
+    finally:
+        if old is not None:
+            os.environ[name] = old
 
 
 def peak_rss_bytes() -> int:
