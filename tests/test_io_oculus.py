@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from tests.helpers.data import data_path
+from tests.helpers.data import data_path, shared_data_exists, shared_data_path
 from uwfuse.cli.main import cli
 from uwfuse.errors import InputError
 from uwfuse.estimate.config import EstimateConfig, SonarConfig
@@ -123,8 +123,26 @@ def test_fixture_decodes_to_the_reference_polar_image():
         assert p.bearings_cdeg[0] == -3000 and p.bearings_cdeg[-1] == 3000
         assert p.frequency_hz == pytest.approx(2.1e6, rel=1e-3)
         assert p.speed_of_sound_mps == pytest.approx(1490.66, abs=0.01)
-    one = scan_raw(_data("one_ping_8bit.raw"))
-    assert len(one) == 1 and one[0].ping_id == pings[0].ping_id
+
+
+#: a file of one ping: the recording's first message, and liboculus's own one-ping file where
+#: ../shared/data has it (byte-identical to that message)
+ONE_PING = ["first_of_three"] + (
+    ["liboculus_one_ping"] if shared_data_exists("oculus_pings", "one_ping_8bit.raw") else []
+)
+
+
+@pytest.mark.parametrize("source", ONE_PING)
+def test_a_one_ping_file_scans_to_that_ping(tmp_path, source):
+    first = scan_raw(_data(THREE))[0]
+    if source == "first_of_three":
+        path = tmp_path / "one.raw"
+        path.write_bytes(_data(THREE).read_bytes()[:PING_BYTES])
+    else:
+        path = shared_data_path("oculus_pings", "one_ping_8bit.raw")
+    one = scan_raw(path)
+    assert len(one) == 1 and one[0].ping_id == first.ping_id == 415323
+    assert one[0].offset == 0 and one[0].packet_size == PING_BYTES
 
 
 def test_folder_geometry_is_the_pings_own(tmp_path):
