@@ -151,7 +151,7 @@ def run_sets(fused: tuple[str, ...]) -> dict[str, tuple[str, ...]]:
     from uwfuse.io.nav_inputs import NAV_SENSORS
 
     sets = {"fused": fused, **BASELINES}
-    absolute = tuple(s for s in fused if s in NAV_SENSORS and s in ("depth", "attitude"))
+    absolute = tuple(s for s in fused if s in ("depth", "attitude"))
     if any(s in NAV_SENSORS for s in fused):
         pairs = [("sonar", "camera")]
         if absolute:

@@ -215,18 +215,15 @@ def _sonar_in_lock(sonar, nav: NavInputs, cfg: FuseConfig) -> tuple[np.ndarray, 
     return ks, v
 
 
-def sonar_scale_from_dvl(sonar, nav: NavInputs | None, cfg: FuseConfig) -> float | None:
+def sonar_scale_from_dvl(sonar, ks: np.ndarray, v_xy: np.ndarray) -> float | None:
     """The factor the sonar's horizontal steps are short by against the DVL: the median over
-    the sonar pairs with motion (≥ 1 cm, inliers > 0) inside the DVL's lock (interpolated at
-    the pair's midpoint, as the factors) of |v_xy| Δt / |Δxy_sonar|; None with fewer than
-    :data:`MIN_SCALE_PAIRS` such pairs or no DVL."""
-    if nav is None or nav.dvl is None or not len(sonar):
-        return None
-    ks, v = _sonar_in_lock(sonar, nav, cfg)
+    the sonar pairs ``ks`` inside the DVL's lock with motion (≥ 1 cm, inliers > 0) of
+    |v_xy| Δt / |Δxy_sonar|, ``v_xy`` (M, 2) m/s the DVL's velocity at each pair's midpoint
+    (interpolated as the factors); None with fewer than :data:`MIN_SCALE_PAIRS` such pairs."""
     if not len(ks):
         return None
     t0, t1 = np.asarray(sonar.t0, float), np.asarray(sonar.t1, float)
-    d_dvl = np.linalg.norm(v, axis=1) * (t1[ks] - t0[ks])
+    d_dvl = np.linalg.norm(v_xy, axis=1) * (t1[ks] - t0[ks])
     d_son = np.linalg.norm(np.asarray(sonar.dxy_m, float)[ks], axis=1)
     ok = np.isfinite(d_son) & (d_son >= 0.01) & (np.asarray(sonar.inliers)[ks] > 0)
     if ok.sum() < MIN_SCALE_PAIRS:
@@ -237,11 +234,13 @@ def sonar_scale_from_dvl(sonar, nav: NavInputs | None, cfg: FuseConfig) -> float
 def sonar_scaled_outside_lock(sonar, nav: NavInputs | None, cfg: FuseConfig):
     """``sonar`` with the horizontal steps of its pairs outside the DVL's lock multiplied by
     :func:`sonar_scale_from_dvl` (those inside stay as measured: there the DVL's own factors
-    hold its scale); ``sonar`` itself without a scale."""
-    k = sonar_scale_from_dvl(sonar, nav, cfg)
-    if k is None or nav is None:
+    hold its scale); ``sonar`` itself without a DVL or a scale."""
+    if nav is None or nav.dvl is None or not len(sonar):
         return sonar
-    inside, _ = _sonar_in_lock(sonar, nav, cfg)
+    inside, v_xy = _sonar_in_lock(sonar, nav, cfg)
+    k = sonar_scale_from_dvl(sonar, inside, v_xy)
+    if k is None:
+        return sonar
     mult = np.full(len(sonar), k)
     mult[inside] = 1.0
     return dataclasses.replace(sonar, dxy_m=np.asarray(sonar.dxy_m) * mult[:, None])

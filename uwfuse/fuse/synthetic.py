@@ -169,8 +169,8 @@ def survey_navigation(
     v = interp(tv, v_body) + rng.normal(0, 0.003, (len(tv), 3))
     dvl = DvlSamples(tv_ns, np.where(lock[:, None], v, np.nan), lock)
     ti, ti_ns = at(10.0)
-    drift = np.radians(10.0 / 3600.0) * ti
-    ins_rpy = interp(ti, np.unwrap(rpy, axis=0)) + np.column_stack([0 * ti, 0 * ti, drift])
+    ins_rpy = interp(ti, np.unwrap(rpy, axis=0))
+    ins_rpy[:, 2] += np.radians(10.0 / 3600.0) * ti  # the gyro's heading drift
     walk = np.cumsum(rng.normal(0, 0.003 * 0.1, (len(ti), 3)), axis=0)
     ins = InsSamples(ti_ns, interp(ti, p) + walk, ins_rpy)
     return NavInputs(depth, attitude, dvl, ins)
