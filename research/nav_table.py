@@ -30,23 +30,22 @@ SCENARIOS = ("nominal", "turns", "dropouts", "dvl_outages")
 PRIOR_KEYS = ("x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
 
 
-def heading_error_deg(traj_csv: Path, gt_csv: Path) -> float:
-    """|yaw error| at the trajectory's last node against the ground truth there, deg."""
-    tr, gt = read_trajectory(traj_csv), read_trajectory(gt_csv)
-    i = int(np.clip(np.searchsorted(gt.t_ns, tr.t_ns[-1]), 0, len(gt.t_ns) - 1))
-    d = np.degrees(tr.orientations_rpy[-1, 2] - gt.orientations_rpy[i, 2])
-    return float(abs((d + 180.0) % 360.0 - 180.0))
-
-
-def depth_stats(tr, gt) -> dict:
-    """Max |z error| (m) over the dive and the max world-z σ (m, None without covariances)."""
+def row(tr, gt) -> dict:
+    """One run against the ground truth, associated as ``run`` evaluates it: final drift (%
+    of the path, unaligned), |yaw error| at the last node (deg), max |z error| (m) and max
+    world-z σ (m, None without covariances)."""
+    from uwfuse.evaluate.metrics import drift
     from uwfuse.evaluate.summary import associate_for_evaluation
 
     e, g, _ = associate_for_evaluation(tr, gt)
-    out = {"dz_max_m": float(np.abs(e.positions_xyz[:, 2] - g.positions_xyz[:, 2]).max())}
+    d = np.degrees(e.orientations_rpy[-1, 2] - g.orientations_rpy[-1, 2])
     P = e.position_cov_world
-    out["sz_max_m"] = None if P is None else float(np.sqrt(P[:, 2, 2].max()))
-    return out
+    return {
+        "drift_pct": drift(e, g)["final_pct"],
+        "heading_deg": float(abs((d + 180.0) % 360.0 - 180.0)),
+        "dz_max_m": float(np.abs(e.positions_xyz[:, 2] - g.positions_xyz[:, 2]).max()),
+        "sz_max_m": None if P is None else float(np.sqrt(P[:, 2, 2].max())),
+    }
 
 
 def run_dive(dive: Path, run: Path, workers: int, config: Path | None, keep: bool) -> dict:
@@ -56,17 +55,12 @@ def run_dive(dive: Path, run: Path, workers: int, config: Path | None, keep: boo
             shutil.rmtree(run)
         run_mission(dive, run, config_path=config, workers=workers)
     m = json.loads((run / "metrics.json").read_text())
+    gt = read_trajectory(dive / "ground_truth.csv")
     rows = {}
-    for name, v in m["trajectories"].items():
+    for name in m["trajectories"]:
         base = run if name == "fused" else run / "baselines" / name.removesuffix("_only")
         csv = base / "trajectory.csv"
-        rows[name] = {
-            "drift_pct": v["evaluation"]["drift"]["final_pct"],
-            "heading_deg": heading_error_deg(csv, dive / "ground_truth.csv"),
-            **depth_stats(
-                read_trajectory(csv, cov_path_for(csv)), read_trajectory(dive / "ground_truth.csv")
-            ),
-        }
+        rows[name] = row(read_trajectory(csv, cov_path_for(csv)), gt)
     return {"rows": rows, "seconds": time.perf_counter() - t}
 
 
@@ -74,8 +68,6 @@ def refuse_dive(dive: Path, run: Path) -> dict:
     """The run's rows re-fused in this process from its ``estimates/`` (every set ``run``
     fuses, start pose known, and the INS baseline): after a change to ``fuse`` only."""
     from uwfuse.evaluate.ins_baseline import ins_trajectory
-    from uwfuse.evaluate.metrics import drift
-    from uwfuse.evaluate.summary import associate_for_evaluation
     from uwfuse.fuse import fuse_estimates
     from uwfuse.fuse.config import FuseConfig
     from uwfuse.fuse.pipeline import read_estimates_dir, read_navigation
@@ -94,15 +86,7 @@ def refuse_dive(dive: Path, run: Path) -> dict:
         trajs[name] = fuse_estimates(sonar, camera, cfg, sensors=sensors, nav=nav).trajectory
     if nav.ins is not None:
         trajs["ins"] = ins_trajectory(nav.ins, trajs["fused"].t_ns)
-    rows = {}
-    for name, tr in trajs.items():
-        e, g, _ = associate_for_evaluation(tr, gt)
-        d = np.degrees(e.orientations_rpy[-1, 2] - g.orientations_rpy[-1, 2])
-        rows[name] = {
-            "drift_pct": drift(e, g)["final_pct"],
-            "heading_deg": float(abs((d + 180.0) % 360.0 - 180.0)),
-            **depth_stats(tr, gt),
-        }
+    rows = {name: row(tr, gt) for name, tr in trajs.items()}
     return {"rows": rows, "seconds": time.perf_counter() - t}
 
 
