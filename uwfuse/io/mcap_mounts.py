@@ -101,15 +101,7 @@ class McapMounts:
             return None, frame, f"the log has no {TF_MESSAGE} topic"
         if frame is None:
             return None, frame, f"the {kind} messages have an empty header.frame_id"
-        T = self.static_tree.lookup(body, frame)
-        via = " ".join(static) or "/tf_static"
-        if T is None and dynamic and t is not None:
-            tree = self.tree_at(t)
-            T = tree.lookup(body, frame, t)
-            via = f"{' '.join(dynamic)} at {t / 1e9:.3f} s"
-            edges = tree.edges()
-        else:
-            edges = self.static_tree.edges()
+        T, via, edges = self._chain(frame, t)
         if T is None:
             bad = self.static_tree.bad
             why = (
@@ -126,6 +118,22 @@ class McapMounts:
             )
         T_uw = ros_to_uwfuse(np.asarray(T), kind, body, frame)
         return Mount(T_uw, f"{via} {body}→{frame}"), frame, ""
+
+    def _chain(self, frame: str, t: int | None) -> tuple[Any, str, Any]:
+        """(T_body_frame in ROS conventions or None, the topics it came from, the edges of the
+        tree looked in): the static topics' chain from ``[input] body_frame`` to ``frame``,
+        else /tf's around ``t`` ns."""
+        static, dynamic = self._tf_topics
+        body = self.src.cfg.body_frame
+        T = self.static_tree.lookup(body, frame)
+        if T is None and dynamic and t is not None:
+            tree = self.tree_at(t)
+            return (
+                tree.lookup(body, frame, t),
+                f"{' '.join(dynamic)} at {t / 1e9:.3f} s",
+                tree.edges(),
+            )
+        return T, " ".join(static) or "/tf_static", self.static_tree.edges()
 
     def _from_tf_static(self, kind: str) -> Mount | None:
         """The ``kind`` sensor's mount from the static topics alone (None: no static topic or
@@ -150,9 +158,7 @@ class McapMounts:
         if frame in self._axes:
             return self._axes[frame]
         body = self.src.cfg.body_frame
-        T = self.static_tree.lookup(body, frame) if frame else None
-        if T is None and frame and self._tf_topics[1]:
-            T = self.tree_at(t_ns).lookup(body, frame, t_ns)
+        T = self._chain(frame, t_ns)[0] if frame else None
         if T is not None:
             R = ros_to_uwfuse(np.asarray(T), "dvl", body, frame)[:3, :3]
         else:
