@@ -51,9 +51,11 @@ SONAR_NAV_XFAIL = (
 #: solution the simulator also writes are left out: their consistency is not measured yet)
 FUSED_SENSORS = "sonar,camera,depth,attitude"
 FUSED_XFAIL = (
-    "fused with depth and attitude overconfident: mean final NEES 7.56, 10/12 inside 3σ "
-    "(the same dives without them, sonar+camera: 1.99, 12/12); the absolute roll/pitch and "
-    "depth remove the covariance that the camera's and sonar's too-small variances hid"
+    "fused with depth and attitude overconfident: mean final NEES 15.9, 6/12 inside 3σ "
+    "(the same dives without them, sonar+camera: 1.96, 12/12); the absolute roll/pitch and "
+    "depth remove the covariance that the camera's and sonar's too-small variances hid "
+    "(7.56, 10/12 while the tracker left a weak camera pair, with Eq. 13's wide variance, "
+    "at the end of each re-detect cycle)"
 )
 
 

@@ -77,7 +77,10 @@ def test_every_output_exists_and_parses(run_dir):
                 self.srcs.append(dict(attrs)["src"])
 
     p = Imgs()
-    p.feed((run_dir / "report.html").read_text())
+    page = (run_dir / "report.html").read_text()
+    p.feed(page)
+    # the page names the run folder, not the staging folder it was built in
+    assert "<h1>uwfuse report: sample</h1>" in page and ".partial" not in page
     assert len(p.srcs) >= len(figures) and all(
         s.startswith("data:image/png;base64,") for s in p.srcs
     )
@@ -118,6 +121,22 @@ def test_report_regenerates_from_the_run_folder(run_dir, tmp_path):
 def test_existing_run_folder_needs_overwrite(run_dir):
     r = CliRunner().invoke(cli, ["run", str(SAMPLE), "-o", str(run_dir)])
     assert r.exit_code == 1 and "--overwrite" in r.stderr
+
+
+def test_camera_tracker_re_detects_before_the_inlier_threshold(run_dir):
+    """The tracker tops its corners up before the next pair can fall below the fusion's
+    inlier threshold, so the sample has no weak camera pair and no camera outage window
+    (re-detecting only once below 200 left 7 pairs at 195–199 inliers, 7 "outages")."""
+    from uwfuse.evaluate.sensors import stream_summary
+    from uwfuse.report.rundir import load_run
+
+    data = load_run(run_dir)
+    cam = data.camera
+    s = stream_summary(cam.t0, cam.t1, cam.inliers, data.inlier_threshold)
+    print(f"camera inliers min {np.min(cam.inliers)}, weak pairs {s['weak_pairs']}")
+    assert data.inlier_threshold == 200
+    assert s["weak_pairs"] == 0 and s["outage_windows"] == 0 and s["failed_pairs"] == 0
+    assert np.min(cam.inliers) >= 200 and np.max(cam.inliers) > 350  # re-detects, not saturated
 
 
 def test_camera_direction_agrees_with_the_fused_lens_motion(run_dir):

@@ -392,7 +392,7 @@ def _run_into(
     }
     write_text(run_dir / "manifest.json", json.dumps(json_safe(manifest), indent=2) + "\n")
     t = time.perf_counter()
-    write_report_on(run_dir, pool)
+    write_report_on(run_dir, pool, output_root)
     timings["report"] = time.perf_counter() - t
     # again, now that timings (the manifest's stage_timings) holds the report's too
     write_text(run_dir / "manifest.json", json.dumps(json_safe(manifest), indent=2) + "\n")

@@ -45,16 +45,18 @@ def fuse_all(
     return dict(zip(runs, done, strict=True))
 
 
-def report_job(run_dir: str) -> str:
-    """:func:`~uwfuse.report.write_report` of a run folder (a path); returns report.html's."""
+def report_job(run_dir: str, shown_as: str | None = None) -> str:
+    """:func:`~uwfuse.report.write_report` of a run folder (a path), the page naming
+    ``shown_as``; returns report.html's path."""
     from uwfuse.report import write_report
 
-    return str(write_report(run_dir))
+    return str(write_report(run_dir, shown_as=shown_as))
 
 
-def write_report_on(run_dir: str | Path, pool: Executor | None) -> None:
-    """The run folder's report, in this process when ``pool`` is None, else as a job on it."""
+def write_report_on(run_dir: str | Path, pool: Executor | None, shown_as: str | Path) -> None:
+    """The report of the run folder ``run_dir`` (staging, renamed ``shown_as`` after), in this
+    process when ``pool`` is None, else as a job on it."""
     if pool is None:
-        report_job(str(run_dir))
+        report_job(str(run_dir), str(shown_as))
     else:
-        pool.submit(report_job, str(run_dir)).result()
+        pool.submit(report_job, str(run_dir), str(shown_as)).result()

@@ -1,25 +1,25 @@
 """Camera frame-to-frame motion (roll, pitch, yaw + unit translation): paper Sec. IV, Eq. 4,
 refs [12], [13].
 
-Each frame becomes a tracking image (:mod:`uwfuse.estimate.camera_image`). Corners
-(Shi–Tomasi) are tracked from frame to frame with pyramidal LK and a forward–backward check
-(:mod:`uwfuse.estimate.tracking`); tracks are kept and corners re-detected only
-when fewer than ``REDETECT_BELOW`` survive (and at every ``reset_period_s`` boundary of stream
-time, which makes the result independent of how ``--workers`` split the stream). Where LK
-keeps less than ``RETRACK_BELOW`` of the tracks (a flow beyond its pyramid's reach: a low
-frame rate, a fast turn), they are tracked again from a guess out of descriptor matches
-(:func:`~uwfuse.estimate.tracking.guess_flow`). Per pair, the
-tracked points are undistorted to normalised coordinates, Nistér's 5-point algorithm runs in
-RANSAC (``cv2.findEssentialMat``; OpenCV's USAC "accurate" variant: 5-point minimal
-samples plus local optimisation, which on rendered pairs halves the rotation error of plain
-RANSAC) and ``cv2.recoverPose`` picks the (R, t) with points in front of both cameras. (R, t)
-is refined on the Sampson error (:mod:`uwfuse.estimate.essential`); the direction written is a
-chord's over up to ``DIRECTION_BASELINE_S`` of stream time, and the pair's rotation is refined
-once more with its direction held at the chord's: the pair's own direction is noisy at video rates
-and its rotation absorbs that noise (roll for sway). The chord is the one centred on the pair (the
-trailing chord of a pair up to half a baseline later, ``direction_centred``), so a pair's
-motion is final only that much later: :meth:`CameraTracker.step` hands out the pairs
-that are, :meth:`CameraTracker.flush` the rest.
+Each frame becomes a tracking image (:mod:`uwfuse.estimate.camera_image`). Corners (Shi–Tomasi)
+are tracked from frame to frame with pyramidal LK and a forward–backward check
+(:mod:`uwfuse.estimate.tracking`); tracks are kept and corners re-detected only when fewer than
+``REDETECT_BELOW`` would survive the next pair (and at every ``reset_period_s`` boundary of
+stream time, which makes the result independent of how ``--workers`` split the stream). Where LK
+keeps less than ``RETRACK_BELOW`` of the tracks (a flow beyond its pyramid's reach: a low frame
+rate, a fast turn), they are tracked again from a guess out of descriptor matches
+(:func:`~uwfuse.estimate.tracking.guess_flow`). Per pair, the tracked points are undistorted to
+normalised coordinates, Nistér's 5-point algorithm runs in RANSAC (``cv2.findEssentialMat``;
+OpenCV's USAC "accurate" variant: 5-point minimal samples plus local optimisation, which on
+rendered pairs halves the rotation error of plain RANSAC) and ``cv2.recoverPose`` picks the (R,
+t) with points in front of both cameras. (R, t) is refined on the Sampson error
+(:mod:`uwfuse.estimate.essential`); the direction written is a chord's over up to
+``DIRECTION_BASELINE_S`` of stream time, and the pair's rotation is refined once more with its
+direction held at the chord's: the pair's own direction is noisy at video rates and its rotation
+absorbs that noise (roll for sway). The chord is the one centred on the pair (the trailing chord
+of a pair up to half a baseline later, ``direction_centred``), so a pair's motion is final only
+that much later: :meth:`CameraTracker.step` hands out the pairs that are,
+:meth:`CameraTracker.flush` the rest.
 
 Signs: OpenCV's ``(R, t)`` maps points from camera-0 to camera-1 coordinates
 (``X1 = R X0 + t``): "points move". The camera's motion, the pose of camera 1 in camera 0, is the
@@ -65,8 +65,11 @@ from uwfuse.io.frames import CameraFrame, CameraInfo
 #: Shi–Tomasi corners and pyramidal LK of the camera tracker
 CORNERS = Corners()
 FLOW = Flow()
-#: re-detect corners when fewer tracks than this survive
+#: re-detect corners when fewer tracks than this would survive the next pair (the tracks
+#: now less ``REDETECT_LOSS_MARGIN`` times the last pair's loss): the inlier threshold's
+#: 200, so the last pair of a cycle stays above it
 REDETECT_BELOW = 200
+REDETECT_LOSS_MARGIN = 2.0
 #: track a pair again from descriptor matches (GUIDE) when LK keeps less than this fraction
 #: of the tracks offered
 RETRACK_BELOW = 0.5
@@ -168,6 +171,7 @@ class CameraTracker:
         #: column −1 is the latest frame
         self.hist = np.full((0, L + 1, 2), np.nan)
         self.nhist = self.hist.copy()  # the same, undistorted to normalised coordinates
+        self._last_loss = 0  # tracks the last pair lost (LK, forward-backward, RANSAC)
         self._bucket_prev: int | None = None
         self._break_chain()  # the pairs waiting are handed out by the next step() or flush()
 
@@ -210,11 +214,14 @@ class CameraTracker:
         if self.prev_t // self.period_ns != self._bucket_prev:
             # first pair of a new reset period: start from fresh corners on frame t0
             self.hist, self.nhist = self.hist[:0], self.nhist[:0]
+            self._last_loss = 0
             self._break_chain()
         self._bucket_prev = self.prev_t // self.period_ns
-        if len(self.hist) < REDETECT_BELOW:
+        if len(self.hist) - REDETECT_LOSS_MARGIN * self._last_loss < REDETECT_BELOW:
             self._detect(self.prev)
+        offered = len(self.hist)
         result = self._pair(self.prev, img, t0, t1)
+        self._last_loss = offered - len(self.hist)
         if result is not None:  # a failed pair (the chain before it is already handed out)
             self._ready.append(result)
         self.prev, self.prev_t = img, t1

@@ -105,9 +105,17 @@ def _unobserved(data: RunData) -> dict[str, list[str]]:
     return out | {f"{k}_only": v for k, v in out.items() if k != "fused"}
 
 
-def render_html(data: RunData, metrics: dict, figures: dict[str, Path], notes: list[str]) -> str:
-    """The report page as a string (figures read from ``figures`` and embedded)."""
-    run_name = data.run_dir.resolve().name
+def render_html(
+    data: RunData,
+    metrics: dict,
+    figures: dict[str, Path],
+    notes: list[str],
+    shown_as: Path | None = None,
+) -> str:
+    """The report page as a string (figures read from ``figures`` and embedded); the run
+    folder is named ``shown_as`` (default ``data.run_dir``)."""
+    folder = data.run_dir if shown_as is None else shown_as
+    run_name = folder.resolve().name
     now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
 
     def figs(*names: str) -> str:
@@ -115,7 +123,7 @@ def render_html(data: RunData, metrics: dict, figures: dict[str, Path], notes: l
 
     body = [
         f"<h1>uwfuse report: {E(run_name)}</h1>",
-        f'<p class="meta">Run folder <code>{E(str(data.run_dir))}</code> · generated {now} by '
+        f'<p class="meta">Run folder <code>{E(str(folder))}</code> · generated {now} by '
         f"uwfuse {E(__version__)} · world frame NED (x north, y east, z down), body FRD</p>",
         "<nav>" + "".join(f'<a href="#{i}">{E(t)}</a>' for i, t in SECTIONS) + "</nav>",
     ]
@@ -167,10 +175,13 @@ def render_html(data: RunData, metrics: dict, figures: dict[str, Path], notes: l
     )
 
 
-def write_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
+def write_report(
+    run_dir: str | Path, out: str | Path | None = None, shown_as: str | Path | None = None
+) -> Path:
     """Build ``report.html`` (default ``RUN_DIR/report.html``) and ``RUN_DIR/figures/*.png``
     from a run folder. Uses ``metrics.json`` if present, else computes the metrics (and says
-    so). Raises :class:`~uwfuse.errors.InputError` if ``run_dir`` is not a run folder."""
+    so). ``shown_as``: the folder the page names (``run`` builds in a staging folder renamed
+    after). Raises :class:`~uwfuse.errors.InputError` if ``run_dir`` is not a run folder."""
     from uwfuse.evaluate.summary import evaluate_run
     from uwfuse.io.atomic import write_text
     from uwfuse.report.figures import make_figures
@@ -183,6 +194,7 @@ def write_report(run_dir: str | Path, out: str | Path | None = None) -> Path:
         notes.append("metrics.json missing: metrics computed from the run folder for this report")
     figures = make_figures(data)
     path = Path(out) if out is not None else data.run_dir / "report.html"
-    write_text(path, render_html(data, metrics, figures, notes))
+    named = None if shown_as is None else Path(shown_as)
+    write_text(path, render_html(data, metrics, figures, notes, named))
     log.debug("report: %s (%d figures)", path, len(figures))
     return path
