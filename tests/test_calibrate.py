@@ -64,6 +64,39 @@ def test_fit_keeps_base_ratio_without_weak_pairs_and_fits_direction():
     assert 0.93 <= coverage(err, d.variance(step)) <= 0.97
 
 
+def test_direction_fit_finds_the_error_that_grows_with_the_turn():
+    """Pairs in fast turns err more across the step (a 1 mm floor plus 5 cm per radian
+    turned): the fit recovers the growth, and without it the model misses the turns' pairs
+    (fewer than 90 % inside) and widens for the straight ones (more than 96 % inside)."""
+    from uwfuse.fuse.config import NoiseConfig
+    from uwfuse.fuse.noise import camera_across_var
+
+    rng = np.random.default_rng(11)
+    m = 6000
+    step = rng.uniform(0.01, 0.05, m)
+    turn = np.where(rng.random(m) < 0.2, rng.uniform(0.01, 0.03, m), rng.uniform(0, 1e-3, m))
+    sd = np.sqrt(1e-6 + (0.05 * turn) ** 2)
+    err = rng.normal(size=(m, 2)) * sd[:, None]
+    d = fit_direction(err, step, turn)
+    print(d)
+    assert d.per_rad_m == pytest.approx(0.05 * 1.02, rel=0.15)
+    assert d.floor_m2 == pytest.approx(1e-6 * 1.02, rel=0.2)
+    fast = turn > 0.01
+    assert 0.93 <= coverage(err[fast], d.variance(step, turn)[fast]) <= 0.97
+    flat = fit_direction(err, step)
+    flat_fast = coverage(err[fast], flat.variance(step)[fast])
+    flat_slow = coverage(err[~fast], flat.variance(step)[~fast])
+    print(f"without the turn term: turning pairs {flat_fast:.3f}, straight {flat_slow:.3f}")
+    assert flat.per_rad_m == 0.0 and flat_fast < 0.9 and flat_slow > 0.96
+    # the fusion's variance is the fit's (below the along-track cap)
+    cfg = NoiseConfig(camera_direction_sd_deg=d.sd_deg, camera_across_var_min=d.floor_m2,
+                      camera_across_sd_per_rad_m=d.per_rad_m)  # fmt: skip
+    t = np.column_stack([step, np.zeros((m, 2))])
+    v = camera_across_var(t, np.full(m, 1.0), cfg, turn)
+    np.testing.assert_allclose(v, d.variance(step, turn), rtol=1e-12)
+    np.testing.assert_array_equal(camera_across_var(t, np.full(m, 1e-7), cfg, turn), 1e-7)
+
+
 CALIBRATION = [("nominal", 0), ("turns", 0), ("nominal", 1), ("turns", 1)]
 HELD_OUT = [("nominal", 100), ("turns", 101), ("nominal", 102), ("turns", 103)]
 

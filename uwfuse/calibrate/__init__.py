@@ -86,7 +86,7 @@ def model_variance(factor: str, e: PairErrors, cfg: NoiseConfig) -> np.ndarray:
         return noise.camera_rot_var(n, cfg)
     along = noise.camera_trans_var(n, cfg.sonar_trans_var_min, cfg)
     step = np.column_stack([e.step_m, np.zeros((len(n), 2))])
-    across = noise.camera_across_var(step, along, cfg)
+    across = noise.camera_across_var(step, along, cfg, e.turn_rad)
     return np.where(n >= cfg.inlier_threshold, across, along)
 
 
@@ -114,10 +114,11 @@ def fit_noise(errors: dict[str, PairErrors], base: NoiseConfig) -> tuple[NoiseCo
         new[f"{prefix}_max"], new[f"{prefix}_min"] = fit.var_max, fit.var_min
     e = errors["camera_dir"]
     robust = e.inliers >= thr
-    d = fit_direction(_metric_errors("camera_dir", e)[robust], e.step_m[robust])
+    d = fit_direction(_metric_errors("camera_dir", e)[robust], e.step_m[robust], e.turn_rad[robust])
     fits["camera_dir"] = d
     new["camera_direction_sd_deg"] = d.sd_deg
     new["camera_across_var_min"] = d.floor_m2
+    new["camera_across_sd_per_rad_m"] = d.per_rad_m
     # Eq. 13-14: a robust camera pair's translation is the robust sonar's scale times its
     # direction, so its variance along the step is the robust sonar's (the paper's 1e-4 both)
     new["camera_trans_mult_min"] = min(new["sonar_trans_var_min"], base.camera_trans_mult_max)

@@ -23,11 +23,13 @@ MIN_STEP_M = 1e-3
 @dataclass(frozen=True)
 class PairErrors:
     """Per-pair errors of one factor type: ``errors`` (M, k) in the factor's units, the
-    pair's ``inliers`` (M,) and the true step length ``step_m`` (M,)."""
+    pair's ``inliers`` (M,), the true step length ``step_m`` (M,) and the estimate's own
+    rotation angle ``turn_rad`` (M,; what the fusion knows of the pair's turn)."""
 
     errors: np.ndarray
     inliers: np.ndarray
     step_m: np.ndarray
+    turn_rad: np.ndarray
 
     @staticmethod
     def concat(parts: list[PairErrors]) -> PairErrors:
@@ -36,6 +38,7 @@ class PairErrors:
             np.concatenate([p.errors for p in parts]),
             np.concatenate([p.inliers for p in parts]),
             np.concatenate([p.step_m for p in parts]),
+            np.concatenate([p.turn_rad for p in parts]),
         )
 
 
@@ -75,9 +78,10 @@ def sonar_errors(sonar: SonarEstimates, gt: Trajectory) -> dict[str, PairErrors]
     ok = np.isfinite(e_xy).all(axis=1) & np.isfinite(e_yaw) & np.isfinite(T).all(axis=(1, 2))
     step = np.linalg.norm(T[:, :3, 3], axis=1)
     n = np.asarray(sonar.inliers, dtype=float)
+    turn = np.abs(dyaw)
     return {
-        "sonar_trans": PairErrors(e_xy[ok], n[ok], step[ok]),
-        "sonar_rot": PairErrors(e_yaw[ok, None], n[ok], step[ok]),
+        "sonar_trans": PairErrors(e_xy[ok], n[ok], step[ok], turn[ok]),
+        "sonar_rot": PairErrors(e_yaw[ok, None], n[ok], step[ok], turn[ok]),
     }
 
 
@@ -94,7 +98,9 @@ def camera_errors(
     T, drpy, u = T[ok], np.asarray(camera.drpy_rad)[ok], np.asarray(camera.u, dtype=float)[ok]
     n = np.asarray(camera.inliers, dtype=float)[ok]
     R_true = T[:, :3, :3]
-    e_rot = _rotvec(np.swapaxes(R_true, 1, 2) @ rpy_to_matrix_batch(drpy))
+    R_est = rpy_to_matrix_batch(drpy)
+    e_rot = _rotvec(np.swapaxes(R_true, 1, 2) @ R_est)
+    turn = np.linalg.norm(_rotvec(R_est), axis=1)
     p = np.zeros(3) if lever_arm_m is None else np.asarray(lever_arm_m, dtype=float)
     t_lens = T[:, :3, 3] - (p - R_true @ p)
     step = np.linalg.norm(t_lens, axis=1)
@@ -108,6 +114,6 @@ def camera_errors(
     um = u[moving] / np.linalg.norm(u[moving], axis=1)[:, None]
     e_dir = np.column_stack([np.einsum("ij,ij->i", um, e1), np.einsum("ij,ij->i", um, e2)])
     return {
-        "camera_rot": PairErrors(e_rot, n, step),
-        "camera_dir": PairErrors(e_dir, n[moving], step[moving]),
+        "camera_rot": PairErrors(e_rot, n, step, turn),
+        "camera_dir": PairErrors(e_dir, n[moving], step[moving], turn[moving]),
     }

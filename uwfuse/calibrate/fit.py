@@ -109,37 +109,58 @@ def coverage(errors: np.ndarray, variance: np.ndarray) -> float:
 
 @dataclass(frozen=True)
 class DirectionFit:
-    """The camera direction's across-track fit: variance ``max((|t|·tan σ)², floor)`` m² of a
-    step of |t| m (:func:`uwfuse.fuse.noise.camera_across_var`), Gaussian-equivalent."""
+    """The camera direction's across-track fit: variance ``max((|t|·tan σ)², floor) + (k·θ)²``
+    m² of a step of |t| m over a pair turning θ rad (:func:`uwfuse.fuse.noise.camera_across_var`),
+    Gaussian-equivalent; ``per_rad_m`` is k."""
 
     sd_deg: float
     floor_m2: float
     nu: float
     pairs: int
+    per_rad_m: float = 0.0
 
-    def variance(self, step_m: np.ndarray) -> np.ndarray:
+    def variance(self, step_m: np.ndarray, turn_rad: np.ndarray | None = None) -> np.ndarray:
         s = np.asarray(step_m, dtype=float) * np.tan(np.radians(self.sd_deg))
-        return np.maximum(s**2, self.floor_m2)
+        v = np.maximum(s**2, self.floor_m2)
+        if turn_rad is not None:
+            v = v + (self.per_rad_m * np.asarray(turn_rad, dtype=float)) ** 2
+        return v
 
 
-def fit_direction(errors_m: np.ndarray, step_m: np.ndarray) -> DirectionFit:
-    """Fit σ and the floor of the across-track variance to the direction's errors across
-    the true step, in metres (M, 2), by maximum likelihood under a t (as :func:`fit_curve`);
-    a smooth ``(|t|·tan σ)² + floor`` stands in for the max while fitting."""
+def fit_direction(
+    errors_m: np.ndarray, step_m: np.ndarray, turn_rad: np.ndarray | None = None
+) -> DirectionFit:
+    """Fit σ, the floor (and, given each pair's rotation ``turn_rad``, the growth k per radian
+    turned) of the across-track variance to the direction's errors across the true step, in
+    metres (M, 2), by maximum likelihood under a t (as :func:`fit_curve`); a smooth
+    ``(|t|·tan σ)² + floor`` stands in for the max while fitting."""
     e = np.asarray(errors_m, dtype=float)
     q = np.einsum("ij,ij->i", e, e)
     s2 = np.asarray(step_m, dtype=float) ** 2
+    t2 = np.zeros_like(q) if turn_rad is None else np.asarray(turn_rad, dtype=float) ** 2
+    turns = turn_rad is not None and bool(np.any(t2 > 0))
     a0 = max(float(np.median(q / np.maximum(s2, 1e-12))) / 2, 1e-12)
     b0 = max(float(np.median(q)) / 2, 1e-16)
+    c0 = max(b0 / max(float(np.median(t2)), 1e-12), 1e-16)
+
+    def var(x: np.ndarray, smooth: bool) -> np.ndarray:
+        v = (
+            np.exp(x[0]) * s2 + np.exp(x[1])
+            if smooth
+            else np.maximum(np.exp(x[0]) * s2, np.exp(x[1]))
+        )
+        return v + np.exp(x[3]) * t2 if turns else v
 
     def nll(x: np.ndarray) -> float:
-        return _t_nll(q, np.exp(x[0]) * s2 + np.exp(x[1]), float(np.exp(x[2])), 2)
+        return _t_nll(q, var(x, True), float(np.exp(x[2])), 2)
 
-    x0 = np.array([np.log(a0), np.log(b0) - 2.0, np.log(5.0)])
+    x0 = np.array([np.log(a0), np.log(b0) - 2.0, np.log(5.0), np.log(c0) - 2.0])
     bounds = [(np.log(a0) - 30, np.log(a0) + 10), (np.log(b0) - 30, np.log(b0) + 10),
-              (np.log(0.5), np.log(200.0))]  # fmt: skip
+              (np.log(0.5), np.log(200.0)), (np.log(c0) - 30, np.log(c0) + 10)]  # fmt: skip
     res = optimize.minimize(nll, x0, method="L-BFGS-B", bounds=bounds)
     nu = float(np.exp(res.x[2]))
     a, b = float(np.exp(res.x[0])), float(np.exp(res.x[1]))
-    c = coverage_scale(q, np.maximum(a * s2, b), 2)  # the fusion's max form
-    return DirectionFit(float(np.degrees(np.arctan(np.sqrt(c * a)))), c * b, nu, len(q))
+    k2 = float(np.exp(res.x[3])) if turns else 0.0
+    c = coverage_scale(q, var(res.x, False), 2)  # the fusion's max form
+    sd = float(np.degrees(np.arctan(np.sqrt(c * a))))
+    return DirectionFit(sd, c * b, nu, len(q), float(np.sqrt(c * k2)))

@@ -130,6 +130,7 @@ class NoiseConfig:
         "unobserved_var": "[1e-20, 1e12]",
         "camera_direction_sd_deg": "[0, 90)",
         "camera_across_var_min": _VAR,
+        "camera_across_sd_per_rad_m": "[0, 100]",
     }
 
     #: Inliers at or above which an estimate is "robust" (Sec. V: 200).
@@ -159,6 +160,9 @@ class NoiseConfig:
     #: (docs/design.md, "Departures from the paper")
     camera_direction_sd_deg: float = 1.0
     camera_across_var_min: float = 1e-6
+    #: the direction's error across the step grows with the pair's rotation: this many
+    #: metres of standard deviation per radian turned, added in quadrature (0 = none)
+    camera_across_sd_per_rad_m: float = 0.0
 
     def validate(self) -> None:
         check_tree(self, "fuse.noise")

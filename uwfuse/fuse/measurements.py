@@ -287,8 +287,9 @@ def compute_measurements(
         scale_known, noise.camera_trans_var(n_cam, son_var_t, ncfg), ncfg.unobserved_var
     )
     # across the direction: the direction's error, for robust pairs with a scale
+    turn = np.linalg.norm(_rotvec_from_rpy(rpy), axis=1)  # each interval's rotation, rad
     across = np.where(
-        scale_known & robust, noise.camera_across_var(cam_t, cam_var_t, ncfg), cam_var_t
+        scale_known & robust, noise.camera_across_var(cam_t, cam_var_t, ncfg, turn), cam_var_t
     )
     return Measurements(
         t=t,

@@ -71,21 +71,30 @@ def camera_trans_var(
     return np.sqrt(camera_trans_mult(cam_inliers, cfg) * np.asarray(son_trans_var, dtype=float))
 
 
-def camera_across_var(cam_t: np.ndarray, var_along: np.ndarray, cfg: NoiseConfig) -> np.ndarray:
+def camera_across_var(
+    cam_t: np.ndarray,
+    var_along: np.ndarray,
+    cfg: NoiseConfig,
+    turn_rad: np.ndarray | None = None,
+) -> np.ndarray:
     """Variance (m²) of a camera translation ``cam_t`` (K, 3) across its direction.
 
     The translation is the sonar's scale times the camera's unit direction: the scale's
     error lies along the direction (Eq. 13's variance ``var_along``), the direction's error
     across it, ``(|t| · tan σ)²`` with σ = ``camera_direction_sd_deg``, at least
-    ``camera_across_var_min`` and at most ``var_along``. σ = 0: ``var_along`` (isotropic, the
-    paper's Eq. 13).
+    ``camera_across_var_min``, plus ``(k · θ)²`` for a pair turning ``turn_rad`` θ (k =
+    ``camera_across_sd_per_rad_m``), at most ``var_along``. σ = 0: ``var_along`` (isotropic,
+    the paper's Eq. 13).
     """
     var_along = np.asarray(var_along, dtype=float)
     if cfg.camera_direction_sd_deg <= 0:
         return var_along.copy()
     step = np.linalg.norm(np.asarray(cam_t, dtype=float), axis=-1)
-    v = (step * np.tan(np.radians(cfg.camera_direction_sd_deg))) ** 2
-    return np.minimum(np.maximum(v, cfg.camera_across_var_min), var_along)
+    v = np.maximum((step * np.tan(np.radians(cfg.camera_direction_sd_deg))) ** 2,
+                   cfg.camera_across_var_min)  # fmt: skip
+    if turn_rad is not None and cfg.camera_across_sd_per_rad_m > 0:
+        v = v + (cfg.camera_across_sd_per_rad_m * np.asarray(turn_rad, dtype=float)) ** 2
+    return np.minimum(v, var_along)
 
 
 def fused_variance(var_a: np.ndarray | float, var_b: np.ndarray | float) -> np.ndarray:
