@@ -1,6 +1,8 @@
 """Per-trajectory consistency over many dives: the final node's position NEES of the fused run
 (sonar, camera, depth, attitude), camera-only and sonar-only with depth and attitude on 12
-simulated dives not used for calibration (issue 22).
+simulated dives not used for calibration (issue 22). The default
+``[fuse.noise] camera_across_sd_per_rad_m`` was chosen on 12 other dives (seeds 200–211,
+``research/turn_term_grid.py``), never on these.
 
 One dive's NEES is one draw; over 12 independent dives the mean final-node NEES of a
 consistent 3-DOF estimate lies in χ²₃₆/12's central 95 % (1.78–4.54), and a node lies inside
@@ -50,13 +52,6 @@ SONAR_NAV_XFAIL = (
 #: the fused run's sensors: the paper's pair with depth and attitude (the DVL and the INS
 #: solution the simulator also writes are left out: their consistency is not measured yet)
 FUSED_SENSORS = "sonar,camera,depth,attitude"
-FUSED_XFAIL = (
-    "fused with depth and attitude overconfident: mean final NEES 15.9, 6/12 inside 3σ "
-    "(the same dives without them, sonar+camera: 1.96, 12/12); the absolute roll/pitch and "
-    "depth remove the covariance that the camera's and sonar's too-small variances hid "
-    "(7.56, 10/12 while the tracker left a weak camera pair, with Eq. 13's wide variance, "
-    "at the end of each re-detect cycle)"
-)
 
 
 def simulated_run(root: Path, scenario: str, seed: int) -> Path:
@@ -136,8 +131,8 @@ def dive_table(tmp_path_factory):
 
 
 def _params() -> list:
-    """The asserted runs; fused and sonar+depth+attitude strict xfails (measured to miss)."""
-    marks = {"fused": pytest.mark.xfail(strict=True, reason=FUSED_XFAIL)}
+    """The asserted runs; sonar+depth+attitude a strict xfail (measured to miss)."""
+    marks = {}
     if SONAR_NAV_XFAIL:
         marks["sonar+depth+attitude"] = pytest.mark.xfail(strict=True, reason=SONAR_NAV_XFAIL)
     return [pytest.param(n, marks=marks.get(n, ())) for n in RUNS]
