@@ -1,8 +1,7 @@
 """Per-trajectory consistency over many dives: the final node's position NEES of the fused run
 (sonar, camera, depth, attitude), camera-only and sonar-only with depth and attitude on 12
-simulated dives not used for calibration (issue 22). The default
-``[fuse.noise] camera_across_sd_per_rad_m`` was chosen on 12 other dives (seeds 200–211,
-``research/turn_term_grid.py``), never on these.
+simulated dives not used for calibration (issue 22); and the same dives re-fused with
+``sample_data/consistent_320x240.toml`` (its turn term chosen on other dives).
 
 One dive's NEES is one draw; over 12 independent dives the mean final-node NEES of a
 consistent 3-DOF estimate lies in χ²₃₆/12's central 95 % (1.78–4.54), and a node lies inside
@@ -42,6 +41,8 @@ REFERENCE_RUNS = {
     "camera+depth+attitude": "baselines/camera+depth+attitude/trajectory.csv",
 }
 ALL_RUNS = RUNS | REFERENCE_RUNS
+#: the prior's keys in a run manifest's fuse config (the start pose the run used)
+PRIOR_KEYS = ("x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
 MEAN_BAND = tuple(stats.chi2.ppf([0.025, 0.975], 3 * len(DIVES)) / len(DIVES))
 NEES_3SIGMA = stats.chi2.ppf(0.9973002039367398, 3)
 #: measured limit of the sonar-only run with depth and attitude (strict: it must still miss)
@@ -52,6 +53,13 @@ SONAR_NAV_XFAIL = (
 #: the fused run's sensors: the paper's pair with depth and attitude (the DVL and the INS
 #: solution the simulator also writes are left out: their consistency is not measured yet)
 FUSED_SENSORS = "sonar,camera,depth,attitude"
+FUSED_XFAIL = (
+    "fused with depth and attitude overconfident: mean final NEES 15.9, 6/12 inside 3σ "
+    "(the same dives without them, sonar+camera: 1.96, 12/12); the absolute roll/pitch and "
+    "depth remove the covariance that the camera's and sonar's too-small variances hid "
+    "(7.56, 10/12 while the tracker left a weak camera pair, with Eq. 13's wide variance, "
+    "at the end of each re-detect cycle)"
+)
 
 
 def simulated_run(root: Path, scenario: str, seed: int) -> Path:
@@ -104,14 +112,21 @@ def final_node(run_dir: Path) -> dict[str, dict]:
 
 
 @pytest.fixture(scope="module")
-def dive_table(tmp_path_factory):
-    """{run: (12,) final NEES}, the dives simulated once per module."""
+def dive_runs(tmp_path_factory) -> dict[str, Path]:
+    """{dive: run folder}, the dives simulated and run once per module."""
     keep = os.environ.get("UWFUSE_CONSISTENCY_DIVES")
     root = Path(keep) if keep else tmp_path_factory.mktemp("consistency_dives")
     root.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    rows = {f"{sc}_{seed}": final_node(simulated_run(root, sc, seed)) for sc, seed in DIVES}
+    runs = {f"{sc}_{seed}": simulated_run(root, sc, seed) for sc, seed in DIVES}
     print(f"\n12 dives simulated and run in {time.perf_counter() - t0:.0f} s ({root})")
+    return runs
+
+
+@pytest.fixture(scope="module")
+def dive_table(dive_runs):
+    """{run: (12,) final NEES} of the runs ``uwfuse run`` wrote (printed per dive)."""
+    rows = {dive: final_node(run) for dive, run in dive_runs.items()}
     for name in ALL_RUNS:
         print(f"{name}: final node     NEES  NEES_xy   err m  err_xy m  σ_xy m (min, max)")
         for dive, r in rows.items():
@@ -131,8 +146,8 @@ def dive_table(tmp_path_factory):
 
 
 def _params() -> list:
-    """The asserted runs; sonar+depth+attitude a strict xfail (measured to miss)."""
-    marks = {}
+    """The asserted runs; fused and sonar+depth+attitude strict xfails (measured to miss)."""
+    marks = {"fused": pytest.mark.xfail(strict=True, reason=FUSED_XFAIL)}
     if SONAR_NAV_XFAIL:
         marks["sonar+depth+attitude"] = pytest.mark.xfail(strict=True, reason=SONAR_NAV_XFAIL)
     return [pytest.param(n, marks=marks.get(n, ())) for n in RUNS]
@@ -155,3 +170,54 @@ def test_final_nodes_inside_3sigma(dive_table, run):
     assert NEES_3SIGMA == pytest.approx(14.16, abs=0.01)
     v = dive_table[run]
     assert np.sum(v <= NEES_3SIGMA) >= 11, v
+
+
+#: the profile with a turning camera pair's direction weighed less (its k chosen on seeds
+#: 200–211 by research/turn_term_grid.py, never on these dives)
+CONSISTENT_PROFILE = Path(__file__).parents[1] / "sample_data" / "consistent_320x240.toml"
+
+
+@pytest.mark.slow
+def test_turn_term_profile_meets_the_band(dive_runs):
+    """The same 12 dives re-fused from their estimates with ``consistent_320x240.toml``:
+    the fused run (sonar, camera, depth, attitude) and camera-only each have a mean final
+    NEES in χ²₃₆/12's band and ≥ 11 of 12 final nodes inside 3σ (measured 4.28 and 12/12,
+    3.81 and 12/12); the fused run's final error within 5 % of the default's."""
+    import json
+
+    from uwfuse.config import stage_config
+    from uwfuse.evaluate.summary import node_errors
+    from uwfuse.fuse import fuse_estimates
+    from uwfuse.fuse.config import FuseConfig
+    from uwfuse.fuse.pipeline import read_estimates_dir, read_navigation
+    from uwfuse.io.trajectory import read_ground_truth
+    from uwfuse.pipeline import with_start_pose
+
+    noise = stage_config(CONSISTENT_PROFILE, "fuse").noise
+    assert noise.camera_across_sd_per_rad_m == 1.0
+    every = tuple(FUSED_SENSORS.split(","))
+    nees: dict[str, list[float]] = {"fused": [], "camera_only": []}
+    err: dict[str, list[float]] = {"profile": [], "default": []}
+    for run in dive_runs.values():
+        gt = read_ground_truth(run / "ground_truth.csv")
+        used = json.loads((run / "manifest.json").read_text())["config"]["fuse"]
+        cfg = FuseConfig(camera_lever_arm_m=tuple(used["camera_lever_arm_m"]), noise=noise)
+        cfg = with_start_pose(cfg, tuple(used["prior"][k] for k in PRIOR_KEYS))
+        sonar, camera = read_estimates_dir(run / "estimates", every)
+        nav = read_navigation(run / "estimates", every)
+        for name, sensors in (("fused", every), ("camera_only", ("camera",))):
+            e = node_errors(fuse_estimates(sonar, camera, cfg, sensors=sensors, nav=nav)
+                            .trajectory, gt)  # fmt: skip
+            i = np.nonzero(np.isfinite(e["position_nees"]))[0][-1]
+            nees[name].append(float(e["position_nees"][i]))
+            if name == "fused":
+                err["profile"].append(float(e["translation_m"][i]))
+        err["default"].append(final_node(run)["fused"]["err"])
+    for name, v in nees.items():
+        x = np.array(v)
+        inside = int(np.sum(x <= NEES_3SIGMA))
+        print(f"{name} with the turn term: mean final NEES {x.mean():.2f}, {inside}/12 inside 3σ")
+        assert MEAN_BAND[0] <= x.mean() <= MEAN_BAND[1] and inside >= 11, (name, x)
+    e_p, e_d = np.mean(err["profile"]), np.mean(err["default"])
+    print(f"fused final error: profile {e_p:.3f} m, default {e_d:.3f} m")
+    assert e_p <= 1.05 * e_d

@@ -142,10 +142,8 @@ def test_camera_tracker_re_detects_before_the_inlier_threshold(run_dir):
 def test_camera_direction_agrees_with_the_fused_lens_motion(run_dir):
     """The camera reads its lens's direction; the fused body origin's motion differs from the
     lens's by the 0.4 m lever arm's swing in turns. Compared as ``fuse`` applies the mount,
-    the median disagreement over the dive is 0.13° and 3.9° in the slow turn after 15 s
-    (where the fusion, trusting a turning pair's direction less, follows the sonar; the
-    camera's own direction error there); ignoring the mount, that turn reads 12°, as if the
-    camera failed there."""
+    the median disagreement over the dive is 0.11° (2026-12-18); ignoring the mount, the
+    slow turn after 15 s reads 14° (median), as if the camera failed there."""
     from uwfuse.evaluate.sensors import camera_disagreement
     from uwfuse.report.rundir import load_run
 
@@ -158,10 +156,8 @@ def test_camera_direction_agrees_with_the_fused_lens_motion(run_dir):
     med = np.nanmedian(with_arm["direction_deg"])
     med_late = np.nanmedian(with_arm["direction_deg"][late])
     print(f"camera direction disagreement median {med:.3f} deg, after 15 s {med_late:.3f} deg")
-    late_without = np.nanmedian(without["direction_deg"][late])
-    print(f"  ignoring the lever arm, after 15 s {late_without:.3f} deg")
-    assert med <= 2.0 and med_late <= 0.5 * late_without
-    assert late_without > 5.0
+    assert med <= 2.0 and med_late <= 2.0
+    assert np.nanmedian(without["direction_deg"][late]) > 5.0
     np.testing.assert_allclose(with_arm["rotation_deg"], without["rotation_deg"])
 
 

@@ -161,10 +161,9 @@ class NoiseConfig:
     camera_direction_sd_deg: float = 1.0
     camera_across_var_min: float = 1e-6
     #: the direction's error across the step grows with the pair's rotation: this many
-    #: metres of standard deviation per radian turned, added in quadrature (0 = none). The
-    #: pairs of one turn share their direction error, so the default is set for the
-    #: trajectory's consistency (final-node NEES on simulated dives), not a single pair's
-    camera_across_sd_per_rad_m: float = 1.0
+    #: metres of standard deviation per radian turned, added in quadrature (0 = none;
+    #: sample_data/consistent_320x240.toml sets 1 for the trajectory's consistency)
+    camera_across_sd_per_rad_m: float = 0.0
 
     def validate(self) -> None:
         check_tree(self, "fuse.noise")
