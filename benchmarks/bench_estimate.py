@@ -2,8 +2,9 @@
 
 Prints frames/s of camera pairs (640×480) and sonar pairs (512 beams × 1000 bins), decode
 included, next to a bare OpenCV loop doing the same library calls on the same frames in the
-same run; then, given a mission (``--mission DIR``, e.g. from ``uwfuse simulate``), the whole
-``estimate`` with ``--workers`` as a real-time factor and the peak RSS.
+same run, and the sonar's keyframe registration against its consecutive pairs; then, given a
+mission (``--mission DIR``, e.g. from ``uwfuse simulate``), the whole ``estimate`` with
+``--workers`` as a real-time factor and the peak RSS.
 
     PYTHONPATH=. python benchmarks/bench_estimate.py [--frames 300] [--mission DIR --workers 2]
 """
@@ -208,6 +209,38 @@ def bench_sonar(
     return (len(pings) - 1) / t_ours, (len(pings) - 1) / t_bare
 
 
+def bench_sonar_keyframes(
+    pings: list[bytes], geom: SonarGeometry, cfg: EstimateConfig, repeats: int
+) -> tuple[float, float, float]:
+    """(consecutive pairs/s, keyframe pairs/s, keyframe pings per keyframe): the estimator's
+    own loops over the same pings (``registration = "consecutive"`` and ``"keyframe"``, issue
+    26's ratio), a pair per ping after the first in both."""
+    from uwfuse.estimate.sonar_keyframes import keyframe_pairs
+    from uwfuse.io.warnings import Warnings
+
+    s = cfg.sonar
+    rows: list = []
+
+    def frames():
+        return (SonarFrame(i, i * 10**8, decode(b), geom) for i, b in enumerate(pings))
+
+    def consecutive() -> None:
+        est = SonarEstimator(s)
+        prev = None
+        for f in frames():
+            v = est.view(f)
+            if prev is not None:
+                est.estimate_pair_tracks(prev[0], f, prev[1], v)
+            prev = (f, v)
+
+    def keyframes() -> None:
+        rows[:] = keyframe_pairs(frames(), cfg, Warnings(), lambda *_: None)[0]
+
+    t_cons, t_kf = best_of(repeats, consecutive, keyframes)
+    per_kf = len(rows) / max(1, len({m.t0_ns for m in rows}))
+    return (len(pings) - 1) / t_cons, (len(pings) - 1) / t_kf, per_kf
+
+
 def bare_sonar(pings: list[bytes], s, sigmas: tuple[float, float] | None, m1, m2, mask) -> None:
     crit = (
         cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT,
@@ -262,6 +295,11 @@ def main() -> None:
     print(
         f"sonar 512x1000 pairs: uwfuse {ours:6.1f} pairs/s, bare OpenCV loop {bare:6.1f} "
         f"pairs/s, overhead {100 * (bare / ours - 1):5.1f} %"
+    )
+    cons, kf, per_kf = bench_sonar_keyframes(pings, geom, cfg, a.repeats)
+    print(
+        f"sonar keyframes: {kf:6.1f} pairs/s against consecutive {cons:6.1f} pairs/s, ratio "
+        f"{kf / cons:.2f} ({per_kf:.1f} pairs a keyframe)"
     )
     if a.mission:
         from uwfuse.estimate.pipeline import run_estimate
