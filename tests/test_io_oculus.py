@@ -1,6 +1,6 @@
 """Blueprint Oculus ``.raw`` files (liboculus's recording) as a folder's sonar input.
 
-The fixture is liboculus's own test data (tests/data/oculus_pings, BSD-3): three consecutive
+The fixture is liboculus's own test data (../shared/data/oculus_pings, BSD-3): three consecutive
 V1 pings of a near-static M1200d-class sonar at 2.1 MHz. The test reads the message layout
 itself (offsets from Blueprint's ``Oculus.h``, packed little-endian) where it needs the truth,
 so a decoder that misread a field disagrees with it.
@@ -34,7 +34,7 @@ THREE = "three_pings_8bit.raw"
 
 
 def _data(name: str) -> Path:
-    """``tests/data/oculus_pings/name``."""
+    """``oculus_pings/name`` of the real test data (:func:`data_path`)."""
     return data_path("oculus_pings", name)
 
 

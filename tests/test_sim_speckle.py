@@ -29,7 +29,7 @@ def fine_correlation(a: np.ndarray, b: np.ndarray, sigma_px: float = 2.0) -> flo
 
 
 def test_real_pings_from_one_pose_share_their_speckle() -> None:
-    """The three near-static Oculus pings (``tests/data/oculus_pings``): their fine
+    """The three near-static Oculus pings (``../shared/data/oculus_pings``): their fine
     texture correlates strongly from ping to ping, against ≈ 0 for pings shifted by 20 range
     bins. Speckle is the interference of fixed scatterers, not a fresh draw."""
     f = data_path("oculus_pings", "three_pings_polar_uint8.npy")
