@@ -287,7 +287,12 @@ def compute_measurements(
         scale_known, noise.camera_trans_var(n_cam, son_var_t, ncfg), ncfg.unobserved_var
     )
     # across the direction: the direction's error, for robust pairs with a scale
-    turn = np.linalg.norm(_rotvec_from_rpy(rpy), axis=1)  # each interval's rotation, rad
+    # each interval's rotation, rad: only where the turn term weighs it
+    turn = (
+        np.linalg.norm(_rotvec_from_rpy(rpy), axis=1)
+        if ncfg.camera_across_sd_per_rad_m > 0
+        else None
+    )
     across = np.where(
         scale_known & robust, noise.camera_across_var(cam_t, cam_var_t, ncfg, turn), cam_var_t
     )
