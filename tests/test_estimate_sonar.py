@@ -1,5 +1,6 @@
 """Sonar estimator against known rigid motions of sonar imagery: real ARIS fans (where
-../shared holds them), seeded synthetic fans (always) and real Oculus pings (tests/data)."""
+../shared holds them), seeded synthetic fans (always) and three near-static Oculus pings
+(written by the test, and liboculus's where ../shared holds them)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
-from tests.helpers.data import data_path
+from tests.helpers.oculus_pings import SOURCES as OCULUS_SOURCES
+from tests.helpers.oculus_pings import recording as oculus_recording
 from tests.helpers.sonar_scene import (
     ARIS_FRAMES,
     U0,
@@ -84,9 +86,10 @@ def test_noise_pings_have_few_inliers(src: FanSource) -> None:
     assert max(counts) < half < good.inliers
 
 
-def test_oculus_static_pings_near_zero() -> None:
-    p = data_path("oculus_pings", "three_pings_polar_uint8.npy")
-    a = np.load(p)
+@pytest.mark.parametrize("source", OCULUS_SOURCES)
+def test_oculus_static_pings_near_zero(source: str) -> None:
+    """Three pings from one place (written, and liboculus's where present): no motion."""
+    a = oculus_recording(source).images
     g = SonarGeometry(
         0.002842 * np.arange(1, a.shape[1] + 1),
         np.radians(np.linspace(-30, 30, a.shape[2])),

@@ -1,9 +1,11 @@
 """Blueprint Oculus ``.raw`` files (liboculus's recording) as a folder's sonar input.
 
-The fixture is liboculus's own test data (../shared/data/oculus_pings, BSD-3): three consecutive
-V1 pings of a near-static M1200d-class sonar at 2.1 MHz. The test reads the message layout
-itself (offsets from Blueprint's ``Oculus.h``, packed little-endian) where it needs the truth,
-so a decoder that misread a field disagrees with it.
+Each test runs on three V1 pings the tests write (:mod:`tests.helpers.oculus_pings`: the header
+of liboculus's recording, a made-up near-static image) and, where ../shared/data has it, on
+liboculus's own test recording (BSD-3): three consecutive pings of a near-static M1200d-class
+sonar at 2.1 MHz. The test reads the message layout itself (offsets from Blueprint's
+``Oculus.h``, packed little-endian) where it needs the truth, so a decoder that misread a field
+disagrees with it.
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from tests.helpers.data import data_path, shared_data_exists, shared_data_path
+from tests.helpers.data import shared_data_exists, shared_data_path
+from tests.helpers.oculus_pings import PING_BYTES, SOURCES, Recording, recording
 from uwfuse.cli.main import cli
 from uwfuse.errors import InputError
 from uwfuse.estimate.config import EstimateConfig, SonarConfig
@@ -30,15 +33,12 @@ from uwfuse.io.estimates import read_sonar_estimates
 from uwfuse.io.folder_reader import FolderSource
 from uwfuse.io.oculus import scan_raw
 
-THREE = "three_pings_8bit.raw"
 
+@pytest.fixture(scope="module", params=SOURCES)
+def rec(request) -> Recording:
+    """The three-ping recording: written here, then liboculus's where ../shared has it."""
+    return recording(request.param)
 
-def _data(name: str) -> Path:
-    """``oculus_pings/name`` of the real test data (:func:`data_path`)."""
-    return data_path("oculus_pings", name)
-
-
-PING_BYTES = 182016  # one V1 message: 16-byte header + 182000-byte payload
 
 # OculusSimplePingResult (V1) field offsets from the message start (Oculus.h, packed)
 OFF_FLAGS = 20  # header 16 + masterMode, pingRate, networkSpeed, gamma
@@ -56,11 +56,6 @@ V1_SIZE = 122  # bearings (int16, 1/100°) follow
 
 def _field(msg: bytes, fmt: str, off: int):
     return struct.unpack_from("<" + fmt, msg, off)[0]
-
-
-def _messages() -> list[bytes]:
-    data = _data(THREE).read_bytes()
-    return [data[i : i + PING_BYTES] for i in range(0, len(data), PING_BYTES)]
 
 
 def _image(msg: bytes) -> np.ndarray:
@@ -105,14 +100,21 @@ def _estimates(mission: Path):
 
 
 # ------------------------------------------------------------------------ decoding
-def test_fixture_decodes_to_the_reference_polar_image():
-    """3 × 703 ranges × 256 beams, byte-identical to the data's own decode; bearings −30…+30°
-    and 2.842 mm range bins as its README states."""
-    ref = np.load(_data("three_pings_polar_uint8.npy"))
+def _raw_file(rec: Recording, folder: Path) -> Path:
+    """The recording as a ``.raw`` file in ``folder``."""
+    path = folder / "three_pings_8bit.raw"
+    path.write_bytes(rec.raw)
+    return path
+
+
+def test_fixture_decodes_to_the_reference_polar_image(rec, tmp_path):
+    """3 × 703 ranges × 256 beams, byte-identical to the images written (liboculus's: to the
+    data's own decode); bearings −30…+30° and 2.842 mm range bins as its README states."""
+    ref = rec.images
     assert ref.shape == (3, 703, 256) and ref.dtype == np.uint8
-    pings = scan_raw(_data(THREE))
+    pings = scan_raw(_raw_file(rec, tmp_path))
     assert [p.offset for p in pings] == [0, PING_BYTES, 2 * PING_BYTES]
-    data = _data(THREE).read_bytes()
+    data = rec.raw
     for k, p in enumerate(pings):
         img, gains = p.decode(data[p.offset : p.offset + p.packet_size])
         assert img.dtype == np.uint8 and gains is None
@@ -133,11 +135,11 @@ ONE_PING = ["first_of_three"] + (
 
 
 @pytest.mark.parametrize("source", ONE_PING)
-def test_a_one_ping_file_scans_to_that_ping(tmp_path, source):
-    first = scan_raw(_data(THREE))[0]
+def test_a_one_ping_file_scans_to_that_ping(tmp_path, source, rec):
+    first = scan_raw(_raw_file(rec, tmp_path))[0]
     if source == "first_of_three":
         path = tmp_path / "one.raw"
-        path.write_bytes(_data(THREE).read_bytes()[:PING_BYTES])
+        path.write_bytes(rec.raw[:PING_BYTES])
     else:
         path = shared_data_path("oculus_pings", "one_ping_8bit.raw")
     one = scan_raw(path)
@@ -145,13 +147,13 @@ def test_a_one_ping_file_scans_to_that_ping(tmp_path, source):
     assert one[0].offset == 0 and one[0].packet_size == PING_BYTES
 
 
-def test_folder_geometry_is_the_pings_own(tmp_path):
+def test_folder_geometry_is_the_pings_own(tmp_path, rec):
     """Bearings from the ping's int16 table (1/100°, positive to starboard), range bin i at
     (i + 0.5)·rangeResolution as liboculus's driver places it, mount from sonar.yaml."""
-    msg = _messages()[0]
+    msg = rec.messages()[0]
     m = _mission(
         tmp_path / "m",
-        _data(THREE).read_bytes(),
+        rec.raw,
         "ping_rate_hz: 10\nT_body_sensor: [0.5, 0, 0.2, 0, 0, 0]\n",
     )
     src = FolderSource(m, InputConfig())
@@ -168,16 +170,16 @@ def test_folder_geometry_is_the_pings_own(tmp_path):
     assert all(f.geometry is g and f.image.shape == (703, 256) for f in frames)
 
 
-def test_ranges_are_rescaled_to_the_configured_sound_speed(tmp_path):
+def test_ranges_are_rescaled_to_the_configured_sound_speed(tmp_path, rec):
     """``[input] sound_speed_mps``: each ping's ranges, computed at its speedOfSoundUsed
     (1490.66 m/s in the fixture; 1450 in a copy written here), scaled by 1500 / that speed;
     a ping geometry per speed. Unset: the ranges as the pings give them, one geometry."""
-    raw = _data(THREE).read_bytes()
+    raw = rec.raw
     slow = bytearray(raw)
     for k in range(3):
         struct.pack_into("<d", slow, k * PING_BYTES + OFF_SOUND_SPEED, 1450.0)
     m = _mission(tmp_path / "m", [raw, bytes(slow)])
-    msg = _messages()[0]
+    msg = rec.messages()[0]
     c = _field(msg, "d", OFF_SOUND_SPEED)
     assert c == pytest.approx(1490.66, abs=0.01)
     r = (np.arange(703) + 0.5) * _field(msg, "d", OFF_RANGE_RES)
@@ -202,11 +204,11 @@ def test_ranges_are_rescaled_to_the_configured_sound_speed(tmp_path):
     assert "sound_speed_rescaled" not in plain.warnings.counts()
 
 
-def test_sixteen_bit_with_gains_follows_liboculus(tmp_path):
+def test_sixteen_bit_with_gains_follows_liboculus(tmp_path, rec):
     """Flags bit 2 (send gain): each range row starts with its float32 gain, then the beams
     (liboculus ImageData stride = nBeams·size + 4); 16-bit samples little-endian. The image
     comes out as sent, the gains beside it (not applied), as the liboculus driver does."""
-    msg = _messages()[0]
+    msg = rec.messages()[0]
     nr, nb = 703, 256
     rng = np.random.default_rng(3)
     img16 = rng.integers(0, 65535, (nr, nb), dtype=np.uint16)
@@ -251,13 +253,13 @@ def _as_v2(msg: bytes, t_s: float) -> bytes:
     return struct.pack("<HHHHHIH", *hdr) + body + bearings + image
 
 
-def test_v2_pings_are_timed_by_their_own_clock(tmp_path):
+def test_v2_pings_are_timed_by_their_own_clock(tmp_path, rec):
     """V2's pingStartTime (s from power-up) → integer ns, plus sonar.yaml's start_time."""
-    msgs = _messages()
+    msgs = rec.messages()
     raw = b"".join(_as_v2(m, 12.5 + 0.0625 * k) for k, m in enumerate(msgs))
     src = FolderSource(_mission(tmp_path / "m", raw, "start_time: 100.0\n"), InputConfig())
     assert src.sonar_times().tolist() == [112_500_000_000, 112_562_500_000, 112_625_000_000]
-    ref = np.load(_data("three_pings_polar_uint8.npy"))
+    ref = rec.images
     for k, f in enumerate(src.iter_sonar()):
         np.testing.assert_array_equal(f.image, ref[k])
     assert src.streams()[0].message_type == "Oculus SimplePingResult V2, 8-bit"
@@ -268,10 +270,10 @@ def _log_message(text: bytes) -> bytes:
     return struct.pack("<HHHHHIH", 0x4F53, 7892, 0, 0x80, 0, len(text), 0) + text
 
 
-def test_v1_times_from_times_csv_or_an_error(tmp_path):
+def test_v1_times_from_times_csv_or_an_error(tmp_path, rec):
     """V1's uint32 pingStartTime has no documented unit: the folder times the pings. Pings
     are numbered across the files in name order; other messages are skipped."""
-    msgs = _messages()
+    msgs = rec.messages()
     raws = [_log_message(b"sonar booted") + msgs[0] + msgs[1], msgs[2] + _log_message(b"bye")]
     m = _mission(tmp_path / "a", raws, None)
     with pytest.raises(InputError, match=r"ping_000\.raw: V1 .*times\.csv \(ping, t\)"):
@@ -285,7 +287,7 @@ def test_v1_times_from_times_csv_or_an_error(tmp_path):
         1_700_000_000_060_000_000,
         1_700_000_000_125_000_000,
     ]
-    ref = np.load(_data("three_pings_polar_uint8.npy"))
+    ref = rec.images
     frames = list(src.iter_sonar())
     assert [f.index for f in frames] == [0, 1, 2]
     for k, f in enumerate(frames):
@@ -296,8 +298,8 @@ def test_v1_times_from_times_csv_or_an_error(tmp_path):
 
 
 # ------------------------------------------------------------------------ faults
-def test_truncated_foreign_and_trailing_garbage_files_name_file_and_byte(tmp_path):
-    data = _data(THREE).read_bytes()
+def test_truncated_foreign_and_trailing_garbage_files_name_file_and_byte(tmp_path, rec):
+    data = rec.raw
     cases = {
         "cut": (
             data[: 2 * PING_BYTES + 5000],
@@ -321,8 +323,8 @@ def test_truncated_foreign_and_trailing_garbage_files_name_file_and_byte(tmp_pat
         assert re.search(pattern, lines[0]), (name, lines[0])
 
 
-def test_inconsistent_image_size_is_refused(tmp_path):
-    bad = bytearray(_messages()[0])
+def test_inconsistent_image_size_is_refused(tmp_path, rec):
+    bad = bytearray(rec.messages()[0])
     struct.pack_into("<I", bad, OFF_IMAGE_SIZE, 1000)
     with pytest.raises(
         InputError,
@@ -332,8 +334,8 @@ def test_inconsistent_image_size_is_refused(tmp_path):
 
 
 # ------------------------------------------------------------------------ inspect
-def test_inspect_describes_the_stream(tmp_path):
-    m = _mission(tmp_path / "m", _data(THREE).read_bytes(), "ping_rate_hz: 16\n")
+def test_inspect_describes_the_stream(tmp_path, rec):
+    m = _mission(tmp_path / "m", rec.raw, "ping_rate_hz: 16\n")
     r = CliRunner().invoke(cli, ["inspect", str(m)])
     assert r.exit_code == 0, r.output
     row = next(ln for ln in r.output.splitlines() if ln.startswith("sonar/ "))
@@ -345,10 +347,10 @@ def test_inspect_describes_the_stream(tmp_path):
     assert "estimate would use: camera none, sonar sonar/" in r.output
 
 
-def test_inspect_lists_untimed_v1_pings_and_estimate_says_what_to_give(tmp_path):
+def test_inspect_lists_untimed_v1_pings_and_estimate_says_what_to_give(tmp_path, rec):
     """V1 pings without times.csv or ping_rate_hz: inspect lists them (exit 0) with what is
     missing; estimate exits 1 naming it."""
-    m = _mission(tmp_path / "m", _data(THREE).read_bytes(), None)
+    m = _mission(tmp_path / "m", rec.raw, None)
     r = CliRunner().invoke(cli, ["inspect", str(m)])
     assert r.exit_code == 0, r.output
     row = next(ln for ln in r.output.splitlines() if ln.startswith("sonar/ "))
@@ -362,9 +364,9 @@ def test_inspect_lists_untimed_v1_pings_and_estimate_says_what_to_give(tmp_path)
 
 
 # ------------------------------------------------------------------------ estimate
-def test_estimate_on_the_static_pings_is_near_zero(tmp_path):
+def test_estimate_on_the_static_pings_is_near_zero(tmp_path, rec):
     """Sonar-only folder (no camera/): the near-static sonar's three pings."""
-    est = _estimates(_mission(tmp_path / "m", _data(THREE).read_bytes()))
+    est = _estimates(_mission(tmp_path / "m", rec.raw))
     assert len(est.t0) == 2
     print(
         "static pairs: dx, dy mm",
@@ -382,22 +384,21 @@ BEAMS, BINS = 5, 10
 
 
 @pytest.fixture(scope="module")
-def shifted_mission(tmp_path_factory) -> tuple[Path, object]:
+def shifted_mission(tmp_path_factory, rec) -> tuple[Path, object]:
     """Ping 0, then ping 0 moved 5 beams to starboard, then also 10 range bins out: pair 1 is
     the beam shift, pair 2 the range shift."""
-    m0 = _messages()[0]
+    m0 = rec.messages()[0]
     img = _image(m0)
     raw = (
         m0 + _with_image(m0, _shifted(img, BEAMS, 0)) + _with_image(m0, _shifted(img, BEAMS, BINS))
     )
     m = _mission(tmp_path_factory.mktemp("shift") / "m", raw)
-    return m, _estimates(m)
+    return m, _estimates(m), m0
 
 
 def test_shift_by_range_bins_is_recovered(shifted_mission):
     """Content 10 bins farther: the sonar moved back by 10 × 2.842 mm (within 1 %)."""
-    _, est = shifted_mission
-    msg = _messages()[0]
+    _, est, msg = shifted_mission
     shift = BINS * _field(msg, "d", OFF_RANGE_RES)
     dx, dy = est.dxy_m[1]
     print(f"range shift: dx {dx * 1000:.3f} mm (truth {-shift * 1000:.3f}), dy {dy * 1000:.3f} mm")
@@ -407,11 +408,13 @@ def test_shift_by_range_bins_is_recovered(shifted_mission):
     assert est.inliers[1] >= 200
 
 
-def _truth_at_inliers(mission: Path, pair: int, beams: int, bins: int) -> tuple[float, ...]:
+def _truth_at_inliers(
+    mission: Path, msg: bytes, pair: int, beams: int, bins: int
+) -> tuple[float, ...]:
     """Rigid fit (x, y, yaw) of the exact shift at the points the tracker keeps: each inlier
-    of the pair moved by ``beams`` entries of the message's own bearing table and ``bins``
-    range bins (the table and bin size read from the bytes here, not by the decoder)."""
-    msg = _messages()[0]
+    of the pair moved by ``beams`` entries of the message ``msg``'s own bearing table and
+    ``bins`` range bins (the table and bin size read from the bytes here, not by the
+    decoder)."""
     nb = _field(msg, "H", OFF_N_BEAMS)
     table = np.radians(np.array(struct.unpack_from(f"<{nb}h", msg, V1_SIZE)) / 100.0)
     res = _field(msg, "d", OFF_RANGE_RES)
@@ -435,8 +438,8 @@ def _truth_at_inliers(mission: Path, pair: int, beams: int, bins: int) -> tuple[
 def test_shift_by_beams_is_recovered(shifted_mission):
     """Content 5 beams to starboard: the sonar yawed to port by what the bearing table says
     at the tracked points (within 1 %)."""
-    m, est = shifted_mission
-    _, _, yaw_true = _truth_at_inliers(m, 0, BEAMS, 0)
+    m, est, msg = shifted_mission
+    _, _, yaw_true = _truth_at_inliers(m, msg, 0, BEAMS, 0)
     dyaw = float(est.dyaw_rad[0])
     print(f"beam shift: dyaw {math.degrees(dyaw):.4f}°, at inliers {math.degrees(yaw_true):.4f}°")
     assert yaw_true < 0
@@ -445,13 +448,18 @@ def test_shift_by_beams_is_recovered(shifted_mission):
     assert est.inliers[0] >= 200
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="a 5-beam shift is no rigid rotation: the Oculus bearing table is uniform in "
-    "sin(bearing) (0.22° apart at the centre, 0.26° at ±30°), so the yaw read at the tracked "
-    "points, measured −1.148°, is 2.4 % under 5 × the mean spacing (60°/255: −1.176°)",
-)
-def test_shift_by_beams_matches_the_mean_beam_spacing(shifted_mission):
-    _, est = shifted_mission
-    nominal = -BEAMS * math.radians(60.0 / 255)
-    assert float(est.dyaw_rad[0]) == pytest.approx(nominal, rel=0.01)
+if "liboculus" in SOURCES:  # a property of liboculus's recording, tested where it is present
+
+    @pytest.mark.xfail(
+        strict=True,
+        reason="a 5-beam shift is no rigid rotation: the Oculus bearing table is uniform in "
+        "sin(bearing) (0.22° apart at the centre, 0.26° at ±30°), so the yaw read at "
+        "liboculus's tracked points, near the middle of the fan, measured −1.148°, is 2.4 % "
+        "under 5 × the mean spacing (60°/255: −1.176°); the written floor's points fill the "
+        "fan and average it out",
+    )
+    @pytest.mark.parametrize("rec", ["liboculus"], indirect=True)
+    def test_shift_by_beams_matches_the_mean_beam_spacing(shifted_mission):
+        _, est, _ = shifted_mission
+        nominal = -BEAMS * math.radians(60.0 / 255)
+        assert float(est.dyaw_rad[0]) == pytest.approx(nominal, rel=0.01)

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from tests.helpers.data import data_path
+from tests.helpers.data import shared_data_path
 from uwfuse.config import stage_config
 from uwfuse.errors import ConfigError
 from uwfuse.geometry import make_T, rot_z
@@ -32,7 +32,7 @@ def test_real_pings_from_one_pose_share_their_speckle() -> None:
     """The three near-static Oculus pings (``../shared/data/oculus_pings``): their fine
     texture correlates strongly from ping to ping, against ≈ 0 for pings shifted by 20 range
     bins. Speckle is the interference of fixed scatterers, not a fresh draw."""
-    f = data_path("oculus_pings", "three_pings_polar_uint8.npy")
+    f = shared_data_path("oculus_pings", "three_pings_polar_uint8.npy")
     p = np.load(f)
     pairs = [fine_correlation(p[i], p[j]) for i, j in ((0, 1), (1, 2), (0, 2))]
     print("Oculus ping-to-ping fine-texture correlation", np.round(pairs, 3))

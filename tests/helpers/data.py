@@ -1,6 +1,6 @@
-"""Where the real third-party test data lives: ``tests/data`` in the repository (data whose
-licence lets it travel with the project), then ``../shared/data`` beside the repository, or
-the folder ``UWFUSE_SHARED_DATA`` names (for a checkout elsewhere, e.g. a git worktree)."""
+"""Where the real third-party test data lives: ``../shared/data`` beside the repository, or the
+folder ``UWFUSE_SHARED_DATA`` names (for a checkout elsewhere, e.g. a git worktree). It adds
+cases to tests that stand without it; the project keeps no copy."""
 
 from __future__ import annotations
 
@@ -10,7 +10,6 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-PROJECT_DATA = ROOT / "tests" / "data"
 SHARED_DATA = Path(os.environ.get("UWFUSE_SHARED_DATA", ROOT / ".." / "shared" / "data"))
 
 
@@ -28,9 +27,3 @@ def shared_data_path(*parts: str) -> Path:
             "is absent or partial)"
         )
     return p
-
-
-def data_path(*parts: str) -> Path:
-    """``tests/data / parts`` where the project keeps it, else :func:`shared_data_path`."""
-    p = PROJECT_DATA.joinpath(*parts)
-    return p if p.exists() else shared_data_path(*parts)
