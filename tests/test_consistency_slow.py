@@ -172,9 +172,49 @@ def test_final_nodes_inside_3sigma(dive_table, run):
     assert np.sum(v <= NEES_3SIGMA) >= 11, v
 
 
+def refused_final_nodes(
+    dive_runs: dict[str, Path], noise, sets: dict[str, tuple[str, ...]]
+) -> dict[str, np.ndarray]:
+    """Each dive re-fused from its estimates with the ``[fuse.noise]`` table ``noise`` and the
+    run's own start pose and lever arm: per sensor set, (12, 2) final-node NEES and error (m)."""
+    import json
+
+    from uwfuse.evaluate.summary import node_errors
+    from uwfuse.fuse import fuse_estimates
+    from uwfuse.fuse.config import FuseConfig
+    from uwfuse.fuse.pipeline import read_estimates_dir, read_navigation
+    from uwfuse.io.trajectory import read_ground_truth
+    from uwfuse.pipeline import with_start_pose
+
+    every = tuple(FUSED_SENSORS.split(","))
+    out: dict[str, list[tuple[float, float]]] = {name: [] for name in sets}
+    for run in dive_runs.values():
+        gt = read_ground_truth(run / "ground_truth.csv")
+        used = json.loads((run / "manifest.json").read_text())["config"]["fuse"]
+        cfg = FuseConfig(camera_lever_arm_m=tuple(used["camera_lever_arm_m"]), noise=noise)
+        cfg = with_start_pose(cfg, tuple(used["prior"][k] for k in PRIOR_KEYS))
+        sonar, camera = read_estimates_dir(run / "estimates", every)
+        nav = read_navigation(run / "estimates", every)
+        for name, sensors in sets.items():
+            e = node_errors(fuse_estimates(sonar, camera, cfg, sensors=sensors, nav=nav)
+                            .trajectory, gt)  # fmt: skip
+            i = np.nonzero(np.isfinite(e["position_nees"]))[0][-1]
+            out[name].append((float(e["position_nees"][i]), float(e["translation_m"][i])))
+    return {name: np.array(v) for name, v in out.items()}
+
+
+def _meets(nees: np.ndarray) -> tuple[bool, str]:
+    """Whether 12 final NEES meet both criteria, and a line saying so."""
+    inside = int(np.sum(nees <= NEES_3SIGMA))
+    ok = bool(MEAN_BAND[0] <= nees.mean() <= MEAN_BAND[1] and inside >= len(nees) - 1)
+    return ok, f"mean final NEES {nees.mean():.2f}, {inside}/{len(nees)} inside 3σ"
+
+
 #: the profile with a turning camera pair's direction weighed less (its k chosen on seeds
 #: 200–211 by research/turn_term_grid.py, never on these dives)
 CONSISTENT_PROFILE = Path(__file__).parents[1] / "sample_data" / "consistent_320x240.toml"
+#: the calibrated table (fitted on seeds 200–211, never on these dives)
+CALIBRATED_TABLE = Path(__file__).parents[1] / "sample_data" / "calibrated_320x240.toml"
 
 
 @pytest.mark.slow
@@ -183,41 +223,50 @@ def test_turn_term_profile_meets_the_band(dive_runs):
     the fused run (sonar, camera, depth, attitude) and camera-only each have a mean final
     NEES in χ²₃₆/12's band and ≥ 11 of 12 final nodes inside 3σ (measured 4.28 and 12/12,
     3.81 and 12/12); the fused run's final error within 5 % of the default's."""
-    import json
-
     from uwfuse.config import stage_config
-    from uwfuse.evaluate.summary import node_errors
-    from uwfuse.fuse import fuse_estimates
-    from uwfuse.fuse.config import FuseConfig
-    from uwfuse.fuse.pipeline import read_estimates_dir, read_navigation
-    from uwfuse.io.trajectory import read_ground_truth
-    from uwfuse.pipeline import with_start_pose
 
     noise = stage_config(CONSISTENT_PROFILE, "fuse").noise
     assert noise.camera_across_sd_per_rad_m == 1.0
     every = tuple(FUSED_SENSORS.split(","))
-    nees: dict[str, list[float]] = {"fused": [], "camera_only": []}
-    err: dict[str, list[float]] = {"profile": [], "default": []}
-    for run in dive_runs.values():
-        gt = read_ground_truth(run / "ground_truth.csv")
-        used = json.loads((run / "manifest.json").read_text())["config"]["fuse"]
-        cfg = FuseConfig(camera_lever_arm_m=tuple(used["camera_lever_arm_m"]), noise=noise)
-        cfg = with_start_pose(cfg, tuple(used["prior"][k] for k in PRIOR_KEYS))
-        sonar, camera = read_estimates_dir(run / "estimates", every)
-        nav = read_navigation(run / "estimates", every)
-        for name, sensors in (("fused", every), ("camera_only", ("camera",))):
-            e = node_errors(fuse_estimates(sonar, camera, cfg, sensors=sensors, nav=nav)
-                            .trajectory, gt)  # fmt: skip
-            i = np.nonzero(np.isfinite(e["position_nees"]))[0][-1]
-            nees[name].append(float(e["position_nees"][i]))
-            if name == "fused":
-                err["profile"].append(float(e["translation_m"][i]))
-        err["default"].append(final_node(run)["fused"]["err"])
-    for name, v in nees.items():
-        x = np.array(v)
-        inside = int(np.sum(x <= NEES_3SIGMA))
-        print(f"{name} with the turn term: mean final NEES {x.mean():.2f}, {inside}/12 inside 3σ")
-        assert MEAN_BAND[0] <= x.mean() <= MEAN_BAND[1] and inside >= 11, (name, x)
-    e_p, e_d = np.mean(err["profile"]), np.mean(err["default"])
+    got = refused_final_nodes(dive_runs, noise, {"fused": every, "camera_only": ("camera",)})
+    for name, x in got.items():
+        ok, line = _meets(x[:, 0])
+        print(f"{name} with the turn term: {line}")
+        assert ok, (name, x[:, 0])
+    e_p = got["fused"][:, 1].mean()
+    e_d = np.mean([final_node(run)["fused"]["err"] for run in dive_runs.values()])
     print(f"fused final error: profile {e_p:.3f} m, default {e_d:.3f} m")
     assert e_p <= 1.05 * e_d
+
+
+@pytest.mark.slow
+def test_calibrated_table_per_factor_on_held_out_dives(dive_runs):
+    """``calibrated_320x240.toml`` on these 12 dives' pairs (none used for its fit): each
+    factor type's share inside its 95 % ellipsoid between 90 and 98 % (the paper's Table I
+    before it: 62.5, 98.2, 100, 100 %), as its shipped check quotes. The trajectories
+    re-fused with it: camera-only meets the band (measured 4.27, 11/12); the fused run with
+    depth and attitude (12.5, 9/12) and sonar with them (6.04, 11/12) printed, not asserted."""
+    from uwfuse.calibrate import evaluate, pool, read_run
+    from uwfuse.calibrate.shipped import CALIBRATED_320X240
+    from uwfuse.config import stage_config
+
+    table = stage_config(CALIBRATED_TABLE, "fuse").noise
+    paper = stage_config(CALIBRATED_TABLE.parent / "paper.toml", "fuse").noise
+    errors = pool([read_run(run) for run in dive_runs.values()])
+    before, after = evaluate(errors, paper), evaluate(errors, table)
+    for f, share in after.items():
+        print(f"{f}: {len(errors[f].inliers)} pairs, inside 95 %: {before[f]:.3f} → {share:.3f}")
+    for f, share in after.items():
+        assert 0.90 <= share <= 0.98, (f, share)
+        assert share == pytest.approx(CALIBRATED_320X240.after[f], abs=5e-4), f
+        assert len(errors[f].inliers) == CALIBRATED_320X240.pairs[f], f
+    every = tuple(FUSED_SENSORS.split(","))
+    sets = {
+        "fused": every,
+        "camera_only": ("camera",),
+        "sonar+depth+attitude": ("sonar", "depth", "attitude"),
+    }
+    got = refused_final_nodes(dive_runs, table, sets)
+    for name, x in got.items():
+        print(f"{name} with the calibrated table: {_meets(x[:, 0])[1]}")
+    assert _meets(got["camera_only"][:, 0])[0], got["camera_only"][:, 0]

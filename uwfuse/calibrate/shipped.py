@@ -44,26 +44,26 @@ class CoverageCheck:
 #: as the base (the default [fuse.noise] keeps Table I's variances).
 CALIBRATED_320X240 = CoverageCheck(
     name="sample_data/calibrated_320x240.toml (calibrated on uwfuse's own front ends)",
-    fitted_on="simulated dives nominal and turns, seeds 0-1, 20 s, 320x240",
+    fitted_on="12 simulated dives (nominal and turns, seeds 200-211, 20 s, 320x240)",
     checked_on="12 simulated dives not used for the fit (nominal and turns, seeds 100-111, "
     "20 s, 320x240)",
     noise={
         "inlier_threshold": 200,
-        "sonar_trans_var_max": 0.027361101609820436,
-        "sonar_trans_var_min": 0.0012401607556314716,
-        "sonar_rot_var_max": 0.00012234850018080963,
-        "sonar_rot_var_min": 1.7389435997041311e-06,
+        "sonar_trans_var_max": 0.051031640199176394,
+        "sonar_trans_var_min": 0.0012496507835567355,
+        "sonar_rot_var_max": 0.0002224748458816715,
+        "sonar_rot_var_min": 2.449924640140958e-06,
         "camera_trans_mult_max": 1.0,
-        "camera_trans_mult_min": 0.0012401607556314716,
-        "camera_rot_var_max": 1.705909730043805e-05,
-        "camera_rot_var_min": 1.7059097300438046e-07,
-        "camera_direction_sd_deg": 0.48391245560241264,
-        "camera_across_var_min": 1.9922970332801713e-07,
-        "camera_across_sd_per_rad_m": 0.0547236051831811,
+        "camera_trans_mult_min": 0.0012496507835567355,
+        "camera_rot_var_max": 2.1715404680378012e-05,
+        "camera_rot_var_min": 2.171540468037801e-07,
+        "camera_direction_sd_deg": 1.1435600420083045,
+        "camera_across_var_min": 5.748722648095111e-10,
+        "camera_across_sd_per_rad_m": 0.08950366135955277,
     },
     pairs={"sonar_trans": 1198, "sonar_rot": 1198, "camera_rot": 7058, "camera_dir": 7058},
     before={"sonar_trans": 0.625, "sonar_rot": 0.982, "camera_rot": 1.0, "camera_dir": 1.0},
-    after={"sonar_trans": 0.941, "sonar_rot": 0.929, "camera_rot": 0.894, "camera_dir": 0.859},
+    after={"sonar_trans": 0.952, "sonar_rot": 0.947, "camera_rot": 0.925, "camera_dir": 0.955},
 )
 
 SHIPPED = (CALIBRATED_320X240,)
