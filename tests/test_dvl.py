@@ -161,6 +161,37 @@ def test_dvl_messages_read_back_in_body_frd(tmp_path: Path, form: str) -> None:
     assert dvl.used and dvl.count == len(rows)
 
 
+def test_twist_dvl_velocities_are_rotated_by_their_frames_mount(tmp_path: Path) -> None:
+    """``geometry_msgs/msg/TwistWithCovarianceStamped`` from an independent writer: in
+    ``dvl_link`` (yawed 30° and rolled 180° on its mount, /tf_static only) rotated into the
+    body FRD; in ``base_link`` and in a frame with no transform (``dvl_bare``) the body's own
+    FLU velocity, ``*_frd`` FRD; covariance[0] −1: no lock."""
+    from tests.helpers.ros2_writer import write_twist_dvl_mcap
+    from uwfuse.io.sources import open_source
+
+    mount = _rot("x", 180.0) @ _rot("z", 30.0)
+    mount[:3, 3] = [0.4, 0.0, -0.3]
+    F = np.diag([1.0, -1.0, -1.0])  # FLU ↔ FRD
+    axes = {"dvl_link": F @ mount[:3, :3], "base_link": F, "dvl_bare": F, "dvl_frd": np.eye(3)}
+    v = (0.5, 0.12, -0.04)
+    rows = [("dvl_link", v, True), ("dvl_link", v, False), ("base_link", v, True)]
+    rows += [("dvl_bare", v, True), ("dvl_frd", v, True)]
+    t = 1_700_000_000_000_000_000 + np.arange(len(rows)) * 200_000_000
+    reports = [(int(ti), f, vel, ok) for ti, (f, vel, ok) in zip(t, rows, strict=True)]
+    path = write_twist_dvl_mcap(
+        tmp_path / "twist.mcap", reports, [("base_link", "dvl_link", mount)]
+    )
+    back = open_source(path).navigation().dvl
+    assert back is not None and (back.t_ns == t).all()
+    assert back.valid.tolist() == [True, False, True, True, True]
+    want = np.array([axes[f] @ np.array(vel) for f, vel, _ok in rows])
+    ok = back.valid
+    assert np.abs(back.v_mps[ok] - want[ok]).max() < 1e-9
+    # the mount's 30° yaw turns the forward 0.5 m/s: body x = 0.5 cos 30° − 0.12 sin 30°
+    assert back.v_mps[0][0] == pytest.approx(0.5 * np.cos(np.pi / 6) - 0.12 * 0.5, abs=1e-9)
+    assert np.isnan(back.v_mps[1]).all()
+
+
 # ----------------------------------------------------------------------------- simulator
 
 

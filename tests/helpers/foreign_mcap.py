@@ -42,6 +42,13 @@ ODOMETRY = msgdef(
     ("geometry_msgs/Twist", _TWIST),
     ("geometry_msgs/Vector3", VECTOR3),
 )
+TWIST_WITH_COV_STAMPED = msgdef(
+    "std_msgs/Header header\ngeometry_msgs/TwistWithCovariance twist\n",
+    *STAMP,
+    ("geometry_msgs/TwistWithCovariance", _TWIST_COV),
+    ("geometry_msgs/Twist", _TWIST),
+    ("geometry_msgs/Vector3", VECTOR3),
+)
 POSE_WITH_COV_STAMPED = msgdef(
     "std_msgs/Header header\ngeometry_msgs/PoseWithCovariance pose\n",
     *STAMP,

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from tests.helpers.foreign_mcap import STAMP, TF_MESSAGE, VECTOR3, msgdef
+from tests.helpers.foreign_mcap import STAMP, TF_MESSAGE, TWIST_WITH_COV_STAMPED, VECTOR3, msgdef
 
 DEFINITIONS = {
     "sensor_msgs/msg/Image": msgdef(
@@ -199,6 +199,38 @@ def write_ros2_mcap(
                           "data": np.ascontiguousarray(img).tobytes()},
             }  # fmt: skip
             put("/sonar/image", "marine_acoustic_msgs/msg/ProjectedSonarImage", ping, t)
+        w.finish()
+    return out
+
+
+def write_twist_dvl_mcap(
+    out: Path,
+    reports: list[tuple[int, str, tuple[float, float, float], bool]],
+    mounts: list[tuple[str, str, np.ndarray]],
+) -> Path:
+    """``out``: ``/dvl/twist`` TwistWithCovarianceStamped reports (stamp ns, frame_id,
+    velocity m/s, locked: covariance[0] 1e-6, else −1) and ``mounts`` (parent, child,
+    T_parent_child) on ``/tf_static`` before them."""
+    from mcap_ros2.writer import Writer
+
+    with open(out, "wb") as fh:
+        w = Writer(fh)
+        twist = w.register_msgdef("geometry_msgs/msg/TwistWithCovarianceStamped",
+                                  TWIST_WITH_COV_STAMPED)  # fmt: skip
+        tf = w.register_msgdef("tf2_msgs/msg/TFMessage", TF_MESSAGE)
+        t0 = reports[0][0] - 1_000_000
+        msg = {"transforms": [_transform(p, ch, T, t0) for p, ch, T in mounts]}
+        w.write_message("/tf_static", tf, msg, log_time=t0, publish_time=t0)
+        for t, frame, (vx, vy, vz), locked in reports:
+            cov = [0.0] * 36
+            cov[0] = cov[7] = cov[14] = 1e-6 if locked else -1.0
+            body = {
+                "linear": {"x": vx, "y": vy, "z": vz},
+                "angular": {"x": 0.0, "y": 0.0, "z": 0.0},
+            }
+            msg = {"header": {"stamp": _stamp(t), "frame_id": frame},
+                   "twist": {"twist": body, "covariance": cov}}  # fmt: skip
+            w.write_message("/dvl/twist", twist, msg, log_time=t, publish_time=t)
         w.finish()
     return out
 

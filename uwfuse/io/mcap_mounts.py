@@ -36,6 +36,7 @@ class McapMounts:
         self.src = src
         self._mounts: dict[str, Mount] = {}
         self._axes: dict[str, np.ndarray] = {}
+        self._chained: dict[str, np.ndarray | None] = {}
 
     @cached_property
     def _tf_topics(self) -> tuple[list[str], list[str]]:
@@ -149,18 +150,31 @@ class McapMounts:
         T_uw = ros_to_uwfuse(np.asarray(T), kind, body, str(frame))
         return Mount(T_uw, f"{' '.join(static)} {body}→{frame}")
 
+    def chained_axes(self, frame: str, t_ns: int) -> np.ndarray | None:
+        """``R_frd_frame`` (3×3) from the chain ``[input] body_frame`` → ``frame`` on the
+        static topics, else on /tf around ``t_ns`` (ns); None without one. Resolved once per
+        frame."""
+        frame = frame.lstrip("/")
+        if frame not in self._chained:
+            T = self._chain(frame, t_ns)[0] if frame else None
+            body = self.src.cfg.body_frame
+            self._chained[frame] = (
+                None if T is None else ros_to_uwfuse(np.asarray(T), "dvl", body, frame)[:3, :3]
+            )
+        return self._chained[frame]
+
     def velocity_axes(self, frame: str, t_ns: int) -> np.ndarray:
         """``R_frd_frame`` (3×3): a vector in ROS frame ``frame`` (a DVL message's) → the body
-        FRD. From the chain ``[input] body_frame`` → ``frame`` on the static topics, else on
-        /tf around ``t_ns`` (ns); else by name: ``*_frd`` / ``*_ned`` FRD, else FLU (REP 103),
-        warning ``dvl_frame_by_name``. Resolved once per frame."""
+        FRD. From the transform chain (:meth:`chained_axes`); else by name: ``*_frd`` /
+        ``*_ned`` FRD, else FLU (REP 103), warning ``dvl_frame_by_name``. Resolved once per
+        frame."""
         frame = frame.lstrip("/")
         if frame in self._axes:
             return self._axes[frame]
         body = self.src.cfg.body_frame
-        T = self._chain(frame, t_ns)[0] if frame else None
-        if T is not None:
-            R = ros_to_uwfuse(np.asarray(T), "dvl", body, frame)[:3, :3]
+        chained = self.chained_axes(frame, t_ns)
+        if chained is not None:
+            R = chained
         else:
             frd = is_frd(frame)
             R = np.eye(3) if frd else np.diag([1.0, -1.0, -1.0])

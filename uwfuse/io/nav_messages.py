@@ -10,10 +10,12 @@
   NED/FRD already (``[input.nav] imu_frames`` overrides). ``orientation_covariance[0] = −1``
   (no orientation) drops the message; a heading variance (element 8) ≥
   :data:`NO_HEADING_VAR` rad² means no usable heading (a MEMS AHRS near the poles).
-- DVL: ``geometry_msgs/msg/TwistWithCovarianceStamped`` ``twist.twist.linear``, the body's
-  velocity in FLU (REP 103) → FRD: ``v_frd = B · v_flu`` (a ``frame_id`` ending ``_frd``:
-  FRD already); ``twist.covariance[0] < 0`` or a non-finite velocity is a sample without
-  bottom lock (``valid`` 0).
+- DVL: ``geometry_msgs/msg/TwistWithCovarianceStamped`` ``twist.twist.linear``, in the axes of
+  its ``header.frame_id`` → body FRD by ``R_frd_frame`` from the reader (the transform chain
+  from the body frame where the log has one, e.g. a DVL yawed on its mount in /tf_static);
+  without a chain, the body's own velocity in FLU (REP 103): ``v_frd = B · v_flu`` (a
+  ``frame_id`` ending ``_frd``: FRD already); ``twist.covariance[0] < 0`` or a non-finite
+  velocity is a sample without bottom lock (``valid`` 0).
 - DVL: ``marine_acoustic_msgs/msg/Dvl`` ``velocity``, in the axes of its ``header.frame_id``
   (z where the DVL points, x forward: a down-looking DVL's frame is FRD, an up-looking one's
   FLU) → body FRD by ``R_frd_frame`` from the reader (:func:`dvl_from_dvl_msgs`); ``valid``
@@ -136,19 +138,27 @@ def _first_per_stamp(t: list[int]) -> tuple[np.ndarray, np.ndarray]:
     return order, np.concatenate([[True], np.diff(t_ns) > 0])
 
 
-def dvl_from_twists(items: Iterable[tuple[int, Any]]) -> DvlSamples | None:
-    """(log_time, TwistWithCovarianceStamped) → body FRD velocities with their lock."""
+def dvl_from_twists(
+    items: Iterable[tuple[int, Any]], axes: Callable[[str, int], np.ndarray | None] | None = None
+) -> DvlSamples | None:
+    """(log_time, TwistWithCovarianceStamped) → body FRD velocities (m/s) with their lock.
+
+    ``axes(frame_id, stamp_ns)`` is ``R_frd_frame`` (3×3) where the log joins the message's
+    frame to the body, else None: then the velocity is the body's in FLU (``*_frd``: FRD)."""
     t, v, ok = [], [], []
     for log_t, m in items:
         try:
             lin, cov = m.twist.twist.linear, list(m.twist.covariance)
             row = (stamp_ns(m, log_t), np.array([lin.x, lin.y, lin.z], dtype=float))
-            frd = str(m.header.frame_id).lower().endswith("_frd")
+            frame = str(m.header.frame_id)
         except MALFORMED:
             continue
         good = np.isfinite(row[1]).all() and not (len(cov) == 36 and cov[0] < 0)
+        R = axes(frame, row[0]) if axes is not None else None
+        if R is None:
+            R = np.eye(3) if frame.lower().endswith("_frd") else R_FLU_FRD
         t.append(row[0])
-        v.append(row[1] if frd else R_FLU_FRD @ row[1])
+        v.append(np.asarray(R, float) @ row[1])
         ok.append(bool(good))
     return _dvl_samples(t, v, ok)
 

@@ -416,7 +416,7 @@ class RosLogSource(McapChannels):
         if dvl is not None and self._schema_name(self._cid(dvl)) == DVL:
             v = dvl_from_dvl_msgs(self._iter_raw(dvl), self.mounts.velocity_axes)
         elif dvl is not None:
-            v = dvl_from_twists(self._iter_raw(dvl))
+            v = dvl_from_twists(self._iter_raw(dvl), self.mounts.chained_axes)
         i = None if self.ins_topic is None else ins_from_odometry(self._iter_raw(self.ins_topic))
         return NavInputs(d, a, v, i)
 
