@@ -48,6 +48,7 @@ def _check_cov(cov: np.ndarray) -> None:
     np.testing.assert_allclose(cov, np.swapaxes(cov, 1, 2), rtol=1e-6, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_long_chain_50k_marginals_finite_where_cholesky_fails():
     sonar, camera = survey_mission(50_000, seed=1)
     res = fuse_estimates(sonar, camera)
