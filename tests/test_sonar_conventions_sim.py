@@ -124,6 +124,7 @@ def _signed(est_csv: Path, gt_csv: Path) -> tuple[np.ndarray, np.ndarray]:
     return est, true
 
 
+@pytest.mark.slow
 def test_dy_and_dyaw_signs_against_the_truth_in_both_conventions(dive: Path) -> None:
     gt = dive / "ground_truth.csv"
     runs = {}
