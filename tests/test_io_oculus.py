@@ -20,7 +20,14 @@ import pytest
 from click.testing import CliRunner
 
 from tests.helpers.data import shared_data_exists, shared_data_path
-from tests.helpers.oculus_pings import PING_BYTES, SOURCES, Recording, recording
+from tests.helpers.oculus_pings import (
+    PING_BYTES,
+    SOURCES,
+    V1_FIELDS,
+    V1_SIZE,
+    Recording,
+    recording,
+)
 from uwfuse.cli.main import cli
 from uwfuse.errors import InputError
 from uwfuse.estimate.config import EstimateConfig, SonarConfig
@@ -40,18 +47,19 @@ def rec(request) -> Recording:
     return recording(request.param)
 
 
-# OculusSimplePingResult (V1) field offsets from the message start (Oculus.h, packed)
-OFF_FLAGS = 20  # header 16 + masterMode, pingRate, networkSpeed, gamma
-OFF_SOUND_SPEED = 85  # double speedOfSoundUsed, m/s
-OFF_PING_START = 93  # uint32
-OFF_DATA_SIZE = 97  # uint8 DataSizeType
-OFF_RANGE_RES = 98  # double, m
-OFF_N_RANGES = 106  # uint16
-OFF_N_BEAMS = 108  # uint16
-OFF_IMAGE_OFFSET = 110  # uint32
-OFF_IMAGE_SIZE = 114  # uint32
-OFF_MESSAGE_SIZE = 118  # uint32
-V1_SIZE = 122  # bearings (int16, 1/100°) follow
+# OculusSimplePingResult (V1) field offsets from the message start (Oculus.h, packed): the
+# writer's table, shared with the tests that read the bytes themselves
+OFF = {name: off for name, _fmt, off in V1_FIELDS}
+OFF_FLAGS = OFF["flags"]
+OFF_SOUND_SPEED = OFF["speed_of_sound_used"]  # double, m/s
+OFF_PING_START = OFF["ping_start_time"]  # uint32
+OFF_DATA_SIZE = OFF["data_size"]  # uint8 DataSizeType
+OFF_RANGE_RES = OFF["range_resolution_m"]  # double, m
+OFF_N_RANGES = OFF["n_ranges"]  # uint16
+OFF_N_BEAMS = OFF["n_beams"]  # uint16
+OFF_IMAGE_OFFSET = OFF["image_offset"]  # uint32
+OFF_IMAGE_SIZE = OFF["image_size"]  # uint32
+OFF_MESSAGE_SIZE = OFF["message_size"]  # uint32
 
 
 def _field(msg: bytes, fmt: str, off: int):
