@@ -53,6 +53,7 @@ SONAR_NAV_XFAIL = (
 #: the fused run's sensors: the paper's pair with depth and attitude (the DVL and the INS
 #: solution the simulator also writes are left out: their consistency is not measured yet)
 FUSED_SENSORS = "sonar,camera,depth,attitude"
+FUSED = tuple(FUSED_SENSORS.split(","))
 FUSED_XFAIL = (
     "fused with depth and attitude overconfident: mean final NEES 15.9, 6/12 inside 3σ "
     "(the same dives without them, sonar+camera: 1.96, 12/12); the absolute roll/pitch and "
@@ -123,6 +124,13 @@ def dive_runs(tmp_path_factory) -> dict[str, Path]:
     return runs
 
 
+def meets_band(nees: np.ndarray) -> tuple[bool, int]:
+    """Whether 12 final NEES meet both criteria (mean in the band, all but one inside 3σ),
+    and how many lie inside 3σ."""
+    inside = int(np.sum(nees <= NEES_3SIGMA))
+    return bool(MEAN_BAND[0] <= nees.mean() <= MEAN_BAND[1] and inside >= len(nees) - 1), inside
+
+
 @pytest.fixture(scope="module")
 def dive_table(dive_runs):
     """{run: (12,) final NEES} of the runs ``uwfuse run`` wrote (printed per dive)."""
@@ -138,8 +146,7 @@ def dive_table(dive_runs):
     band = f"band {MEAN_BAND[0]:.2f}–{MEAN_BAND[1]:.2f}"
     print(f"{'run':<24}{'mean NEES':>10}{'inside 3σ':>11}  {band}")
     for n, v in table.items():
-        inside = int(np.sum(v <= NEES_3SIGMA))
-        ok = MEAN_BAND[0] <= v.mean() <= MEAN_BAND[1] and inside >= len(v) - 1
+        ok, inside = meets_band(v)
         verdict = ("meets" if ok else "misses") if n in RUNS else "(reference)"
         print(f"{n:<24}{v.mean():10.2f}{inside:>8}/12  {verdict}")
     return table
@@ -186,28 +193,20 @@ def refused_final_nodes(
     from uwfuse.io.trajectory import read_ground_truth
     from uwfuse.pipeline import with_start_pose
 
-    every = tuple(FUSED_SENSORS.split(","))
     out: dict[str, list[tuple[float, float]]] = {name: [] for name in sets}
     for run in dive_runs.values():
         gt = read_ground_truth(run / "ground_truth.csv")
         used = json.loads((run / "manifest.json").read_text())["config"]["fuse"]
         cfg = FuseConfig(camera_lever_arm_m=tuple(used["camera_lever_arm_m"]), noise=noise)
         cfg = with_start_pose(cfg, tuple(used["prior"][k] for k in PRIOR_KEYS))
-        sonar, camera = read_estimates_dir(run / "estimates", every)
-        nav = read_navigation(run / "estimates", every)
+        sonar, camera = read_estimates_dir(run / "estimates", FUSED)
+        nav = read_navigation(run / "estimates", FUSED)
         for name, sensors in sets.items():
             e = node_errors(fuse_estimates(sonar, camera, cfg, sensors=sensors, nav=nav)
                             .trajectory, gt)  # fmt: skip
             i = np.nonzero(np.isfinite(e["position_nees"]))[0][-1]
             out[name].append((float(e["position_nees"][i]), float(e["translation_m"][i])))
     return {name: np.array(v) for name, v in out.items()}
-
-
-def _meets(nees: np.ndarray) -> tuple[bool, str]:
-    """Whether 12 final NEES meet both criteria, and a line saying so."""
-    inside = int(np.sum(nees <= NEES_3SIGMA))
-    ok = bool(MEAN_BAND[0] <= nees.mean() <= MEAN_BAND[1] and inside >= len(nees) - 1)
-    return ok, f"mean final NEES {nees.mean():.2f}, {inside}/{len(nees)} inside 3σ"
 
 
 #: the profile with a turning camera pair's direction weighed less (its k chosen on seeds
@@ -227,11 +226,11 @@ def test_turn_term_profile_meets_the_band(dive_runs):
 
     noise = stage_config(CONSISTENT_PROFILE, "fuse").noise
     assert noise.camera_across_sd_per_rad_m == 1.0
-    every = tuple(FUSED_SENSORS.split(","))
-    got = refused_final_nodes(dive_runs, noise, {"fused": every, "camera_only": ("camera",)})
+    got = refused_final_nodes(dive_runs, noise, {"fused": FUSED, "camera_only": ("camera",)})
     for name, x in got.items():
-        ok, line = _meets(x[:, 0])
-        print(f"{name} with the turn term: {line}")
+        ok, inside = meets_band(x[:, 0])
+        print(f"{name} with the turn term: mean final NEES {x[:, 0].mean():.2f}, {inside}/12 "
+              "inside 3σ")  # fmt: skip
         assert ok, (name, x[:, 0])
     e_p = got["fused"][:, 1].mean()
     e_d = np.mean([final_node(run)["fused"]["err"] for run in dive_runs.values()])
@@ -260,13 +259,14 @@ def test_calibrated_table_per_factor_on_held_out_dives(dive_runs):
         assert 0.90 <= share <= 0.98, (f, share)
         assert share == pytest.approx(CALIBRATED_320X240.after[f], abs=5e-4), f
         assert len(errors[f].inliers) == CALIBRATED_320X240.pairs[f], f
-    every = tuple(FUSED_SENSORS.split(","))
     sets = {
-        "fused": every,
+        "fused": FUSED,
         "camera_only": ("camera",),
         "sonar+depth+attitude": ("sonar", "depth", "attitude"),
     }
     got = refused_final_nodes(dive_runs, table, sets)
     for name, x in got.items():
-        print(f"{name} with the calibrated table: {_meets(x[:, 0])[1]}")
-    assert _meets(got["camera_only"][:, 0])[0], got["camera_only"][:, 0]
+        inside = meets_band(x[:, 0])[1]
+        print(f"{name} with the calibrated table: mean final NEES {x[:, 0].mean():.2f}, "
+              f"{inside}/12 inside 3σ")  # fmt: skip
+    assert meets_band(got["camera_only"][:, 0])[0], got["camera_only"][:, 0]
