@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from decimal import Decimal
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -203,6 +204,13 @@ def write_ros2_mcap(
     return out
 
 
+def _write_tf_static(w: Any, mounts: list[tuple[str, str, np.ndarray]], t0: int) -> None:
+    """One ``/tf_static`` message at ``t0`` ns of ``mounts`` (parent, child, T_parent_child)."""
+    tf = w.register_msgdef("tf2_msgs/msg/TFMessage", TF_MESSAGE)
+    msg = {"transforms": [_transform(p, ch, T, t0) for p, ch, T in mounts]}
+    w.write_message("/tf_static", tf, msg, log_time=t0, publish_time=t0)
+
+
 def write_twist_dvl_mcap(
     out: Path,
     reports: list[tuple[int, str, tuple[float, float, float], bool]],
@@ -217,10 +225,7 @@ def write_twist_dvl_mcap(
         w = Writer(fh)
         twist = w.register_msgdef("geometry_msgs/msg/TwistWithCovarianceStamped",
                                   TWIST_WITH_COV_STAMPED)  # fmt: skip
-        tf = w.register_msgdef("tf2_msgs/msg/TFMessage", TF_MESSAGE)
-        t0 = reports[0][0] - 1_000_000
-        msg = {"transforms": [_transform(p, ch, T, t0) for p, ch, T in mounts]}
-        w.write_message("/tf_static", tf, msg, log_time=t0, publish_time=t0)
+        _write_tf_static(w, mounts, reports[0][0] - 1_000_000)
         for t, frame, (vx, vy, vz), locked in reports:
             cov = [0.0] * 36
             cov[0] = cov[7] = cov[14] = 1e-6 if locked else -1.0
@@ -251,10 +256,7 @@ def write_dvl_mcap(
         w = Writer(fh)
         dvl = w.register_msgdef("marine_acoustic_msgs/msg/Dvl", DVL)
         if mounts:
-            tf = w.register_msgdef("tf2_msgs/msg/TFMessage", TF_MESSAGE)
-            t0 = reports[0][0] - 1_000_000
-            msg = {"transforms": [_transform(p, ch, T, t0) for p, ch, T in mounts]}
-            w.write_message("/tf_static", tf, msg, log_time=t0, publish_time=t0)
+            _write_tf_static(w, mounts, reports[0][0] - 1_000_000)
         for t, frame, mode, good, (vx, vy, vz) in reports:
             msg = {
                 "header": {"stamp": _stamp(t), "frame_id": frame},
