@@ -77,10 +77,17 @@ def test_long_chain_50k_marginals_finite_where_cholesky_fails():
     assert err is not None and "Indeterminate linear system" in err
 
 
-@pytest.mark.parametrize("scale", [1e-3, 1e-2, 1e-1, 1e1, 1e2, 1e3])
-def test_marginals_under_variances_scaled_1e3_either_way(scale):
+@pytest.fixture(scope="module")
+def survey_10k():
+    """A 10k-node survey and its covariances under the unscaled variances (one fusion for
+    every scale below)."""
     sonar, camera = survey_mission(10_000, seed=2)
-    base = fuse_estimates(sonar, camera, scaled_config(1.0)).trajectory.cov6
+    return sonar, camera, fuse_estimates(sonar, camera, scaled_config(1.0)).trajectory.cov6
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1e-2, 1e-1, 1e1, 1e2, 1e3])
+def test_marginals_under_variances_scaled_1e3_either_way(scale, survey_10k):
+    sonar, camera, base = survey_10k
     res = fuse_estimates(sonar, camera, scaled_config(scale))
     _check_cov(res.trajectory.cov6)
     # same optimum, covariance scales with the variances
