@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from uwfuse.calibrate.fit import coverage, fit_curve, fit_direction
+from uwfuse.calibrate.fit import FIT_COVERAGE, coverage, fit_curve, fit_direction
 from uwfuse.fuse.noise import interpolate_variance
 
 THR = 200
@@ -29,7 +29,7 @@ def _draw(rng, n_pairs, v_max, v_min, k, outliers=0.0):
 def test_fit_recovers_eq11_curve_despite_outliers(k):
     """Gaussian errors on Eq. 11's curve (1e-2 → 1e-4) with 2 % gross outliers (30σ): the
     fitted model holds 93–97 % of fresh draws (its 95 % ellipsoid), its 200-inlier variance
-    within 25 % of the core's that holds 95 % of all pairs; a plain variance of the same
+    within 25 % of the core's that holds 97 % of all pairs; a plain variance of the same
     pairs is set by the outliers (≥ 5×)."""
     rng = np.random.default_rng(k)
     e, n = _draw(rng, 4000, 1e-2, 1e-4, k, outliers=0.02)
@@ -39,8 +39,9 @@ def test_fit_recovers_eq11_curve_despite_outliers(k):
     cov = coverage(e2, fit.variance(n2, THR))
     print(f"  coverage on fresh draws {cov:.3f}")
     assert 0.93 <= cov <= 0.97
-    # 95 % of all pairs inside: 0.95 / 0.98 of the core's (the outliers lie outside)
-    core = stats.chi2.ppf(0.95 / 0.98, k) / stats.chi2.ppf(0.95, k) * 1e-4
+    # FIT_COVERAGE (97 %) of all pairs inside its ellipsoid: 0.97 / 0.98 of the core's (the
+    # outliers lie outside)
+    core = stats.chi2.ppf(FIT_COVERAGE / 0.98, k) / stats.chi2.ppf(FIT_COVERAGE, k) * 1e-4
     assert fit.var_min == pytest.approx(core, rel=0.25)
     assert fit.var_max / fit.var_min == pytest.approx(100.0, rel=0.5)
     assert fit.fitted_max
@@ -183,3 +184,37 @@ def test_noise_toml_carries_the_check_as_comments_the_loader_ignores(tmp_path):
     assert "#   sonar_trans    1234 pairs   70.7% ->  94.1%" in text
     assert "#   sonar_rot      1234 pairs   96.3% ->  92.6%" in text
     assert not any(line and not line.startswith("#") for line in text.split("[fuse")[0].split("\n"))
+
+
+def test_fit_widens_only_heavy_tails():
+    """Matched at 97 % instead of 95 %: Gaussian errors get the same variance either way (within
+    the sampling error); heavy-tailed ones (t, ν = 3) a wider one, 1.22× the 95 % match, whose
+    95 % ellipsoid then holds 95–97.5 % of fresh draws (inside issue 22's 90–98 % band)."""
+    rng = np.random.default_rng(11)
+    n = np.full(20_000, 400)
+    g = fit_curve(rng.normal(size=(20_000, 2)) * 1e-2, n, THR, base_ratio=100.0)
+    assert g.var_min == pytest.approx(1e-4, rel=0.05)
+    h = fit_curve(rng.standard_t(3, size=(20_000, 2)) * 1e-2, n, THR, base_ratio=100.0)
+    # a 95 % match of t(3) pairs: 3.19e-4 (from 200 000 draws); this one 3.90e-4
+    assert h.var_min == pytest.approx(3.90e-4, rel=0.05)
+    fresh = rng.standard_t(3, size=(20_000, 2)) * 1e-2
+    assert 0.95 <= coverage(fresh, np.full(20_000, h.var_min)) <= 0.975
+
+
+def test_shared_vertical_bias_is_the_runs_not_the_pairs():
+    """40 runs of 600 pairs: each run's elevation errors share a bias drawn with σ 0.4° plus
+    independent 1° per pair. The fit recovers 0.4° within 25 % (40 draws of it: 5–95 % of
+    such fits lie in 0.27–0.52°; the pairs' own 1° / √600 = 0.04° taken out); the same pairs
+    without a shared bias give < 0.1°, and fewer than 3 runs give 0 (nothing to tell a bias
+    from one draw)."""
+    from uwfuse.calibrate.fit import shared_vertical_bias
+
+    rng = np.random.default_rng(5)
+    step = rng.uniform(0.01, 0.05, (40, 600))
+    bias = np.radians(0.4) * rng.normal(size=(40, 1))
+    noise = np.radians(1.0) * rng.normal(size=(40, 600))
+    got = shared_vertical_bias(list(zip(bias + noise, step, strict=True)))
+    print(f"shared bias fitted {got:.3f}°")
+    assert got == pytest.approx(0.4, rel=0.25)
+    assert shared_vertical_bias(list(zip(noise, step, strict=True))) < 0.1
+    assert shared_vertical_bias(list(zip(bias[:2] + noise[:2], step[:2], strict=True))) == 0.0

@@ -131,6 +131,11 @@ def meets_band(nees: np.ndarray) -> tuple[bool, int]:
     return bool(MEAN_BAND[0] <= nees.mean() <= MEAN_BAND[1] and inside >= len(nees) - 1), inside
 
 
+def band_line(nees: np.ndarray) -> str:
+    """The 12 final NEES as the tests print them: mean and how many inside 3σ."""
+    return f"mean final NEES {nees.mean():.2f}, {meets_band(nees)[1]}/{len(nees)} inside 3σ"
+
+
 @pytest.fixture(scope="module")
 def dive_table(dive_runs):
     """{run: (12,) final NEES} of the runs ``uwfuse run`` wrote (printed per dive)."""
@@ -228,10 +233,8 @@ def test_turn_term_profile_meets_the_band(dive_runs):
     assert noise.camera_across_sd_per_rad_m == 1.0
     got = refused_final_nodes(dive_runs, noise, {"fused": FUSED, "camera_only": ("camera",)})
     for name, x in got.items():
-        ok, inside = meets_band(x[:, 0])
-        print(f"{name} with the turn term: mean final NEES {x[:, 0].mean():.2f}, {inside}/12 "
-              "inside 3σ")  # fmt: skip
-        assert ok, (name, x[:, 0])
+        print(f"{name} with the turn term: {band_line(x[:, 0])}")
+        assert meets_band(x[:, 0])[0], (name, x[:, 0])
     e_p = got["fused"][:, 1].mean()
     e_d = np.mean([final_node(run)["fused"]["err"] for run in dive_runs.values()])
     print(f"fused final error: profile {e_p:.3f} m, default {e_d:.3f} m")
@@ -242,9 +245,11 @@ def test_turn_term_profile_meets_the_band(dive_runs):
 def test_calibrated_table_per_factor_on_held_out_dives(dive_runs):
     """``calibrated_320x240.toml`` on these 12 dives' pairs (none used for its fit): each
     factor type's share inside its 95 % ellipsoid between 90 and 98 % (the paper's Table I
-    before it: 62.5, 98.2, 100, 100 %), as its shipped check quotes. The trajectories
-    re-fused with it: camera-only meets the band (measured 4.27, 11/12); the fused run with
-    depth and attitude (12.5, 9/12) and sonar with them (6.04, 11/12) printed, not asserted."""
+    before it: 62.5, 98.2, 100, 100 %; measured 96.7, 95.9, 94.4, 96.3 %), as its shipped
+    check quotes. The trajectories re-fused with it meet the band: the fused run with depth
+    and attitude (measured 3.06, 12/12), camera-only (2.06, 12/12) and sonar with depth and
+    attitude (4.32, 12/12); the table's camera direction carries the elevation bias a dive's
+    pairs share (0.69°, fitted on the calibration dives)."""
     from uwfuse.calibrate import evaluate, pool, read_run
     from uwfuse.calibrate.shipped import CALIBRATED_320X240
     from uwfuse.config import stage_config
@@ -266,7 +271,7 @@ def test_calibrated_table_per_factor_on_held_out_dives(dive_runs):
     }
     got = refused_final_nodes(dive_runs, table, sets)
     for name, x in got.items():
-        inside = meets_band(x[:, 0])[1]
-        print(f"{name} with the calibrated table: mean final NEES {x[:, 0].mean():.2f}, "
-              f"{inside}/12 inside 3σ")  # fmt: skip
-    assert meets_band(got["camera_only"][:, 0])[0], got["camera_only"][:, 0]
+        print(f"{name} with the calibrated table: {band_line(x[:, 0])}")
+    assert table.camera_vertical_bias_deg > 0
+    for name, x in got.items():
+        assert meets_band(x[:, 0])[0], (name, x[:, 0])

@@ -189,3 +189,30 @@ def test_fig7_camera_scale_counted_once(sd_deg):
     np.testing.assert_allclose(
         cam_only.trajectory.position_cov_world[1:, 0, 0], 1e-4 * np.arange(1, n + 1), rtol=0.02
     )
+
+
+def test_fig7_camera_vertical_bias_counted_once():
+    """``camera_vertical_bias_deg`` b: the camera direction's elevation error that the pairs
+    share. On Fig. 7's straight run (31 nodes within the 300 s bias time) each robust pair's
+    variance across its step in the vertical gains (0.1 m · tan b)² · 31, so summed over the
+    run the bias enters once; the lateral axis and the along-track keep theirs (closed form,
+    as above)."""
+    n, d, b = 30, 0.1, 0.5
+    cfg = replace(PAPER, camera_factor="direction")
+    cfg = replace(cfg, noise=replace(cfg.noise, camera_direction_sd_deg=1.0,
+                                     camera_vertical_bias_deg=b))  # fmt: skip
+    sonar, camera = constant_motion(np.full(n, MIN), np.full(n, MIN))
+    P = fuse_estimates(sonar, camera, cfg).trajectory.position_cov_world
+    across = (d * np.tan(np.radians(1.0))) ** 2
+    vertical = across + (d * np.tan(np.radians(b))) ** 2 * (n + 1)
+    unobs = cfg.noise.unobserved_var
+    son = _tangent([unobs, unobs, 1e-5], [1e-4, 1e-4, unobs])
+    cam = _tangent([1e-5] * 3, [unobs, across, vertical])
+    expected = _compound(np.linalg.inv(np.linalg.inv(son) + np.linalg.inv(cam)), d, n)
+    for axis in range(3):
+        np.testing.assert_allclose(P[1:, axis, axis], expected[1:, axis, axis], rtol=0.02)
+    unbiased = replace(cfg, noise=replace(cfg.noise, camera_vertical_bias_deg=0.0))
+    without = fuse_estimates(sonar, camera, unbiased).trajectory.position_cov_world
+    # z after 30 steps: 9.5e-4 → 1.66e-3 m² (the pitch's random walk holds most of it)
+    assert P[-1, 2, 2] > 1.5 * without[-1, 2, 2]
+    np.testing.assert_allclose(P[1:, :2, :2], without[1:, :2, :2], rtol=0.02)

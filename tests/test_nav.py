@@ -292,3 +292,34 @@ def test_estimate_copies_the_nav_samples(tmp_path: Path) -> None:
     r = CliRunner().invoke(cli, ["estimate", str(bare), "-o", str(out), "-q", "--overwrite"])
     assert r.exit_code == 0, r.output
     assert not (out / "depth.csv").exists() and not (out / "attitude.csv").exists()
+
+
+def test_attitude_bias_is_counted_once_per_correlation_time() -> None:
+    """``[fuse.attitude] bias_sigma_deg``: the samples share the AHRS's slow bias, so the 600
+    attitude factors of a 20 s dive, tied together by the calibrated table's camera rotations
+    (0.03° a pair), leave the final roll σ at least the bias (measured 0.38°), not below it as
+    when each sample is independent (0.093°)."""
+    import dataclasses
+
+    from uwfuse.config import stage_config
+    from uwfuse.fuse.noise import factors_sharing_a_bias
+
+    assert factors_sharing_a_bias(np.arange(0, 20, 0.1), 300.0) == 200  # all of them
+    assert factors_sharing_a_bias(np.arange(0, 2000, 0.1), 300.0) == pytest.approx(3000)
+    cfg = SimConfig(duration_s=20.0, seed=0, scenario="nominal")
+    sonar, camera, nav, t, pos, rpy = path_dive(cfg)
+    table = Path(__file__).parents[1] / "sample_data" / "calibrated_320x240.toml"
+    fcfg = dataclasses.replace(FuseConfig(), noise=stage_config(table, "fuse").noise)
+    fcfg = with_start_pose(fcfg, (*pos[0], *np.degrees(rpy[0])))
+    sensors = ("sonar", "camera", "depth", "attitude")
+    sd, err = {}, {}
+    for bias in (0.0, 0.2):
+        att = dataclasses.replace(fcfg.attitude, bias_sigma_deg=bias)
+        traj = fuse_estimates(sonar, camera, dataclasses.replace(fcfg, attitude=att),
+                              sensors=sensors, nav=nav).trajectory  # fmt: skip
+        sd[bias] = float(np.degrees(np.sqrt(traj.cov6[-1, 0, 0])))  # roll (Pose3 tangent x)
+        err[bias] = float(np.degrees(abs(traj.orientations_rpy[-1, 0] - rpy[-1, 0])))
+    print(f"final roll σ {sd[0.0]:.4f}° → {sd[0.2]:.4f}°, error {err[0.0]:.4f}° → {err[0.2]:.4f}°")
+    assert sd[0.0] < 0.1
+    assert 0.2 <= sd[0.2] < 0.5
+    assert err[0.2] <= 3 * sd[0.2]

@@ -16,7 +16,14 @@ from pathlib import Path
 import numpy as np
 
 from uwfuse.calibrate.errors import PairErrors, camera_errors, sonar_errors
-from uwfuse.calibrate.fit import CurveFit, DirectionFit, coverage, fit_curve, fit_direction
+from uwfuse.calibrate.fit import (
+    CurveFit,
+    DirectionFit,
+    coverage,
+    fit_curve,
+    fit_direction,
+    shared_vertical_bias,
+)
 from uwfuse.errors import InputError
 from uwfuse.fuse import noise
 from uwfuse.fuse.config import NoiseConfig
@@ -76,7 +83,8 @@ def model_variance(factor: str, e: PairErrors, cfg: NoiseConfig) -> np.ndarray:
     """Per-pair variance (M,) of ``factor``'s error components under the table ``cfg`` (the
     fusion's: Table I curves; the camera's direction across its step by
     :func:`~uwfuse.fuse.noise.camera_across_var` on robust pairs, Eq. 13 elsewhere, with the
-    robust sonar's variance)."""
+    robust sonar's variance). The direction's shared elevation bias is a run's, not a pair's
+    (``camera_vertical_bias_deg``), so it is not in a pair's variance here."""
     n = e.inliers
     if factor == "sonar_trans":
         return noise.sonar_trans_var(n, cfg)
@@ -100,8 +108,14 @@ def evaluate(errors: dict[str, PairErrors], cfg: NoiseConfig) -> dict[str, float
     return {f: coverage(_metric_errors(f, e), model_variance(f, e, cfg)) for f, e in errors.items()}
 
 
-def fit_noise(errors: dict[str, PairErrors], base: NoiseConfig) -> tuple[NoiseConfig, dict]:
-    """The ``[fuse.noise]`` table fitted to pooled errors; other keys stay ``base``'s."""
+def fit_noise(
+    errors: dict[str, PairErrors],
+    base: NoiseConfig,
+    runs: list[dict[str, PairErrors]] | None = None,
+) -> tuple[NoiseConfig, dict]:
+    """The ``[fuse.noise]`` table fitted to pooled errors; other keys stay ``base``'s. With
+    each run's own errors (``runs``), also the camera direction's shared elevation bias
+    (:func:`~uwfuse.calibrate.fit.shared_vertical_bias`)."""
     thr = base.inlier_threshold
     fits: dict[str, CurveFit | DirectionFit] = {}
     new: dict[str, float] = {}
@@ -115,6 +129,14 @@ def fit_noise(errors: dict[str, PairErrors], base: NoiseConfig) -> tuple[NoiseCo
     e = errors["camera_dir"]
     robust = e.inliers >= thr
     d = fit_direction(_metric_errors("camera_dir", e)[robust], e.step_m[robust], e.turn_rad[robust])
+    if runs:
+        vertical = []
+        for r in runs:
+            c = r["camera_dir"]
+            ok = c.inliers >= thr
+            vertical.append((c.errors[ok, 0], c.step_m[ok]))
+        d = dataclasses.replace(d, vertical_bias_deg=shared_vertical_bias(vertical))
+        new["camera_vertical_bias_deg"] = d.vertical_bias_deg
     fits["camera_dir"] = d
     new["camera_direction_sd_deg"] = d.sd_deg
     new["camera_across_var_min"] = d.floor_m2
@@ -137,8 +159,9 @@ def calibrate_runs(
     if not run_dirs:
         raise InputError("no run folders given")
     base = base or NoiseConfig()
-    errors = pool([read_run(d) for d in run_dirs])
-    cfg, fits = fit_noise(errors, base)
+    runs = [read_run(d) for d in run_dirs]
+    errors = pool(runs)
+    cfg, fits = fit_noise(errors, base, runs)
     check = pool([read_run(d) for d in holdout]) if holdout else errors
     return Calibration(
         noise=cfg,

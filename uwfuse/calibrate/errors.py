@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uwfuse.evaluate.associate import poses_at
+from uwfuse.fuse.noise import vertical_across_axes
 from uwfuse.geometry import matrix_to_rpy_batch, rpy_to_matrix_batch
 from uwfuse.io.estimates import CameraEstimates, SonarEstimates
 from uwfuse.io.trajectory import Trajectory
@@ -89,9 +90,9 @@ def camera_errors(
     camera: CameraEstimates, gt: Trajectory, lever_arm_m: np.ndarray | None = None
 ) -> dict[str, PairErrors]:
     """The camera's rotation error (rotation vector of ``R_trueᵀ R_est``, rad, 3 axes) and
-    direction error (rad, the estimated unit direction's two components across the true one)
-    per pair. The true direction is the lens's: ``t − (I − R)·p`` with ``p`` the lever arm
-    (body frame, m)."""
+    direction error (rad, the estimated unit direction's two components across the true one:
+    the vertical first, where the step is not steep) per pair. The true direction is the
+    lens's: ``t − (I − R)·p`` with ``p`` the lever arm (body frame, m)."""
     T = _truth(gt, camera.t0, camera.t1)
     ok = np.isfinite(T).all(axis=(1, 2))
     ok &= np.isfinite(camera.drpy_rad).all(axis=1) & np.isfinite(camera.u).all(axis=1)
@@ -106,10 +107,13 @@ def camera_errors(
     step = np.linalg.norm(t_lens, axis=1)
     moving = step >= MIN_STEP_M
     d = t_lens[moving] / step[moving, None]
-    # a basis across the true direction: e1 ⟂ d, e2 = d × e1
+    # a basis across the true direction: e1 ⟂ d, the vertical one where the step has it
+    # (:func:`~uwfuse.fuse.noise.vertical_across_axes`, as in the fusion), e2 = d × e1
     ref = np.where(np.abs(d[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
     e1 = np.cross(d, ref)
     e1 /= np.linalg.norm(e1, axis=1)[:, None]
+    vertical = vertical_across_axes(d)
+    e1 = np.where(np.isnan(vertical[:, :1]), e1, vertical)
     e2 = np.cross(d, e1)
     um = u[moving] / np.linalg.norm(u[moving], axis=1)[:, None]
     e_dir = np.column_stack([np.einsum("ij,ij->i", um, e1), np.einsum("ij,ij->i", um, e2)])

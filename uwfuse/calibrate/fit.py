@@ -4,9 +4,13 @@ Model: each pair's error e (k components, one factor type) is a multivariate Stu
 ν degrees of freedom and scale ``v(n)·I``, ``v(n) = v_max + (v_min − v_max)·clip(n/200, 0, 1)``
 (Eq. 11 as :func:`uwfuse.fuse.noise.interpolate_variance` reads it), so a few bad pairs widen
 the tails (small ν) instead of setting the variance. The Gaussian the graph takes keeps the
-fitted curve's shape and is scaled by ``c`` so that its 95 % ellipsoid holds 95 % of the
-pairs: ``c = quantile₀.₉₅(eᵀe / v(n)) / χ²₀.₉₅(k)`` (a quantile, which a few bad pairs do not
-move; under the t itself it is ``k·F₀.₉₅(k, ν) / χ²₀.₉₅(k)``, :func:`gaussian_factor`).
+fitted curve's shape and is scaled by ``c`` so that its ellipsoid of probability p holds
+that share of the pairs, p = :data:`FIT_COVERAGE`: ``c = quantile_p(eᵀe / v(n)) / χ²_p(k)``
+(a quantile, which a few bad pairs do not move; under the t itself it is
+``k·F_p(k, ν) / χ²_p(k)``). The check (:func:`coverage`) stays at
+95 %. Matched at 97 %, a Gaussian factor's variance is the same as at 95 %, a heavy-tailed
+one's wider and its 95 % ellipsoid holds 95–97 % of the pairs: a margin for errors that
+consecutive pairs share (a slow bias), which a per-pair fit cannot see and a trajectory sums.
 """
 
 from __future__ import annotations
@@ -21,7 +25,10 @@ from uwfuse.fuse.noise import interpolate_variance
 #: Fewer pairs than this below the threshold: the 0-inlier variance is not fitted (the base
 #: table's ratio v_max / v_min is kept).
 MIN_WEAK_PAIRS = 20
+#: the check's ellipsoid: a consistent model holds this share of the pairs inside it
 COVERAGE = 0.95
+#: the share of pairs the fitted Gaussian's ellipsoid of the same probability holds
+FIT_COVERAGE = 0.97
 
 
 @dataclass(frozen=True)
@@ -44,11 +51,6 @@ def _t_nll(q: np.ndarray, v: np.ndarray, nu: float, k: int) -> float:
     """−log-likelihood of errors with squared norms ``q`` under a k-variate t(ν, v·I)."""
     c = special.gammaln((nu + k) / 2) - special.gammaln(nu / 2) - 0.5 * k * np.log(nu * np.pi)
     return float(-np.sum(c - 0.5 * k * np.log(v) - 0.5 * (nu + k) * np.log1p(q / (nu * v))))
-
-
-def gaussian_factor(nu: float, k: int) -> float:
-    """``c`` such that N(0, c·v·I) and t(ν, v·I) share their 95 % ellipsoid (k dims)."""
-    return float(k * stats.f.ppf(COVERAGE, k, nu) / stats.chi2.ppf(COVERAGE, k))
 
 
 def fit_curve(
@@ -91,8 +93,9 @@ def fit_curve(
 
 
 def coverage_scale(q: np.ndarray, v: np.ndarray, k: int) -> float:
-    """``c`` such that N(0, c·v·I) holds 95 % of the errors with squared norms ``q``."""
-    return float(np.quantile(q / v, COVERAGE) / stats.chi2.ppf(COVERAGE, k))
+    """``c`` such that the :data:`FIT_COVERAGE` ellipsoid of N(0, c·v·I) holds that share of
+    the errors with squared norms ``q``."""
+    return float(np.quantile(q / v, FIT_COVERAGE) / stats.chi2.ppf(FIT_COVERAGE, k))
 
 
 def coverage(errors: np.ndarray, variance: np.ndarray) -> float:
@@ -118,6 +121,7 @@ class DirectionFit:
     nu: float
     pairs: int
     per_rad_m: float = 0.0
+    vertical_bias_deg: float = 0.0
 
     def variance(self, step_m: np.ndarray, turn_rad: np.ndarray | None = None) -> np.ndarray:
         s = np.asarray(step_m, dtype=float) * np.tan(np.radians(self.sd_deg))
@@ -164,3 +168,29 @@ def fit_direction(
     c = coverage_scale(q, var(res.x, False), 2)  # the fusion's max form
     sd = float(np.degrees(np.arctan(np.sqrt(c * a))))
     return DirectionFit(sd, c * b, nu, len(q), float(np.sqrt(c * k2)))
+
+
+#: fewer runs than this: no shared bias fitted (one run's mean is one draw)
+MIN_BIAS_RUNS = 3
+
+
+def shared_vertical_bias(runs: list[tuple[np.ndarray, np.ndarray]]) -> float:
+    """σ (deg) of the camera direction's elevation bias that a run's pairs share: per run,
+    the step-weighted mean m of the vertical errors (rad, ``(errors (M,), step_m (M,))``)
+    less its own sampling variance v (the pairs as independent), σ² = the median over runs
+    of max(m² − v, 0) over the median of χ²₁ (0.455: a Gaussian bias's m² is σ² χ²₁; a
+    median, so one run with a bad stretch does not set it). 0 with fewer than
+    :data:`MIN_BIAS_RUNS` runs."""
+    if len(runs) < MIN_BIAS_RUNS:
+        return 0.0
+    excess = []
+    for e, w in runs:
+        e, w = np.asarray(e, dtype=float), np.asarray(w, dtype=float)
+        if len(e) == 0 or w.sum() <= 0:
+            continue
+        m = float(np.sum(w * e) / np.sum(w))
+        v = float(np.sum((w * (e - m)) ** 2) / np.sum(w) ** 2)
+        excess.append(max(m * m - v, 0.0))
+    if len(excess) < MIN_BIAS_RUNS:
+        return 0.0
+    return float(np.degrees(np.sqrt(np.median(excess) / stats.chi2.ppf(0.5, 1))))

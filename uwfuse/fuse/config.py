@@ -58,13 +58,26 @@ class AttitudeFactorConfig:
     """Absolute roll/pitch factors (:mod:`uwfuse.fuse.nav_factors`), interpolated to the
     nodes."""
 
-    RANGES: ClassVar = {"sigma_deg": "(0, 90]", "max_gap_s": "(0, 3600]"}
+    RANGES: ClassVar = {
+        "sigma_deg": "(0, 90]",
+        "max_gap_s": "(0, 3600]",
+        "bias_sigma_deg": "[0, 90]",
+        "bias_time_s": "(0, 1e6]",
+    }
 
     #: σ of roll and pitch (the gravity direction), deg: a MEMS AHRS of the Xsens MTi-630
     #: class (0.25° RMS dynamic, noise and slow bias together)
     sigma_deg: float = 0.25
     #: two samples further apart than this interpolate no node between them (a gap), s
     max_gap_s: float = 1.0
+    #: σ of the slow part of the roll/pitch error (a bias, first-order Gauss–Markov), deg,
+    #: that the samples within `bias_time_s` share: each factor's variance is then σ² +
+    #: bias² · n (n: the factors within one correlation time, at most all of them), so together
+    #: they hold the bias once, not once per sample (0: every sample independent); with it
+    #: set, `sigma_deg` is the fast part (the Xsens MTi-630 class: 0.1° noise, 0.2° bias)
+    bias_sigma_deg: float = 0.0
+    #: correlation time of that bias, s (the Xsens MTi-630 class: minutes)
+    bias_time_s: float = 300.0
 
 
 @dataclass(frozen=True)
@@ -131,6 +144,8 @@ class NoiseConfig:
         "camera_direction_sd_deg": "[0, 90)",
         "camera_across_var_min": _VAR,
         "camera_across_sd_per_rad_m": "[0, 100]",
+        "camera_vertical_bias_deg": "[0, 90)",
+        "camera_bias_time_s": "(0, 1e6]",
     }
 
     #: Inliers at or above which an estimate is "robust" (Sec. V: 200).
@@ -164,6 +179,13 @@ class NoiseConfig:
     #: metres of standard deviation per radian turned, added in quadrature (0 = none;
     #: sample_data/consistent_320x240.toml sets 1 for the trajectory's consistency)
     camera_across_sd_per_rad_m: float = 0.0
+    #: σ of the slow part of the camera direction's vertical error (its elevation, shared
+    #: by the pairs within ``camera_bias_time_s``), deg: a robust pair's variance across its
+    #: step in the vertical gets (|t| · tan(this))² · n, n the camera pairs within that time
+    #: (at most all), so the pairs hold the bias once. 0 = every pair independent
+    camera_vertical_bias_deg: float = 0.0
+    #: correlation time of that bias, s
+    camera_bias_time_s: float = 300.0
 
     def validate(self) -> None:
         check_tree(self, "fuse.noise")

@@ -31,6 +31,7 @@ import numpy as np
 from uwfuse.fuse.config import FuseConfig, motion_sensors, sensor_order
 from uwfuse.fuse.measurements import Measurements
 from uwfuse.fuse.nav_factors import add_dvl_factors, add_ins_factors, add_nav_factors
+from uwfuse.fuse.noise import vertical_across_axis
 from uwfuse.geometry import ROT, TRANS, pose_tangent, rpy_to_matrix_batch
 
 if TYPE_CHECKING:
@@ -72,25 +73,34 @@ def camera_tangent_covariance(
 
 
 def camera_noise_model(
-    var_along: float, var_across: float, var_r: float, R_meas: np.ndarray, t_meas: np.ndarray
+    var_along: float,
+    var_across: float,
+    var_r: float,
+    R_meas: np.ndarray,
+    t_meas: np.ndarray,
+    var_vertical: float | None = None,
 ):
     """GTSAM noise model of :func:`camera_tangent_covariance`, built from its square-root
     information ``diag(σ⁻¹) Qᵀ`` (Q the covariance's eigenvectors, known in closed form),
     upper-triangularised by QR: no ill-conditioned inverse of the covariance, whose along and
     across variances may differ by 10¹³ (``unobserved_var`` along, the direction's error
-    across)."""
+    across). ``var_vertical``: the across-track variance on the vertical axis
+    (:func:`vertical_across_axis`), the other across axis keeping ``var_across``."""
     import gtsam
 
     n = float(np.linalg.norm(t_meas))
     d = R_meas.T @ (t_meas / n) if n > 0 else np.array([1.0, 0.0, 0.0])
     # an orthonormal basis (d, e1, e2) of the translation
-    e1 = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
+    e1 = vertical_across_axis(d) if var_vertical is not None else None
+    var_1 = var_across if e1 is None or var_vertical is None else var_vertical
+    if e1 is None:
+        e1 = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
     e2 = np.cross(d, e1)
     W = np.zeros((6, 6))
     W[ROT, ROT] = np.eye(3) / np.sqrt(var_r)
     W[3, TRANS] = d / np.sqrt(var_along)
-    W[4, TRANS] = e1 / np.sqrt(var_across)
+    W[4, TRANS] = e1 / np.sqrt(var_1)
     W[5, TRANS] = e2 / np.sqrt(var_across)
     R = np.linalg.qr(W, mode="r")
     R *= np.sign(np.diag(R))[:, None]  # positive diagonal
@@ -247,6 +257,7 @@ def build_graph(
     if use_cam:
         R_cam = rpy_to_matrix_batch(meas.camera_rpy)
         across = meas.camera_var_across
+        vertical = meas.camera_var_vertical
         # the scale came from the sonar, whose factor is in the graph: count it once
         scale_once = use_son and cfg.camera_factor == "direction"
     Pose3, Rot3, Between = gtsam.Pose3, gtsam.Rot3, gtsam.BetweenFactorPose3
@@ -264,16 +275,17 @@ def build_graph(
         if use_cam:
             v_t, v_r = meas.camera_var_t[k], meas.camera_var_r[k]
             v_across = v_t if across is None else across[k]
+            v_vert = None if vertical is None else float(vertical[k])
             t_k = meas.camera_t[k]
             # inside a keyframe span the sonar fixes only the span's length: the camera's
             # Eq. 13 variance along its direction splits it between the intervals
             if scale_once and meas.camera_scale_known[k] and not in_span[k]:
                 if np.linalg.norm(t_k) > 0:  # along: the sonar's; across: the camera's
-                    nm = camera_noise_model(unobs, v_across, v_r, R_cam[k], t_k)
+                    nm = camera_noise_model(unobs, v_across, v_r, R_cam[k], t_k, v_vert)
                 else:  # a zero scale has no direction: all of it is the sonar's
                     nm = noise(camera_tangent_variances(unobs, v_r))
             elif v_across < v_t:
-                nm = camera_noise_model(v_t, v_across, v_r, R_cam[k], t_k)
+                nm = camera_noise_model(v_t, v_across, v_r, R_cam[k], t_k, v_vert)
             else:
                 nm = noise(camera_tangent_variances(v_t, v_r))
             g.add(Between(a, b, Pose3(Rot3(R_cam[k]), t_k), nm))

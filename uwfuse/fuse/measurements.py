@@ -30,7 +30,9 @@ class Measurements:
     ``sonar_var_r`` (K,) rad² (Table I); ``camera_rpy`` (K, 3) rad; ``camera_t`` (K, 3) m
     (Eq. 8–10: scale · unit direction, plus the lens's swing ``(I − R)·p`` in a turn);
     ``camera_var_t`` (K,) m² (Eq. 12–14) along the camera's direction, ``camera_var_across``
-    (K,) m² across it (equal where isotropic, :func:`~uwfuse.fuse.noise.camera_across_var`);
+    (K,) m² across it (equal where isotropic, :func:`~uwfuse.fuse.noise.camera_across_var`),
+    ``camera_var_vertical`` (K,) m² on its vertical across axis where the direction's
+    elevation bias is modelled (:func:`~uwfuse.fuse.noise.camera_vertical_var`; else None);
     ``camera_var_r`` (K,) rad²; ``camera_inliers`` (K,)
     (0 where the camera pair is missing); ``sonar_inliers_eff`` (K,) time-weighted effective
     sonar inliers; ``sonar_coverage`` (K,) share of the interval inside a sonar pair;
@@ -58,6 +60,7 @@ class Measurements:
     sonar_set_aside: int = 0
     camera_var_across: np.ndarray | None = None
     sonar_spans: SonarSpans | None = None
+    camera_var_vertical: np.ndarray | None = None
     t_ns: np.ndarray = None  # type: ignore[assignment]  # filled in __post_init__
 
     def __post_init__(self) -> None:
@@ -296,6 +299,9 @@ def compute_measurements(
     across = np.where(
         scale_known & robust, noise.camera_across_var(cam_t, cam_var_t, ncfg, turn), cam_var_t
     )
+    vertical = noise.camera_vertical_var(cam_t, across, t, ncfg)
+    if vertical is not None:
+        vertical = np.where(scale_known & robust, vertical, across)
     return Measurements(
         t=t,
         t_ns=t_ns,
@@ -314,4 +320,5 @@ def compute_measurements(
         camera_scale_known=scale_known,
         sonar_set_aside=set_aside,
         sonar_spans=spans,
+        camera_var_vertical=vertical,
     )

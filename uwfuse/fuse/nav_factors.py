@@ -10,7 +10,9 @@ roll/pitch on the graph's nodes, and the DVL's translation between consecutive n
   ``R_world_body · bMeasured = nRef``: ``nRef`` = world down (0, 0, 1) NED and ``bMeasured``
   the gravity direction in the body the roll and pitch give
   (:meth:`~uwfuse.io.nav_inputs.AttitudeSamples.gravity_body`), so it holds roll and pitch
-  and not yaw; isotropic σ = ``[fuse.attitude] sigma_deg`` on its 2-D error.
+  and not yaw; isotropic σ = ``[fuse.attitude] sigma_deg`` on its 2-D error, with the AHRS's
+  slow bias (``bias_sigma_deg``) added once per correlation time
+  (:func:`factors_sharing_a_bias`), not once per sample.
 
 One factor per node, the samples linearly interpolated to its time, where two samples at
 most ``max_gap_s`` apart bracket it (before the first and after the last sample, that sample
@@ -58,6 +60,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uwfuse.fuse.config import FuseConfig
+from uwfuse.fuse.noise import factors_sharing_a_bias
 from uwfuse.io.nav_inputs import AttitudeSamples, NavInputs
 
 #: sonar pairs inside the DVL's lock needed to scale the sonar to it
@@ -127,6 +130,9 @@ def add_nav_factors(
         ac = cfg.attitude
         nodes, i0, w, inflate = interpolation(node_t, a.t_ns * 1e-9, ac.max_gap_s)
         sigma = float(np.radians(ac.sigma_deg)) * np.sqrt(inflate if coupled else 1.0)
+        if ac.bias_sigma_deg > 0:
+            n = factors_sharing_a_bias(node_t[nodes], ac.bias_time_s)
+            sigma = float(np.hypot(sigma, np.radians(ac.bias_sigma_deg) * np.sqrt(n)))
         nm = gtsam.noiseModel.Isotropic.Sigma(2, sigma)
         roll = (1 - w) * a.roll_rad[i0] + w * a.roll_rad[i0 + 1]
         pitch = (1 - w) * a.pitch_rad[i0] + w * a.pitch_rad[i0 + 1]

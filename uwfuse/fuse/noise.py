@@ -97,6 +97,52 @@ def camera_across_var(
     return np.minimum(v, var_along)
 
 
+#: below this horizontal share |z⊥| of a step's basis, a step is too steep for a vertical
+#: across-track axis: both across axes keep ``var_across``
+MIN_VERTICAL_AXIS = 0.3
+
+
+def vertical_across_axes(d: np.ndarray) -> np.ndarray:
+    """The unit axes across unit directions ``d`` (…, 3) nearest the frame's z (down); NaN
+    for a step within ~73° of the vertical (no vertical across-track axis)."""
+    d = np.asarray(d, dtype=float)
+    z = np.array([0.0, 0.0, 1.0]) - d[..., 2:3] * d
+    nz = np.linalg.norm(z, axis=-1, keepdims=True)
+    return np.where(nz > MIN_VERTICAL_AXIS, z / np.maximum(nz, 1e-300), np.nan)
+
+
+def vertical_across_axis(d: np.ndarray) -> np.ndarray | None:
+    """:func:`vertical_across_axes` of one direction ``d`` (3,); None where it has none."""
+    a = vertical_across_axes(d)
+    return None if np.isnan(a[0]) else a
+
+
+def factors_sharing_a_bias(t: np.ndarray, bias_time_s: float) -> float:
+    """How many factors at times ``t`` (s, increasing) lie within one bias correlation time
+    (``bias_time_s``, s) of each other: that time over their median spacing, at most all of
+    them (at least 1)."""
+    if len(t) < 2:
+        return 1.0
+    dt = float(np.median(np.diff(t)))
+    return float(np.clip(bias_time_s / dt if dt > 0 else len(t), 1.0, len(t)))
+
+
+def camera_vertical_var(
+    cam_t: np.ndarray, var_across: np.ndarray, t_s: np.ndarray, cfg: NoiseConfig
+) -> np.ndarray | None:
+    """Variance (m²) of camera translations ``cam_t`` (K, 3) across their direction in the
+    vertical: ``var_across`` plus the direction's slow elevation bias, (|t| · tan b)² · n
+    (b = ``camera_vertical_bias_deg``, n the pairs within ``camera_bias_time_s`` of the
+    intervals' times ``t_s`` (K + 1,), s: the bias counted once per correlation time). None
+    where b = 0 (isotropic across)."""
+    if cfg.camera_vertical_bias_deg <= 0:
+        return None
+    n = factors_sharing_a_bias(np.asarray(t_s, dtype=float), cfg.camera_bias_time_s)
+    step = np.linalg.norm(np.asarray(cam_t, dtype=float), axis=-1)
+    bias = (step * np.tan(np.radians(cfg.camera_vertical_bias_deg))) ** 2 * n
+    return np.asarray(var_across, dtype=float) + bias
+
+
 def fused_variance(var_a: np.ndarray | float, var_b: np.ndarray | float) -> np.ndarray:
     """Two independent measurements of one quantity: ``a·b / (a + b)`` (Eq. 15)."""
     a = np.asarray(var_a, dtype=float)
