@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uwfuse.evaluate.associate import poses_at
-from uwfuse.fuse.noise import vertical_across_axes
+from uwfuse.fuse.noise import across_basis
 from uwfuse.geometry import matrix_to_rpy_batch, rpy_to_matrix_batch
 from uwfuse.io.estimates import CameraEstimates, SonarEstimates
 from uwfuse.io.trajectory import Trajectory
@@ -107,14 +107,7 @@ def camera_errors(
     step = np.linalg.norm(t_lens, axis=1)
     moving = step >= MIN_STEP_M
     d = t_lens[moving] / step[moving, None]
-    # a basis across the true direction: e1 ⟂ d, the vertical one where the step has it
-    # (:func:`~uwfuse.fuse.noise.vertical_across_axes`, as in the fusion), e2 = d × e1
-    ref = np.where(np.abs(d[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    e1 = np.cross(d, ref)
-    e1 /= np.linalg.norm(e1, axis=1)[:, None]
-    vertical = vertical_across_axes(d)
-    e1 = np.where(np.isnan(vertical[:, :1]), e1, vertical)
-    e2 = np.cross(d, e1)
+    e1, e2, _ = across_basis(d)  # across the true direction, as in the fusion
     um = u[moving] / np.linalg.norm(u[moving], axis=1)[:, None]
     e_dir = np.column_stack([np.einsum("ij,ij->i", um, e1), np.einsum("ij,ij->i", um, e2)])
     return {

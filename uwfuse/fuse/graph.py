@@ -31,7 +31,7 @@ import numpy as np
 from uwfuse.fuse.config import FuseConfig, motion_sensors, sensor_order
 from uwfuse.fuse.measurements import Measurements
 from uwfuse.fuse.nav_factors import add_dvl_factors, add_ins_factors, add_nav_factors
-from uwfuse.fuse.noise import vertical_across_axis
+from uwfuse.fuse.noise import across_basis
 from uwfuse.geometry import ROT, TRANS, pose_tangent, rpy_to_matrix_batch
 
 if TYPE_CHECKING:
@@ -85,18 +85,14 @@ def camera_noise_model(
     upper-triangularised by QR: no ill-conditioned inverse of the covariance, whose along and
     across variances may differ by 10¹³ (``unobserved_var`` along, the direction's error
     across). ``var_vertical``: the across-track variance on the vertical axis
-    (:func:`vertical_across_axis`), the other across axis keeping ``var_across``."""
+    (:func:`~uwfuse.fuse.noise.across_basis`), the other across axis keeping ``var_across``."""
     import gtsam
 
     n = float(np.linalg.norm(t_meas))
     d = R_meas.T @ (t_meas / n) if n > 0 else np.array([1.0, 0.0, 0.0])
     # an orthonormal basis (d, e1, e2) of the translation
-    e1 = vertical_across_axis(d) if var_vertical is not None else None
-    var_1 = var_across if e1 is None or var_vertical is None else var_vertical
-    if e1 is None:
-        e1 = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
-        e1 /= np.linalg.norm(e1)
-    e2 = np.cross(d, e1)
+    e1, e2, vertical = across_basis(d)
+    var_1 = var_vertical if var_vertical is not None and vertical else var_across
     W = np.zeros((6, 6))
     W[ROT, ROT] = np.eye(3) / np.sqrt(var_r)
     W[3, TRANS] = d / np.sqrt(var_along)

@@ -111,10 +111,19 @@ def vertical_across_axes(d: np.ndarray) -> np.ndarray:
     return np.where(nz > MIN_VERTICAL_AXIS, z / np.maximum(nz, 1e-300), np.nan)
 
 
-def vertical_across_axis(d: np.ndarray) -> np.ndarray | None:
-    """:func:`vertical_across_axes` of one direction ``d`` (3,); None where it has none."""
-    a = vertical_across_axes(d)
-    return None if np.isnan(a[0]) else a
+def across_basis(d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Orthonormal axes ``(e1, e2)`` across unit directions ``d`` (…, 3), and where ``e1`` is
+    vertical (…,): ``e1`` the axis nearest the frame's z (:func:`vertical_across_axes`) where
+    the step has one, else ``d × x`` (``d × y`` for a step near x); ``e2 = d × e1``. The
+    fusion's camera factor and ``calibrate``'s direction errors both use it."""
+    d = np.asarray(d, dtype=float)
+    vertical = vertical_across_axes(d)
+    has = ~np.isnan(vertical[..., 0])
+    ref = np.where(np.abs(d[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    e1 = np.cross(d, ref)
+    e1 = e1 / np.linalg.norm(e1, axis=-1, keepdims=True)
+    e1 = np.where(has[..., None], vertical, e1)
+    return e1, np.cross(d, e1), has
 
 
 def factors_sharing_a_bias(t: np.ndarray, bias_time_s: float) -> float:
