@@ -240,22 +240,26 @@ def test_sonar_heave_reading_is_taken_out_with_the_camera_heave():
 
 
 def test_weak_sonar_pairs_give_way_to_a_robust_camera():
-    """Sonar pairs 2–3 read 30 inliers and a wrong motion (a turn the fan lost): with a robust
-    camera over them they are treated as failed, so their intervals carry the held robust
-    sonar velocity (0.1 m per interval) at the largest variance; as measured when the gate is
-    off, in a sonar-only run, or where the camera is not robust on average over the pair."""
+    """Sonar pairs 2–3 read 30 inliers and a wrong step in a turn (the fan lost the ice): with
+    a robust camera over them their intervals carry the held robust sonar translation
+    (0.1 m per interval) and their own yaw (the turn, 0.04 rad a pair, not the robust pairs'
+    straight 0), both at the largest variance; as measured when the gate is off, in a
+    sonar-only run, or where the camera is not robust on average over the pair."""
     from uwfuse.fuse.measurements import weak_sonar_pairs
 
     t = np.arange(9) * 0.2  # sonar pairs of 0.2 s, camera intervals of 0.1 s
     dx = np.array([0.2, 0.2, 0.5, 0.5, 0.2, 0.2, 0.2, 0.2])
-    son = sonar(t, dx, inliers=[300, 300, 30, 30, 300, 300, 300, 300])
+    dyaw = np.array([0.0, 0.0, 0.04, 0.04, 0.0, 0.0, 0.0, 0.0])
+    son = sonar(t, dx, dyaw=dyaw, inliers=[300, 300, 30, 30, 300, 300, 300, 300])
     tc = np.arange(17) * 0.1
     cam = camera(tc)
     m = compute_measurements(son, cam, FuseConfig(), in_graph=BOTH)
     assert m.sonar_set_aside == 2
     held = slice(4, 8)  # the camera intervals inside sonar pairs 2 and 3
     np.testing.assert_allclose(m.sonar_delta[held, 0], 0.1, atol=1e-12)
+    np.testing.assert_allclose(m.sonar_delta[held, 2], 0.02, atol=1e-12)  # its own turn
     np.testing.assert_allclose(m.sonar_var_t[held], CFG.sonar_trans_var_max)
+    np.testing.assert_allclose(m.sonar_var_r[held], CFG.sonar_rot_var_max)
     np.testing.assert_allclose(m.sonar_delta[:4, 0], 0.1, atol=1e-12)  # untouched before
     for measured in (
         compute_measurements(son, cam, FuseConfig(sonar_min_inliers=0), in_graph=BOTH),

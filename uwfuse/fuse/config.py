@@ -304,9 +304,10 @@ class FuseConfig:
     sonar_heave_correction: bool = True
     #: With the camera in the graph, a sonar pair with motion but fewer inliers than this,
     #: over which the camera is robust on average (its intervals' inliers, 0 where it has no
-    #: motion, average ≥ noise.inlier_threshold), is treated as a failed pair (held at the
-    #: latest robust sonar velocity, at the largest variance); before the first robust sonar
-    #: pair there is none to hold, and a weak pair is used as measured (the paper's rule).
+    #: motion, average ≥ noise.inlier_threshold), has its translation held at the latest
+    #: robust sonar velocity and keeps its own yaw, both at the largest variance; before the
+    #: first robust sonar pair there is none to hold, and a weak pair is used as measured (the
+    #: paper's rule).
     #: 0: every pair as measured (the paper). Not in a sonar-only run.
     sonar_min_inliers: int = 50
     #: The camera factor in a graph that also holds the sonar, whose robust velocity gave the

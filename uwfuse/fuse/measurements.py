@@ -166,12 +166,23 @@ def weak_sonar_pairs(
     return weak & inside & (mean >= threshold)
 
 
-def _as_failed(sonar: SonarEstimates, rows: np.ndarray) -> SonarEstimates:
-    """``sonar`` with ``rows`` turned into failed pairs (no motion, 0 inliers, no heave)."""
-    dxy, dyaw, inl = sonar.dxy_m.copy(), sonar.dyaw_rad.copy(), sonar.inliers.copy()
-    dxy[rows], dyaw[rows], inl[rows] = np.nan, np.nan, 0
-    heave = None if sonar.heave is None else np.where(rows[:, None], 0.0, sonar.heave)
-    return replace(sonar, dxy_m=dxy, dyaw_rad=dyaw, inliers=inl, heave=heave)
+def _translation_held(sonar: SonarEstimates, rows: np.ndarray, threshold: int) -> SonarEstimates:
+    """``sonar`` with ``rows`` (weak pairs after a robust one) moving at the latest robust
+    pair's translation velocity (and its heave columns), their own yaw kept, and 0 inliers
+    (the largest variance): a weak pair's steps are off by tens of percent, but its yaw rate
+    is still the turn's, where a robust rate from before the turn would hold the heading
+    straight."""
+    dt = sonar.t1 - sonar.t0
+    finite = np.isfinite(sonar.dxy_m).all(axis=1) & np.isfinite(sonar.dyaw_rad)
+    r = forward_fill(finite & (sonar.inliers >= threshold))[rows]
+    dxy, inl = sonar.dxy_m.copy(), sonar.inliers.copy()
+    dxy[rows] = sonar.dxy_m[r] * (dt[rows] / dt[r])[:, None]
+    inl[rows] = 0
+    heave = None
+    if sonar.heave is not None:
+        heave = sonar.heave.copy()
+        heave[rows, :2] = sonar.heave[r, :2]  # x, y's heave with the held translation
+    return replace(sonar, dxy_m=dxy, inliers=inl, heave=heave)
 
 
 def compute_measurements(
@@ -235,7 +246,7 @@ def compute_measurements(
     camera_in_graph = "camera" in in_graph
     if camera_in_graph and "sonar" in in_graph and cfg.sonar_min_inliers > 0:
         weak = weak_sonar_pairs(sonar, t_ns, n_cam, cfg.sonar_min_inliers, thr)
-        sonar = _as_failed(sonar, weak)
+        sonar = _translation_held(sonar, weak, thr)
         set_aside = int(weak.sum())
     son = sonar_per_interval(sonar, t, thr)
     last = forward_fill(robust)
