@@ -201,45 +201,20 @@ def test_fit_widens_only_heavy_tails():
     assert 0.95 <= coverage(fresh, np.full(20_000, h.var_min)) <= 0.975
 
 
-def test_shared_bias_is_the_runs_not_the_pairs():
+def test_shared_vertical_bias_is_the_runs_not_the_pairs():
     """40 runs of 600 pairs: each run's elevation errors share a bias drawn with σ 0.4° plus
     independent 1° per pair. The fit recovers 0.4° within 25 % (40 draws of it: 5–95 % of
     such fits lie in 0.27–0.52°; the pairs' own 1° / √600 = 0.04° taken out); the same pairs
     without a shared bias give < 0.1°, and fewer than 3 runs give 0 (nothing to tell a bias
     from one draw)."""
-    from uwfuse.calibrate.fit import shared_bias
+    from uwfuse.calibrate.fit import shared_vertical_bias
 
     rng = np.random.default_rng(5)
     step = rng.uniform(0.01, 0.05, (40, 600))
     bias = np.radians(0.4) * rng.normal(size=(40, 1))
     noise = np.radians(1.0) * rng.normal(size=(40, 600))
-    got = shared_bias(list(zip(bias + noise, step, strict=True)))
+    got = shared_vertical_bias(list(zip(bias + noise, step, strict=True)))
     print(f"shared bias fitted {got:.3f}°")
     assert got == pytest.approx(0.4, rel=0.25)
-    assert shared_bias(list(zip(noise, step, strict=True))) < 0.1
-    assert shared_bias(list(zip(bias[:2] + noise[:2], step[:2], strict=True))) == 0.0
-
-
-def test_rate_bias_is_the_runs_rate_not_the_pairs():
-    """40 runs of 600 camera pairs (1/30 s each): each run's rotation errors share a rate
-    bias drawn with σ 0.05°/s on each axis plus independent 0.03° per pair. ``rate_bias``
-    recovers 0.05°/s within 25 % (the pairs' own 0.03° · √600 / 20 s = 0.037°/s taken out);
-    the same pairs without the bias give < 0.02°/s."""
-    from uwfuse.calibrate import rate_bias
-    from uwfuse.calibrate.errors import PairErrors
-
-    rng = np.random.default_rng(8)
-    dt = np.full(600, 1 / 30)
-
-    def runs(sd_rate: float) -> list[PairErrors]:
-        out = []
-        for _ in range(40):
-            rate = np.radians(sd_rate) * rng.normal(size=3)
-            e = rate * dt[:, None] + np.radians(0.03) * rng.normal(size=(600, 3))
-            out.append(PairErrors(e, np.full(600, 300), np.full(600, 0.03), np.zeros(600), dt))
-        return out
-
-    got = rate_bias(runs(0.05))
-    print(f"rate bias fitted {got:.4f}°/s")
-    assert got == pytest.approx(0.05, rel=0.25)
-    assert rate_bias(runs(0.0)) < 0.02
+    assert shared_vertical_bias(list(zip(noise, step, strict=True))) < 0.1
+    assert shared_vertical_bias(list(zip(bias[:2] + noise[:2], step[:2], strict=True))) == 0.0

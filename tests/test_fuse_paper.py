@@ -216,32 +216,3 @@ def test_fig7_camera_vertical_bias_counted_once():
     # z after 30 steps: 9.5e-4 → 1.66e-3 m² (the pitch's random walk holds most of it)
     assert P[-1, 2, 2] > 1.5 * without[-1, 2, 2]
     np.testing.assert_allclose(P[1:, :2, :2], without[1:, :2, :2], rtol=0.02)
-
-
-@pytest.mark.parametrize("sensor", ["sonar", "camera", "both"])
-def test_fig7_rotation_rate_bias_counted_once(sensor):
-    """``sonar_yaw_bias_deg_per_s`` / ``camera_rot_bias_deg_per_s`` b: a yaw rate error the
-    pairs share. Fig. 7's straight run, 30 one-second intervals (all within the 300 s bias
-    time): each interval's yaw variance gains (1 s · b)² · 30, so a single sensor's final
-    yaw variance is 30 v + (30 s · b)², the bias once over the run (not 30 (1 s · b)²,
-    as independent pairs would have it); with both sensors biased, each interval fuses the
-    two (Eq. 15) before the chain sums them (closed form)."""
-    n, b = 30, 0.05
-    bias = np.radians(b) ** 2 * n  # (Δt · b)² · n at Δt = 1 s
-    noise = replace(PAPER.noise, camera_rot_bias_deg_per_s=b, sonar_yaw_bias_deg_per_s=b)
-    cfg = replace(PAPER, noise=noise)
-    sonar, camera = constant_motion(np.full(n, MIN), np.full(n, MIN), dyaw_rad=0.01)
-    sensors = {"sonar": ("sonar",), "camera": ("camera",), "both": None}[sensor]
-    res = fuse_estimates(sonar, camera, cfg, sensors=sensors)
-    v = {"sonar": PAPER.noise.sonar_rot_var_min, "camera": PAPER.noise.camera_rot_var_min}
-    if sensor == "both":
-        per = 1.0 / (1.0 / (v["sonar"] + bias) + 1.0 / (v["camera"] + bias))
-    else:
-        per = v[sensor] + bias
-    yaw = res.trajectory.cov6[1:, 2, 2]  # Pose3 tangent z: yaw, additive along a planar chain
-    np.testing.assert_allclose(yaw, per * np.arange(1, n + 1), rtol=1e-3)
-    if sensor != "both":
-        assert yaw[-1] == pytest.approx(n * v[sensor] + np.radians(n * b) ** 2, rel=1e-3)
-    # the two sensors agree on every yaw here: the weights move no node
-    unbiased = fuse_estimates(sonar, camera, PAPER, sensors=sensors).trajectory
-    np.testing.assert_allclose(unbiased.positions_xyz, res.trajectory.positions_xyz, atol=1e-9)

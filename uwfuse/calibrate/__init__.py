@@ -22,7 +22,7 @@ from uwfuse.calibrate.fit import (
     coverage,
     fit_curve,
     fit_direction,
-    shared_bias,
+    shared_vertical_bias,
 )
 from uwfuse.errors import InputError
 from uwfuse.fuse import noise
@@ -108,29 +108,14 @@ def evaluate(errors: dict[str, PairErrors], cfg: NoiseConfig) -> dict[str, float
     return {f: coverage(_metric_errors(f, e), model_variance(f, e, cfg)) for f, e in errors.items()}
 
 
-def rate_bias(runs: list[PairErrors]) -> float:
-    """σ (deg/s) of the rotation rate bias the pairs of a run share, one factor type's
-    errors per run: :func:`~uwfuse.calibrate.fit.shared_bias` of each axis's errors over the
-    pairs' durations, the RMS over the axes (the fusion's rotation variance is isotropic)."""
-    axes = []
-    for k in range(runs[0].errors.shape[1] if runs else 0):
-        per_run = []
-        for e in runs:
-            ok = e.dt_s > 0
-            per_run.append((e.errors[ok, k] / e.dt_s[ok], e.dt_s[ok]))
-        axes.append(shared_bias(per_run))
-    return float(np.sqrt(np.mean(np.square(axes)))) if axes else 0.0
-
-
 def fit_noise(
     errors: dict[str, PairErrors],
     base: NoiseConfig,
     runs: list[dict[str, PairErrors]] | None = None,
 ) -> tuple[NoiseConfig, dict]:
     """The ``[fuse.noise]`` table fitted to pooled errors; other keys stay ``base``'s. With
-    each run's own errors (``runs``), also the biases a run's pairs share
-    (:func:`~uwfuse.calibrate.fit.shared_bias`): the camera direction's elevation and the
-    camera's and the sonar's rotation rates."""
+    each run's own errors (``runs``), also the camera direction's shared elevation bias
+    (:func:`~uwfuse.calibrate.fit.shared_vertical_bias`)."""
     thr = base.inlier_threshold
     fits: dict[str, CurveFit | DirectionFit] = {}
     new: dict[str, float] = {}
@@ -150,10 +135,8 @@ def fit_noise(
             c = r["camera_dir"]
             ok = c.inliers >= thr
             vertical.append((c.errors[ok, 0], c.step_m[ok]))
-        d = dataclasses.replace(d, vertical_bias_deg=shared_bias(vertical))
+        d = dataclasses.replace(d, vertical_bias_deg=shared_vertical_bias(vertical))
         new["camera_vertical_bias_deg"] = d.vertical_bias_deg
-        new["sonar_yaw_bias_deg_per_s"] = rate_bias([r["sonar_rot"] for r in runs])
-        new["camera_rot_bias_deg_per_s"] = rate_bias([r["camera_rot"] for r in runs])
     fits["camera_dir"] = d
     new["camera_direction_sd_deg"] = d.sd_deg
     new["camera_across_var_min"] = d.floor_m2

@@ -174,15 +174,13 @@ def fit_direction(
 MIN_BIAS_RUNS = 3
 
 
-def shared_bias(runs: list[tuple[np.ndarray, np.ndarray]]) -> float:
-    """σ of a bias that each run's pairs share, in degrees of the values' radians: per run
-    ``(values (M,), weights (M,))``, the weighted mean m of the values less its own sampling
-    variance v (the pairs as independent), σ² = the median over runs of max(m² − v, 0) over
-    the median of χ²₁ (0.455: a Gaussian bias's m² is σ² χ²₁; a median, so one run with a bad
-    stretch does not set it). The camera direction's elevation: its vertical errors (rad)
-    weighted by the step, deg; a rotation rate: each pair's error over its duration (rad/s)
-    weighted by the duration (m = the run's summed error over its time), deg/s. 0 with
-    fewer than :data:`MIN_BIAS_RUNS` runs."""
+def shared_vertical_bias(runs: list[tuple[np.ndarray, np.ndarray]]) -> float:
+    """σ (deg) of the camera direction's elevation bias that a run's pairs share: per run,
+    the step-weighted mean m of the vertical errors (rad, ``(errors (M,), step_m (M,))``)
+    less its own sampling variance v (the pairs as independent), σ² = the median over runs
+    of max(m² − v, 0) over the median of χ²₁ (0.455: a Gaussian bias's m² is σ² χ²₁; a
+    median, so one run with a bad stretch does not set it). 0 with fewer than
+    :data:`MIN_BIAS_RUNS` runs."""
     if len(runs) < MIN_BIAS_RUNS:
         return 0.0
     excess = []

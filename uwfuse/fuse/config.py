@@ -146,9 +146,6 @@ class NoiseConfig:
         "camera_across_sd_per_rad_m": "[0, 100]",
         "camera_vertical_bias_deg": "[0, 90)",
         "camera_bias_time_s": "(0, 1e6]",
-        "camera_rot_bias_deg_per_s": "[0, 100]",
-        "sonar_yaw_bias_deg_per_s": "[0, 100]",
-        "sonar_bias_time_s": "(0, 1e6]",
     }
 
     #: Inliers at or above which an estimate is "robust" (Sec. V: 200).
@@ -187,17 +184,8 @@ class NoiseConfig:
     #: step in the vertical gets (|t| · tan(this))² · n, n the camera pairs within that time
     #: (at most all), so the pairs hold the bias once. 0 = every pair independent
     camera_vertical_bias_deg: float = 0.0
-    #: correlation time of that bias (and of the camera rotation's below), s
+    #: correlation time of that bias, s
     camera_bias_time_s: float = 300.0
-    #: σ of the slow part of the camera's rotation rate error (a rate bias that its pairs
-    #: within ``camera_bias_time_s`` share), deg/s: each interval's rotation variance gets
-    #: (Δt · this)² · n on every axis, n the intervals within that time (at most all), so the
-    #: pairs hold the bias once. 0 = every pair independent
-    camera_rot_bias_deg_per_s: float = 0.0
-    #: the same for the sonar's yaw rate, deg/s, shared within ``sonar_bias_time_s``
-    sonar_yaw_bias_deg_per_s: float = 0.0
-    #: correlation time of the sonar's yaw rate bias, s
-    sonar_bias_time_s: float = 300.0
 
     def validate(self) -> None:
         check_tree(self, "fuse.noise")

@@ -128,13 +128,9 @@ def sonar_spans(
         cz = np.concatenate([[0.0], np.cumsum(dz)])
         d = d - np.nan_to_num(chain.heave[ok]) * (cz[b] - cz[a])[:, None]
     n = chain.inliers[ok]
-    var_r = noise.sonar_rot_var(n, cfg)
-    if cfg.sonar_yaw_bias_deg_per_s > 0:  # the yaw rate bias, once per correlation time
-        shared = noise.factors_sharing_a_bias(t[a], cfg.sonar_bias_time_s)
-        var_r = var_r + ((t[b] - t[a]) * np.radians(cfg.sonar_yaw_bias_deg_per_s)) ** 2 * shared
     return SonarSpans(
         np.column_stack([a, b]).astype(np.int64),
         d,
         noise.sonar_trans_var(n, cfg),
-        var_r,
+        noise.sonar_rot_var(n, cfg),
     )

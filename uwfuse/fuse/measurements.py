@@ -27,14 +27,13 @@ class Measurements:
     Nodes: ``t`` (N,) s and ``t_ns`` (N,) int64 ns, the camera frames' stamps. Intervals
     k = 0..N-2, each in the body frame at ``t[k]``:
     ``sonar_delta`` (K, 3) [dx m, dy m, dyaw rad] (Eq. 7); ``sonar_var_t`` (K,) m²,
-    ``sonar_var_r`` (K,) rad² (Table I, plus the shared yaw rate bias where set,
-    :func:`~uwfuse.fuse.noise.rate_bias_var`); ``camera_rpy`` (K, 3) rad; ``camera_t`` (K, 3) m
+    ``sonar_var_r`` (K,) rad² (Table I); ``camera_rpy`` (K, 3) rad; ``camera_t`` (K, 3) m
     (Eq. 8–10: scale · unit direction, plus the lens's swing ``(I − R)·p`` in a turn);
     ``camera_var_t`` (K,) m² (Eq. 12–14) along the camera's direction, ``camera_var_across``
     (K,) m² across it (equal where isotropic, :func:`~uwfuse.fuse.noise.camera_across_var`),
     ``camera_var_vertical`` (K,) m² on its vertical across axis where the direction's
     elevation bias is modelled (:func:`~uwfuse.fuse.noise.camera_vertical_var`; else None);
-    ``camera_var_r`` (K,) rad² (likewise); ``camera_inliers`` (K,)
+    ``camera_var_r`` (K,) rad²; ``camera_inliers`` (K,)
     (0 where the camera pair is missing); ``sonar_inliers_eff`` (K,) time-weighted effective
     sonar inliers; ``sonar_coverage`` (K,) share of the interval inside a sonar pair;
     ``camera_present`` (K,) bool; ``camera_scale_known`` (K,) bool: a robust sonar velocity
@@ -297,12 +296,7 @@ def compute_measurements(
 
     n_son = son.fraction * thr
     son_var_t = noise.sonar_trans_var(n_son, ncfg)
-    son_var_r = noise.sonar_rot_var(n_son, ncfg) + noise.rate_bias_var(
-        t, ncfg.sonar_yaw_bias_deg_per_s, ncfg.sonar_bias_time_s
-    )
-    cam_var_r = noise.camera_rot_var(n_cam, ncfg) + noise.rate_bias_var(
-        t, ncfg.camera_rot_bias_deg_per_s, ncfg.camera_bias_time_s
-    )
+    son_var_r = noise.sonar_rot_var(n_son, ncfg)
     cam_var_t = np.where(
         scale_known, noise.camera_trans_var(n_cam, son_var_t, ncfg), ncfg.unobserved_var
     )
@@ -329,7 +323,7 @@ def compute_measurements(
         camera_t=cam_t,
         camera_var_t=cam_var_t,
         camera_var_across=across,
-        camera_var_r=cam_var_r,
+        camera_var_r=noise.camera_rot_var(n_cam, ncfg),
         camera_inliers=n_cam.astype(np.int64),
         sonar_inliers_eff=n_son,
         sonar_coverage=son.coverage,

@@ -136,19 +136,6 @@ def factors_sharing_a_bias(t: np.ndarray, bias_time_s: float) -> float:
     return float(np.clip(bias_time_s / dt if dt > 0 else len(t), 1.0, len(t)))
 
 
-def rate_bias_var(t_s: np.ndarray, bias_deg_per_s: float, bias_time_s: float) -> np.ndarray:
-    """Variance (rad²) a rotation rate bias shared by the intervals between times ``t_s``
-    (N,) s adds to each: (Δt · b)² · n, b = ``bias_deg_per_s`` in rad/s and n the intervals
-    within ``bias_time_s`` (:func:`factors_sharing_a_bias`), so their sum holds the bias once
-    per correlation time. Zeros (N − 1,) where b = 0."""
-    t = np.asarray(t_s, dtype=float)
-    dt = np.diff(t)
-    if bias_deg_per_s <= 0 or len(dt) == 0:
-        return np.zeros(len(dt))
-    n = factors_sharing_a_bias(t[:-1], bias_time_s)  # the intervals, by their starts
-    return (dt * np.radians(bias_deg_per_s)) ** 2 * n
-
-
 def camera_vertical_var(
     cam_t: np.ndarray, var_across: np.ndarray, t_s: np.ndarray, cfg: NoiseConfig
 ) -> np.ndarray | None:
@@ -159,6 +146,7 @@ def camera_vertical_var(
     where b = 0 (isotropic across)."""
     if cfg.camera_vertical_bias_deg <= 0:
         return None
+    # the intervals, by their start times
     n = factors_sharing_a_bias(np.asarray(t_s, dtype=float)[:-1], cfg.camera_bias_time_s)
     step = np.linalg.norm(np.asarray(cam_t, dtype=float), axis=-1)
     bias = (step * np.tan(np.radians(cfg.camera_vertical_bias_deg))) ** 2 * n
