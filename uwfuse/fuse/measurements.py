@@ -38,10 +38,10 @@ class Measurements:
     sonar inliers; ``sonar_coverage`` (K,) share of the interval inside a sonar pair;
     ``camera_present`` (K,) bool; ``camera_scale_known`` (K,) bool: a robust sonar velocity
     gave the camera its scale (where not, the camera factor carries rotation only: its
-    translation variance is ``unobserved_var``); ``sonar_set_aside``: weak sonar pairs treated
-    as failed under a robust camera (:func:`weak_sonar_pairs`); ``sonar_spans``: with keyframe
-    sonar pairs, their factors (:mod:`uwfuse.fuse.keyframes`), which replace the per-interval
-    sonar factors of the intervals they span (None: no keyframe pairs).
+    translation variance is ``unobserved_var``); ``sonar_set_aside``: weak sonar pairs whose
+    translation was held under a robust camera (:func:`weak_sonar_pairs`); ``sonar_spans``:
+    with keyframe sonar pairs, their factors (:mod:`uwfuse.fuse.keyframes`), which replace the
+    per-interval sonar factors of the intervals they span (None: no keyframe pairs).
     """
 
     t: np.ndarray
@@ -205,8 +205,9 @@ def compute_measurements(
     camera (not in a sonar-only run), and with ``cfg.sonar_heave_correction`` and sonar heave
     columns, the sonar's reading of the body's heave is taken out with the camera's heave,
     s·u_z (plus the lens's swing), in Eq. 8's scale and in the sonar factor. With both, sonar
-    pairs below ``cfg.sonar_min_inliers`` where the camera is robust on average are treated
-    as failed (:func:`weak_sonar_pairs`).
+    pairs below ``cfg.sonar_min_inliers`` where the camera is robust on average move at the
+    held robust translation with their own yaw (:func:`weak_sonar_pairs`,
+    :func:`_translation_held`).
 
     ``scale_velocity(t)``: given the node times (N,) s, a robust displacement (K, 2) m per
     interval in the body frame at its start, NaN where there is none (the locked DVL's,
