@@ -72,6 +72,15 @@ def camera_tangent_covariance(
     return cov
 
 
+def camera_directions(R_meas: np.ndarray, t_meas: np.ndarray) -> np.ndarray:
+    """Unit directions (K, 3) of camera translations ``t_meas`` (K, 3) in the frame of node
+    k+1, ``R_measᵀ t / |t|`` (R_meas (K, 3, 3)); x for a zero step."""
+    t = np.asarray(t_meas, dtype=float)
+    n = np.linalg.norm(t, axis=-1, keepdims=True)
+    d = np.einsum("kji,kj->ki", np.asarray(R_meas, dtype=float), t / np.where(n > 0, n, 1.0))
+    return np.where(n > 0, d, [1.0, 0.0, 0.0])
+
+
 def camera_noise_model(
     var_along: float,
     var_across: float,
@@ -79,19 +88,23 @@ def camera_noise_model(
     R_meas: np.ndarray,
     t_meas: np.ndarray,
     var_vertical: float | None = None,
+    axes: tuple[np.ndarray, np.ndarray, np.ndarray, bool] | None = None,
 ):
     """GTSAM noise model of :func:`camera_tangent_covariance`, built from its square-root
     information ``diag(σ⁻¹) Qᵀ`` (Q the covariance's eigenvectors, known in closed form),
     upper-triangularised by QR: no ill-conditioned inverse of the covariance, whose along and
     across variances may differ by 10¹³ (``unobserved_var`` along, the direction's error
     across). ``var_vertical``: the across-track variance on the vertical axis
-    (:func:`~uwfuse.fuse.noise.across_basis`), the other across axis keeping ``var_across``."""
+    (:func:`~uwfuse.fuse.noise.across_basis`), the other across axis keeping ``var_across``.
+    ``axes``: ``(d, e1, e2, vertical)`` of this factor, when computed for all at once
+    (:func:`camera_directions`, :func:`~uwfuse.fuse.noise.across_basis`)."""
     import gtsam
 
-    n = float(np.linalg.norm(t_meas))
-    d = R_meas.T @ (t_meas / n) if n > 0 else np.array([1.0, 0.0, 0.0])
-    # an orthonormal basis (d, e1, e2) of the translation
-    e1, e2, vertical = across_basis(d)
+    if axes is None:
+        d = camera_directions(R_meas[None], t_meas[None])[0]
+        e1, e2, has_vertical = across_basis(d)
+        axes = (d, e1, e2, bool(has_vertical))
+    d, e1, e2, vertical = axes
     var_1 = var_vertical if var_vertical is not None and vertical else var_across
     W = np.zeros((6, 6))
     W[ROT, ROT] = np.eye(3) / np.sqrt(var_r)
@@ -256,6 +269,8 @@ def build_graph(
         vertical = meas.camera_var_vertical
         # the scale came from the sonar, whose factor is in the graph: count it once
         scale_once = use_son and cfg.camera_factor == "direction"
+        d_cam = camera_directions(R_cam, meas.camera_t)
+        e1_cam, e2_cam, vert_cam = across_basis(d_cam)
     Pose3, Rot3, Between = gtsam.Pose3, gtsam.Rot3, gtsam.BetweenFactorPose3
     spans = meas.sonar_spans
     # keyframe sonar pairs: one factor per pair over the intervals it spans (docs/design.md)
@@ -277,11 +292,13 @@ def build_graph(
             # Eq. 13 variance along its direction splits it between the intervals
             if scale_once and meas.camera_scale_known[k] and not in_span[k]:
                 if np.linalg.norm(t_k) > 0:  # along: the sonar's; across: the camera's
-                    nm = camera_noise_model(unobs, v_across, v_r, R_cam[k], t_k, v_vert)
+                    axes = (d_cam[k], e1_cam[k], e2_cam[k], bool(vert_cam[k]))
+                    nm = camera_noise_model(unobs, v_across, v_r, R_cam[k], t_k, v_vert, axes)
                 else:  # a zero scale has no direction: all of it is the sonar's
                     nm = noise(camera_tangent_variances(unobs, v_r))
             elif v_across < v_t:
-                nm = camera_noise_model(v_t, v_across, v_r, R_cam[k], t_k, v_vert)
+                axes = (d_cam[k], e1_cam[k], e2_cam[k], bool(vert_cam[k]))
+                nm = camera_noise_model(v_t, v_across, v_r, R_cam[k], t_k, v_vert, axes)
             else:
                 nm = noise(camera_tangent_variances(v_t, v_r))
             g.add(Between(a, b, Pose3(Rot3(R_cam[k]), t_k), nm))
