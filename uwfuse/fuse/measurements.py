@@ -140,6 +140,13 @@ def lever_arm_swing(rpy: np.ndarray, lever_arm_m) -> np.ndarray:
     return p - rpy_to_matrix_batch(rpy) @ p
 
 
+def latest_robust_pair(sonar: SonarEstimates, threshold: int) -> np.ndarray:
+    """(M,) int: for each sonar pair, the index of the latest pair up to it with a finite
+    motion and at least ``threshold`` inliers (Eq. 8's robust rule); -1 before the first."""
+    finite = np.isfinite(sonar.dxy_m).all(axis=1) & np.isfinite(sonar.dyaw_rad)
+    return forward_fill(finite & (sonar.inliers >= threshold))
+
+
 def weak_sonar_pairs(
     sonar: SonarEstimates, t_ns: np.ndarray, camera_inliers: np.ndarray, min_inliers: int,
     threshold: int,
@@ -152,7 +159,7 @@ def weak_sonar_pairs(
     paper's rule), since the camera has no scale then either."""
     k = len(camera_inliers)
     finite = np.isfinite(sonar.dxy_m).all(axis=1) & np.isfinite(sonar.dyaw_rad)
-    robust_before = forward_fill(finite & (sonar.inliers >= threshold)) >= 0
+    robust_before = latest_robust_pair(sonar, threshold) >= 0
     weak = finite & (sonar.inliers < min_inliers) & robust_before
     if k == 0 or not weak.any():
         return np.zeros(len(sonar), dtype=bool)
@@ -172,8 +179,7 @@ def _translation_held(sonar: SonarEstimates, rows: np.ndarray, threshold: int) -
     is still the turn's, where a robust rate from before the turn would hold the heading
     straight."""
     dt = sonar.t1 - sonar.t0
-    finite = np.isfinite(sonar.dxy_m).all(axis=1) & np.isfinite(sonar.dyaw_rad)
-    r = forward_fill(finite & (sonar.inliers >= threshold))[rows]
+    r = latest_robust_pair(sonar, threshold)[rows]
     dxy, inl = sonar.dxy_m.copy(), sonar.inliers.copy()
     dxy[rows] = sonar.dxy_m[r] * (dt[rows] / dt[r])[:, None]
     inl[rows] = 0
