@@ -1,6 +1,7 @@
 """Issue 21's table: rendered simulated dives through ``uwfuse run``, every run's final drift
 (% of the true path) and final heading error (deg), fused with every sensor against the INS
-baseline and the camera/sonar runs with depth and attitude (research, not a test).
+baseline and the camera/sonar runs with depth and attitude: the CLI of the table
+``tests/test_nav_table.py`` asserts, with a tag, a config overlay and re-fusing.
 
     PYTHONPATH=. python research/nav_table.py [--duration 60] [--seeds 0 1 2]
         [--scenarios nominal turns dropouts dvl_outages] [--size 320x240]
@@ -15,53 +16,24 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
+import sys
 import time
 from pathlib import Path
 
-import numpy as np
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
-from uwfuse.io.trajectory import cov_path_for, read_trajectory
-from uwfuse.pipeline import run_mission
-from uwfuse.sim.config import SimConfig
-from uwfuse.sim.mission import simulate
+from tests.helpers.nav_table import (  # noqa: E402
+    SCENARIOS,
+    checks,
+    dive_name,
+    markdown,
+    row,
+    run_dive,
+    simulated_dive,
+)
 
-SCENARIOS = ("nominal", "turns", "dropouts", "dvl_outages")
 PRIOR_KEYS = ("x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
-
-
-def row(tr, gt) -> dict:
-    """One run against the ground truth, associated as ``run`` evaluates it: final drift (%
-    of the path, unaligned), |yaw error| at the last node (deg), max |z error| (m) and max
-    world-z σ (m, None without covariances)."""
-    from uwfuse.evaluate.metrics import drift
-    from uwfuse.evaluate.summary import associate_for_evaluation
-
-    e, g, _ = associate_for_evaluation(tr, gt)
-    d = np.degrees(e.orientations_rpy[-1, 2] - g.orientations_rpy[-1, 2])
-    P = e.position_cov_world
-    return {
-        "drift_pct": drift(e, g)["final_pct"],
-        "heading_deg": float(abs((d + 180.0) % 360.0 - 180.0)),
-        "dz_max_m": float(np.abs(e.positions_xyz[:, 2] - g.positions_xyz[:, 2]).max()),
-        "sz_max_m": None if P is None else float(np.sqrt(P[:, 2, 2].max())),
-    }
-
-
-def run_dive(dive: Path, run: Path, workers: int, config: Path | None, keep: bool) -> dict:
-    t = time.perf_counter()
-    if not (keep and (run / "metrics.json").is_file()):
-        if run.exists():
-            shutil.rmtree(run)
-        run_mission(dive, run, config_path=config, workers=workers)
-    m = json.loads((run / "metrics.json").read_text())
-    gt = read_trajectory(dive / "ground_truth.csv")
-    rows = {}
-    for name in m["trajectories"]:
-        base = run if name == "fused" else run / "baselines" / name.removesuffix("_only")
-        csv = base / "trajectory.csv"
-        rows[name] = row(read_trajectory(csv, cov_path_for(csv)), gt)
-    return {"rows": rows, "seconds": time.perf_counter() - t}
 
 
 def refuse_dive(dive: Path, run: Path) -> dict:
@@ -71,6 +43,7 @@ def refuse_dive(dive: Path, run: Path) -> dict:
     from uwfuse.fuse import fuse_estimates
     from uwfuse.fuse.config import FuseConfig
     from uwfuse.fuse.pipeline import read_estimates_dir, read_navigation
+    from uwfuse.io.trajectory import read_trajectory
     from uwfuse.pipeline import run_sets, with_start_pose
 
     t = time.perf_counter()
@@ -90,34 +63,6 @@ def refuse_dive(dive: Path, run: Path) -> dict:
     return {"rows": rows, "seconds": time.perf_counter() - t}
 
 
-COLUMNS = (
-    "fused",
-    "ins",
-    "sonar+camera+depth+attitude",
-    "camera+depth+attitude",
-    "sonar+depth+attitude",
-    "sonar+camera",
-    "camera",
-    "sonar",
-)
-
-
-def markdown(table: dict) -> str:
-    """Drift % (heading error °) per dive and run, the fused run's max |dz|."""
-    names = {"camera": ("camera", "camera_only"), "sonar": ("sonar", "sonar_only")}
-    head = "| dive | " + " | ".join(COLUMNS) + " | fused max dz |"
-    out = [head, "|" + " --- |" * (len(COLUMNS) + 2)]
-    for dive, r in table.items():
-        cells = []
-        for c in COLUMNS:
-            row = next((r["rows"][k] for k in names.get(c, (c,)) if k in r["rows"]), None)
-            txt = "" if row is None else f"{row['drift_pct']:.3f} ({row['heading_deg']:.2f}°)"
-            cells.append(txt)
-        dz = r["rows"]["fused"].get("dz_max_m")
-        out.append(f"| {dive} | " + " | ".join(cells) + f" | {dz:.3f} m |")
-    return "\n".join(out)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=60.0)
@@ -131,17 +76,11 @@ def main() -> None:
     ap.add_argument("--keep-runs", action="store_true", help="reuse finished runs")
     ap.add_argument("--refuse", action="store_true", help="re-fuse finished runs' estimates")
     a = ap.parse_args()
-    w, h = (int(x) for x in a.size.split("x"))
     table = {}
     for scen in a.scenarios:
         for seed in a.seeds:
-            name = f"{scen}_s{seed}_{int(a.duration)}s_{a.size}"
-            dive = a.out / "dives" / name
-            if not (dive / "scenario.json").exists():
-                cfg = SimConfig(duration_s=a.duration, seed=seed, scenario=scen).replace(
-                    camera={"width": w, "height": h}
-                )
-                simulate(cfg, dive, formats=("folder",), workers=a.workers)
+            name = dive_name(scen, seed, a.duration, a.size)
+            dive = simulated_dive(a.out, scen, seed, a.duration, a.size, a.workers)
             run = a.out / "runs" / (name + a.tag)
             if a.refuse and (run / "estimates").is_dir():
                 r = refuse_dive(dive, run)
@@ -158,18 +97,7 @@ def main() -> None:
     kind = "_refused" if a.refuse else ""
     (a.out / f"table{a.tag}{kind}.json").write_text(json.dumps(table, indent=1))
     print("\n" + markdown(table))
-    print("\ncheck                                        dive        value")
-    for name, r in table.items():
-        rows = r["rows"]
-        f, ins = rows["fused"]["drift_pct"], rows.get("ins", {}).get("drift_pct")
-        if ins:
-            print(f"fused / ins                                  {name:24s} {f / ins:6.2f}")
-        pair = rows.get("sonar+camera+depth+attitude")
-        if pair:
-            singles = ("camera+depth+attitude", "sonar+depth+attitude")
-            others = [rows[k]["drift_pct"] for k in singles if k in rows]
-            ok = all(pair["drift_pct"] < o for o in others)
-            print(f"pair+depth,att {pair['drift_pct']:.3f} % below single+depth,att: {ok}   {name}")
+    print("\n" + checks(table))
 
 
 if __name__ == "__main__":
