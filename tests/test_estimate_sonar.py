@@ -45,10 +45,11 @@ def _fan_geometry(T=None) -> SonarGeometry:
 MOTIONS = [(0.2, 0.05, 2.0), (-0.1, 0.15, -3.0), (0.3, -0.1, 1.0)]
 
 
+@pytest.mark.parametrize("method", ["lk", "ecc"])
 @pytest.mark.parametrize("src", fan_sources(range(ARIS_FRAMES), range(4)))
-def test_fan_known_rigid_motions(src: FanSource) -> None:
+def test_fan_known_rigid_motions(src: FanSource, method: str) -> None:
     img = fan_image(src)
-    est = SonarEstimator(SonarConfig())
+    est = SonarEstimator(SonarConfig(method=method))  # type: ignore[arg-type]
     g = _fan_geometry()
     for dx, dy, yaw_deg in MOTIONS:
         m = est.estimate_pair(
@@ -57,7 +58,7 @@ def test_fan_known_rigid_motions(src: FanSource) -> None:
         )
         err = math.hypot(m.dx - dx, m.dy - dy) / math.hypot(dx, dy)
         yerr = abs(math.degrees(m.dyaw) - yaw_deg)
-        print(f"{src} ({dx}, {dy}, {yaw_deg}°): {100 * err:.2f} % yaw {yerr:.3f}° n {m.inliers}")
+        print(f"{src} {method} ({dx}, {dy}, {yaw_deg}°): {100 * err:.2f} % yaw {yerr:.3f}°")
         assert err <= 0.01, (src, dx, dy, yaw_deg, m)
         assert yerr <= 0.2, (src, dx, dy, yaw_deg, m)
         assert m.inliers >= 200

@@ -64,6 +64,11 @@ class SonarConfig:
     #: sonar_keyframes; the rows then share their keyframe's t0, marked by the CSV's
     #: keyframe column)
     registration: Literal["consecutive", "keyframe"] = "consecutive"
+    #: how a pair's motion is measured: corners tracked by LK and a rigid RANSAC fit ("lk",
+    #: the paper), or that fit refined by direct registration of the whole despeckled views
+    #: (ECC with a Euclidean motion on log intensity, uwfuse.estimate.sonar_dense); the
+    #: inlier count stays the fit's
+    method: Literal["lk", "ecc"] = "lk"
 
     def validate(self) -> None:
         if self.median_kernel > 1 and self.median_kernel % 2 == 0:

@@ -3,7 +3,8 @@
 Per ping: the preprocessed tracking image (:mod:`uwfuse.estimate.sonar_image`). Per pair:
 Shi–Tomasi corners on ping t0, pyramidal Lucas–Kanade to ping t1 with a forward–backward check
 (:mod:`uwfuse.estimate.tracking`), points in metres, RANSAC over the 3-point rigid model (SVD),
-least-squares refit on the inliers.
+least-squares refit on the inliers; with ``method = "ecc"`` that fit refined by direct
+registration of the two views (:mod:`uwfuse.estimate.sonar_dense`).
 
 Signs: the fitted ``(R, t)`` maps a static point's coordinates at t0 to those at t1
 (``p1 = R p0 + t``); the sonar's own motion, the pose of the sonar at t1 seen from t0, is its
@@ -22,6 +23,7 @@ import numpy as np
 from uwfuse.estimate.config import SonarConfig
 from uwfuse.estimate.rigid2d import kabsch, ransac_rigid2d
 from uwfuse.estimate.sonar_aid import PairTracks, plane_points, range_bearing
+from uwfuse.estimate.sonar_dense import ecc_refine
 from uwfuse.estimate.sonar_image import (
     SonarPreprocessor,
     TrackingView,
@@ -196,7 +198,10 @@ class SonarEstimator:
         fit = ransac_rigid2d(P, Q, thr, RANSAC_ITERATIONS, seed=RANSAC_SEED + (f0.t_ns % 1_000_003))
         if fit is None or fit.n_inliers < c.min_inliers:
             return SonarMotion.failed(f0.t_ns, f1.t_ns, n), None
-        dx, dy, dyaw = sensor_to_body_2d(fit.R, fit.t, T_mount)
+        R, t = fit.R, fit.t
+        if c.method == "ecc":  # the sparse fit refined by direct registration
+            R, t = ecc_refine(v0, v1, R, t) or (R, t)
+        dx, dy, dyaw = sensor_to_body_2d(R, t, T_mount)
         heave: tuple[float, ...] = ()
         tracks = None
         if v0.frame == "body":
