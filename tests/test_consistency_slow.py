@@ -19,13 +19,14 @@ into a fresh temporary folder.
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy import stats
+
+from tests.helpers.missions import kept_folder
 
 #: 20 s 320×240 dives, seeds 100–111 (none used for calibration), nominal and turns mixed
 DIVES = [("nominal" if s % 2 == 0 else "turns", s) for s in range(100, 112)]
@@ -115,9 +116,7 @@ def final_node(run_dir: Path) -> dict[str, dict]:
 @pytest.fixture(scope="module")
 def dive_runs(tmp_path_factory) -> dict[str, Path]:
     """{dive: run folder}, the dives simulated and run once per module."""
-    keep = os.environ.get("UWFUSE_CONSISTENCY_DIVES")
-    root = Path(keep) if keep else tmp_path_factory.mktemp("consistency_dives")
-    root.mkdir(parents=True, exist_ok=True)
+    root, _ = kept_folder(tmp_path_factory, "UWFUSE_CONSISTENCY_DIVES", "consistency_dives")
     t0 = time.perf_counter()
     runs = {f"{sc}_{seed}": simulated_run(root, sc, seed) for sc, seed in DIVES}
     print(f"\n12 dives simulated and run in {time.perf_counter() - t0:.0f} s ({root})")

@@ -12,13 +12,13 @@ a temporary folder.
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from tests.helpers.missions import kept_folder
 from tests.helpers.nav_table import (
     PAIR_NAV,
     SCENARIOS,
@@ -68,10 +68,7 @@ def show(pytestconfig):
 @pytest.fixture(scope="module")
 def root(tmp_path_factory) -> tuple[Path, bool]:
     """(folder of the dives and runs, whether finished runs are reused)."""
-    keep = os.environ.get("UWFUSE_NAV_TABLE_DIR")
-    path = Path(keep) if keep else tmp_path_factory.mktemp("nav_table")
-    path.mkdir(parents=True, exist_ok=True)
-    return path, bool(keep)
+    return kept_folder(tmp_path_factory, "UWFUSE_NAV_TABLE_DIR", "nav_table")
 
 
 def _table(root: tuple[Path, bool], dives, duration_s: float, show, size: str = SIZE) -> dict:

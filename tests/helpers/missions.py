@@ -21,3 +21,15 @@ def tiny_mission(out: Path, duration_s: float = 1.0, seed: int = 3) -> Path:
     )
     simulate(cfg, out, formats=("mcap", "folder"))
     return out
+
+
+def kept_folder(tmp_path_factory, env_var: str, name: str) -> tuple[Path, bool]:
+    """(folder for a slow test's dives and runs, whether they are kept): the folder the
+    environment variable ``env_var`` names (kept, finished runs reused), else a fresh
+    temporary one called ``name``."""
+    import os
+
+    keep = os.environ.get(env_var)
+    path = Path(keep) if keep else tmp_path_factory.mktemp(name)
+    path.mkdir(parents=True, exist_ok=True)
+    return path, bool(keep)
