@@ -183,6 +183,51 @@ def test_depth_and_attitude_in_the_graph(scenario: str, seed: int) -> None:
     assert fused < rows["sonar+depth+attitude"]["drift_pct"]
 
 
+@pytest.mark.parametrize("scenario", ["nominal", "turns"])
+def test_sonar_with_depth_and_attitude_horizontal_covariance_is_its_noise_models(
+    scenario: str,
+) -> None:
+    """Sonar-only with depth and attitude (nodes at the sonar pings): the final node's
+    horizontal covariance is what the sonar's noise model (Table I at its 300 inliers: x, y
+    and yaw per pair) propagates along the dive, computed here independently as a planar
+    dead-reckoning to first order: x_{k+1} = x_k + R_k (Δx, Δy, 0) with R_k the node's
+    attitude (the AHRS's tilt) and the heading turned by Δψ about the body's z."""
+    from uwfuse.io.estimates import CameraEstimates
+
+    cfg = SimConfig(duration_s=20.0, seed=0, scenario=scenario)
+    sonar, _, nav, t, pos, rpy = path_dive(cfg)
+    none = CameraEstimates(np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)),
+                           np.zeros(0, dtype=int))  # fmt: skip
+    fcfg = with_start_pose(FuseConfig(), (*pos[0], *np.degrees(rpy[0])))
+    sensors = ("sonar", "depth", "attitude")
+    traj = fuse_estimates(sonar, none, fcfg, sensors=sensors, nav=nav).trajectory
+    assert len(traj.t) == len(sonar) + 1
+    nz = fcfg.noise
+    Q = np.diag([nz.sonar_trans_var_min, nz.sonar_trans_var_min, nz.sonar_rot_var_min])
+    P = np.diag([fcfg.prior.trans_var, fcfg.prior.trans_var, fcfg.prior.rot_var])
+    R = rpy_to_matrix_batch(traj.orientations_rpy)  # world ← body at each node
+    for k, (dx, dy) in enumerate(sonar.dxy_m):
+        step = R[k, :, :2] @ (dx, dy)  # the step in the world, the body tilted by the AHRS
+        F = np.array([[1.0, 0.0, -step[1]], [0.0, 1.0, step[0]], [0.0, 0.0, 1.0]])
+        G = np.zeros((3, 3))
+        G[:2, :2] = R[k, :2, :2]  # the body's x, y noise onto the world's
+        G[2, 2] = R[k, 2, 2]  # a yaw about the tilted body z turns the heading by cos(tilt)
+        P = F @ P @ F.T + G @ Q @ G.T
+    got = traj.position_cov_world[-1, :2, :2]
+    want = P[:2, :2]
+    print(f"{scenario}: final σ_xy graph {np.sqrt(np.linalg.eigvalsh(got))} m, "
+          f"propagated {np.sqrt(np.linalg.eigvalsh(want))} m")  # fmt: skip
+    sd_got, sd_want = np.sqrt(np.linalg.eigvalsh(got)), np.sqrt(np.linalg.eigvalsh(want))
+    assert sd_want.max() > 0.2  # grown far past one pair's 1 cm
+    # within 5 % in σ: first order, and the tilt's coupling of a yaw into roll and pitch
+    # (which the AHRS then holds) left out (nominal 0.7 %, turns 3.5 %)
+    assert np.allclose(sd_got, sd_want, rtol=0.05)
+    assert np.allclose(got, want, atol=0.1 * np.abs(want).max())
+    # and it grows with the dive: at half the dive the larger σ is below the final one's half
+    half = traj.position_cov_world[len(traj.t) // 2, :2, :2]
+    assert np.sqrt(np.linalg.eigvalsh(half)).max() < 0.6 * np.sqrt(np.linalg.eigvalsh(got)).max()
+
+
 def test_fuse_cli_sensors_and_missing_nav(tmp_path: Path) -> None:
     """``fuse --sensors`` takes the navigation sensors; one named but absent is an error, the
     config's default leaves it out; a table the folder has enters the graph."""
