@@ -56,7 +56,7 @@ def ecc_refine(
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, ECC_ITERATIONS, ECC_EPS)
     a, b = log_view(v0), log_view(v1)
     try:
-        if hasattr(cv2, "findTransformECCWithMask"):  # OpenCV ≥ 4.12: both fans' masks
+        if hasattr(cv2, "findTransformECCWithMask"):  # OpenCV since late 2025: both masks
             _, warp = cv2.findTransformECCWithMask(
                 a, b, v0.mask, v1.mask, warp, cv2.MOTION_EUCLIDEAN, criteria, ECC_GAUSS_PX
             )
