@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.helpers.nav_dive import path_dive
+from tests.helpers.nav_dive import DEPTH_SD, path_dive
 from uwfuse.fuse import fuse_estimates
 from uwfuse.fuse.config import FuseConfig
 from uwfuse.geometry import rpy_to_matrix_batch
@@ -30,9 +30,6 @@ from uwfuse.pipeline import run_sets, with_start_pose
 from uwfuse.sim.config import SimConfig
 from uwfuse.sim.navsensors import nav_samples
 from uwfuse.sim.vehicle import VehiclePath
-
-DEPTH_SD = SimConfig().depth.noise_fs * SimConfig().depth.full_scale_m  # 0.03 m
-
 
 # ----------------------------------------------------------------------------- files, frames
 

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from tests.helpers.missions import kept_folder
+from tests.helpers.nav_dive import DEPTH_SD
 from tests.helpers.nav_table import (
     PAIR_NAV,
     SCENARIOS,
@@ -37,8 +38,6 @@ pytestmark = pytest.mark.table
 SEEDS = (0, 1, 2)
 SIZE = "320x240"
 WORKERS = 2
-#: the simulator's depth sensor: σ = 0.01 % of a 300 m full scale (sim.depth)
-DEPTH_SIGMA_M = 1e-4 * 300.0
 #: measured limits (strict: each must still miss)
 IN_LOCK_XFAIL = (
     "in the DVL's lock the fused run and the INS share the DVL's +0.5 % scale and the gyro's "
@@ -131,7 +130,7 @@ def test_pair_with_depth_and_attitude_below_either_sensor_with_them(minute_dives
 
 def test_fused_depth_error_within_three_depth_sigmas(minute_dives, ten_minute_dive):
     dz = {k: r["rows"]["fused"]["dz_max_m"] for k, r in (minute_dives | ten_minute_dive).items()}
-    assert max(dz.values()) <= 3 * DEPTH_SIGMA_M, dz
+    assert max(dz.values()) <= 3 * DEPTH_SD, dz
 
 
 def test_sonar_with_depth_and_attitude_depth_sigma_bounded_by_the_sensor(minute_dives):
@@ -139,7 +138,7 @@ def test_sonar_with_depth_and_attitude_depth_sigma_bounded_by_the_sensor(minute_
     values = np.array([x["sz_max_m"] for x in sz.values() if x is not None])
     assert len(values) == 12
     # at the sensor's σ (each node holds its own sample), not the 10⁵ m of sonar alone
-    assert values.max() <= DEPTH_SIGMA_M * 1.001
+    assert values.max() <= DEPTH_SD * 1.001
     sonar_alone = [cell(r["rows"], "sonar")["sz_max_m"] for r in minute_dives.values()]
     assert min(sonar_alone) > 1e3
 

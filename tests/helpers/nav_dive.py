@@ -14,6 +14,8 @@ from uwfuse.sim.navsensors import nav_samples
 from uwfuse.sim.scenarios import outage_windows
 from uwfuse.sim.vehicle import VehiclePath
 
+#: σ of the simulator's depth sensor, m: noise_fs of its full scale (0.03 m)
+DEPTH_SD = SimConfig().depth.noise_fs * SimConfig().depth.full_scale_m
 #: the sonar's steps read short by this much (the issue: 3–10 %), and its scatter
 SONAR_SCALE, SONAR_SCALE_SD = 0.95, 0.02
 
