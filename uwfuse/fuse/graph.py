@@ -288,16 +288,15 @@ def build_graph(
             v_across = v_t if across is None else across[k]
             v_vert = None if vertical is None else float(vertical[k])
             t_k = meas.camera_t[k]
+            axes = (d_cam[k], e1_cam[k], e2_cam[k], bool(vert_cam[k]))
             # inside a keyframe span the sonar fixes only the span's length: the camera's
             # Eq. 13 variance along its direction splits it between the intervals
             if scale_once and meas.camera_scale_known[k] and not in_span[k]:
                 if np.linalg.norm(t_k) > 0:  # along: the sonar's; across: the camera's
-                    axes = (d_cam[k], e1_cam[k], e2_cam[k], bool(vert_cam[k]))
                     nm = camera_noise_model(unobs, v_across, v_r, R_cam[k], t_k, v_vert, axes)
                 else:  # a zero scale has no direction: all of it is the sonar's
                     nm = noise(camera_tangent_variances(unobs, v_r))
             elif v_across < v_t:
-                axes = (d_cam[k], e1_cam[k], e2_cam[k], bool(vert_cam[k]))
                 nm = camera_noise_model(v_t, v_across, v_r, R_cam[k], t_k, v_vert, axes)
             else:
                 nm = noise(camera_tangent_variances(v_t, v_r))
