@@ -350,3 +350,29 @@ def test_ins_increments_only_inside_the_solution() -> None:
     d = np.degrees(res.trajectory.orientations_rpy[-1, 2] - rpy[-1, 2])
     print(f"turning {yaw_rate:.1f}°/s at the end: final heading error {d:.3f}°")
     assert yaw_rate > 1.0 and abs((d + 180) % 360 - 180) < 0.25  # 3.5° with held samples
+
+
+@pytest.mark.parametrize("duration_s", [6.0, 20.0])
+def test_ins_yaw_increments_hold_the_gyro_drift_once(duration_s: float) -> None:
+    """The INS increments' yaw shares the gyro's rate bias b: over a dive of T ≤
+    ``bias_time_s`` their variances sum to the drift (b·T)², not to the b²·T·τ of
+    increments independent each at b·√(Δt·τ) (10× more over 60 s at τ = 600 s); and the
+    fused heading's σ at the end with only the camera's rotation beside them is then at most
+    b·T."""
+    import gtsam
+
+    from uwfuse.fuse.nav_factors import add_ins_factors
+
+    cfg = SimConfig(duration_s=duration_s, seed=0, scenario="nominal")
+    sonar, camera, nav, t, pos, rpy = path_dive(cfg)
+    fcfg = FuseConfig()
+    graph = gtsam.NonlinearFactorGraph()
+    counts = add_ins_factors(graph, lambda k: gtsam.symbol("x", k), t, nav, fcfg, ALL)
+    sy = np.array([graph.at(i).noiseModel().sigmas()[2] for i in range(graph.size())])
+    k0 = np.array([gtsam.Symbol(graph.at(i).keys()[0]).index() for i in range(graph.size())])
+    span = float(np.sum(t[k0 + 1] - t[k0]))  # the intervals inside the INS solution
+    b = np.radians(fcfg.ins.yaw_drift_deg_per_h) / 3600.0
+    assert counts["ins_factors"] == graph.size() >= len(t) - 5
+    print(f"{duration_s:.0f} s: summed yaw σ {np.degrees(np.sqrt(np.sum(sy**2))):.4f}° "
+          f"against b·T {np.degrees(b * span):.4f}°")  # fmt: skip
+    assert np.sqrt(np.sum(sy**2)) == pytest.approx(b * span, rel=0.02)

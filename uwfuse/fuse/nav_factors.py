@@ -44,8 +44,10 @@ outnumber the nodes, the two around a node are used and the rest left out (conse
 - INS increments (``ins``): one ``gtsam.BetweenFactorPose3`` per camera interval with the
   INS solution (``nav.csv``) interpolated at both nodes (none across a gap over
   ``[fuse.ins] max_gap_s``). Its yaw increment is the gyro's, which no other factor holds:
-  σ_yaw = b · √(Δt · τ) with b = ``[fuse.ins] yaw_drift_deg_per_h`` and τ = ``bias_time_s``
-  (a bias held for τ: over a span T ≤ τ the summed σ b·√(T τ) ≥ the drift b·T). Roll and
+  σ_yaw = b · Δt · √n with b = ``[fuse.ins] yaw_drift_deg_per_h`` and n the intervals within
+  τ = ``bias_time_s`` (:func:`factors_sharing_a_bias`, at most all): a rate bias the
+  increments share, counted once, so over a span T ≤ τ their summed variance is the drift's
+  (b·T)², as for the other shared biases (from a dive of τ on, b·√(Δt τ) as before). Roll and
   pitch come from the AHRS and translation from the DVL, so with ``attitude`` / ``dvl`` in
   the graph those parts have σ √``unobserved_var`` (no information twice); without, roll and
   pitch σ √2 · ``[fuse.attitude] sigma_deg`` and translation σ per axis
@@ -280,6 +282,8 @@ def add_ins_factors(
     free = float(np.sqrt(cfg.noise.unobserved_var))
     b = np.radians(c.yaw_drift_deg_per_h) / 3600.0
     rp = free if "attitude" in sensors else float(np.sqrt(2.0) * np.radians(cfg.attitude.sigma_deg))
+    # the increments share the gyro's bias: counted once per correlation time
+    shared = factors_sharing_a_bias(node_t[nodes][:-1], c.bias_time_s)
     count = 0
     for j in np.nonzero(np.diff(nodes) == 1)[0].tolist():
         k = int(nodes[j])
@@ -291,7 +295,7 @@ def add_ins_factors(
             st = (cfg.dvl.sigma_mps * dt + cfg.dvl.scale_sigma * np.linalg.norm(dp)) * np.sqrt(
                 inflate
             )
-        sy = max(b * np.sqrt(dt * c.bias_time_s), 1e-9)
+        sy = max(b * dt * np.sqrt(shared), 1e-9)
         nm = gtsam.noiseModel.Diagonal.Sigmas(np.array([rp, rp, sy, st, st, st]))
         pose = gtsam.Pose3(gtsam.Rot3(R[j].T @ R[j + 1]), dp)
         graph.add(gtsam.BetweenFactorPose3(key(k), key(k + 1), pose, nm))
