@@ -33,7 +33,7 @@ def test_fit_recovers_eq11_curve_despite_outliers(k):
     pairs is set by the outliers (≥ 5×)."""
     rng = np.random.default_rng(k)
     e, n = _draw(rng, 4000, 1e-2, 1e-4, k, outliers=0.02)
-    fit = fit_curve(e, n, THR, base_ratio=100.0)
+    fit = fit_curve(e, n, THR, base=(1e-3, 1e-5))
     print(f"k={k}: {fit}")
     e2, n2 = _draw(rng, 4000, 1e-2, 1e-4, k, outliers=0.02)
     cov = coverage(e2, fit.variance(n2, THR))
@@ -49,11 +49,13 @@ def test_fit_recovers_eq11_curve_despite_outliers(k):
     assert np.mean(e[strong] ** 2) > 5 * fit.var_min
 
 
-def test_fit_keeps_base_ratio_without_weak_pairs_and_fits_direction():
+def test_fit_keeps_base_maximum_without_weak_pairs_and_fits_direction():
+    """No weak pairs: v_min fitted (1e-6), v_max the base's (1e-3), not scaled with v_min."""
     rng = np.random.default_rng(7)
     e = rng.normal(size=(2000, 3)) * 1e-3
-    fit = fit_curve(e, np.full(2000, 300), THR, base_ratio=100.0)
-    assert not fit.fitted_max and fit.var_max == pytest.approx(100 * fit.var_min)
+    fit = fit_curve(e, np.full(2000, 300), THR, base=(1e-3, 1e-5))
+    assert not fit.fitted_max and fit.var_max == 1e-3
+    assert fit.var_min == pytest.approx(1e-6, rel=0.2)
     assert 0.93 <= coverage(e, np.full(2000, fit.var_min)) <= 0.97
     # the direction: across-track error (|t|·tan 0.5°)² with a 1 mm floor
     step = rng.uniform(0.01, 0.5, 3000)
@@ -192,9 +194,9 @@ def test_fit_widens_only_heavy_tails():
     95 % ellipsoid then holds 95–97.5 % of fresh draws (inside issue 22's 90–98 % band)."""
     rng = np.random.default_rng(11)
     n = np.full(20_000, 400)
-    g = fit_curve(rng.normal(size=(20_000, 2)) * 1e-2, n, THR, base_ratio=100.0)
+    g = fit_curve(rng.normal(size=(20_000, 2)) * 1e-2, n, THR, base=(1e-3, 1e-5))
     assert g.var_min == pytest.approx(1e-4, rel=0.05)
-    h = fit_curve(rng.standard_t(3, size=(20_000, 2)) * 1e-2, n, THR, base_ratio=100.0)
+    h = fit_curve(rng.standard_t(3, size=(20_000, 2)) * 1e-2, n, THR, base=(1e-3, 1e-5))
     # a 95 % match of t(3) pairs: 3.19e-4 (from 200 000 draws); this one 3.90e-4
     assert h.var_min == pytest.approx(3.90e-4, rel=0.05)
     fresh = rng.standard_t(3, size=(20_000, 2)) * 1e-2
@@ -218,3 +220,8 @@ def test_shared_vertical_bias_is_the_runs_not_the_pairs():
     assert got == pytest.approx(0.4, rel=0.25)
     assert shared_vertical_bias(list(zip(noise, step, strict=True))) < 0.1
     assert shared_vertical_bias(list(zip(bias[:2] + noise[:2], step[:2], strict=True))) == 0.0
+    # a bias no larger than the pairs' own spread of a run's mean (1° / √600 = 0.041°): 0.05°
+    # is read 0.055° here (the old clipped median of max(m² − v, 0) read such biases 0–0.04°)
+    small = np.radians(0.05) * np.random.default_rng(3).normal(size=(40, 1))
+    got = shared_vertical_bias(list(zip(small + noise, np.full((40, 600), 0.03), strict=True)))
+    assert got == pytest.approx(0.05, rel=0.3)

@@ -121,9 +121,9 @@ def fit_noise(
     new: dict[str, float] = {}
     for f in ("sonar_trans", "sonar_rot", "camera_rot"):
         prefix = FACTORS[f][0]
-        ratio = getattr(base, f"{prefix}_max") / getattr(base, f"{prefix}_min")
         e = errors[f]
-        fit = fit_curve(e.errors, e.inliers, thr, ratio)
+        ends = (getattr(base, f"{prefix}_max"), getattr(base, f"{prefix}_min"))
+        fit = fit_curve(e.errors, e.inliers, thr, ends)
         fits[f] = fit
         new[f"{prefix}_max"], new[f"{prefix}_min"] = fit.var_max, fit.var_min
     e = errors["camera_dir"]

@@ -57,12 +57,16 @@ def fit_curve(
     errors: np.ndarray,
     inliers: np.ndarray,
     threshold: int,
-    base_ratio: float,
+    base: tuple[float, float],
     constant: bool = False,
 ) -> CurveFit:
     """Fit v_max, v_min (and ν) to ``errors`` (M, k) at ``inliers`` (M,) by maximum
-    likelihood; ``constant``: one variance for all inlier counts. ``base_ratio``: v_max / v_min
-    kept where too few pairs lie below ``threshold`` to fit v_max."""
+    likelihood; ``constant``: one variance for all inlier counts. ``base``: the base table's
+    (v_max, v_min); where too few pairs lie below ``threshold`` to fit v_max, the base's v_max
+    is kept (at least the fitted v_min): the runs say nothing of weak pairs, so their variance
+    stays the base table's."""
+    base_max, base_min = base
+    base_ratio = base_max / base_min
     e = np.asarray(errors, dtype=float)
     if e.ndim == 1:
         e = e[:, None]
@@ -71,12 +75,14 @@ def fit_curve(
     f = np.clip(np.asarray(inliers, dtype=float) / threshold, 0.0, 1.0)
     weak = int((f < 1.0).sum())
     fit_max = not constant and weak >= MIN_WEAK_PAIRS
-    ratio = 1.0 if constant else base_ratio
     v0 = max(float(np.median(q[f >= 1.0] if (f >= 1.0).any() else q)) / k, 1e-30)
 
     def curve(x: np.ndarray) -> np.ndarray:
         v_min = np.exp(x[0])
-        v_max = v_min * (1.0 + np.exp(x[2])) if fit_max else v_min * ratio
+        if fit_max:
+            v_max = v_min * (1.0 + np.exp(x[2]))
+        else:
+            v_max = v_min if constant else max(base_max, v_min)
         return v_max + (v_min - v_max) * f
 
     def nll(x: np.ndarray) -> float:
@@ -87,9 +93,12 @@ def fit_curve(
     res = optimize.minimize(nll, x0, method="L-BFGS-B", bounds=bounds)
     nu = float(np.exp(res.x[1]))
     v_min = float(np.exp(res.x[0]))
-    v_max = v_min * (1.0 + float(np.exp(res.x[2]))) if fit_max else v_min * ratio
     c = coverage_scale(q, curve(res.x), k)
-    return CurveFit(c * v_max, c * v_min, nu, len(q), weak, fit_max)
+    if fit_max:
+        v_max = c * v_min * (1.0 + float(np.exp(res.x[2])))
+    else:  # the base's, not scaled with the fitted pairs
+        v_max = c * v_min if constant else max(base_max, c * v_min)
+    return CurveFit(v_max, c * v_min, nu, len(q), weak, fit_max)
 
 
 def coverage_scale(q: np.ndarray, v: np.ndarray, k: int) -> float:
@@ -175,22 +184,31 @@ MIN_BIAS_RUNS = 3
 
 
 def shared_vertical_bias(runs: list[tuple[np.ndarray, np.ndarray]]) -> float:
-    """σ (deg) of the camera direction's elevation bias that a run's pairs share: per run,
-    the step-weighted mean m of the vertical errors (rad, ``(errors (M,), step_m (M,))``)
-    less its own sampling variance v (the pairs as independent), σ² = the median over runs
-    of max(m² − v, 0) over the median of χ²₁ (0.455: a Gaussian bias's m² is σ² χ²₁; a
-    median, so one run with a bad stretch does not set it). 0 with fewer than
-    :data:`MIN_BIAS_RUNS` runs."""
+    """σ (deg) of the camera direction's elevation bias that a run's pairs share: per run
+    ``(vertical errors (M,) rad, step_m (M,))``, the step-weighted mean m of the errors and
+    its own sampling variance v (the pairs as independent). A Gaussian bias of σ gives
+    m² = (σ² + v) χ²₁, so σ² is the root of median over runs of m² / (σ² + v) = the median
+    of χ²₁ (0.455; a median, so one run with a bad stretch does not set it), 0 where the
+    runs' spread is no more than their pairs' own. 0 with fewer than :data:`MIN_BIAS_RUNS`
+    runs."""
     if len(runs) < MIN_BIAS_RUNS:
         return 0.0
-    excess = []
+    m2, var = [], []
     for e, w in runs:
         e, w = np.asarray(e, dtype=float), np.asarray(w, dtype=float)
         if len(e) == 0 or w.sum() <= 0:
             continue
         m = float(np.sum(w * e) / np.sum(w))
-        v = float(np.sum((w * (e - m)) ** 2) / np.sum(w) ** 2)
-        excess.append(max(m * m - v, 0.0))
-    if len(excess) < MIN_BIAS_RUNS:
+        m2.append(m * m)
+        var.append(float(np.sum((w * (e - m)) ** 2) / np.sum(w) ** 2))
+    if len(m2) < MIN_BIAS_RUNS:
         return 0.0
-    return float(np.degrees(np.sqrt(np.median(excess) / stats.chi2.ppf(0.5, 1))))
+    a, v, half = np.array(m2), np.array(var), stats.chi2.ppf(0.5, 1)
+
+    def excess(s2: float) -> float:
+        return float(np.median(a / np.maximum(s2 + v, 1e-300))) - half
+
+    if excess(0.0) <= 0:
+        return 0.0
+    s2 = optimize.brentq(excess, 0.0, float(a.max()) / half, xtol=1e-30, rtol=1e-10)
+    return float(np.degrees(np.sqrt(s2)))
