@@ -356,9 +356,7 @@ def test_ins_increments_only_inside_the_solution() -> None:
 def test_ins_yaw_increments_hold_the_gyro_drift_once(duration_s: float) -> None:
     """The INS increments' yaw shares the gyro's rate bias b: over a dive of T ≤
     ``bias_time_s`` their variances sum to the drift (b·T)², not to the b²·T·τ of
-    increments independent each at b·√(Δt·τ) (10× more over 60 s at τ = 600 s); and the
-    fused heading's σ at the end with only the camera's rotation beside them is then at most
-    b·T."""
+    increments independent each at b·√(Δt·τ) (10× more over 60 s at τ = 600 s)."""
     import gtsam
 
     from uwfuse.fuse.nav_factors import add_ins_factors
