@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from uwfuse.calibrate.shipped import CALIBRATED_320X240 as CAL
-from uwfuse.calibrate.shipped import PAPER_TABLE_I, check_for
+from uwfuse.calibrate.shipped import CALIBRATED_640X480, PAPER_TABLE_I, check_for
 from uwfuse.config import stage_config, to_mapping
 from uwfuse.fuse.config import NoiseConfig
 from uwfuse.report import write_report
@@ -36,10 +36,13 @@ def run_dir(tmp_path):
 
 
 def test_shipped_tables_are_recognised():
-    """sample_data/calibrated_320x240.toml is the table whose check uwfuse quotes; the
-    default [fuse.noise] and paper.toml carry Table I's variances (uncalibrated)."""
+    """sample_data/calibrated_320x240.toml and _640x480.toml are the tables whose checks
+    uwfuse quotes; the default [fuse.noise] and paper.toml carry Table I's variances
+    (uncalibrated)."""
     cal = to_mapping(stage_config(SAMPLE / "calibrated_320x240.toml", "fuse").noise)
     assert check_for(cal) is CAL
+    cal640 = to_mapping(stage_config(SAMPLE / "calibrated_640x480.toml", "fuse").noise)
+    assert check_for(cal640) is CALIBRATED_640X480 and cal640 != cal
     assert set(CAL.after) == set(CAL.before) == set(CAL.pairs)
     assert check_for(to_mapping(NoiseConfig())) == "paper"
     paper = to_mapping(stage_config(SAMPLE / "paper.toml", "fuse").noise)

@@ -67,7 +67,34 @@ CALIBRATED_320X240 = CoverageCheck(
     after={"sonar_trans": 0.967, "sonar_rot": 0.959, "camera_rot": 0.944, "camera_dir": 0.963},
 )
 
-SHIPPED = (CALIBRATED_320X240,)
+#: sample_data/calibrated_640x480.toml: the same fit on 640×480 dives. The camera's per-pair
+#: errors shrink with the image size, so each size has its own table.
+CALIBRATED_640X480 = CoverageCheck(
+    name="sample_data/calibrated_640x480.toml (calibrated on uwfuse's own front ends, 640x480)",
+    fitted_on="12 simulated dives (nominal and turns, seeds 200-211, 20 s, 640x480)",
+    checked_on="12 simulated dives not used for the fit (nominal and turns, seeds 100-111, "
+    "20 s, 640x480)",
+    noise={
+        "inlier_threshold": 200,
+        "sonar_trans_var_max": 0.07633235133007316,
+        "sonar_trans_var_min": 0.0018692086375835016,
+        "sonar_rot_var_max": 0.00030318874643928725,
+        "sonar_rot_var_min": 3.3387575910947217e-06,
+        "camera_trans_mult_max": 1.0,
+        "camera_trans_mult_min": 0.0018692086375835016,
+        "camera_rot_var_max": 0.001,
+        "camera_rot_var_min": 5.562203802726971e-08,
+        "camera_direction_sd_deg": 0.29555326791679176,
+        "camera_across_var_min": 5.448400110853527e-09,
+        "camera_across_sd_per_rad_m": 0.04409823003612687,
+        "camera_vertical_bias_deg": 0.12098777296748267,
+    },
+    pairs={"sonar_trans": 1198, "sonar_rot": 1198, "camera_rot": 7178, "camera_dir": 7178},
+    before={"sonar_trans": 0.625, "sonar_rot": 0.982, "camera_rot": 1.0, "camera_dir": 1.0},
+    after={"sonar_trans": 0.967, "sonar_rot": 0.959, "camera_rot": 0.954, "camera_dir": 0.957},
+)
+
+SHIPPED = (CALIBRATED_320X240, CALIBRATED_640X480)
 
 
 def _same(noise: Mapping, ref: Mapping) -> bool:
