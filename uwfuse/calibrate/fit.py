@@ -77,12 +77,16 @@ def fit_curve(
     fit_max = not constant and weak >= MIN_WEAK_PAIRS
     v0 = max(float(np.median(q[f >= 1.0] if (f >= 1.0).any() else q)) / k, 1e-30)
 
-    def curve(x: np.ndarray) -> np.ndarray:
-        v_min = np.exp(x[0])
+    def v_max_for(v_min: float, x2: float) -> float:
+        """v_max beside ``v_min``: fitted (x2 its log excess ratio), else the base's (not
+        scaled with the fitted pairs), at least v_min; v_min itself for ``constant``."""
         if fit_max:
-            v_max = v_min * (1.0 + np.exp(x[2]))
-        else:
-            v_max = v_min if constant else max(base_max, v_min)
+            return v_min * (1.0 + float(np.exp(x2)))
+        return v_min if constant else max(base_max, v_min)
+
+    def curve(x: np.ndarray) -> np.ndarray:
+        v_min = float(np.exp(x[0]))
+        v_max = v_max_for(v_min, x[2])
         return v_max + (v_min - v_max) * f
 
     def nll(x: np.ndarray) -> float:
@@ -94,11 +98,7 @@ def fit_curve(
     nu = float(np.exp(res.x[1]))
     v_min = float(np.exp(res.x[0]))
     c = coverage_scale(q, curve(res.x), k)
-    if fit_max:
-        v_max = c * v_min * (1.0 + float(np.exp(res.x[2])))
-    else:  # the base's, not scaled with the fitted pairs
-        v_max = c * v_min if constant else max(base_max, c * v_min)
-    return CurveFit(v_max, c * v_min, nu, len(q), weak, fit_max)
+    return CurveFit(v_max_for(c * v_min, res.x[2]), c * v_min, nu, len(q), weak, fit_max)
 
 
 def coverage_scale(q: np.ndarray, v: np.ndarray, k: int) -> float:
