@@ -203,25 +203,54 @@ def test_fit_widens_only_heavy_tails():
     assert 0.95 <= coverage(fresh, np.full(20_000, h.var_min)) <= 0.975
 
 
-def test_shared_vertical_bias_is_the_runs_not_the_pairs():
+def test_shared_bias_is_the_runs_not_the_pairs():
     """40 runs of 600 pairs: each run's elevation errors share a bias drawn with σ 0.4° plus
     independent 1° per pair. The fit recovers 0.4° within 25 % (40 draws of it: 5–95 % of
     such fits lie in 0.27–0.52°; the pairs' own 1° / √600 = 0.04° taken out); the same pairs
     without a shared bias give < 0.1°, and fewer than 3 runs give 0 (nothing to tell a bias
     from one draw)."""
-    from uwfuse.calibrate.fit import shared_vertical_bias
+    from uwfuse.calibrate.fit import shared_bias
 
     rng = np.random.default_rng(5)
     step = rng.uniform(0.01, 0.05, (40, 600))
     bias = np.radians(0.4) * rng.normal(size=(40, 1))
     noise = np.radians(1.0) * rng.normal(size=(40, 600))
-    got = shared_vertical_bias(list(zip(bias + noise, step, strict=True)))
+    got = shared_bias(list(zip(bias + noise, step, strict=True)))
     print(f"shared bias fitted {got:.3f}°")
     assert got == pytest.approx(0.4, rel=0.25)
-    assert shared_vertical_bias(list(zip(noise, step, strict=True))) < 0.1
-    assert shared_vertical_bias(list(zip(bias[:2] + noise[:2], step[:2], strict=True))) == 0.0
+    assert shared_bias(list(zip(noise, step, strict=True))) < 0.1
+    assert shared_bias(list(zip(bias[:2] + noise[:2], step[:2], strict=True))) == 0.0
     # a bias no larger than the pairs' own spread of a run's mean (1° / √600 = 0.041°): 0.05°
     # is read 0.055° here (the old clipped median of max(m² − v, 0) read such biases 0–0.04°)
     small = np.radians(0.05) * np.random.default_rng(3).normal(size=(40, 1))
-    got = shared_vertical_bias(list(zip(small + noise, np.full((40, 600), 0.03), strict=True)))
+    got = shared_bias(list(zip(small + noise, np.full((40, 600), 0.03), strict=True)))
     assert got == pytest.approx(0.05, rel=0.3)
+
+
+def test_rate_bias_is_the_runs_rate_per_axis():
+    """40 runs of 600 camera pairs (1/30 s each, 300 inliers): each run's rotation errors
+    share a rate bias drawn with σ 0.02 / 0.08 / 0.05 °/s on x / y / z plus independent 0.03°
+    per pair. ``rate_bias`` recovers each within 30 % (the pairs' own 0.03° · √600 / 20 s =
+    0.037 °/s of a run's mean rate taken out); the same pairs without a bias give < 0.02 °/s,
+    and weak pairs (under the threshold) are left out of the fit."""
+    from uwfuse.calibrate import rate_bias
+    from uwfuse.calibrate.errors import PairErrors
+
+    rng = np.random.default_rng(8)
+    dt = np.full(600, 1 / 30)
+    sd = np.array([0.02, 0.08, 0.05])
+
+    def runs(sd_rate: np.ndarray, inliers: int = 300) -> list[PairErrors]:
+        out = []
+        for _ in range(40):
+            rate = np.radians(sd_rate) * rng.normal(size=3)
+            e = rate * dt[:, None] + np.radians(0.03) * rng.normal(size=(600, 3))
+            n = np.full(600, inliers)
+            out.append(PairErrors(e, n, np.full(600, 0.03), np.zeros(600), dt))
+        return out
+
+    got = np.array(rate_bias(runs(sd), THR))
+    print(f"rate bias fitted {np.round(got, 4)} °/s")
+    np.testing.assert_allclose(got, sd, rtol=0.3)
+    assert max(rate_bias(runs(np.zeros(3)), THR)) < 0.02
+    assert rate_bias(runs(sd, inliers=50), THR) == (0.0, 0.0, 0.0)

@@ -216,3 +216,22 @@ def test_fig7_camera_vertical_bias_counted_once():
     # z after 30 steps: 9.5e-4 → 1.66e-3 m² (the pitch's random walk holds most of it)
     assert P[-1, 2, 2] > 1.5 * without[-1, 2, 2]
     np.testing.assert_allclose(P[1:, :2, :2], without[1:, :2, :2], rtol=0.02)
+
+
+def test_fig7_camera_rotation_rate_bias_per_axis_counted_once():
+    """``camera_rot_bias_deg_per_s`` (b_x, b_y, b_z): the camera's rotation rate error that
+    its pairs share, per body axis. Fig. 7's straight run, camera only, 30 one-second
+    intervals (all within the 300 s bias time): each interval's variance on axis i gains
+    (1 s · b_i)² · 30, so the final rotation variance on that axis is 30 v + (30 s · b_i)²,
+    the bias once over the run (closed form; the chain does not turn, so the axes add)."""
+    n, b = 30, (0.02, 0.05, 0.01)
+    cfg = replace(PAPER, noise=replace(PAPER.noise, camera_rot_bias_deg_per_s=b))
+    sonar, camera = constant_motion(np.full(n, MIN), np.full(n, MIN))
+    cov = fuse_estimates(sonar, camera, cfg, sensors=("camera",)).trajectory.cov6
+    v = PAPER.noise.camera_rot_var_min
+    for axis in range(3):
+        per = v + np.radians(b[axis]) ** 2 * n
+        np.testing.assert_allclose(cov[1:, axis, axis], per * np.arange(1, n + 1), rtol=1e-3)
+        assert cov[-1, axis, axis] == pytest.approx(n * v + np.radians(n * b[axis]) ** 2, 1e-3)
+    plain = fuse_estimates(sonar, camera, PAPER, sensors=("camera",)).trajectory.cov6
+    np.testing.assert_allclose(plain[1:, 0, 0], v * np.arange(1, n + 1), rtol=1e-3)

@@ -12,6 +12,7 @@ import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -22,7 +23,7 @@ from uwfuse.calibrate.fit import (
     coverage,
     fit_curve,
     fit_direction,
-    shared_vertical_bias,
+    shared_bias,
 )
 from uwfuse.errors import InputError
 from uwfuse.fuse import noise
@@ -108,17 +109,32 @@ def evaluate(errors: dict[str, PairErrors], cfg: NoiseConfig) -> dict[str, float
     return {f: coverage(_metric_errors(f, e), model_variance(f, e, cfg)) for f, e in errors.items()}
 
 
+def rate_bias(runs: list[PairErrors], threshold: int) -> tuple[float, ...]:
+    """σ (deg/s) per axis of the rotation rate bias that a run's robust pairs (≥
+    ``threshold`` inliers) share, one factor type's errors per run
+    (:func:`~uwfuse.calibrate.fit.shared_bias` of each pair's error over its duration)."""
+    axes = []
+    for k in range(runs[0].errors.shape[1] if runs else 0):
+        per_run = []
+        for e in runs:
+            ok = (e.dt_s > 0) & (e.inliers >= threshold)
+            per_run.append((e.errors[ok, k] / e.dt_s[ok], e.dt_s[ok]))
+        axes.append(shared_bias(per_run))
+    return tuple(axes)
+
+
 def fit_noise(
     errors: dict[str, PairErrors],
     base: NoiseConfig,
     runs: list[dict[str, PairErrors]] | None = None,
 ) -> tuple[NoiseConfig, dict]:
     """The ``[fuse.noise]`` table fitted to pooled errors; other keys stay ``base``'s. With
-    each run's own errors (``runs``), also the camera direction's shared elevation bias
-    (:func:`~uwfuse.calibrate.fit.shared_vertical_bias`)."""
+    each run's own errors (``runs``), also the biases a run's pairs share
+    (:func:`~uwfuse.calibrate.fit.shared_bias`): the camera direction's elevation and the
+    camera's rotation rate per axis (:func:`rate_bias`)."""
     thr = base.inlier_threshold
     fits: dict[str, CurveFit | DirectionFit] = {}
-    new: dict[str, float] = {}
+    new: dict[str, Any] = {}
     for f in ("sonar_trans", "sonar_rot", "camera_rot"):
         prefix = FACTORS[f][0]
         e = errors[f]
@@ -135,8 +151,9 @@ def fit_noise(
             c = r["camera_dir"]
             ok = c.inliers >= thr
             vertical.append((c.errors[ok, 0], c.step_m[ok]))
-        d = dataclasses.replace(d, vertical_bias_deg=shared_vertical_bias(vertical))
+        d = dataclasses.replace(d, vertical_bias_deg=shared_bias(vertical))
         new["camera_vertical_bias_deg"] = d.vertical_bias_deg
+        new["camera_rot_bias_deg_per_s"] = rate_bias([r["camera_rot"] for r in runs], thr)
     fits["camera_dir"] = d
     new["camera_direction_sd_deg"] = d.sd_deg
     new["camera_across_var_min"] = d.floor_m2

@@ -7,7 +7,7 @@ Failed pairs (no motion) are left out.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -24,22 +24,21 @@ MIN_STEP_M = 1e-3
 @dataclass(frozen=True)
 class PairErrors:
     """Per-pair errors of one factor type: ``errors`` (M, k) in the factor's units, the
-    pair's ``inliers`` (M,), the true step length ``step_m`` (M,) and the estimate's own
-    rotation angle ``turn_rad`` (M,; what the fusion knows of the pair's turn)."""
+    pair's ``inliers`` (M,), the true step length ``step_m`` (M,), the estimate's own
+    rotation angle ``turn_rad`` (M,; what the fusion knows of the pair's turn) and the pair's
+    duration ``dt_s`` (M,)."""
 
     errors: np.ndarray
     inliers: np.ndarray
     step_m: np.ndarray
     turn_rad: np.ndarray
+    dt_s: np.ndarray
 
     @staticmethod
     def concat(parts: list[PairErrors]) -> PairErrors:
         """Several runs' errors pooled."""
         return PairErrors(
-            np.concatenate([p.errors for p in parts]),
-            np.concatenate([p.inliers for p in parts]),
-            np.concatenate([p.step_m for p in parts]),
-            np.concatenate([p.turn_rad for p in parts]),
+            *(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(PairErrors))
         )
 
 
@@ -80,9 +79,10 @@ def sonar_errors(sonar: SonarEstimates, gt: Trajectory) -> dict[str, PairErrors]
     step = np.linalg.norm(T[:, :3, 3], axis=1)
     n = np.asarray(sonar.inliers, dtype=float)
     turn = np.abs(dyaw)
+    dt = np.asarray(sonar.t1, dtype=float) - np.asarray(sonar.t0, dtype=float)
     return {
-        "sonar_trans": PairErrors(e_xy[ok], n[ok], step[ok], turn[ok]),
-        "sonar_rot": PairErrors(e_yaw[ok, None], n[ok], step[ok], turn[ok]),
+        "sonar_trans": PairErrors(e_xy[ok], n[ok], step[ok], turn[ok], dt[ok]),
+        "sonar_rot": PairErrors(e_yaw[ok, None], n[ok], step[ok], turn[ok], dt[ok]),
     }
 
 
@@ -98,6 +98,7 @@ def camera_errors(
     ok &= np.isfinite(camera.drpy_rad).all(axis=1) & np.isfinite(camera.u).all(axis=1)
     T, drpy, u = T[ok], np.asarray(camera.drpy_rad)[ok], np.asarray(camera.u, dtype=float)[ok]
     n = np.asarray(camera.inliers, dtype=float)[ok]
+    dt = (np.asarray(camera.t1, dtype=float) - np.asarray(camera.t0, dtype=float))[ok]
     R_true = T[:, :3, :3]
     R_est = rpy_to_matrix_batch(drpy)
     e_rot = _rotvec(np.swapaxes(R_true, 1, 2) @ R_est)
@@ -111,6 +112,6 @@ def camera_errors(
     um = u[moving] / np.linalg.norm(u[moving], axis=1)[:, None]
     e_dir = np.column_stack([np.einsum("ij,ij->i", um, e1), np.einsum("ij,ij->i", um, e2)])
     return {
-        "camera_rot": PairErrors(e_rot, n, step, turn),
-        "camera_dir": PairErrors(e_dir, n[moving], step[moving], turn[moving]),
+        "camera_rot": PairErrors(e_rot, n, step, turn, dt),
+        "camera_dir": PairErrors(e_dir, n[moving], step[moving], turn[moving], dt[moving]),
     }

@@ -183,10 +183,13 @@ def fit_direction(
 MIN_BIAS_RUNS = 3
 
 
-def shared_vertical_bias(runs: list[tuple[np.ndarray, np.ndarray]]) -> float:
-    """σ (deg) of the camera direction's elevation bias that a run's pairs share: per run
-    ``(vertical errors (M,) rad, step_m (M,))``, the step-weighted mean m of the errors and
-    its own sampling variance v (the pairs as independent). A Gaussian bias of σ gives
+def shared_bias(runs: list[tuple[np.ndarray, np.ndarray]]) -> float:
+    """σ of a bias that a run's pairs share, in degrees of the values' radians: per run
+    ``(values (M,), weights (M,))``, the weighted mean m of the values and its own sampling
+    variance v (the pairs as independent). The camera direction's elevation: the vertical
+    errors (rad) weighted by the step, σ in deg; a rotation rate: each pair's error over its
+    duration (rad/s) weighted by the duration (m: the run's summed error over its time), σ
+    in deg/s. A Gaussian bias of σ gives
     m² = (σ² + v) χ²₁, so σ² is the root of median over runs of m² / (σ² + v) = the median
     of χ²₁ (0.455; a median, so one run with a bad stretch does not set it), 0 where the
     runs' spread is no more than their pairs' own. 0 with fewer than :data:`MIN_BIAS_RUNS`

@@ -146,6 +146,7 @@ class NoiseConfig:
         "camera_across_sd_per_rad_m": "[0, 100]",
         "camera_vertical_bias_deg": "[0, 90)",
         "camera_bias_time_s": "(0, 1e6]",
+        "camera_rot_bias_deg_per_s": "[0, 100]",
     }
 
     #: Inliers at or above which an estimate is "robust" (Sec. V: 200).
@@ -177,15 +178,20 @@ class NoiseConfig:
     camera_across_var_min: float = 1e-6
     #: the direction's error across the step grows with the pair's rotation: this many
     #: metres of standard deviation per radian turned, added in quadrature (0 = none;
-    #: sample_data/consistent_320x240.toml sets 1 for the trajectory's consistency)
+    #: ``calibrate`` fits it)
     camera_across_sd_per_rad_m: float = 0.0
     #: σ of the slow part of the camera direction's vertical error (its elevation, shared
     #: by the pairs within ``camera_bias_time_s``), deg: a robust pair's variance across its
     #: step in the vertical gets (|t| · tan(this))² · n, n the camera pairs within that time
     #: (at most all), so the pairs hold the bias once. 0 = every pair independent
     camera_vertical_bias_deg: float = 0.0
-    #: correlation time of that bias, s
+    #: correlation time of that bias (and of the camera rotation's below), s
     camera_bias_time_s: float = 300.0
+    #: σ of the slow part of the camera's rotation rate error on the body's x, y, z (a rate
+    #: bias its pairs within ``camera_bias_time_s`` share), deg/s: each interval's rotation
+    #: variance on that axis gets (Δt · b)² · n, n the intervals within that time (at most
+    #: all), so the chain holds the bias once. 0 = every pair independent
+    camera_rot_bias_deg_per_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def validate(self) -> None:
         check_tree(self, "fuse.noise")

@@ -52,20 +52,26 @@ def sonar_tangent_variances(var_t: float, var_r: float, unobserved: float) -> np
     return pose_tangent([unobserved, unobserved, var_r], [var_t, var_t, unobserved])
 
 
-def camera_tangent_variances(var_t: float, var_r: float) -> np.ndarray:
-    """Camera factor variances in tangent order: all six observed (Table I, Eq. 13)."""
-    return pose_tangent([var_r, var_r, var_r], [var_t, var_t, var_t])
+def camera_tangent_variances(var_t: float, var_r: float | np.ndarray) -> np.ndarray:
+    """Camera factor variances in tangent order: all six observed (Table I, Eq. 13); the
+    rotation's ``var_r`` one for all axes or one per axis (3,)."""
+    return pose_tangent(np.broadcast_to(var_r, 3), [var_t, var_t, var_t])
 
 
 def camera_tangent_covariance(
-    var_along: float, var_across: float, var_r: float, R_meas: np.ndarray, t_meas: np.ndarray
+    var_along: float,
+    var_across: float,
+    var_r: float | np.ndarray,
+    R_meas: np.ndarray,
+    t_meas: np.ndarray,
 ) -> np.ndarray:
-    """6×6 camera factor covariance, tangent order: rotation ``var_r`` rad² on each axis;
+    """6×6 camera factor covariance, tangent order: rotation ``var_r`` rad² on each axis (or
+    one per axis, (3,));
     translation ``var_along`` m² along the measured translation's direction and
     ``var_across`` across it. The factor's translation error is ``R_measᵀ (t − t_meas)``
     (the frame of node k+1), so the direction is turned into it."""
     cov = np.zeros((6, 6))
-    cov[ROT, ROT] = np.eye(3) * var_r
+    cov[ROT, ROT] = np.diag(np.broadcast_to(var_r, 3))
     n = float(np.linalg.norm(t_meas))
     d = R_meas.T @ (t_meas / n) if n > 0 else np.zeros(3)
     cov[TRANS, TRANS] = var_across * np.eye(3) + (var_along - var_across) * np.outer(d, d)
@@ -84,7 +90,7 @@ def camera_directions(R_meas: np.ndarray, t_meas: np.ndarray) -> np.ndarray:
 def camera_noise_model(
     var_along: float,
     var_across: float,
-    var_r: float,
+    var_r: float | np.ndarray,
     R_meas: np.ndarray,
     t_meas: np.ndarray,
     var_vertical: float | None = None,
@@ -107,7 +113,7 @@ def camera_noise_model(
     d, e1, e2, vertical = axes
     var_1 = var_vertical if var_vertical is not None and vertical else var_across
     W = np.zeros((6, 6))
-    W[ROT, ROT] = np.eye(3) / np.sqrt(var_r)
+    W[ROT, ROT] = np.diag(1.0 / np.sqrt(np.broadcast_to(var_r, 3)))
     W[3, TRANS] = d / np.sqrt(var_along)
     W[4, TRANS] = e1 / np.sqrt(var_1)
     W[5, TRANS] = e2 / np.sqrt(var_across)

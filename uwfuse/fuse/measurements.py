@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 import uwfuse.fuse.noise as noise
-from uwfuse.fuse.config import FuseConfig
+from uwfuse.fuse.config import FuseConfig, NoiseConfig
 from uwfuse.fuse.keyframes import SonarSpans, keyframe_chain, sonar_spans
 from uwfuse.fuse.timing import camera_index, forward_fill, node_times_ns, sonar_per_interval
 from uwfuse.io.estimates import CameraEstimates, SonarEstimates
@@ -33,7 +33,8 @@ class Measurements:
     (K,) m² across it (equal where isotropic, :func:`~uwfuse.fuse.noise.camera_across_var`),
     ``camera_var_vertical`` (K,) m² on its vertical across axis where the direction's
     elevation bias is modelled (:func:`~uwfuse.fuse.noise.camera_vertical_var`; else None);
-    ``camera_var_r`` (K,) rad²; ``camera_inliers`` (K,)
+    ``camera_var_r`` (K,) rad², or (K, 3) per body axis with a shared rate bias
+    (:func:`camera_rotation_var`); ``camera_inliers`` (K,)
     (0 where the camera pair is missing); ``sonar_inliers_eff`` (K,) time-weighted effective
     sonar inliers; ``sonar_coverage`` (K,) share of the interval inside a sonar pair;
     ``camera_present`` (K,) bool; ``camera_scale_known`` (K,) bool: a robust sonar velocity
@@ -190,6 +191,17 @@ def _translation_held(sonar: SonarEstimates, rows: np.ndarray, threshold: int) -
     return replace(sonar, dxy_m=dxy, inliers=inl, heave=heave)
 
 
+def camera_rotation_var(n_cam: np.ndarray, t: np.ndarray, cfg: NoiseConfig) -> np.ndarray:
+    """Camera rotation variance per interval, rad² (Table I at its inliers): (K,), or (K, 3)
+    on the body's x, y, z with the shared rate bias added
+    (:func:`~uwfuse.fuse.noise.rate_bias_var`)."""
+    var = noise.camera_rot_var(n_cam, cfg)
+    if not any(b > 0 for b in cfg.camera_rot_bias_deg_per_s):
+        return var
+    bias = noise.rate_bias_var(t, cfg.camera_rot_bias_deg_per_s, cfg.camera_bias_time_s)
+    return var[:, None] + bias
+
+
 def compute_measurements(
     sonar: SonarEstimates,
     camera: CameraEstimates,
@@ -330,7 +342,7 @@ def compute_measurements(
         camera_t=cam_t,
         camera_var_t=cam_var_t,
         camera_var_across=across,
-        camera_var_r=noise.camera_rot_var(n_cam, ncfg),
+        camera_var_r=camera_rotation_var(n_cam, t, ncfg),
         camera_inliers=n_cam.astype(np.int64),
         sonar_inliers_eff=n_son,
         sonar_coverage=son.coverage,

@@ -136,6 +136,21 @@ def factors_sharing_a_bias(t: np.ndarray, bias_time_s: float) -> float:
     return float(np.clip(bias_time_s / dt if dt > 0 else len(t), 1.0, len(t)))
 
 
+def rate_bias_var(t_s: np.ndarray, bias_deg_per_s, bias_time_s: float) -> np.ndarray:
+    """Variance (rad²) that a rotation rate bias shared by the intervals between times
+    ``t_s`` (N,) s adds to each, per axis: (Δt · b)² · n, b = ``bias_deg_per_s`` (one value
+    per axis, deg/s) in rad/s and n the intervals within ``bias_time_s``
+    (:func:`factors_sharing_a_bias`), so their sum holds the bias once per correlation time.
+    (N − 1, len(b)); zeros where b = 0."""
+    t = np.asarray(t_s, dtype=float)
+    dt = np.diff(t)
+    b = np.radians(np.atleast_1d(np.asarray(bias_deg_per_s, dtype=float)))
+    if len(dt) == 0 or not np.any(b > 0):
+        return np.zeros((len(dt), len(b)))
+    n = factors_sharing_a_bias(t[:-1], bias_time_s)  # the intervals, by their starts
+    return (dt[:, None] * b[None, :]) ** 2 * n
+
+
 def camera_vertical_var(
     cam_t: np.ndarray, var_across: np.ndarray, t_s: np.ndarray, cfg: NoiseConfig
 ) -> np.ndarray | None:
