@@ -110,8 +110,9 @@ def manifest_head(
     resumed_tasks: int,
 ) -> dict[str, Any]:
     """The manifest's first part: its format (``schema``), tool, input (path, bytes), topics,
-    mounts, the run's ``options`` (start_s, end_s, max_gap_s, workers), resumed tasks and the
-    config."""
+    mounts, the camera's image size (``camera_image_px``: width, height; fuse picks its noise
+    table by it), the run's ``options`` (start_s, end_s, max_gap_s, workers), resumed tasks
+    and the config."""
     return {
         "schema": MANIFEST_SCHEMA,
         "tool": "uwfuse estimate",
@@ -123,6 +124,7 @@ def manifest_head(
         "topics": {"camera": plan.topics[0], "sonar": plan.topics[1]},
         "T_body_sensor": plan.mounts,
         "mounts": plan.mount_records,
+        "camera_image_px": list(plan.camera_image_px) if plan.camera_image_px else None,
         **options,
         "resumed_tasks": resumed_tasks,
         "config": to_mapping(cfg),

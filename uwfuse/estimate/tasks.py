@@ -72,6 +72,8 @@ class Plan:
     total_frames: int  # frames in range over both streams (the progress bar's length)
     #: each mount as xyz, rpy and where it came from (:func:`uwfuse.io.mounts.mount_record`)
     mount_records: dict[str, dict] = field(default_factory=dict)
+    #: the camera's image size (width, height) px, None without a camera
+    camera_image_px: tuple[int, int] | None = None
 
 
 #: one opened source per process, reused by its tasks (key: path, size, mtime, topics, config)
@@ -120,8 +122,11 @@ def open_plan(
         raise InputError(f"--end ({end_s} s) must be after --start ({start_s} s)")
     records = _mount_records(src, has, input_path)
     mounts: dict[str, list] = {}  # T_body_sensor used, for the manifest (fuse reads the camera's)
+    image_px = None
     if has["camera"]:
-        mounts["camera"] = src.camera_info().T_body_sensor.tolist()  # fails early if bad
+        info = src.camera_info()
+        mounts["camera"] = info.T_body_sensor.tolist()  # fails early if bad
+        image_px = (int(info.width), int(info.height))
     if has["sonar"]:
         mounts["sonar"] = src.sonar_geometry().T_body_sensor.tolist()
     tasks = plan_tasks(src, cfg, start_ns, end_ns)
@@ -136,7 +141,7 @@ def open_plan(
                 kind,
                 f"{input_path}: the {kind} stream has {n} frame(s) in range: no {kind} pairs",
             )
-    return Plan(src, tasks, topics, start_ns, end_ns, mounts, total, records)
+    return Plan(src, tasks, topics, start_ns, end_ns, mounts, total, records, image_px)
 
 
 def _mount_records(src: Any, has: dict[str, bool], input_path: str | Path) -> dict[str, dict]:
