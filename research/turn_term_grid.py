@@ -4,9 +4,9 @@ Simulates (or reuses) 20 s 320×240 dives with ``tests/test_consistency_slow.py`
 (nominal on even seeds, turns on odd; ``run --sensors sonar,camera,depth,attitude``) and
 re-fuses each run's estimates with every k given, printing per sensor set the mean
 final-node position NEES (ideal 3; band for 12 dives 1.78–4.54), the share inside 3σ, the
-final error and the ATE (unaligned, start pose known). sample_data/consistent_320x240.toml's
-k = 1 m/rad was chosen on seeds 200–211 (mean NEES 3.00) and is checked on the consistency
-test's 100–111. Findings:
+final error and the ATE (unaligned, start pose known). Its k = 1 m/rad profile
+(sample_data/consistent_320x240.toml, chosen on seeds 200–211) was removed when the
+calibrated table became the default. Findings:
 docs/notebook/2026-12-24-camera-redetect.md.
 """
 

@@ -1,7 +1,8 @@
 """Per-trajectory consistency over many dives: the final node's position NEES of the fused run
 (sonar, camera, depth, attitude), camera-only and sonar-only with depth and attitude on 12
-simulated dives not used for calibration (issue 22); and the same dives re-fused with
-``sample_data/consistent_320x240.toml`` (its turn term chosen on other dives).
+simulated dives not used for calibration (issue 22), run with the default configuration (the
+noise table calibrated at 320×240, ``sample_data/calibrated_320x240.toml``); and that table's
+per-factor check on the same dives' pairs.
 
 One dive's NEES is one draw; over 12 independent dives the mean final-node NEES of a
 consistent 3-DOF estimate lies in χ²₃₆/12's central 95 % (1.78–4.54), and a node lies inside
@@ -46,21 +47,16 @@ ALL_RUNS = RUNS | REFERENCE_RUNS
 PRIOR_KEYS = ("x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
 MEAN_BAND = tuple(stats.chi2.ppf([0.025, 0.975], 3 * len(DIVES)) / len(DIVES))
 NEES_3SIGMA = stats.chi2.ppf(0.9973002039367398, 3)
-#: measured limit of the sonar-only run with depth and attitude (strict: it must still miss)
-SONAR_NAV_XFAIL = (
-    "sonar+depth+attitude overconfident on turns: mean final NEES 20.9, 7/12 inside 3σ "
-    "(nominal 3.8 and 6/6, turns 38 and 1/6: final x–y error 7–16 m against σ 3–5 m)"
-)
 #: the fused run's sensors: the paper's pair with depth and attitude (the DVL and the INS
 #: solution the simulator also writes are left out: their consistency is not measured yet)
 FUSED_SENSORS = "sonar,camera,depth,attitude"
 FUSED = tuple(FUSED_SENSORS.split(","))
-FUSED_XFAIL = (
-    "fused with depth and attitude overconfident: mean final NEES 15.9, 6/12 inside 3σ "
-    "(the same dives without them, sonar+camera: 1.96, 12/12); the absolute roll/pitch and "
-    "depth remove the covariance that the camera's and sonar's too-small variances hid "
-    "(7.56, 10/12 while the tracker left a weak camera pair, with Eq. 13's wide variance, "
-    "at the end of each re-detect cycle)"
+#: measured limit of the fused run's mean (its 3σ count meets the criterion: 11 of 12)
+FUSED_MEAN_XFAIL = (
+    "fused with depth and attitude: mean final NEES 4.91 with 11/12 inside 3σ, over the band "
+    "by one dive: on turns_101 the camera's robust pairs read the pitch 0.3° a pair short for "
+    "its last 7 s (−60° over the dive, 19σ of the fitted rate bias), final NEES 26.4; the other "
+    "11 average 2.96. A front-end failure, not one the noise model can hold"
 )
 
 
@@ -156,16 +152,14 @@ def dive_table(dive_runs):
     return table
 
 
-def _params() -> list:
-    """The asserted runs; fused and sonar+depth+attitude strict xfails (measured to miss)."""
-    marks = {"fused": pytest.mark.xfail(strict=True, reason=FUSED_XFAIL)}
-    if SONAR_NAV_XFAIL:
-        marks["sonar+depth+attitude"] = pytest.mark.xfail(strict=True, reason=SONAR_NAV_XFAIL)
+def _params(xfails: dict[str, str]) -> list:
+    """The asserted runs, those in ``xfails`` strict xfails (measured to miss)."""
+    marks = {n: pytest.mark.xfail(strict=True, reason=r) for n, r in xfails.items()}
     return [pytest.param(n, marks=marks.get(n, ())) for n in RUNS]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("run", _params())
+@pytest.mark.parametrize("run", _params({"fused": FUSED_MEAN_XFAIL}))
 def test_mean_final_nees_in_chi2_band(dive_table, run):
     """The mean of 12 final-node NEES lies in χ²₃₆/12's central 95 %: 1.78–4.54."""
     assert MEAN_BAND[0] == pytest.approx(1.78, abs=0.01)
@@ -175,7 +169,7 @@ def test_mean_final_nees_in_chi2_band(dive_table, run):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("run", _params())
+@pytest.mark.parametrize("run", _params({}))
 def test_final_nodes_inside_3sigma(dive_table, run):
     """At least 11 of the 12 final nodes lie inside their 3σ ellipsoid (NEES ≤ 14.16)."""
     assert NEES_3SIGMA == pytest.approx(14.16, abs=0.01)
@@ -183,76 +177,25 @@ def test_final_nodes_inside_3sigma(dive_table, run):
     assert np.sum(v <= NEES_3SIGMA) >= 11, v
 
 
-def refused_final_nodes(
-    dive_runs: dict[str, Path], noise, sets: dict[str, tuple[str, ...]]
-) -> dict[str, np.ndarray]:
-    """Each dive re-fused from its estimates with the ``[fuse.noise]`` table ``noise`` and the
-    run's own start pose and lever arm: per sensor set, (12, 2) final-node NEES and error (m)."""
-    import json
-
-    from uwfuse.evaluate.summary import node_errors
-    from uwfuse.fuse import fuse_estimates
-    from uwfuse.fuse.config import FuseConfig
-    from uwfuse.fuse.pipeline import read_estimates_dir, read_navigation
-    from uwfuse.io.trajectory import read_ground_truth
-    from uwfuse.pipeline import with_start_pose
-
-    out: dict[str, list[tuple[float, float]]] = {name: [] for name in sets}
-    for run in dive_runs.values():
-        gt = read_ground_truth(run / "ground_truth.csv")
-        used = json.loads((run / "manifest.json").read_text())["config"]["fuse"]
-        cfg = FuseConfig(camera_lever_arm_m=tuple(used["camera_lever_arm_m"]), noise=noise)
-        cfg = with_start_pose(cfg, tuple(used["prior"][k] for k in PRIOR_KEYS))
-        sonar, camera = read_estimates_dir(run / "estimates", FUSED)
-        nav = read_navigation(run / "estimates", FUSED)
-        for name, sensors in sets.items():
-            e = node_errors(fuse_estimates(sonar, camera, cfg, sensors=sensors, nav=nav)
-                            .trajectory, gt)  # fmt: skip
-            i = np.nonzero(np.isfinite(e["position_nees"]))[0][-1]
-            out[name].append((float(e["position_nees"][i]), float(e["translation_m"][i])))
-    return {name: np.array(v) for name, v in out.items()}
-
-
-#: the profile with a turning camera pair's direction weighed less (its k chosen on seeds
-#: 200–211 by research/turn_term_grid.py, never on these dives)
-CONSISTENT_PROFILE = Path(__file__).parents[1] / "sample_data" / "consistent_320x240.toml"
 #: the calibrated table (fitted on seeds 200–211, never on these dives)
 CALIBRATED_TABLE = Path(__file__).parents[1] / "sample_data" / "calibrated_320x240.toml"
 
 
 @pytest.mark.slow
-def test_turn_term_profile_meets_the_band(dive_runs):
-    """The same 12 dives re-fused from their estimates with ``consistent_320x240.toml``:
-    the fused run (sonar, camera, depth, attitude) and camera-only each have a mean final
-    NEES in χ²₃₆/12's band and ≥ 11 of 12 final nodes inside 3σ (measured 4.28 and 12/12,
-    3.81 and 12/12); the fused run's final error within 5 % of the default's."""
-    from uwfuse.config import stage_config
-
-    noise = stage_config(CONSISTENT_PROFILE, "fuse").noise
-    assert noise.camera_across_sd_per_rad_m == 1.0
-    got = refused_final_nodes(dive_runs, noise, {"fused": FUSED, "camera_only": ("camera",)})
-    for name, x in got.items():
-        print(f"{name} with the turn term: {band_line(x[:, 0])}")
-        assert meets_band(x[:, 0])[0], (name, x[:, 0])
-    e_p = got["fused"][:, 1].mean()
-    e_d = np.mean([final_node(run)["fused"]["err"] for run in dive_runs.values()])
-    print(f"fused final error: profile {e_p:.3f} m, default {e_d:.3f} m")
-    assert e_p <= 1.05 * e_d
-
-
-@pytest.mark.slow
 def test_calibrated_table_per_factor_on_held_out_dives(dive_runs):
-    """``calibrated_320x240.toml`` on these 12 dives' pairs (none used for its fit): each
-    factor type's share inside its 95 % ellipsoid between 90 and 98 % (the paper's Table I
-    before it: 62.5, 98.2, 100, 100 %; measured 96.7, 95.9, 94.4, 96.3 %), as its shipped
-    check quotes. The trajectories re-fused with it meet the band: the fused run with depth
-    and attitude (measured 3.06, 12/12), camera-only (2.06, 12/12) and sonar with depth and
-    attitude (4.32, 12/12); the table's camera direction carries the elevation bias a dive's
-    pairs share (0.69°, fitted on the calibration dives)."""
+    """The runs used ``calibrated_320x240.toml`` (the default for 320×240 estimates), and on
+    these 12 dives' pairs (none used for its fit) each factor type's share inside its 95 %
+    ellipsoid lies between 90 and 98 % (the paper's Table I before it: 62.6, 98.3, 100,
+    98.1 %; measured 96.6, 95.8, 91.1, 93.5 %), as its shipped check quotes."""
+    import json
+
     from uwfuse.calibrate import evaluate, pool, read_run
-    from uwfuse.calibrate.shipped import CALIBRATED_320X240
+    from uwfuse.calibrate.shipped import CALIBRATED_320X240, check_for
     from uwfuse.config import stage_config
 
+    for run in dive_runs.values():
+        used = json.loads((run / "manifest.json").read_text())["config"]["fuse"]
+        assert check_for(used["noise"]) is CALIBRATED_320X240, run
     table = stage_config(CALIBRATED_TABLE, "fuse").noise
     paper = stage_config(CALIBRATED_TABLE.parent / "paper.toml", "fuse").noise
     errors = pool([read_run(run) for run in dive_runs.values()])
@@ -262,15 +205,6 @@ def test_calibrated_table_per_factor_on_held_out_dives(dive_runs):
     for f, share in after.items():
         assert 0.90 <= share <= 0.98, (f, share)
         assert share == pytest.approx(CALIBRATED_320X240.after[f], abs=5e-4), f
+        assert before[f] == pytest.approx(CALIBRATED_320X240.before[f], abs=5e-4), f
         assert len(errors[f].inliers) == CALIBRATED_320X240.pairs[f], f
-    sets = {
-        "fused": FUSED,
-        "camera_only": ("camera",),
-        "sonar+depth+attitude": ("sonar", "depth", "attitude"),
-    }
-    got = refused_final_nodes(dive_runs, table, sets)
-    for name, x in got.items():
-        print(f"{name} with the calibrated table: {band_line(x[:, 0])}")
-    assert table.camera_vertical_bias_deg > 0
-    for name, x in got.items():
-        assert meets_band(x[:, 0])[0], (name, x[:, 0])
+    assert max(table.camera_rot_bias_deg_per_s) > 0 and table.camera_vertical_bias_deg > 0

@@ -339,8 +339,8 @@ def test_estimate_copies_the_nav_samples(tmp_path: Path) -> None:
 def test_attitude_bias_is_counted_once_per_correlation_time() -> None:
     """``[fuse.attitude] bias_sigma_deg``: the samples share the AHRS's slow bias, so the 600
     attitude factors of a 20 s dive, tied together by the calibrated table's camera rotations
-    (0.03° a pair), leave the final roll σ at least the bias (measured 0.38°), not below it as
-    when each sample is independent (0.093°)."""
+    (0.03° a pair, with their own rate bias), leave the final roll σ at least the bias
+    (measured 0.56°), not below it as when each sample is independent (0.124°)."""
     import dataclasses
 
     from uwfuse.config import stage_config
@@ -362,6 +362,6 @@ def test_attitude_bias_is_counted_once_per_correlation_time() -> None:
         sd[bias] = float(np.degrees(np.sqrt(traj.cov6[-1, 0, 0])))  # roll (Pose3 tangent x)
         err[bias] = float(np.degrees(abs(traj.orientations_rpy[-1, 0] - rpy[-1, 0])))
     print(f"final roll σ {sd[0.0]:.4f}° → {sd[0.2]:.4f}°, error {err[0.0]:.4f}° → {err[0.2]:.4f}°")
-    assert sd[0.0] < 0.1
-    assert 0.2 <= sd[0.2] < 0.5
+    assert sd[0.0] < 0.2
+    assert 0.2 <= sd[0.2] < 1.0
     assert err[0.2] <= 3 * sd[0.2]

@@ -21,9 +21,9 @@ from uwfuse.report.rundir import load_run
 SAMPLE = Path(__file__).parents[1] / "sample_data"
 
 
-def _with_noise(run: Path, noise: dict | None) -> Path:
+def _with_noise(run: Path, noise: dict | None, table: str = "config") -> Path:
     m = json.loads((run / "manifest.json").read_text())
-    m["config"] = {"fuse": {"noise": noise}} if noise is not None else {}
+    m["config"] = {"fuse": {"noise": noise, "noise_table": table}} if noise is not None else {}
     (run / "manifest.json").write_text(json.dumps(m), encoding="utf-8")
     return run
 
@@ -59,7 +59,9 @@ def test_report_quotes_the_check_of_the_table_in_use(run_dir):
     for f, share in CAL.after.items():
         assert f"<td>{100 * share:.1f}</td>" in html, f
         assert f"<td>{100 * CAL.before[f]:.1f}</td>" in html, f
-    assert "one draw" in html and "honest" not in html
+    assert "one draw" in html and "honest" not in html and "chosen for" not in html
+    html = consistency_section(load_run(_with_noise(run_dir, dict(CAL.noise), "auto")))
+    assert "chosen for the estimates' 320×240 camera" in html
     html = consistency_section(load_run(_with_noise(run_dir, dict(PAPER_TABLE_I))))
     assert "uncalibrated" in html and "<table" not in html
     odd = to_mapping(dataclasses.replace(NoiseConfig(), sonar_trans_var_min=2e-3))

@@ -247,6 +247,9 @@ def load_config(path: str | Path | None) -> dict[str, Any]:
         except ConfigError as e:
             raise ConfigError(f"{where}{e}") from None
     out["estimate"] = dataclasses.replace(out["estimate"], input=out["input"])
+    fuse = data.get("fuse", {})
+    if "noise" in fuse and "noise_table" not in fuse:  # a table given is the table used
+        out["fuse"] = dataclasses.replace(out["fuse"], noise_table="config")
     return out
 
 

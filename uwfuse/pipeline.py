@@ -292,7 +292,7 @@ def _run_into(
     from uwfuse.config import load_config, to_mapping
     from uwfuse.estimate.pipeline import run_estimate
     from uwfuse.evaluate.summary import evaluate_run, json_safe
-    from uwfuse.fuse.pipeline import read_estimates_dir, with_camera_lever_arm
+    from uwfuse.fuse.pipeline import config_for_estimates, read_estimates_dir
     from uwfuse.io.atomic import write_text
     from uwfuse.io.geojson import geojson_path_for, write_geojson
     from uwfuse.io.trajectory import cov_path_for, write_ground_truth, write_trajectory, write_tum
@@ -312,7 +312,7 @@ def _run_into(
 
     gt = load_ground_truth(ground_truth, input_path, cfgs["input"], camera_topic, sonar_topic)
     camera = read_estimates_dir(run_dir / "estimates", ("sonar", "camera"))[1]
-    fuse_cfg = with_camera_lever_arm(cfgs["fuse"], run_dir / "estimates")
+    fuse_cfg = config_for_estimates(cfgs["fuse"], run_dir / "estimates")
     if gt is not None and len(camera):
         fuse_cfg = prior_from_ground_truth(fuse_cfg, gt, float(camera.t0[0]))
         write_ground_truth(run_dir / "ground_truth.csv", gt)

@@ -312,6 +312,13 @@ class FuseConfig:
     #: independent measurement (Table III, Fig. 7: the along-track variance halves). A
     #: camera-only run always has the paper's factor (no sonar factor to count the scale).
     camera_factor: Literal["direction", "paper"] = "direction"
+    #: Which ``[fuse.noise]`` table the run uses. "auto": for estimates written by uwfuse's
+    #: own front ends (``uwfuse estimate``) at a camera image size a shipped table was
+    #: calibrated on (320×240, 640×480), that table (``sample_data/calibrated_*.toml``); for
+    #: any other estimates the ``[fuse.noise]`` values (by default the paper's Table I).
+    #: "config": the ``[fuse.noise]`` values as given. A config file with a ``[fuse.noise]``
+    #: table and no ``noise_table`` reads as "config".
+    noise_table: Literal["auto", "config"] = "auto"
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     prior: PriorConfig = field(default_factory=PriorConfig)
     optimizer: OptimizerConfig = field(default_factory=OptimizerConfig)

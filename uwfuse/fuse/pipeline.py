@@ -61,6 +61,39 @@ def with_camera_lever_arm(cfg: FuseConfig, estimates_dir: str | Path) -> FuseCon
     return dataclasses.replace(cfg, camera_lever_arm_m=arm)
 
 
+def with_front_end_noise(cfg: FuseConfig, estimates_dir: str | Path) -> FuseConfig:
+    """``cfg`` with the noise table shipped for uwfuse's own front ends at the camera image
+    size the estimates folder's ``manifest.json`` records
+    (:func:`~uwfuse.calibrate.shipped.table_for`), where ``cfg.noise_table`` is "auto" and
+    the estimates are ``uwfuse estimate``'s; else unchanged (the ``[fuse.noise]`` values)."""
+    from uwfuse.calibrate.shipped import table_for
+    from uwfuse.config import from_mapping
+    from uwfuse.fuse.config import NoiseConfig
+
+    if cfg.noise_table != "auto":
+        return cfg
+    path = Path(estimates_dir) / MANIFEST_FILE
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+        own = manifest.get("tool") == "uwfuse estimate"
+        size = manifest.get("camera_image_px")
+    except (OSError, ValueError, AttributeError):
+        return cfg
+    table = table_for(size) if own else None
+    if table is None:
+        return cfg
+    log.info("noise table: %s", table.name)
+    noise = from_mapping(NoiseConfig, dict(table.noise), "fuse.noise")
+    return dataclasses.replace(cfg, noise=noise)
+
+
+def config_for_estimates(cfg: FuseConfig, estimates_dir: str | Path) -> FuseConfig:
+    """``cfg`` completed from the estimates folder's manifest: the camera's lever arm
+    (:func:`with_camera_lever_arm`) and the front end's noise table
+    (:func:`with_front_end_noise`)."""
+    return with_front_end_noise(with_camera_lever_arm(cfg, estimates_dir), estimates_dir)
+
+
 def _empty_camera() -> CameraEstimates:
     z = np.zeros(0)
     return CameraEstimates(z, z.copy(), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64))
@@ -147,7 +180,7 @@ def run_fuse(
     use = sensor_order(sensors or cfg.sensors)
     sonar, camera = read_estimates_dir(estimates_dir, use)
     nav = read_navigation(estimates_dir, use, required=sensors is not None)
-    cfg = with_camera_lever_arm(cfg, estimates_dir)
+    cfg = config_for_estimates(cfg, estimates_dir)
     result = fuse_estimates(sonar, camera, cfg, sensors=use, nav=nav)
     write_trajectory(output, result.trajectory, cov_path, origin)
     if tum_path:

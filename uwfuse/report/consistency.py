@@ -42,7 +42,8 @@ def _check_table(c: CoverageCheck) -> str:
 def consistency_section(data: RunData) -> str:
     """HTML: the noise table the run used (``fuse.noise`` of manifest.json's config) and the
     pooled per-factor check uwfuse ships for it, or that it has none."""
-    noise = (config_of(data.manifest).get("fuse") or {}).get("noise")
+    fuse = config_of(data.manifest).get("fuse") or {}
+    noise = fuse.get("noise")
     parts = ["<h3>Consistency of the noise model</h3>", f'<p class="meta">{ONE_DRAW}</p>']
     found = check_for(noise)
     if noise is None:
@@ -55,8 +56,15 @@ def consistency_section(data: RunData) -> str:
             "on runs with ground truth for a fitted table.</p>"
         )
     elif isinstance(found, CoverageCheck):
+        how = (
+            f", chosen for the estimates' {found.image_px[0]}×{found.image_px[1]} camera "
+            '(<code>[fuse] noise_table = "auto"</code>)'
+            if fuse.get("noise_table") == "auto"
+            else ""
+        )
         parts.append(
-            f"<p>Noise table: <strong>{E(found.name)}</strong>, fitted on {E(found.fitted_on)}. "
+            f"<p>Noise table: <strong>{E(found.name)}</strong>{how}, fitted on "
+            f"{E(found.fitted_on)}. "
             f"Its check, on {E(found.checked_on)}: the share of each factor type's pairs whose "
             "error against the truth lies inside the model's 95 % ellipsoid (about 95 % if the "
             "model is consistent).</p>" + _check_table(found)
