@@ -42,13 +42,14 @@ WORKERS = 2
 IN_LOCK_XFAIL = (
     "in the DVL's lock the fused run and the INS share the DVL's +0.5 % scale and the gyro's "
     "drift, which no other sensor observes (the sonar reads 3-10 % short, the camera has no "
-    "scale): the fused run is within 0.003-0.15 % of the path of the INS on both sides; 5 of "
-    "12 dives miss (nominal s1, s2, turns s0, s2, dropouts s1: 1.09-1.71x)"
+    "scale): the fused run is within 0.006-0.16 % of the path of the INS on both sides; 5 of "
+    "12 dives miss (nominal s1, s2, turns s0, s2, dropouts s1: 1.04-2.18x)"
 )
 PAIR_XFAIL = (
-    "the pair with depth and attitude is below both single sensors with them on 7 of 9 "
-    "distinct dives; nominal s1 (sonar+depth+attitude 0.40 %) and s2 (camera+depth+"
-    "attitude 1.30 % against the pair's 1.33 %) miss"
+    "the pair with depth and attitude is below both single sensors with them on 5 of 9 "
+    "distinct dives; nominal s1 and s2 (sonar+depth+attitude 0.45 and 1.27 % against the "
+    "pair's 1.91 and 1.55 %), turns s0 and s1 (camera+depth+attitude 2.33 and 1.54 % against "
+    "2.64 and 2.15 %) miss"
 )
 
 
