@@ -254,3 +254,34 @@ def test_rate_bias_is_the_runs_rate_per_axis():
     np.testing.assert_allclose(got, sd, rtol=0.3)
     assert max(rate_bias(runs(np.zeros(3)), THR)) < 0.02
     assert rate_bias(runs(sd, inliers=50), THR) == (0.0, 0.0, 0.0)
+
+
+def test_calibrate_command_writes_the_table_and_its_figure(tmp_path):
+    """``uwfuse calibrate RUN -o noise.toml --plot fig.png`` on a 6 s 320×240 dive's run: the
+    table loads back with the fitted rate bias, and the figure is written. A tiny dive whose
+    camera has no robust pair is an input error (exit 1), not a crash."""
+    from click.testing import CliRunner
+
+    from tests.helpers.missions import tiny_mission
+    from uwfuse.cli.main import cli
+    from uwfuse.config import stage_config
+
+    tiny = tiny_mission(tmp_path / "tiny", duration_s=1.0)
+    r = CliRunner().invoke(
+        cli, ["-q", "run", str(tiny / "mission.mcap"), "-o", str(tmp_path / "t")]
+    )
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(cli, ["calibrate", str(tmp_path / "t"), "-o", str(tmp_path / "x.toml")])
+    assert r.exit_code == 1 and "pairs with at least 200 inliers" in r.output, r.output
+    dive, run = tmp_path / "dive", tmp_path / "run"
+    sim = ["-q", "simulate", str(dive), "--duration", "6", "--camera-size", "320x240"]
+    r = CliRunner().invoke(cli, [*sim, "--format", "mcap", "--workers", "1"])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(cli, ["-q", "run", str(dive / "mission.mcap"), "-o", str(run)])
+    assert r.exit_code == 0, r.output
+    out, png = tmp_path / "noise.toml", tmp_path / "fig.png"
+    r = CliRunner().invoke(cli, ["calibrate", str(run), "-o", str(out), "--plot", str(png)])
+    assert r.exit_code == 0, r.output
+    noise = stage_config(out, "fuse").noise
+    assert len(noise.camera_rot_bias_deg_per_s) == 3 and noise.camera_vertical_bias_deg >= 0
+    assert png.stat().st_size > 10_000

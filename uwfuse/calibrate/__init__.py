@@ -123,6 +123,10 @@ def rate_bias(runs: list[PairErrors], threshold: int) -> tuple[float, ...]:
     return tuple(axes)
 
 
+#: robust pairs (at or above the inlier threshold) each factor type needs for a fit
+MIN_ROBUST_PAIRS = 20
+
+
 def fit_noise(
     errors: dict[str, PairErrors],
     base: NoiseConfig,
@@ -133,6 +137,13 @@ def fit_noise(
     (:func:`~uwfuse.calibrate.fit.shared_bias`): the camera direction's elevation and the
     camera's rotation rate per axis (:func:`rate_bias`)."""
     thr = base.inlier_threshold
+    for f, e in errors.items():
+        n_robust = int(np.sum(e.inliers >= thr))
+        if n_robust < MIN_ROBUST_PAIRS:
+            raise InputError(
+                f"{f}: {n_robust} pairs with at least {thr} inliers in the runs, "
+                f"{MIN_ROBUST_PAIRS} needed to fit its curve; calibrate on longer or clearer dives"
+            )
     fits: dict[str, CurveFit | DirectionFit] = {}
     new: dict[str, Any] = {}
     for f in ("sonar_trans", "sonar_rot", "camera_rot"):

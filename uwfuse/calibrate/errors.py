@@ -34,6 +34,10 @@ class PairErrors:
     turn_rad: np.ndarray
     dt_s: np.ndarray
 
+    def subset(self, keep: np.ndarray) -> PairErrors:
+        """The pairs where ``keep`` (M,) bool or an index array selects."""
+        return PairErrors(*(getattr(self, f.name)[keep] for f in fields(PairErrors)))
+
     @staticmethod
     def concat(parts: list[PairErrors]) -> PairErrors:
         """Several runs' errors pooled."""

@@ -26,7 +26,7 @@ def plot_calibration(cal: Calibration, base: NoiseConfig, path: str | Path) -> N
         e = cal.errors[f]
         if f == "camera_dir":  # robust pairs: the weak ones get Eq. 13's variance
             keep = e.inliers >= cal.noise.inlier_threshold
-            e = type(e)(e.errors[keep], e.inliers[keep], e.step_m[keep], e.turn_rad[keep])
+            e = e.subset(keep)
         err = np.linalg.norm(_metric_errors(f, e), axis=1)
         k = e.errors.shape[1]
         r = np.sqrt(stats.chi2.ppf(0.95, k))
