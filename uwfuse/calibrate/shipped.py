@@ -36,7 +36,7 @@ class CoverageCheck:
     image_px: tuple[int, int]
     fitted_on: str
     checked_on: str
-    noise: Mapping[str, float | bool | tuple[float, ...]]
+    noise: Mapping[str, float | tuple[float, ...]]
     pairs: Mapping[str, int]
     before: Mapping[str, float]
     after: Mapping[str, float]
@@ -111,8 +111,6 @@ def _close(a: object, b: object) -> bool:
     """Config values equal (numbers to 1e-6 relative, arrays element by element)."""
     if isinstance(b, tuple | list):
         return isinstance(a, tuple | list) and len(a) == len(b) and all(map(_close, a, b))
-    if isinstance(b, bool) or isinstance(a, bool):
-        return a is b
     return math.isclose(float(a), float(b), rel_tol=1e-6)  # type: ignore[arg-type]
 
 
