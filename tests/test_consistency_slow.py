@@ -51,13 +51,6 @@ NEES_3SIGMA = stats.chi2.ppf(0.9973002039367398, 3)
 #: solution the simulator also writes are left out: their consistency is not measured yet)
 FUSED_SENSORS = "sonar,camera,depth,attitude"
 FUSED = tuple(FUSED_SENSORS.split(","))
-#: measured limit of the fused run's mean (its 3σ count meets the criterion: 11 of 12)
-FUSED_MEAN_XFAIL = (
-    "fused with depth and attitude: mean final NEES 4.91 with 11/12 inside 3σ, over the band "
-    "by one dive: on turns_101 the camera's robust pairs read the pitch 0.3° a pair short for "
-    "its last 7 s (−60° over the dive, 19σ of the fitted rate bias), final NEES 26.4; the other "
-    "11 average 2.96. A front-end failure, not one the noise model can hold"
-)
 
 
 def simulated_run(root: Path, scenario: str, seed: int) -> Path:
@@ -159,7 +152,7 @@ def _params(xfails: dict[str, str]) -> list:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("run", _params({"fused": FUSED_MEAN_XFAIL}))
+@pytest.mark.parametrize("run", _params({}))
 def test_mean_final_nees_in_chi2_band(dive_table, run):
     """The mean of 12 final-node NEES lies in χ²₃₆/12's central 95 %: 1.78–4.54."""
     assert MEAN_BAND[0] == pytest.approx(1.78, abs=0.01)

@@ -88,8 +88,19 @@ def fuse_estimates(
         if cfg.dvl.scale_sonar:
             sonar = sonar_scaled_outside_lock(sonar, nav, cfg)
         scale_velocity = partial(dvl_displacement_xy, nav=nav, cfg=cfg)
+    off_attitude = None
+    checked = "attitude" in use and "camera" in use and cfg.attitude.check_camera
+    if checked and nav is not None and nav.attitude is not None:
+        from uwfuse.fuse.attitude_check import check_camera_attitude
+
+        off_attitude = check_camera_attitude(camera, nav.attitude, cfg).set_aside
     meas = compute_measurements(
-        sonar, camera, cfg, in_graph=motion_sensors(use), scale_velocity=scale_velocity
+        sonar,
+        camera,
+        cfg,
+        in_graph=motion_sensors(use),
+        scale_velocity=scale_velocity,
+        camera_off_attitude=off_attitude,
     )
     n = len(meas.t)
     if n == 0:
@@ -130,6 +141,7 @@ def fuse_estimates(
         "sonar_uncovered": int((meas.sonar_coverage < 1.0 - 1e-9).sum()),
         "sonar_below_threshold": int((meas.sonar_inliers_eff < thr - 1e-9).sum()),
         "sonar_pairs_set_aside": meas.sonar_set_aside,
+        "camera_pairs_off_attitude": int(meas.camera_off_attitude.sum()),
         **built.nav_counts,
     }
     timings["total"] = sum(timings.values())

@@ -42,7 +42,9 @@ class Measurements:
     translation variance is ``unobserved_var``); ``sonar_set_aside``: weak sonar pairs whose
     translation was held under a robust camera (:func:`weak_sonar_pairs`); ``sonar_spans``:
     with keyframe sonar pairs, their factors (:mod:`uwfuse.fuse.keyframes`), which replace the
-    per-interval sonar factors of the intervals they span (None: no keyframe pairs).
+    per-interval sonar factors of the intervals they span (None: no keyframe pairs);
+    ``camera_off_attitude`` (K,) bool: robust camera pairs whose tilt the AHRS contradicts
+    (:mod:`uwfuse.fuse.attitude_check`), their roll, pitch and direction set aside.
     """
 
     t: np.ndarray
@@ -62,11 +64,15 @@ class Measurements:
     camera_var_across: np.ndarray | None = None
     sonar_spans: SonarSpans | None = None
     camera_var_vertical: np.ndarray | None = None
+    camera_off_attitude: np.ndarray = None  # type: ignore[assignment]  # filled in __post_init__
     t_ns: np.ndarray = None  # type: ignore[assignment]  # filled in __post_init__
 
     def __post_init__(self) -> None:
         if self.t_ns is None:
             object.__setattr__(self, "t_ns", seconds_to_ns_array(self.t))
+        if self.camera_off_attitude is None:
+            k = max(len(self.t) - 1, 0)
+            object.__setattr__(self, "camera_off_attitude", np.zeros(k, dtype=bool))
 
 
 def _rotvec_from_rpy(rpy: np.ndarray) -> np.ndarray:
@@ -208,6 +214,7 @@ def compute_measurements(
     cfg: FuseConfig,
     in_graph: tuple[str, ...] = (),
     scale_velocity: Callable[[np.ndarray], np.ndarray | None] | None = None,
+    camera_off_attitude: np.ndarray | None = None,
 ) -> Measurements:
     """Both sensors' relative motions and variances per camera interval (Eq. 6–14).
 
@@ -231,6 +238,11 @@ def compute_measurements(
     interval in the body frame at its start, NaN where there is none (the locked DVL's,
     :func:`~uwfuse.fuse.nav_factors.dvl_displacement_xy`), which sets Eq. 8's scale where
     it has one in place of the sonar's ("the best robust velocity available").
+
+    ``camera_off_attitude`` (N,) bool per camera estimate: pairs the AHRS contradicts
+    (:func:`~uwfuse.fuse.attitude_check.check_camera_attitude`), whose roll and pitch take
+    Table I's largest variance and whose translation says nothing (``unobserved_var`` along
+    and across its direction).
     """
     ncfg = cfg.noise
     thr = ncfg.inlier_threshold
@@ -257,6 +269,10 @@ def compute_measurements(
     n_cam[present] = camera.inliers[idx[present]]
     has_motion = np.isfinite(rpy).all(axis=1) & np.isfinite(u).all(axis=1)
     n_cam[~has_motion] = 0.0
+    off = np.zeros(k, dtype=bool)
+    if camera_off_attitude is not None:
+        off[present] = np.asarray(camera_off_attitude, bool)[idx[present]]
+        off &= has_motion
 
     # robust camera hold for intervals without a camera motion
     robust = has_motion & (n_cam >= thr)
@@ -332,6 +348,14 @@ def compute_measurements(
     vertical = noise.camera_vertical_var(cam_t, across, t, ncfg)
     if vertical is not None:
         vertical = np.where(scale_known & robust, vertical, across)
+    var_r = camera_rotation_var(n_cam, t, ncfg)
+    if off.any():  # off the AHRS: roll, pitch and direction not trusted, yaw kept
+        var_r = np.repeat(var_r[:, None], 3, axis=1) if var_r.ndim == 1 else var_r.copy()
+        var_r[off, :2] = ncfg.camera_rot_var_max
+        cam_var_t = np.where(off, ncfg.unobserved_var, cam_var_t)
+        across = np.where(off, ncfg.unobserved_var, across)
+        if vertical is not None:
+            vertical = np.where(off, ncfg.unobserved_var, vertical)
     return Measurements(
         t=t,
         t_ns=t_ns,
@@ -342,7 +366,7 @@ def compute_measurements(
         camera_t=cam_t,
         camera_var_t=cam_var_t,
         camera_var_across=across,
-        camera_var_r=camera_rotation_var(n_cam, t, ncfg),
+        camera_var_r=var_r,
         camera_inliers=n_cam.astype(np.int64),
         sonar_inliers_eff=n_son,
         sonar_coverage=son.coverage,
@@ -351,4 +375,5 @@ def compute_measurements(
         sonar_set_aside=set_aside,
         sonar_spans=spans,
         camera_var_vertical=vertical,
+        camera_off_attitude=off,
     )

@@ -190,6 +190,7 @@ def sensor_table(data: RunData) -> str:
     for name in cols:
         cols[name]["graph_below"] = counts.get(f"{name}_below_threshold")
     cols.get("sonar", {})["graph_uncovered"] = counts.get("sonar_uncovered")
+    cols.get("camera", {})["graph_off_attitude"] = counts.get("camera_pairs_off_attitude")
     spec = (
         ("frames", "frames (pings / images)"),
         ("pairs", "frame pairs"),
@@ -201,6 +202,7 @@ def sensor_table(data: RunData) -> str:
         ("weak_pairs", f"frame pairs below {thr} inliers"),
         ("graph_below", f"graph intervals below {thr} inliers (fuse)"),
         ("graph_uncovered", "graph intervals not wholly inside a sonar pair (fuse)"),
+        ("graph_off_attitude", "graph intervals whose tilt the AHRS contradicts (fuse: yaw only)"),
         ("median_inliers", "median inliers"),
         ("outage_windows", "outage windows"),
         ("outage_total_s", "time in outages [s]"),
