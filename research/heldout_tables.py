@@ -17,7 +17,6 @@ About 5 s a table. Findings: docs/notebook/2026-12-25-calibrated-default.md.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -26,7 +25,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.test_consistency_slow import FUSED, PRIOR_KEYS, band_line  # noqa: E402
+from tests.test_consistency_slow import FUSED, band_line  # noqa: E402
 
 SETS = {
     "fused": FUSED,
@@ -46,14 +45,12 @@ def refused_final_nodes(
     from uwfuse.fuse.config import FuseConfig
     from uwfuse.fuse.pipeline import read_estimates_dir, read_navigation
     from uwfuse.io.trajectory import read_ground_truth
-    from uwfuse.pipeline import with_start_pose
+    from uwfuse.pipeline import fuse_config_of_run
 
     out: dict[str, list[tuple[float, float]]] = {name: [] for name in sets}
     for run in runs.values():
         gt = read_ground_truth(run / "ground_truth.csv")
-        used = json.loads((run / "manifest.json").read_text())["config"]["fuse"]
-        cfg = FuseConfig(camera_lever_arm_m=tuple(used["camera_lever_arm_m"]), noise=noise)
-        cfg = with_start_pose(cfg, tuple(used["prior"][k] for k in PRIOR_KEYS))
+        cfg = fuse_config_of_run(run, FuseConfig(noise=noise))
         sonar, camera = read_estimates_dir(run / "estimates", FUSED)
         nav = read_navigation(run / "estimates", FUSED)
         for name, sensors in sets.items():

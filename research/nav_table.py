@@ -33,27 +33,22 @@ from tests.helpers.nav_table import (  # noqa: E402
     simulated_dive,
 )
 
-PRIOR_KEYS = ("x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
-
 
 def refuse_dive(dive: Path, run: Path) -> dict:
     """The run's rows re-fused in this process from its ``estimates/`` (every set ``run``
     fuses, start pose known, and the INS baseline): after a change to ``fuse`` only."""
     from uwfuse.evaluate.ins_baseline import ins_trajectory
     from uwfuse.fuse import fuse_estimates
-    from uwfuse.fuse.config import FuseConfig
     from uwfuse.fuse.pipeline import read_estimates_dir, read_navigation
     from uwfuse.io.trajectory import read_trajectory
-    from uwfuse.pipeline import run_sets, with_start_pose
+    from uwfuse.pipeline import fuse_config_of_run, run_sets
 
     t = time.perf_counter()
     every = ("sonar", "camera", "depth", "attitude", "dvl", "ins")
     sonar, camera = read_estimates_dir(run / "estimates", every)
     nav = read_navigation(run / "estimates", every)
     gt = read_trajectory(dive / "ground_truth.csv")
-    used = json.loads((run / "manifest.json").read_text())["config"]["fuse"]
-    cfg = FuseConfig(camera_lever_arm_m=tuple(used["camera_lever_arm_m"]))  # the mount's
-    cfg = with_start_pose(cfg, tuple(used["prior"][k] for k in PRIOR_KEYS))
+    cfg = fuse_config_of_run(run)  # the run's mount and start pose
     trajs = {}
     for name, sensors in run_sets(("sonar", "camera", *nav.sensors())).items():
         trajs[name] = fuse_estimates(sonar, camera, cfg, sensors=sensors, nav=nav).trajectory

@@ -10,7 +10,6 @@ attitude). Findings: docs/notebook/2026-12-24-camera-redetect.md.
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import sys
 from pathlib import Path
@@ -22,12 +21,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from uwfuse.evaluate.summary import node_errors  # noqa: E402
 from uwfuse.fuse import fuse_estimates  # noqa: E402
-from uwfuse.fuse.config import FuseConfig  # noqa: E402
 from uwfuse.fuse.pipeline import read_estimates_dir, read_navigation  # noqa: E402
 from uwfuse.io.trajectory import read_trajectory  # noqa: E402
-from uwfuse.pipeline import with_start_pose  # noqa: E402
+from uwfuse.pipeline import fuse_config_of_run  # noqa: E402
 
-PRIOR_KEYS = ("x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
 EVERY = ("sonar", "camera", "depth", "attitude")
 SETS = {"fused": EVERY, "sonar+camera+attitude": ("sonar", "camera", "attitude")}
 
@@ -56,9 +53,7 @@ def main() -> None:
     for s in range(100, 112):
         run = a.dives / f"{'nominal' if s % 2 == 0 else 'turns'}_{s}_run"
         gt = read_trajectory(run / "ground_truth.csv")
-        used = json.loads((run / "manifest.json").read_text())["config"]["fuse"]
-        cfg = FuseConfig(camera_lever_arm_m=tuple(used["camera_lever_arm_m"]))
-        cfg = with_start_pose(cfg, tuple(used["prior"][k] for k in PRIOR_KEYS))
+        cfg = fuse_config_of_run(run)
         for tag, est in (("biased AHRS", run / "estimates"),
                          ("white AHRS", white_attitude(run, gt, a.out, s))):  # fmt: skip
             sonar, camera = read_estimates_dir(est, EVERY)

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 from pathlib import Path
 
@@ -28,12 +27,10 @@ from test_consistency_slow import simulated_run  # noqa: E402
 
 from uwfuse.evaluate.summary import node_errors  # noqa: E402
 from uwfuse.fuse import fuse_estimates  # noqa: E402
-from uwfuse.fuse.config import FuseConfig  # noqa: E402
 from uwfuse.fuse.pipeline import read_estimates_dir, read_navigation  # noqa: E402
 from uwfuse.io.trajectory import read_trajectory  # noqa: E402
-from uwfuse.pipeline import with_start_pose  # noqa: E402
+from uwfuse.pipeline import fuse_config_of_run  # noqa: E402
 
-PRIOR_KEYS = ("x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
 EVERY = ("sonar", "camera", "depth", "attitude")
 SETS = {
     "fused": EVERY,
@@ -54,9 +51,7 @@ def main() -> None:
     for seed in range(*a.seeds):
         run = simulated_run(a.dives, "nominal" if seed % 2 == 0 else "turns", seed)
         gt = read_trajectory(run / "ground_truth.csv")
-        used = json.loads((run / "manifest.json").read_text())["config"]["fuse"]
-        cfg = FuseConfig(camera_lever_arm_m=tuple(used["camera_lever_arm_m"]))
-        cfg = with_start_pose(cfg, tuple(used["prior"][k] for k in PRIOR_KEYS))
+        cfg = fuse_config_of_run(run)
         sonar, camera = read_estimates_dir(run / "estimates", EVERY)
         nav = read_navigation(run / "estimates", EVERY)
         for k in a.k:

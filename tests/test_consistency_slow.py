@@ -43,8 +43,6 @@ REFERENCE_RUNS = {
     "camera+depth+attitude": "baselines/camera+depth+attitude/trajectory.csv",
 }
 ALL_RUNS = RUNS | REFERENCE_RUNS
-#: the prior's keys in a run manifest's fuse config (the start pose the run used)
-PRIOR_KEYS = ("x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
 MEAN_BAND = tuple(stats.chi2.ppf([0.025, 0.975], 3 * len(DIVES)) / len(DIVES))
 NEES_3SIGMA = stats.chi2.ppf(0.9973002039367398, 3)
 #: the fused run's sensors: the paper's pair with depth and attitude (the DVL and the INS

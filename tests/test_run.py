@@ -122,14 +122,12 @@ def test_table_i_keeps_issue_4s_ordering_on_the_sample(run_dir):
     from uwfuse.fuse.config import FuseConfig
     from uwfuse.fuse.pipeline import read_estimates_dir
     from uwfuse.io.trajectory import read_ground_truth
-    from uwfuse.pipeline import with_start_pose
+    from uwfuse.pipeline import fuse_config_of_run
 
     used = json.loads((run_dir / "manifest.json").read_text())["config"]["fuse"]
     # the default picked the table calibrated at the sample's 320×240
     assert used["noise_table"] == "auto" and check_for(used["noise"]) is CALIBRATED_320X240
-    cfg = FuseConfig(noise_table="config", camera_lever_arm_m=tuple(used["camera_lever_arm_m"]))
-    keys = ("x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
-    cfg = with_start_pose(cfg, tuple(used["prior"][k] for k in keys))
+    cfg = fuse_config_of_run(run_dir, FuseConfig(noise_table="config"))
     sonar, camera = read_estimates_dir(run_dir / "estimates", ("sonar", "camera"))
     gt = read_ground_truth(run_dir / "ground_truth.csv")
     got = {

@@ -107,6 +107,26 @@ def with_start_pose(fuse_cfg, pose: tuple[float, ...]):
     return dataclasses.replace(fuse_cfg, prior=prior)
 
 
+#: the prior's keys in a run manifest's fuse config (the start pose the run used)
+PRIOR_KEYS = ("x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
+
+
+def fuse_config_of_run(run_dir: str | Path, base=None):
+    """``base`` (default ``FuseConfig()``) with the camera lever arm (m, body frame) and the
+    start pose a run folder's ``manifest.json`` records for its fusion: the config to re-fuse
+    that run's ``estimates/`` as ``run`` did, with other settings (noise table, sensors) the
+    caller's."""
+    from uwfuse.fuse.config import FuseConfig
+
+    used = json.loads((Path(run_dir) / "manifest.json").read_text(encoding="utf-8"))
+    used = used["config"]["fuse"]
+    cfg = dataclasses.replace(
+        base if base is not None else FuseConfig(),
+        camera_lever_arm_m=tuple(float(v) for v in used["camera_lever_arm_m"]),
+    )
+    return with_start_pose(cfg, tuple(used["prior"][k] for k in PRIOR_KEYS))
+
+
 def load_ground_truth(
     ground_truth: str | Path | None,
     input_path: Path,

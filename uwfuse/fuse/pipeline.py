@@ -39,47 +39,65 @@ from uwfuse.io.trajectory import cov_path_for, write_trajectory, write_tum
 log = logging.getLogger("uwfuse.fuse")
 
 
-def with_camera_lever_arm(cfg: FuseConfig, estimates_dir: str | Path) -> FuseConfig:
-    """``cfg`` with ``camera_lever_arm_m`` taken from the estimates folder's ``manifest.json``
-    (the camera mount ``uwfuse estimate`` used, ``T_body_sensor.camera``) when the config
-    leaves it unset; unchanged when it is set or the manifest does not say (then 0)."""
-    if cfg.camera_lever_arm_m is not None:
-        return cfg
+def estimates_manifest(estimates_dir: str | Path) -> dict | None:
+    """The estimates folder's ``manifest.json`` (what ``uwfuse estimate`` recorded), or None
+    where there is none or it does not parse (estimates from another program)."""
     path = Path(estimates_dir) / MANIFEST_FILE
     try:
-        T = json.loads(path.read_text(encoding="utf-8"))["T_body_sensor"]["camera"]
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError) as e:
+        log.debug("%s: not read (%s)", path, e)
+        return None
+    return manifest if isinstance(manifest, dict) else None
+
+
+def with_camera_lever_arm(
+    cfg: FuseConfig, estimates_dir: str | Path, manifest: dict | None = None
+) -> FuseConfig:
+    """``cfg`` with ``camera_lever_arm_m`` taken from the estimates folder's ``manifest.json``
+    (the camera mount ``uwfuse estimate`` used, ``T_body_sensor.camera``) when the config
+    leaves it unset; unchanged when it is set or the manifest does not say (then 0).
+    ``manifest``: that file already read (:func:`estimates_manifest`)."""
+    if cfg.camera_lever_arm_m is not None:
+        return cfg
+    if manifest is None:
+        manifest = estimates_manifest(estimates_dir)
+    if manifest is None:
+        return cfg
+    try:
+        T = manifest["T_body_sensor"]["camera"]
         x, y, z = (float(v) for v in np.asarray(T, dtype=float)[:3, 3])
         arm = (x, y, z)
-    except FileNotFoundError:
-        return cfg
-    except (OSError, ValueError, KeyError, TypeError, IndexError):
-        log.debug("%s: no camera mount recorded; camera lever arm 0", path)
+    except (ValueError, KeyError, TypeError, IndexError):
+        log.debug("%s: no camera mount recorded; camera lever arm 0", estimates_dir)
         return cfg
     if not all(np.isfinite(arm)):
         return cfg
-    log.debug("camera lever arm %s m from %s", arm, path)
+    log.debug("camera lever arm %s m from %s", arm, estimates_dir)
     return dataclasses.replace(cfg, camera_lever_arm_m=arm)
 
 
-def with_front_end_noise(cfg: FuseConfig, estimates_dir: str | Path) -> FuseConfig:
+def with_front_end_noise(
+    cfg: FuseConfig, estimates_dir: str | Path, manifest: dict | None = None
+) -> FuseConfig:
     """``cfg`` with the noise table shipped for uwfuse's own front ends at the camera image
     size the estimates folder's ``manifest.json`` records
     (:func:`~uwfuse.calibrate.shipped.table_for`), where ``cfg.noise_table`` is "auto" and
-    the estimates are ``uwfuse estimate``'s; else unchanged (the ``[fuse.noise]`` values)."""
+    the estimates are ``uwfuse estimate``'s; else unchanged (the ``[fuse.noise]`` values).
+    ``manifest``: that file already read (:func:`estimates_manifest`)."""
     from uwfuse.calibrate.shipped import table_for
     from uwfuse.config import from_mapping
     from uwfuse.fuse.config import NoiseConfig
 
     if cfg.noise_table != "auto":
         return cfg
-    path = Path(estimates_dir) / MANIFEST_FILE
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-        own = manifest.get("tool") == "uwfuse estimate"
-        size = manifest.get("camera_image_px")
-    except (OSError, ValueError, AttributeError):
+    if manifest is None:
+        manifest = estimates_manifest(estimates_dir)
+    if manifest is None or manifest.get("tool") != "uwfuse estimate":
         return cfg
-    table = table_for(size) if own else None
+    table = table_for(manifest.get("camera_image_px"))
     if table is None:
         return cfg
     log.info("noise table: %s", table.name)
@@ -88,10 +106,12 @@ def with_front_end_noise(cfg: FuseConfig, estimates_dir: str | Path) -> FuseConf
 
 
 def config_for_estimates(cfg: FuseConfig, estimates_dir: str | Path) -> FuseConfig:
-    """``cfg`` completed from the estimates folder's manifest: the camera's lever arm
-    (:func:`with_camera_lever_arm`) and the front end's noise table
+    """``cfg`` completed from the estimates folder's manifest, read once: the camera's lever
+    arm (:func:`with_camera_lever_arm`) and the front end's noise table
     (:func:`with_front_end_noise`)."""
-    return with_front_end_noise(with_camera_lever_arm(cfg, estimates_dir), estimates_dir)
+    manifest = estimates_manifest(estimates_dir)
+    cfg = with_camera_lever_arm(cfg, estimates_dir, manifest)
+    return with_front_end_noise(cfg, estimates_dir, manifest)
 
 
 def _empty_camera() -> CameraEstimates:
