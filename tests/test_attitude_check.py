@@ -83,9 +83,10 @@ def test_yaw_error_is_not_seen_and_weak_pairs_stay() -> None:
     assert not res.set_aside.any()
 
 
-def test_set_aside_pairs_keep_their_yaw_only() -> None:
-    """In the measurements a pair set aside has roll and pitch at Table I's largest variance,
-    its yaw variance as before and its translation unobserved, along and across."""
+def test_set_aside_pairs_keep_their_yaw_and_horizontal_direction() -> None:
+    """In the measurements a pair set aside has roll and pitch at Table I's largest variance
+    and its direction's vertical across-track axis unobserved; its yaw variance, its
+    direction's other variances and its motion stay as they were."""
     sonar, camera, nav, fcfg, _ = _dive("turns")
     off = np.zeros(len(camera), dtype=bool)
     off[BAD] = True
@@ -96,13 +97,13 @@ def test_set_aside_pairs_keep_their_yaw_only() -> None:
     nc = fcfg.noise
     np.testing.assert_array_equal(meas.camera_var_r[BAD, :2], nc.camera_rot_var_max)
     np.testing.assert_array_equal(meas.camera_var_r[BAD, 2], base.camera_var_r[BAD, 2])
-    np.testing.assert_array_equal(meas.camera_var_across[BAD], nc.unobserved_var)
-    np.testing.assert_array_equal(meas.camera_var_t[BAD], nc.unobserved_var)
-    assert (base.camera_var_t[BAD] < 1.0).all()
+    np.testing.assert_array_equal(meas.camera_var_vertical[BAD], nc.unobserved_var)
+    assert (base.camera_var_vertical[BAD] < 1e-3).all()
     keep = ~meas.camera_off_attitude
     np.testing.assert_array_equal(meas.camera_var_r[keep], base.camera_var_r[keep])
-    np.testing.assert_array_equal(meas.camera_var_across[keep], base.camera_var_across[keep])
-    np.testing.assert_array_equal(meas.camera_rpy, base.camera_rpy)
+    np.testing.assert_array_equal(meas.camera_var_vertical[keep], base.camera_var_vertical[keep])
+    for name in ("camera_var_t", "camera_var_across", "camera_rpy", "camera_t"):
+        np.testing.assert_array_equal(getattr(meas, name), getattr(base, name), err_msg=name)
 
 
 def _tilt_error_deg(rpy_est: np.ndarray, rpy_true: np.ndarray) -> np.ndarray:
@@ -115,11 +116,12 @@ def _tilt_error_deg(rpy_est: np.ndarray, rpy_true: np.ndarray) -> np.ndarray:
 
 
 def test_fused_run_with_the_check_holds_the_tilt() -> None:
-    """The turning dive with the pitch error and its pairs' directions 40° off (as on the
-    held-out dive), fused with sonar, camera, depth and attitude and the calibrated table,
-    against the same fusion of the good camera: with the check the largest tilt error is the
-    AHRS's (measured 0.44°) and the final position error at most 0.2× that without
-    (``check_camera = false``: 57° of tilt, 5.2 m; 0.45 m with it). The count is reported."""
+    """The turning dive with the pitch error and its pairs' directions 40° off in the vertical
+    (as on the held-out dive turns seed 101), fused with sonar, camera, depth and attitude and
+    the calibrated table, against the same fusion of the good camera: with the check the
+    largest tilt error is the AHRS's (measured 0.44°) and the final position error at most
+    0.2× that without (``check_camera = false``: 57° of tilt, 5.2 m; 0.48 m with it). The
+    count is reported."""
     from uwfuse.geometry import rpy_to_matrix_batch
 
     sonar, camera, nav, fcfg, rpy = _dive("turns")

@@ -43,7 +43,7 @@ IN_LOCK_XFAIL = (
     "in the DVL's lock the fused run and the INS share the DVL's +0.5 % scale and the gyro's "
     "drift, which no other sensor observes (the sonar reads 3-10 % short, the camera has no "
     "scale): the fused run is within 0.006-0.16 % of the path of the INS on both sides; 5 of "
-    "12 dives miss (nominal s1, s2, turns s0, s2, dropouts s1: 1.04-2.18x)"
+    "12 dives miss (nominal s1, s2, turns s0, s2, dropouts s1: 1.04-2.17x)"
 )
 PAIR_XFAIL = (
     "the pair with depth and attitude is below both single sensors with them on 5 of 9 "

@@ -14,9 +14,10 @@ bias over the window's span, (b · T)², not the per-factor share the graph uses
 ``|e|² / var`` exceeds :data:`CHI2_LIMIT`, every robust pair of the window is set aside
 (:func:`~uwfuse.fuse.measurements.compute_measurements`): its roll and pitch get Table I's
 largest rotation variance (Eq. 11 at 0 inliers), so the AHRS holds the tilt there, and its
-direction says nothing (``unobserved_var`` across it too: such pairs' directions are tens of
-degrees off), so the sonar carries the translation. Its yaw stays as measured: the AHRS does
-not see it, and in a turn the sonar's yaw is worse than the camera's.
+direction's vertical across-track axis ``unobserved_var`` (a pitch error comes with a
+vertical direction error, tens of degrees on such pairs), so the depth holds the vertical.
+Its yaw and its horizontal direction stay as measured: the AHRS sees neither, and in a turn
+the sonar's are worse than the camera's.
 
 A camera that reads each of 200 pairs 0.35° off (a front end locked on the wrong motion
 while the vehicle pitches and turns) is 12σ off per pair under the calibrated table and

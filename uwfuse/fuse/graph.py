@@ -136,8 +136,8 @@ def relative_motions(meas: Measurements, sensors: tuple[str, ...]) -> tuple[np.n
 
     x, y and yaw are averaged where both sensors are used; z, roll and pitch come from the
     camera alone (the sonar does not observe them). Camera pairs the AHRS contradicts
-    (``meas.camera_off_attitude``) start with no change of roll and pitch and the sonar's
-    translation: chained, their tilt could start the graph upside down.
+    (``meas.camera_off_attitude``) start with no change of roll and pitch: chained, their
+    tilt could start the graph upside down.
     """
     son_rpy, son_t = _sonar_step(meas)
     motion = motion_sensors(sensors)
@@ -153,7 +153,6 @@ def relative_motions(meas: Measurements, sensors: tuple[str, ...]) -> tuple[np.n
         # a camera translation without scale is no estimate: the sonar's alone
         no_scale = ~meas.camera_scale_known
         t[no_scale] = son_t[no_scale]
-        t[meas.camera_off_attitude] = son_t[meas.camera_off_attitude]
     off = meas.camera_off_attitude
     if "camera" in motion and off.any():  # its tilt contradicts the AHRS: none, to start from
         rpy = rpy.copy()

@@ -44,7 +44,7 @@ class Measurements:
     with keyframe sonar pairs, their factors (:mod:`uwfuse.fuse.keyframes`), which replace the
     per-interval sonar factors of the intervals they span (None: no keyframe pairs);
     ``camera_off_attitude`` (K,) bool: robust camera pairs whose tilt the AHRS contradicts
-    (:mod:`uwfuse.fuse.attitude_check`), their roll, pitch and direction set aside.
+    (:mod:`uwfuse.fuse.attitude_check`), their roll, pitch and vertical direction set aside.
     """
 
     t: np.ndarray
@@ -241,8 +241,8 @@ def compute_measurements(
 
     ``camera_off_attitude`` (N,) bool per camera estimate: pairs the AHRS contradicts
     (:func:`~uwfuse.fuse.attitude_check.check_camera_attitude`), whose roll and pitch take
-    Table I's largest variance and whose translation says nothing (``unobserved_var`` along
-    and across its direction).
+    Table I's largest variance and whose direction's vertical across-track axis
+    ``unobserved_var`` (the depth holds it); their yaw and horizontal direction stay.
     """
     ncfg = cfg.noise
     thr = ncfg.inlier_threshold
@@ -349,13 +349,10 @@ def compute_measurements(
     if vertical is not None:
         vertical = np.where(scale_known & robust, vertical, across)
     var_r = camera_rotation_var(n_cam, t, ncfg)
-    if off.any():  # off the AHRS: roll, pitch and direction not trusted, yaw kept
+    if off.any():  # off the AHRS: its tilt and the direction's vertical not trusted
         var_r = np.repeat(var_r[:, None], 3, axis=1) if var_r.ndim == 1 else var_r.copy()
         var_r[off, :2] = ncfg.camera_rot_var_max
-        cam_var_t = np.where(off, ncfg.unobserved_var, cam_var_t)
-        across = np.where(off, ncfg.unobserved_var, across)
-        if vertical is not None:
-            vertical = np.where(off, ncfg.unobserved_var, vertical)
+        vertical = np.where(off, ncfg.unobserved_var, across if vertical is None else vertical)
     return Measurements(
         t=t,
         t_ns=t_ns,
