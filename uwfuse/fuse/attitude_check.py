@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uwfuse.fuse.config import FuseConfig
+from uwfuse.fuse.nav_factors import gravity_at
 from uwfuse.fuse.noise import camera_rot_var
 from uwfuse.io.estimates import CameraEstimates
 from uwfuse.io.nav_inputs import AttitudeSamples
@@ -54,20 +55,14 @@ class AttitudeCheck:
 
 
 def _gravity_at(att: AttitudeSamples, t_s: np.ndarray, max_gap_s: float) -> np.ndarray:
-    """(M, 3) the AHRS's gravity direction in the body at times ``t_s``, roll and pitch
-    linearly interpolated; NaN rows where no two samples within ``max_gap_s`` bracket it."""
+    """(M, 3) the AHRS's gravity direction in the body at times ``t_s`` as the attitude
+    factors read it (:func:`~uwfuse.fuse.nav_factors.gravity_at`); NaN rows where two
+    samples do not bracket the time (a held end sample is no measurement of the change)."""
+    idx, g, _ = gravity_at(att, t_s, max_gap_s)
     ta = att.t_ns * 1e-9
+    inside = (t_s[idx] >= ta[0]) & (t_s[idx] <= ta[-1])
     out = np.full((len(t_s), 3), np.nan)
-    if len(ta) < 2:
-        return out
-    i0 = np.clip(np.searchsorted(ta, t_s, side="right") - 1, 0, len(ta) - 2)
-    gap = ta[i0 + 1] - ta[i0]
-    ok = (t_s >= ta[0]) & (t_s <= ta[-1]) & (gap <= max_gap_s)
-    w = np.clip((t_s - ta[i0]) / np.where(gap > 0, gap, 1.0), 0.0, 1.0)
-    roll = (1 - w) * att.roll_rad[i0] + w * att.roll_rad[i0 + 1]
-    pitch = (1 - w) * att.pitch_rad[i0] + w * att.pitch_rad[i0 + 1]
-    g = AttitudeSamples(t_s, roll, pitch).gravity_body()
-    out[ok] = g[ok]
+    out[idx[inside]] = g[inside]
     return out
 
 

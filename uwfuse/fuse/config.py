@@ -78,9 +78,10 @@ class AttitudeFactorConfig:
     bias_sigma_deg: float = 0.0
     #: correlation time of that bias, s (the Xsens MTi-630 class: minutes)
     bias_time_s: float = 300.0
-    #: Check the camera's rotations against the roll and pitch over each second, and take
-    #: the robust camera pairs that disagree by far more than both sensors' noise as weak
-    #: (fused runs with the camera and the attitude; camera-only runs are not checked)
+    #: Check the camera's rotations against the roll and pitch over each second; where they
+    #: disagree by far more than both sensors' noise, the robust camera pairs keep only
+    #: their yaw and horizontal direction (fused runs with the camera and the attitude;
+    #: camera-only runs are not checked)
     check_camera: bool = True
 
 

@@ -94,6 +94,18 @@ def interpolation(
     return nodes, i0, w, max(1.0, len(nodes) / n_samples)
 
 
+def gravity_at(
+    att: AttitudeSamples, t_s: np.ndarray, max_gap_s: float
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The AHRS's gravity direction in the body at times ``t_s`` (s), roll and pitch
+    interpolated as :func:`interpolation` takes them: (indices (M,) of the times it reaches,
+    the direction there (M, 3), the variance factor)."""
+    idx, i0, w, inflate = interpolation(t_s, att.t_ns * 1e-9, max_gap_s)
+    roll = (1 - w) * att.roll_rad[i0] + w * att.roll_rad[i0 + 1]
+    pitch = (1 - w) * att.pitch_rad[i0] + w * att.pitch_rad[i0 + 1]
+    return idx, AttitudeSamples(idx, roll, pitch).gravity_body(), inflate
+
+
 def add_nav_factors(
     graph, key, node_t: np.ndarray, p_init: np.ndarray, nav: NavInputs | None,
     cfg: FuseConfig, sensors: tuple[str, ...],
@@ -130,15 +142,12 @@ def add_nav_factors(
     a = nav.attitude
     if "attitude" in sensors and a is not None and len(a):
         ac = cfg.attitude
-        nodes, i0, w, inflate = interpolation(node_t, a.t_ns * 1e-9, ac.max_gap_s)
+        nodes, g_b, inflate = gravity_at(a, node_t, ac.max_gap_s)
         sigma = float(np.radians(ac.sigma_deg)) * np.sqrt(inflate if coupled else 1.0)
         if ac.bias_sigma_deg > 0:
             n = factors_sharing_a_bias(node_t[nodes], ac.bias_time_s)
             sigma = float(np.hypot(sigma, np.radians(ac.bias_sigma_deg) * np.sqrt(n)))
         nm = gtsam.noiseModel.Isotropic.Sigma(2, sigma)
-        roll = (1 - w) * a.roll_rad[i0] + w * a.roll_rad[i0 + 1]
-        pitch = (1 - w) * a.pitch_rad[i0] + w * a.pitch_rad[i0 + 1]
-        g_b = AttitudeSamples(nodes, roll, pitch).gravity_body()
         down = gtsam.Unit3(np.array([0.0, 0.0, 1.0]))
         for j, node in enumerate(nodes.tolist()):
             graph.add(gtsam.AttitudeFactorPose3(key(node), down, nm, gtsam.Unit3(g_b[j])))

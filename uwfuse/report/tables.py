@@ -202,7 +202,7 @@ def sensor_table(data: RunData) -> str:
         ("weak_pairs", f"frame pairs below {thr} inliers"),
         ("graph_below", f"graph intervals below {thr} inliers (fuse)"),
         ("graph_uncovered", "graph intervals not wholly inside a sonar pair (fuse)"),
-        ("graph_off_attitude", "graph intervals whose tilt the AHRS contradicts (fuse: yaw only)"),
+        ("graph_off_attitude", "graph intervals whose tilt the AHRS contradicts (fuse)"),
         ("median_inliers", "median inliers"),
         ("outage_windows", "outage windows"),
         ("outage_total_s", "time in outages [s]"),
