@@ -42,7 +42,7 @@ import struct
 import time
 from concurrent.futures import Executor
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -50,6 +50,9 @@ from uwfuse import __version__
 from uwfuse.errors import InputError, OutputExistsError
 from uwfuse.io.config import InputConfig
 from uwfuse.io.sources import input_files
+
+if TYPE_CHECKING:
+    from uwfuse.fuse.config import FuseConfig
 
 log = logging.getLogger("uwfuse.run")
 
@@ -111,7 +114,7 @@ def with_start_pose(fuse_cfg, pose: tuple[float, ...]):
 PRIOR_KEYS = ("x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
 
 
-def fuse_config_of_run(run_dir: str | Path, base=None):
+def fuse_config_of_run(run_dir: str | Path, base: FuseConfig | None = None) -> FuseConfig:
     """``base`` (default ``FuseConfig()``) with the camera lever arm (m, body frame) and the
     start pose a run folder's ``manifest.json`` records for its fusion: the config to re-fuse
     that run's ``estimates/`` as ``run`` did, with other settings (noise table, sensors) the
